@@ -1,0 +1,41 @@
+# One translation unit per header keeps peak compile memory low on 2 cores.
+add_library(dcdc_core STATIC
+  src/bspline.cpp
+  src/path.cpp
+  src/team.cpp
+  src/reference_weights.cpp
+  src/deformation.cpp
+  src/deformation_jacobian.cpp
+)
+add_library(dcdc::core ALIAS dcdc_core)
+target_include_directories(dcdc_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(dcdc_core PUBLIC Eigen3::Eigen Ceres::ceres)
+target_compile_options(dcdc_core PRIVATE -Wall -Wextra -Wpedantic)
+
+if(DCDC_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  # dcdc_test(name): cpp/tests/<name>_test.cpp, one per public header.
+  function(dcdc_test name)
+    add_executable(${name}_test tests/${name}_test.cpp)
+    target_link_libraries(${name}_test PRIVATE dcdc::core GTest::gtest GTest::gtest_main)
+    gtest_discover_tests(${name}_test DISCOVERY_TIMEOUT 60)
+  endfunction()
+  dcdc_test(bspline)
+  dcdc_test(path)
+  dcdc_test(team)
+  dcdc_test(deformation)
+endif()
+
+if(DCDC_BUILD_PYTHON)
+  find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
+  find_package(pybind11 CONFIG REQUIRED)
+  pybind11_add_module(_core
+    bindings/module.cpp
+    bindings/team.cpp
+    bindings/deformation.cpp
+  )
+  target_link_libraries(_core PRIVATE dcdc::core)
+  install(TARGETS _core LIBRARY DESTINATION dcdc)
+endif()

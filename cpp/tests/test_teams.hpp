@@ -1,0 +1,89 @@
+// Teams shared by the C++ tests. The paper team matches the built-in
+// scenario python/dcdc/scenarios/paper.toml (a pytest checks the two agree).
+#pragma once
+
+#include <Eigen/Core>
+#include <random>
+
+#include "dcdc/deformation.hpp"
+#include "dcdc/team.hpp"
+
+namespace dcdc::testing {
+
+inline AgentSpec Leader(int id, double x, double y) {
+  AgentSpec a;
+  a.id = id;
+  a.has_reference = true;
+  a.reference = Eigen::Vector3d(x, y, 0.0);
+  return a;
+}
+
+inline AgentSpec Follower(int id, std::vector<int> leaders, std::vector<double> weights) {
+  AgentSpec a;
+  a.id = id;
+  a.leaders = std::move(leaders);
+  a.weights = std::move(weights);
+  return a;
+}
+
+// N = 16, B = {1,2,3}, C = {4}, L2 = L1 ∪ {5,6,7}, L3 = {8..16}; Table II
+// bounds; agent 9 led by 5 and 2 (paper Fig. 1).
+inline TeamSpec PaperTeamSpec() {
+  TeamSpec spec;
+  spec.agents = {Leader(1, 0, 30), Leader(2, -26, -15), Leader(3, 26, -15), Leader(4, 0, 0)};
+  spec.agents.push_back(Follower(5, {1, 2}, {0.5, 0.5}));
+  spec.agents.push_back(Follower(6, {2, 3}, {0.5, 0.5}));
+  spec.agents.push_back(Follower(7, {3, 1}, {0.5, 0.5}));
+  const std::vector<std::vector<int>> l3 = {{7, 3}, {5, 2}, {6, 3}, {6, 4}, {7, 4},
+                                            {1, 4}, {2, 4}, {7, 1}, {5, 1}};
+  for (int k = 0; k < 9; ++k) spec.agents.push_back(Follower(8 + k, l3[k], {0.5, 0.5}));
+  spec.boundary_leaders = {1, 2, 3};
+  spec.core_leader = 4;
+  spec.follower_layers = {{{5, 6, 7}, 0.2, 0.6}, {{8, 9, 10, 11, 12, 13, 14, 15, 16}, 0.35, 0.65}};
+  spec.alpha_min = 0.5;
+  spec.alpha_max = 1.0;
+  return spec;
+}
+
+// Random parameters that satisfy every control-point constraint: alphas
+// uniform in their bounds, each follower's weights per control point a
+// random point of its capped simplex.
+inline Eigen::VectorXd RandomFeasibleParameters(const Deformation& deformation,
+                                                unsigned seed) {
+  std::mt19937 rng(seed);
+  const Team& team = deformation.team();
+  const int n = deformation.basis().num_control_points();
+  Eigen::VectorXd params = deformation.ReferenceParameters();
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (size_t s = 0; s < team.boundary().size(); ++s) {
+    for (int c = 0; c < n; ++c) {
+      params[deformation.alpha_offset(static_cast<int>(s)) + c] =
+          team.alpha_min() + unit(rng) * (team.alpha_max() - team.alpha_min());
+    }
+  }
+  for (int i : team.followers()) {
+    const Agent& a = team.agent(i);
+    const int count = static_cast<int>(a.leaders.size());
+    for (int c = 0; c < n; ++c) {
+      // Start at the lower bounds and hand out the slack in random order.
+      std::vector<double> w(count, a.beta_min);
+      double slack = 1.0 - count * a.beta_min;
+      std::vector<int> order(count);
+      for (int j = 0; j < count; ++j) order[j] = j;
+      std::shuffle(order.begin(), order.end(), rng);
+      for (int k = 0; k < count; ++k) {
+        const int j = order[k];
+        const double room = a.beta_max - a.beta_min;
+        const double least = std::max(0.0, slack - room * (count - k - 1));
+        const double most = std::min(room, slack);
+        const double give = least + unit(rng) * (most - least);
+        w[j] += give;
+        slack -= give;
+      }
+      for (int j = 0; j < count; ++j) params[deformation.beta_offset(i, j) + c] = w[j];
+    }
+  }
+  return params;
+}
+
+}  // namespace dcdc::testing

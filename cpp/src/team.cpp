@@ -15,17 +15,17 @@ std::string Vec(const Eigen::Vector3d& v) {
   return s.str();
 }
 
-// "1, 2, 5..9": runs of three or more consecutive ids are shortened.
+// "1, 2, 3, 8..16": runs of four or more consecutive ids are shortened.
 std::string IdList(const std::vector<int>& ids) {
   std::ostringstream s;
   for (size_t i = 0; i < ids.size();) {
     size_t j = i;
     while (j + 1 < ids.size() && ids[j + 1] == ids[j] + 1) ++j;
     s << (i ? ", " : "") << ids[i];
-    if (j >= i + 2) {
+    if (j >= i + 3) {
       s << ".." << ids[j];
-    } else if (j == i + 1) {
-      s << ", " << ids[j];
+    } else {
+      for (size_t k = i + 1; k <= j; ++k) s << ", " << ids[k];
     }
     i = j + 1;
   }
@@ -303,7 +303,11 @@ std::string Team::Summary() const {
     s << "  layer " << layer << (layer == num_layers_ ? " (pure followers)" : " (leaders)")
       << ": {" << IdList(ids) << "}, beta in [" << beta_min(layer - 1) << ", "
       << beta_max(layer - 1) << "], in-neighbours:";
-    for (const auto& [count, how_many] : counts) s << " " << how_many << " x " << count;
+    const char* sep = " ";
+    for (const auto& [count, how_many] : counts) {
+      s << sep << count << " (" << how_many << (how_many == 1 ? " agent)" : " agents)");
+      sep = ", ";
+    }
     s << "\n";
   }
   return s.str();

@@ -1,0 +1,13 @@
+// dcdc._core: the module file only dispatches to one binding file per domain.
+#include <pybind11/pybind11.h>
+
+namespace py = pybind11;
+
+void BindTeam(py::module_& m);
+void BindDeformation(py::module_& m);
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "dcdc C++ core: team model, B-spline weights, paths, layered deformation";
+  BindTeam(m);
+  BindDeformation(m);
+}

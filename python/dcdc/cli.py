@@ -1,0 +1,199 @@
+"""The ``dcdc`` command: ``dcdc <subcommand> ...``; ``dcdc --help`` lists them.
+
+Exit status: 0 on success, 2 on bad input (the error goes to stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import sys
+from pathlib import Path as FilePath
+
+import numpy as np
+
+from . import _core
+from .scenario import Scenario, ScenarioError, builtin_names, load_scenario
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+
+
+class UsageError(ValueError):
+    """A command-line argument that cannot be used."""
+
+
+def parse_times(spec: str, t0: float, tf: float) -> np.ndarray:
+    """Times from 'START:STOP:STEP' (STOP included when on the grid), a comma
+    list '0,15,30', or one number; all must lie in [t0, tf] seconds."""
+    try:
+        if ":" in spec:
+            parts = [float(x) for x in spec.split(":")]
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, step = parts
+            if not step > 0:
+                raise UsageError(f"--times {spec}: STEP must be positive")
+            count = int(np.floor((stop - start) / step + 1e-9)) + 1
+            if count < 1:
+                raise UsageError(f"--times {spec}: STOP is before START")
+            times = start + step * np.arange(count)
+        else:
+            times = np.array([float(x) for x in spec.split(",")])
+    except UsageError:
+        raise
+    except ValueError:
+        raise UsageError(
+            f"--times {spec!r}: expected START:STOP:STEP, a comma list or one number") from None
+    if not np.all(np.isfinite(times)):
+        raise UsageError(f"--times {spec}: times must be finite")
+    bad = times[(times < t0 - 1e-12) | (times > tf + 1e-12)]
+    if bad.size:
+        raise UsageError(f"--times {spec}: {bad[0]:g} s is outside the scenario's [{t0:g}, {tf:g}] s")
+    return np.clip(times, t0, tf)
+
+
+def _load(source: str) -> Scenario:
+    return load_scenario(source)
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    scenario = _load(args.scenario)
+    team = scenario.team
+    print(f"{scenario.source}: valid team '{scenario.name}'")
+    print(team.summary(), end="")
+    print(f"  path: {scenario.path.describe()}")
+    print(f"  time: [{scenario.t0:g}, {scenario.tf:g}] s; weights: degree-{scenario.degree} "
+          f"B-splines, {scenario.control_points} control points each")
+    print(f"  safety: delta = {scenario.delta_m:g} m, epsilon = {scenario.epsilon_m:g} m, "
+          f"required Chebyshev distance 2 (delta + epsilon) = {scenario.required_m:g} m")
+    for warning in team.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_scenario(args: argparse.Namespace) -> int:
+    scenario = _load(args.name)
+    # A built-in scenario is printed as written, with its comments; it loads
+    # back to the same scenario (tested). Other files are normalised.
+    text = scenario.text if args.name in builtin_names() else scenario.to_toml()
+    if args.output:
+        FilePath(args.output).write_text(text, encoding="utf-8")
+        print(f"wrote {args.output}", file=sys.stderr)
+    else:
+        sys.stdout.write(text)
+    return EXIT_OK
+
+
+_ORDER_NAMES = ["position", "velocity", "acceleration", "jerk", "snap"]
+_ORDER_UNITS = ["m", "m/s", "m/s^2", "m/s^3", "m/s^4"]
+
+
+def preview_parameters(scenario: Scenario, deformation: _core.Deformation,
+                       alpha: float | None) -> np.ndarray:
+    """Plan-free weights: the reference weights, and alpha (default 1,
+    clamped into the team's bounds) constant for every boundary leader."""
+    params = deformation.reference_parameters()
+    if alpha is not None:
+        team = scenario.team
+        if not team.alpha_min <= alpha <= team.alpha_max:
+            raise UsageError(f"--alpha {alpha:g} is outside the team's "
+                             f"[{team.alpha_min:g}, {team.alpha_max:g}]")
+        n = deformation.basis.num_control_points
+        for slot in range(len(team.boundary_leaders)):
+            offset = deformation.alpha_offset(slot)
+            params[offset:offset + n] = alpha
+    return params
+
+
+def cmd_positions(args: argparse.Namespace) -> int:
+    scenario = _load(args.scenario)
+    if not 0 <= args.order <= 4:
+        raise UsageError(f"--order {args.order}: must be 0 (position) to 4 (snap)")
+    times = parse_times(args.times, scenario.t0, scenario.tf) if args.times else \
+        np.linspace(scenario.t0, scenario.tf, 61)
+    deformation = scenario.deformation()
+    params = preview_parameters(scenario, deformation, args.alpha)
+    values = deformation.derivative(params, times, args.order)
+    ids = np.array(scenario.team.agent_ids)
+    name = _ORDER_NAMES[args.order]
+    output = args.output
+    if output and output.endswith(".npz"):
+        np.savez(output, t=times, values=values, agent_ids=ids, order=args.order,
+                 quantity=name, unit=_ORDER_UNITS[args.order], scenario=scenario.to_toml())
+    else:
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        unit = _ORDER_UNITS[args.order].replace("/", "_per_").replace("^", "")
+        writer.writerow(["t_s", "id", f"x_{unit}", f"y_{unit}", f"z_{unit}"])
+        for k, t in enumerate(times):
+            for i, agent in enumerate(ids):
+                writer.writerow([f"{t:.6g}", agent] + [f"{v:.9g}" for v in values[k, i]])
+        if output:
+            FilePath(output).write_text(buffer.getvalue(), encoding="utf-8")
+        else:
+            sys.stdout.write(buffer.getvalue())
+    if output:
+        print(f"wrote {name} of {len(ids)} agents at {len(times)} times "
+              f"({times[0]:g} to {times[-1]:g} s, {_ORDER_UNITS[args.order]}) to {output}",
+              file=sys.stderr)
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dcdc",
+        description="Deep continuum deformation coordination of quadcopter teams. "
+                    f"SCENARIO is a TOML file or a built-in name ({', '.join(builtin_names())}).")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("validate", help="check a scenario's team and print a summary")
+    p.add_argument("scenario", metavar="SCENARIO")
+    p.set_defaults(run=cmd_validate)
+
+    p = sub.add_parser("scenario", help="print a scenario (e.g. the built-in 'paper') as TOML")
+    p.add_argument("name", metavar="SCENARIO")
+    p.add_argument("-o", "--output", metavar="FILE", help="write to FILE instead of stdout")
+    p.set_defaults(run=cmd_scenario)
+
+    p = sub.add_parser(
+        "positions",
+        help="desired positions (or derivatives) of every agent from the reference weights",
+        description="Plan-free preview: every follower keeps its reference weights and every "
+                    "boundary leader a constant alpha (default 1, a rigid translation along the "
+                    "path). Writes CSV (t_s, id, x, y, z) or NPZ (t, values (T, N, 3), agent_ids).")
+    p.add_argument("scenario", metavar="SCENARIO")
+    p.add_argument("--times", metavar="SPEC",
+                   help="START:STOP:STEP, a comma list, or one time, seconds "
+                        "(default: 61 times over the scenario)")
+    p.add_argument("--order", type=int, default=0,
+                   help="time derivative: 0 position, 1 velocity, ..., 4 snap (default 0)")
+    p.add_argument("--alpha", type=float, default=None,
+                   help="uniform contraction of the boundary leaders (default 1)")
+    p.add_argument("-o", "--output", metavar="FILE", help="FILE.csv or FILE.npz (default: CSV to stdout)")
+    p.set_defaults(run=cmd_positions)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.run(args)
+    except (ScenarioError, UsageError, _core.TeamError) as error:
+        print(f"dcdc {args.command}: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (ValueError, IndexError) as error:
+        # Bad input the core caught (a time outside a path, a bad size...).
+        print(f"dcdc {args.command}: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as error:
+        print(f"dcdc {args.command}: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except BrokenPipeError:  # pragma: no cover - e.g. `dcdc positions paper | head`
+        return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# Installs whatever dcdc needs that is missing on a Debian machine (Debian
+# packages, Python packages) and builds and installs the dcdc package.
+# Idempotent: a second run with unchanged sources installs and builds nothing.
+#
+#   scripts/setup.sh            # dcdc package only
+#   DCDC_SETUP_TESTS=1 scripts/setup.sh   # also the test tools (pytest)
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+
+PYTHON=${PYTHON:-python3}
+APT_PACKAGES=(g++ libeigen3-dev libceres-dev libgtest-dev)
+
+missing=()
+for pkg in "${APT_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing Debian packages: ${missing[*]}"
+  SUDO=""
+  [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
+fi
+
+py_missing=()
+need_module() { "$PYTHON" -c "import $1" 2>/dev/null || py_missing+=("$2"); }
+need_module numpy "numpy>=1.24"
+need_module scipy "scipy>=1.10"
+need_module scikit_build_core "scikit-build-core>=0.10"
+need_module pybind11 "pybind11>=2.12"
+command -v cmake >/dev/null || py_missing+=("cmake>=3.18")
+command -v ninja >/dev/null || py_missing+=("ninja")
+if [ "${DCDC_SETUP_TESTS:-0}" = 1 ]; then
+  need_module pytest "pytest>=7"
+fi
+if [ ${#py_missing[@]} -gt 0 ]; then
+  echo "setup: installing Python packages: ${py_missing[*]}"
+  "$PYTHON" -m pip install -q "${py_missing[@]}"
+fi
+
+# Rebuild the package only when a source changed since the last install.
+stamp_file=build-py/.installed-stamp
+stamp=$(cat pyproject.toml CMakeLists.txt $(git ls-files -co --exclude-standard cpp python 2>/dev/null || find cpp python -type f) 2>/dev/null | sha256sum | cut -d' ' -f1)
+if [ -f "$stamp_file" ] && [ "$(cat "$stamp_file")" = "$stamp" ] && "$PYTHON" -c "import dcdc" 2>/dev/null; then
+  echo "setup: dcdc is up to date"
+else
+  echo "setup: building and installing dcdc (C++ core + Python bindings)..."
+  "$PYTHON" -m pip install -q --no-build-isolation --no-deps .
+  mkdir -p build-py
+  echo "$stamp" > "$stamp_file"
+fi

@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Sets up whatever is missing (scripts/setup.sh), then runs every test: the
+# C++ suite with ctest (a Python-free build in build/) and the Python suite
+# with pytest. Exits non-zero when any test fails.
+set -uo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+PYTHON=${PYTHON:-python3}
+
+DCDC_SETUP_TESTS=1 scripts/setup.sh || { echo "test: setup failed" >&2; exit 1; }
+
+generator=()
+if [ ! -f build/CMakeCache.txt ] && command -v ninja >/dev/null; then generator=(-G Ninja); fi
+cmake -S . -B build "${generator[@]}" -DCMAKE_BUILD_TYPE=Release >/dev/null || exit 1
+cmake --build build -j 2 || { echo "test: C++ build failed" >&2; exit 1; }
+
+status=0
+echo "== ctest"
+ctest --test-dir build --output-on-failure -j 2 || status=1
+echo "== pytest"
+"$PYTHON" -m pytest tests || status=1
+if [ $status -ne 0 ]; then echo "test: FAILED" >&2; else echo "test: all passed"; fi
+exit $status

@@ -50,7 +50,8 @@ def parse_times(spec: str, t0: float, tf: float) -> np.ndarray:
         raise UsageError(f"--times {spec}: times must be finite")
     bad = times[(times < t0 - 1e-12) | (times > tf + 1e-12)]
     if bad.size:
-        raise UsageError(f"--times {spec}: {bad[0]:g} s is outside the scenario's [{t0:g}, {tf:g}] s")
+        worst = bad.max() if bad.max() > tf else bad.min()
+        raise UsageError(f"--times {spec}: {worst:g} s is outside the scenario's [{t0:g}, {tf:g}] s")
     return np.clip(times, t0, tf)
 
 

@@ -412,16 +412,19 @@ class _Loader:
         return team, team_data, agents_data
 
     def _team_error(self, error: _core.TeamError) -> None:
+        """Re-raise a C++ TeamError at the best line: the agent's block (its
+        reference, leaders or weights, else its id), else the team table."""
         agent = getattr(error, "agent", 0)
         key = getattr(error, "key", "")
-        if agent and self._agent_block(agent) is not None and key in ("reference", "leaders", "weights", "id"):
-            self.fail(str(error), key=key, agent=agent)
+        if agent and self._agent_block(agent) is not None:
+            if key in ("beta_min", "beta_max"):
+                key = "leaders"
+            self.fail(str(error), key=key if key in ("reference", "leaders", "weights") else "id",
+                      agent=agent)
         if key in ("layers", "beta_min", "beta_max"):
-            self.fail(str(error), "team.layers", key if key != "layers" else None)
+            self.fail(str(error), "team.layers", None if key == "layers" else key)
         if key in ("boundary_leaders", "core_leader", "alpha_min", "alpha_max", "reach_tolerance"):
             self.fail(str(error), "team", key)
-        if agent and self._agent_block(agent) is not None:
-            self.fail(str(error), key=None, agent=agent)
         self.fail(str(error))
 
 

@@ -1,0 +1,40 @@
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.fixture
+def run_dcdc():
+    """Run the installed `dcdc` console command; returns CompletedProcess."""
+    exe = shutil.which("dcdc")
+    assert exe, "the dcdc console script is not installed (run scripts/setup.sh)"
+
+    def run(*args, check_rc=None):
+        result = subprocess.run([exe, *args], capture_output=True, text=True, timeout=120,
+                                stdin=subprocess.DEVNULL)
+        if check_rc is not None:
+            assert result.returncode == check_rc, (result.returncode, result.stdout, result.stderr)
+        return result
+
+    return run
+
+
+@pytest.fixture
+def write_scenario(tmp_path):
+    """Write the paper scenario with text edits applied; returns the path."""
+    from importlib import resources
+
+    text = (resources.files("dcdc.scenarios") / "paper.toml").read_text()
+
+    def write(*edits, name="edited.toml"):
+        out = text
+        for old, new in edits:
+            assert old in out, f"edit target not in paper.toml: {old!r}"
+            out = out.replace(old, new, 1)
+        path = tmp_path / name
+        path.write_text(out)
+        return path
+
+    return write

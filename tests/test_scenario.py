@@ -1,0 +1,162 @@
+"""The scenario files and the built-in paper scenario."""
+
+import numpy as np
+import pytest
+
+import dcdc
+from dcdc.scenario import load_scenario_text
+
+# The paper team as written in cpp/tests/test_teams.hpp (reference positions
+# of agents 1..16, metres, z = 0) and the in-neighbour sets of Fig. 1.
+PAPER_REFERENCES = [
+    (0, 30), (-26, -15), (26, -15), (0, 0), (-13, 7.5), (0, -15), (13, 7.5), (19.5, -3.75),
+    (-19.5, -3.75), (13, -15), (0, -7.5), (6.5, 3.75), (0, 15), (-13, -7.5), (6.5, 18.75),
+    (-6.5, 18.75),
+]
+PAPER_LEADERS = {5: [1, 2], 6: [2, 3], 7: [3, 1], 8: [7, 3], 9: [5, 2], 10: [6, 3], 11: [6, 4],
+                 12: [7, 4], 13: [1, 4], 14: [2, 4], 15: [7, 1], 16: [5, 1]}
+
+
+def test_paper_scenario_is_the_papers_team():
+    s = dcdc.load_scenario("paper")
+    team = s.team
+    assert team.agent_ids == list(range(1, 17))
+    assert team.boundary_leaders == [1, 2, 3] and team.core_leader == 4
+    assert team.num_layers == 3
+    assert [i for i in team.agent_ids if team.layer(i) == 2] == [5, 6, 7]
+    assert team.pure_followers == list(range(8, 17))
+    assert team.leaders(9) == [5, 2]
+    assert team.layer_bounds(1) == (0.2, 0.6) and team.layer_bounds(2) == (0.35, 0.65)
+    assert team.alpha_min == 0.5
+    for i, leaders in PAPER_LEADERS.items():
+        assert team.leaders(i) == leaders
+    refs = team.references
+    assert refs.shape == (3, 16)
+    np.testing.assert_allclose(refs[:2].T, np.array(PAPER_REFERENCES, dtype=float), atol=1e-12)
+    assert s.delta_m == 0.5 and s.epsilon_m == 0.3 and s.required_m == pytest.approx(1.6)
+    np.testing.assert_allclose(s.path.evaluate(np.array([0.0, 15.0])),
+                               [[100, 0, 10], [0, 80, 10]], atol=1e-12)
+    assert (s.t0, s.tf) == (0.0, 60.0)
+    assert team.warnings == []
+
+
+def test_paper_reference_formation_is_spread_out():
+    refs = dcdc.load_scenario("paper").team.references.T
+    gaps = np.abs(refs[:, None, :] - refs[None, :, :]).max(axis=2)
+    np.fill_diagonal(gaps, np.inf)
+    assert gaps.min() == pytest.approx(6.5)  # the value written in paper.toml
+
+
+def _same_scenario(a, b):
+    assert a.team.agent_ids == b.team.agent_ids
+    for i in a.team.agent_ids:
+        assert a.team.leaders(i) == b.team.leaders(i)
+        assert a.team.layer(i) == b.team.layer(i)
+        np.testing.assert_allclose(a.team.reference_weights(i), b.team.reference_weights(i),
+                                   atol=1e-15)
+    np.testing.assert_array_equal(a.team.references, b.team.references)
+    assert (a.t0, a.tf, a.degree, a.control_points, a.delta_m, a.epsilon_m) == \
+           (b.t0, b.tf, b.degree, b.control_points, b.delta_m, b.epsilon_m)
+    t = np.linspace(a.t0, a.tf, 7)
+    da, db = a.deformation(), b.deformation()
+    np.testing.assert_array_equal(da.positions(da.reference_parameters(), t),
+                                  db.positions(db.reference_parameters(), t))
+
+
+def test_normalised_toml_round_trips():
+    s = dcdc.load_scenario("paper")
+    again = load_scenario_text(s.to_toml())
+    _same_scenario(s, again)
+    assert again.name == "paper"
+    assert again.to_toml() == s.to_toml()
+
+
+def test_waypoint_example_loads_and_interpolates(tmp_path):
+    s = dcdc.load_scenario(_example("waypoints.toml"))
+    times = np.array(s.data["path"]["times"])
+    points = np.array(s.data["path"]["points"])
+    np.testing.assert_allclose(s.path.evaluate(times), points, atol=1e-9)
+    # followers given only by reference positions get computed weights
+    assert s.team.size == 7
+    for i in s.team.followers:
+        w = np.array(s.team.reference_weights(i))
+        lo, hi = s.team.beta_bounds(i)
+        assert abs(w.sum() - 1) < 1e-12 and w.min() >= lo - 1e-15 and w.max() <= hi + 1e-15
+    _same_scenario(s, load_scenario_text(s.to_toml()))
+
+
+def _example(name):
+    from pathlib import Path
+    return Path(__file__).resolve().parent.parent / "examples" / name
+
+
+def _line(path, anchor, needle):
+    """1-based line of the first line containing `needle` at or after the
+    first line containing `anchor`."""
+    lines = path.read_text().splitlines()
+    first = next(n for n, line in enumerate(lines) if anchor in line)
+    return next(n for n in range(first, len(lines)) if needle in lines[n]) + 1
+
+
+AGENT_9 = ("id = 9", "leaders")
+
+@pytest.mark.parametrize("edits, where, needles", [
+    # unknown key with a suggestion
+    ([("alpha_min = 0.5 ", "alpha_mni = 0.5 ")], ("[team]", "alpha_mni"),
+     ["unknown key 'alpha_mni'", "did you mean 'alpha_min'"]),
+    # wrong types and values
+    ([("degree = 5 ", "degree = 5.5 ")], ("[weights]", "degree"),
+     ["weights.degree must be an integer", "5.5"]),
+    ([("reference = [0.0, 30.0, 0.0]", "reference = [0.0, 30.0]")], ("id = 1", "reference"),
+     ["agents[0] (agent 1).reference must be three numbers", "[0.0, 30.0]"]),
+    ([("period = 60.0 ", "period = nan ")], ("[path]", "period"),
+     ["path.period = nan is not finite"]),
+    ([('type = "ellipse"', 'type = "circle"')], ("[path]", "type"),
+     ["path.type must be", "'circle'"]),
+    ([("tf = 60.0 ", "tf = 90.0 ")], ("[time]", "tf"), ["outside the path's [0.0, 60.0] s"]),
+    ([("delta = 0.5 ", "delta = -0.5 ")], ("[safety]", "delta"), ["safety.delta = -0.5"]),
+    # errors found by the C++ team validation, located in the agent's block
+    ([("leaders = [5, 2]", "leaders = [5, 42]")], AGENT_9,
+     ["agent 9: leader 42 is not an agent"]),
+    ([("leaders = [5, 2]", "leaders = [9, 2]")], AGENT_9, ["agent 9: is led by itself"]),
+    ([("leaders = [5, 2]", "leaders = [5, 10]")], AGENT_9,
+     ["agent 9: (layer 3) is led by agent 10 of layer 3"]),
+    ([("leaders = [5, 2]\nweights = [0.5, 0.5]", "leaders = [5, 2]\nweights = [0.3, 0.7]")],
+     ("id = 9", "weights"), ["agent 9: weight 0.3", "outside [0.35, 0.65]"]),
+    ([("reference = [-19.5, -3.75, 0.0]\nleaders = [5, 2]\nweights = [0.5, 0.5]",
+       "reference = [-19.5, 0.0, 0.0]\nleaders = [5, 2]")], ("id = 9", "reference"),
+     ["agent 9: cannot reach its reference position (-19.5, 0, 0)", "leaders 5, 2"]),
+    ([("id = 16", "id = 17")], ("id = 17", "id = 17"), ["agent 17", "missing: 16"]),
+    ([("agents = [5, 6, 7]", "agents = [5, 6]")], ("id = 7", "id = 7"), ["agent 7", "in no layer"]),
+    ([("beta_max = 0.65", "beta_max = 0.45")], ("id = 8", "leaders"),
+     ["agent 8: infeasible bounds: 2 leaders x beta_max 0.45 = 0.9 < 1"]),
+    ([("core_leader = 4", "core_leader = 40")], ("[team]", "core_leader"),
+     ["core_leader lists agent 40"]),
+])
+def test_bad_scenarios_name_file_line_key_and_value(write_scenario, edits, where, needles):
+    path = write_scenario(*edits)
+    with pytest.raises(dcdc.ScenarioError) as info:
+        dcdc.load_scenario(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}:{_line(path, *where)}: "), message
+    for needle in needles:
+        assert needle in message, f"{needle!r} not in {message!r}"
+
+
+def test_toml_syntax_error_names_file_and_line(write_scenario):
+    path = write_scenario(("a = 100.0", "a = = 100.0"))
+    with pytest.raises(dcdc.ScenarioError, match=r"not valid TOML.*line 17"):
+        dcdc.load_scenario(path)
+
+
+def test_missing_file_lists_builtins(tmp_path):
+    with pytest.raises(dcdc.ScenarioError, match="no such scenario file.*paper"):
+        dcdc.load_scenario(tmp_path / "nope.toml")
+
+
+def test_identical_leader_sets_warn_but_load(write_scenario):
+    path = write_scenario(("leaders = [6, 3]", "leaders = [2, 5]"),
+                          ("reference = [13.0, -15.0, 0.0]\n", ""))
+    s = dcdc.load_scenario(path)
+    assert s.team.uncertifiable_pairs == [(9, 10)]
+    assert "agents 9 and 10 have the same leaders" in s.team.warnings[0]

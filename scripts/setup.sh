@@ -36,17 +36,25 @@ if [ "${DCDC_SETUP_TESTS:-0}" = 1 ]; then
 fi
 if [ ${#py_missing[@]} -gt 0 ]; then
   echo "setup: installing Python packages: ${py_missing[*]}"
-  "$PYTHON" -m pip install -q "${py_missing[@]}"
+  "$PYTHON" -m pip install -q --root-user-action=ignore "${py_missing[@]}"
 fi
 
-# Rebuild the package only when a source changed since the last install.
-stamp_file=build-py/.installed-stamp
+# Rebuild the package only when a source changed since the last install: the
+# installed package carries the hash of the sources it was built from.
 stamp=$(cat pyproject.toml CMakeLists.txt $(git ls-files -co --exclude-standard cpp python 2>/dev/null || find cpp python -type f) 2>/dev/null | sha256sum | cut -d' ' -f1)
-if [ -f "$stamp_file" ] && [ "$(cat "$stamp_file")" = "$stamp" ] && "$PYTHON" -c "import dcdc" 2>/dev/null; then
+installed_stamp() {
+  "$PYTHON" - <<'PY' 2>/dev/null
+import pathlib, dcdc
+print((pathlib.Path(dcdc.__file__).parent / ".source-stamp").read_text().strip())
+PY
+}
+if [ "$(installed_stamp)" = "$stamp" ]; then
   echo "setup: dcdc is up to date"
 else
   echo "setup: building and installing dcdc (C++ core + Python bindings)..."
-  "$PYTHON" -m pip install -q --no-build-isolation --no-deps .
-  mkdir -p build-py
-  echo "$stamp" > "$stamp_file"
+  "$PYTHON" -m pip install -q --root-user-action=ignore --no-build-isolation --no-deps .
+  "$PYTHON" - "$stamp" <<'PY'
+import pathlib, sys, dcdc
+(pathlib.Path(dcdc.__file__).parent / ".source-stamp").write_text(sys.argv[1] + "\n")
+PY
 fi

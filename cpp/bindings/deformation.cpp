@@ -96,10 +96,12 @@ void BindDeformation(py::module_& m) {
       .def_property_readonly("tf", &Deformation::tf)
       .def_property_readonly("num_parameters", &Deformation::num_parameters)
       .def("alpha_offset", &Deformation::alpha_offset, py::arg("slot"))
-      .def("beta_offset",
-           [](const Deformation& d, int id, int leader_slot) { return d.beta_offset(id - 1, leader_slot); },
-           py::arg("id"), py::arg("leader_slot"),
-           "offset of the control points of beta between follower `id` and leaders(id)[slot]")
+      .def("beta_index",
+           [](const Deformation& d, int id, int leader_slot, int c) {
+             return d.beta_index(id - 1, leader_slot, c);
+           },
+           py::arg("id"), py::arg("leader_slot"), py::arg("c"),
+           "index of control point c of beta between follower `id` and leaders(id)[slot]")
       .def("reference_parameters", &Deformation::ReferenceParameters,
            "alpha = 1 (clamped to its bounds), beta = reference weights, constant in time")
       .def(

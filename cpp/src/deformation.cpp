@@ -13,6 +13,11 @@ constexpr double kBinomial[5][5] = {
 
 }  // namespace
 
+Eigen::Map<const Eigen::VectorXd, 0, Eigen::InnerStride<>> StridedControlPoints(
+    const Eigen::VectorXd& params, int start, int stride, int count) {
+  return {params.data() + start, count, Eigen::InnerStride<>(stride)};
+}
+
 Deformation::Deformation(std::shared_ptr<const Team> team, std::shared_ptr<const Path> path,
                          BSplineBasis basis)
     : team_(std::move(team)), path_(std::move(path)), basis_(std::move(basis)) {
@@ -50,9 +55,10 @@ Eigen::VectorXd Deformation::ReferenceParameters() const {
   }
   for (int i : team_->followers()) {
     const Agent& a = team_->agent(i);
-    for (size_t j = 0; j < a.leaders.size(); ++j) {
-      params.segment(beta_offset(i, static_cast<int>(j)), n)
-          .setConstant(a.reference_weights[j]);
+    for (int c = 0; c < n; ++c) {
+      for (size_t j = 0; j < a.leaders.size(); ++j) {
+        params[beta_index(i, static_cast<int>(j), c)] = a.reference_weights[j];
+      }
     }
   }
   return params;
@@ -85,9 +91,9 @@ void Deformation::Evaluate(const Eigen::VectorXd& params, double t, int max_orde
   for (int i : team_->followers()) {
     const Agent& a = team_->agent(i);
     for (int m = 0; m <= max_order; ++m) (*out)[m].col(i).setZero();
-    for (size_t j = 0; j < a.leaders.size(); ++j) {
-      beta.noalias() =
-          local * params.segment(beta_offsets_[i] + static_cast<int>(j) * basis_.num_control_points() + first, p + 1);
+    const int count = static_cast<int>(a.leaders.size());
+    for (int j = 0; j < count; ++j) {
+      beta.noalias() = local * StridedControlPoints(params, beta_index(i, j, first), count, p + 1);
       const int leader = a.leaders[j];
       for (int m = 0; m <= max_order; ++m) {
         for (int l = 0; l <= m; ++l) {
@@ -135,7 +141,7 @@ std::vector<Eigen::VectorXd> Deformation::Betas(const Eigen::VectorXd& params, d
     const int count = static_cast<int>(team_->agent(i).leaders.size());
     Eigen::VectorXd w(count);
     for (int j = 0; j < count; ++j) {
-      w[j] = local.row(order).dot(params.segment(beta_offset(i, j) + first, p + 1));
+      w[j] = local.row(order).dot(StridedControlPoints(params, beta_index(i, j, first), count, p + 1));
     }
     out.push_back(std::move(w));
   }
@@ -162,7 +168,7 @@ double Deformation::MaxConstraintViolation(const Eigen::VectorXd& params) const 
     for (int c = 0; c < n; ++c) {
       double sum = 0.0;
       for (int j = 0; j < count; ++j) {
-        const double w = params[beta_offset(i, j) + c];
+        const double w = params[beta_index(i, j, c)];
         bound(w, a.beta_min, a.beta_max);
         sum += w;
       }

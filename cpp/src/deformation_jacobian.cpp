@@ -53,7 +53,6 @@ Eigen::SparseMatrix<double> Deformation::Jacobian(const Eigen::VectorXd& params,
   std::vector<Eigen::Matrix3Xd> p;
   Evaluate(params, t, order, &p);
   const int deg = basis_.degree();
-  const int n = basis_.num_control_points();
   Eigen::MatrixXd local(order + 1, deg + 1);
   const int first = basis_.Evaluate(t, order, local);
 
@@ -74,15 +73,16 @@ Eigen::SparseMatrix<double> Deformation::Jacobian(const Eigen::VectorXd& params,
   for (int i : team_->followers()) {
     const Agent& a = team_->agent(i);
     for (int m = 0; m <= order; ++m) {
-      for (size_t j = 0; j < a.leaders.size(); ++j) {
+      const int count = static_cast<int>(a.leaders.size());
+      for (int j = 0; j < count; ++j) {
         const int leader = a.leaders[j];
-        const int offset = beta_offsets_[i] + static_cast<int>(j) * n + first;
-        beta.noalias() = local * params.segment(offset, deg + 1);
+        beta.noalias() = local * StridedControlPoints(params, beta_index(i, j, first), count, deg + 1);
         for (int l = 0; l <= m; ++l) {
           const double w = kBinomial[m][l] * beta[l];
           for (const auto& [index, v] : rows[leader][m - l]) acc.Add(index, w * v);
           for (int c = 0; c <= deg; ++c) {
-            acc.Add(offset + c, (kBinomial[m][l] * local(l, c)) * p[m - l].col(leader));
+            acc.Add(beta_index(i, j, first + c),
+                    (kBinomial[m][l] * local(l, c)) * p[m - l].col(leader));
           }
         }
       }

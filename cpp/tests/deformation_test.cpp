@@ -52,8 +52,10 @@ TEST_F(PaperDeformation, HandComputedPositions) {
   // d = (0, 80, 10).
   Eigen::VectorXd params = deformation_.ReferenceParameters();
   for (int s = 0; s < 3; ++s) params.segment(deformation_.alpha_offset(s), 13).setConstant(0.5);
-  params.segment(deformation_.beta_offset(8, 0), 13).setConstant(0.35);
-  params.segment(deformation_.beta_offset(8, 1), 13).setConstant(0.65);
+  for (int c = 0; c < 13; ++c) {
+    params[deformation_.beta_index(8, 0, c)] = 0.35;
+    params[deformation_.beta_index(8, 1, c)] = 0.65;
+  }
   const Eigen::Matrix3Xd p = Positions(params, 15.0);
   const Eigen::Vector3d d(0, 80, 10);
   // p1 = 0.5 (0, 30) + d, p2 = 0.5 (-26, -15) + d = (-13, 72.5, 10).
@@ -127,7 +129,7 @@ TEST_F(PaperDeformation, FeasibleControlPointsKeepEveryWeightFeasibleAtEveryTime
 
 TEST_F(PaperDeformation, ConstraintViolationIsMeasured) {
   Eigen::VectorXd params = deformation_.ReferenceParameters();
-  params[deformation_.beta_offset(8, 0) + 4] = 0.30;  // below 0.35 and sum 0.8
+  params[deformation_.beta_index(8, 0, 4)] = 0.30;  // below 0.35 and sum 0.8
   EXPECT_NEAR(deformation_.MaxConstraintViolation(params), 0.2, 1e-15);
   params = deformation_.ReferenceParameters();
   params[deformation_.alpha_offset(1) + 2] = 1.25;

@@ -80,7 +80,7 @@ inline Eigen::VectorXd RandomFeasibleParameters(const Deformation& deformation,
         w[j] += give;
         slack -= give;
       }
-      for (int j = 0; j < count; ++j) params[deformation.beta_offset(i, j) + c] = w[j];
+      for (int j = 0; j < count; ++j) params[deformation.beta_index(i, j, c)] = w[j];
     }
   }
   return params;

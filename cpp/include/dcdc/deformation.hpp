@@ -11,10 +11,11 @@
 // up to m = 4 (snap).
 //
 // Parameter layout (one flat vector, n = basis.num_control_points()):
-//   [ alpha of B[0] (n) | alpha of B[1] (n) | ... |
-//     beta of follower f, leader slot 0 (n) | slot 1 (n) | ... ]
+//   [ alpha of B[0] at c = 0..n-1 | alpha of B[1] ... |
+//     follower f: (beta_f1, ..., beta_fm) at c = 0 | ... at c = 1 | ... ]
 // followers in Team::followers() order, leader slots in the order of the
-// follower's leaders. The core leader has no alpha: its reference is the
+// follower's leaders. A follower's weights at one control point are
+// contiguous: that group lives on a capped simplex (the fit's manifold). The core leader has no alpha: its reference is the
 // origin, so p_C = d(t) whatever alpha_C is.
 //
 // Feasibility lives on the control points: alpha_min <= A_ic <= alpha_max,
@@ -37,6 +38,11 @@ namespace dcdc {
 // Maps onto a numpy (T, N, 3) array without copying.
 using RowMatrixXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
+// `count` control points of one beta weight starting at params[start], each
+// `stride` apart (the follower's number of leaders).
+Eigen::Map<const Eigen::VectorXd, 0, Eigen::InnerStride<>> StridedControlPoints(
+    const Eigen::VectorXd& params, int start, int stride, int count);
+
 class Deformation {
  public:
   // The weight splines live on `basis`; the path must cover [basis.t0(),
@@ -53,12 +59,17 @@ class Deformation {
   double tf() const { return basis_.tf(); }
 
   int num_parameters() const { return num_parameters_; }
-  // Offset of the control points of alpha of boundary leader B[slot].
+  // Offset of the n control points of alpha of boundary leader B[slot].
   int alpha_offset(int slot) const { return slot * basis_.num_control_points(); }
-  // Offset of the control points of beta between follower `agent_index` and
-  // its leader in position `leader_slot` of Agent::leaders.
-  int beta_offset(int agent_index, int leader_slot) const {
-    return beta_offsets_.at(agent_index) + leader_slot * basis_.num_control_points();
+  // Index of control point c of beta between follower `agent_index` and its
+  // leader in position `leader_slot` of Agent::leaders.
+  int beta_index(int agent_index, int leader_slot, int c) const {
+    return beta_group(agent_index, c) + leader_slot;
+  }
+  // Offset of the |N_i| weights of follower `agent_index` at control point c.
+  int beta_group(int agent_index, int c) const {
+    return beta_offsets_.at(agent_index) +
+           c * static_cast<int>(team_->agent(agent_index).leaders.size());
   }
 
   // The reference deformation: alpha = clamp(1, alpha_min, alpha_max) and

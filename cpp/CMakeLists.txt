@@ -6,6 +6,12 @@ add_library(dcdc_core STATIC
   src/reference_weights.cpp
   src/deformation.cpp
   src/deformation_jacobian.cpp
+  src/simplex.cpp
+  src/fit_support.cpp
+  src/fit_coordinates.cpp
+  src/fit_costs.cpp
+  src/fit.cpp
+  src/fit_baseline.cpp
 )
 add_library(dcdc::core ALIAS dcdc_core)
 target_include_directories(dcdc_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
@@ -26,6 +32,8 @@ if(DCDC_BUILD_TESTS)
   dcdc_test(path)
   dcdc_test(team)
   dcdc_test(deformation)
+  dcdc_test(simplex)
+  dcdc_test(fit)
 endif()
 
 if(DCDC_BUILD_PYTHON)

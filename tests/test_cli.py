@@ -31,8 +31,8 @@ def test_validate_invalid_team_exits_2_naming_agent(run_dcdc, write_scenario):
 
 
 def test_validate_warns_on_identical_leader_sets(run_dcdc, write_scenario):
-    path = write_scenario(("leaders = [6, 3]", "leaders = [2, 5]"),
-                          ("reference = [13.0, -15.0, 0.0]\n", ""))
+    path = write_scenario(("leaders = [6, 2]", "leaders = [2, 5]"),
+                          ("reference = [-13.0, -15.0, 0.0]\n", ""))
     result = run_dcdc("validate", str(path), check_rc=0)
     assert "warning: agents 9 and 10 have the same leaders" in result.stderr
 

@@ -9,12 +9,12 @@ from dcdc.scenario import load_scenario_text
 # The paper team as written in cpp/tests/test_teams.hpp (reference positions
 # of agents 1..16, metres, z = 0) and the in-neighbour sets of Fig. 1.
 PAPER_REFERENCES = [
-    (0, 30), (-26, -15), (26, -15), (0, 0), (-13, 7.5), (0, -15), (13, 7.5), (19.5, -3.75),
-    (-19.5, -3.75), (13, -15), (0, -7.5), (6.5, 3.75), (0, 15), (-13, -7.5), (6.5, 18.75),
-    (-6.5, 18.75),
+    (0, 30), (-26, -15), (26, -15), (0, 0), (-13, 7.5), (0, -15), (13, 7.5), (-6.5, 18.75),
+    (-19.5, -3.75), (-13, -15), (13, -15), (19.5, -3.75), (6.5, 18.75), (0, 15), (-13, -7.5),
+    (13, -7.5),
 ]
-PAPER_LEADERS = {5: [1, 2], 6: [2, 3], 7: [3, 1], 8: [7, 3], 9: [5, 2], 10: [6, 3], 11: [6, 4],
-                 12: [7, 4], 13: [1, 4], 14: [2, 4], 15: [7, 1], 16: [5, 1]}
+PAPER_LEADERS = {5: [1, 2], 6: [2, 3], 7: [3, 1], 8: [5, 1], 9: [5, 2], 10: [6, 2], 11: [6, 3],
+                 12: [7, 3], 13: [7, 1], 14: [1, 4], 15: [2, 4], 16: [3, 4]}
 
 
 def test_paper_scenario_is_the_papers_team():
@@ -155,8 +155,8 @@ def test_missing_file_lists_builtins(tmp_path):
 
 
 def test_identical_leader_sets_warn_but_load(write_scenario):
-    path = write_scenario(("leaders = [6, 3]", "leaders = [2, 5]"),
-                          ("reference = [13.0, -15.0, 0.0]\n", ""))
+    path = write_scenario(("leaders = [6, 2]", "leaders = [2, 5]"),
+                          ("reference = [-13.0, -15.0, 0.0]\n", ""))
     s = dcdc.load_scenario(path)
     assert s.team.uncertifiable_pairs == [(9, 10)]
     assert "agents 9 and 10 have the same leaders" in s.team.warnings[0]

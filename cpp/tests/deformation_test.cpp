@@ -66,10 +66,12 @@ TEST_F(PaperDeformation, HandComputedPositions) {
   EXPECT_LT((p.col(4) - Eigen::Vector3d(-6.5, 83.75, 10)).norm(), 1e-11);
   // p9 = 0.35 p5 + 0.65 p2 = (-10.725, 76.4375, 10).
   EXPECT_LT((p.col(8) - Eigen::Vector3d(-10.725, 76.4375, 10)).norm(), 1e-11);
-  // p8 = (p7 + p3) / 2, p7 = (p3 + p1) / 2, p3 = (13, 72.5, 10), p7 = (6.5, 83.75, 10).
-  EXPECT_LT((p.col(7) - Eigen::Vector3d(9.75, 78.125, 10)).norm(), 1e-11);
-  // p11 = (p6 + p4) / 2, p6 = (0, 72.5, 10) -> (0, 76.25, 10).
-  EXPECT_LT((p.col(10) - Eigen::Vector3d(0, 76.25, 10)).norm(), 1e-11);
+  // p8 = (p5 + p1) / 2 = (-3.25, 89.375, 10).
+  EXPECT_LT((p.col(7) - Eigen::Vector3d(-3.25, 89.375, 10)).norm(), 1e-11);
+  // p11 = (p6 + p3) / 2, p6 = (p2 + p3) / 2 = (0, 72.5, 10) -> (6.5, 72.5, 10).
+  EXPECT_LT((p.col(10) - Eigen::Vector3d(6.5, 72.5, 10)).norm(), 1e-11);
+  // p16 = (p3 + p4) / 2 = (6.5, 76.25, 10).
+  EXPECT_LT((p.col(15) - Eigen::Vector3d(6.5, 76.25, 10)).norm(), 1e-11);
 }
 
 TEST_F(PaperDeformation, TimeDerivativesMatchFiniteDifferences) {

@@ -34,8 +34,8 @@ inline TeamSpec PaperTeamSpec() {
   spec.agents.push_back(Follower(5, {1, 2}, {0.5, 0.5}));
   spec.agents.push_back(Follower(6, {2, 3}, {0.5, 0.5}));
   spec.agents.push_back(Follower(7, {3, 1}, {0.5, 0.5}));
-  const std::vector<std::vector<int>> l3 = {{7, 3}, {5, 2}, {6, 3}, {6, 4}, {7, 4},
-                                            {1, 4}, {2, 4}, {7, 1}, {5, 1}};
+  const std::vector<std::vector<int>> l3 = {{5, 1}, {5, 2}, {6, 2}, {6, 3}, {7, 3},
+                                            {7, 1}, {1, 4}, {2, 4}, {3, 4}};
   for (int k = 0; k < 9; ++k) spec.agents.push_back(Follower(8 + k, l3[k], {0.5, 0.5}));
   spec.boundary_leaders = {1, 2, 3};
   spec.core_leader = 4;

@@ -1,0 +1,148 @@
+// Fitting the deformation weights: the paper's "training" (§III, §V) done as
+// one nonlinear least-squares problem solved with Ceres, plus the paper's own
+// method (projected gradient descent) as a baseline.
+//
+// Unknowns: the B-spline control points of every boundary leader's alpha and
+// every follower's betas (Deformation's parameter layout). Constraints, exact
+// at every iterate and therefore at every t (partition of unity), by a
+// reparametrisation: the solver works on unconstrained coordinates u and
+// every u maps to feasible weights,
+//   alpha = alpha_min + (alpha_max - alpha_min) (1 + sin u) / 2,
+// and a follower's m weights at one control point come from m - 1 u's by
+// stick breaking, each weight taking the sine-mapped fraction of the range
+// that keeps the rest feasible, the last weight the remainder:
+//   beta_k in [max(lo, R - (m-1-k) hi), min(hi, R - (m-1-k) lo)],  R = 1 - sum_{j<k} beta_j.
+// The map covers the whole capped simplex {sum = 1, lo <= beta <= hi}; it is
+// smooth in u (up to the max/min switches for m >= 3), and its derivative
+// vanishes at a bound, so the solver approaches a bound smoothly rather than
+// being clipped onto it (MINUIT's sine transformation for bounded
+// parameters). A first version used Ceres box bounds and a projection
+// manifold: every clipped Gauss-Newton step lost about two thirds of its
+// predicted decrease and the fit crawled linearly; the map converges
+// quadratically on the same problems.
+// Objective, each term with its weight w (sum of squared residuals):
+//   paper_loss  w * mean_k |mean_{i in Lp} p_i(t_k) - d(t_k)|^2 on a uniform
+//               grid of `paper_loss_samples` times on [t0, tf] (paper eq. 7).
+//               The report always gives the loss on `report_samples` times
+//               (601, the paper's grid), whatever grid the fit used;
+//   targets     w * mean over the target's times of sum over its agents of
+//               |p_i(t) - target_i(t)|^2 on the chosen axes, target_i = d(t) +
+//               offset (relative) or a fixed point (absolute);
+//   smoothness  w * sum over weights and control points of h (Delta^m W / h^m)^2,
+//               m = smoothness_order, h the knot spacing: approximately the
+//               integral of the squared m-th time derivative of every weight;
+//   reference   w * sum over all control points of (W - W_ref)^2, the pull
+//               toward the reference weights (alpha_ref = 1 clamped) that makes
+//               the otherwise under-determined problem well posed.
+// Structure: the residual of a time sample touches only the control points
+// active at that time (degree + 1 per weight). The paper loss touches every
+// follower's, so its Gauss-Newton matrix is dense: above a few thousand
+// unknowns the solve uses CGNR (conjugate gradients on the normal equations,
+// Jacobi preconditioner), whose cost per iteration is linear in the number
+// of Jacobian entries, never a dense factorisation.
+#pragma once
+
+#include <Eigen/Core>
+#include <array>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "dcdc/deformation.hpp"
+
+namespace dcdc {
+
+// Desired positions for some agents over a time window (or at one time).
+struct ShapeTarget {
+  std::vector<int> agents;              // agent indices (id - 1)
+  Eigen::Matrix3Xd positions;           // 3 x agents.size(), metres
+  bool relative = true;                 // target = d(t) + position, else position
+  double t_begin = 0.0, t_end = 0.0;    // seconds; t_begin == t_end: one time
+  int samples = 1;                      // uniform times on the window (>= 2 if a window)
+  std::array<bool, 3> axes = {true, true, true};  // which of x, y, z count
+  double weight = 1.0;
+};
+
+struct FitOptions {
+  double paper_loss_weight = 1.0;   // weight of the paper's loss
+  int paper_loss_samples = 0;       // the fit's grid for the paper's loss on [t0, tf];
+                                    // 0: 8 per knot span + 1 (89 for 16 control points)
+  int report_samples = 601;         // grid of the reported paper loss (the paper's 601)
+  std::vector<ShapeTarget> targets; // shape targets
+  double smoothness_weight = 1e-6;  // weight of the derivative penalty
+  int smoothness_order = 2;         // m, 1..4, below the number of control points
+  double reference_weight = 1e-6;   // weight of the pull toward reference weights
+  int max_iterations = 200;         // trust-region iterations, all active-set rounds
+  double cost_tolerance = 1e-11;    // stop once the objective is below this times its start
+  double function_tolerance = 1e-10;// Ceres: relative cost decrease to stop
+  double gradient_tolerance = 1e-16;// Ceres: scaled gradient max-norm to stop
+  double parameter_tolerance = 1e-14;// Ceres: relative step size to stop
+  std::string linear_solver = "auto";// "auto" (dense below 4000 unknowns, else cgnr),
+                                     // "dense_qr", "dense_normal_cholesky", "cgnr"
+  int num_threads = 1;
+  // Called after every iteration with (iteration, total cost); returning
+  // false stops the fit (reported as not converged, "aborted").
+  std::function<bool(int, double)> progress;
+
+  // "" when the options can be used with `deformation`, else what is wrong.
+  std::string IsValid(const Deformation& deformation) const;
+};
+
+struct TermCost {
+  std::string name;     // "paper_loss", "targets", "smoothness", "reference"
+  double weight = 0.0;
+  double before = 0.0;  // weighted term value at the initial weights
+  double after = 0.0;   // ... at the result
+};
+
+struct FitReport {
+  bool converged = false;
+  std::string termination;   // "convergence", "no_convergence", "aborted", "failure"
+  std::string message;       // the solver's own words
+  std::string method;        // "ceres" or "sgd"
+  std::string linear_solver; // what was used
+  int iterations = 0;        // solver iterations (epochs for sgd)
+  double seconds = 0.0;      // wall time of the fit
+  double cost_before = 0.0, cost_after = 0.0;  // sum of the weighted terms
+  double paper_loss_before = 0.0, paper_loss_after = 0.0;  // mean over the grid, unweighted
+  double max_constraint_violation = 0.0;  // on the result's control points
+  int num_parameters = 0;    // ambient unknowns
+  int num_residuals = 0;
+  std::vector<TermCost> terms;
+  Eigen::VectorXd params;    // the fitted parameters (Deformation layout)
+
+  double cost_before_terms() const {
+    double sum = 0.0;
+    for (const TermCost& t : terms) sum += t.before;
+    return sum;
+  }
+};
+
+// The paper's loss, mean over `samples` uniform times on [t0, tf] of
+// |mean_{i in Lp} p_i(t) - d(t)|^2 (m^2).
+double PaperLoss(const Deformation& deformation, const Eigen::VectorXd& params, int samples);
+
+// The Ceres fit from `initial` (which must satisfy every constraint; see
+// Deformation::MaxConstraintViolation). Throws std::invalid_argument for bad
+// input, before Ceres is called; an unconverged fit is reported, not thrown.
+FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
+              const FitOptions& options);
+
+// The paper's method: gradient descent on the paper's loss alone, full batch
+// over `samples` times per epoch, learning rate `learning_rate`, followed by
+// a projection after every step: exact (alpha clipped, each weight group
+// projected onto its capped simplex) or, as a plain clamp, every value
+// clipped to its bounds (which loses sum = 1).
+struct BaselineOptions {
+  int epochs = 6000;
+  double learning_rate = 0.01;
+  int samples = 601;
+  bool exact_projection = true;
+  std::function<bool(int, double)> progress;  // (epoch, loss); false stops
+  std::string IsValid() const;
+};
+
+FitReport FitBaseline(const Deformation& deformation, const Eigen::VectorXd& initial,
+                      const BaselineOptions& options);
+
+}  // namespace dcdc

@@ -1,0 +1,88 @@
+// Internal to the fit: the Ceres cost functions (see fit.hpp for the
+// formulation). Their parameters are the box-constrained coordinates of
+// fit_coordinates.hpp: one per alpha control point, m - 1 per follower
+// weight group of m leaders; fixed weights have no parameters.
+#pragma once
+
+#include <ceres/ceres.h>
+
+#include <array>
+#include <memory>
+#include <vector>
+
+#include "fit_internal.hpp"
+
+namespace dcdc::internal {
+
+// The active set: coordinates on a bound are held there (their Jacobian
+// columns are zeroed, so the step never pushes them outward and the
+// Gauss-Newton model stays exact for the rest) unless released, which the
+// outer loop in Fit does when the full gradient says a coordinate would
+// move inward.
+struct ActiveSet {
+  Eigen::VectorXd lower, upper;  // per coordinate
+  std::vector<char> released;    // 1: never held
+  bool enabled = true;
+  bool Held(int k, double v) const {
+    return enabled && !released[k] && (v <= lower[k] || v >= upper[k]);
+  }
+};
+
+// How one weight (an alpha, or a follower's group of m weights) maps from u.
+struct GroupShape {
+  bool alpha = false;
+  int m = 1;           // number of weights (1 for alpha)
+  double lo = 0, hi = 1;
+  int tangent() const { return alpha ? 1 : m - 1; }
+  // W (m) and dW/du (m x tangent, row-major) from u.
+  void Map(const double* u, double* w, double* jacobian) const;
+};
+
+// scale * (sum_i w_i p_i(t) - target) on the chosen axes, at one time t.
+// Parameter blocks: one per non-fixed support entry, all n control points of
+// that weight (alpha: n coordinates; a follower with m leaders: n (m - 1),
+// control point c at c (m - 1)); only the degree + 1 active at t enter.
+class FunctionalCost final : public ceres::CostFunction {
+ public:
+  // offsets: the first coordinate of each parameter block.
+  FunctionalCost(const Team& team, std::shared_ptr<const Support> support, int num_control_points,
+                 int first, Eigen::VectorXd basis, Eigen::Vector3d d, Eigen::Vector3d target,
+                 std::array<bool, 3> axes, double scale, std::vector<int> offsets,
+                 const ActiveSet* active);
+  bool Evaluate(double const* const* parameters, double* residuals,
+                double** jacobians) const override;
+
+ private:
+  GroupShape Shape(const SupportEntry& e) const;
+
+  const Team& team_;
+  std::shared_ptr<const Support> support_;
+  int n_, first_;
+  Eigen::VectorXd basis_;
+  Eigen::Vector3d d_, target_;
+  std::vector<int> axes_;
+  double scale_;
+  std::vector<int> offsets_;
+  const ActiveSet* active_;
+};
+
+// A linear operator on one weight's control points: residual (row, j) =
+// sum_c D(row, c) W_cj - offset(row, j), W_c = map(coordinates of c). With D
+// the scaled m-th difference matrix it is the smoothness term; with D =
+// scale I and offset = scale W_ref, the pull to the reference.
+class WeightOperatorCost final : public ceres::CostFunction {
+ public:
+  WeightOperatorCost(GroupShape shape, Eigen::MatrixXd d, Eigen::MatrixXd offset, int offset_index,
+                     const ActiveSet* active);
+  bool Evaluate(double const* const* parameters, double* residuals,
+                double** jacobians) const override;
+
+ private:
+  GroupShape shape_;
+  Eigen::MatrixXd d_;       // rows x n
+  Eigen::MatrixXd offset_;  // rows x m
+  int offset_index_;
+  const ActiveSet* active_;
+};
+
+}  // namespace dcdc::internal

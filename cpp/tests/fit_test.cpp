@@ -1,0 +1,346 @@
+#include "dcdc/fit.hpp"
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "../src/fit_coordinates.hpp"
+#include "../src/fit_costs.hpp"
+#include "test_teams.hpp"
+
+namespace dcdc {
+namespace {
+
+using testing::PaperTeamSpec;
+using testing::RandomFeasibleParameters;
+
+class PaperFit : public ::testing::Test {
+ protected:
+  PaperFit()
+      : team_(std::make_shared<Team>(PaperTeamSpec())),
+        path_(std::make_shared<EllipsePath>(100, 80, 60, Eigen::Vector3d(0, 0, 10), 0, 60)),
+        deformation_(team_, path_, BSplineBasis::Uniform(5, 16, 0, 60)) {}
+
+  static FitOptions PaperLossOnly() {
+    FitOptions o;
+    o.smoothness_weight = 0;
+    o.reference_weight = 0;
+    return o;
+  }
+
+  // Bounds and sum at `count` random times in [t0, tf].
+  void ExpectFeasibleAtRandomTimes(const Eigen::VectorXd& params, int count) const {
+    std::mt19937 rng(17);
+    std::uniform_real_distribution<double> time(0.0, 60.0);
+    double worst = 0;
+    for (int k = 0; k < count; ++k) {
+      const double t = time(rng);
+      const Eigen::VectorXd alphas = deformation_.Alphas(params, t);
+      worst = std::max({worst, 0.5 - alphas.minCoeff(), alphas.maxCoeff() - 1.0});
+      const auto betas = deformation_.Betas(params, t);
+      for (size_t f = 0; f < betas.size(); ++f) {
+        const Agent& a = team_->agent(team_->followers()[f]);
+        worst = std::max({worst, std::abs(betas[f].sum() - 1.0), a.beta_min - betas[f].minCoeff(),
+                          betas[f].maxCoeff() - a.beta_max});
+      }
+    }
+    EXPECT_LE(worst, 1e-12);
+  }
+
+  std::shared_ptr<Team> team_;
+  std::shared_ptr<EllipsePath> path_;
+  Deformation deformation_;
+};
+
+TEST_F(PaperFit, PaperLossBelow1e10FromRandomAdmissibleStarts) {
+  for (unsigned seed : {1u, 2u, 3u}) {
+    const Eigen::VectorXd start = RandomFeasibleParameters(deformation_, seed);
+    const FitReport report = Fit(deformation_, start, PaperLossOnly());
+    EXPECT_TRUE(report.converged) << report.message;
+    EXPECT_GT(report.paper_loss_before, 1e-3) << "seed " << seed;
+    EXPECT_LT(report.paper_loss_after, 1e-10) << "seed " << seed << ": " << report.message;
+    EXPECT_LE(report.max_constraint_violation, 1e-12);
+    ExpectFeasibleAtRandomTimes(report.params, 10000);
+  }
+}
+
+TEST_F(PaperFit, ReportIsConsistent) {
+  const FitOptions options;  // every default term on
+  const FitReport report = Fit(deformation_, deformation_.ReferenceParameters(), options);
+  ASSERT_EQ(report.terms.size(), 3u);  // paper_loss, smoothness, reference (no targets)
+  EXPECT_EQ(report.terms[0].name, "paper_loss");
+  EXPECT_NEAR(report.terms[0].before, report.paper_loss_before, 1e-12 * (1 + report.paper_loss_before));
+  EXPECT_NEAR(report.terms[0].after, report.paper_loss_after, 1e-12);
+  EXPECT_EQ(report.terms[2].before, 0.0);  // starts at the reference
+  EXPECT_LE(report.cost_after, report.cost_before);
+  EXPECT_EQ(report.method, "ceres");
+  EXPECT_EQ(report.linear_solver, "dense_normal_cholesky");
+  EXPECT_GT(report.iterations, 0);
+  EXPECT_NEAR(report.paper_loss_after, PaperLoss(deformation_, report.params, 601), 1e-15);
+  // Paper loss: 89 automatic samples x 2 axes (z is zero for this planar
+  // team); smoothness: 14 second differences x (3 alphas + 12 x 2 betas);
+  // reference: 16 control points x 27 weights.
+  EXPECT_EQ(report.num_residuals, 89 * 2 + 14 * 27 + 16 * 27);
+}
+
+TEST_F(PaperFit, ShapeTargetIsMet) {
+  // The paper's Fig. 1(b): agent 9 alone moves toward leader 2 from t = 25
+  // to 35 s (reachable: beta_92 = 0.6 puts it at 0.4 p5 + 0.6 p2).
+  FitOptions options;
+  ShapeTarget target;
+  target.agents = {8};
+  target.positions = Eigen::Matrix3Xd(3, 1);
+  target.positions.col(0) = Eigen::Vector3d(0.4 * -13 + 0.6 * -26, 0.4 * 7.5 + 0.6 * -15, 0);
+  target.t_begin = 25;
+  target.t_end = 35;
+  target.samples = 11;
+  target.weight = 10;
+  options.targets = {target};
+  const FitReport report = Fit(deformation_, deformation_.ReferenceParameters(), options);
+  ASSERT_TRUE(report.converged) << report.message;
+  std::vector<Eigen::Matrix3Xd> p;
+  for (double t : {25.0, 30.0, 35.0}) {
+    deformation_.Evaluate(report.params, t, 0, &p);
+    const Eigen::Vector3d want = path_->Position(t) + target.positions.col(0);
+    EXPECT_LT((p[0].col(8) - want).norm(), 0.05) << "t = " << t;
+  }
+  EXPECT_LT(report.paper_loss_after, 1e-6);
+  ExpectFeasibleAtRandomTimes(report.params, 2000);
+}
+
+TEST_F(PaperFit, UnreachableTargetGivesAnHonestReport) {
+  FitOptions options;
+  ShapeTarget target;
+  target.agents = {8};
+  target.positions = Eigen::Matrix3Xd::Zero(3, 1);
+  target.positions.col(0) = Eigen::Vector3d(80, 80, 0);  // far outside the hull
+  target.t_begin = target.t_end = 30;
+  options.targets = {target};
+  const FitReport report = Fit(deformation_, deformation_.ReferenceParameters(), options);
+  ASSERT_EQ(report.terms[1].name, "targets");
+  EXPECT_GT(report.terms[1].after, 100.0);  // still far: the report shows it
+  EXPECT_LT(report.terms[1].after, report.terms[1].before);
+  EXPECT_LE(report.max_constraint_violation, 1e-12);
+}
+
+TEST_F(PaperFit, BadInputIsRejectedBeforeCeres) {
+  FitOptions options;
+  Eigen::VectorXd start = deformation_.ReferenceParameters();
+  EXPECT_THROW(Fit(deformation_, Eigen::VectorXd::Zero(5), options), std::invalid_argument);
+  start[deformation_.beta_index(8, 0, 3)] = 0.9;
+  try {
+    Fit(deformation_, start, options);
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("violate"), std::string::npos) << e.what();
+  }
+  start = deformation_.ReferenceParameters();
+  start[0] = NAN;
+  EXPECT_THROW(Fit(deformation_, start, options), std::invalid_argument);
+  start = deformation_.ReferenceParameters();
+
+  FitOptions bad = options;
+  bad.paper_loss_weight = -1;
+  EXPECT_NE(bad.IsValid(deformation_).find("paper_loss weight = -1"), std::string::npos);
+  EXPECT_THROW(Fit(deformation_, start, bad), std::invalid_argument);
+  bad = options;
+  ShapeTarget target;
+  target.agents = {40};
+  target.positions = Eigen::Matrix3Xd::Zero(3, 1);
+  target.t_begin = 50;
+  target.t_end = 70;
+  target.samples = 3;
+  bad.targets = {target};
+  const std::string why = bad.IsValid(deformation_);
+  EXPECT_NE(why.find("agent 41 is not in the team"), std::string::npos) << why;
+  EXPECT_NE(why.find("[50, 70] s must lie in [0, 60] s"), std::string::npos) << why;
+  bad = options;
+  bad.paper_loss_weight = bad.smoothness_weight = bad.reference_weight = 0;
+  EXPECT_NE(bad.IsValid(deformation_).find("nothing to fit"), std::string::npos);
+  bad = options;
+  bad.linear_solver = "magic";
+  EXPECT_THROW(Fit(deformation_, start, bad), std::invalid_argument);
+  bad = options;
+  bad.smoothness_order = 0;
+  EXPECT_THROW(Fit(deformation_, start, bad), std::invalid_argument);
+}
+
+TEST_F(PaperFit, ProgressCallbackCanStopTheFit) {
+  FitOptions options = PaperLossOnly();
+  int calls = 0;
+  options.progress = [&calls](int, double) { return ++calls < 2; };
+  const FitReport report = Fit(deformation_, RandomFeasibleParameters(deformation_, 9), options);
+  EXPECT_EQ(report.termination, "aborted");
+  EXPECT_FALSE(report.converged);
+  EXPECT_EQ(calls, 2);
+}
+
+TEST_F(PaperFit, CgnrMeetsTheShapeTargetToo) {
+  // The solver for large teams (LM with CGNR) on the ShapeTargetIsMet problem.
+  FitOptions options;
+  options.linear_solver = "cgnr";
+  ShapeTarget target;
+  target.agents = {8};
+  target.positions = Eigen::Matrix3Xd(3, 1);
+  target.positions.col(0) = Eigen::Vector3d(0.4 * -13 + 0.6 * -26, 0.4 * 7.5 + 0.6 * -15, 0);
+  target.t_begin = 25;
+  target.t_end = 35;
+  target.samples = 11;
+  target.weight = 10;
+  options.targets = {target};
+  const FitReport report = Fit(deformation_, deformation_.ReferenceParameters(), options);
+  EXPECT_EQ(report.linear_solver, "cgnr");
+  std::vector<Eigen::Matrix3Xd> p;
+  for (double t : {25.0, 30.0, 35.0}) {
+    deformation_.Evaluate(report.params, t, 0, &p);
+    const Eigen::Vector3d want = path_->Position(t) + target.positions.col(0);
+    EXPECT_LT((p[0].col(8) - want).norm(), 0.05) << "t = " << t;
+  }
+  EXPECT_LT(report.paper_loss_after, 1e-6);
+  EXPECT_LE(report.max_constraint_violation, 1e-12);
+}
+
+TEST_F(PaperFit, FunctionalCostJacobianMatchesFiniteDifferences) {
+  // The paper-loss residual at t = 21.3 s, and a single-agent residual, in
+  // the fit's coordinates u.
+  const Eigen::VectorXd x = RandomFeasibleParameters(deformation_, 8);
+  const BSplineBasis& basis = deformation_.basis();
+  Eigen::MatrixXd local(1, 6);
+  const double t = 21.3;
+  const int first = basis.Evaluate(t, 0, local);
+  for (const auto& outputs : std::vector<std::vector<std::pair<int, double>>>{
+           {{7, 1 / 9.0}, {8, 1 / 9.0}, {9, 1 / 9.0}, {10, 1 / 9.0}, {11, 1 / 9.0},
+            {12, 1 / 9.0}, {13, 1 / 9.0}, {14, 1 / 9.0}, {15, 1 / 9.0}},
+           {{8, 1.0}}}) {
+    auto support = std::make_shared<const internal::Support>(*team_, outputs, 1);
+    const Eigen::Vector3d d = path_->Position(t);
+    internal::FunctionalCost cost(*team_, support, 16, first, local.row(0).transpose(), d, d,
+                                  {true, true, true}, 0.7,
+                                  std::vector<int>(support->num_blocks(), 0), nullptr);
+    std::vector<Eigen::VectorXd> blocks;  // coordinates of each weight's block
+    for (const auto& e : support->entries()) {
+      if (e.kind == internal::SupportEntry::kCore) continue;
+      if (e.kind == internal::SupportEntry::kBoundary) {
+        blocks.push_back(x.segment(deformation_.alpha_offset(e.slot), 16));
+      } else {
+        const Agent& a = team_->agent(e.agent);
+        const int m = static_cast<int>(a.leaders.size());
+        Eigen::VectorXd u(16 * (m - 1));
+        for (int c = 0; c < 16; ++c) {
+          internal::SFromGroup(&x[deformation_.beta_group(e.agent, c)], m, a.beta_min, a.beta_max,
+                               &u[c * (m - 1)]);
+        }
+        blocks.push_back(u);
+      }
+    }
+    ASSERT_EQ(static_cast<int>(blocks.size()), support->num_blocks());
+    std::vector<const double*> pointers;
+    for (auto& b : blocks) pointers.push_back(b.data());
+    std::vector<Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> jac;
+    for (auto& b : blocks) jac.emplace_back(3, b.size());
+    std::vector<double*> jac_pointers;
+    for (auto& j : jac) jac_pointers.push_back(j.data());
+    Eigen::Vector3d r0;
+    ASSERT_TRUE(cost.Evaluate(pointers.data(), r0.data(), jac_pointers.data()));
+    const double h = 1e-6;
+    double worst = 0, largest = 0;
+    for (size_t b = 0; b < blocks.size(); ++b) {
+      for (Eigen::Index j = 0; j < blocks[b].size(); ++j) {
+        Eigen::Vector3d plus, minus;
+        blocks[b][j] += h;
+        cost.Evaluate(pointers.data(), plus.data(), nullptr);
+        blocks[b][j] -= 2 * h;
+        cost.Evaluate(pointers.data(), minus.data(), nullptr);
+        blocks[b][j] += h;
+        const Eigen::Vector3d fd = (plus - minus) / (2 * h);
+        worst = std::max(worst, (fd - jac[b].col(j)).lpNorm<Eigen::Infinity>());
+        largest = std::max(largest, jac[b].col(j).lpNorm<Eigen::Infinity>());
+      }
+    }
+    EXPECT_GT(largest, 0.1);
+    EXPECT_LT(worst, 1e-7 * largest);
+  }
+}
+
+TEST(FitCoordinates, EveryBoxPointGivesFeasibleWeightsAndTheMapInverts) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int trial = 0; trial < 3000; ++trial) {
+    const int m = 2 + trial % 6;
+    const double lo = 0.05, hi = 0.6;
+    std::vector<double> s(m - 1), beta(m), back(m - 1), again(m);
+    for (double& v : s) v = trial % 7 == 0 ? std::round(unit(rng)) : unit(rng);  // corners too
+    internal::GroupFromS(s.data(), m, lo, hi, beta.data(), nullptr);
+    double sum = 0;
+    for (double b : beta) {
+      ASSERT_GE(b, lo);
+      ASSERT_LE(b, hi);
+      sum += b;
+    }
+    ASSERT_NEAR(sum, 1.0, 1e-15 * m);
+    internal::SFromGroup(beta.data(), m, lo, hi, back.data());
+    internal::GroupFromS(back.data(), m, lo, hi, again.data(), nullptr);
+    for (int j = 0; j < m; ++j) ASSERT_NEAR(again[j], beta[j], 1e-14);
+  }
+}
+
+TEST(FitCoordinates, GroupJacobianMatchesFiniteDifferences) {
+  const int m = 4;
+  const double lo = 0.1, hi = 0.5;
+  const std::vector<double> u = {0.3, 0.6, 0.7};
+  std::vector<double> beta(m), jac(m * (m - 1));
+  internal::GroupFromS(u.data(), m, lo, hi, beta.data(), jac.data());
+  for (int c = 0; c < m - 1; ++c) {
+    std::vector<double> plus = u, minus = u, bp(m), bm(m);
+    plus[c] += 1e-6;
+    minus[c] -= 1e-6;
+    internal::GroupFromS(plus.data(), m, lo, hi, bp.data(), nullptr);
+    internal::GroupFromS(minus.data(), m, lo, hi, bm.data(), nullptr);
+    for (int j = 0; j < m; ++j) {
+      EXPECT_NEAR(jac[j * (m - 1) + c], (bp[j] - bm[j]) / 2e-6, 1e-8) << j << "," << c;
+    }
+  }
+}
+
+TEST_F(PaperFit, BaselineDescendsAndExactProjectionStaysFeasible) {
+  const Eigen::VectorXd start = RandomFeasibleParameters(deformation_, 6);
+  BaselineOptions options;
+  options.epochs = 200;
+  options.learning_rate = 1e-4;
+  const FitReport exact = FitBaseline(deformation_, start, options);
+  EXPECT_EQ(exact.method, "sgd");
+  EXPECT_LT(exact.paper_loss_after, exact.paper_loss_before);
+  EXPECT_LE(exact.max_constraint_violation, 1e-12);
+  EXPECT_NEAR(exact.paper_loss_before, PaperLoss(deformation_, start, 601), 1e-12);
+  EXPECT_NEAR(exact.paper_loss_after, PaperLoss(deformation_, exact.params, 601), 1e-12);
+  options.exact_projection = false;
+  const FitReport clamp = FitBaseline(deformation_, start, options);
+  EXPECT_LT(clamp.paper_loss_after, clamp.paper_loss_before);
+  EXPECT_EQ(clamp.linear_solver, "clamp");
+  BaselineOptions bad;
+  bad.learning_rate = 0;
+  EXPECT_THROW(FitBaseline(deformation_, start, bad), std::invalid_argument);
+}
+
+TEST_F(PaperFit, BaselineGradientMatchesFiniteDifferences) {
+  // One epoch with learning rate h moves x by -h * gradient before the
+  // projection; from an interior point with a tiny rate no bound is hit, so
+  // the loss drop matches h |gradient|^2 to first order.
+  const Eigen::VectorXd start = RandomFeasibleParameters(deformation_, 12);
+  BaselineOptions options;
+  options.epochs = 1;
+  options.samples = 101;
+  options.learning_rate = 1e-7;
+  const FitReport step = FitBaseline(deformation_, start, options);
+  const Eigen::VectorXd moved = step.params - start;
+  // Finite-difference directional derivative along the step.
+  const double h = 1e-3;
+  const double fd = (PaperLoss(deformation_, start + h * moved, 101) -
+                     PaperLoss(deformation_, start - h * moved, 101)) / (2 * h);
+  // The step is -lr * P(gradient), P the tangent projection, so dLoss = -|P g|^2 lr.
+  EXPECT_LT(fd, 0.0);
+  EXPECT_NEAR(fd, -moved.squaredNorm() / options.learning_rate, 1e-6 * std::abs(fd));
+}
+
+}  // namespace
+}  // namespace dcdc

@@ -43,6 +43,7 @@ if(DCDC_BUILD_PYTHON)
     bindings/module.cpp
     bindings/team.cpp
     bindings/deformation.cpp
+    bindings/fit.cpp
   )
   target_link_libraries(_core PRIVATE dcdc::core)
   install(TARGETS _core LIBRARY DESTINATION dcdc)

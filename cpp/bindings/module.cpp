@@ -5,9 +5,11 @@ namespace py = pybind11;
 
 void BindTeam(py::module_& m);
 void BindDeformation(py::module_& m);
+void BindFit(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "dcdc C++ core: team model, B-spline weights, paths, layered deformation";
   BindTeam(m);
   BindDeformation(m);
+  BindFit(m);
 }

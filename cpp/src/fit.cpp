@@ -527,7 +527,9 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
   const std::function<bool(int, double)> progress = [&](int iteration, double cost) {
     return !options.progress || options.progress(done + iteration, cost);
   };
-  const double cost_tolerance = options.cost_tolerance * std::max(report.cost_before_terms(), 1e-300);
+  // Relative to the starting objective; a start at (numerically) zero cost
+  // counts as scale 1e-12, so rounding noise below ~1e-23 is zero.
+  const double cost_tolerance = options.cost_tolerance * std::max(report.cost_before_terms(), 1e-12);
   ProgressCallback callback(progress, cost_tolerance);
   solver.callbacks.push_back(&callback);
 
@@ -574,7 +576,11 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
       report.message += " (released " + std::to_string(released) + " weights from their bounds)";
     }
   }
-  if (report.termination.empty()) report.termination = "no_convergence";
+  if (report.termination.empty()) {
+    report.termination = "no_convergence";
+    report.message += "; stopped after " + std::to_string(kMaxActiveSetRounds) +
+                      " active-set rounds or the iteration budget";
+  }
   active.enabled = false;
   for (TermCost& term : report.terms) term.after = TermValue(problem, assembled.terms[term.name]);
   for (const TermCost& term : report.terms) {

@@ -27,11 +27,27 @@ from ._core import (
     WaypointPath,
     reference_weights,
 )
-from .scenario import Scenario, ScenarioError, builtin_names, load_scenario
+from ._core import BaselineOptions, FitOptions, ShapeTarget, fit, fit_baseline, paper_loss
+from .plan import Plan, PlanError, fit_plan, load_plan, random_start
+from .generate import layered_team
+from .scenario import Scenario, ScenarioError, builtin_names, load_scenario, scenario_from_data
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "BaselineOptions",
+    "FitOptions",
+    "Plan",
+    "PlanError",
+    "ShapeTarget",
+    "fit",
+    "fit_baseline",
+    "fit_plan",
+    "layered_team",
+    "scenario_from_data",
+    "load_plan",
+    "paper_loss",
+    "random_start",
     "AgentSpec",
     "BSplineBasis",
     "Deformation",

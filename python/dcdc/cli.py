@@ -8,12 +8,15 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import json
 import sys
+import time
 from pathlib import Path as FilePath
 
 import numpy as np
 
 from . import _core
+from .plan import PlanError, fit_plan
 from .scenario import Scenario, ScenarioError, builtin_names, load_scenario
 
 EXIT_OK = 0
@@ -142,6 +145,67 @@ def cmd_positions(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+class _FitProgress:
+    """Prints the fit's progress to stderr about twice a second (a fit that
+    ends sooner prints nothing but its report)."""
+
+    def __init__(self, method: str, total: int | None):
+        self.method, self.total = method, total
+        self.start = time.monotonic()
+        self.last = self.start
+
+    def __call__(self, iteration: int, cost: float) -> bool:
+        now = time.monotonic()
+        if now - self.last >= 0.5:
+            self.last = now
+            unit = "epoch" if self.method == "sgd" else "iteration"
+            of = f"/{self.total}" if self.total else ""
+            print(f"  {unit} {iteration}{of}: cost {cost:.3e} ({now - self.start:.1f} s)",
+                  file=sys.stderr, flush=True)
+        return True
+
+
+def _report_lines(report: dict) -> list[str]:
+    lines = [
+        f"fit: {report['method']} ({report['linear_solver']}), {report['termination']}"
+        f"{' (converged)' if report['converged'] else ''} after {report['iterations']} "
+        f"{'epochs' if report['method'] == 'sgd' else 'iterations'} in {report['seconds']:.3f} s",
+        f"  paper loss (mean over 601 times, m^2): {report['paper_loss_before']:.3e} -> "
+        f"{report['paper_loss']:.3e}",
+    ]
+    for name, term in report["terms"].items():
+        lines.append(f"  {name:<11} weight {term['weight']:<8g} {term['before']:.3e} -> {term['after']:.3e}")
+    violation = report["max_constraint_violation"]
+    lines.append(f"  constraints: max violation {violation:.1e} "
+                 f"({'bounds and sums hold' if violation <= 1e-12 else 'VIOLATED'})")
+    if not report["converged"]:
+        lines.append(f"  solver: {report['message']}")
+    return lines
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    scenario = _load(args.scenario)
+    if args.epochs < 0:
+        raise UsageError(f"--epochs {args.epochs} must be >= 0")
+    if not args.lr > 0:
+        raise UsageError(f"--lr {args.lr} must be positive")
+    progress = _FitProgress(args.method, args.epochs if args.method == "sgd" else None)
+    print(f"fitting {scenario.team.size} agents of '{scenario.name}' ({args.method}, start "
+          f"{args.start})...", file=sys.stderr)
+    plan = fit_plan(scenario, method=args.method, start=args.start, seed=args.seed,
+                    epochs=args.epochs, learning_rate=args.lr,
+                    exact_projection=not args.clamp, progress=progress)
+    plan.save(args.output)
+    report = {k: v for k, v in plan.report.items() if k != "params"}
+    if args.json:
+        json.dump(report, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print("\n".join(_report_lines(report)))
+        print(f"wrote {args.output}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dcdc",
@@ -174,6 +238,25 @@ def build_parser() -> argparse.ArgumentParser:
                    help="uniform contraction of the boundary leaders (default 1)")
     p.add_argument("-o", "--output", metavar="FILE", help="FILE.csv or FILE.npz (default: CSV to stdout)")
     p.set_defaults(run=cmd_positions)
+
+    p = sub.add_parser(
+        "plan", help="fit the deformation weights and write a plan file",
+        description="Fit the weights of every alpha and beta (B-spline control points) with "
+                    "Ceres on the scenario's [fit] objective, or with the paper's projected SGD "
+                    "(--method sgd) on its loss alone, and write PLAN.npz (parameters, scenario, "
+                    "report). Prints the fit report.")
+    p.add_argument("scenario", metavar="SCENARIO")
+    p.add_argument("-o", "--output", metavar="PLAN.npz", required=True)
+    p.add_argument("--method", choices=["ceres", "sgd"], default="ceres")
+    p.add_argument("--epochs", type=int, default=6000, help="sgd: epochs (default 6000, the paper's)")
+    p.add_argument("--lr", type=float, default=0.01, help="sgd: learning rate (default 0.01)")
+    p.add_argument("--clamp", action="store_true",
+                   help="sgd: clamp each weight into its bounds instead of projecting (loses sum = 1)")
+    p.add_argument("--start", choices=["reference", "random"], default="reference",
+                   help="initial weights (default: the team's reference weights)")
+    p.add_argument("--seed", type=int, default=0, help="seed of --start random")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.set_defaults(run=cmd_plan)
     return parser
 
 
@@ -182,18 +265,18 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (ScenarioError, UsageError, _core.TeamError) as error:
+    except (ScenarioError, UsageError, PlanError, _core.TeamError) as error:
         print(f"dcdc {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (ValueError, IndexError) as error:
         # Bad input the core caught (a time outside a path, a bad size...).
         print(f"dcdc {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # e.g. `dcdc positions paper | head`
+        return EXIT_OK
     except OSError as error:
         print(f"dcdc {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except BrokenPipeError:  # pragma: no cover - e.g. `dcdc positions paper | head`
-        return EXIT_OK
 
 
 if __name__ == "__main__":

@@ -27,7 +27,8 @@ _BUILTIN_PACKAGE = "dcdc.scenarios"
 # Schema: section -> {key: kind}; kinds are checked by _take().
 _SCHEMA: dict[str, dict[str, str]] = {
     "": {"name": "str", "description": "str", "path": "table", "time": "table",
-         "weights": "table", "safety": "table", "team": "table", "agents": "array-of-tables"},
+         "weights": "table", "safety": "table", "team": "table", "agents": "array-of-tables",
+         "fit": "table"},
     "path": {"type": "str", "a": "float", "b": "float", "period": "float", "center": "vec3",
              "phase": "float", "times": "floats", "points": "vec3s"},
     "time": {"t0": "float", "tf": "float"},
@@ -37,9 +38,20 @@ _SCHEMA: dict[str, dict[str, str]] = {
              "alpha_max": "float", "reach_tolerance": "float", "layers": "array-of-tables"},
     "team.layers": {"agents": "ints", "beta_min": "float", "beta_max": "float"},
     "agents": {"id": "int", "reference": "vec3", "leaders": "ints", "weights": "floats"},
+    "fit": {"paper_loss": "float", "samples": "int", "smoothness": "float",
+            "smoothness_order": "int", "reference": "float", "max_iterations": "int",
+            "linear_solver": "str", "targets": "array-of-tables"},
+    "fit.targets": {"agents": "agents", "time": "float", "window": "floats", "samples": "int",
+                    "positions": "vec3s", "scale": "vec3", "frame": "str", "axes": "str",
+                    "weight": "float"},
 }
 
+# Defaults of the [fit] table (the objective's weights; see docs/scenario.md).
+FIT_DEFAULTS = {"paper_loss": 1.0, "samples": 0, "smoothness": 1e-3, "smoothness_order": 2,
+                "reference": 1e-3, "max_iterations": 200, "linear_solver": "auto"}
+
 _REQUIRED = {
+    "fit.targets": ["agents"],
     "path": ["type"],
     "team": ["boundary_leaders", "core_leader"],
     "team.layers": ["agents", "beta_min", "beta_max"],
@@ -81,6 +93,7 @@ class Scenario:
     source: str
     data: dict[str, Any] = field(repr=False)
     text: str | None = field(default=None, repr=False)
+    fit: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @property
     def required_m(self) -> float:
@@ -99,6 +112,39 @@ class Scenario:
         (normalised: every key written out with its default)."""
         return dump_toml(self.data)
 
+    def fit_options(self) -> _core.FitOptions:
+        """The [fit] table as the core's FitOptions (targets resolved)."""
+        fit = self.fit or FIT_DEFAULTS
+        options = _core.FitOptions()
+        options.paper_loss_weight = fit.get("paper_loss", 1.0)
+        options.paper_loss_samples = fit.get("samples", 0)
+        options.smoothness_weight = fit.get("smoothness", 1e-3)
+        options.smoothness_order = fit.get("smoothness_order", 2)
+        options.reference_weight = fit.get("reference", 1e-3)
+        options.max_iterations = fit.get("max_iterations", 200)
+        options.linear_solver = fit.get("linear_solver", "auto")
+        refs = self.team.references
+        targets = []
+        for t in fit.get("targets", []):
+            ids = self.team.agent_ids if t["agents"] == "all" else t["agents"]
+            target = _core.ShapeTarget()
+            target.agents = [i - 1 for i in ids]
+            if "positions" in t:
+                pos = np.array(t["positions"], dtype=float).reshape(-1, 3)
+                if len(pos) == 1:
+                    pos = np.repeat(pos, len(ids), axis=0)
+            else:
+                pos = refs[:, [i - 1 for i in ids]].T * np.array(t["scale"])
+            target.positions = pos.T
+            target.relative = t["frame"] == "relative"
+            target.t_begin, target.t_end = t["window"]
+            target.samples = t["samples"]
+            target.axes = [a in t["axes"] for a in "xyz"]
+            target.weight = t["weight"]
+            targets.append(target)
+        options.targets = targets
+        return options
+
 
 # ---------------------------------------------------------------- loading
 
@@ -111,6 +157,14 @@ def load_scenario(source: str | FilePath) -> Scenario:
         raise ScenarioError(f"{label}: not valid TOML: {error}") from None
     scenario = _Loader(text, label).build(data, default_name)
     scenario.text = text
+    return scenario
+
+
+def scenario_from_data(data: dict[str, Any], label: str = "<data>") -> Scenario:
+    """Build a scenario from the dictionary form of a TOML file (the form
+    ``tomllib.loads`` returns); errors name `label`."""
+    scenario = _Loader("", label).build(data, data.get("name", "scenario"))
+    scenario.text = scenario.to_toml()
     return scenario
 
 
@@ -249,6 +303,13 @@ class _Loader:
             if not isinstance(value, list) or any(not isinstance(p, list) or len(p) != 3 for p in value):
                 bad("a list of [x, y, z] points in metres")
             return [[number(v) for v in p] for p in value]
+        if kind == "agents":
+            if value == "all":
+                return "all"
+            if not isinstance(value, list) or not value or any(
+                    isinstance(v, bool) or not isinstance(v, int) for v in value):
+                bad('"all" or a non-empty list of agent ids')
+            return list(value)
         if kind in ("table", "array-of-tables"):
             if kind == "table" and not isinstance(value, dict):
                 bad("a table")
@@ -298,6 +359,7 @@ class _Loader:
                 self.fail(f"safety.{key} = {value} m must not be negative", "safety", key)
 
         team, team_data, agents_data = self._team(data)
+        fit_data = self._fit(data, team, t0, tf)
 
         normalised = {
             "name": name or default_name,
@@ -308,11 +370,12 @@ class _Loader:
             "safety": {"delta": delta, "epsilon": epsilon},
             "team": team_data,
             "agents": agents_data,
+            "fit": fit_data,
         }
         return Scenario(
             name=normalised["name"], description=description, team=team, path=path,
             t0=t0, tf=tf, degree=degree, control_points=control_points, delta_m=delta,
-            epsilon_m=epsilon, source=self.label, data=normalised)
+            epsilon_m=epsilon, source=self.label, data=normalised, fit=fit_data)
 
     def _path(self, table: dict[str, Any]):
         self.check_keys(table, "path", "path")
@@ -411,6 +474,88 @@ class _Loader:
                      "alpha_max": alpha_max, "reach_tolerance": tolerance, "layers": layers_data}
         return team, team_data, agents_data
 
+    def _fit(self, data: dict[str, Any], team: _core.Team, t0: float, tf: float) -> dict[str, Any]:
+        table = self.take(data, "fit", "", "", default={})
+        self.check_keys(table, "fit", "fit")
+        out: dict[str, Any] = {}
+        for key, default in FIT_DEFAULTS.items():
+            out[key] = self.take(table, key, "fit", "fit", default=default)
+        for key in ("paper_loss", "smoothness", "reference"):
+            if out[key] < 0:
+                self.fail(f"fit.{key} = {out[key]} must be a non-negative weight", "fit", key)
+        if out["samples"] < 0:
+            self.fail(f"fit.samples = {out['samples']} must be >= 0 (0: 8 per knot span)", "fit", "samples")
+        if not 1 <= out["smoothness_order"] <= 4:
+            self.fail(f"fit.smoothness_order = {out['smoothness_order']} must be 1..4", "fit",
+                      "smoothness_order")
+        if out["max_iterations"] < 1:
+            self.fail(f"fit.max_iterations = {out['max_iterations']} must be >= 1", "fit",
+                      "max_iterations")
+        solvers = ("auto", "dense_qr", "dense_normal_cholesky", "cgnr")
+        if out["linear_solver"] not in solvers:
+            self.fail(f"fit.linear_solver = {out['linear_solver']!r} is not one of "
+                      f"{', '.join(solvers)}", "fit", "linear_solver")
+        targets = []
+        ids = set(team.agent_ids)
+        for k, target in enumerate(self.take(table, "targets", "fit", "fit", default=[])):
+            where = f"fit.targets[{k}]"
+            self.check_keys(target, "fit.targets", where)
+            t = {"agents": self.take(target, "agents", "fit.targets", where)}
+            if t["agents"] != "all":
+                for agent in t["agents"]:
+                    if agent not in ids:
+                        self.fail(f"{where}.agents: agent {agent} is not in the team", "fit.targets",
+                                  "agents")
+            has_time, has_window = "time" in target, "window" in target
+            if has_time == has_window:
+                self.fail(f"{where}: give exactly one of 'time' (s) or 'window' ([start, end] s)",
+                          "fit.targets")
+            if has_time:
+                time = self.take(target, "time", "fit.targets", where)
+                t["window"] = [time, time]
+                t["samples"] = 1
+            else:
+                window = self.take(target, "window", "fit.targets", where)
+                if len(window) != 2 or not window[0] < window[1]:
+                    self.fail(f"{where}.window must be [start, end] with start < end, got {window}",
+                              "fit.targets", "window")
+                t["window"] = window
+                t["samples"] = self.take(target, "samples", "fit.targets", where, default=11)
+                if t["samples"] < 2:
+                    self.fail(f"{where}.samples = {t['samples']} must be >= 2 for a window",
+                              "fit.targets", "samples")
+            if t["window"][0] < t0 or t["window"][1] > tf:
+                self.fail(f"{where}: time {t['window']} s is outside the scenario's [{t0}, {tf}] s",
+                          "fit.targets", "window" if has_window else "time")
+            has_positions, has_scale = "positions" in target, "scale" in target
+            if has_positions == has_scale:
+                self.fail(f"{where}: give exactly one of 'positions' or 'scale'", "fit.targets")
+            count = len(team.agent_ids) if t["agents"] == "all" else len(t["agents"])
+            if has_positions:
+                t["positions"] = self.take(target, "positions", "fit.targets", where)
+                if len(t["positions"]) not in (1, count):
+                    self.fail(f"{where}.positions: {len(t['positions'])} positions for {count} "
+                              f"agents (give one, or one per agent)", "fit.targets", "positions")
+            else:
+                t["scale"] = self.take(target, "scale", "fit.targets", where)
+            t["frame"] = self.take(target, "frame", "fit.targets", where, default="relative")
+            if t["frame"] not in ("relative", "absolute"):
+                self.fail(f"{where}.frame must be 'relative' (to d(t)) or 'absolute', got "
+                          f"{t['frame']!r}", "fit.targets", "frame")
+            if has_scale and t["frame"] != "relative":
+                self.fail(f"{where}: 'scale' targets are relative to d(t)", "fit.targets", "frame")
+            t["axes"] = self.take(target, "axes", "fit.targets", where, default="xyz")
+            if not t["axes"] or any(a not in "xyz" for a in t["axes"]):
+                self.fail(f"{where}.axes must be letters of 'xyz', got {t['axes']!r}",
+                          "fit.targets", "axes")
+            t["weight"] = self.take(target, "weight", "fit.targets", where, default=1.0)
+            if t["weight"] < 0:
+                self.fail(f"{where}.weight = {t['weight']} must be non-negative", "fit.targets",
+                          "weight")
+            targets.append(t)
+        out["targets"] = targets
+        return out
+
     def _team_error(self, error: _core.TeamError) -> None:
         """Re-raise a C++ TeamError at the best line: the agent's block (its
         reference, leaders or weights, else its id), else the team table."""
@@ -486,4 +631,20 @@ def dump_toml(data: dict[str, Any]) -> str:
         out += ["", "[[agents]]"]
         for key, value in agent.items():
             out.append(f"{key} = {_value(value)}")
+    fit = data.get("fit")
+    if fit:
+        out += ["", "[fit]"]
+        for key in FIT_DEFAULTS:
+            out.append(f"{key} = {_value(fit[key])}")
+        for target in fit["targets"]:
+            out += ["", "[[fit.targets]]"]
+            t = dict(target)
+            if t["samples"] == 1 and t["window"][0] == t["window"][1]:
+                out.append(f"time = {_value(t['window'][0])}")
+            else:
+                out.append(f"window = {_value(t['window'])}")
+                out.append(f"samples = {_value(t['samples'])}")
+            for key in ("agents", "positions", "scale", "frame", "axes", "weight"):
+                if key in t:
+                    out.append(f"{key} = {_value(t[key])}")
     return "\n".join(out) + "\n"

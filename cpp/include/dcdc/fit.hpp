@@ -69,9 +69,11 @@ struct FitOptions {
                                     // 0: 8 per knot span + 1 (89 for 16 control points)
   int report_samples = 601;         // grid of the reported paper loss (the paper's 601)
   std::vector<ShapeTarget> targets; // shape targets
-  double smoothness_weight = 1e-6;  // weight of the derivative penalty
+  double smoothness_weight = 1e-3;  // weight of the derivative penalty
   int smoothness_order = 2;         // m, 1..4, below the number of control points
-  double reference_weight = 1e-6;   // weight of the pull toward reference weights
+  double reference_weight = 1e-3;   // weight of the pull toward reference weights
+                                    // (1e-3: well conditioned; at 1e-6 the solves
+                                    // crawl for 100+ iterations on large teams)
   int max_iterations = 200;         // trust-region iterations, all active-set rounds
   double cost_tolerance = 1e-11;    // stop once the objective is below this times its start
   double function_tolerance = 1e-10;// Ceres: relative cost decrease to stop

@@ -1,0 +1,187 @@
+"""Plans: fitted deformation weights with the scenario they belong to.
+
+A :class:`Plan` evaluates every agent's desired position and its time
+derivatives at any time; it is saved to and loaded from an NPZ file that
+embeds the scenario (TOML) and the fit report (JSON), so a plan file is
+self-contained.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path as FilePath
+from typing import Any, Callable
+
+import numpy as np
+
+from . import _core
+from .scenario import Scenario, ScenarioError, load_scenario_text
+
+PLAN_FORMAT = "dcdc-plan-1"
+
+
+class PlanError(ValueError):
+    """A plan file that cannot be used (names the file and what is wrong)."""
+
+
+class Plan:
+    """Fitted weights of a scenario's deformation.
+
+    ``positions(t)`` takes times of shape (T,) in seconds and returns
+    (T, N, 3) float64, ENU metres, ordered by agent id; ``derivative(t,
+    order)`` the same for orders 1 (m/s) to 4 (snap, m/s^4).
+    """
+
+    def __init__(self, scenario: Scenario, params: np.ndarray, report: dict[str, Any] | None = None):
+        self.scenario = scenario
+        self.deformation = scenario.deformation()
+        params = np.ascontiguousarray(params, dtype=np.float64)
+        if params.shape != (self.deformation.num_parameters,):
+            raise PlanError(f"plan has {params.size} parameters; scenario '{scenario.name}' "
+                            f"needs {self.deformation.num_parameters}")
+        self.params = params
+        self.report = report or {}
+
+    @property
+    def t0(self) -> float:
+        return self.deformation.t0
+
+    @property
+    def tf(self) -> float:
+        return self.deformation.tf
+
+    @property
+    def agent_ids(self) -> list[int]:
+        return self.scenario.team.agent_ids
+
+    def positions(self, t) -> np.ndarray:
+        """(T, N, 3) desired positions, ENU metres, at times t (T,) s."""
+        return self.deformation.positions(self.params, np.atleast_1d(np.asarray(t, dtype=float)))
+
+    def derivative(self, t, order: int) -> np.ndarray:
+        """(T, N, 3) d^order p / dt^order at times t (T,) s; order 0..4."""
+        return self.deformation.derivative(self.params, np.atleast_1d(np.asarray(t, dtype=float)),
+                                           order)
+
+    def alphas(self, t: float) -> np.ndarray:
+        """alpha of each boundary leader at t (in team.boundary_leaders order)."""
+        return self.deformation.alphas(self.params, t)
+
+    def betas(self, t: float) -> list[np.ndarray]:
+        """Each follower's weights at t (team.followers order, leaders order)."""
+        return self.deformation.betas(self.params, t)
+
+    def max_constraint_violation(self) -> float:
+        return self.deformation.max_constraint_violation(self.params)
+
+    def save(self, path: str | FilePath) -> None:
+        """Write the plan (parameters, scenario, report) to an NPZ file."""
+        report = {k: v for k, v in self.report.items() if k != "params"}
+        path = FilePath(path)
+        if path.parent and not path.parent.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb") as f:
+            np.savez(f, format=PLAN_FORMAT, params=self.params, scenario=self.scenario.to_toml(),
+                     report=json.dumps(report), agent_ids=np.array(self.agent_ids),
+                     t0=self.t0, tf=self.tf)
+
+
+def load_plan(path: str | FilePath) -> Plan:
+    """Load a plan written by :meth:`Plan.save` (or ``dcdc plan``)."""
+    path = FilePath(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            fields = {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise PlanError(f"{path}: no such plan file") from None
+    except (OSError, ValueError) as error:
+        raise PlanError(f"{path}: not a dcdc plan (NPZ) file: {error}") from None
+    missing = [k for k in ("format", "params", "scenario") if k not in fields]
+    if missing:
+        raise PlanError(f"{path}: not a dcdc plan: missing {', '.join(missing)}")
+    if str(fields["format"]) != PLAN_FORMAT:
+        raise PlanError(f"{path}: plan format {str(fields['format'])!r}, expected {PLAN_FORMAT!r}")
+    try:
+        scenario = load_scenario_text(str(fields["scenario"]), f"{path} (embedded scenario)")
+    except ScenarioError as error:
+        raise PlanError(str(error)) from None
+    report = json.loads(str(fields["report"])) if "report" in fields else {}
+    try:
+        return Plan(scenario, fields["params"], report)
+    except PlanError as error:
+        raise PlanError(f"{path}: {error}") from None
+
+
+def random_start(scenario: Scenario, seed: int = 0) -> np.ndarray:
+    """Random weights inside every bound: alpha uniform in its range, each
+    follower's weights at each control point uniform on its capped simplex
+    (a random point of the box coordinates the fit uses)."""
+    rng = np.random.default_rng(seed)
+    d = scenario.deformation()
+    params = d.reference_parameters()
+    team = scenario.team
+    n = d.basis.num_control_points
+    for slot in range(len(team.boundary_leaders)):
+        o = d.alpha_offset(slot)
+        params[o:o + n] = rng.uniform(team.alpha_min, team.alpha_max, n)
+    for agent in team.followers:
+        m = len(team.leaders(agent))
+        lo, hi = team.beta_bounds(agent)
+        for c in range(n):
+            w = _stick_breaking(rng.uniform(0, 1, m - 1), m, lo, hi)
+            for j in range(m):
+                params[d.beta_index(agent, j, c)] = w[j]
+    return params
+
+
+def _stick_breaking(s: np.ndarray, m: int, lo: float, hi: float) -> np.ndarray:
+    out = np.empty(m)
+    remainder = 1.0
+    for k in range(m - 1):
+        rest = m - 1 - k
+        low = max(lo, remainder - rest * hi)
+        high = max(low, min(hi, remainder - rest * lo))
+        out[k] = low + (high - low) * s[k]
+        remainder -= out[k]
+    out[m - 1] = min(hi, max(lo, remainder))
+    return out
+
+
+def fit_plan(scenario: Scenario, method: str = "ceres", start: str | np.ndarray = "reference",
+             seed: int = 0, epochs: int = 6000, learning_rate: float = 0.01,
+             exact_projection: bool = True,
+             progress: Callable[[int, float], Any] | None = None,
+             options: _core.FitOptions | None = None) -> Plan:
+    """Fit the scenario's weights; returns the Plan (its ``report`` says how).
+
+    method: "ceres" (the scenario's [fit] objective) or "sgd" (the paper's
+    method on its loss alone, `epochs` steps at `learning_rate`).
+    start: "reference" (the team's reference weights), "random" (random
+    admissible weights from `seed`), or a parameter vector.
+    """
+    d = scenario.deformation()
+    if isinstance(start, str):
+        if start == "reference":
+            initial = d.reference_parameters()
+        elif start == "random":
+            initial = random_start(scenario, seed)
+        else:
+            raise ValueError(f"start must be 'reference', 'random' or a parameter vector, got {start!r}")
+    else:
+        initial = np.asarray(start, dtype=float)
+    if method == "ceres":
+        options = options or scenario.fit_options()
+        problem = options.is_valid(d)
+        if problem:
+            raise ScenarioError(f"{scenario.source}: [fit]: {problem}")
+        report = _core.fit(d, initial, options, progress)
+    elif method == "sgd":
+        baseline = _core.BaselineOptions()
+        baseline.epochs = epochs
+        baseline.learning_rate = learning_rate
+        baseline.exact_projection = exact_projection
+        report = _core.fit_baseline(d, initial, baseline, progress)
+    else:
+        raise ValueError(f"method must be 'ceres' or 'sgd', got {method!r}")
+    report["start"] = start if isinstance(start, str) else "given"
+    return Plan(scenario, report["params"], report)

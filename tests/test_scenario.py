@@ -145,7 +145,8 @@ def test_bad_scenarios_name_file_line_key_and_value(write_scenario, edits, where
 
 def test_toml_syntax_error_names_file_and_line(write_scenario):
     path = write_scenario(("a = 100.0", "a = = 100.0"))
-    with pytest.raises(dcdc.ScenarioError, match=r"not valid TOML.*line 17"):
+    line = _line(path, "[path]", "a = = 100.0")
+    with pytest.raises(dcdc.ScenarioError, match=rf"{path}: not valid TOML.*line {line}"):
         dcdc.load_scenario(path)
 
 

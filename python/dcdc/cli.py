@@ -188,7 +188,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.epochs < 0:
         raise UsageError(f"--epochs {args.epochs} must be >= 0")
     if not args.lr > 0:
-        raise UsageError(f"--lr {args.lr} must be positive")
+        raise UsageError(f"--lr {args.lr:g} must be positive")
     progress = _FitProgress(args.method, args.epochs if args.method == "sgd" else None)
     print(f"fitting {scenario.team.size} agents of '{scenario.name}' ({args.method}, start "
           f"{args.start})...", file=sys.stderr)

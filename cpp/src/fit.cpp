@@ -1,6 +1,7 @@
 #include "dcdc/fit.hpp"
 
 #include <chrono>
+#include <limits>
 #include <cmath>
 #include <map>
 #include <sstream>
@@ -147,6 +148,13 @@ Eigen::VectorXd ToW(const Deformation& deformation, const Coordinates& coords,
 }
 
 constexpr int kMaxActiveSetRounds = 30;
+// A round improving the objective by less than this (relative) ends the fit.
+constexpr double kStalledRound = 1e-4;
+
+// Above this many unknowns the dense normal equations (n^2 memory, n^2 rows
+// of work per iteration) lose to CGNR: at 3100 unknowns (N = 100) an
+// iteration took 1.4 s dense against 20 ms with CGNR.
+constexpr int kDenseLimit = 1000;
 
 internal::ActiveSet MakeActiveSet(const Deformation& deformation, const Coordinates& coords) {
   const Team& team = deformation.team();
@@ -504,7 +512,7 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
   // (Ceres' dogleg needs a factorisation, so CGNR runs under LM.)
   solver.minimizer_type = ceres::TRUST_REGION;
   std::string linear = options.linear_solver;
-  if (linear == "auto") linear = coords.size <= 4000 ? "dense_normal_cholesky" : "cgnr";
+  if (linear == "auto") linear = coords.size <= kDenseLimit ? "dense_normal_cholesky" : "cgnr";
   solver.trust_region_strategy_type =
       linear == "cgnr" ? ceres::LEVENBERG_MARQUARDT : ceres::DOGLEG;
   report.linear_solver = linear;
@@ -541,6 +549,7 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
   // Active-set rounds: Ceres solves with the coordinates on a bound held;
   // then the full gradient tells which held ones would move inward, and
   // those are released for the next round.
+  double previous_cost = std::numeric_limits<double>::infinity();
   for (int round = 0; !report.converged && round < kMaxActiveSetRounds; ++round) {
     solver.max_num_iterations = options.max_iterations - done;
     if (solver.max_num_iterations <= 0) break;
@@ -569,7 +578,12 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
     const int released = summary.termination_type == ceres::USER_SUCCESS
                              ? 0
                              : ReleaseInward(problem, assembled.blocks, u, cost_tolerance, &active);
-    if (released == 0) {
+    // A round that released weights but bought (almost) nothing: the
+    // gradient's inward pull was noise; the point is optimal to tolerance.
+    const bool stalled =
+        round > 0 && previous_cost - summary.final_cost <= kStalledRound * summary.final_cost;
+    previous_cost = summary.final_cost;
+    if (released == 0 || stalled) {
       report.termination = "convergence";
       report.converged = true;
     } else {

@@ -76,10 +76,10 @@ struct FitOptions {
                                     // crawl for 100+ iterations on large teams)
   int max_iterations = 200;         // trust-region iterations, all active-set rounds
   double cost_tolerance = 1e-11;    // stop once the objective is below this times its start
-  double function_tolerance = 1e-10;// Ceres: relative cost decrease to stop
+  double function_tolerance = 1e-7; // Ceres: relative cost decrease to stop (each active-set round)
   double gradient_tolerance = 1e-16;// Ceres: scaled gradient max-norm to stop
   double parameter_tolerance = 1e-14;// Ceres: relative step size to stop
-  std::string linear_solver = "auto";// "auto" (dense below 4000 unknowns, else cgnr),
+  std::string linear_solver = "auto";// "auto" (dense up to 1000 unknowns, else cgnr),
                                      // "dense_qr", "dense_normal_cholesky", "cgnr"
   int num_threads = 1;
   // Called after every iteration with (iteration, total cost); returning

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job on the built-in paper scenario: set up whatever is missing,
-# validate the paper team, and write its desired positions along the ellipse
-# (reference weights, no fitted plan yet) to out/paper/.
+# validate the paper team, write its desired positions along the ellipse,
+# and fit plans (the paper team from random weights, and the gap passage)
+# into out/paper/.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 scripts/setup.sh
@@ -12,4 +13,7 @@ dcdc scenario paper -o "$out/scenario.toml"
 dcdc positions paper --times 0:60:0.5 -o "$out/positions.csv"
 dcdc positions paper --times 0:60:0.5 -o "$out/positions.npz"
 dcdc positions paper --times 0:60:0.5 --alpha 0.5 -o "$out/positions_alpha_0.5.csv"
-echo "outputs in $out/: scenario.toml, positions.csv, positions.npz, positions_alpha_0.5.csv"
+dcdc plan paper --start random --seed 1 -o "$out/plan.npz"
+dcdc plan examples/gap.toml -o "$out/gap_plan.npz"
+echo "outputs in $out/: scenario.toml, positions.csv, positions.npz, positions_alpha_0.5.csv,"
+echo "  plan.npz (the paper team fitted from random weights), gap_plan.npz (the gap passage)"

@@ -148,13 +148,14 @@ Eigen::VectorXd ToW(const Deformation& deformation, const Coordinates& coords,
 }
 
 constexpr int kMaxActiveSetRounds = 30;
-// A round improving the objective by less than this (relative) ends the fit.
-constexpr double kStalledRound = 1e-4;
 
 // Above this many unknowns the dense normal equations (n^2 memory, n^2 rows
 // of work per iteration) lose to CGNR: at 3100 unknowns (N = 100) an
 // iteration took 1.4 s dense against 20 ms with CGNR.
 constexpr int kDenseLimit = 1000;
+// A round improving the objective by less than this (relative) ends the fit.
+constexpr double kStalledRound = 1e-4;
+
 
 internal::ActiveSet MakeActiveSet(const Deformation& deformation, const Coordinates& coords) {
   const Team& team = deformation.team();
@@ -206,11 +207,19 @@ struct Assembled {
   std::vector<double*> blocks;  // every parameter block, in u order
 };
 
-// The fit's time grid for the paper's loss: as given, or 8 per knot span.
-int FitSamples(const Deformation& deformation, const FitOptions& options) {
+// The fit's time grid for the paper's loss, as given or automatic: 8 per
+// knot span, or 3 for large problems (above kDenseLimit unknowns) that keep
+// a smoothness term. The residual's rank (2 or 3 per time) bounds the CGNR
+// iterations per step: on a generated team of 1000 agents, 3 per span
+// fitted in 13 s to a loss (on 601 times) of 4e-10 m^2, 8 per span in 57 s
+// to 3e-10. Without smoothness the weights can wiggle between coarse
+// samples (the paper team from random weights: 4e-5 on 601 times with 3
+// per span, below 1e-10 with 8).
+int FitSamples(const Deformation& deformation, const FitOptions& options, int unknowns) {
   if (options.paper_loss_samples > 0) return options.paper_loss_samples;
   const BSplineBasis& basis = deformation.basis();
-  return 8 * (basis.num_control_points() - basis.degree()) + 1;
+  const int per_span = unknowns > kDenseLimit && options.smoothness_weight > 0 ? 3 : 8;
+  return per_span * (basis.num_control_points() - basis.degree()) + 1;
 }
 
 Eigen::VectorXd UniformTimes(double a, double b, int samples) {
@@ -288,7 +297,7 @@ Assembled Assemble(const Deformation& deformation, const FitOptions& options,
   if (options.paper_loss_weight > 0) {
     auto support = std::make_shared<const Support>(team, MeanOfPureFollowers(team), 1);
     const Eigen::VectorXd times =
-        UniformTimes(deformation.t0(), deformation.tf(), FitSamples(deformation, options));
+        UniformTimes(deformation.t0(), deformation.tf(), FitSamples(deformation, options, coords.size));
     const double scale = std::sqrt(options.paper_loss_weight / times.size());
     // mean_{Lp} p - d = sum_s Lambda_s alpha_s a_s: an axis on which every
     // primary leader's reference is zero (z of a planar team) is zero for

@@ -66,6 +66,22 @@ struct Progress {
   }
 };
 
+// Runs fit(deformation, initial, options) without the GIL, with the Python
+// progress callable wired in; returns the report as a dict.
+template <typename Options, typename FitFunction>
+py::dict RunFit(FitFunction fit, const Deformation& deformation, const Eigen::VectorXd& initial,
+                Options options, py::object progress) {
+  Progress wrapper{progress, nullptr};
+  options.progress = wrapper.Function();
+  FitReport report;
+  {
+    py::gil_scoped_release release;
+    report = fit(deformation, initial, options);
+  }
+  if (wrapper.error) std::rethrow_exception(wrapper.error);
+  return ReportToDict(report);
+}
+
 }  // namespace
 
 void BindFit(py::module_& m) {
@@ -131,17 +147,7 @@ void BindFit(py::module_& m) {
   m.def(
       "fit",
       [](const Deformation& deformation, const Eigen::VectorXd& initial, FitOptions options,
-         py::object progress) {
-        Progress wrapper{progress, nullptr};
-        options.progress = wrapper.Function();
-        FitReport report;
-        {
-          py::gil_scoped_release release;
-          report = Fit(deformation, initial, options);
-        }
-        if (wrapper.error) std::rethrow_exception(wrapper.error);
-        return ReportToDict(report);
-      },
+         py::object progress) { return RunFit(Fit, deformation, initial, options, progress); },
       py::arg("deformation"), py::arg("initial"), py::arg("options"),
       py::arg("progress") = py::none(),
       "Ceres fit from `initial` (feasible parameters); returns the report as a dict with "
@@ -151,15 +157,7 @@ void BindFit(py::module_& m) {
       "fit_baseline",
       [](const Deformation& deformation, const Eigen::VectorXd& initial, BaselineOptions options,
          py::object progress) {
-        Progress wrapper{progress, nullptr};
-        options.progress = wrapper.Function();
-        FitReport report;
-        {
-          py::gil_scoped_release release;
-          report = FitBaseline(deformation, initial, options);
-        }
-        if (wrapper.error) std::rethrow_exception(wrapper.error);
-        return ReportToDict(report);
+        return RunFit(FitBaseline, deformation, initial, options, progress);
       },
       py::arg("deformation"), py::arg("initial"), py::arg("options"),
       py::arg("progress") = py::none(), "The paper's projected SGD; report dict as fit().");

@@ -1,5 +1,7 @@
 #include "dcdc/deformation.hpp"
 
+#include "dcdc/simplex.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <sstream>
@@ -176,6 +178,27 @@ double Deformation::MaxConstraintViolation(const Eigen::VectorXd& params) const 
     }
   }
   return worst;
+}
+
+void Deformation::ProjectToConstraints(Eigen::VectorXd* params, bool exact) const {
+  CheckParams(*params);
+  const int n = basis_.num_control_points();
+  for (size_t s = 0; s < team_->boundary().size(); ++s) {
+    auto seg = params->segment(alpha_offset(static_cast<int>(s)), n);
+    seg = seg.cwiseMax(team_->alpha_min()).cwiseMin(team_->alpha_max());
+  }
+  for (int i : team_->followers()) {
+    const Agent& a = team_->agent(i);
+    const int m = static_cast<int>(a.leaders.size());
+    for (int c = 0; c < n; ++c) {
+      auto group = params->segment(beta_group(i, c), m);
+      if (exact) {
+        group = ProjectToCappedSimplex(group, a.beta_min, a.beta_max);
+      } else {
+        group = group.cwiseMax(a.beta_min).cwiseMin(a.beta_max);
+      }
+    }
+  }
 }
 
 }  // namespace dcdc

@@ -393,20 +393,7 @@ Eigen::VectorXd FeasibleStart(const Deformation& deformation, const Eigen::Vecto
     throw std::invalid_argument(s.str());
   }
   Eigen::VectorXd x = initial;
-  const Team& team = deformation.team();
-  const int n = deformation.basis().num_control_points();
-  for (size_t s = 0; s < team.boundary().size(); ++s) {
-    auto seg = x.segment(deformation.alpha_offset(static_cast<int>(s)), n);
-    seg = seg.cwiseMax(team.alpha_min()).cwiseMin(team.alpha_max());
-  }
-  for (int i : team.followers()) {
-    const Agent& a = team.agent(i);
-    const int m = static_cast<int>(a.leaders.size());
-    for (int c = 0; c < n; ++c) {
-      auto group = x.segment(deformation.beta_group(i, c), m);
-      group = ProjectToCappedSimplex(group, a.beta_min, a.beta_max);
-    }
-  }
+  deformation.ProjectToConstraints(&x);
   return x;
 }
 

@@ -6,7 +6,6 @@
 #include <sstream>
 
 #include "dcdc/fit.hpp"
-#include "dcdc/simplex.hpp"
 #include "fit_internal.hpp"
 
 namespace dcdc {
@@ -114,22 +113,7 @@ FitReport FitBaseline(const Deformation& deformation, const Eigen::VectorXd& ini
   for (int epoch = 0; epoch < options.epochs; ++epoch) {
     loss_and_gradient(true);
     x -= options.learning_rate * gradient;
-    for (size_t s = 0; s < team.boundary().size(); ++s) {
-      auto seg = x.segment(deformation.alpha_offset(static_cast<int>(s)), n);
-      seg = seg.cwiseMax(team.alpha_min()).cwiseMin(team.alpha_max());
-    }
-    for (int i : team.followers()) {
-      const Agent& a = team.agent(i);
-      const int m = static_cast<int>(a.leaders.size());
-      for (int c = 0; c < n; ++c) {
-        auto group = x.segment(deformation.beta_group(i, c), m);
-        if (options.exact_projection) {
-          group = ProjectToCappedSimplex(group, a.beta_min, a.beta_max);
-        } else {
-          group = group.cwiseMax(a.beta_min).cwiseMin(a.beta_max);
-        }
-      }
-    }
+    if (x.allFinite()) deformation.ProjectToConstraints(&x, options.exact_projection);
     report.iterations = epoch + 1;
     if (!x.allFinite()) {
       report.termination = "failure";

@@ -138,6 +138,26 @@ TEST_F(PaperDeformation, ConstraintViolationIsMeasured) {
   EXPECT_NEAR(deformation_.MaxConstraintViolation(params), 0.25, 1e-15);
 }
 
+TEST_F(PaperDeformation, ProjectToConstraintsRestoresFeasibility) {
+  Eigen::VectorXd params = RandomFeasibleParameters(deformation_, 4);
+  const Eigen::VectorXd feasible = params;
+  deformation_.ProjectToConstraints(&params);
+  EXPECT_LT((params - feasible).norm(), 1e-15);  // feasible points stay put
+  params[deformation_.alpha_offset(0) + 3] = 1.7;
+  params[deformation_.beta_index(8, 0, 5)] = 0.9;  // (0.9, 0.4): off the capped simplex;
+  params[deformation_.beta_index(8, 1, 5)] = 0.4;  // projection: shift 0.15, clip to (0.65, 0.35)
+  Eigen::VectorXd clamped = params;
+  deformation_.ProjectToConstraints(&params);
+  EXPECT_LE(deformation_.MaxConstraintViolation(params), 1e-15);
+  EXPECT_EQ(params[deformation_.alpha_offset(0) + 3], 1.0);
+  EXPECT_DOUBLE_EQ(params[deformation_.beta_index(8, 0, 5)], 0.65);
+  EXPECT_DOUBLE_EQ(params[deformation_.beta_index(8, 1, 5)], 0.35);
+  deformation_.ProjectToConstraints(&clamped, false);  // clamp: (0.65, 0.4), sum 1.05
+  EXPECT_EQ(clamped[deformation_.beta_index(8, 0, 5)], 0.65);
+  EXPECT_EQ(clamped[deformation_.beta_index(8, 1, 5)], 0.4);
+  EXPECT_NEAR(deformation_.MaxConstraintViolation(clamped), 0.05, 1e-12);
+}
+
 TEST_F(PaperDeformation, SampleFillsRowMajorBuffer) {
   const Eigen::VectorXd params = RandomFeasibleParameters(deformation_, 2);
   const Eigen::VectorXd times = (Eigen::VectorXd(3) << 0.0, 30.0, 60.0).finished();

@@ -103,6 +103,12 @@ class Deformation {
   // follower's weights = 1); 0 when feasible. Holds at every t.
   double MaxConstraintViolation(const Eigen::VectorXd& params) const;
 
+  // Puts `params` back inside the constraints: alphas clipped to their
+  // bounds; each follower's weights at each control point projected onto its
+  // capped simplex (exact), or, with exact = false, each weight clipped to
+  // its bounds (which does not restore sum = 1; the paper baseline's clamp).
+  void ProjectToConstraints(Eigen::VectorXd* params, bool exact = true) const;
+
  private:
   void CheckParams(const Eigen::VectorXd& params) const;
 

@@ -130,6 +130,8 @@ def test_generated_teams_are_valid(n):
      "3 positions for 2 agents"),
     ('[[fit.targets]]\nagents = [9]\ntime = 3.0\nscale = [1.0, 1.0, 1.0]\naxes = "xw"\n',
      "axes must be letters of 'xyz'"),
+    ('[[fit.targets]]\nagents = [9]\ntime = 3.0\nsamples = 4\nscale = [1.0, 1.0, 1.0]\n',
+     "'samples' applies to a 'window'"),
 ])
 def test_bad_fit_tables_are_named(write_scenario, edit, needle):
     path = write_scenario(("[team]\n", edit + "\n[team]\n"))
@@ -137,6 +139,17 @@ def test_bad_fit_tables_are_named(write_scenario, edit, needle):
         dcdc.load_scenario(path)
     assert str(info.value).startswith(f"{path}:")
     assert needle in str(info.value)
+
+
+def test_error_in_the_second_target_points_at_it(write_scenario):
+    targets = ('[[fit.targets]]\nagents = [9]\ntime = 3.0\nscale = [1.0, 1.0, 1.0]\nweight = 2.0\n'
+               '[[fit.targets]]\nagents = [10]\ntime = 4.0\nscale = [1.0, 1.0, 1.0]\nweight = -1.0\n')
+    path = write_scenario(("[team]\n", targets + "\n[team]\n"))
+    with pytest.raises(dcdc.ScenarioError) as info:
+        dcdc.load_scenario(path)
+    lines = path.read_text().splitlines()
+    line = next(n for n, text in enumerate(lines) if text == "weight = -1.0") + 1
+    assert str(info.value).startswith(f"{path}:{line}: fit.targets[1].weight = -1.0")
 
 
 def test_fit_table_round_trips():

@@ -150,6 +150,23 @@ def test_toml_syntax_error_names_file_and_line(write_scenario):
         dcdc.load_scenario(path)
 
 
+def test_errors_in_a_later_table_point_at_that_table(write_scenario):
+    # layer 3's bounds, not layer 2's
+    path = write_scenario(("beta_min = 0.35", "beta_min = 0.7"))
+    with pytest.raises(dcdc.ScenarioError) as info:
+        dcdc.load_scenario(path)
+    assert str(info.value).startswith(f"{path}:{_line(path, 'beta_min = 0.7', 'beta_min')}: ")
+    assert "layer 3" in str(info.value)
+
+
+def test_strings_with_control_characters_round_trip():
+    s = dcdc.load_scenario("paper")
+    data = dict(s.data)
+    data["description"] = 'tab\there, cr\rthere, quote " and backslash \\'
+    again = load_scenario_text(dcdc.scenario_from_data(data).to_toml())
+    assert again.description == data["description"]
+
+
 def test_missing_file_lists_builtins(tmp_path):
     with pytest.raises(dcdc.ScenarioError, match="no such scenario file.*paper"):
         dcdc.load_scenario(tmp_path / "nope.toml")

@@ -53,6 +53,10 @@ void BindDeformation(py::module_& m) {
           "evaluate",
           [](const Path& p, const py::array_t<double, py::array::c_style | py::array::forcecast>& t,
              int order) {
+            if (order < 0 || order > BSplineBasis::kMaxOrder) {
+              throw std::invalid_argument("derivative order must be in 0..4, got " +
+                                          std::to_string(order));
+            }
             const Eigen::VectorXd times = Times(t);
             py::array_t<double> out({static_cast<py::ssize_t>(times.size()), static_cast<py::ssize_t>(3)});
             Eigen::Matrix3Xd d(3, order + 1);
@@ -98,6 +102,15 @@ void BindDeformation(py::module_& m) {
       .def("alpha_offset", &Deformation::alpha_offset, py::arg("slot"))
       .def("beta_index",
            [](const Deformation& d, int id, int leader_slot, int c) {
+             const Team& team = d.team();
+             if (id < 1 || id > team.size() || team.agent(id - 1).layer == 1) {
+               throw std::invalid_argument("beta_index: agent " + std::to_string(id) +
+                                           " is not a follower");
+             }
+             const int m = static_cast<int>(team.agent(id - 1).leaders.size());
+             if (leader_slot < 0 || leader_slot >= m || c < 0 || c >= d.basis().num_control_points()) {
+               throw std::invalid_argument("beta_index: leader slot or control point out of range");
+             }
              return d.beta_index(id - 1, leader_slot, c);
            },
            py::arg("id"), py::arg("leader_slot"), py::arg("c"),

@@ -18,6 +18,10 @@ std::string Interval(double t0, double tf) {
 
 BSplineBasis BSplineBasis::Uniform(int degree, int num_control_points,
                                    double t0, double tf) {
+  if (degree < 1 || degree > kMaxDegree) {
+    throw std::invalid_argument("B-spline degree must be in 1.." + std::to_string(kMaxDegree) +
+                                ", got " + std::to_string(degree));
+  }
   if (num_control_points < degree + 1) {
     throw std::invalid_argument(
         "a degree-" + std::to_string(degree) + " B-spline needs at least " +
@@ -65,6 +69,11 @@ BSplineBasis::BSplineBasis(int degree, std::vector<double> knots)
   for (int i = 1; i < m; ++i) {
     if (knots_[i] < knots_[i - 1]) {
       throw std::invalid_argument("B-spline knots must be non-decreasing");
+    }
+  }
+  for (int i = degree_ + 1; i < num_control_points_; ++i) {
+    if (!(knots_[i] > knots_.front() && knots_[i] < knots_.back())) {
+      throw std::invalid_argument("B-spline interior knots must lie strictly inside (t0, tf)");
     }
   }
   for (int i = degree_ + 1; i < num_control_points_; ++i) {

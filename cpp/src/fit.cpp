@@ -410,7 +410,7 @@ std::string FitOptions::IsValid(const Deformation& deformation) const {
   if (paper_loss_samples < 0) s << "paper_loss samples = " << paper_loss_samples << " must be >= 0 (0: automatic); ";
   if (report_samples < 1) s << "report samples = " << report_samples << " must be >= 1; ";
   const int n = deformation.basis().num_control_points();
-  if (smoothness_order < 1 || smoothness_order > 4 || smoothness_order >= n) {
+  if (smoothness_weight > 0 && (smoothness_order < 1 || smoothness_order > 4 || smoothness_order >= n)) {
     s << "smoothness_order = " << smoothness_order << " must be in 1..min(4, control points - 1); ";
   }
   if (max_iterations < 1) s << "max_iterations = " << max_iterations << " must be >= 1; ";
@@ -457,6 +457,9 @@ std::string FitOptions::IsValid(const Deformation& deformation) const {
 }
 
 double PaperLoss(const Deformation& deformation, const Eigen::VectorXd& params, int samples) {
+  if (samples < 1) {
+    throw std::invalid_argument("paper loss: samples = " + std::to_string(samples) + " must be >= 1");
+  }
   const Team& team = deformation.team();
   const Eigen::VectorXd times = UniformTimes(deformation.t0(), deformation.tf(), samples);
   std::vector<Eigen::Matrix3Xd> p;
@@ -539,7 +542,8 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
 
   if (problem.NumResiduals() == 0 || coords.size == 0) {
     report.termination = "convergence";
-    report.message = "nothing to optimise: every weight is fixed by its bounds";
+    report.message = coords.size == 0 ? "nothing to optimise: every weight is fixed by its bounds"
+                                      : "nothing to optimise: no term depends on a free weight";
     report.converged = true;
   }
   // Active-set rounds: Ceres solves with the coordinates on a bound held;

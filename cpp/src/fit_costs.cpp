@@ -79,7 +79,7 @@ bool FunctionalCost::Evaluate(double const* const* parameters, double* residuals
     }
   }
   if (map_jacobians.size() < total) map_jacobians.resize(total);
-  double w[64];
+  thread_local std::vector<double> w;  // one weight group
   for (size_t k = 0; k < entries.size(); ++k) {
     const SupportEntry& e = entries[k];
     if (e.kind == SupportEntry::kCore) continue;
@@ -104,10 +104,11 @@ bool FunctionalCost::Evaluate(double const* const* parameters, double* residuals
         continue;
       }
       beta.setZero();
+      if (static_cast<int>(w.size()) < m) w.resize(m);
       for (int r = 0; r < per_weight; ++r) {
-        shape.Map(parameters[e.first_block] + (first_ + r) * t, w,
+        shape.Map(parameters[e.first_block] + (first_ + r) * t, w.data(),
                   map_jacobians.data() + map_offsets[k] + r * m * t);
-        beta += basis_[r] * Eigen::Map<const Eigen::VectorXd>(w, m);
+        beta += basis_[r] * Eigen::Map<const Eigen::VectorXd>(w.data(), m);
       }
     }
   }

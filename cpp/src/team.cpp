@@ -194,7 +194,7 @@ Team::Team(const TeamSpec& spec) {
         const double w = a.weights[j];
         if (w < out.beta_min - 1e-12 || w > out.beta_max + 1e-12) {
           Fail(a.id, "weights", "weight ", w, " of leader ", a.leaders[j], " is outside [",
-               out.beta_min, ", ", out.beta_max, "] (layer ", k, " bounds)");
+               out.beta_min, ", ", out.beta_max, "] (the bounds of layer ", out.layer, ")");
         }
         sum += w;
       }

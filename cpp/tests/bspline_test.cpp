@@ -97,6 +97,9 @@ TEST(BSplineBasis, RejectsBadInput) {
   EXPECT_THROW(BSplineBasis::Uniform(3, 6, 1.0, 1.0), std::invalid_argument);
   EXPECT_THROW(BSplineBasis::Uniform(3, 6, 0.0, NAN), std::invalid_argument);
   EXPECT_THROW(BSplineBasis(2, {0, 0, 1, 1, 1}), std::invalid_argument);  // not clamped at t0
+  // An interior knot on tf would leave an empty last span (0/0 at tf).
+  EXPECT_THROW(BSplineBasis(2, {0, 0, 0, 0.5, 1, 1, 1, 1}), std::invalid_argument);
+  EXPECT_THROW(BSplineBasis::Uniform(-3, 4, 0.0, 1.0), std::invalid_argument);
   const BSplineBasis basis = BSplineBasis::Uniform(3, 6, 0.0, 1.0);
   Eigen::MatrixXd out(1, 4);
   EXPECT_THROW(basis.Evaluate(1.5, 0, out), std::out_of_range);

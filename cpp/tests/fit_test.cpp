@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <random>
 
 #include "../src/fit_coordinates.hpp"
@@ -163,6 +164,34 @@ TEST_F(PaperFit, BadInputIsRejectedBeforeCeres) {
   bad = options;
   bad.smoothness_order = 0;
   EXPECT_THROW(Fit(deformation_, start, bad), std::invalid_argument);
+}
+
+TEST(Fit, FollowerWithManyLeaders) {
+  // 70 primary leaders on a circle lead one follower at the centre: a weight
+  // group of 70 (larger than any fixed scratch buffer).
+  TeamSpec spec;
+  for (int k = 0; k < 69; ++k) {
+    const double angle = 2 * M_PI * k / 69;
+    spec.agents.push_back(testing::Leader(k + 1, 40 * std::cos(angle), 40 * std::sin(angle)));
+    spec.boundary_leaders.push_back(k + 1);
+  }
+  spec.agents.push_back(testing::Leader(70, 0, 0));
+  spec.core_leader = 70;
+  AgentSpec follower;
+  follower.id = 71;
+  follower.has_reference = true;
+  follower.reference = Eigen::Vector3d(3, 2, 0);
+  for (int k = 1; k <= 70; ++k) follower.leaders.push_back(k);
+  spec.agents.push_back(follower);
+  spec.follower_layers = {{{71}, 0.0, 0.5}};
+  auto team = std::make_shared<Team>(spec);
+  auto path = std::make_shared<EllipsePath>(100, 80, 60, Eigen::Vector3d(0, 0, 10), 0, 60);
+  Deformation deformation(team, path, BSplineBasis::Uniform(5, 8, 0, 60));
+  FitOptions options;
+  options.max_iterations = 20;
+  const FitReport report = Fit(deformation, deformation.ReferenceParameters(), options);
+  EXPECT_LT(report.paper_loss_after, report.paper_loss_before);
+  EXPECT_LE(report.max_constraint_violation, 1e-12);
 }
 
 TEST_F(PaperFit, ProgressCallbackCanStopTheFit) {

@@ -202,9 +202,9 @@ class _Loader:
 
     # -- error reporting
     def _line_of(self, section: str | None = None, key: str | None = None,
-                 agent: int | None = None) -> int | None:
+                 agent: int | None = None, index: int = 0) -> int | None:
         """Best-effort 1-based line of a key: inside the [[agents]] block of
-        `agent`, or the [section] table, or anywhere."""
+        `agent`, or the `index`-th [section] / [[section]] table, or anywhere."""
         start, stop = 0, len(self.lines)
         if agent is not None:
             block = self._agent_block(agent)
@@ -213,12 +213,12 @@ class _Loader:
             start, stop = block
         elif section:
             header = re.compile(r"^\s*\[\[?\s*" + re.escape(section) + r"\s*\]\]?")
-            for n, line in enumerate(self.lines):
-                if header.match(line):
-                    start = n
-                    break
-            else:
+            starts = [n for n, line in enumerate(self.lines) if header.match(line)]
+            if index >= len(starts):
                 return None
+            start = starts[index]
+            stop = next((n for n in range(start + 1, len(self.lines))
+                         if re.match(r"^\s*\[", self.lines[n])), len(self.lines))
         if key is None:
             return start + 1
         pattern = re.compile(r"^\s*" + re.escape(key) + r"\s*=")
@@ -240,27 +240,27 @@ class _Loader:
         return None
 
     def fail(self, message: str, section: str | None = None, key: str | None = None,
-             agent: int | None = None) -> None:
-        line = self._line_of(section, key, agent) if self.lines else None
+             agent: int | None = None, index: int = 0) -> None:
+        line = self._line_of(section, key, agent, index) if self.lines else None
         where = f"{self.label}:{line}" if line else self.label
         raise ScenarioError(f"{where}: {message}")
 
     # -- typed access
     def check_keys(self, table: dict[str, Any], section: str, where: str,
-                   agent: int | None = None) -> None:
+                   agent: int | None = None, index: int = 0) -> None:
         allowed = _SCHEMA[section]
         for key in table:
             if key not in allowed:
                 hint = difflib.get_close_matches(key, allowed, n=1)
                 suggestion = f"; did you mean '{hint[0]}'?" if hint else \
                     f"; known keys: {', '.join(sorted(allowed))}"
-                self.fail(f"{where}: unknown key '{key}'{suggestion}", section or None, key, agent)
+                self.fail(f"{where}: unknown key '{key}'{suggestion}", section or None, key, agent, index)
         for key in _REQUIRED.get(section, []):
             if key not in table:
-                self.fail(f"{where}: missing required key '{key}'", section or None, None, agent)
+                self.fail(f"{where}: missing required key '{key}'", section or None, None, agent, index)
 
     def take(self, table: dict[str, Any], key: str, section: str, where: str,
-             default: Any = None, agent: int | None = None) -> Any:
+             default: Any = None, agent: int | None = None, index: int = 0) -> Any:
         if key not in table:
             return default
         kind = _SCHEMA[section][key]
@@ -268,13 +268,13 @@ class _Loader:
         full = f"{where}.{key}" if where else key
 
         def bad(expected: str) -> None:
-            self.fail(f"{full} must be {expected}, got {value!r}", section or None, key, agent)
+            self.fail(f"{full} must be {expected}, got {value!r}", section or None, key, agent, index)
 
         def number(v: Any) -> float:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 bad("a number" if kind == "float" else "numbers")
             if not math.isfinite(v):
-                self.fail(f"{full} = {value!r} is not finite", section or None, key, agent)
+                self.fail(f"{full} = {value!r} is not finite", section or None, key, agent, index)
             return float(v)
 
         if kind == "str":
@@ -359,7 +359,7 @@ class _Loader:
                 self.fail(f"safety.{key} = {value} m must not be negative", "safety", key)
 
         team, team_data, agents_data = self._team(data)
-        fit_data = self._fit(data, team, t0, tf)
+        fit_data = self._fit(data, team, t0, tf, control_points)
 
         normalised = {
             "name": name or default_name,
@@ -435,10 +435,10 @@ class _Loader:
         layers = []
         for k, layer in enumerate(self.take(table, "layers", "team", "team", default=[])):
             where = f"team.layers[{k}] (layer {k + 2})"
-            self.check_keys(layer, "team.layers", where)
-            agents = self.take(layer, "agents", "team.layers", where)
-            lo = self.take(layer, "beta_min", "team.layers", where)
-            hi = self.take(layer, "beta_max", "team.layers", where)
+            self.check_keys(layer, "team.layers", where, index=k)
+            agents = self.take(layer, "agents", "team.layers", where, index=k)
+            lo = self.take(layer, "beta_min", "team.layers", where, index=k)
+            hi = self.take(layer, "beta_max", "team.layers", where, index=k)
             layers.append(_core.LayerSpec(agents, lo, hi))
             layers_data.append({"agents": agents, "beta_min": lo, "beta_max": hi})
         if "agents" not in data:
@@ -474,7 +474,8 @@ class _Loader:
                      "alpha_max": alpha_max, "reach_tolerance": tolerance, "layers": layers_data}
         return team, team_data, agents_data
 
-    def _fit(self, data: dict[str, Any], team: _core.Team, t0: float, tf: float) -> dict[str, Any]:
+    def _fit(self, data: dict[str, Any], team: _core.Team, t0: float, tf: float,
+             control_points: int) -> dict[str, Any]:
         table = self.take(data, "fit", "", "", default={})
         self.check_keys(table, "fit", "fit")
         out: dict[str, Any] = {}
@@ -488,6 +489,10 @@ class _Loader:
         if not 1 <= out["smoothness_order"] <= 4:
             self.fail(f"fit.smoothness_order = {out['smoothness_order']} must be 1..4", "fit",
                       "smoothness_order")
+        if out["smoothness"] > 0 and out["smoothness_order"] >= control_points:
+            self.fail(f"fit.smoothness_order = {out['smoothness_order']} needs more than that many "
+                      f"control points (weights.control_points = {control_points})", "fit",
+                      "smoothness_order")
         if out["max_iterations"] < 1:
             self.fail(f"fit.max_iterations = {out['max_iterations']} must be >= 1", "fit",
                       "max_iterations")
@@ -499,59 +504,62 @@ class _Loader:
         ids = set(team.agent_ids)
         for k, target in enumerate(self.take(table, "targets", "fit", "fit", default=[])):
             where = f"fit.targets[{k}]"
-            self.check_keys(target, "fit.targets", where)
-            t = {"agents": self.take(target, "agents", "fit.targets", where)}
+            self.check_keys(target, "fit.targets", where, index=k)
+            t = {"agents": self.take(target, "agents", "fit.targets", where, index=k)}
             if t["agents"] != "all":
                 for agent in t["agents"]:
                     if agent not in ids:
                         self.fail(f"{where}.agents: agent {agent} is not in the team", "fit.targets",
-                                  "agents")
+                                  "agents", index=k)
             has_time, has_window = "time" in target, "window" in target
             if has_time == has_window:
                 self.fail(f"{where}: give exactly one of 'time' (s) or 'window' ([start, end] s)",
-                          "fit.targets")
+                          "fit.targets", index=k)
             if has_time:
-                time = self.take(target, "time", "fit.targets", where)
+                if "samples" in target:
+                    self.fail(f"{where}: 'samples' applies to a 'window', not a single 'time'",
+                              "fit.targets", "samples", index=k)
+                time = self.take(target, "time", "fit.targets", where, index=k)
                 t["window"] = [time, time]
                 t["samples"] = 1
             else:
-                window = self.take(target, "window", "fit.targets", where)
+                window = self.take(target, "window", "fit.targets", where, index=k)
                 if len(window) != 2 or not window[0] < window[1]:
                     self.fail(f"{where}.window must be [start, end] with start < end, got {window}",
-                              "fit.targets", "window")
+                              "fit.targets", "window", index=k)
                 t["window"] = window
-                t["samples"] = self.take(target, "samples", "fit.targets", where, default=11)
+                t["samples"] = self.take(target, "samples", "fit.targets", where, index=k, default=11)
                 if t["samples"] < 2:
                     self.fail(f"{where}.samples = {t['samples']} must be >= 2 for a window",
-                              "fit.targets", "samples")
+                              "fit.targets", "samples", index=k)
             if t["window"][0] < t0 or t["window"][1] > tf:
                 self.fail(f"{where}: time {t['window']} s is outside the scenario's [{t0}, {tf}] s",
-                          "fit.targets", "window" if has_window else "time")
+                          "fit.targets", "window" if has_window else "time", index=k)
             has_positions, has_scale = "positions" in target, "scale" in target
             if has_positions == has_scale:
-                self.fail(f"{where}: give exactly one of 'positions' or 'scale'", "fit.targets")
+                self.fail(f"{where}: give exactly one of 'positions' or 'scale'", "fit.targets", index=k)
             count = len(team.agent_ids) if t["agents"] == "all" else len(t["agents"])
             if has_positions:
-                t["positions"] = self.take(target, "positions", "fit.targets", where)
+                t["positions"] = self.take(target, "positions", "fit.targets", where, index=k)
                 if len(t["positions"]) not in (1, count):
                     self.fail(f"{where}.positions: {len(t['positions'])} positions for {count} "
-                              f"agents (give one, or one per agent)", "fit.targets", "positions")
+                              f"agents (give one, or one per agent)", "fit.targets", "positions", index=k)
             else:
-                t["scale"] = self.take(target, "scale", "fit.targets", where)
-            t["frame"] = self.take(target, "frame", "fit.targets", where, default="relative")
+                t["scale"] = self.take(target, "scale", "fit.targets", where, index=k)
+            t["frame"] = self.take(target, "frame", "fit.targets", where, index=k, default="relative")
             if t["frame"] not in ("relative", "absolute"):
                 self.fail(f"{where}.frame must be 'relative' (to d(t)) or 'absolute', got "
-                          f"{t['frame']!r}", "fit.targets", "frame")
+                          f"{t['frame']!r}", "fit.targets", "frame", index=k)
             if has_scale and t["frame"] != "relative":
-                self.fail(f"{where}: 'scale' targets are relative to d(t)", "fit.targets", "frame")
-            t["axes"] = self.take(target, "axes", "fit.targets", where, default="xyz")
+                self.fail(f"{where}: 'scale' targets are relative to d(t)", "fit.targets", "frame", index=k)
+            t["axes"] = self.take(target, "axes", "fit.targets", where, index=k, default="xyz")
             if not t["axes"] or any(a not in "xyz" for a in t["axes"]):
                 self.fail(f"{where}.axes must be letters of 'xyz', got {t['axes']!r}",
-                          "fit.targets", "axes")
-            t["weight"] = self.take(target, "weight", "fit.targets", where, default=1.0)
+                          "fit.targets", "axes", index=k)
+            t["weight"] = self.take(target, "weight", "fit.targets", where, index=k, default=1.0)
             if t["weight"] < 0:
                 self.fail(f"{where}.weight = {t['weight']} must be non-negative", "fit.targets",
-                          "weight")
+                          "weight", index=k)
             targets.append(t)
         out["targets"] = targets
         return out
@@ -567,7 +575,9 @@ class _Loader:
             self.fail(str(error), key=key if key in ("reference", "leaders", "weights") else "id",
                       agent=agent)
         if key in ("layers", "beta_min", "beta_max"):
-            self.fail(str(error), "team.layers", None if key == "layers" else key)
+            m = re.search(r"\blayer (\d+)", str(error))
+            index = int(m.group(1)) - 2 if m and int(m.group(1)) >= 2 else 0
+            self.fail(str(error), "team.layers", None if key == "layers" else key, index=index)
         if key in ("boundary_leaders", "core_leader", "alpha_min", "alpha_max", "reach_tolerance"):
             self.fail(str(error), "team", key)
         self.fail(str(error))
@@ -583,8 +593,15 @@ def _value(v: Any) -> str:
     if isinstance(v, float):
         return repr(v)
     if isinstance(v, str):
-        escaped = v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
-        return f'"{escaped}"'
+        out = []
+        for ch in v:
+            if ch == "\\" or ch == '"':
+                out.append("\\" + ch)
+            elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+                out.append(f"\\u{ord(ch):04x}")
+            else:
+                out.append(ch)
+        return '"' + "".join(out) + '"'
     if isinstance(v, list):
         return "[" + ", ".join(_value(x) for x in v) + "]"
     raise TypeError(f"cannot write {v!r} to TOML")

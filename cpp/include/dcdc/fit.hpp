@@ -4,22 +4,28 @@
 //
 // Unknowns: the B-spline control points of every boundary leader's alpha and
 // every follower's betas (Deformation's parameter layout). Constraints, exact
-// at every iterate and therefore at every t (partition of unity), by a
-// reparametrisation: the solver works on unconstrained coordinates u and
-// every u maps to feasible weights,
-//   alpha = alpha_min + (alpha_max - alpha_min) (1 + sin u) / 2,
-// and a follower's m weights at one control point come from m - 1 u's by
-// stick breaking, each weight taking the sine-mapped fraction of the range
-// that keeps the rest feasible, the last weight the remainder:
-//   beta_k in [max(lo, R - (m-1-k) hi), min(hi, R - (m-1-k) lo)],  R = 1 - sum_{j<k} beta_j.
-// The map covers the whole capped simplex {sum = 1, lo <= beta <= hi}; it is
-// smooth in u (up to the max/min switches for m >= 3), and its derivative
-// vanishes at a bound, so the solver approaches a bound smoothly rather than
-// being clipped onto it (MINUIT's sine transformation for bounded
-// parameters). A first version used Ceres box bounds and a projection
-// manifold: every clipped Gauss-Newton step lost about two thirds of its
-// predicted decrease and the fit crawled linearly; the map converges
-// quadratically on the same problems.
+// at every iterate and therefore at every t (partition of unity): Ceres works
+// on box-constrained coordinates, and every point of the box maps to
+// feasible weights:
+//   * an alpha control point is its own coordinate, box [alpha_min, alpha_max];
+//   * a follower's m weights at one control point come from m - 1 fractions
+//     s_k in [0, 1] by stick breaking: beta_k = L_k + (U_k - L_k) s_k with
+//     [L_k, U_k] = [max(lo, R - (m-1-k) hi), min(hi, R - (m-1-k) lo)],
+//     R = 1 - sum_{j<k} beta_j, and the last weight the remainder R. The map
+//     covers the capped simplex {sum = 1, lo <= beta <= hi}; for m = 2 it is
+//     linear.
+// Bounds: Ceres clips a step onto the box, and a clipped step loses most of
+// its predicted decrease, so a fit with many weights on bounds crawled. The
+// fit therefore runs active-set rounds: coordinates on a bound are held
+// (their Jacobian columns zeroed, so the Gauss-Newton model stays exact for
+// the rest), Ceres solves, and then the held coordinates whose full gradient
+// points into the box (the KKT sign test) are released for the next round,
+// until none would move or a round gains less than 1e-4 relative.
+// (Tried first: a projection manifold on the capped simplex, linear
+// convergence; MINUIT's sine transformation, stuck where alpha starts on
+// alpha_max.) Trust region: dogleg with dense normal equations up to 1000
+// unknowns, Levenberg-Marquardt with CGNR above (Ceres' dogleg needs a
+// factorisation).
 // Objective, each term with its weight w (sum of squared residuals):
 //   paper_loss  w * mean_k |mean_{i in Lp} p_i(t_k) - d(t_k)|^2 on a uniform
 //               grid of `paper_loss_samples` times on [t0, tf] (paper eq. 7).
@@ -36,10 +42,10 @@
 //               the otherwise under-determined problem well posed.
 // Structure: the residual of a time sample touches only the control points
 // active at that time (degree + 1 per weight). The paper loss touches every
-// follower's, so its Gauss-Newton matrix is dense: above a few thousand
-// unknowns the solve uses CGNR (conjugate gradients on the normal equations,
-// Jacobi preconditioner), whose cost per iteration is linear in the number
-// of Jacobian entries, never a dense factorisation.
+// follower's, so its Gauss-Newton matrix is dense: above 1000 unknowns the
+// solve uses CGNR (conjugate gradients on the normal equations, Jacobi
+// preconditioner), whose cost per iteration is linear in the number of
+// Jacobian entries and never forms that matrix.
 #pragma once
 
 #include <Eigen/Core>

@@ -11,6 +11,7 @@ add_library(dcdc_core STATIC
   src/fit_coordinates.cpp
   src/fit_costs.cpp
   src/fit.cpp
+  src/fit_lowrank.cpp
   src/fit_baseline.cpp
 )
 add_library(dcdc::core ALIAS dcdc_core)

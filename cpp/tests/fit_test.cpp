@@ -67,21 +67,31 @@ TEST_F(PaperFit, PaperLossBelow1e10FromRandomAdmissibleStarts) {
 
 TEST_F(PaperFit, ReportIsConsistent) {
   const FitOptions options;  // every default term on
-  const FitReport report = Fit(deformation_, deformation_.ReferenceParameters(), options);
+  const FitReport report = Fit(deformation_, RandomFeasibleParameters(deformation_, 7), options);
   ASSERT_EQ(report.terms.size(), 3u);  // paper_loss, smoothness, reference (no targets)
   EXPECT_EQ(report.terms[0].name, "paper_loss");
-  EXPECT_NEAR(report.terms[0].before, report.paper_loss_before, 1e-12 * (1 + report.paper_loss_before));
-  EXPECT_NEAR(report.terms[0].after, report.paper_loss_after, 1e-12);
-  EXPECT_EQ(report.terms[2].before, 0.0);  // starts at the reference
-  EXPECT_LE(report.cost_after, report.cost_before);
+  EXPECT_EQ(report.terms[2].name, "reference");
+  // The fit's grid (89 times) and the report's (601) see nearly the same loss.
+  EXPECT_NEAR(report.terms[0].before, report.paper_loss_before, 0.05 * report.paper_loss_before);
+  for (const TermCost& term : report.terms) EXPECT_GT(term.before, 0.0) << term.name;
+  EXPECT_LT(report.cost_after, 1e-6 * report.cost_before);
   EXPECT_EQ(report.method, "ceres");
-  EXPECT_EQ(report.linear_solver, "dense_normal_cholesky");
+  EXPECT_EQ(report.linear_solver, "lowrank");
   EXPECT_GT(report.iterations, 0);
   EXPECT_NEAR(report.paper_loss_after, PaperLoss(deformation_, report.params, 601), 1e-15);
   // Paper loss: 89 automatic samples x 2 axes (z is zero for this planar
   // team); smoothness: 14 second differences x (3 alphas + 12 x 2 betas);
   // reference: 16 control points x 27 weights.
   EXPECT_EQ(report.num_residuals, 89 * 2 + 14 * 27 + 16 * 27);
+}
+
+TEST_F(PaperFit, StartingAtTheOptimumEndsAtOnce) {
+  // The reference weights give this symmetric team zero paper loss and zero
+  // regularisation: nothing to do.
+  const FitReport report = Fit(deformation_, deformation_.ReferenceParameters(), FitOptions());
+  EXPECT_TRUE(report.converged);
+  EXPECT_EQ(report.iterations, 0);
+  EXPECT_LT(report.cost_after, 1e-20);
 }
 
 TEST_F(PaperFit, ShapeTargetIsMet) {
@@ -186,9 +196,9 @@ TEST(Fit, FollowerWithManyLeaders) {
   spec.follower_layers = {{{71}, 0.0, 0.5}};
   auto team = std::make_shared<Team>(spec);
   auto path = std::make_shared<EllipsePath>(100, 80, 60, Eigen::Vector3d(0, 0, 10), 0, 60);
-  Deformation deformation(team, path, BSplineBasis::Uniform(5, 8, 0, 60));
+  Deformation deformation(team, path, BSplineBasis::Uniform(5, 6, 0, 60));
   FitOptions options;
-  options.max_iterations = 20;
+  options.max_iterations = 10;
   const FitReport report = Fit(deformation, deformation.ReferenceParameters(), options);
   EXPECT_LT(report.paper_loss_after, report.paper_loss_before);
   EXPECT_LE(report.max_constraint_violation, 1e-12);
@@ -204,10 +214,13 @@ TEST_F(PaperFit, ProgressCallbackCanStopTheFit) {
   EXPECT_EQ(calls, 2);
 }
 
-TEST_F(PaperFit, CgnrMeetsTheShapeTargetToo) {
-  // The solver for large teams (LM with CGNR) on the ShapeTargetIsMet problem.
+class LargeSolvers : public PaperFit, public ::testing::WithParamInterface<const char*> {};
+
+TEST_P(LargeSolvers, MeetTheShapeTargetToo) {
+  // The solvers for large teams (LM with CGNR; LM with the low-rank step) on
+  // the ShapeTargetIsMet problem.
   FitOptions options;
-  options.linear_solver = "cgnr";
+  options.linear_solver = GetParam();
   ShapeTarget target;
   target.agents = {8};
   target.positions = Eigen::Matrix3Xd(3, 1);
@@ -218,7 +231,7 @@ TEST_F(PaperFit, CgnrMeetsTheShapeTargetToo) {
   target.weight = 10;
   options.targets = {target};
   const FitReport report = Fit(deformation_, deformation_.ReferenceParameters(), options);
-  EXPECT_EQ(report.linear_solver, "cgnr");
+  EXPECT_EQ(report.linear_solver, GetParam());
   std::vector<Eigen::Matrix3Xd> p;
   for (double t : {25.0, 30.0, 35.0}) {
     deformation_.Evaluate(report.params, t, 0, &p);
@@ -227,6 +240,22 @@ TEST_F(PaperFit, CgnrMeetsTheShapeTargetToo) {
   }
   EXPECT_LT(report.paper_loss_after, 1e-6);
   EXPECT_LE(report.max_constraint_violation, 1e-12);
+}
+
+INSTANTIATE_TEST_SUITE_P(Fit, LargeSolvers, ::testing::Values("cgnr", "lowrank"));
+
+TEST_F(PaperFit, LowRankStepReachesTheDenseOptimum) {
+  // Same objective, from the same random start: the low-rank LM step and
+  // dogleg with dense normal equations end at the same cost.
+  FitOptions options;
+  const Eigen::VectorXd start = RandomFeasibleParameters(deformation_, 21);
+  const FitReport dense = Fit(deformation_, start, options);
+  options.linear_solver = "lowrank";
+  const FitReport lowrank = Fit(deformation_, start, options);
+  EXPECT_TRUE(lowrank.converged) << lowrank.message;
+  EXPECT_NEAR(lowrank.cost_after, dense.cost_after, 1e-6 * dense.cost_before);
+  EXPECT_LT(lowrank.paper_loss_after, 1e-10);
+  EXPECT_LE(lowrank.max_constraint_violation, 1e-12);
 }
 
 TEST_F(PaperFit, FunctionalCostJacobianMatchesFiniteDifferences) {

@@ -496,7 +496,7 @@ class _Loader:
         if out["max_iterations"] < 1:
             self.fail(f"fit.max_iterations = {out['max_iterations']} must be >= 1", "fit",
                       "max_iterations")
-        solvers = ("auto", "dense_qr", "dense_normal_cholesky", "cgnr")
+        solvers = ("auto", "lowrank", "dense_qr", "dense_normal_cholesky", "cgnr")
         if out["linear_solver"] not in solvers:
             self.fail(f"fit.linear_solver = {out['linear_solver']!r} is not one of "
                       f"{', '.join(solvers)}", "fit", "linear_solver")

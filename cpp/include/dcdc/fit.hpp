@@ -23,9 +23,12 @@
 // until none would move or a round gains less than 1e-4 relative.
 // (Tried first: a projection manifold on the capped simplex, linear
 // convergence; MINUIT's sine transformation, stuck where alpha starts on
-// alpha_max.) Trust region: dogleg with dense normal equations up to 1000
-// unknowns, Levenberg-Marquardt with CGNR above (Ceres' dogleg needs a
-// factorisation).
+// alpha_max.) Steps: with smoothness or reference terms on (the default),
+// Levenberg-Marquardt with the low-rank step of fit_lowrank.hpp (Ceres
+// evaluates, the Woodbury identity solves), exact and linear in the team's
+// size; for the paper's loss alone on small problems, Ceres' dogleg with
+// dense normal equations; "cgnr" (Ceres' LM with conjugate gradients) and
+// "dense_qr" on request.
 // Objective, each term with its weight w (sum of squared residuals):
 //   paper_loss  w * mean_k |mean_{i in Lp} p_i(t_k) - d(t_k)|^2 on a uniform
 //               grid of `paper_loss_samples` times on [t0, tf] (paper eq. 7).
@@ -42,10 +45,11 @@
 //               the otherwise under-determined problem well posed.
 // Structure: the residual of a time sample touches only the control points
 // active at that time (degree + 1 per weight). The paper loss touches every
-// follower's, so its Gauss-Newton matrix is dense: above 1000 unknowns the
-// solve uses CGNR (conjugate gradients on the normal equations, Jacobi
-// preconditioner), whose cost per iteration is linear in the number of
-// Jacobian entries and never forms that matrix.
+// follower's, so its Gauss-Newton matrix is block diagonal (smoothness and
+// reference, one block per weight) plus a dense part of rank 2-3 per time
+// sample; the low-rank step factors the blocks and applies that part by the
+// Woodbury identity, O(P r^2) for P unknowns and r functional rows, and
+// never forms the P x P matrix.
 #pragma once
 
 #include <Eigen/Core>
@@ -87,8 +91,8 @@ struct FitOptions {
   double function_tolerance = 1e-7; // Ceres: relative cost decrease to stop (each active-set round)
   double gradient_tolerance = 1e-16;// Ceres: scaled gradient max-norm to stop
   double parameter_tolerance = 1e-14;// Ceres: relative step size to stop
-  std::string linear_solver = "auto";// "auto" (dense up to 1000 unknowns, else cgnr),
-                                     // "dense_qr", "dense_normal_cholesky", "cgnr"
+  std::string linear_solver = "auto";// "auto", "lowrank", "dense_qr",
+                                     // "dense_normal_cholesky", "cgnr" (see below)
   int num_threads = 1;
   // Called after every iteration with (iteration, total cost); returning
   // false stops the fit (reported as not converged, "aborted").

@@ -101,7 +101,7 @@ void BindFit(py::module_& m) {
       .def(py::init<>())
       .def_readwrite("paper_loss_weight", &FitOptions::paper_loss_weight)
       .def_readwrite("paper_loss_samples", &FitOptions::paper_loss_samples,
-                     "fit grid of the paper loss; 0 = 8 per knot span + 1")
+                     "fit grid of the paper loss; 0 = automatic (8 or 3 per knot span, see fit.hpp)")
       .def_readwrite("report_samples", &FitOptions::report_samples)
       .def_readwrite("targets", &FitOptions::targets)
       .def_readwrite("smoothness_weight", &FitOptions::smoothness_weight)

@@ -150,9 +150,9 @@ Eigen::VectorXd ToW(const Deformation& deformation, const Coordinates& coords,
 
 constexpr int kMaxActiveSetRounds = 30;
 
-// Above this many unknowns the dense normal equations (n^2 memory, n^2 rows
-// of work per iteration) lose to CGNR: at 3100 unknowns (N = 100) an
-// iteration took 1.4 s dense against 20 ms with CGNR.
+// Above this many unknowns dense normal equations (n^2 memory, n^2 rows of
+// work per iteration) are out: at 3100 unknowns (N = 100) an iteration took
+// 1.4 s; the low-rank step takes about 10 ms there.
 constexpr int kDenseLimit = 1000;
 // A round improving the objective by less than this (relative) ends the fit.
 constexpr double kStalledRound = 1e-4;
@@ -210,10 +210,10 @@ struct Assembled {
 
 // The fit's time grid for the paper's loss, as given or automatic: 8 per
 // knot span, or 3 for large problems (above kDenseLimit unknowns) that keep
-// a smoothness term. The residual's rank (2 or 3 per time) bounds the CGNR
-// iterations per step: on a generated team of 1000 agents, 3 per span
-// fitted in 13 s to a loss (on 601 times) of 4e-10 m^2, 8 per span in 57 s
-// to 3e-10. Without smoothness the weights can wiggle between coarse
+// a smoothness term. The residual's rows r (2 or 3 per time) make the
+// low-rank step O(P r^2): on a generated team of 1000 agents, 3 per span
+// fitted in 0.76 s to a loss (on 601 times) of 4.0e-10 m^2, 8 per span in
+// 1.8 s to 3.2e-10. Without smoothness the weights can wiggle between coarse
 // samples (the paper team from random weights: 4e-5 on 601 times with 3
 // per span, below 1e-10 with 8).
 int FitSamples(const Deformation& deformation, const FitOptions& options, int unknowns) {
@@ -420,10 +420,9 @@ std::string FitOptions::IsValid(const Deformation& deformation) const {
     s << "tolerances must be non-negative; ";
   }
   if (linear_solver != "auto" && linear_solver != "dense_qr" &&
-      linear_solver != "dense_normal_cholesky" && linear_solver != "cgnr" &&
-      linear_solver != "lowrank") {
+      linear_solver != "dense_normal_cholesky" && linear_solver != "lowrank") {
     s << "linear_solver '" << linear_solver
-      << "' is not one of auto, dense_qr, dense_normal_cholesky, cgnr, lowrank; ";
+      << "' is not one of auto, lowrank, dense_qr, dense_normal_cholesky; ";
   }
   if (num_threads < 1) s << "num_threads = " << num_threads << " must be >= 1; ";
   bool any = paper_loss_weight > 0 || smoothness_weight > 0 || reference_weight > 0;
@@ -503,6 +502,23 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
     }
   }
   report.paper_loss_before = PaperLoss(deformation, x0, options.report_samples);
+  // A start exactly on a bound (alpha = 1 = alpha_max at the reference)
+  // would be held through the whole first round, however hard the
+  // objective pulls it inward. A billionth of its range inside, it moves
+  // with the rest, and is held only if the first step clips it back: the gap
+  // example fitted in 6 iterations instead of 359, to a lower cost. (The
+  // report's "before" is the start as given; a start already below the
+  // cost tolerance is left alone.)
+  // Relative to the starting objective; a start at (numerically) zero cost
+  // counts as scale 1e-12, so rounding noise below ~1e-23 is zero.
+  const double cost_tolerance = options.cost_tolerance * std::max(report.cost_before_terms(), 1e-12);
+  if (report.cost_before_terms() > cost_tolerance) {
+    for (int k = 0; k < u.size(); ++k) {
+      const double inside = 1e-9 * (active.upper[k] - active.lower[k]);
+      if (u[k] <= active.lower[k]) u[k] = active.lower[k] + inside;
+      if (u[k] >= active.upper[k]) u[k] = active.upper[k] - inside;
+    }
+  }
 
   ceres::Solver::Options solver;
   // Dogleg rather than Levenberg-Marquardt: the paper's loss alone is a
@@ -510,29 +526,23 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
   // adaptive damping crawled (1e-10 after ~200 iterations on the paper
   // team from random weights) and dogleg's explicit step bound gets there
   // in ~10.
-  // (Ceres' dogleg needs a factorisation, so CGNR runs under LM.)
   solver.minimizer_type = ceres::TRUST_REGION;
   std::string linear = options.linear_solver;
   // auto: the low-rank step whenever the separable terms make the block
   // diagonal positive definite (it is exact and linear in the team's size:
-  // N = 1000 in 0.9 s, where CGNR took 13 s); dogleg with dense normal
+  // N = 1000 in 0.8 s, where Ceres' CGNR took 13 s); dogleg with dense normal
   // equations for small problems without them (the paper's loss alone,
   // whose singular zero set makes Levenberg-Marquardt crawl).
   if (linear == "auto") {
     const bool separable_terms = options.smoothness_weight > 0 || options.reference_weight > 0;
     linear = separable_terms || coords.size > kDenseLimit ? "lowrank" : "dense_normal_cholesky";
   }
-  solver.trust_region_strategy_type =
-      linear == "cgnr" ? ceres::LEVENBERG_MARQUARDT : ceres::DOGLEG;
+  solver.trust_region_strategy_type = ceres::DOGLEG;
   report.linear_solver = linear;
   if (linear == "dense_qr") {
     solver.linear_solver_type = ceres::DENSE_QR;
   } else if (linear == "dense_normal_cholesky") {
     solver.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
-  } else if (linear == "cgnr") {
-    solver.linear_solver_type = ceres::CGNR;
-    solver.preconditioner_type = ceres::JACOBI;
-    solver.max_linear_solver_iterations = 200;
   }
   solver.function_tolerance = options.function_tolerance;
   solver.gradient_tolerance = options.gradient_tolerance;
@@ -544,9 +554,6 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
   const std::function<bool(int, double)> progress = [&](int iteration, double cost) {
     return !options.progress || options.progress(done + iteration, cost);
   };
-  // Relative to the starting objective; a start at (numerically) zero cost
-  // counts as scale 1e-12, so rounding noise below ~1e-23 is zero.
-  const double cost_tolerance = options.cost_tolerance * std::max(report.cost_before_terms(), 1e-12);
   ProgressCallback callback(progress, cost_tolerance);
   solver.callbacks.push_back(&callback);
 

@@ -1,5 +1,6 @@
 // Internal to the fit: a Levenberg-Marquardt solver for large teams that
-// uses the structure of the fit's normal equations instead of CGNR.
+// uses the structure of the fit's normal equations (Ceres' CGNR, which does
+// not, took 13 s at N = 1000 where this takes under 1 s).
 //
 // The residuals split in two: the functional ones (the paper's loss and the
 // shape targets, a few rows per time sample, each touching many weights) and

@@ -217,7 +217,7 @@ TEST_F(PaperFit, ProgressCallbackCanStopTheFit) {
 class LargeSolvers : public PaperFit, public ::testing::WithParamInterface<const char*> {};
 
 TEST_P(LargeSolvers, MeetTheShapeTargetToo) {
-  // The solvers for large teams (LM with CGNR; LM with the low-rank step) on
+  // The other solvers (LM with the low-rank step; dogleg with dense QR) on
   // the ShapeTargetIsMet problem.
   FitOptions options;
   options.linear_solver = GetParam();
@@ -242,7 +242,7 @@ TEST_P(LargeSolvers, MeetTheShapeTargetToo) {
   EXPECT_LE(report.max_constraint_violation, 1e-12);
 }
 
-INSTANTIATE_TEST_SUITE_P(Fit, LargeSolvers, ::testing::Values("cgnr", "lowrank"));
+INSTANTIATE_TEST_SUITE_P(Fit, LargeSolvers, ::testing::Values("lowrank", "dense_qr"));
 
 TEST_F(PaperFit, LowRankStepReachesTheDenseOptimum) {
   // Same objective, from the same random start: the low-rank LM step and

@@ -485,7 +485,7 @@ class _Loader:
             if out[key] < 0:
                 self.fail(f"fit.{key} = {out[key]} must be a non-negative weight", "fit", key)
         if out["samples"] < 0:
-            self.fail(f"fit.samples = {out['samples']} must be >= 0 (0: 8 per knot span)", "fit", "samples")
+            self.fail(f"fit.samples = {out['samples']} must be >= 0 (0: automatic)", "fit", "samples")
         if not 1 <= out["smoothness_order"] <= 4:
             self.fail(f"fit.smoothness_order = {out['smoothness_order']} must be 1..4", "fit",
                       "smoothness_order")
@@ -496,7 +496,7 @@ class _Loader:
         if out["max_iterations"] < 1:
             self.fail(f"fit.max_iterations = {out['max_iterations']} must be >= 1", "fit",
                       "max_iterations")
-        solvers = ("auto", "lowrank", "dense_qr", "dense_normal_cholesky", "cgnr")
+        solvers = ("auto", "lowrank", "dense_qr", "dense_normal_cholesky")
         if out["linear_solver"] not in solvers:
             self.fail(f"fit.linear_solver = {out['linear_solver']!r} is not one of "
                       f"{', '.join(solvers)}", "fit", "linear_solver")

@@ -27,8 +27,10 @@
 // Levenberg-Marquardt with the low-rank step of fit_lowrank.hpp (Ceres
 // evaluates, the Woodbury identity solves), exact and linear in the team's
 // size; for the paper's loss alone on small problems, Ceres' dogleg with
-// dense normal equations; "cgnr" (Ceres' LM with conjugate gradients) and
-// "dense_qr" on request.
+// dense normal equations; "dense_qr" on request. (Ceres' LM with CGNR, the
+// first solver for large teams, took 13 s at N = 1000 where the low-rank
+// step takes 0.6 s, and it stalled once starts near bounds moved freely: it
+// was removed.)
 // Objective, each term with its weight w (sum of squared residuals):
 //   paper_loss  w * mean_k |mean_{i in Lp} p_i(t_k) - d(t_k)|^2 on a uniform
 //               grid of `paper_loss_samples` times on [t0, tf] (paper eq. 7).
@@ -92,7 +94,7 @@ struct FitOptions {
   double gradient_tolerance = 1e-16;// Ceres: scaled gradient max-norm to stop
   double parameter_tolerance = 1e-14;// Ceres: relative step size to stop
   std::string linear_solver = "auto";// "auto", "lowrank", "dense_qr",
-                                     // "dense_normal_cholesky", "cgnr" (see below)
+                                     // "dense_normal_cholesky" (see above)
   int num_threads = 1;
   // Called after every iteration with (iteration, total cost); returning
   // false stops the fit (reported as not converged, "aborted").

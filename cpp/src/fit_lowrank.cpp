@@ -17,23 +17,13 @@ struct Linearisation {
   Eigen::VectorXd gradient;   // J^T residuals
 };
 
-double Cost(ceres::Problem& problem, const std::vector<double*>& blocks,
-            const std::vector<ceres::ResidualBlockId>& ids) {
-  if (ids.empty()) return 0.0;
-  ceres::Problem::EvaluateOptions options;
-  options.parameter_blocks = blocks;
-  options.residual_blocks = ids;
-  double cost = 0.0;
-  problem.Evaluate(options, &cost, nullptr, nullptr, nullptr);
-  return cost;
-}
-
-// Residuals and Jacobian of one part as CRS.
+// Cost, and (if asked) residuals and Jacobian as CRS, of some residual blocks.
 double EvaluatePart(ceres::Problem& problem, const std::vector<double*>& blocks,
-                    const std::vector<ceres::ResidualBlockId>& ids, std::vector<double>* residuals,
-                    ceres::CRSMatrix* jacobian) {
-  residuals->clear();
-  *jacobian = ceres::CRSMatrix();
+                    const std::vector<ceres::ResidualBlockId>& ids,
+                    std::vector<double>* residuals = nullptr,
+                    ceres::CRSMatrix* jacobian = nullptr) {
+  if (residuals != nullptr) residuals->clear();
+  if (jacobian != nullptr) *jacobian = ceres::CRSMatrix();
   if (ids.empty()) return 0.0;
   ceres::Problem::EvaluateOptions options;
   options.parameter_blocks = blocks;
@@ -190,7 +180,7 @@ LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>&
       u = (u + delta).cwiseMax(lower).cwiseMin(upper);
       const Eigen::VectorXd step = u - old;
       const double predicted = PredictedDecrease(lin, starts, sizes, step);
-      const double cost = Cost(problem, blocks, all);
+      const double cost = EvaluatePart(problem, blocks, all);
       const double rho = predicted > 0 ? (lin.cost - cost) / predicted : -1.0;
       if (std::isfinite(cost) && rho > 1e-3) {
         accepted = true;

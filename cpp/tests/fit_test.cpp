@@ -22,6 +22,20 @@ class PaperFit : public ::testing::Test {
         path_(std::make_shared<EllipsePath>(100, 80, 60, Eigen::Vector3d(0, 0, 10), 0, 60)),
         deformation_(team_, path_, BSplineBasis::Uniform(5, 16, 0, 60)) {}
 
+  // The paper's Fig. 1(b): agent 9 alone moves toward leader 2 from t = 25
+  // to 35 s (reachable: beta_92 = 0.6 puts it at 0.4 p5 + 0.6 p2).
+  static ShapeTarget AgentNineSlides() {
+    ShapeTarget target;
+    target.agents = {8};
+    target.positions = Eigen::Matrix3Xd(3, 1);
+    target.positions.col(0) = Eigen::Vector3d(0.4 * -13 + 0.6 * -26, 0.4 * 7.5 + 0.6 * -15, 0);
+    target.t_begin = 25;
+    target.t_end = 35;
+    target.samples = 11;
+    target.weight = 10;
+    return target;
+  }
+
   static FitOptions PaperLossOnly() {
     FitOptions o;
     o.smoothness_weight = 0;
@@ -95,17 +109,8 @@ TEST_F(PaperFit, StartingAtTheOptimumEndsAtOnce) {
 }
 
 TEST_F(PaperFit, ShapeTargetIsMet) {
-  // The paper's Fig. 1(b): agent 9 alone moves toward leader 2 from t = 25
-  // to 35 s (reachable: beta_92 = 0.6 puts it at 0.4 p5 + 0.6 p2).
   FitOptions options;
-  ShapeTarget target;
-  target.agents = {8};
-  target.positions = Eigen::Matrix3Xd(3, 1);
-  target.positions.col(0) = Eigen::Vector3d(0.4 * -13 + 0.6 * -26, 0.4 * 7.5 + 0.6 * -15, 0);
-  target.t_begin = 25;
-  target.t_end = 35;
-  target.samples = 11;
-  target.weight = 10;
+  const ShapeTarget target = AgentNineSlides();
   options.targets = {target};
   const FitReport report = Fit(deformation_, deformation_.ReferenceParameters(), options);
   ASSERT_TRUE(report.converged) << report.message;
@@ -221,14 +226,7 @@ TEST_P(LargeSolvers, MeetTheShapeTargetToo) {
   // the ShapeTargetIsMet problem.
   FitOptions options;
   options.linear_solver = GetParam();
-  ShapeTarget target;
-  target.agents = {8};
-  target.positions = Eigen::Matrix3Xd(3, 1);
-  target.positions.col(0) = Eigen::Vector3d(0.4 * -13 + 0.6 * -26, 0.4 * 7.5 + 0.6 * -15, 0);
-  target.t_begin = 25;
-  target.t_end = 35;
-  target.samples = 11;
-  target.weight = 10;
+  const ShapeTarget target = AgentNineSlides();
   options.targets = {target};
   const FitReport report = Fit(deformation_, deformation_.ReferenceParameters(), options);
   EXPECT_EQ(report.linear_solver, GetParam());

@@ -502,16 +502,19 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
     }
   }
   report.paper_loss_before = PaperLoss(deformation, x0, options.report_samples);
+
+  // The absolute tolerance, relative to the starting objective; a start at
+  // (numerically) zero cost counts as scale 1e-12, so rounding noise below
+  // ~1e-23 is zero.
+  const double cost_tolerance = options.cost_tolerance * std::max(report.cost_before_terms(), 1e-12);
+
   // A start exactly on a bound (alpha = 1 = alpha_max at the reference)
   // would be held through the whole first round, however hard the
   // objective pulls it inward. A billionth of its range inside, it moves
   // with the rest, and is held only if the first step clips it back: the gap
-  // example fitted in 6 iterations instead of 359, to a lower cost. (The
+  // example fitted in 7 iterations instead of 359, to a lower cost. The
   // report's "before" is the start as given; a start already below the
-  // cost tolerance is left alone.)
-  // Relative to the starting objective; a start at (numerically) zero cost
-  // counts as scale 1e-12, so rounding noise below ~1e-23 is zero.
-  const double cost_tolerance = options.cost_tolerance * std::max(report.cost_before_terms(), 1e-12);
+  // tolerance is left alone.
   if (report.cost_before_terms() > cost_tolerance) {
     for (int k = 0; k < u.size(); ++k) {
       const double inside = 1e-9 * (active.upper[k] - active.lower[k]);
@@ -520,13 +523,6 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
     }
   }
 
-  ceres::Solver::Options solver;
-  // Dogleg rather than Levenberg-Marquardt: the paper's loss alone is a
-  // zero-residual problem whose solution set is singular, where LM's
-  // adaptive damping crawled (1e-10 after ~200 iterations on the paper
-  // team from random weights) and dogleg's explicit step bound gets there
-  // in ~10.
-  solver.minimizer_type = ceres::TRUST_REGION;
   std::string linear = options.linear_solver;
   // auto: the low-rank step whenever the separable terms make the block
   // diagonal positive definite (it is exact and linear in the team's size:
@@ -537,8 +533,15 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
     const bool separable_terms = options.smoothness_weight > 0 || options.reference_weight > 0;
     linear = separable_terms || coords.size > kDenseLimit ? "lowrank" : "dense_normal_cholesky";
   }
-  solver.trust_region_strategy_type = ceres::DOGLEG;
   report.linear_solver = linear;
+  // For the dense solvers, Ceres' dogleg rather than its Levenberg-Marquardt:
+  // the paper's loss alone is a zero-residual problem whose solution set is
+  // singular, where LM's adaptive damping crawled (1e-10 after ~200
+  // iterations on the paper team from random weights) and dogleg's explicit
+  // step bound gets there in ~10-45.
+  ceres::Solver::Options solver;
+  solver.minimizer_type = ceres::TRUST_REGION;
+  solver.trust_region_strategy_type = ceres::DOGLEG;
   if (linear == "dense_qr") {
     solver.linear_solver_type = ceres::DENSE_QR;
   } else if (linear == "dense_normal_cholesky") {
@@ -563,9 +566,6 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
                                       : "nothing to optimise: no term depends on a free weight";
     report.converged = true;
   }
-  // Active-set rounds: Ceres solves with the coordinates on a bound held;
-  // then the full gradient tells which held ones would move inward, and
-  // those are released for the next round.
   std::vector<int> block_sizes;
   for (double* block : assembled.blocks) block_sizes.push_back(problem.ParameterBlockSize(block));
   std::vector<ceres::ResidualBlockId> functional, separable;
@@ -577,6 +577,9 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
     const auto& ids = assembled.terms[name];
     separable.insert(separable.end(), ids.begin(), ids.end());
   }
+  // Active-set rounds: solve with the coordinates on a bound held; then the
+  // full gradient tells which held ones would move inward, and those are
+  // released for the next round.
   double previous_cost = std::numeric_limits<double>::infinity();
   for (int round = 0; !report.converged && round < kMaxActiveSetRounds; ++round) {
     solver.max_num_iterations = options.max_iterations - done;
@@ -606,7 +609,8 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
       summary.message = ceres_summary.message;
       summary.final_cost = ceres_summary.final_cost;
     }
-    done += summary.iterations;    report.iterations = done;
+    done += summary.iterations;
+    report.iterations = done;
     report.message = summary.message;
     if (summary.termination == ceres::NO_CONVERGENCE) {
       report.termination = "no_convergence";

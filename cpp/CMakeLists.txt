@@ -13,6 +13,7 @@ add_library(dcdc_core STATIC
   src/fit.cpp
   src/fit_lowrank.cpp
   src/fit_baseline.cpp
+  src/safety.cpp
 )
 add_library(dcdc::core ALIAS dcdc_core)
 target_include_directories(dcdc_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
@@ -35,6 +36,7 @@ if(DCDC_BUILD_TESTS)
   dcdc_test(deformation)
   dcdc_test(simplex)
   dcdc_test(fit)
+  dcdc_test(safety)
 endif()
 
 if(DCDC_BUILD_PYTHON)
@@ -45,6 +47,7 @@ if(DCDC_BUILD_PYTHON)
     bindings/team.cpp
     bindings/deformation.cpp
     bindings/fit.cpp
+    bindings/safety.cpp
   )
   target_link_libraries(_core PRIVATE dcdc::core)
   install(TARGETS _core LIBRARY DESTINATION dcdc)

@@ -1,0 +1,253 @@
+#include "dcdc/safety.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <sstream>
+
+namespace dcdc {
+namespace {
+
+// One weight's B-spline control points and those of its first two
+// derivatives (The NURBS Book, eq. 3.4), for interval bounds.
+struct WeightBounds {
+  std::vector<double> p, q1, q2;
+
+  WeightBounds(const std::vector<double>& points, const BSplineBasis& basis) : p(points) {
+    const int n = static_cast<int>(p.size()), deg = basis.degree();
+    const auto& u = basis.knots();
+    q1.assign(std::max(0, n - 1), 0.0);
+    for (int i = 0; i + 1 < n; ++i) {
+      const double span = u[i + deg + 1] - u[i + 1];
+      q1[i] = span > 0 ? deg * (p[i + 1] - p[i]) / span : 0.0;
+    }
+    q2.assign(std::max(0, n - 2), 0.0);
+    for (int i = 0; i + 2 < n; ++i) {
+      const double span = u[i + deg + 1] - u[i + 2];
+      q2[i] = span > 0 ? (deg - 1) * (q1[i + 1] - q1[i]) / span : 0.0;
+    }
+  }
+
+  // max |w^(order)| over t in a segment whose active control points start
+  // at first_a (at its start) and first_b (at its end).
+  double Max(int order, int first_a, int first_b, int deg) const {
+    const std::vector<double>& c = order == 0 ? p : order == 1 ? q1 : q2;
+    const int lo = std::max(0, first_a);
+    const int hi = std::min(static_cast<int>(c.size()) - 1, first_b + deg - order);
+    double m = 0.0;
+    for (int i = lo; i <= hi; ++i) m = std::max(m, std::abs(c[i]));
+    return m;
+  }
+};
+
+// min over s in [0, 1] of max_q (|a_q + s b_q| - e_q): convex and piecewise
+// linear, so its minimum is at an end or a breakpoint. Returns (value, s).
+std::pair<double, double> SegmentLowerBound(const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                                            const Eigen::Vector3d& e) {
+  auto f = [&](double s) {
+    double m = -std::numeric_limits<double>::infinity();
+    for (int q = 0; q < 3; ++q) m = std::max(m, std::abs(a[q] + s * b[q]) - e[q]);
+    return m;
+  };
+  double best = f(0.0), best_s = 0.0;
+  auto consider = [&](double s) {
+    if (!(s > 0.0 && s < 1.0)) return;
+    const double v = f(s);
+    if (v < best) {
+      best = v;
+      best_s = s;
+    }
+  };
+  if (f(1.0) < best) {
+    best = f(1.0);
+    best_s = 1.0;
+  }
+  for (int q = 0; q < 3; ++q) {
+    if (b[q] != 0.0) consider(-a[q] / b[q]);  // |L_q| kinks at its root
+    for (int r = q + 1; r < 3; ++r) {
+      for (double sq : {1.0, -1.0}) {
+        for (double sr : {1.0, -1.0}) {
+          // sq (a_q + s b_q) - e_q = sr (a_r + s b_r) - e_r
+          const double denom = sq * b[q] - sr * b[r];
+          if (denom != 0.0) consider((sr * a[r] - e[r] - sq * a[q] + e[q]) / denom);
+        }
+      }
+    }
+  }
+  return {best, best_s};
+}
+
+}  // namespace
+
+std::string PlanCertificateOptions::IsValid() const {
+  std::ostringstream s;
+  if (!std::isfinite(delta_m) || delta_m < 0) s << "delta = " << delta_m << " m must be >= 0; ";
+  if (!std::isfinite(epsilon_m) || epsilon_m < 0) s << "epsilon = " << epsilon_m << " m must be >= 0; ";
+  if (!std::isfinite(segment_s) || segment_s <= 0) s << "segment = " << segment_s << " s must be > 0; ";
+  if (!std::isfinite(broad_phase_m) || broad_phase_m < 0) {
+    s << "broad-phase threshold = " << broad_phase_m << " m must be >= 0; ";
+  }
+  std::string out = s.str();
+  if (out.size() >= 2) out.resize(out.size() - 2);
+  return out;
+}
+
+PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorXd& params,
+                            const PlanCertificateOptions& options) {
+  const std::string invalid = options.IsValid();
+  if (!invalid.empty()) throw std::invalid_argument("certificate options: " + invalid);
+  if (params.size() != deformation.num_parameters() || !params.allFinite()) {
+    throw std::invalid_argument("certificate: the plan's parameters have the wrong size or are not finite");
+  }
+  const BSplineBasis& basis = deformation.basis();
+  const int deg = basis.degree();
+  if (deg < 2) {
+    throw std::invalid_argument(
+        "certificate: weights of degree 1 have no bounded second derivative; use degree >= 2");
+  }
+  const auto start = std::chrono::steady_clock::now();
+  const Team& team = deformation.team();
+  const int n_agents = team.size();
+  const int n = basis.num_control_points();
+
+  const double required = 2.0 * (options.delta_m + options.epsilon_m);
+  const double violation = deformation.MaxConstraintViolation(params);
+
+  // Interval data of every weight.
+  std::vector<WeightBounds> alpha_bounds;
+  for (size_t s = 0; s < team.boundary().size(); ++s) {
+    const int o = deformation.alpha_offset(static_cast<int>(s));
+    alpha_bounds.emplace_back(std::vector<double>(params.data() + o, params.data() + o + n), basis);
+  }
+  std::vector<std::vector<WeightBounds>> beta_bounds(n_agents);
+  for (int i : team.followers()) {
+    const int m = static_cast<int>(team.agent(i).leaders.size());
+    for (int j = 0; j < m; ++j) {
+      std::vector<double> points(n);
+      for (int c = 0; c < n; ++c) points[c] = params[deformation.beta_index(i, j, c)];
+      beta_bounds[i].emplace_back(points, basis);
+    }
+  }
+  std::vector<int> slot_of(n_agents, -1);
+  for (size_t s = 0; s < team.boundary().size(); ++s) slot_of[team.boundary()[s]] = static_cast<int>(s);
+
+  const double t0 = deformation.t0(), tf = deformation.tf();
+  const int segments = std::max(1, static_cast<int>(std::ceil((tf - t0) / options.segment_s - 1e-9)));
+  const double h = (tf - t0) / segments;
+
+  // One pass with a broad-phase threshold.
+  auto pass = [&](double threshold) {
+    PlanCertificate cert;
+    cert.required_m = required;
+    cert.max_constraint_violation = violation;
+    cert.containment_ok = violation <= 1e-9;
+    cert.segments = segments;
+
+    auto relative_positions = [&](double t, Eigen::Matrix3Xd* r) {
+      std::vector<Eigen::Matrix3Xd> p;
+      deformation.Evaluate(params, t, 0, &p);
+      *r = p[0].colwise() - deformation.path().Position(t);
+    };
+    Eigen::Matrix3Xd ra, rb;
+    relative_positions(t0, &ra);
+    Eigen::Matrix3Xd bound0(3, n_agents), bound1(3, n_agents), bound2(3, n_agents);  // |r|, |r'|, |r''|
+    Eigen::Matrix3Xd lo(3, n_agents), hi(3, n_agents), err(3, n_agents);
+    Eigen::MatrixXd local(1, deg + 1);
+    std::vector<int> order(n_agents);
+    cert.clearance_lower_bound_m = std::numeric_limits<double>::infinity();
+    cert.sampled_min_m = std::numeric_limits<double>::infinity();
+
+    for (int k = 0; k < segments; ++k) {
+      const double ta = t0 + k * h, tb = k + 1 == segments ? tf : t0 + (k + 1) * h;
+      relative_positions(tb, &rb);
+      const int first_a = basis.Evaluate(ta, 0, local);
+      const int first_b = basis.Evaluate(tb, 0, local);
+      // Interval bounds on r, r', r'' per agent and axis, layer by layer.
+      bound0.setZero();
+      bound1.setZero();
+      bound2.setZero();
+      for (size_t s = 0; s < team.boundary().size(); ++s) {
+        const int i = team.boundary()[s];
+        const Eigen::Vector3d a = team.agent(i).reference.cwiseAbs();
+        bound0.col(i) = alpha_bounds[s].Max(0, first_a, first_b, deg) * a;
+        bound1.col(i) = alpha_bounds[s].Max(1, first_a, first_b, deg) * a;
+        bound2.col(i) = alpha_bounds[s].Max(2, first_a, first_b, deg) * a;
+      }
+      for (int i : team.followers()) {
+        const Agent& agent = team.agent(i);
+        for (size_t j = 0; j < agent.leaders.size(); ++j) {
+          const WeightBounds& w = beta_bounds[i][j];
+          const int l = agent.leaders[j];
+          const double b0 = w.Max(0, first_a, first_b, deg), b1 = w.Max(1, first_a, first_b, deg),
+                       b2 = w.Max(2, first_a, first_b, deg);
+          bound0.col(i) += b0 * bound0.col(l);
+          bound1.col(i) += b1 * bound0.col(l) + b0 * bound1.col(l);
+          bound2.col(i) += b2 * bound0.col(l) + 2.0 * b1 * bound1.col(l) + b0 * bound2.col(l);
+        }
+      }
+      err = (h * h / 8.0) * bound2;
+      cert.max_interpolation_error_m = std::max(cert.max_interpolation_error_m, err.maxCoeff());
+      lo = ra.cwiseMin(rb) - err;
+      hi = ra.cwiseMax(rb) + err;
+      // Sweep and prune along x over the swept, inflated boxes.
+      std::iota(order.begin(), order.end(), 0);
+      std::sort(order.begin(), order.end(), [&](int x, int y) { return lo(0, x) < lo(0, y); });
+      for (int oi = 0; oi < n_agents; ++oi) {
+        const int i = order[oi];
+        for (int oj = oi + 1; oj < n_agents; ++oj) {
+          const int j = order[oj];
+          if (lo(0, j) - hi(0, i) >= threshold) break;
+          if (lo(1, j) - hi(1, i) >= threshold || lo(1, i) - hi(1, j) >= threshold) continue;
+          if (lo(2, j) - hi(2, i) >= threshold || lo(2, i) - hi(2, j) >= threshold) continue;
+          ++cert.candidate_pairs;
+          const Eigen::Vector3d da = ra.col(i) - ra.col(j), db = rb.col(i) - rb.col(j);
+          const auto [bound, s] = SegmentLowerBound(da, db - da, err.col(i) + err.col(j));
+          const int a = std::min(i, j) + 1, b = std::max(i, j) + 1;
+          if (bound < cert.clearance_lower_bound_m) {
+            cert.clearance_lower_bound_m = bound;
+            cert.worst_pair[0] = a;
+            cert.worst_pair[1] = b;
+            cert.worst_time_s = ta + s * (tb - ta);
+          }
+          for (const auto& [d, t] : {std::make_pair(da, ta), std::make_pair(db, tb)}) {
+            const double sampled = d.lpNorm<Eigen::Infinity>();
+            if (sampled < cert.sampled_min_m) {
+              cert.sampled_min_m = sampled;
+              cert.sampled_pair[0] = a;
+              cert.sampled_pair[1] = b;
+              cert.sampled_time_s = t;
+            }
+          }
+        }
+      }
+      ra.swap(rb);
+    }
+    // Pairs never examined are at least `threshold` apart.
+    if (!(cert.clearance_lower_bound_m < threshold)) {
+      cert.clearance_lower_bound_m = threshold;
+      cert.lower_bound_is_threshold = true;
+    }
+    cert.clearance_lower_bound_m = std::max(0.0, cert.clearance_lower_bound_m);
+    if (!(cert.sampled_min_m < threshold)) cert.sampled_min_m = threshold;
+    cert.safe = cert.containment_ok && cert.clearance_lower_bound_m > cert.required_m;
+    return cert;
+  };
+
+  // A given threshold is used as it is. By default it starts at the
+  // requirement plus 1 m and doubles while no pair comes within it, so the
+  // reported bound is the real clearance, not just "above the threshold".
+  double threshold = options.broad_phase_m > 0 ? options.broad_phase_m : required + 1.0;
+  PlanCertificate cert = pass(threshold);
+  for (int k = 0; options.broad_phase_m == 0 && cert.lower_bound_is_threshold && k < 12; ++k) {
+    threshold *= 2.0;
+    const long long examined = cert.candidate_pairs;
+    cert = pass(threshold);
+    cert.candidate_pairs += examined;
+  }
+  cert.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return cert;
+}
+
+}  // namespace dcdc

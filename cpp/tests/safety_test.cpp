@@ -1,0 +1,148 @@
+#include "dcdc/safety.hpp"
+
+#include <gtest/gtest.h>
+
+#include "test_teams.hpp"
+
+namespace dcdc {
+namespace {
+
+using testing::PaperTeamSpec;
+using testing::RandomFeasibleParameters;
+
+// Brute force: all pairs at dense times; the smallest Chebyshev distance
+// seen (an upper bound on the true minimum), its pair and time.
+struct BruteForce {
+  double min_m = INFINITY;
+  int a = 0, b = 0;
+  double t = 0;
+};
+
+BruteForce DenseMinimum(const Deformation& d, const Eigen::VectorXd& params, double dt) {
+  BruteForce out;
+  std::vector<Eigen::Matrix3Xd> p;
+  const int steps = static_cast<int>(std::round((d.tf() - d.t0()) / dt));
+  for (int k = 0; k <= steps; ++k) {
+    const double t = d.t0() + (d.tf() - d.t0()) * k / steps;
+    d.Evaluate(params, t, 0, &p);
+    for (int i = 0; i < d.team().size(); ++i) {
+      for (int j = i + 1; j < d.team().size(); ++j) {
+        const double dist = (p[0].col(i) - p[0].col(j)).lpNorm<Eigen::Infinity>();
+        if (dist < out.min_m) out = {dist, i + 1, j + 1, t};
+      }
+    }
+  }
+  return out;
+}
+
+class PaperCertificate : public ::testing::Test {
+ protected:
+  PaperCertificate()
+      : team_(std::make_shared<Team>(PaperTeamSpec())),
+        path_(std::make_shared<EllipsePath>(100, 80, 60, Eigen::Vector3d(0, 0, 10), 0, 60)),
+        deformation_(team_, path_, BSplineBasis::Uniform(5, 16, 0, 60)) {}
+  std::shared_ptr<Team> team_;
+  std::shared_ptr<EllipsePath> path_;
+  Deformation deformation_;
+};
+
+TEST_F(PaperCertificate, RigidTranslationIsExact) {
+  // Reference weights: the formation translates rigidly, r'' = 0, so the
+  // bound is the reference's smallest Chebyshev distance, 6.5 m, exactly.
+  const PlanCertificate cert = CertifyPlan(deformation_, deformation_.ReferenceParameters(), {});
+  EXPECT_TRUE(cert.safe);
+  EXPECT_NEAR(cert.clearance_lower_bound_m, 6.5, 1e-9);
+  EXPECT_NEAR(cert.sampled_min_m, 6.5, 1e-9);
+  EXPECT_EQ(cert.max_interpolation_error_m, 0.0);
+  EXPECT_DOUBLE_EQ(cert.required_m, 1.6);
+  EXPECT_TRUE(cert.containment_ok);
+  // The planar team is certified although all z are equal (the paper's AND
+  // over axes could never hold: DESIGN.md §2 item 1).
+  EXPECT_FALSE(cert.lower_bound_is_threshold);
+}
+
+TEST_F(PaperCertificate, LowerBoundNeverExceedsTheBruteForceMinimum) {
+  for (unsigned seed : {1u, 2u, 3u, 4u}) {
+    const Eigen::VectorXd params = RandomFeasibleParameters(deformation_, seed);
+    PlanCertificateOptions options;
+    options.broad_phase_m = 100.0;  // examine every pair
+    const PlanCertificate cert = CertifyPlan(deformation_, params, options);
+    const BruteForce brute = DenseMinimum(deformation_, params, 0.002);
+    EXPECT_LE(cert.clearance_lower_bound_m, brute.min_m) << "seed " << seed;
+    EXPECT_GE(cert.sampled_min_m, brute.min_m - 1e-12) << "seed " << seed;
+    // and it is tight: within a few centimetres of the truth
+    EXPECT_GT(cert.clearance_lower_bound_m, brute.min_m - 0.05) << "seed " << seed;
+  }
+}
+
+TEST_F(PaperCertificate, BroadPhaseDoesNotChangeTheAnswer) {
+  const Eigen::VectorXd params = RandomFeasibleParameters(deformation_, 9);
+  PlanCertificateOptions all;
+  all.broad_phase_m = 100.0;
+  const PlanCertificate full = CertifyPlan(deformation_, params, all);
+  const PlanCertificate pruned = CertifyPlan(deformation_, params, {});
+  EXPECT_DOUBLE_EQ(full.clearance_lower_bound_m, pruned.clearance_lower_bound_m);
+  EXPECT_EQ(full.worst_pair[0], pruned.worst_pair[0]);
+  EXPECT_EQ(full.worst_pair[1], pruned.worst_pair[1]);
+  EXPECT_LT(pruned.candidate_pairs, full.candidate_pairs);
+}
+
+TEST_F(PaperCertificate, ContainmentViolationIsNotSafe) {
+  Eigen::VectorXd params = deformation_.ReferenceParameters();
+  params[deformation_.beta_index(8, 0, 3)] = 0.7;  // above 0.65, sum 1.2
+  const PlanCertificate cert = CertifyPlan(deformation_, params, {});
+  EXPECT_FALSE(cert.containment_ok);
+  EXPECT_FALSE(cert.safe);
+  EXPECT_NEAR(cert.max_constraint_violation, 0.2, 1e-12);
+}
+
+TEST(PlanCertificate, PlantedCrossingIsReportedWithPairAndTime) {
+  // Followers 5 and 6 both slide along the segment between leaders 1 and 2,
+  // in opposite directions: they meet at t = 30 s.
+  TeamSpec spec;
+  spec.agents = {testing::Leader(1, -10, -5), testing::Leader(2, 10, -5), testing::Leader(3, 0, 10),
+                 testing::Leader(4, 0, 0), testing::Follower(5, {1, 2}, {0.5, 0.5}),
+                 testing::Follower(6, {1, 2}, {0.5, 0.5})};
+  spec.boundary_leaders = {1, 2, 3};
+  spec.core_leader = 4;
+  spec.follower_layers = {{{5, 6}, 0.1, 0.9}};
+  auto team = std::make_shared<Team>(spec);
+  auto path = std::make_shared<EllipsePath>(100, 80, 60, Eigen::Vector3d(0, 0, 10), 0, 60);
+  Deformation d(team, path, BSplineBasis::Uniform(3, 8, 0, 60));
+  Eigen::VectorXd params = d.ReferenceParameters();
+  for (int c = 0; c < 8; ++c) {
+    const double w = 0.8 - 0.6 * c / 7.0;  // 0.8 -> 0.2, symmetric about c = 3.5
+    params[d.beta_index(4, 0, c)] = w;
+    params[d.beta_index(4, 1, c)] = 1 - w;
+    params[d.beta_index(5, 0, c)] = 1 - w;
+    params[d.beta_index(5, 1, c)] = w;
+  }
+  const PlanCertificate cert = CertifyPlan(d, params, {});
+  EXPECT_FALSE(cert.safe);
+  EXPECT_LT(cert.clearance_lower_bound_m, 0.05);
+  EXPECT_EQ(cert.worst_pair[0], 5);
+  EXPECT_EQ(cert.worst_pair[1], 6);
+  EXPECT_NEAR(cert.worst_time_s, 30.0, 0.5);
+  EXPECT_LT(cert.sampled_min_m, 0.2);
+  const BruteForce brute = DenseMinimum(d, params, 0.01);
+  EXPECT_LE(cert.clearance_lower_bound_m, brute.min_m);
+  EXPECT_NEAR(brute.t, 30.0, 0.5);
+}
+
+TEST(PlanCertificate, RejectsBadInput) {
+  auto team = std::make_shared<Team>(PaperTeamSpec());
+  auto path = std::make_shared<EllipsePath>(100, 80, 60, Eigen::Vector3d(0, 0, 10), 0, 60);
+  Deformation d(team, path, BSplineBasis::Uniform(5, 16, 0, 60));
+  PlanCertificateOptions bad;
+  bad.segment_s = 0;
+  EXPECT_THROW(CertifyPlan(d, d.ReferenceParameters(), bad), std::invalid_argument);
+  bad = {};
+  bad.delta_m = NAN;
+  EXPECT_NE(bad.IsValid().find("delta"), std::string::npos);
+  EXPECT_THROW(CertifyPlan(d, Eigen::VectorXd::Zero(3), {}), std::invalid_argument);
+  Deformation linear(team, path, BSplineBasis::Uniform(1, 16, 0, 60));
+  EXPECT_THROW(CertifyPlan(linear, linear.ReferenceParameters(), {}), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace dcdc

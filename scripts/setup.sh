@@ -33,6 +33,7 @@ command -v cmake >/dev/null || py_missing+=("cmake>=3.18")
 command -v ninja >/dev/null || py_missing+=("ninja")
 if [ "${DCDC_SETUP_TESTS:-0}" = 1 ]; then
   need_module pytest "pytest>=7"
+  need_module hypothesis "hypothesis>=6"
 fi
 if [ ${#py_missing[@]} -gt 0 ]; then
   echo "setup: installing Python packages: ${py_missing[*]}"

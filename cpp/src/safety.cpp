@@ -203,13 +203,24 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
           if (lo(2, j) - hi(2, i) >= threshold || lo(2, i) - hi(2, j) >= threshold) continue;
           ++cert.candidate_pairs;
           const Eigen::Vector3d da = ra.col(i) - ra.col(j), db = rb.col(i) - rb.col(j);
-          const auto [bound, s] = SegmentLowerBound(da, db - da, err.col(i) + err.col(j));
+          const Eigen::Vector3d e = err.col(i) + err.col(j);
           const int a = std::min(i, j) + 1, b = std::max(i, j) + 1;
-          if (bound < cert.clearance_lower_bound_m) {
-            cert.clearance_lower_bound_m = bound;
-            cert.worst_pair[0] = a;
-            cert.worst_pair[1] = b;
-            cert.worst_time_s = ta + s * (tb - ta);
+          // A cheap bound first: an axis whose interpolation keeps one sign
+          // stays at least min(|start|, |end|) away. Only a pair that might beat
+          // the best so far gets the exact segment minimum.
+          double quick = -std::numeric_limits<double>::infinity();
+          for (int q = 0; q < 3; ++q) {
+            const double away = da[q] * db[q] > 0 ? std::min(std::abs(da[q]), std::abs(db[q])) : 0.0;
+            quick = std::max(quick, away - e[q]);
+          }
+          if (quick < cert.clearance_lower_bound_m) {
+            const auto [bound, s] = SegmentLowerBound(da, db - da, e);
+            if (bound < cert.clearance_lower_bound_m) {
+              cert.clearance_lower_bound_m = bound;
+              cert.worst_pair[0] = a;
+              cert.worst_pair[1] = b;
+              cert.worst_time_s = ta + s * (tb - ta);
+            }
           }
           for (const auto& [d, t] : {std::make_pair(da, ta), std::make_pair(db, tb)}) {
             const double sampled = d.lpNorm<Eigen::Infinity>();
@@ -238,7 +249,10 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
   // A given threshold is used as it is. By default it starts at the
   // requirement plus 1 m and doubles while no pair comes within it, so the
   // reported bound is the real clearance, not just "above the threshold".
-  double threshold = options.broad_phase_m > 0 ? options.broad_phase_m : required + 1.0;
+  // Small teams skip the broad phase: all pairs cost less than the passes.
+  double threshold = options.broad_phase_m > 0 ? options.broad_phase_m
+                     : n_agents <= 64         ? std::numeric_limits<double>::infinity()
+                                              : required + 1.0;
   PlanCertificate cert = pass(threshold);
   for (int k = 0; options.broad_phase_m == 0 && cert.lower_bound_is_threshold && k < 12; ++k) {
     threshold *= 2.0;

@@ -80,7 +80,9 @@ TEST_F(PaperCertificate, BroadPhaseDoesNotChangeTheAnswer) {
   PlanCertificateOptions all;
   all.broad_phase_m = 100.0;
   const PlanCertificate full = CertifyPlan(deformation_, params, all);
-  const PlanCertificate pruned = CertifyPlan(deformation_, params, {});
+  PlanCertificateOptions some;
+  some.broad_phase_m = 5.0;  // above this plan's clearance (3.26 m)
+  const PlanCertificate pruned = CertifyPlan(deformation_, params, some);
   EXPECT_DOUBLE_EQ(full.clearance_lower_bound_m, pruned.clearance_lower_bound_m);
   EXPECT_EQ(full.worst_pair[0], pruned.worst_pair[0]);
   EXPECT_EQ(full.worst_pair[1], pruned.worst_pair[1]);

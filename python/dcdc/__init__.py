@@ -27,7 +27,16 @@ from ._core import (
     WaypointPath,
     reference_weights,
 )
-from ._core import BaselineOptions, FitOptions, ShapeTarget, fit, fit_baseline, paper_loss
+from ._core import (
+    BaselineOptions,
+    FitOptions,
+    PlanCertificateOptions,
+    ShapeTarget,
+    certify_plan,
+    fit,
+    fit_baseline,
+    paper_loss,
+)
 from .plan import Plan, PlanError, fit_plan, load_plan, random_start
 from .generate import layered_team
 from .scenario import Scenario, ScenarioError, builtin_names, load_scenario, scenario_from_data
@@ -36,6 +45,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "BaselineOptions",
+    "PlanCertificateOptions",
+    "certify_plan",
     "FitOptions",
     "Plan",
     "PlanError",

@@ -206,6 +206,38 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+EXIT_NOT_CERTIFIED = 1
+
+
+def cmd_certify(args: argparse.Namespace) -> int:
+    from .plan import load_plan
+
+    plan = load_plan(args.plan)
+    cert = plan.certify(args.delta, args.epsilon, args.segment)
+    if args.json:
+        json.dump(cert, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        verdict = "SAFE" if cert["safe"] else "NOT CERTIFIED"
+        bound = cert["clearance_lower_bound_m"]
+        print(f"{args.plan}: {verdict}")
+        print(f"  guaranteed clearance (Chebyshev, desired positions, all t in "
+              f"[{plan.t0:g}, {plan.tf:g}] s): >= {bound:.4f} m"
+              f"{' (no pair came closer than this broad-phase threshold)' if cert['lower_bound_is_threshold'] else ''}")
+        print(f"  required 2 (delta + epsilon) = 2 ({cert['delta_m']:g} + {cert['epsilon_m']:g}) "
+              f"= {cert['required_m']:g} m")
+        a, b = cert["worst_pair"]
+        if a:
+            print(f"  closest pair: agents {a} and {b} near t = {cert['worst_time_s']:.2f} s; sampled "
+                  f"minimum {cert['sampled_min_m']:.4f} m (agents {cert['sampled_pair'][0]} and "
+                  f"{cert['sampled_pair'][1]} at t = {cert['sampled_time_s']:.2f} s)")
+        print(f"  containment: {'ok' if cert['containment_ok'] else 'VIOLATED'} (max violation "
+              f"{cert['max_constraint_violation']:.1e})")
+        print(f"  {cert['segments']} segments of {cert['segment_s']:.3g} s, largest interpolation "
+              f"error bound {cert['max_interpolation_error_m']:.2e} m, {cert['seconds']:.3f} s")
+    return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dcdc",
@@ -257,6 +289,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of --start random")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(run=cmd_plan)
+
+    p = sub.add_parser(
+        "certify", help="prove that no two agents of a plan can collide (or say where)",
+        description="The plan certificate: a guaranteed lower bound on the smallest Chebyshev "
+                    "distance between any two agents' desired positions over the whole plan, "
+                    "compared with 2 (delta + epsilon). Exit status 0 when safe, 1 when not "
+                    "certified, 2 on bad input.")
+    p.add_argument("plan", metavar="PLAN.npz")
+    p.add_argument("--delta", type=float, default=None,
+                   help="per-axis tracking error bound, m (default: the plan's scenario)")
+    p.add_argument("--epsilon", type=float, default=None,
+                   help="half-side of each vehicle's box, m (default: the plan's scenario)")
+    p.add_argument("--segment", type=float, default=0.05,
+                   help="segment length of the continuous-time bound, s (default 0.05)")
+    p.add_argument("--json", action="store_true", help="print the certificate as one JSON object")
+    p.set_defaults(run=cmd_certify)
     return parser
 
 

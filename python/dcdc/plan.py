@@ -74,6 +74,30 @@ class Plan:
     def max_constraint_violation(self) -> float:
         return self.deformation.max_constraint_violation(self.params)
 
+    def certify(self, delta_m: float | None = None, epsilon_m: float | None = None,
+                segment_s: float = 0.05) -> dict[str, Any]:
+        """The plan certificate (cpp/include/dcdc/safety.hpp) as a dict:
+        `safe`, `clearance_lower_bound_m` (guaranteed over continuous time),
+        `sampled_min_m`, `required_m` = 2 (delta + epsilon), `worst_pair`,
+        `worst_time_s`, `containment_ok`, ... delta and epsilon default to
+        the scenario's [safety]."""
+        options = _core.PlanCertificateOptions()
+        options.delta_m = self.scenario.delta_m if delta_m is None else delta_m
+        options.epsilon_m = self.scenario.epsilon_m if epsilon_m is None else epsilon_m
+        options.segment_s = segment_s
+        problem = options.is_valid()
+        if problem:
+            raise ValueError(f"certificate: {problem}")
+        cert = _core.certify_plan(self.deformation, self.params, options)
+        cert["assumptions"] = [
+            f"every vehicle stays within delta = {options.delta_m:g} m of its desired position "
+            "on each axis",
+            f"every vehicle fits in an axis-aligned box of half-side epsilon = {options.epsilon_m:g} m",
+            "two vehicles are apart when their desired positions are more than "
+            "2 (delta + epsilon) apart on at least one axis (Chebyshev distance)",
+        ]
+        return cert
+
     def save(self, path: str | FilePath) -> None:
         """Write the plan (parameters, scenario, report) to an NPZ file."""
         report = {k: v for k, v in self.report.items() if k != "params"}

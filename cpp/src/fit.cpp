@@ -208,18 +208,18 @@ struct Assembled {
   std::vector<double*> blocks;  // every parameter block, in u order
 };
 
-// The fit's time grid for the paper's loss, as given or automatic: 8 per
-// knot span, or 3 for large problems (above kDenseLimit unknowns) that keep
-// a smoothness term. The residual's rows r (2 or 3 per time) make the
-// low-rank step O(P r^2): on a generated team of 1000 agents, 3 per span
-// fitted in 0.76 s to a loss (on 601 times) of 4.0e-10 m^2, 8 per span in
-// 1.8 s to 3.2e-10. Without smoothness the weights can wiggle between coarse
-// samples (the paper team from random weights: 4e-5 on 601 times with 3
-// per span, below 1e-10 with 8).
-int FitSamples(const Deformation& deformation, const FitOptions& options, int unknowns) {
+// The fit's time grid for the paper's loss, as given or automatic: 3 per
+// knot span with a smoothness term, 8 without. The residual's rows r (2 or 3
+// per time) make the low-rank step O(P r^2): on a generated team of 1000
+// agents, 3 per span fitted in 0.76 s to a loss (on 601 times) of
+// 4.0e-10 m^2, 8 per span in 1.8 s to 3.2e-10; on the paper team, 7 ms
+// against 20 ms, both to 1e-16. Without smoothness the weights can wiggle
+// between coarse samples (the paper team from random weights: 4e-5 on 601
+// times with 3 per span, below 1e-10 with 8).
+int FitSamples(const Deformation& deformation, const FitOptions& options) {
   if (options.paper_loss_samples > 0) return options.paper_loss_samples;
   const BSplineBasis& basis = deformation.basis();
-  const int per_span = unknowns > kDenseLimit && options.smoothness_weight > 0 ? 3 : 8;
+  const int per_span = options.smoothness_weight > 0 ? 3 : 8;
   return per_span * (basis.num_control_points() - basis.degree()) + 1;
 }
 
@@ -298,7 +298,7 @@ Assembled Assemble(const Deformation& deformation, const FitOptions& options,
   if (options.paper_loss_weight > 0) {
     auto support = std::make_shared<const Support>(team, MeanOfPureFollowers(team), 1);
     const Eigen::VectorXd times =
-        UniformTimes(deformation.t0(), deformation.tf(), FitSamples(deformation, options, coords.size));
+        UniformTimes(deformation.t0(), deformation.tf(), FitSamples(deformation, options));
     const double scale = std::sqrt(options.paper_loss_weight / times.size());
     // mean_{Lp} p - d = sum_s Lambda_s alpha_s a_s: an axis on which every
     // primary leader's reference is zero (z of a planar team) is zero for

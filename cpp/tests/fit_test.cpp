@@ -85,7 +85,7 @@ TEST_F(PaperFit, ReportIsConsistent) {
   ASSERT_EQ(report.terms.size(), 3u);  // paper_loss, smoothness, reference (no targets)
   EXPECT_EQ(report.terms[0].name, "paper_loss");
   EXPECT_EQ(report.terms[2].name, "reference");
-  // The fit's grid (89 times) and the report's (601) see nearly the same loss.
+  // The fit's grid (34 times) and the report's (601) see nearly the same loss.
   EXPECT_NEAR(report.terms[0].before, report.paper_loss_before, 0.05 * report.paper_loss_before);
   for (const TermCost& term : report.terms) EXPECT_GT(term.before, 0.0) << term.name;
   EXPECT_LT(report.cost_after, 1e-6 * report.cost_before);
@@ -93,10 +93,10 @@ TEST_F(PaperFit, ReportIsConsistent) {
   EXPECT_EQ(report.linear_solver, "lowrank");
   EXPECT_GT(report.iterations, 0);
   EXPECT_NEAR(report.paper_loss_after, PaperLoss(deformation_, report.params, 601), 1e-15);
-  // Paper loss: 89 automatic samples x 2 axes (z is zero for this planar
+  // Paper loss: 34 automatic samples x 2 axes (z is zero for this planar
   // team); smoothness: 14 second differences x (3 alphas + 12 x 2 betas);
   // reference: 16 control points x 27 weights.
-  EXPECT_EQ(report.num_residuals, 89 * 2 + 14 * 27 + 16 * 27);
+  EXPECT_EQ(report.num_residuals, 34 * 2 + 14 * 27 + 16 * 27);
 }
 
 TEST_F(PaperFit, StartingAtTheOptimumEndsAtOnce) {

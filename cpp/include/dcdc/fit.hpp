@@ -78,9 +78,8 @@ struct ShapeTarget {
 struct FitOptions {
   double paper_loss_weight = 1.0;   // weight of the paper's loss
   int paper_loss_samples = 0;       // the fit's grid for the paper's loss on [t0, tf];
-                                    // 0: 8 per knot span + 1 (89 for 16 control
-                                    // points), 3 for problems above 1000 unknowns
-                                    // with a smoothness term
+                                    // 0: 3 per knot span + 1 (34 for 16 control
+                                    // points) with a smoothness term, 8 without
   int report_samples = 601;         // grid of the reported paper loss (the paper's 601)
   std::vector<ShapeTarget> targets; // shape targets
   double smoothness_weight = 1e-3;  // weight of the derivative penalty

@@ -1,6 +1,7 @@
 #include "dcdc/deformation.hpp"
 
 #include "dcdc/simplex.hpp"
+#include "binomial.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -10,8 +11,7 @@
 namespace dcdc {
 namespace {
 
-constexpr double kBinomial[5][5] = {
-    {1, 0, 0, 0, 0}, {1, 1, 0, 0, 0}, {1, 2, 1, 0, 0}, {1, 3, 3, 1, 0}, {1, 4, 6, 4, 1}};
+using internal::kBinomial;
 
 }  // namespace
 

@@ -7,12 +7,12 @@
 #include <algorithm>
 
 #include "dcdc/deformation.hpp"
+#include "binomial.hpp"
 
 namespace dcdc {
 namespace {
 
-constexpr double kBinomial[5][5] = {
-    {1, 0, 0, 0, 0}, {1, 1, 0, 0, 0}, {1, 2, 1, 0, 0}, {1, 3, 3, 1, 0}, {1, 4, 6, 4, 1}};
+using internal::kBinomial;
 
 using SparseRows = std::vector<std::pair<int, Eigen::Vector3d>>;  // sorted by parameter
 

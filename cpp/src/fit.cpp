@@ -296,7 +296,7 @@ Assembled Assemble(const Deformation& deformation, const FitOptions& options,
   }
 
   if (options.paper_loss_weight > 0) {
-    auto support = std::make_shared<const Support>(team, MeanOfPureFollowers(team), 1);
+    auto support = std::make_shared<const Support>(team, MeanOfPureFollowers(team));
     const Eigen::VectorXd times =
         UniformTimes(deformation.t0(), deformation.tf(), FitSamples(deformation, options));
     const double scale = std::sqrt(options.paper_loss_weight / times.size());
@@ -321,7 +321,7 @@ Assembled Assemble(const Deformation& deformation, const FitOptions& options,
     auto& ids = out.terms["targets"];
     for (size_t g = 0; g < target.agents.size(); ++g) {
       auto support = std::make_shared<const Support>(
-          team, std::vector<std::pair<int, double>>{{target.agents[g], 1.0}}, 1);
+          team, std::vector<std::pair<int, double>>{{target.agents[g], 1.0}});
       for (Eigen::Index k = 0; k < times.size(); ++k) {
         AddFunctionalTerm(deformation, coords, u, active, support, times[k], target.positions.col(g),
                           target.relative, target.axes, scale, &ids, &problem);

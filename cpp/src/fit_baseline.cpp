@@ -33,10 +33,9 @@ FitReport FitBaseline(const Deformation& deformation, const Eigen::VectorXd& ini
   const Team& team = deformation.team();
   const BSplineBasis& basis = deformation.basis();
   const int per_weight = basis.degree() + 1;
-  const int n = basis.num_control_points();
   std::vector<std::pair<int, double>> outputs;
   for (int i : team.pure_followers()) outputs.emplace_back(i, 1.0 / team.pure_followers().size());
-  const internal::Support support(team, outputs, per_weight);
+  const internal::Support support(team, outputs);
 
   // The time grid, its active spans and basis values, and d(t).
   const int samples = options.samples;

@@ -30,7 +30,7 @@ struct SupportEntry {
 // order: boundary leaders in slot order, the core leader, then followers.
 class Support {
  public:
-  Support(const Team& team, const std::vector<std::pair<int, double>>& outputs, int blocks_per_weight);
+  Support(const Team& team, const std::vector<std::pair<int, double>>& outputs);
   const std::vector<SupportEntry>& entries() const { return entries_; }
   int num_blocks() const { return num_blocks_; }
   int num_betas() const { return num_betas_; }

@@ -4,8 +4,7 @@
 
 namespace dcdc::internal {
 
-Support::Support(const Team& team, const std::vector<std::pair<int, double>>& outputs,
-                 int blocks_per_weight) {
+Support::Support(const Team& team, const std::vector<std::pair<int, double>>& outputs) {
   const int n = team.size();
   std::vector<double> weight(n, 0.0);
   std::vector<char> needed(n, 0);
@@ -33,7 +32,7 @@ Support::Support(const Team& team, const std::vector<std::pair<int, double>>& ou
     }
     if (kind != SupportEntry::kCore && !e.fixed) {
       e.first_block = num_blocks_;
-      num_blocks_ += blocks_per_weight;
+      ++num_blocks_;  // one parameter block per weight
     }
     if (kind == SupportEntry::kFollower) {
       for (int j : team.agent(agent).leaders) e.leader_locals.push_back(local[j]);

@@ -36,6 +36,18 @@ class PaperFit : public ::testing::Test {
     return target;
   }
 
+  // Agent 9 within 5 cm of the target over its window, the team's centroid
+  // still on the path.
+  void ExpectAgentNineSlid(const FitReport& report, const ShapeTarget& target) const {
+    std::vector<Eigen::Matrix3Xd> p;
+    for (double t : {25.0, 30.0, 35.0}) {
+      deformation_.Evaluate(report.params, t, 0, &p);
+      const Eigen::Vector3d want = path_->Position(t) + target.positions.col(0);
+      EXPECT_LT((p[0].col(8) - want).norm(), 0.05) << "t = " << t;
+    }
+    EXPECT_LT(report.paper_loss_after, 1e-6);
+  }
+
   static FitOptions PaperLossOnly() {
     FitOptions o;
     o.smoothness_weight = 0;
@@ -114,13 +126,7 @@ TEST_F(PaperFit, ShapeTargetIsMet) {
   options.targets = {target};
   const FitReport report = Fit(deformation_, deformation_.ReferenceParameters(), options);
   ASSERT_TRUE(report.converged) << report.message;
-  std::vector<Eigen::Matrix3Xd> p;
-  for (double t : {25.0, 30.0, 35.0}) {
-    deformation_.Evaluate(report.params, t, 0, &p);
-    const Eigen::Vector3d want = path_->Position(t) + target.positions.col(0);
-    EXPECT_LT((p[0].col(8) - want).norm(), 0.05) << "t = " << t;
-  }
-  EXPECT_LT(report.paper_loss_after, 1e-6);
+  ExpectAgentNineSlid(report, target);
   ExpectFeasibleAtRandomTimes(report.params, 2000);
 }
 
@@ -230,13 +236,7 @@ TEST_P(LargeSolvers, MeetTheShapeTargetToo) {
   options.targets = {target};
   const FitReport report = Fit(deformation_, deformation_.ReferenceParameters(), options);
   EXPECT_EQ(report.linear_solver, GetParam());
-  std::vector<Eigen::Matrix3Xd> p;
-  for (double t : {25.0, 30.0, 35.0}) {
-    deformation_.Evaluate(report.params, t, 0, &p);
-    const Eigen::Vector3d want = path_->Position(t) + target.positions.col(0);
-    EXPECT_LT((p[0].col(8) - want).norm(), 0.05) << "t = " << t;
-  }
-  EXPECT_LT(report.paper_loss_after, 1e-6);
+  ExpectAgentNineSlid(report, target);
   EXPECT_LE(report.max_constraint_violation, 1e-12);
 }
 
@@ -268,7 +268,7 @@ TEST_F(PaperFit, FunctionalCostJacobianMatchesFiniteDifferences) {
            {{7, 1 / 9.0}, {8, 1 / 9.0}, {9, 1 / 9.0}, {10, 1 / 9.0}, {11, 1 / 9.0},
             {12, 1 / 9.0}, {13, 1 / 9.0}, {14, 1 / 9.0}, {15, 1 / 9.0}},
            {{8, 1.0}}}) {
-    auto support = std::make_shared<const internal::Support>(*team_, outputs, 1);
+    auto support = std::make_shared<const internal::Support>(*team_, outputs);
     const Eigen::Vector3d d = path_->Position(t);
     internal::FunctionalCost cost(*team_, support, 16, first, local.row(0).transpose(), d, d,
                                   {true, true, true}, 0.7,

@@ -14,6 +14,8 @@ add_library(dcdc_core STATIC
   src/fit_lowrank.cpp
   src/fit_baseline.cpp
   src/safety.cpp
+  src/bounds_certificate.cpp
+  src/alpha_min.cpp
 )
 add_library(dcdc::core ALIAS dcdc_core)
 target_include_directories(dcdc_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
@@ -37,6 +39,7 @@ if(DCDC_BUILD_TESTS)
   dcdc_test(simplex)
   dcdc_test(fit)
   dcdc_test(safety)
+  dcdc_test(safety_bounds)
 endif()
 
 if(DCDC_BUILD_PYTHON)

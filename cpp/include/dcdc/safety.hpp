@@ -28,7 +28,9 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "dcdc/deformation.hpp"
@@ -67,5 +69,127 @@ struct PlanCertificate {
 // Throws std::invalid_argument for bad options or parameters.
 PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorXd& params,
                             const PlanCertificateOptions& options);
+
+// ---------------------------------------------------------------------------
+// The bounds certificate (DESIGN.md §2; the paper's Algorithm 1 done right).
+//
+// Before any fit: does EVERY admissible choice of weights keep every pair
+// of desired positions more than 2 (delta + epsilon) apart (Chebyshev)? The
+// admissible set is a product over followers of capped simplices
+// {beta_i : sum_j beta_ij = 1, beta_min <= beta_ij <= beta_max} and of the
+// alpha range. A plan whose weights are admissible at every t (containment,
+// which the fit guarantees on the control points) then has its desired
+// positions certified at every t, with no time sampling at all.
+//
+// With r = p - d (the path cancels in p_i - p_h), r_b = alpha_b a_b for a
+// boundary leader, r_C = 0, and r_i = sum_j beta_ij r_j for a follower.
+// Two leader motions are covered:
+//   * kUniform (the paper's): one alpha for all boundary leaders. Then
+//     r = alpha * r|_(alpha=1): every distance scales linearly with alpha, so
+//     one minimisation at alpha = 1 gives the clearance for any alpha and
+//     alpha_min = required / clearance(1) in closed form.
+//   * kIndependent: each alpha_b anywhere in [alpha_lo, alpha_hi] on its own.
+//     This is what the fit produces (one spline per boundary leader), so only
+//     this mode makes a fitted plan safe by construction.
+//
+// Method: branch and bound per pair over the pair's own variables (for each
+// follower among the two agents and their ancestors, all but its last
+// weight, the last being 1 minus the others; in kIndependent the ancestors'
+// alphas too). On a box of variables, affine arithmetic encloses
+// D = r_i - r_h (every r is multi-affine in the variables, each follower's
+// weights entering each product once), so
+//   min over the box of max_q |D_q|  >=  max_q max(0, |D_q^0| - rad_q),
+// a lower bound that is exact to first order in the box size (to second
+// order with the two-axis bound of the implementation); each follower's
+// weights are optimised together under their sum, so the bound is that of
+// the linear programme over box and simplex. Any admissible point gives an
+// upper bound (and the witness; a coordinate descent finds it). Boxes are
+// split best first until the bounds agree within `tolerance_m`, or, after a
+// budget, until the verdict against 2 (delta + epsilon) is settled. The
+// broad phase encloses each agent's reachable set in a box (a greedy linear
+// programme over each capped simplex) and skips pairs whose boxes are
+// farther apart than the best upper bound.
+enum class AlphaMode { kUniform, kIndependent };
+
+struct BoundsCertificateOptions {
+  double delta_m = 0.5;    // per-axis tracking error bound
+  double epsilon_m = 0.3;  // half-side of each vehicle's box
+  AlphaMode alpha_mode = AlphaMode::kUniform;
+  // The alpha range covered; NaN: the team's [alpha_min, alpha_max].
+  double alpha_min = std::numeric_limits<double>::quiet_NaN();
+  double alpha_max = std::numeric_limits<double>::quiet_NaN();
+  // Per pair, boxes are split until the lower and upper bounds agree within
+  // tolerance_m (at alpha = 1 in kUniform); after refine_boxes boxes only
+  // while the verdict is open (the bound below the requirement and no
+  // witness yet); never beyond max_boxes (then `decided` may be false).
+  double tolerance_m = 1e-4;
+  long long refine_boxes = 20'000;
+  long long max_boxes = 2'000'000;
+  std::string IsValid() const;      // "" when usable
+};
+
+struct BoundsCertificate {
+  bool safe = false;       // clearance_lower_bound_m > required_m, proven
+  bool decided = true;     // false: max_boxes ran out with the requirement between the bounds
+  double required_m = 0.0; // 2 (delta + epsilon)
+  double alpha_min = 0.0, alpha_max = 0.0;  // the alpha range covered
+  AlphaMode alpha_mode = AlphaMode::kUniform;
+  // No admissible weights bring any pair closer than this (Chebyshev, m).
+  double clearance_lower_bound_m = 0.0;
+  // The witness weights bring worst_pair this close (an upper bound).
+  double clearance_upper_bound_m = 0.0;
+  int worst_pair[2] = {0, 0};  // ids
+  // The witness: alphas of the boundary leaders (Team::boundary() order) and
+  // every follower's weights (Team::followers() order, leaders order);
+  // weights not involved in worst_pair are the reference weights.
+  Eigen::VectorXd witness_alphas;
+  std::vector<Eigen::VectorXd> witness_betas;
+  // Followers with identical leader sets (Team::uncertifiable_pairs): no
+  // bound-based certificate can separate them (DESIGN.md §2 item 3).
+  std::vector<std::pair<int, int>> uncertifiable_pairs;
+  long long candidate_pairs = 0;  // pairs given to the branch and bound
+  long long boxes = 0;            // boxes evaluated
+  double seconds = 0.0;
+};
+
+// Certifies `team`'s bounds. Throws std::invalid_argument for bad options.
+BoundsCertificate CertifyBounds(const Team& team, const BoundsCertificateOptions& options);
+
+// alpha_min: the smallest lower end alpha_lo of [alpha_lo, alpha_max] for
+// which the bounds certificate holds. The property is monotone in both
+// modes: lowering alpha_lo only enlarges the admissible set, so the minimum
+// distance can only drop (and in kUniform it is exactly linear in alpha).
+// So the fast search is closed-form (kUniform) or a bisection
+// (kIndependent), and the paper's scan, from alpha_max down in steps of
+// `step` keeping the last value that passed (not the first that failed,
+// DESIGN.md §2 item 4), returns the same grid value.
+struct AlphaMinOptions {
+  BoundsCertificateOptions certificate;  // mode, delta, epsilon, alpha_max (NaN: the team's)
+  double step = 0.0;          // > 0: also run the paper's scan with this step
+  double precision = 1e-4;    // bisection precision on alpha (kIndependent)
+  std::string IsValid() const;
+};
+
+struct AlphaMinResult {
+  bool found = false;      // some alpha_lo in (0, alpha_max] certifies
+  double alpha_min = 0.0;  // smallest certified alpha_lo found by the fast search
+  double alpha_max = 0.0;
+  // kUniform: the proven clearance at alpha = 1 (all distances scale with alpha).
+  double clearance_at_unit_alpha_m = 0.0;
+  BoundsCertificate certificate;  // at alpha_min (its worst pair binds)
+  int evaluations = 0;            // certificates computed by the fast search
+  double seconds = 0.0;
+  // With step > 0: the same answer on the grid alpha_max - k step, by the
+  // fast search (grid_alpha_min) and by the paper's scan.
+  bool grid_found = false;
+  double grid_alpha_min = 0.0;
+  bool scan_found = false;
+  double scan_alpha_min = 0.0;     // smallest grid value that passed
+  double scan_first_failed = 0.0;  // what the printed Algorithm 1 returns (NaN if none failed)
+  int scan_evaluations = 0;
+  double scan_seconds = 0.0;
+};
+
+AlphaMinResult ComputeAlphaMin(const Team& team, const AlphaMinOptions& options);
 
 }  // namespace dcdc

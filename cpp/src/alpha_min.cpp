@@ -1,0 +1,180 @@
+// alpha_min from the bounds certificate, and the certificate's report.
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include "bounds_search.hpp"
+
+namespace dcdc {
+namespace bounds_internal {
+
+BoundsCertificate MakeCertificate(const Team& team, const BoundsCertificateOptions& options,
+                                  const Variables& vars, const Search& search, double scale) {
+  BoundsCertificate cert;
+  cert.required_m = 2.0 * (options.delta_m + options.epsilon_m);
+  cert.alpha_mode = options.alpha_mode;
+  cert.alpha_min = vars.alpha_lo;
+  cert.alpha_max = vars.alpha_hi;
+  cert.clearance_lower_bound_m = scale * search.lower;
+  cert.clearance_upper_bound_m = scale * search.upper;
+  cert.safe = cert.clearance_lower_bound_m > cert.required_m;
+  cert.decided = cert.safe || cert.clearance_upper_bound_m <= cert.required_m;
+  cert.worst_pair[0] = search.pair[0] + 1;
+  cert.worst_pair[1] = search.pair[1] + 1;
+  cert.candidate_pairs = search.candidate_pairs;
+  cert.boxes = search.boxes;
+  cert.uncertifiable_pairs = team.uncertifiable_pairs();
+
+  const std::vector<int>& boundary = team.boundary();
+  cert.witness_alphas = Eigen::VectorXd::Constant(static_cast<int>(boundary.size()), vars.alpha_lo);
+  for (size_t s = 0; s < boundary.size(); ++s) {
+    const int v = vars.alpha_var[boundary[s]];
+    if (v >= 0 && !std::isnan(search.point[v])) cert.witness_alphas[s] = search.point[v];
+  }
+  for (int f : team.followers()) {
+    const Agent& agent = team.agent(f);
+    const int m = static_cast<int>(agent.leaders.size());
+    Eigen::VectorXd w = Eigen::Map<const Eigen::VectorXd>(agent.reference_weights.data(), m);
+    const int first = vars.follower_first[f];
+    if (m > 1 && !std::isnan(search.point[first])) {
+      double sum = 0.0;
+      for (int j = 0; j + 1 < m; ++j) sum += (w[j] = search.point[first + j]);
+      w[m - 1] = 1.0 - sum;
+    }
+    cert.witness_betas.push_back(w);
+  }
+  return cert;
+}
+
+}  // namespace bounds_internal
+
+std::string AlphaMinOptions::IsValid() const {
+  std::ostringstream s;
+  const std::string c = certificate.IsValid();
+  if (!c.empty()) s << c << "; ";
+  if (!std::isfinite(step) || step < 0) s << "step = " << step << " must be >= 0; ";
+  if (!std::isfinite(precision) || precision <= 0) s << "precision = " << precision << " must be > 0; ";
+  std::string out = s.str();
+  if (out.size() >= 2) out.resize(out.size() - 2);
+  return out;
+}
+
+AlphaMinResult ComputeAlphaMin(const Team& team, const AlphaMinOptions& options) {
+  const std::string invalid = options.IsValid();
+  if (!invalid.empty()) throw std::invalid_argument("alpha_min options: " + invalid);
+  const auto start = std::chrono::steady_clock::now();
+  const BoundsCertificateOptions& base = options.certificate;
+  const double alpha_hi = std::isnan(base.alpha_max) ? team.alpha_max() : base.alpha_max;
+  const double required = 2.0 * (base.delta_m + base.epsilon_m);
+  const bool uniform = base.alpha_mode == AlphaMode::kUniform;
+  AlphaMinResult result;
+  result.alpha_max = alpha_hi;
+
+  auto certify = [&](double alpha_lo) {
+    BoundsCertificateOptions o = base;
+    o.alpha_min = alpha_lo;
+    o.alpha_max = alpha_hi;
+    return CertifyBounds(team, o);
+  };
+
+  double unit_clearance = 0.0;  // uniform mode
+  if (uniform) {
+    // One search at alpha = 1; every distance is alpha times it.
+    const bounds_internal::Variables unit = bounds_internal::MakeVariables(team, false, 1.0, 1.0);
+    const bounds_internal::Search search =
+        bounds_internal::Minimise(team, unit, bounds_internal::MakeLimits(base, 1.0));
+    result.evaluations = 1;
+    unit_clearance = result.clearance_at_unit_alpha_m = search.lower;
+    double alpha = unit_clearance > 0 ? required / unit_clearance : std::numeric_limits<double>::infinity();
+    while (std::isfinite(alpha) && !(alpha * unit_clearance > required)) {
+      alpha = std::nextafter(alpha, std::numeric_limits<double>::infinity());
+    }
+    result.found = alpha <= alpha_hi;
+    const double at = result.found ? alpha : alpha_hi;
+    BoundsCertificateOptions o = base;
+    o.alpha_min = at;
+    o.alpha_max = alpha_hi;
+    result.certificate = bounds_internal::MakeCertificate(
+        team, o, bounds_internal::MakeVariables(team, false, at, alpha_hi), search, at);
+    if (result.found && search.upper - search.lower > base.tolerance_m) {
+      // The search stopped at its budget before the bounds met: narrow
+      // alpha_min between the witness (alpha * upper <= required fails) and
+      // the closed form by bisection on the verdict.
+      double fail = required / search.upper;
+      while (alpha - fail > options.precision) {
+        const double mid = 0.5 * (fail + alpha);
+        BoundsCertificate c = certify(mid);
+        ++result.evaluations;
+        if (c.safe) {
+          alpha = mid;
+          result.certificate = std::move(c);
+        } else {
+          fail = mid;
+        }
+      }
+    }
+    result.alpha_min = result.found ? alpha : 0.0;
+  } else {
+    // Bisection: the certificate at alpha_lo holds for every larger alpha_lo.
+    BoundsCertificate best = certify(alpha_hi);
+    result.evaluations = 1;
+    result.found = best.safe;
+    if (result.found) {
+      double fail = 0.0, pass = alpha_hi;  // alpha = 0 collapses the team onto its core
+      while (pass - fail > options.precision) {
+        const double mid = 0.5 * (fail + pass);
+        BoundsCertificate c = certify(mid);
+        ++result.evaluations;
+        if (c.safe) {
+          pass = mid;
+          best = std::move(c);
+        } else {
+          fail = mid;
+        }
+      }
+      result.alpha_min = pass;
+    }
+    result.certificate = std::move(best);
+  }
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+
+  if (options.step > 0) {
+    // The grid alpha_max - k step, k = 0..K, all > 0.
+    const int last = static_cast<int>(std::floor((alpha_hi - 1e-12) / options.step));
+    auto grid = [&](int k) { return alpha_hi - k * options.step; };
+    auto passes = [&](int k) {
+      if (uniform) return grid(k) * unit_clearance > required;
+      ++result.evaluations;
+      return certify(grid(k)).safe;
+    };
+    const auto search_start = std::chrono::steady_clock::now();
+    if (last >= 0 && passes(0)) {
+      int good = 0, bad = last + 1;  // passes(good), and bad is past the last pass
+      while (bad - good > 1) {
+        const int mid = (good + bad) / 2;
+        (passes(mid) ? good : bad) = mid;
+      }
+      result.grid_found = true;
+      result.grid_alpha_min = grid(good);
+    }
+    result.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - search_start).count();
+
+    // The paper's scan, with its error fixed: keep the last value that passed.
+    const auto scan_start = std::chrono::steady_clock::now();
+    result.scan_first_failed = std::numeric_limits<double>::quiet_NaN();
+    for (int k = 0; k <= last; ++k) {
+      ++result.scan_evaluations;
+      if (!certify(grid(k)).safe) {
+        result.scan_first_failed = grid(k);
+        break;
+      }
+      result.scan_found = true;
+      result.scan_alpha_min = grid(k);
+    }
+    result.scan_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - scan_start).count();
+  }
+  return result;
+}
+
+}  // namespace dcdc

@@ -3,10 +3,73 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <cmath>
+#include <limits>
+
 #include "dcdc/safety.hpp"
 
 namespace py = pybind11;
 using namespace dcdc;
+
+namespace {
+
+AlphaMode ParseMode(const std::string& mode) {
+  if (mode == "uniform") return AlphaMode::kUniform;
+  if (mode == "independent") return AlphaMode::kIndependent;
+  throw std::invalid_argument("alpha mode must be 'uniform' or 'independent', got '" + mode + "'");
+}
+
+// Ids as the user knows them: witness weights keyed by agent id.
+py::dict BoundsDict(const Team& team, const BoundsCertificate& c, double delta_m, double epsilon_m) {
+  py::dict d;
+  d["safe"] = c.safe;
+  d["decided"] = c.decided;
+  d["mode"] = c.alpha_mode == AlphaMode::kUniform ? "uniform" : "independent";
+  d["alpha_range"] = std::vector<double>{c.alpha_min, c.alpha_max};
+  d["clearance_lower_bound_m"] = c.clearance_lower_bound_m;
+  d["clearance_upper_bound_m"] = c.clearance_upper_bound_m;
+  d["required_m"] = c.required_m;
+  d["delta_m"] = delta_m;
+  d["epsilon_m"] = epsilon_m;
+  d["worst_pair"] = std::vector<int>{c.worst_pair[0], c.worst_pair[1]};
+  py::dict alphas, betas;
+  for (size_t s = 0; s < team.boundary().size(); ++s) {
+    alphas[py::str(std::to_string(team.boundary()[s] + 1))] = c.witness_alphas[static_cast<int>(s)];
+  }
+  for (size_t k = 0; k < team.followers().size(); ++k) {
+    const Agent& a = team.agent(team.followers()[k]);
+    py::dict w;
+    for (size_t j = 0; j < a.leaders.size(); ++j) {
+      w[py::str(std::to_string(a.leaders[j] + 1))] = c.witness_betas[k][static_cast<int>(j)];
+    }
+    betas[py::str(std::to_string(a.id))] = w;
+  }
+  py::dict witness;
+  witness["alpha"] = alphas;
+  witness["beta"] = betas;
+  d["witness"] = witness;
+  py::list uncertifiable;
+  for (const auto& [a, b] : c.uncertifiable_pairs) uncertifiable.append(std::vector<int>{a, b});
+  d["uncertifiable_pairs"] = uncertifiable;
+  d["candidate_pairs"] = c.candidate_pairs;
+  d["boxes"] = c.boxes;
+  d["seconds"] = c.seconds;
+  return d;
+}
+
+BoundsCertificateOptions MakeBoundsOptions(const std::string& mode, double delta_m, double epsilon_m,
+                                           double alpha_min, double alpha_max, double tolerance_m) {
+  BoundsCertificateOptions o;
+  o.alpha_mode = ParseMode(mode);
+  o.delta_m = delta_m;
+  o.epsilon_m = epsilon_m;
+  o.alpha_min = alpha_min;
+  o.alpha_max = alpha_max;
+  o.tolerance_m = tolerance_m;
+  return o;
+}
+
+}  // namespace
 
 void BindSafety(py::module_& m) {
   py::class_<PlanCertificateOptions>(m, "PlanCertificateOptions")
@@ -49,4 +112,65 @@ void BindSafety(py::module_& m) {
       },
       py::arg("deformation"), py::arg("params"), py::arg("options"),
       "The plan certificate (see dcdc/safety.hpp) as a dict. Releases the GIL.");
+
+  constexpr double nan = std::numeric_limits<double>::quiet_NaN();
+  m.def(
+      "certify_bounds",
+      [](const Team& team, const std::string& mode, double delta_m, double epsilon_m, double alpha_min,
+         double alpha_max, double tolerance_m) {
+        const BoundsCertificateOptions o =
+            MakeBoundsOptions(mode, delta_m, epsilon_m, alpha_min, alpha_max, tolerance_m);
+        BoundsCertificate c;
+        {
+          py::gil_scoped_release release;
+          c = CertifyBounds(team, o);
+        }
+        return BoundsDict(team, c, delta_m, epsilon_m);
+      },
+      py::arg("team"), py::arg("mode") = "uniform", py::arg("delta_m") = 0.5, py::arg("epsilon_m") = 0.3,
+      py::arg("alpha_min") = nan, py::arg("alpha_max") = nan, py::arg("tolerance_m") = 1e-4,
+      "The bounds certificate (dcdc/safety.hpp) as a dict: every admissible weight keeps every "
+      "pair more than 2 (delta + epsilon) apart, or the witness weights that break it. NaN alpha "
+      "bounds: the team's. Releases the GIL.");
+
+  m.def(
+      "alpha_min",
+      [](const Team& team, const std::string& mode, double delta_m, double epsilon_m, double alpha_max,
+         double step, double precision, double tolerance_m) {
+        AlphaMinOptions o;
+        o.certificate = MakeBoundsOptions(mode, delta_m, epsilon_m, nan, alpha_max, tolerance_m);
+        o.step = step;
+        o.precision = precision;
+        AlphaMinResult r;
+        {
+          py::gil_scoped_release release;
+          r = ComputeAlphaMin(team, o);
+        }
+        py::dict d;
+        d["mode"] = mode;
+        d["found"] = r.found;
+        d["alpha_min"] = r.found ? py::object(py::float_(r.alpha_min)) : py::object(py::none());
+        d["alpha_max"] = r.alpha_max;
+        d["binding_pair"] = std::vector<int>{r.certificate.worst_pair[0], r.certificate.worst_pair[1]};
+        if (mode == "uniform") d["clearance_at_unit_alpha_m"] = r.clearance_at_unit_alpha_m;
+        d["certificate"] = BoundsDict(team, r.certificate, delta_m, epsilon_m);
+        d["evaluations"] = r.evaluations;
+        d["seconds"] = r.seconds;
+        if (step > 0) {
+          py::dict scan;
+          scan["step"] = step;
+          scan["grid_alpha_min"] = r.grid_found ? py::object(py::float_(r.grid_alpha_min)) : py::object(py::none());
+          scan["scan_alpha_min"] = r.scan_found ? py::object(py::float_(r.scan_alpha_min)) : py::object(py::none());
+          scan["first_failed"] = std::isnan(r.scan_first_failed) ? py::object(py::none())
+                                                                 : py::object(py::float_(r.scan_first_failed));
+          scan["scan_evaluations"] = r.scan_evaluations;
+          scan["scan_seconds"] = r.scan_seconds;
+          d["scan"] = scan;
+        }
+        return d;
+      },
+      py::arg("team"), py::arg("mode") = "uniform", py::arg("delta_m") = 0.5, py::arg("epsilon_m") = 0.3,
+      py::arg("alpha_max") = nan, py::arg("step") = 0.0, py::arg("precision") = 1e-4,
+      py::arg("tolerance_m") = 1e-4,
+      "alpha_min (dcdc/safety.hpp) as a dict; step > 0 also runs the paper's scan. Releases the GIL.");
 }

@@ -116,12 +116,29 @@ AlphaMinResult ComputeAlphaMin(const Team& team, const AlphaMinOptions& options)
     }
     result.alpha_min = result.found ? alpha : 0.0;
   } else {
-    // Bisection: the certificate at alpha_lo holds for every larger alpha_lo.
+    // Every uniform choice is an independent one, so below the uniform
+    // witness (alpha * upper <= required) independent alphas fail too: search
+    // up from there, doubling the step until the certificate holds, then
+    // bisect (the certificate at alpha_lo holds for every larger alpha_lo).
+    const bounds_internal::Variables unit = bounds_internal::MakeVariables(team, false, 1.0, 1.0);
+    const bounds_internal::Search search =
+        bounds_internal::Minimise(team, unit, bounds_internal::MakeLimits(base, 1.0));
+    double fail = search.upper > 0 ? std::min(alpha_hi, required / search.upper) : alpha_hi;
     BoundsCertificate best = certify(alpha_hi);
-    result.evaluations = 1;
+    result.evaluations = 2;
     result.found = best.safe;
     if (result.found) {
-      double fail = 0.0, pass = alpha_hi;  // alpha = 0 collapses the team onto its core
+      double pass = alpha_hi;
+      for (double step = options.precision; fail + step < pass; step *= 2.0) {
+        BoundsCertificate c = certify(fail + step);
+        ++result.evaluations;
+        if (c.safe) {
+          pass = fail + step;
+          best = std::move(c);
+          break;
+        }
+        fail += step;
+      }
       while (pass - fail > options.precision) {
         const double mid = 0.5 * (fail + pass);
         BoundsCertificate c = certify(mid);

@@ -38,12 +38,16 @@ from ._core import (
     paper_loss,
 )
 from .plan import Plan, PlanError, fit_plan, load_plan, random_start
+from .bounds import PlanNotCertified, alpha_min, certify_bounds
 from .generate import layered_team
 from .scenario import Scenario, ScenarioError, builtin_names, load_scenario, scenario_from_data
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "PlanNotCertified",
+    "alpha_min",
+    "certify_bounds",
     "BaselineOptions",
     "PlanCertificateOptions",
     "certify_plan",

@@ -1,6 +1,7 @@
 """The ``dcdc`` command: ``dcdc <subcommand> ...``; ``dcdc --help`` lists them.
 
-Exit status: 0 on success, 2 on bad input (the error goes to stderr).
+Exit status: 0 on success, 1 when a certificate does not hold, 2 on bad input
+(the error goes to stderr).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from .plan import PlanError, fit_plan
 from .scenario import Scenario, ScenarioError, builtin_names, load_scenario
 
 EXIT_OK = 0
+EXIT_NOT_CERTIFIED = 1
 EXIT_BAD_INPUT = 2
 
 
@@ -180,6 +182,11 @@ def _report_lines(report: dict) -> list[str]:
                  f"({'bounds and sums hold' if violation <= 1e-12 else 'VIOLATED'})")
     if not report["converged"]:
         lines.append(f"  solver: {report['message']}")
+    certification = report.get("certification")
+    if certification:
+        cert = certification["certificate"]
+        lines.append(f"  certificate: {certification['action']}; clearance >= "
+                     f"{cert['clearance_lower_bound_m']:.4f} m vs required {cert['required_m']:g} m")
     return lines
 
 
@@ -192,9 +199,15 @@ def cmd_plan(args: argparse.Namespace) -> int:
     progress = _FitProgress(args.method, args.epochs if args.method == "sgd" else None)
     print(f"fitting {scenario.team.size} agents of '{scenario.name}' ({args.method}, start "
           f"{args.start})...", file=sys.stderr)
-    plan = fit_plan(scenario, method=args.method, start=args.start, seed=args.seed,
-                    epochs=args.epochs, learning_rate=args.lr,
-                    exact_projection=not args.clamp, progress=progress)
+    from .bounds import PlanNotCertified
+
+    try:
+        plan = fit_plan(scenario, method=args.method, start=args.start, seed=args.seed,
+                        epochs=args.epochs, learning_rate=args.lr,
+                        exact_projection=not args.clamp, progress=progress, certify=args.certify)
+    except PlanNotCertified as error:
+        print(f"dcdc plan: {error}; no plan written", file=sys.stderr)
+        return EXIT_NOT_CERTIFIED
     plan.save(args.output)
     report = {k: v for k, v in plan.report.items() if k != "params"}
     if args.json:
@@ -205,8 +218,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
         print(f"wrote {args.output}")
     return EXIT_OK
 
-
-EXIT_NOT_CERTIFIED = 1
 
 
 def cmd_certify(args: argparse.Namespace) -> int:
@@ -236,6 +247,81 @@ def cmd_certify(args: argparse.Namespace) -> int:
         print(f"  {cert['segments']} segments of {cert['segment_s']:.3g} s, largest interpolation "
               f"error bound {cert['max_interpolation_error_m']:.2e} m, {cert['seconds']:.3f} s")
     return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
+
+
+def _fmt_alpha(value) -> str:
+    return "none" if value is None else f"{value:.4f}"
+
+
+def _print_bounds(cert: dict, label: str) -> None:
+    verdict = "SAFE for every admissible weight" if cert["safe"] else "NOT CERTIFIED"
+    lo, hi = cert["alpha_range"]
+    print(f"{label}: {verdict} (alpha in [{lo:.4g}, {hi:.4g}], {cert['mode']} alphas)")
+    print(f"  guaranteed clearance over all admissible weights: >= {cert['clearance_lower_bound_m']:.4f} m "
+          f"(witness weights reach {cert['clearance_upper_bound_m']:.4f} m)")
+    print(f"  required 2 (delta + epsilon) = 2 ({cert['delta_m']:g} + {cert['epsilon_m']:g}) "
+          f"= {cert['required_m']:g} m")
+    a, b = cert["worst_pair"]
+    if a:
+        print(f"  closest pair: agents {a} and {b}")
+    if not cert["safe"] and a:
+        beta = cert["witness"]["beta"]
+        parts = [f"{f}: " + ", ".join(f"{w:.3f}" for w in beta[str(f)].values())
+                 for f in (a, b) if str(f) in beta]
+        alphas = ", ".join(f"{k}: {v:.3f}" for k, v in cert["witness"]["alpha"].items())
+        print(f"  witness weights: beta {'; '.join(parts) or '(leaders)'}; alpha {alphas}")
+    for i, j in cert["uncertifiable_pairs"]:
+        print(f"  followers {i} and {j} have the same leaders and bounds: no bound-based "
+              f"certificate can separate them (DESIGN.md §2 item 3)")
+    if not cert["decided"]:
+        print("  the search budget ran out before the verdict was settled")
+    print(f"  {cert['candidate_pairs']} candidate pairs, {cert['boxes']} boxes, {cert['seconds']:.3f} s")
+
+
+def cmd_certify_bounds(args: argparse.Namespace) -> int:
+    from .bounds import certify_bounds
+
+    scenario = _load(args.scenario)
+    cert = certify_bounds(scenario, args.mode, args.delta, args.epsilon, args.alpha_min, args.alpha_max)
+    if args.json:
+        json.dump(cert, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        _print_bounds(cert, scenario.source)
+    return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
+
+
+def cmd_alpha_min(args: argparse.Namespace) -> int:
+    from .bounds import alpha_min
+
+    scenario = _load(args.scenario)
+    result = alpha_min(scenario, args.mode, args.step, args.delta, args.epsilon)
+    if args.json:
+        json.dump(result, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return EXIT_OK if result["found"] else EXIT_NOT_CERTIFIED
+    a, b = result["binding_pair"]
+    if result["found"]:
+        print(f"{scenario.source}: alpha_min = {result['alpha_min']:.4f} ({args.mode} alphas, "
+              f"alpha_max = {result['alpha_max']:g}); binding pair: agents {a} and {b}")
+    else:
+        print(f"{scenario.source}: no alpha in (0, {result['alpha_max']:g}] certifies "
+              f"({args.mode} alphas); closest pair: agents {a} and {b}")
+    if "clearance_at_unit_alpha_m" in result:
+        print(f"  proven clearance at alpha = 1: {result['clearance_at_unit_alpha_m']:.4f} m; distances "
+              f"scale with alpha, so alpha_min = required / clearance = "
+              f"{result['required_m']:g} / {result['clearance_at_unit_alpha_m']:.4f}")
+    print(f"  the scenario's alpha_min (the paper's Table II for 'paper'): "
+          f"{result['table_ii_alpha_min']:g}")
+    print(f"  fast search: {result['evaluations']} certificate(s), {result['seconds']:.3f} s")
+    if "scan" in result:
+        scan = result["scan"]
+        print(f"  paper's scan (step {scan['step']:g}, from alpha_max down): smallest passing "
+              f"{_fmt_alpha(scan['scan_alpha_min'])} after {scan['scan_evaluations']} certificates in "
+              f"{scan['scan_seconds']:.3f} s; the printed Algorithm 1 would return the first failure, "
+              f"{_fmt_alpha(scan['first_failed'])}; fast search on the same grid: "
+              f"{_fmt_alpha(scan['grid_alpha_min'])}")
+    return EXIT_OK if result["found"] else EXIT_NOT_CERTIFIED
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -287,6 +373,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", choices=["reference", "random"], default="reference",
                    help="initial weights (default: the team's reference weights)")
     p.add_argument("--seed", type=int, default=0, help="seed of --start random")
+    p.add_argument("--certify", choices=["off", "report", "reject", "repair"], default="off",
+                   help="run the plan certificate after the fit: report it, reject an uncertified "
+                        "plan (exit 1, nothing written), or repair it by refitting with alpha_min "
+                        "raised to the bounds certificate's (default off)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(run=cmd_plan)
 
@@ -305,6 +395,39 @@ def build_parser() -> argparse.ArgumentParser:
                    help="segment length of the continuous-time bound, s (default 0.05)")
     p.add_argument("--json", action="store_true", help="print the certificate as one JSON object")
     p.set_defaults(run=cmd_certify)
+
+    def bounds_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument("scenario", metavar="SCENARIO")
+        p.add_argument("--mode", choices=["uniform", "independent"], default="uniform",
+                       help="uniform: one alpha for all boundary leaders (the paper's); independent: "
+                            "each leader's own alpha, as a fitted plan has (default uniform)")
+        p.add_argument("--delta", type=float, default=None, help="m (default: the scenario's)")
+        p.add_argument("--epsilon", type=float, default=None, help="m (default: the scenario's)")
+        p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    p = sub.add_parser(
+        "certify-bounds", help="prove that no admissible weights of a team can collide (or say which)",
+        description="The bounds certificate: for every choice of weights inside the team's bounds "
+                    "(betas in their capped simplices, alpha in its range), every pair of desired "
+                    "positions stays more than 2 (delta + epsilon) apart (Chebyshev), or the pair "
+                    "and weights that break it. Exit status 0 when safe, 1 when not, 2 on bad input.")
+    bounds_options(p)
+    p.add_argument("--alpha-min", type=float, default=None, help="lower end of the alpha range "
+                   "(default: the team's)")
+    p.add_argument("--alpha-max", type=float, default=None, help="upper end (default: the team's)")
+    p.set_defaults(run=cmd_certify_bounds)
+
+    p = sub.add_parser(
+        "alpha-min", help="the smallest contraction alpha the bounds certificate proves safe",
+        description="The paper's Algorithm 1 done right: the smallest alpha_lo for which every "
+                    "admissible weight with alpha in [alpha_lo, alpha_max] is safe, with the pair "
+                    "that binds. The property is monotone, so the search is closed-form (uniform) or "
+                    "a bisection (independent); --step also runs the paper's scan. Exit status 0 "
+                    "when some alpha certifies, 1 when none does, 2 on bad input.")
+    bounds_options(p)
+    p.add_argument("--step", type=float, default=0.0,
+                   help="also run the paper's scan from alpha_max down in steps of STEP")
+    p.set_defaults(run=cmd_alpha_min)
     return parser
 
 

@@ -175,14 +175,23 @@ def fit_plan(scenario: Scenario, method: str = "ceres", start: str | np.ndarray 
              seed: int = 0, epochs: int = 6000, learning_rate: float = 0.01,
              exact_projection: bool = True,
              progress: Callable[[int, float], Any] | None = None,
-             options: _core.FitOptions | None = None) -> Plan:
+             options: _core.FitOptions | None = None, certify: str = "off") -> Plan:
     """Fit the scenario's weights; returns the Plan (its ``report`` says how).
 
     method: "ceres" (the scenario's [fit] objective) or "sgd" (the paper's
     method on its loss alone, `epochs` steps at `learning_rate`).
     start: "reference" (the team's reference weights), "random" (random
     admissible weights from `seed`), or a parameter vector.
+    certify: "off"; "report" (run the plan certificate, record it in the
+    report); "reject" (raise dcdc.PlanNotCertified unless it certifies);
+    "repair" (refit an uncertified plan with alpha_min raised to the
+    independent-alpha bounds certificate's, which is safe by construction).
+    The report's "certification" entry says what happened.
     """
+    from .bounds import CERTIFY_POLICIES, certify_fitted
+
+    if certify not in CERTIFY_POLICIES:
+        raise ValueError(f"certify must be one of {', '.join(CERTIFY_POLICIES)}, got {certify!r}")
     d = scenario.deformation()
     if isinstance(start, str):
         if start == "reference":
@@ -208,4 +217,10 @@ def fit_plan(scenario: Scenario, method: str = "ceres", start: str | np.ndarray 
     else:
         raise ValueError(f"method must be 'ceres' or 'sgd', got {method!r}")
     report["start"] = start if isinstance(start, str) else "given"
-    return Plan(scenario, report["params"], report)
+    plan = Plan(scenario, report["params"], report)
+
+    def refit(repaired: Scenario, initial: np.ndarray) -> Plan:
+        return fit_plan(repaired, method, initial, seed, epochs, learning_rate, exact_projection,
+                        progress, options)
+
+    return certify_fitted(plan, certify, refit)

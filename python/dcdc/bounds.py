@@ -1,0 +1,171 @@
+"""The bounds certificate and alpha_min (cpp/include/dcdc/safety.hpp), the
+paper's Algorithm 1 done right, and the fit's certify-or-repair policy.
+
+Both certificates assume what the paper assumes (docs/safety.md): every
+vehicle tracks its desired position within ``delta`` per axis and fits in a
+box of half-side ``epsilon``, so two vehicles cannot touch while their
+desired positions are more than ``2 (delta + epsilon)`` apart on some axis.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+import numpy as np
+
+from . import _core
+from .scenario import Scenario, scenario_from_data
+
+MODES = ("uniform", "independent")
+
+_COVERS = {
+    "uniform": "one alpha shared by every boundary leader at each instant (the paper's uniform "
+               "contraction); with it, every distance scales linearly with alpha",
+    "independent": "each boundary leader's alpha anywhere in the range on its own, which is what a "
+                   "fitted plan does (one alpha spline per leader): a plan whose weights stay in "
+                   "these bounds is safe by construction",
+}
+
+
+def _check_mode(mode: str) -> None:
+    if mode not in MODES:
+        raise ValueError(f"alpha mode must be one of {', '.join(MODES)}, got {mode!r}")
+
+
+def _assumptions(delta_m: float, epsilon_m: float, mode: str) -> list[str]:
+    return [
+        f"every vehicle stays within delta = {delta_m:g} m of its desired position on each axis",
+        f"every vehicle fits in an axis-aligned box of half-side epsilon = {epsilon_m:g} m",
+        "every follower's weights lie in their bounds and sum to one at every instant (containment)",
+        f"alpha motions covered: {_COVERS[mode]}",
+    ]
+
+
+def certify_bounds(scenario: Scenario, mode: str = "uniform", delta_m: float | None = None,
+                   epsilon_m: float | None = None, alpha_min: float | None = None,
+                   alpha_max: float | None = None) -> dict[str, Any]:
+    """The bounds certificate of the scenario's team as a dict: ``safe``,
+    ``clearance_lower_bound_m`` (no admissible weights bring any pair
+    closer), ``clearance_upper_bound_m`` (the witness weights reach it),
+    ``worst_pair`` (ids), ``witness`` (``alpha`` by leader id, ``beta`` by
+    follower id then leader id), ``uncertifiable_pairs``, ``required_m``...
+    delta, epsilon and the alpha range default to the scenario's."""
+    _check_mode(mode)
+    delta = scenario.delta_m if delta_m is None else delta_m
+    epsilon = scenario.epsilon_m if epsilon_m is None else epsilon_m
+    cert = _core.certify_bounds(scenario.team, mode, delta, epsilon,
+                                math.nan if alpha_min is None else alpha_min,
+                                math.nan if alpha_max is None else alpha_max)
+    cert["assumptions"] = _assumptions(delta, epsilon, mode)
+    return cert
+
+
+def alpha_min(scenario: Scenario, mode: str = "uniform", step: float = 0.0,
+              delta_m: float | None = None, epsilon_m: float | None = None,
+              alpha_max: float | None = None) -> dict[str, Any]:
+    """The smallest alpha_lo whose range [alpha_lo, alpha_max] the bounds
+    certificate proves safe: ``alpha_min`` (None when none does),
+    ``binding_pair`` (ids), ``certificate`` (at alpha_min), and with
+    ``step`` > 0 a ``scan`` entry comparing the paper's scan (from alpha_max
+    down in steps, keeping the last value that passed) with the fast search."""
+    _check_mode(mode)
+    if not (math.isfinite(step) and step >= 0):
+        raise ValueError(f"step = {step:g} must be >= 0")
+    delta = scenario.delta_m if delta_m is None else delta_m
+    epsilon = scenario.epsilon_m if epsilon_m is None else epsilon_m
+    result = _core.alpha_min(scenario.team, mode, delta, epsilon,
+                             math.nan if alpha_max is None else alpha_max, step)
+    result["required_m"] = 2.0 * (delta + epsilon)
+    result["table_ii_alpha_min"] = scenario.team.alpha_min
+    result["assumptions"] = _assumptions(delta, epsilon, mode)
+    return result
+
+
+def with_alpha_min(scenario: Scenario, value: float) -> Scenario:
+    """The same scenario with the team's alpha_min raised to `value`."""
+    data = copy.deepcopy(scenario.data)
+    data["team"]["alpha_min"] = float(value)
+    return scenario_from_data(data, f"{scenario.source} (alpha_min = {value:.6g})")
+
+
+CERTIFY_POLICIES = ("off", "report", "reject", "repair")
+
+
+class PlanNotCertified(RuntimeError):
+    """A plan the certificate does not prove safe, under the 'reject' policy
+    (or 'repair' when no repair worked). ``plan`` and ``certificate`` hold
+    the last attempt."""
+
+    def __init__(self, message: str, plan, certificate: dict[str, Any]):
+        super().__init__(message)
+        self.plan = plan
+        self.certificate = certificate
+
+
+def _summary(cert: dict[str, Any]) -> dict[str, Any]:
+    keys = ("safe", "clearance_lower_bound_m", "required_m", "worst_pair", "worst_time_s",
+            "containment_ok")
+    return {k: cert[k] for k in keys}
+
+
+def certify_fitted(plan, policy: str, fit):
+    """Applies a certify policy to a fitted plan (`fit(scenario, start)`
+    refits). 'report' certifies and records; 'reject' raises
+    PlanNotCertified unless safe; 'repair' refits an uncertified plan with
+    alpha_min raised to the bounds certificate's alpha_min for independent
+    alphas (safe by construction), and raises if even that does not certify.
+    The plan's report gets a 'certification' entry saying which happened."""
+    if policy not in CERTIFY_POLICIES:
+        raise ValueError(f"certify policy must be one of {', '.join(CERTIFY_POLICIES)}, got {policy!r}")
+    if policy == "off":
+        return plan
+    cert = plan.certify()
+    record: dict[str, Any] = {"policy": policy, "certificate": _summary(cert)}
+    if cert["safe"]:
+        record["action"] = "certified as fitted"
+        plan.report["certification"] = record
+        return plan
+    if policy == "report":
+        record["action"] = "not certified (reported only)"
+        plan.report["certification"] = record
+        return plan
+    a, b = cert["worst_pair"]
+    problem = (f"plan of '{plan.scenario.name}' is not certified: guaranteed clearance "
+               f"{cert['clearance_lower_bound_m']:.4f} m <= required {cert['required_m']:g} m "
+               f"(agents {a} and {b} near t = {cert['worst_time_s']:.2f} s)")
+    if policy == "reject":
+        record["action"] = "rejected"
+        plan.report["certification"] = record
+        raise PlanNotCertified(problem, plan, cert)
+    bound = alpha_min(plan.scenario, "independent")
+    record["first_certificate"] = record.pop("certificate")
+    if not bound["found"]:
+        record["action"] = "repair failed: no alpha range certifies these beta bounds"
+        record["bounds_certificate"] = {k: bound["certificate"][k] for k in
+                                        ("clearance_lower_bound_m", "worst_pair", "uncertifiable_pairs")}
+        plan.report["certification"] = record
+        raise PlanNotCertified(problem + "; repair failed: the bounds certificate proves no alpha range "
+                               f"safe (closest pair {bound['binding_pair']})", plan, cert)
+    raised = max(bound["alpha_min"], plan.scenario.team.alpha_min)
+    scenario = with_alpha_min(plan.scenario, raised)
+    # Start from the fitted weights with every alpha lifted into the new range.
+    start = np.array(plan.params, copy=True)
+    deformation = scenario.deformation()
+    n = deformation.basis.num_control_points
+    for slot in range(len(scenario.team.boundary_leaders)):
+        o = deformation.alpha_offset(slot)
+        start[o:o + n] = np.clip(start[o:o + n], raised, scenario.team.alpha_max)
+    repaired = fit(scenario, start)
+    cert = repaired.certify()
+    record["alpha_min_raised_to"] = raised
+    record["certificate"] = _summary(cert)
+    repaired.report["certification"] = record
+    if not cert["safe"]:
+        record["action"] = "repair failed"
+        raise PlanNotCertified(problem + "; refitting with alpha_min raised to "
+                               f"{raised:.4f} did not certify", repaired, cert)
+    record["action"] = f"repaired: refitted with alpha_min raised from {plan.scenario.team.alpha_min:g} " \
+                       f"to {raised:.4f} (independent-alpha bounds certificate)"
+    return repaired

@@ -14,6 +14,11 @@ add_library(dcdc_core STATIC
   src/fit_lowrank.cpp
   src/fit_baseline.cpp
   src/safety.cpp
+  src/quadcopter.cpp
+  src/se3.cpp
+  src/iofl.cpp
+  src/simulate.cpp
+  src/vehicle_bank.cpp
 )
 add_library(dcdc::core ALIAS dcdc_core)
 target_include_directories(dcdc_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
@@ -37,6 +42,9 @@ if(DCDC_BUILD_TESTS)
   dcdc_test(simplex)
   dcdc_test(fit)
   dcdc_test(safety)
+  dcdc_test(quadcopter)
+  dcdc_test(control)
+  dcdc_test(simulate)
 endif()
 
 if(DCDC_BUILD_PYTHON)
@@ -48,6 +56,7 @@ if(DCDC_BUILD_PYTHON)
     bindings/deformation.cpp
     bindings/fit.cpp
     bindings/safety.cpp
+    bindings/simulate.cpp
   )
   target_link_libraries(_core PRIVATE dcdc::core)
   install(TARGETS _core LIBRARY DESTINATION dcdc)

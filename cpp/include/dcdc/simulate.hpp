@@ -1,0 +1,239 @@
+// Closed-loop simulation of a whole team flying a plan, and a batched bank
+// of independently commanded vehicles for the MAVLink harness
+// (docs/simulator.md).
+//
+// Team simulation (Simulate). Every agent of the deformation is one
+// quadcopter (quadcopter.hpp) under one controller (control.hpp). Time runs
+// t_k = t0 + k dt, k = 0..K, dt = 1 / rate_hz, K = round(duration * rate_hz).
+// At each t_k: the deformation's reference (position to snap) is evaluated
+// once for all agents; each vehicle is measured (plus optional sensor
+// noise), its controller computes rotor speeds held over [t_k, t_k+1], the
+// metrics and the record are taken, then RK4 advances every vehicle by dt.
+// vehicle_steps = K N.
+//
+// Metrics (what the certificate assumed, DESIGN.md §2):
+//   max tracking error  max over t >= t0 + settle_s, vehicles, axes of
+//                       |r_i - p_i| (per axis, m), against delta;
+//   min actual distance min over all t and pairs of max_axis |r_i - r_j|
+//                       (Chebyshev, m), against 2 epsilon; a sort-and-sweep
+//                       broad phase on x keeps it O(N log N) per check.
+// Lost vehicles drop out of both metrics from their loss time.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <functional>
+#include <limits>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "dcdc/control.hpp"
+#include "dcdc/deformation.hpp"
+#include "dcdc/quadcopter.hpp"
+
+namespace dcdc {
+
+enum class ControllerKind { kIofl, kSe3 };
+ControllerKind ParseControllerKind(const std::string& name);  // "iofl" | "se3"
+const char* ControllerKindName(ControllerKind kind);
+
+enum class StartMode {
+  // On the plan at t0: position, velocity, attitude, body rates, thrust and
+  // thrust rate from the reference by differential flatness (FlatStateOf).
+  kMatched,
+  // At rest, level, at the formation's start positions, thrust m g.
+  kRest,
+};
+StartMode ParseStartMode(const std::string& name);  // "matched" | "rest"
+
+// Wind: force F = drag (w(t) - v) on each vehicle, with
+// w(t) = mean + gust (sin(2 pi t / period + phi_x), sin(... + phi_y),
+//                     0.25 sin(... + phi_z)), phases random per vehicle
+// (from the noise seed). gust_mps = 0 and mean = 0: no wind.
+struct WindOptions {
+  Eigen::Vector3d mean_mps = Eigen::Vector3d::Zero();  // ENU m/s
+  double gust_mps = 0.0;                               // gust amplitude, m/s
+  double gust_period_s = 4.0;
+  double drag_n_s_per_m = 0.1;                         // linear drag, N s/m
+};
+
+// Zero-mean Gaussian noise on what the controllers measure (truth is
+// integrated without noise). Deterministic for a given seed.
+struct NoiseOptions {
+  double position_std_m = 0.0;
+  double velocity_std_mps = 0.0;
+  double attitude_std_rad = 0.0;  // a random small rotation, each axis
+  double rate_std_radps = 0.0;
+  std::uint64_t seed = 0;
+};
+
+// Rotor `rotor` (1..4, quadcopter.hpp numbering) of agent index `vehicle`
+// produces `efficiency` times its thrust and torque from time_s on.
+struct RotorFailure {
+  int vehicle = 0;
+  int rotor = 1;
+  double time_s = 0.0;
+  double efficiency = 0.0;
+};
+
+// Agent index `vehicle` is lost at time_s: its rotors stop, it falls, and
+// it leaves the metrics.
+struct LostVehicle {
+  int vehicle = 0;
+  double time_s = 0.0;
+};
+
+struct SimulationOptions {
+  ControllerKind controller = ControllerKind::kIofl;
+  double rate_hz = 1000.0;        // physics and control rate
+  double record_rate_hz = 50.0;   // recorded samples per second; <= 0: none
+  double duration_s = 0.0;        // <= 0: the whole plan (tf - t0)
+  StartMode start = StartMode::kMatched;
+  double settle_s = 5.0;          // tracking error counts from t0 + settle_s
+  double delta_m = 0.5;           // tracking assumption, per axis
+  double epsilon_m = 0.3;         // vehicle box half-side
+  double yaw_rad = 0.0;           // constant desired yaw of every vehicle
+  int distance_check_every = 1;   // minimum-distance check every n steps
+  double progress_interval_s = 1.0;  // simulated seconds between callbacks
+  QuadParams quad;
+  IoflOptions iofl;
+  Se3Gains se3;
+  WindOptions wind;
+  NoiseOptions noise;
+  std::vector<RotorFailure> rotor_failures;
+  std::vector<LostVehicle> lost_vehicles;
+  // Empty when valid; `num_agents` checks the failure/loss indices and
+  // `plan_duration_s` the duration.
+  std::string IsValid(int num_agents, double plan_duration_s) const;
+};
+
+// What one run produced. Recorded arrays are row-major (T, N, k) with
+// T = times.size(), N agents in index (= id - 1) order.
+struct SimulationResult {
+  std::vector<double> times;             // (T,) s
+  std::vector<double> position;          // (T, N, 3) ENU m, actual
+  std::vector<double> desired_position;  // (T, N, 3) ENU m
+  std::vector<double> velocity;          // (T, N, 3) ENU m/s
+  std::vector<double> desired_velocity;  // (T, N, 3) ENU m/s
+  std::vector<double> quaternion;        // (T, N, 4) w x y z, body -> ENU
+  std::vector<double> euler;             // (T, N, 3) roll, pitch, yaw rad (ZYX)
+  std::vector<double> angular_velocity;  // (T, N, 3) body rad/s
+  std::vector<double> thrust;            // (T, N) N, produced by the rotors
+  std::vector<double> rotor_speed;       // (T, N, 4) rad/s
+  std::vector<std::uint8_t> saturated;   // (T, N) 1 when a rotor was clipped
+  std::vector<std::uint8_t> status;      // (T, N) ControlStatus
+  std::vector<double> min_distance;      // (T,) m, Chebyshev, at that instant
+
+  int num_agents = 0;
+  long long steps = 0;          // K
+  long long vehicle_steps = 0;  // K N
+  double seconds = 0.0;         // wall-clock time of the loop
+  bool completed = true;        // false when the progress callback stopped it
+  double end_time_s = 0.0;
+
+  double max_tracking_error_m = 0.0;  // after settle_s, per axis
+  int max_tracking_error_agent = -1;  // index
+  double max_tracking_error_time_s = 0.0;
+  std::vector<double> agent_max_tracking_error_m;  // (N,)
+  double min_actual_distance_m = std::numeric_limits<double>::infinity();
+  int min_distance_pair[2] = {-1, -1};  // indices
+  double min_distance_time_s = 0.0;
+  long long saturated_steps = 0;     // vehicle-steps with a clipped rotor
+  int saturated_vehicles = 0;        // vehicles that saturated at least once
+  long long near_singular_steps = 0; // IOFL fallback vehicle-steps
+  long long non_finite_steps = 0;
+  double max_tilt_rad = 0.0;         // after settle_s
+  double max_rotor_speed = 0.0;      // rad/s, over the run
+  bool tracking_within_delta = false;     // max_tracking_error_m <= delta
+  bool distance_above_2epsilon = false;   // min_actual_distance_m > 2 epsilon
+};
+
+// Called about every progress_interval_s of simulated time with (t, t_end);
+// return false to stop the run early (result.completed = false).
+using SimulationProgress = std::function<bool(double, double)>;
+
+// Flies `params` of `deformation` in closed loop. Throws
+// std::invalid_argument for invalid options (message from IsValid).
+SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd& params,
+                          const SimulationOptions& options,
+                          const SimulationProgress& progress = nullptr);
+
+// Minimum Chebyshev distance between the columns of `points` (3 x N)
+// whose `active` flag is set, by sort-and-sweep on x. `order` is a
+// persistent index permutation (insertion-sorted in place, so nearly sorted
+// inputs cost O(N)); resized when needed. Returns +inf for fewer than two
+// points and the pair in *i, *j.
+double MinChebyshevDistance(const Eigen::Matrix3Xd& points, const std::vector<std::uint8_t>& active,
+                            std::vector<int>* order, int* i, int* j);
+
+// ---------------------------------------------------------------------------
+// VehicleBank: N independent vehicles under the SE(3) controller, commanded
+// by position / velocity / acceleration / yaw setpoints (what MAVLink
+// SET_POSITION_TARGET_LOCAL_NED carries), for the SITL harness. Vehicles
+// start at rest, disarmed, on the ground (z = ground_z). Disarmed vehicles
+// have their rotors stopped: they fall and rest on the ground. All arrays
+// ENU, SI units; vehicle index 0..N-1.
+struct VehicleBankOptions {
+  double rate_hz = 500.0;  // physics and control rate
+  QuadParams quad = [] {
+    QuadParams p;
+    p.ground_z = 0.0;
+    return p;
+  }();
+  Se3Gains gains;
+  std::string IsValid() const;
+};
+
+class VehicleBank {
+ public:
+  VehicleBank(int n, const VehicleBankOptions& options);  // throws std::invalid_argument
+  int size() const { return static_cast<int>(state_.size()); }
+  double time_s() const { return static_cast<double>(steps_) * dt_; }
+  double dt() const { return dt_; }
+  const QuadModel& model() const { return model_; }
+
+  // Puts vehicle i at rest at `position_enu` (z below the ground is raised
+  // to it; above the ground the vehicle starts at rest in the air),
+  // disarmed, level, yaw 0, rotors stopped, healthy rotors; the setpoint
+  // becomes that position.
+  void SetSpawn(int i, const Eigen::Vector3d& position_enu);
+  // Arming starts the controller; disarming stops the rotors at once.
+  void SetArmed(int i, bool armed);
+  // Setpoint of vehicle i. NaN components: position -> hold (no position
+  // error on that axis); velocity, acceleration -> 0 feed-forward;
+  // yaw -> keep the current yaw.
+  void SetSetpoint(int i, const Eigen::Vector3d& position, const Eigen::Vector3d& velocity,
+                   const Eigen::Vector3d& acceleration, double yaw);
+  // Rotor 1..4 of vehicle i keeps `efficiency` of its thrust (0 = failed).
+  void FailRotor(int i, int rotor, double efficiency = 0.0);
+  // Advances every vehicle by whole physics steps: floor((duration_s +
+  // carried remainder) / dt); the fraction left over is carried to the next
+  // call so time never drifts. Returns the number of steps taken.
+  long long Step(double duration_s);
+
+  const QuadState& state(int i) const { return state_.at(i); }
+  bool armed(int i) const { return armed_.at(i) != 0; }
+  bool saturated(int i) const { return saturated_.at(i) != 0; }
+  // Thrust the rotors produce now, N.
+  double thrust(int i) const;
+
+ private:
+  void Check(int i) const;
+
+  VehicleBankOptions options_;
+  QuadModel model_;
+  Se3Controller controller_;
+  double dt_;
+  long long steps_ = 0;
+  double remainder_s_ = 0.0;
+  std::vector<QuadState> state_;
+  std::vector<Reference> setpoint_;
+  std::vector<Eigen::Vector3d> setpoint_position_raw_;  // with NaNs as given
+  std::vector<double> setpoint_yaw_raw_;
+  std::vector<Vector4> efficiency_;
+  std::vector<Vector4> rotor_cmd_;
+  std::vector<std::uint8_t> armed_, saturated_;
+};
+
+}  // namespace dcdc

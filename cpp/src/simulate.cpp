@@ -1,0 +1,380 @@
+// The team simulation loop (dcdc/simulate.hpp).
+#include "dcdc/simulate.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <memory>
+#include <numeric>
+#include <sstream>
+#include <stdexcept>
+
+namespace dcdc {
+
+ControllerKind ParseControllerKind(const std::string& name) {
+  if (name == "iofl") return ControllerKind::kIofl;
+  if (name == "se3") return ControllerKind::kSe3;
+  throw std::invalid_argument("controller must be 'iofl' or 'se3', got '" + name + "'");
+}
+
+const char* ControllerKindName(ControllerKind kind) {
+  return kind == ControllerKind::kIofl ? "iofl" : "se3";
+}
+
+StartMode ParseStartMode(const std::string& name) {
+  if (name == "matched") return StartMode::kMatched;
+  if (name == "rest") return StartMode::kRest;
+  throw std::invalid_argument("start must be 'matched' or 'rest', got '" + name + "'");
+}
+
+std::string SimulationOptions::IsValid(int num_agents, double plan_duration_s) const {
+  std::ostringstream e;
+  auto sep = [&e]() -> std::ostringstream& {
+    if (e.tellp() > 0) e << "; ";
+    return e;
+  };
+  if (!(std::isfinite(rate_hz) && rate_hz >= 10 && rate_hz <= 1e6))
+    sep() << "rate_hz must be in [10, 1e6], got " << rate_hz;
+  if (!std::isfinite(record_rate_hz)) sep() << "record_rate_hz must be finite";
+  else if (record_rate_hz > rate_hz)
+    sep() << "record_rate_hz " << record_rate_hz << " exceeds rate_hz " << rate_hz;
+  if (!std::isfinite(duration_s)) sep() << "duration_s must be finite, got " << duration_s;
+  else if (duration_s > plan_duration_s * (1 + 1e-12))
+    sep() << "duration_s " << duration_s << " is longer than the plan (" << plan_duration_s << " s)";
+  if (!(std::isfinite(settle_s) && settle_s >= 0)) sep() << "settle_s must be >= 0, got " << settle_s;
+  if (!(std::isfinite(delta_m) && delta_m >= 0)) sep() << "delta_m must be >= 0, got " << delta_m;
+  if (!(std::isfinite(epsilon_m) && epsilon_m >= 0)) sep() << "epsilon_m must be >= 0, got " << epsilon_m;
+  if (!std::isfinite(yaw_rad)) sep() << "yaw_rad must be finite";
+  if (distance_check_every < 1) sep() << "distance_check_every must be >= 1, got " << distance_check_every;
+  if (!(std::isfinite(progress_interval_s) && progress_interval_s > 0))
+    sep() << "progress_interval_s must be positive, got " << progress_interval_s;
+  const std::string quad_problem = quad.IsValid();
+  if (!quad_problem.empty()) sep() << "quadcopter: " << quad_problem;
+  if (controller == ControllerKind::kIofl) {
+    const std::string p = iofl.IsValid();
+    if (!p.empty()) sep() << "iofl: " << p;
+  } else {
+    const std::string p = se3.IsValid();
+    if (!p.empty()) sep() << "se3: " << p;
+  }
+  if (!(wind.mean_mps.allFinite() && std::isfinite(wind.gust_mps) && wind.gust_mps >= 0 &&
+        std::isfinite(wind.gust_period_s) && wind.gust_period_s > 0 &&
+        std::isfinite(wind.drag_n_s_per_m) && wind.drag_n_s_per_m >= 0))
+    sep() << "wind: mean must be finite, gust_mps and drag_n_s_per_m >= 0, gust_period_s > 0";
+  const double stds[4] = {noise.position_std_m, noise.velocity_std_mps, noise.attitude_std_rad,
+                          noise.rate_std_radps};
+  for (double s : stds)
+    if (!(std::isfinite(s) && s >= 0)) {
+      sep() << "noise standard deviations must be >= 0, got " << s;
+      break;
+    }
+  for (const RotorFailure& f : rotor_failures) {
+    if (f.vehicle < 0 || f.vehicle >= num_agents)
+      sep() << "rotor failure: vehicle index " << f.vehicle << " is not in 0.." << num_agents - 1;
+    if (f.rotor < 1 || f.rotor > 4) sep() << "rotor failure: rotor " << f.rotor << " is not 1..4";
+    if (!(std::isfinite(f.efficiency) && f.efficiency >= 0 && f.efficiency <= 1))
+      sep() << "rotor failure: efficiency " << f.efficiency << " is not in [0, 1]";
+    if (!std::isfinite(f.time_s)) sep() << "rotor failure: time_s must be finite";
+  }
+  for (const LostVehicle& l : lost_vehicles) {
+    if (l.vehicle < 0 || l.vehicle >= num_agents)
+      sep() << "lost vehicle: index " << l.vehicle << " is not in 0.." << num_agents - 1;
+    if (!std::isfinite(l.time_s)) sep() << "lost vehicle: time_s must be finite";
+  }
+  return e.str();
+}
+
+double MinChebyshevDistance(const Eigen::Matrix3Xd& points, const std::vector<std::uint8_t>& active,
+                            std::vector<int>* order, int* best_i, int* best_j) {
+  const int n = static_cast<int>(points.cols());
+  std::vector<int>& o = *order;
+  if (static_cast<int>(o.size()) != n) {
+    o.resize(n);
+    std::iota(o.begin(), o.end(), 0);
+  }
+  // Insertion sort on x: the order barely changes between steps.
+  for (int a = 1; a < n; ++a) {
+    const int v = o[a];
+    const double x = points(0, v);
+    int b = a - 1;
+    while (b >= 0 && points(0, o[b]) > x) {
+      o[b + 1] = o[b];
+      --b;
+    }
+    o[b + 1] = v;
+  }
+  double best = std::numeric_limits<double>::infinity();
+  *best_i = *best_j = -1;
+  for (int a = 0; a < n; ++a) {
+    const int i = o[a];
+    if (!active[i]) continue;
+    for (int b = a + 1; b < n; ++b) {
+      const int j = o[b];
+      const double dx = points(0, j) - points(0, i);
+      if (dx >= best) break;
+      if (!active[j]) continue;
+      const double d = std::max(dx, std::max(std::abs(points(1, j) - points(1, i)),
+                                             std::abs(points(2, j) - points(2, i))));
+      if (d < best) {
+        best = d;
+        *best_i = std::min(i, j);
+        *best_j = std::max(i, j);
+      }
+    }
+  }
+  return best;
+}
+
+namespace {
+
+// Per-vehicle noise source (only built when some noise is on).
+struct NoiseSource {
+  std::mt19937_64 engine;
+  std::normal_distribution<double> normal{0.0, 1.0};
+  Eigen::Vector3d Draw(double std) {
+    return std * Eigen::Vector3d(normal(engine), normal(engine), normal(engine));
+  }
+};
+
+void Push3(std::vector<double>& v, const Eigen::Vector3d& x) {
+  v.push_back(x.x());
+  v.push_back(x.y());
+  v.push_back(x.z());
+}
+
+}  // namespace
+
+SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd& params,
+                          const SimulationOptions& opt, const SimulationProgress& progress) {
+  const int n = deformation.team().size();
+  const double t0 = deformation.t0(), tf = deformation.tf();
+  const std::string problem = opt.IsValid(n, tf - t0);
+  if (!problem.empty()) throw std::invalid_argument("simulation options: " + problem);
+  if (params.size() != deformation.num_parameters() || !params.allFinite()) {
+    throw std::invalid_argument("simulation: the plan has " + std::to_string(params.size()) +
+                                " parameters (finite values needed), the deformation needs " +
+                                std::to_string(deformation.num_parameters()));
+  }
+  const QuadModel model(opt.quad);
+  const QuadParams& qp = model.params();
+  const double dt = 1.0 / opt.rate_hz;
+  const double duration = opt.duration_s > 0 ? opt.duration_s : tf - t0;
+  const long long K = std::max<long long>(1, std::llround(duration * opt.rate_hz));
+  const bool use_iofl = opt.controller == ControllerKind::kIofl;
+  const int order = use_iofl ? 4 : 2;
+  const bool lag = qp.motor_time_constant_s > 0;
+
+  SimulationResult res;
+  res.num_agents = n;
+  res.agent_max_tracking_error_m.assign(n, 0.0);
+
+  // Initial state from the reference at t0.
+  std::vector<Eigen::Matrix3Xd> ref;
+  deformation.Evaluate(params, t0, std::max(order, 3), &ref);
+  std::vector<QuadState> st(n);
+  std::vector<IoflController> iofl;
+  const Se3Controller se3(qp, opt.se3);
+  if (use_iofl) iofl.assign(n, IoflController(qp, opt.iofl));
+  for (int i = 0; i < n; ++i) {
+    Reference r;
+    r.position = ref[0].col(i);
+    r.yaw = opt.yaw_rad;
+    if (opt.start == StartMode::kMatched) {
+      r.velocity = ref[1].col(i);
+      r.acceleration = ref[2].col(i);
+      r.jerk = ref[3].col(i);
+      const FlatState f = FlatStateOf(qp, r);
+      st[i] = f.state;
+      if (use_iofl) iofl[i].Reset(f.thrust, f.thrust_rate);
+    } else {
+      st[i] = model.Hover(r.position, opt.yaw_rad);
+      if (use_iofl) iofl[i].Reset(qp.HoverThrust(), 0.0);
+    }
+  }
+
+  std::vector<Vector4> efficiency(n, Vector4::Ones()), rotor_cmd(n);
+  for (int i = 0; i < n; ++i) rotor_cmd[i] = st[i].rotor_speed;
+  std::vector<std::uint8_t> active(n, 1), ever_saturated(n, 0);
+  std::vector<RotorFailure> failures = opt.rotor_failures;
+  std::vector<LostVehicle> losses = opt.lost_vehicles;
+  std::sort(failures.begin(), failures.end(),
+            [](const RotorFailure& a, const RotorFailure& b) { return a.time_s < b.time_s; });
+  std::sort(losses.begin(), losses.end(),
+            [](const LostVehicle& a, const LostVehicle& b) { return a.time_s < b.time_s; });
+  size_t next_failure = 0, next_loss = 0;
+
+  const NoiseOptions& nz = opt.noise;
+  const bool noisy = nz.position_std_m > 0 || nz.velocity_std_mps > 0 ||
+                     nz.attitude_std_rad > 0 || nz.rate_std_radps > 0;
+  const bool windy = opt.wind.drag_n_s_per_m > 0 &&
+                     (opt.wind.gust_mps > 0 || opt.wind.mean_mps.squaredNorm() > 0);
+  std::vector<NoiseSource> noise;
+  std::vector<Eigen::Vector3d> gust_phase;
+  if (noisy || windy) {
+    noise.resize(n);
+    for (int i = 0; i < n; ++i) {
+      std::seed_seq seq{static_cast<std::uint64_t>(nz.seed), static_cast<std::uint64_t>(i)};
+      noise[i].engine.seed(seq);
+    }
+    if (windy) {
+      gust_phase.resize(n);
+      std::uniform_real_distribution<double> phase(0.0, 2.0 * M_PI);
+      for (int i = 0; i < n; ++i)
+        gust_phase[i] = {phase(noise[i].engine), phase(noise[i].engine), phase(noise[i].engine)};
+    }
+  }
+
+  const long long rec_every =
+      opt.record_rate_hz > 0 ? std::max<long long>(1, std::llround(opt.rate_hz / opt.record_rate_hz)) : 0;
+  const long long num_records = rec_every ? K / rec_every + 1 : 0;
+  auto reserve = [&](auto& v, long long per) { v.reserve(static_cast<size_t>(num_records * per)); };
+  reserve(res.times, 1);
+  reserve(res.position, 3LL * n);
+  reserve(res.desired_position, 3LL * n);
+  reserve(res.velocity, 3LL * n);
+  reserve(res.desired_velocity, 3LL * n);
+  reserve(res.quaternion, 4LL * n);
+  reserve(res.euler, 3LL * n);
+  reserve(res.angular_velocity, 3LL * n);
+  reserve(res.thrust, n);
+  reserve(res.rotor_speed, 4LL * n);
+  reserve(res.saturated, n);
+  reserve(res.status, n);
+  reserve(res.min_distance, 1);
+
+  Eigen::Matrix3Xd points(3, n);
+  std::vector<int> sweep_order;
+  const long long progress_every =
+      std::max<long long>(1, std::llround(opt.progress_interval_s * opt.rate_hz));
+  const double settle_time = t0 + opt.settle_s - 1e-9;
+  const auto wall_start = std::chrono::steady_clock::now();
+
+  Reference r;
+  r.yaw = opt.yaw_rad;
+  Measurement meas;
+  long long k = 0;
+  for (; k <= K; ++k) {
+    const double t = std::min(t0 + static_cast<double>(k) * dt, tf);
+    while (next_failure < failures.size() && failures[next_failure].time_s <= t + 1e-12) {
+      const RotorFailure& f = failures[next_failure++];
+      efficiency[f.vehicle][f.rotor - 1] = f.efficiency;
+    }
+    while (next_loss < losses.size() && losses[next_loss].time_s <= t + 1e-12) {
+      active[losses[next_loss++].vehicle] = 0;
+    }
+    deformation.Evaluate(params, t, order, &ref);
+    const bool record = rec_every && k % rec_every == 0;
+    const bool settled = t >= settle_time;
+    for (int i = 0; i < n; ++i) {
+      QuadState& s = st[i];
+      r.position = ref[0].col(i);
+      r.velocity = ref[1].col(i);
+      r.acceleration = ref[2].col(i);
+      if (use_iofl) {
+        r.jerk = ref[3].col(i);
+        r.snap = ref[4].col(i);
+      }
+      meas.position = s.position;
+      meas.velocity = s.velocity;
+      meas.rotation = s.attitude.toRotationMatrix();
+      meas.angular_velocity = s.angular_velocity;
+      if (noisy) {
+        NoiseSource& ns = noise[i];
+        if (nz.position_std_m > 0) meas.position += ns.Draw(nz.position_std_m);
+        if (nz.velocity_std_mps > 0) meas.velocity += ns.Draw(nz.velocity_std_mps);
+        if (nz.attitude_std_rad > 0) {
+          const Eigen::Vector3d a = ns.Draw(nz.attitude_std_rad);
+          const double angle = a.norm();
+          if (angle > 0) meas.rotation = meas.rotation * Eigen::AngleAxisd(angle, a / angle).toRotationMatrix();
+        }
+        if (nz.rate_std_radps > 0) meas.angular_velocity += ns.Draw(nz.rate_std_radps);
+      }
+      ControlOutput out;
+      if (!active[i]) {
+        out.rotor_speed.setZero();
+      } else if (use_iofl) {
+        out = iofl[i].Step(meas, r, rotor_cmd[i], dt);
+      } else {
+        out = se3.Compute(meas, r, rotor_cmd[i]);
+      }
+      rotor_cmd[i] = out.rotor_speed;
+      const Vector4& applied = lag ? s.rotor_speed : rotor_cmd[i];
+      if (active[i]) {
+        if (out.saturated) {
+          ++res.saturated_steps;
+          ever_saturated[i] = 1;
+        }
+        if (out.status == ControlStatus::kNearSingular) ++res.near_singular_steps;
+        if (out.status == ControlStatus::kNonFinite) ++res.non_finite_steps;
+        res.max_rotor_speed = std::max(res.max_rotor_speed, applied.maxCoeff());
+        if (settled) {
+          const double err = (s.position - r.position).cwiseAbs().maxCoeff();
+          if (err > res.agent_max_tracking_error_m[i]) res.agent_max_tracking_error_m[i] = err;
+          if (err > res.max_tracking_error_m || !std::isfinite(err)) {
+            res.max_tracking_error_m = std::isfinite(err) ? err : std::numeric_limits<double>::infinity();
+            res.max_tracking_error_agent = i;
+            res.max_tracking_error_time_s = t;
+          }
+          const double tilt = std::acos(std::clamp(meas.rotation(2, 2), -1.0, 1.0));
+          res.max_tilt_rad = std::max(res.max_tilt_rad, tilt);
+        }
+      }
+      points.col(i) = s.position;
+      if (record) {
+        Push3(res.position, s.position);
+        Push3(res.desired_position, r.position);
+        Push3(res.velocity, s.velocity);
+        Push3(res.desired_velocity, r.velocity);
+        const Eigen::Quaterniond& q = s.attitude;
+        res.quaternion.insert(res.quaternion.end(), {q.w(), q.x(), q.y(), q.z()});
+        Push3(res.euler, EulerZYX(s.attitude.toRotationMatrix()));
+        Push3(res.angular_velocity, s.angular_velocity);
+        res.thrust.push_back(model.WrenchOf(applied, efficiency[i])[0]);
+        res.rotor_speed.insert(res.rotor_speed.end(), applied.data(), applied.data() + 4);
+        res.saturated.push_back(out.saturated ? 1 : 0);
+        res.status.push_back(static_cast<std::uint8_t>(out.status));
+      }
+    }
+    if (record || k % opt.distance_check_every == 0) {
+      int a = -1, b = -1;
+      const double dmin = MinChebyshevDistance(points, active, &sweep_order, &a, &b);
+      if (dmin < res.min_actual_distance_m) {
+        res.min_actual_distance_m = dmin;
+        res.min_distance_pair[0] = a;
+        res.min_distance_pair[1] = b;
+        res.min_distance_time_s = t;
+      }
+      if (record) {
+        res.times.push_back(t);
+        res.min_distance.push_back(dmin);
+      }
+    }
+    res.end_time_s = t;
+    if (k == K) break;
+    if (progress && k > 0 && k % progress_every == 0 && !progress(t, t0 + K * dt)) {
+      res.completed = false;
+      break;
+    }
+    for (int i = 0; i < n; ++i) {
+      Eigen::Vector3d force = Eigen::Vector3d::Zero();
+      if (windy) {
+        const double w = 2.0 * M_PI * t / opt.wind.gust_period_s;
+        const Eigen::Vector3d& ph = gust_phase[i];
+        const Eigen::Vector3d wind =
+            opt.wind.mean_mps + opt.wind.gust_mps * Eigen::Vector3d(std::sin(w + ph.x()), std::sin(w + ph.y()),
+                                                                    0.25 * std::sin(w + ph.z()));
+        force = opt.wind.drag_n_s_per_m * (wind - st[i].velocity);
+      }
+      model.Step(&st[i], rotor_cmd[i], dt, force, efficiency[i]);
+    }
+    ++res.steps;
+  }
+  res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  res.vehicle_steps = res.steps * n;
+  res.saturated_vehicles = static_cast<int>(std::count(ever_saturated.begin(), ever_saturated.end(), 1));
+  res.tracking_within_delta = res.max_tracking_error_m <= opt.delta_m;
+  res.distance_above_2epsilon = res.min_actual_distance_m > 2.0 * opt.epsilon_m;
+  return res;
+}
+
+}  // namespace dcdc

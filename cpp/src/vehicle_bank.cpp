@@ -1,0 +1,150 @@
+// The batched vehicle bank for the MAVLink harness (dcdc/simulate.hpp).
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+#include "dcdc/simulate.hpp"
+
+namespace dcdc {
+
+std::string VehicleBankOptions::IsValid() const {
+  std::ostringstream e;
+  if (!(std::isfinite(rate_hz) && rate_hz >= 10 && rate_hz <= 1e6))
+    e << "rate_hz must be in [10, 1e6], got " << rate_hz;
+  const std::string q = quad.IsValid();
+  if (!q.empty()) e << (e.tellp() > 0 ? "; " : "") << "quadcopter: " << q;
+  const std::string g = gains.IsValid();
+  if (!g.empty()) e << (e.tellp() > 0 ? "; " : "") << "gains: " << g;
+  return e.str();
+}
+
+namespace {
+VehicleBankOptions Checked(int n, const VehicleBankOptions& options) {
+  if (n < 0) throw std::invalid_argument("vehicle bank: n must be >= 0, got " + std::to_string(n));
+  const std::string problem = options.IsValid();
+  if (!problem.empty()) throw std::invalid_argument("vehicle bank: " + problem);
+  return options;
+}
+}  // namespace
+
+VehicleBank::VehicleBank(int n, const VehicleBankOptions& options)
+    : options_(Checked(n, options)),
+      model_(options_.quad),
+      controller_(options_.quad, options_.gains),
+      dt_(1.0 / options_.rate_hz),
+      state_(n),
+      setpoint_(n),
+      setpoint_position_raw_(n, Eigen::Vector3d::Zero()),
+      setpoint_yaw_raw_(n, 0.0),
+      efficiency_(n, Vector4::Ones()),
+      rotor_cmd_(n, Vector4::Zero()),
+      armed_(n, 0),
+      saturated_(n, 0) {
+  for (int i = 0; i < n; ++i) SetSpawn(i, Eigen::Vector3d::Zero());
+}
+
+void VehicleBank::Check(int i) const {
+  if (i < 0 || i >= size())
+    throw std::out_of_range("vehicle index " + std::to_string(i) + " is not in 0.." +
+                            std::to_string(size() - 1));
+}
+
+void VehicleBank::SetSpawn(int i, const Eigen::Vector3d& position_enu) {
+  Check(i);
+  if (!position_enu.allFinite()) throw std::invalid_argument("spawn position must be finite");
+  QuadState s;
+  s.position = position_enu;
+  const QuadParams& p = model_.params();
+  if (p.has_ground() && s.position.z() <= p.ground_z) {
+    s.position.z() = p.ground_z;
+    s.on_ground = true;
+  }
+  state_[i] = s;
+  armed_[i] = 0;
+  saturated_[i] = 0;
+  efficiency_[i].setOnes();
+  rotor_cmd_[i].setZero();
+  setpoint_[i] = Reference();
+  setpoint_[i].position = s.position;
+  setpoint_position_raw_[i] = s.position;
+  setpoint_yaw_raw_[i] = 0.0;
+}
+
+void VehicleBank::SetArmed(int i, bool armed) {
+  Check(i);
+  armed_[i] = armed ? 1 : 0;
+  if (!armed) {
+    rotor_cmd_[i].setZero();
+    state_[i].rotor_speed.setZero();
+    saturated_[i] = 0;
+  }
+}
+
+void VehicleBank::SetSetpoint(int i, const Eigen::Vector3d& position, const Eigen::Vector3d& velocity,
+                              const Eigen::Vector3d& acceleration, double yaw) {
+  Check(i);
+  if (position.array().isInf().any() || velocity.array().isInf().any() ||
+      acceleration.array().isInf().any() || std::isinf(yaw))
+    throw std::invalid_argument("setpoint of vehicle " + std::to_string(i) +
+                                " is infinite (use NaN for 'not used')");
+  Reference& r = setpoint_[i];
+  setpoint_position_raw_[i] = position;
+  setpoint_yaw_raw_[i] = yaw;
+  for (int a = 0; a < 3; ++a) {
+    r.velocity[a] = std::isnan(velocity[a]) ? 0.0 : velocity[a];
+    r.acceleration[a] = std::isnan(acceleration[a]) ? 0.0 : acceleration[a];
+  }
+}
+
+void VehicleBank::FailRotor(int i, int rotor, double efficiency) {
+  Check(i);
+  if (rotor < 1 || rotor > 4)
+    throw std::invalid_argument("rotor must be 1..4, got " + std::to_string(rotor));
+  if (!(efficiency >= 0 && efficiency <= 1))
+    throw std::invalid_argument("rotor efficiency must be in [0, 1], got " + std::to_string(efficiency));
+  efficiency_[i][rotor - 1] = efficiency;
+}
+
+double VehicleBank::thrust(int i) const {
+  Check(i);
+  return model_.WrenchOf(state_[i].rotor_speed, efficiency_[i])[0];
+}
+
+long long VehicleBank::Step(double duration_s) {
+  if (!(std::isfinite(duration_s) && duration_s >= 0))
+    throw std::invalid_argument("step duration must be >= 0 s, got " + std::to_string(duration_s));
+  const double total = duration_s + remainder_s_;
+  const long long steps = static_cast<long long>(std::floor(total / dt_ + 1e-9));
+  remainder_s_ = std::max(0.0, total - static_cast<double>(steps) * dt_);
+  const int n = size();
+  Measurement meas;
+  for (long long k = 0; k < steps; ++k) {
+    for (int i = 0; i < n; ++i) {
+      QuadState& s = state_[i];
+      if (armed_[i]) {
+        Reference& r = setpoint_[i];
+        meas.position = s.position;
+        meas.velocity = s.velocity;
+        meas.rotation = s.attitude.toRotationMatrix();
+        meas.angular_velocity = s.angular_velocity;
+        // NaN position axes: hold where the vehicle is (no position error).
+        for (int a = 0; a < 3; ++a) {
+          const double p = setpoint_position_raw_[i][a];
+          r.position[a] = std::isnan(p) ? s.position[a] : p;
+        }
+        const double yaw = setpoint_yaw_raw_[i];
+        r.yaw = std::isnan(yaw) ? EulerZYX(meas.rotation).z() : yaw;
+        const ControlOutput out = controller_.Compute(meas, r, rotor_cmd_[i]);
+        rotor_cmd_[i] = out.rotor_speed;
+        saturated_[i] = out.saturated ? 1 : 0;
+      } else {
+        rotor_cmd_[i].setZero();
+      }
+      model_.Step(&s, rotor_cmd_[i], dt_, Eigen::Vector3d::Zero(), efficiency_[i]);
+    }
+    ++steps_;
+  }
+  return steps;
+}
+
+}  // namespace dcdc

@@ -27,6 +27,7 @@ py_missing=()
 need_module() { "$PYTHON" -c "import $1" 2>/dev/null || py_missing+=("$2"); }
 need_module numpy "numpy>=1.24"
 need_module scipy "scipy>=1.10"
+need_module matplotlib "matplotlib>=3.6"
 need_module scikit_build_core "scikit-build-core>=0.10"
 need_module pybind11 "pybind11>=2.12"
 command -v cmake >/dev/null || py_missing+=("cmake>=3.18")

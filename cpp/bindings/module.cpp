@@ -7,11 +7,13 @@ void BindTeam(py::module_& m);
 void BindDeformation(py::module_& m);
 void BindFit(py::module_& m);
 void BindSafety(py::module_& m);
+void BindSimulate(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
-  m.doc() = "dcdc C++ core: team model, B-spline weights, paths, layered deformation";
+  m.doc() = "dcdc C++ core: team model, B-spline weights, paths, layered deformation, fit, safety, quadcopter simulation";
   BindTeam(m);
   BindDeformation(m);
   BindFit(m);
   BindSafety(m);
+  BindSimulate(m);
 }

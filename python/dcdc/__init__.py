@@ -37,13 +37,23 @@ from ._core import (
     fit_baseline,
     paper_loss,
 )
+from ._core import IoflGains, QuadParams, Se3Gains, SimulationOptions, VehicleBank
 from .plan import Plan, PlanError, fit_plan, load_plan, random_start
+from .simulate import SimulationResult, load_result, simulate
 from .generate import layered_team
 from .scenario import Scenario, ScenarioError, builtin_names, load_scenario, scenario_from_data
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "IoflGains",
+    "QuadParams",
+    "Se3Gains",
+    "SimulationOptions",
+    "SimulationResult",
+    "VehicleBank",
+    "load_result",
+    "simulate",
     "BaselineOptions",
     "PlanCertificateOptions",
     "certify_plan",

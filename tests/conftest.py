@@ -1,14 +1,17 @@
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 
 @pytest.fixture
 def run_dcdc():
-    """Run the installed `dcdc` console command; returns CompletedProcess."""
-    exe = shutil.which("dcdc")
+    """Run the installed `dcdc` console command; returns CompletedProcess.
+    The script next to the running interpreter comes first (a venv's), then PATH."""
+    beside = Path(sys.executable).parent / "dcdc"
+    exe = str(beside) if beside.exists() else shutil.which("dcdc")
     assert exe, "the dcdc console script is not installed (run scripts/setup.sh)"
 
     def run(*args, check_rc=None):

@@ -100,13 +100,18 @@ ControlOutput IoflController::Step(const Measurement& x, const Reference& ref,
     return out;
   }
   const Eigen::Matrix3d& R = x.rotation;
-  const Eigen::Vector3d eta = EulerZYX(R);
-  const double sphi = std::sin(eta.x()), cphi = std::cos(eta.x());
-  const double cth = std::cos(eta.y()), tth = std::tan(eta.y());
+  // ZYX angles straight from R: R(2,0) = -s_theta, R(2,1) = s_phi c_theta,
+  // R(2,2) = c_phi c_theta, with c_theta >= 0 in the ZYX convention.
+  const double cth = std::sqrt(R(0, 0) * R(0, 0) + R(1, 0) * R(1, 0));
+  const double sth = -R(2, 0);
+  const double inv_c = cth > 1e-12 ? 1.0 / cth : 0.0;
+  const double sphi = R(2, 1) * inv_c, cphi = R(2, 2) * inv_c;
+  const double tth = sth * inv_c;
+  const double yaw = std::atan2(R(1, 0), R(0, 0));
   const double T = thrust_, Td = thrust_rate_;
   const double cos_max = std::cos(options_.max_tilt_rad);
   bool singular = T < options_.min_thrust_fraction * params_.HoverThrust() ||
-                  std::abs(cphi) < cos_max || std::abs(cth) < cos_max;
+                  std::abs(cphi) < cos_max || cth < cos_max;
   double uT = 0.0;
   if (!singular) {
     const Eigen::Vector3d& om = x.angular_velocity;
@@ -128,7 +133,7 @@ ControlOutput IoflController::Step(const Measurement& x, const Reference& ref,
     const double psid = (sphi * q + cphi * r) / cth;
     const double b_psi = phid * thd / cth + psid * thd * tth;
     const double u_psi = ref.yaw_acceleration + k.c1 * (ref.yaw_rate - psid) +
-                         k.c0 * WrapAngle(ref.yaw - eta.z());
+                         k.c0 * WrapAngle(ref.yaw - yaw);
     // Delta^-1 in closed form (body frame).
     const Eigen::Vector3d w = m * (R.transpose() * (s - b_r));
     uT = w.z();

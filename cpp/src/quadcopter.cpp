@@ -132,8 +132,10 @@ struct QuadModel::Deriv {
 };
 
 void QuadModel::Derivative(const QuadState& s, const Vector4& w, const Vector4& w_cmd,
-                           const Eigen::Vector3d& force, const Vector4& eff, Deriv* d) const {
-  const Vector4 u = WrenchOf(w, eff);
+                           const Eigen::Vector3d& force, const Vector4& eff, Deriv* d,
+                           const Vector4* held_wrench) const {
+  // Without motor lag the rotor speeds, hence the wrench, are constant over the step.
+  const Vector4 u = held_wrench ? *held_wrench : WrenchOf(w, eff);
   const Eigen::Quaterniond& q = s.attitude;
   // R e3, the body z axis in ENU, straight from the quaternion.
   const Eigen::Vector3d z_b(2 * (q.x() * q.z() + q.w() * q.y()), 2 * (q.y() * q.z() - q.w() * q.x()),
@@ -187,13 +189,19 @@ void QuadModel::Step(QuadState* state, const Vector4& rotor_cmd, double dt,
   };
   Deriv k1, k2, k3, k4;
   QuadState tmp = s;
-  Derivative(s, s.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k1);
+  Vector4 held;
+  const Vector4* u = nullptr;
+  if (!lag) {
+    held = WrenchOf(rotor_cmd, rotor_efficiency);
+    u = &held;
+  }
+  Derivative(s, s.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k1, u);
   add(s, k1, 0.5 * dt, &tmp);
-  Derivative(tmp, tmp.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k2);
+  Derivative(tmp, tmp.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k2, u);
   add(s, k2, 0.5 * dt, &tmp);
-  Derivative(tmp, tmp.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k3);
+  Derivative(tmp, tmp.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k3, u);
   add(s, k3, dt, &tmp);
-  Derivative(tmp, tmp.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k4);
+  Derivative(tmp, tmp.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k4, u);
   const double w6 = dt / 6.0;
   s.position += w6 * (k1.dr + 2 * k2.dr + 2 * k3.dr + k4.dr);
   s.velocity += w6 * (k1.dv + 2 * k2.dv + 2 * k3.dv + k4.dv);

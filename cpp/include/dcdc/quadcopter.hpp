@@ -158,7 +158,8 @@ class QuadModel {
  private:
   struct Deriv;
   void Derivative(const QuadState& s, const Vector4& w, const Vector4& w_cmd,
-                  const Eigen::Vector3d& force, const Vector4& eff, Deriv* d) const;
+                  const Eigen::Vector3d& force, const Vector4& eff, Deriv* d,
+                  const Vector4* held_wrench) const;
 
   QuadParams params_;
   Mixer mixer_;

@@ -1,0 +1,57 @@
+"""Benchmark: the closed-loop team simulation (dcdc simulate's C++ loop).
+
+    python bench/sim_bench.py [--sizes 16 1000] [--duration 60] [--repeat 5]
+
+Each team flies its plan (paper: the Ceres fit from random weights, seed 1;
+generated teams: their reference weights, a rigid translation along the
+path) for --duration simulated seconds at 1 kHz with RK4, under IOFL and
+SE(3). The minimum-distance check runs every step; records are taken at
+1 Hz (recording is memory traffic, not simulation). The loop's own
+wall-clock time (SimulationResult.summary["seconds"]) is reported as the
+median of --repeat runs, with vehicle-steps per second from that median.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+
+import dcdc
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--sizes", type=int, nargs="*", default=[16, 1000])
+    parser.add_argument("--duration", type=float, default=60.0)
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--controllers", nargs="*", default=["iofl", "se3"])
+    args = parser.parse_args()
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}")
+    print("| agents | controller | simulated s | vehicle-steps | loop time (s, median) | "
+          "min / max (s) | M vehicle-steps/s | max tracking error (m) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for n in args.sizes:
+        if n == 16:
+            plan = dcdc.fit_plan(dcdc.load_scenario("paper"), start="random", seed=1)
+        else:
+            scenario = dcdc.layered_team(n)
+            plan = dcdc.Plan(scenario, scenario.deformation().reference_parameters())
+        for controller in args.controllers:
+            times, summary = [], None
+            for _ in range(args.repeat):
+                result = dcdc.simulate(plan, controller=controller, duration_s=args.duration,
+                                       record_rate_hz=1.0)
+                summary = result.summary
+                times.append(summary["seconds"])
+            median = statistics.median(times)
+            print(f"| {n} | {controller} | {summary['duration_s']:g} | {summary['vehicle_steps']} | "
+                  f"{median:.3f} | {min(times):.3f} / {max(times):.3f} | "
+                  f"{summary['vehicle_steps'] / median / 1e6:.2f} | "
+                  f"{summary['max_tracking_error_m']:.2e} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -69,6 +69,17 @@ def test_paper_plan_tracks_within_delta(paper_plan):
     assert se3.t.shape == (0,)
 
 
+def test_rest_start_is_a_transient_that_saturates_se3(rigid_plan):
+    """From rest the plan's 8.4 m/s initial speed must be caught up: the stiff
+    SE(3) loop clips rotors (reported), the slow IOFL poles leave a large error."""
+    se3 = dcdc.simulate(rigid_plan, controller="se3", start="rest", duration_s=3.0, settle_s=0.0)
+    assert se3.summary["saturated"] and se3.summary["saturated_vehicles"] == 16
+    assert se3.saturated[:5].any() and se3.summary["max_rotor_speed_rad_s"] == pytest.approx(285.9, abs=0.1)
+    iofl = dcdc.simulate(rigid_plan, start="rest", duration_s=3.0, settle_s=0.0)
+    assert iofl.summary["max_tracking_error_m"] > 1.0 and not iofl.summary["tracking_within_delta"]
+    assert np.all(np.isfinite(iofl.position))
+
+
 def test_disturbances_change_the_outcome(rigid_plan):
     failed = dcdc.simulate(rigid_plan, duration_s=4.0, settle_s=0.0, record_rate_hz=10,
                            rotor_failures=[(6, 1, 1.0)])

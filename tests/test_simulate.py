@@ -248,6 +248,10 @@ def test_vehicle_bank_bad_input():
     bank = dcdc.VehicleBank(2, rate_hz=200.0, layout="x", ground_z=None)
     with pytest.raises(ValueError, match="3 rows; the bank has 2"):
         bank.set_positions(np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"position must have shape \(2, 3\)"):
+        bank.set_setpoints(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r"yaw must have shape \(2,\)"):
+        bank.set_setpoints(np.zeros((2, 3)), yaw=np.zeros(3))
     with pytest.raises(ValueError, match=r"shape \(2,\)"):
         bank.set_armed(np.ones(3, bool))
     with pytest.raises(ValueError, match="rotor must be 1..4"):

@@ -101,17 +101,28 @@ py::dict ResultDict(SimulationResult&& r) {
 
 using Rows3 = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
 
+using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
 void CheckRows(const VehicleBank& bank, Eigen::Index rows, const char* name) {
   if (rows != bank.size())
     throw std::invalid_argument(std::string(name) + " has " + std::to_string(rows) +
                                 " rows; the bank has " + std::to_string(bank.size()) + " vehicles");
 }
 
-// (N, 3) array argument, or NaN rows when None.
-Rows3 RowsOrNaN(const VehicleBank& bank, const std::optional<Rows3>& a, const char* name) {
-  if (!a) return Rows3::Constant(bank.size(), 3, std::numeric_limits<double>::quiet_NaN());
-  CheckRows(bank, a->rows(), name);
-  return *a;
+// An (N, 3) float64 array argument as rows; None gives NaN rows when allowed.
+Rows3 AsRows3(const VehicleBank& bank, const py::object& value, const char* name, bool none_is_nan) {
+  if (value.is_none()) {
+    if (!none_is_nan) throw std::invalid_argument(std::string(name) + " is required");
+    return Rows3::Constant(bank.size(), 3, std::numeric_limits<double>::quiet_NaN());
+  }
+  const Array a = Array::ensure(value);
+  if (!a) throw std::invalid_argument(std::string(name) + " must be an array of numbers");
+  if (a.ndim() != 2 || a.shape(1) != 3)
+    throw std::invalid_argument(std::string(name) + " must have shape (" + std::to_string(bank.size()) +
+                                ", 3), got ndim " + std::to_string(a.ndim()) +
+                                (a.ndim() == 2 ? " with " + std::to_string(a.shape(1)) + " columns" : ""));
+  CheckRows(bank, a.shape(0), name);
+  return Eigen::Map<const Rows3>(a.data(), a.shape(0), 3);
 }
 
 }  // namespace
@@ -351,8 +362,8 @@ void BindSimulate(py::module_& m) {
            "healthy; below the ground it is raised to it. Its setpoint becomes that position.")
       .def(
           "set_positions",
-          [](VehicleBank& b, const Rows3& positions) {
-            CheckRows(b, positions.rows(), "positions");
+          [](VehicleBank& b, const py::object& value) {
+            const Rows3 positions = AsRows3(b, value, "positions", false);
             for (int i = 0; i < b.size(); ++i) b.SetSpawn(i, positions.row(i).transpose());
           },
           py::arg("positions"), "set_spawn for every vehicle: positions (N, 3) ENU m.")
@@ -367,16 +378,20 @@ void BindSimulate(py::module_& m) {
                            "Disarming stops the rotors at once.")
       .def(
           "set_setpoints",
-          [](VehicleBank& b, const Rows3& position, const std::optional<Rows3>& velocity,
-             const std::optional<Rows3>& acceleration,
-             const std::optional<Eigen::VectorXd>& yaw) {
-            CheckRows(b, position.rows(), "position");
-            const Rows3 v = RowsOrNaN(b, velocity, "velocity");
-            const Rows3 a = RowsOrNaN(b, acceleration, "acceleration");
-            if (yaw) CheckRows(b, yaw->size(), "yaw");
+          [](VehicleBank& b, const py::object& position_value, const py::object& velocity,
+             const py::object& acceleration, const py::object& yaw_value) {
+            const Rows3 position = AsRows3(b, position_value, "position", false);
+            const Rows3 v = AsRows3(b, velocity, "velocity", true);
+            const Rows3 a = AsRows3(b, acceleration, "acceleration", true);
+            Eigen::VectorXd yaw = Eigen::VectorXd::Constant(b.size(), std::numeric_limits<double>::quiet_NaN());
+            if (!yaw_value.is_none()) {
+              const Array y = Array::ensure(yaw_value);
+              if (!y || y.ndim() != 1 || y.shape(0) != b.size())
+                throw std::invalid_argument("yaw must have shape (" + std::to_string(b.size()) + ",)");
+              yaw = Eigen::Map<const Eigen::VectorXd>(y.data(), b.size());
+            }
             for (int i = 0; i < b.size(); ++i)
-              b.SetSetpoint(i, position.row(i).transpose(), v.row(i).transpose(), a.row(i).transpose(),
-                            yaw ? (*yaw)[i] : std::numeric_limits<double>::quiet_NaN());
+              b.SetSetpoint(i, position.row(i).transpose(), v.row(i).transpose(), a.row(i).transpose(), yaw[i]);
           },
           py::arg("position"), py::arg("velocity") = py::none(), py::arg("acceleration") = py::none(),
           py::arg("yaw") = py::none(),

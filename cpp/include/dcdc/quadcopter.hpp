@@ -151,8 +151,7 @@ class QuadModel {
 
   // The wrench (T, tau) the rotors produce at speeds w.
   Vector4 WrenchOf(const Vector4& w, const Vector4& efficiency = Vector4::Ones()) const;
-  // A vehicle at rest at `position`, level with `yaw`, rotors at hover speed
-  // (or stopped on the ground when `on_ground`).
+  // A vehicle at rest at `position`, level with `yaw`, rotors at hover speed.
   QuadState Hover(const Eigen::Vector3d& position, double yaw = 0.0) const;
 
  private:

@@ -37,8 +37,10 @@ from ._core import (
     fit_baseline,
     paper_loss,
 )
+from ._core import IoflGains, QuadParams, Se3Gains, SimulationOptions, VehicleBank
 from .plan import Plan, PlanError, fit_plan, load_plan, random_start
 from .bounds import PlanNotCertified, alpha_min, certify_bounds
+from .simulate import SimulationResult, load_result, simulate
 from .generate import layered_team
 from .scenario import Scenario, ScenarioError, builtin_names, load_scenario, scenario_from_data
 
@@ -48,6 +50,14 @@ __all__ = [
     "PlanNotCertified",
     "alpha_min",
     "certify_bounds",
+    "IoflGains",
+    "QuadParams",
+    "Se3Gains",
+    "SimulationOptions",
+    "SimulationResult",
+    "VehicleBank",
+    "load_result",
+    "simulate",
     "BaselineOptions",
     "PlanCertificateOptions",
     "certify_plan",

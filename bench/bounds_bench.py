@@ -1,0 +1,56 @@
+"""Benchmark: the bounds certificate and alpha_min on the paper team and
+generated teams, and the paper's scan against the fast search.
+
+    python bench/bounds_bench.py [--sizes 16 100 1000] [--repeat 5]
+
+Each certificate runs `--repeat` times and the median is reported. The
+scan uses step 0.01 (uniform) and 0.05 (independent); the ratio compares
+the scan's time with the fast search's in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+
+import dcdc
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--sizes", type=int, nargs="*", default=[16, 100, 1000])
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args()
+    print("| team | agents | mode | certify (s, median) | lower / upper bound (m) | pairs | boxes | safe |")
+    print("|---|---|---|---|---|---|---|---|")
+    scenarios = {}
+    for n in args.sizes:
+        scenario = dcdc.load_scenario("paper") if n == 16 else dcdc.layered_team(n)
+        scenarios[n] = scenario
+        for mode in ("uniform", "independent"):
+            times, cert = [], None
+            for _ in range(args.repeat):
+                cert = dcdc.certify_bounds(scenario, mode)
+                times.append(cert["seconds"])
+            print(f"| {scenario.name} | {n} | {mode} | {statistics.median(times):.4g} | "
+                  f"{cert['clearance_lower_bound_m']:.4f} / {cert['clearance_upper_bound_m']:.4f} | "
+                  f"{cert['candidate_pairs']} | {cert['boxes']} | {cert['safe']} |", flush=True)
+    print()
+    print("| team | mode | alpha_min | binding pair | fast: certificates, s | scan step | scan: "
+          "smallest pass, first failure | scan: certificates, s | scan / fast |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for n, scenario in scenarios.items():
+        if n > 100:
+            continue
+        for mode, step in (("uniform", 0.01), ("independent", 0.05)):
+            r = dcdc.alpha_min(scenario, mode, step=step)
+            scan = r["scan"]
+            alpha = "none" if r["alpha_min"] is None else f"{r['alpha_min']:.4f}"
+            print(f"| {scenario.name} | {mode} | {alpha} | {r['binding_pair']} | {r['evaluations']}, "
+                  f"{r['seconds']:.3f} | {step} | {scan['scan_alpha_min']}, {scan['first_failed']} | "
+                  f"{scan['scan_evaluations']}, {scan['scan_seconds']:.3f} | "
+                  f"{scan['scan_seconds'] / max(r['seconds'], 1e-9):.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

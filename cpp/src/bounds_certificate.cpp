@@ -602,6 +602,7 @@ Search Minimise(const Team& team, const Variables& vars, const Limits& limits) {
         queue.push(Node{bound, split, std::move(box)});
       };
       const long long first_box = out.boxes;
+      const bool settled_before = out.upper <= limits.required;
       consider(root);
       while (!queue.empty()) {
         Node node = queue.top();
@@ -612,7 +613,12 @@ Search Minimise(const Team& team, const Variables& vars, const Limits& limits) {
           break;  // converged
         }
         const long long used = out.boxes - first_box;
-        if (used >= limits.refine_boxes && (node.bound > limits.required || out.upper <= limits.required)) {
+        // Once a witness breaks the requirement the verdict is settled, and
+        // later pairs only refine the reported numbers: a small budget.
+        const long long refine = settled_before
+                                     ? std::min<long long>(limits.refine_boxes, 200)
+                                     : limits.refine_boxes;
+        if (used >= refine && (node.bound > limits.required || out.upper <= limits.required)) {
           // The verdict is settled (this pair is proven apart, or a witness
           // already breaks the requirement): stop refining the number.
           lower = std::min(lower, node.bound);

@@ -154,7 +154,9 @@ TEST(BoundsCertificate, UniformDistancesScaleWithAlpha) {
 
 TEST(BoundsCertificate, IndependentAlphasNeverContradictedAndCoverUniform) {
   const Team team(PaperTeamSpec());
-  const BoundsCertificate independent = CertifyBounds(team, Options(AlphaMode::kIndependent));
+  BoundsCertificateOptions converge = Options(AlphaMode::kIndependent);
+  converge.refine_boxes = 100'000;  // refine to the tolerance, past the default budget
+  const BoundsCertificate independent = CertifyBounds(team, converge);
   const BoundsCertificate uniform = CertifyBounds(team, Options(AlphaMode::kUniform));
   EXPECT_LE(independent.clearance_lower_bound_m, uniform.clearance_upper_bound_m);
   EXPECT_LE(independent.clearance_upper_bound_m - independent.clearance_lower_bound_m, 1e-4);

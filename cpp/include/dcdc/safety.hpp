@@ -123,7 +123,7 @@ struct BoundsCertificateOptions {
   // while the verdict is open (the bound below the requirement and no
   // witness yet); never beyond max_boxes (then `decided` may be false).
   double tolerance_m = 1e-4;
-  long long refine_boxes = 20'000;
+  long long refine_boxes = 2'000;
   long long max_boxes = 2'000'000;
   std::string IsValid() const;      // "" when usable
 };

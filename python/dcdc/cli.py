@@ -441,6 +441,41 @@ def cmd_report_figures(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from .run import numpy_default, run, summary_lines
+
+    scenario = _load(args.scenario)
+    echo = (lambda text: print(text, file=sys.stderr, flush=True)) if args.json else \
+        (lambda text: print(text, flush=True))
+    fit_progress = _FitProgress("ceres", None)
+    summary = run(scenario, args.output, fly_plan=not args.no_fly, start=args.start, seed=args.seed,
+                  certify_policy=args.certify, echo=echo, fit_progress=fit_progress,
+                  sim_progress=_SimProgress())
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2, default=numpy_default)
+        sys.stdout.write("\n")
+    else:
+        print("\n".join(summary_lines(summary, args.output)))
+    return EXIT_OK if summary["ok"] else EXIT_NOT_CERTIFIED
+
+
+def cmd_fly(args: argparse.Namespace) -> int:
+    from .run import fly
+
+    if not 1 <= args.rate <= 1000:
+        raise UsageError(f"--rate {args.rate:g}: must be in [1, 1000] Hz")
+    output = FilePath(args.output)
+    summary_path = FilePath(args.summary) if args.summary else output.with_suffix(".json")
+    echo = (lambda text: print(text, file=sys.stderr, flush=True)) if args.json else print
+    summary = fly(args.plan, output, summary_path, rate_hz=args.rate, echo=echo)
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(f"wrote {output} and {summary_path}")
+    return EXIT_OK if summary.get("ok") else EXIT_NOT_CERTIFIED
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dcdc",
@@ -545,6 +580,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step", type=float, default=0.0,
                    help="also run the paper's scan from alpha_max down in steps of STEP")
     p.set_defaults(run=cmd_alpha_min)
+
+    p = sub.add_parser(
+        "run", help="the main job: certify, plan, simulate, fly over MAVLink and report",
+        description="Validate the team, compute the bounds certificate and alpha_min, fit and "
+                    "certify the plan (repairing it if it does not certify), simulate every "
+                    "vehicle under IOFL, fly the plan through dcdc-mavlink on a loopback dcdc-sitl "
+                    "harness, and write everything to DIR (plan.npz, certificate.json, bounds.json, "
+                    "simulation.npz, flight.npz, report.html, figures/, summary.json). Exit status 0 "
+                    "when the plan is certified and no assumption broke, 1 otherwise, 2 on bad input.")
+    p.add_argument("scenario", metavar="SCENARIO")
+    p.add_argument("-o", "--output", metavar="DIR", required=True)
+    p.add_argument("--no-fly", action="store_true", help="stop after the simulation (no MAVLink flight)")
+    p.add_argument("--start", choices=["reference", "random"], default="random",
+                   help="initial weights of the fit (default random, as the paper trains)")
+    p.add_argument("--seed", type=int, default=1, help="seed of --start random (default 1)")
+    p.add_argument("--certify", choices=["report", "reject", "repair"], default="repair",
+                   help="what to do with a plan that does not certify (default repair)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object "
+                   "(progress goes to stderr)")
+    p.set_defaults(run=cmd_run)
+
+    p = sub.add_parser(
+        "fly", help="fly a plan over MAVLink on a loopback dcdc-sitl harness",
+        description="Start dcdc-sitl with one simulated PX4-like vehicle per agent (on the ground "
+                    "under the formation's start) and fly the plan with dcdc-mavlink: arm, climb, "
+                    "offboard, the plan, hold, land. To fly other vehicles (PX4 SITL, real ones) "
+                    "use dcdc-mavlink directly (docs/mavlink.md). Exit status 0 when the flight "
+                    "kept every assumption, 1 otherwise.")
+    p.add_argument("plan", metavar="PLAN.npz")
+    p.add_argument("-o", "--output", metavar="FLIGHT.npz", required=True)
+    p.add_argument("--summary", metavar="FLIGHT.json", help="default: beside the log")
+    p.add_argument("--rate", type=float, default=50.0, help="setpoint rate, Hz (default 50)")
+    p.add_argument("--json", action="store_true", help="print the bridge's summary as JSON")
+    p.set_defaults(run=cmd_fly)
     p = sub.add_parser(
         "simulate", help="fly a plan's team in closed loop (6-DOF quadcopters, IOFL or SE(3))",
         description="Simulate every vehicle of PLAN as a Table I quadcopter (RK4) under "
@@ -614,6 +683,9 @@ def main(argv: list[str] | None = None) -> int:
         # Bad input the core caught (a time outside a path, a bad size...).
         print(f"dcdc {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except RuntimeError as error:  # e.g. the flight harness could not start
+        print(f"dcdc {args.command}: error: {error}", file=sys.stderr)
+        return EXIT_NOT_CERTIFIED
     except BrokenPipeError:  # e.g. `dcdc positions paper | head`
         return EXIT_OK
     except OSError as error:

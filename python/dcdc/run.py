@@ -1,0 +1,317 @@
+"""The main job: scenario -> bounds certificate and alpha_min -> plan ->
+plan certificate -> closed-loop simulation -> MAVLink flight on a loopback
+harness -> report, into one output folder (``dcdc run``, ``dcdc fly``).
+
+Every stage writes the file the next one reads, so each can also be run
+alone (``dcdc plan``, ``dcdc certify``, ``dcdc simulate``, ``dcdc fly``,
+``dcdc report``). The flight is real: ``dcdc-sitl`` (N simulated PX4-like
+vehicles on loopback UDP) and ``dcdc-mavlink`` (the bridge) run as their own
+processes and exchange MAVLink 2 datagrams.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path as FilePath
+from typing import Any, Callable
+
+import numpy as np
+
+from .bounds import PlanNotCertified, alpha_min, certify_bounds
+from .plan import Plan, fit_plan, load_plan
+from .scenario import Scenario
+
+# Independent-alpha bounds certificates grow with the number of ancestors;
+# above this team size the run reports the uniform one only (docs/safety.md).
+INDEPENDENT_BOUNDS_MAX_AGENTS = 64
+
+
+class FlightError(RuntimeError):
+    """The harness or the bridge could not be started or did not finish."""
+
+
+def console_script(name: str) -> str:
+    """The path of an installed console script: beside the running
+    interpreter first (a venv), then on PATH."""
+    beside = FilePath(sys.executable).parent / name
+    if beside.exists():
+        return str(beside)
+    found = shutil.which(name)
+    if not found:
+        raise FlightError(f"the '{name}' command is not installed (run scripts/setup.sh)")
+    return found
+
+
+def free_port_block(count: int, start: int = 14540, host: str = "127.0.0.1") -> int:
+    """The first port p >= start with p .. p + count - 1 free for UDP."""
+    for base in range(start, 60000 - count, max(count, 10)):
+        sockets = []
+        try:
+            for k in range(count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sockets.append(s)
+                s.bind((host, base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in sockets:
+                s.close()
+    raise FlightError(f"no block of {count} free UDP ports found from {start}")
+
+
+def fly(plan_path: str | FilePath, log_path: str | FilePath, summary_path: str | FilePath,
+        rate_hz: float = 50.0, physics_hz: float = 500.0, echo: Callable[[str], Any] | None = print,
+        timeout_s: float | None = None, extra_bridge_args: list[str] | None = None) -> dict[str, Any]:
+    """Fly a plan through MAVLink: start ``dcdc-sitl`` with one vehicle per
+    agent spawned on the ground under the formation's start, run
+    ``dcdc-mavlink`` against it (arm, climb, offboard, the plan with
+    position/velocity/acceleration feed-forward, hold, land, disarm), and
+    return the bridge's summary (also written to `summary_path`; the log to
+    `log_path`). The bridge's live status lines go to `echo`."""
+    plan = load_plan(plan_path)
+    n = len(plan.agent_ids)
+    shared = n > 64
+    links = -(-n // 250) if shared else n
+    port = free_port_block(links)
+    sitl_cmd = [console_script("dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{port}",
+                "--spawn", str(plan_path), "--rate", f"{physics_hz:g}"]
+    bridge_cmd = [console_script("dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan", str(plan_path),
+                  "--rate", f"{rate_hz:g}", "--log", str(log_path), "--summary", str(summary_path)]
+    if shared:
+        sitl_cmd.append("--shared-port")
+        bridge_cmd.append("--shared-port")
+    bridge_cmd += extra_bridge_args or []
+    limit = timeout_s or (plan.tf - plan.t0) + 300.0
+    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+    sitl_log_path = FilePath(log_path).with_name("sitl.log")
+    with open(sitl_log_path, "w", encoding="utf-8") as sitl_log:
+        # The harness's output goes to a file, never to an unread pipe.
+        sitl = subprocess.Popen(sitl_cmd, stdin=subprocess.DEVNULL, stdout=sitl_log,
+                                stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 60.0
+        ready = ""
+        while "ready:" not in ready:
+            if sitl.poll() is not None:
+                raise FlightError(f"dcdc-sitl exited at start (status {sitl.returncode}): "
+                                  f"{sitl_log_path.read_text().strip()}")
+            if time.monotonic() > deadline:
+                raise FlightError(f"dcdc-sitl was not ready after 60 s (see {sitl_log_path})")
+            time.sleep(0.05)
+            ready = sitl_log_path.read_text()
+        if echo:
+            echo(f"  harness: {ready.strip().splitlines()[0]}")
+        bridge = subprocess.Popen(bridge_cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True, env=env)
+        start = time.monotonic()
+        assert bridge.stdout is not None
+        for line in bridge.stdout:
+            if echo:
+                echo(f"  {line.rstrip()}")
+            if time.monotonic() - start > limit:
+                bridge.kill()
+                raise FlightError(f"the flight took longer than {limit:.0f} s; stopped")
+        code = bridge.wait(timeout=30)
+    finally:
+        if sitl.poll() is None:
+            sitl.send_signal(signal.SIGINT)
+            try:
+                sitl.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                sitl.kill()
+    if not FilePath(summary_path).exists():
+        raise FlightError(f"dcdc-mavlink exited with status {code} without a summary")
+    summary = json.loads(FilePath(summary_path).read_text())
+    summary["exit_status"] = code
+    return summary
+
+
+class Stages:
+    """Runs the stages in order, timing each and printing a header line."""
+
+    def __init__(self, echo: Callable[[str], Any]):
+        self.echo = echo
+        self.seconds: dict[str, float] = {}
+
+    def __call__(self, name: str, what: str, work: Callable[[], Any]) -> Any:
+        self.echo(f"[{len(self.seconds) + 1}] {name}: {what}")
+        start = time.monotonic()
+        try:
+            return work()
+        finally:
+            self.seconds[name] = round(time.monotonic() - start, 3)
+
+
+def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
+        start: str = "random", seed: int = 1, certify_policy: str = "repair",
+        echo: Callable[[str], Any] = print, fit_progress=None, sim_progress=None) -> dict[str, Any]:
+    """The whole pipeline into `out_dir`; returns the summary (also written
+    to ``summary.json``). ``summary["ok"]`` is False when the plan is not
+    certified or the simulation or the flight broke an assumption."""
+    out = FilePath(out_dir)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    stages = Stages(echo)
+    team = scenario.team
+    summary: dict[str, Any] = {"scenario": scenario.name, "agents": team.size,
+                               "delta_m": scenario.delta_m, "epsilon_m": scenario.epsilon_m,
+                               "required_m": scenario.required_m, "two_epsilon_m": 2 * scenario.epsilon_m}
+
+    def validate():
+        (out / "scenario.toml").write_text(scenario.to_toml(), encoding="utf-8")
+        for warning in team.warnings:
+            echo(f"  warning: {warning}")
+        echo(f"  {team.size} agents in {team.num_layers} layers; delta {scenario.delta_m:g} m, "
+             f"epsilon {scenario.epsilon_m:g} m: required distance {scenario.required_m:g} m")
+
+    stages("validate", f"team '{scenario.name}'", validate)
+
+    def bounds():
+        cert = certify_bounds(scenario, "uniform")
+        a_min = alpha_min(scenario, "uniform")
+        record = {"certificate": cert, "alpha_min": a_min}
+        if team.size <= INDEPENDENT_BOUNDS_MAX_AGENTS:
+            record["independent"] = certify_bounds(scenario, "independent")
+            record["alpha_min_independent"] = alpha_min(scenario, "independent")
+        (out / "bounds.json").write_text(json.dumps(record, indent=2), encoding="utf-8")
+        echo(f"  every admissible weight (uniform alpha in [{team.alpha_min:g}, {team.alpha_max:g}]): "
+             f"{'SAFE' if cert['safe'] else 'NOT CERTIFIED'}, clearance >= "
+             f"{cert['clearance_lower_bound_m']:.3f} m (pair {cert['worst_pair']})")
+        found = a_min["alpha_min"]
+        echo(f"  alpha_min = {'none' if found is None else f'{found:.4f}'} uniform"
+             + (f", {record['alpha_min_independent']['alpha_min'] or float('nan'):.4f} independent"
+                if "alpha_min_independent" in record else "")
+             + f" (scenario: {team.alpha_min:g})")
+        return record
+
+    record = stages("bounds", "bounds certificate and alpha_min", bounds)
+    summary["bounds_safe"] = record["certificate"]["safe"]
+    summary["alpha_min"] = record["alpha_min"]["alpha_min"]
+
+    def plan_stage():
+        try:
+            plan = fit_plan(scenario, start=start, seed=seed, progress=fit_progress,
+                            certify=certify_policy)
+        except PlanNotCertified as error:
+            echo(f"  {error}")
+            plan = error.plan
+        plan.save(out / "plan.npz")
+        r = plan.report
+        echo(f"  {r['termination']} after {r['iterations']} iterations in {r['seconds']:.2f} s; "
+             f"paper loss {r['paper_loss']:.2e} m^2; "
+             f"{r.get('certification', {}).get('action', 'not certified during the fit')}")
+        return plan
+
+    plan: Plan = stages("plan", f"fit the weights (start {start}, certify {certify_policy})", plan_stage)
+
+    def certify():
+        cert = plan.certify()
+        (out / "certificate.json").write_text(json.dumps(cert, indent=2), encoding="utf-8")
+        echo(f"  {'SAFE' if cert['safe'] else 'NOT CERTIFIED'}: clearance >= "
+             f"{cert['clearance_lower_bound_m']:.4f} m over all t (required {cert['required_m']:g} m), "
+             f"closest pair {cert['worst_pair']} at t = {cert['worst_time_s']:.2f} s")
+        return cert
+
+    cert = stages("certify", "plan certificate over continuous time", certify)
+    summary.update(certified=bool(cert["safe"]), clearance_lower_bound_m=cert["clearance_lower_bound_m"],
+                   worst_pair=cert["worst_pair"])
+
+    def simulate_stage():
+        from .figures import write_figures
+        from .simulate import simulate
+
+        result = simulate(plan, controller="iofl", progress=sim_progress)
+        result.save(out / "simulation.npz")
+        write_figures(result, out / "figures", plan=plan)
+        s = result.summary
+        (out / "simulation.json").write_text(json.dumps(s, indent=2), encoding="utf-8")
+        echo(f"  IOFL: max tracking error {s['max_tracking_error_m']:.2e} m (delta {scenario.delta_m:g}), "
+             f"min actual distance {s['min_actual_distance_m']:.3f} m (2 epsilon "
+             f"{2 * scenario.epsilon_m:g}); {s['vehicle_steps']:,} vehicle-steps in {s['seconds']:.2f} s")
+        return s
+
+    sim = stages("simulate", "every vehicle as a Table I quadcopter under IOFL, 1 kHz RK4", simulate_stage)
+    summary.update(sim_max_tracking_error_m=sim["max_tracking_error_m"],
+                   sim_min_actual_distance_m=sim["min_actual_distance_m"],
+                   sim_assumptions_held=bool(sim["certificate_held"]))
+
+    flight = None
+    if fly_plan and cert["safe"]:
+        def fly_stage():
+            try:
+                return fly(out / "plan.npz", out / "flight.npz", out / "flight.json", echo=echo)
+            except FlightError as error:
+                echo(f"  flight failed: {error}")
+                return {"ok": False, "error": str(error)}
+
+        flight = stages("fly", "dcdc-sitl harness + dcdc-mavlink bridge on loopback UDP", fly_stage)
+        summary.update(flight_max_tracking_error_m=flight.get("max_tracking_error_m"),
+                       flight_min_distance_m=flight.get("min_distance_m"),
+                       flight_ok=bool(flight.get("ok")))
+        if flight.get("error"):
+            summary["flight_error"] = flight["error"]
+    else:
+        summary.update(flight_max_tracking_error_m=None, flight_min_distance_m=None,
+                       flight_ok=None, flight_skipped="--no-fly" if not fly_plan else "plan not certified")
+
+    flight_ok = summary["flight_ok"] is not False
+    summary["ok"] = bool(summary["certified"] and summary["sim_assumptions_held"] and flight_ok
+                         and (fly_plan is False or flight is not None))
+    summary["seconds_per_stage"] = stages.seconds
+
+    def report():
+        try:
+            from .report import write_report
+        except ImportError:  # the report module is not installed in this build
+            echo("  (no report module: skipped)")
+            return None
+        return write_report(out, summary)
+
+    stages("report", "report.html and figures", report)
+    summary["seconds_per_stage"] = stages.seconds
+    (out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return summary
+
+
+def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]:
+    """The one-screen summary at the end of ``dcdc run``."""
+    def fmt(value, spec=".4f"):
+        return "-" if value is None else format(value, spec)
+
+    verdict = "OK" if summary["ok"] else "NOT OK"
+    lines = [
+        "",
+        f"dcdc run '{summary['scenario']}' ({summary['agents']} agents): {verdict}",
+        f"  certified clearance   {fmt(summary['clearance_lower_bound_m'])} m   vs required "
+        f"2 (delta + epsilon) = {summary['required_m']:g} m   "
+        f"{'SAFE' if summary['certified'] else 'NOT CERTIFIED'}",
+        f"  alpha_min (bounds)    {fmt(summary['alpha_min'])}   team bounds certified: "
+        f"{'yes' if summary['bounds_safe'] else 'no'}",
+        f"  simulation tracking   {fmt(summary['sim_max_tracking_error_m'], '.2e')} m   vs delta "
+        f"{summary['delta_m']:g} m;  min distance {fmt(summary['sim_min_actual_distance_m'], '.3f')} m vs "
+        f"2 epsilon {summary['two_epsilon_m']:g} m",
+    ]
+    if summary.get("flight_skipped"):
+        lines.append(f"  MAVLink flight        skipped ({summary['flight_skipped']})")
+    else:
+        lines.append(f"  MAVLink flight        {fmt(summary['flight_max_tracking_error_m'], '.3f')} m   vs delta "
+                     f"{summary['delta_m']:g} m;  min distance {fmt(summary['flight_min_distance_m'], '.3f')} m "
+                     f"vs 2 epsilon {summary['two_epsilon_m']:g} m")
+    stages = ", ".join(f"{k} {v:.1f} s" for k, v in summary["seconds_per_stage"].items())
+    lines.append(f"  time per stage        {stages}")
+    lines.append(f"  outputs in {out_dir}/: plan.npz, certificate.json, bounds.json, simulation.npz, "
+                 f"{'flight.npz, ' if not summary.get('flight_skipped') else ''}report.html, figures/")
+    return lines
+
+
+def numpy_default(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -14,8 +14,8 @@ def run_dcdc():
     exe = str(beside) if beside.exists() else shutil.which("dcdc")
     assert exe, "the dcdc console script is not installed (run scripts/setup.sh)"
 
-    def run(*args, check_rc=None):
-        result = subprocess.run([exe, *args], capture_output=True, text=True, timeout=120,
+    def run(*args, check_rc=None, timeout=120):
+        result = subprocess.run([exe, *args], capture_output=True, text=True, timeout=timeout,
                                 stdin=subprocess.DEVNULL)
         if check_rc is not None:
             assert result.returncode == check_rc, (result.returncode, result.stdout, result.stderr)

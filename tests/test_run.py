@@ -1,0 +1,66 @@
+"""`dcdc run`, the main job, end to end: the example scenarios without the
+flight, a short paper scenario with the MAVLink flight on a loopback
+harness, and the exit status of a plan that does not certify."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+SUMMARY_KEYS = ("certified", "clearance_lower_bound_m", "required_m", "sim_max_tracking_error_m",
+                "flight_max_tracking_error_m", "delta_m", "seconds_per_stage", "ok")
+
+
+@pytest.mark.parametrize("example", ["gap.toml", "grid100.toml"])
+def test_examples_run_without_flight(run_dcdc, tmp_path, example):
+    out = tmp_path / "out"
+    result = run_dcdc("run", str(EXAMPLES / example), "-o", str(out), "--no-fly", "--json", check_rc=0)
+    summary = json.loads(result.stdout)
+    for key in SUMMARY_KEYS:
+        assert key in summary, key
+    assert summary["certified"] and summary["ok"]
+    assert summary["clearance_lower_bound_m"] > summary["required_m"]
+    assert summary["sim_max_tracking_error_m"] <= summary["delta_m"]
+    assert summary["flight_max_tracking_error_m"] is None
+    for name in ("plan.npz", "certificate.json", "bounds.json", "simulation.npz", "summary.json"):
+        assert (out / name).exists(), name
+    assert list((out / "figures").glob("*.png"))
+    assert json.loads((out / "summary.json").read_text())["certified"]
+    # The stages' files load on their own.
+    run_dcdc("certify", str(out / "plan.npz"), check_rc=0)
+
+
+def test_uncertified_plan_fails_the_run(run_dcdc, tmp_path):
+    text = (EXAMPLES / "gap.toml").read_text()
+    for old, new in [("alpha_min = 0.5", "alpha_min = 0.1"),
+                     ('scale = [0.5, 1.0, 1.0]\naxes = "x"\nweight = 10.0',
+                      'scale = [0.2, 0.2, 1.0]\naxes = "xy"\nweight = 1000.0')]:
+        text = text.replace(old, new)
+    path = tmp_path / "squeeze.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    result = run_dcdc("run", str(path), "-o", str(out), "--certify", "report", "--start", "reference",
+                      "--json", check_rc=1)
+    summary = json.loads(result.stdout)
+    assert not summary["certified"] and not summary["ok"]
+    assert summary["flight_skipped"] == "plan not certified"
+    assert (out / "certificate.json").exists() and not (out / "flight.npz").exists()
+
+
+def test_short_paper_run_flies_over_mavlink(run_dcdc, write_scenario, tmp_path):
+    path = write_scenario(("tf = 60.0", "tf = 12.0"))
+    out = tmp_path / "out"
+    result = run_dcdc("run", str(path), "-o", str(out), "--json", timeout=600)
+    assert result.returncode == 0, (result.stdout[-2000:], result.stderr[-4000:])
+    summary = json.loads(result.stdout)
+    assert summary["certified"] and summary["ok"] and summary["flight_ok"]
+    assert summary["flight_max_tracking_error_m"] <= summary["delta_m"]
+    assert summary["flight_min_distance_m"] > summary["two_epsilon_m"]
+    with np.load(out / "flight.npz") as flight:
+        assert flight["actual_enu"].shape[1:] == (16, 3)
+        assert list(flight["agent_ids"]) == list(range(1, 17))
+    assert (out / "report.html").exists()
+    assert set(summary["seconds_per_stage"]) >= {"bounds", "plan", "certify", "simulate", "fly", "report"}

@@ -1,0 +1,196 @@
+"""The ``dcdc-sitl`` command: run the loopback harness until SIGINT/SIGTERM.
+
+Prints one line ``ready: ...`` on stdout once every vehicle is up. Exit
+status 0 after a signal (or --duration), 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from pathlib import Path as FilePath
+
+import numpy as np
+
+from dcdc.mavlink.frames import DEFAULT_REFERENCE, parse_reference
+from dcdc.mavlink.wire import key_from_passphrase, load_key
+
+from .harness import Harness, HarnessOptions
+
+EXIT_BAD_INPUT = 2
+
+
+class UsageError(ValueError):
+    pass
+
+
+def parse_udp(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise UsageError(f"--udp {text!r}: expected HOST:PORT")
+    try:
+        value = int(port)
+    except ValueError:
+        raise UsageError(f"--udp {text!r}: port {port!r} is not a number") from None
+    if not 1 <= value <= 65535:
+        raise UsageError(f"--udp {text!r}: port {value} is outside 1..65535")
+    return host, value
+
+
+def load_spawns(source: str, ground_z: float) -> np.ndarray:
+    """(N, 3) spawn points: under a plan's or scenario's start (on the
+    ground), or from a CSV of x,y[,z] rows / an .npy (N, 2|3), ENU metres."""
+    path = FilePath(source)
+    if path.suffix == ".npz":
+        from dcdc.plan import load_plan
+        plan = load_plan(path)
+        start = plan.positions([plan.t0])[0]
+    elif path.suffix in (".csv", ".txt", ".npy"):
+        try:
+            rows = np.load(path) if path.suffix == ".npy" else np.loadtxt(
+                path, delimiter=",", ndmin=2, comments="#")
+        except (OSError, ValueError) as error:
+            raise UsageError(f"--spawn {source}: cannot read spawn points: {error}") from None
+        rows = np.asarray(rows, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] not in (2, 3) or not np.all(np.isfinite(rows)):
+            raise UsageError(f"--spawn {source}: expected rows of finite x,y[,z] (m, ENU), "
+                             f"got shape {rows.shape}")
+        if rows.shape[1] == 2:
+            rows = np.column_stack([rows, np.full(len(rows), ground_z)])
+        return rows
+    else:
+        from dcdc.scenario import load_scenario
+        scenario = load_scenario(source)
+        d = scenario.deformation()
+        start = d.positions(d.reference_parameters(), np.array([scenario.t0]))[0]
+    return np.column_stack([start[:, :2], np.full(len(start), ground_z)])
+
+
+def _timed(spec: str, flag: str, n: int, with_rotor: bool = False):
+    try:
+        who, _, when = spec.partition("@")
+        rotor = None
+        if with_rotor:
+            who, _, rotor = who.partition(":")
+            rotor = int(rotor)
+        vehicle, t = int(who), float(when)
+    except ValueError:
+        form = "VEHICLE:ROTOR@SECONDS" if with_rotor else "VEHICLE@SECONDS"
+        raise UsageError(f"{flag} {spec!r}: expected {form}") from None
+    if not 1 <= vehicle <= n:
+        raise UsageError(f"{flag} {spec!r}: vehicle {vehicle} is not in 1..{n}")
+    if with_rotor and not 0 <= rotor <= 3:
+        raise UsageError(f"{flag} {spec!r}: rotor {rotor} is not in 0..3")
+    return (vehicle - 1, rotor, t) if with_rotor else (vehicle - 1, t)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="dcdc-sitl",
+        description="Loopback MAVLink 2 harness: N simulated quadcopters speaking PX4's (or "
+                    "ArduPilot's) dialect on UDP. Vehicle i (system id i) sends to HOST:PORT+i-1, "
+                    "or all to HOST:PORT with --shared-port, and answers whoever replies.")
+    p.add_argument("--vehicles", "-n", type=int, default=None,
+                   help="number of vehicles (default: as many as --spawn has, else 1)")
+    p.add_argument("--udp", default="127.0.0.1:14540", metavar="HOST:PORT",
+                   help="where the ground station listens (default 127.0.0.1:14540)")
+    p.add_argument("--shared-port", action="store_true",
+                   help="one socket per link of up to --per-link vehicles, demultiplexed by "
+                        "system id; link k sends to PORT+k")
+    p.add_argument("--per-link", type=int, default=250, help="vehicles per shared link (default 250)")
+    p.add_argument("--local-port", type=int, default=0,
+                   help="first local port (vehicle/link k binds it + k; default any)")
+    p.add_argument("--spawn", metavar="PLAN|SCENARIO|FILE",
+                   help="spawn on the ground under a plan's (PLAN.npz) or scenario's start, or at "
+                        "the x,y[,z] rows of a CSV/.npy file (default: a 3 m grid)")
+    p.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4")
+    p.add_argument("--rate", type=float, default=500.0, help="physics rate, Hz (default 500)")
+    p.add_argument("--telemetry-rate", type=float, default=30.0,
+                   help="position/attitude stream rate, Hz (default 30)")
+    p.add_argument("--shared-origin", action="store_true",
+                   help="every vehicle's LOCAL_NED origin at the reference (default: its home)")
+    p.add_argument("--origin", default=",".join(map(str, DEFAULT_REFERENCE)), metavar="LAT,LON,ALT",
+                   help="geodetic point of the ENU origin (default PX4 SITL's Zurich home)")
+    p.add_argument("--loss", type=float, default=0.0, help="datagram loss probability, each direction")
+    p.add_argument("--delay", type=float, default=0.0, help="added latency, s, each direction")
+    p.add_argument("--jitter", type=float, default=0.0, help="uniform extra latency up to this, s")
+    p.add_argument("--reorder", type=float, default=0.0,
+                   help="probability a datagram is held back 5-25 ms")
+    p.add_argument("--seed", type=int, default=0, help="fault injection seed")
+    p.add_argument("--silence", action="append", default=[], metavar="VEHICLE@SECONDS",
+                   help="vehicle (1..N) stops answering at that time (repeatable)")
+    p.add_argument("--fail-rotor", action="append", default=[], metavar="VEHICLE:ROTOR@SECONDS",
+                   help="vehicle (1..N) loses rotor 0..3 at that time (repeatable)")
+    key = p.add_mutually_exclusive_group()
+    key.add_argument("--signing-key", metavar="FILE",
+                     help="MAVLink 2 signing key: 32 bytes, 64 hex digits or a passphrase line")
+    key.add_argument("--signing-passphrase", metavar="TEXT",
+                     help="signing key = SHA-256 of TEXT (as MAVProxy's `signing key`)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--stats", action="store_true", help="print the counters as JSON on exit (stderr)")
+    return p
+
+
+def options_from_args(args) -> HarnessOptions:
+    host, port = parse_udp(args.udp)
+    spawns = load_spawns(args.spawn, 0.0) if args.spawn else None
+    n = args.vehicles if args.vehicles is not None else (len(spawns) if spawns is not None else 1)
+    if n < 1:
+        raise UsageError(f"--vehicles {n}: must be >= 1")
+    if spawns is not None and len(spawns) != n:
+        if len(spawns) < n:
+            raise UsageError(f"--spawn {args.spawn}: has {len(spawns)} positions, --vehicles is {n}")
+        spawns = spawns[:n]
+    if not args.shared_port and n > 1 and port + n - 1 > 65535:
+        raise UsageError(f"--vehicles {n} from port {port} runs past 65535")
+    key = None
+    if args.signing_key:
+        key = load_key(args.signing_key)
+    elif args.signing_passphrase:
+        key = key_from_passphrase(args.signing_passphrase)
+    silence = dict(_timed(s, "--silence", n) for s in args.silence)
+    rotors = [_timed(s, "--fail-rotor", n, with_rotor=True) for s in args.fail_rotor]
+    ref = parse_reference(args.origin)
+    options = HarnessOptions(
+        vehicles=n, host=host, port=port, shared_port=args.shared_port, per_link=args.per_link,
+        local_port=args.local_port, autopilot=args.autopilot, rate_hz=args.rate,
+        telemetry_hz=args.telemetry_rate, spawns=spawns, shared_origin=args.shared_origin,
+        reference=(ref.lat_deg, ref.lon_deg, ref.alt_m), signing_key=key, loss=args.loss,
+        delay_s=args.delay, jitter_s=args.jitter, reorder=args.reorder, seed=args.seed,
+        silence=silence, rotor_failures=rotors)
+    problem = options.check()
+    if problem:
+        raise UsageError(problem)
+    return options
+
+
+def main(argv: list[str] | None = None, bank=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        options = options_from_args(args)
+        harness = Harness(options, bank=bank)
+        harness.start()
+    except (UsageError, ValueError, RuntimeError, OSError) as error:
+        print(f"dcdc-sitl: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+    def stop(signum, frame):
+        harness.stop()
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    print(harness.ready_line(), flush=True)
+    try:
+        harness.run(args.duration)
+    finally:
+        report = harness.report()
+        harness.close()
+        if args.stats:
+            print(json.dumps(report), file=sys.stderr, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

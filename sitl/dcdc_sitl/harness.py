@@ -1,0 +1,538 @@
+"""The loopback MAVLink harness: N simulated PX4 (or ArduPilot) vehicles on
+UDP, their physics one batched vehicle bank stepped in real time.
+
+Addressing as PX4 multi-vehicle SITL: vehicle ``i`` (0-based) has system id
+``i % per_link + 1`` and component 1, and sends from its own socket to
+``HOST:PORT + i``; with ``shared_port`` the vehicles of link ``k`` (at most
+``per_link``, system ids 1..per_link) share one socket that sends to
+``HOST:PORT + k``, and incoming messages are demultiplexed by target system.
+Each link answers whoever last sent it a valid packet.
+
+No sockets are opened and no physics is created in the constructor:
+:meth:`Harness.start` does that, :meth:`Harness.run` loops until stopped.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import selectors
+import socket
+import sys
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dcdc.mavlink import px4 as ap
+from dcdc.mavlink.frames import DEFAULT_REFERENCE, GeoReference, enu_to_ned
+from dcdc.mavlink.wire import Decoder, Packer, Signing, mavlink2
+
+from .vehicle import Vehicle
+
+# Telemetry streams: message id -> default interval (s); None = telemetry rate.
+STREAMS = {0: 1.0, 1: 1.0, 245: 1.0, 32: None, 33: None, 31: None, 85: None, 30: math.inf,
+           242: math.inf}
+_STREAM_IDS = list(STREAMS)
+
+
+@dataclass
+class HarnessOptions:
+    """Everything a harness run needs; defaults as ``dcdc-sitl``."""
+    vehicles: int = 1                 # number of vehicles N
+    host: str = "127.0.0.1"           # where the ground station listens
+    port: int = 14540                 # vehicle i sends to port + i (link k to port + k when shared)
+    shared_port: bool = False         # one socket per link of up to per_link vehicles
+    per_link: int = 250               # vehicles per link; system ids 1..per_link on each
+    bind_host: str = "127.0.0.1"      # local address of the vehicles' sockets
+    local_port: int = 0               # first local port (vehicle/link k binds local_port + k); 0 = any
+    autopilot: str = "px4"            # px4 | ardupilot (HEARTBEAT autopilot, modes, takeoff rules)
+    rate_hz: float = 500.0            # physics rate
+    tick_s: float = 0.01              # wall time between batched physics calls
+    logic_hz: float = 20.0            # mode logic and failsafe checks
+    telemetry_hz: float = 30.0        # position, attitude and target echo rate
+    spawns: np.ndarray | None = None  # (N, 3) ENU spawn points; default a 3 m grid
+    spacing_m: float = 3.0            # default grid spacing
+    ground_z: float = 0.0             # ENU height of the ground
+    shared_origin: bool = False       # every LOCAL_NED origin at the geodetic reference
+    reference: tuple = DEFAULT_REFERENCE  # lat, lon (deg), alt (m AMSL) of ENU (0, 0, 0)
+    signing_key: bytes | None = None  # 32 bytes: sign outgoing, reject unsigned/bad/replayed
+    loss: float = 0.0                 # probability of dropping a datagram (each direction)
+    delay_s: float = 0.0              # added latency (each direction)
+    jitter_s: float = 0.0             # uniform extra latency in [0, jitter_s]
+    reorder: float = 0.0              # probability a datagram is held back 5-25 ms (overtaken)
+    seed: int = 0                     # fault injection randomness
+    silence: dict = field(default_factory=dict)   # index -> time s: stops answering from then
+    rotor_failures: list = field(default_factory=list)  # (index, rotor, time s)
+    layout: str = "plus"              # rotor layout of the vehicle bank
+
+    def check(self) -> str | None:
+        """None when usable, else what is wrong."""
+        if self.vehicles < 1:
+            return f"vehicles must be >= 1, got {self.vehicles}"
+        if not 1 <= self.per_link <= 250:
+            return f"per_link must be 1..250, got {self.per_link}"
+        if not self.shared_port and self.vehicles > 250 and self.per_link != 250:
+            return "per_link only applies with shared_port"
+        links = self.num_links
+        top = self.port + (links if self.shared_port else self.vehicles) - 1
+        if not 1 <= self.port <= 65535 or top > 65535:
+            return f"ports {self.port}..{top} are outside 1..65535"
+        if self.autopilot not in ("px4", "ardupilot"):
+            return f"autopilot must be px4 or ardupilot, got {self.autopilot!r}"
+        if not self.rate_hz >= 50:
+            return f"physics rate must be >= 50 Hz, got {self.rate_hz:g}"
+        if not 0 < self.telemetry_hz <= 250:
+            return f"telemetry rate must be in (0, 250] Hz, got {self.telemetry_hz:g}"
+        for name in ("loss", "reorder"):
+            if not 0 <= getattr(self, name) < 1:
+                return f"{name} must be in [0, 1), got {getattr(self, name):g}"
+        if self.delay_s < 0 or self.jitter_s < 0:
+            return "delay and jitter must be >= 0"
+        if self.spawns is not None and np.shape(self.spawns) != (self.vehicles, 3):
+            return f"spawns must be ({self.vehicles}, 3), got {np.shape(self.spawns)}"
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            return "signing key must be 32 bytes"
+        return None
+
+    @property
+    def num_links(self) -> int:
+        return -(-self.vehicles // self.per_link) if self.shared_port else self.vehicles
+
+
+class _Link:
+    __slots__ = ("index", "sock", "dest", "peer", "decoder", "signing", "vehicles", "by_sysid")
+
+    def __init__(self, index, sock, dest, signing):
+        self.index, self.sock, self.dest, self.peer = index, sock, dest, dest
+        self.signing = signing
+        self.decoder = Decoder(Signing(signing.key) if signing is not None else None)
+        self.vehicles: list[int] = []
+        self.by_sysid: dict[int, int] = {}
+
+
+def grid_spawns(n: int, spacing_m: float, ground_z: float = 0.0) -> np.ndarray:
+    """n points on a square grid centred on the origin, on the ground."""
+    side = int(math.ceil(math.sqrt(n)))
+    k = np.arange(n)
+    xy = np.stack([k % side, k // side], axis=1) * spacing_m
+    xy = xy - (side - 1) * spacing_m / 2
+    return np.column_stack([xy, np.full(n, ground_z)])
+
+
+def _qmul(a, b):
+    w1, x1, y1, z1 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    w2, x2, y2, z2 = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2],
+                    axis=-1)
+
+
+_Q_NED_ENU = np.array([0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0])
+_Q_FLU_FRD = np.array([0.0, 1.0, 0.0, 0.0])
+
+
+def quaternion_enu_flu_to_ned_frd(q_wxyz):
+    """(..., 4) body FLU -> ENU quaternions to body FRD -> NED (MAVLink's)."""
+    q = _qmul(_qmul(np.broadcast_to(_Q_NED_ENU, np.shape(q_wxyz)), q_wxyz),
+              np.broadcast_to(_Q_FLU_FRD, np.shape(q_wxyz)))
+    return q * np.where(q[..., :1] < 0, -1.0, 1.0)
+
+
+def yaw_from_quaternion(q):
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+class Harness:
+    def __init__(self, options: HarnessOptions, bank=None, log=None):
+        problem = options.check()
+        if problem:
+            raise ValueError(problem)
+        self.options = options
+        self._bank = bank
+        self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
+        self.vehicles: list[Vehicle] = []
+        self.links: list[_Link] = []
+        self.stats: Counter[str] = Counter()
+        self._stop = threading.Event()
+        self._started = False
+
+    # --------------------------------------------------------------- set-up
+    def start(self) -> None:
+        o = self.options
+        n = o.vehicles
+        self.geo = GeoReference(*o.reference)
+        spawns = np.asarray(o.spawns, dtype=float) if o.spawns is not None else grid_spawns(
+            n, o.spacing_m, o.ground_z)
+        self.spawns = spawns
+        if self._bank is None:
+            try:
+                from dcdc import VehicleBank
+            except ImportError:
+                raise RuntimeError("dcdc.VehicleBank is missing: this dcdc build has no vehicle "
+                                   "simulator (issue 5); rebuild from a tree that has it") from None
+            self._bank = VehicleBank(n, rate_hz=o.rate_hz, layout=o.layout, ground_z=o.ground_z)
+        self.bank = self._bank
+        self.bank.set_positions(spawns)
+        self.rng = np.random.default_rng(o.seed)
+        self.t_start = time.monotonic()
+        key = o.signing_key
+        self.selector = selectors.DefaultSelector()
+        autopilot = ap.AUTOPILOT_PX4 if o.autopilot == "px4" else ap.AUTOPILOT_ARDUPILOT
+        for k in range(o.num_links):
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+            sock.bind((o.bind_host, o.local_port + k if o.local_port else 0))
+            sock.setblocking(False)
+            link = _Link(k, sock, (o.host, o.port + k), Signing(key, link_id=0) if key else None)
+            self.links.append(link)
+            self.selector.register(sock, selectors.EVENT_READ, link)
+        self.packers = []
+        self.vehicle_link = np.zeros(n, dtype=int)
+        for i in range(n):
+            k = i // o.per_link if o.shared_port else i
+            sysid = i % o.per_link + 1 if o.shared_port else i % 250 + 1
+            link = self.links[k]
+            link.vehicles.append(i)
+            link.by_sysid[sysid] = i
+            self.vehicle_link[i] = k
+            origin = np.zeros(3) if o.shared_origin else spawns[i]
+            v = Vehicle(i, sysid, autopilot, spawns[i], origin, o.ground_z,
+                        (lambda msg, i=i: self._send(i, msg)), self.geo)
+            self.vehicles.append(v)
+            self.packers.append(Packer(sysid, 1, link.signing))
+        self.sp_pos = spawns.copy()
+        self.sp_vel = np.full((n, 3), np.nan)
+        self.sp_acc = np.full((n, 3), np.nan)
+        self.sp_yaw = np.zeros(n)
+        self.armed = np.zeros(n, dtype=bool)
+        self.intervals = np.empty((n, len(STREAMS)))
+        for k, mid in enumerate(_STREAM_IDS):
+            self.intervals[:, k] = self._default_interval(mid)
+        self.next_due = np.where(np.isfinite(self.intervals), 0.0, math.inf)
+        self.steps_done = 0
+        self.physics_wall_start = None
+        self.state = self.bank.state()
+        self._queue: list = []  # delayed datagrams: (release, seq, kind, link, data, addr)
+        self._queue_seq = 0
+        self._last_logic = 0.0
+        self._silence = dict(o.silence)
+        self._rotor_failures = sorted(o.rotor_failures, key=lambda f: f[2])
+        self._started = True
+        for i in range(n):
+            self._send(i, self.vehicles[i].home_position())
+
+    def _default_interval(self, mid: int) -> float:
+        d = STREAMS[mid]
+        return 1.0 / self.options.telemetry_hz if d is None else d
+
+    def ready_line(self) -> str:
+        o = self.options
+        n = o.vehicles
+        if o.shared_port:
+            ports = f"{o.port}" if o.num_links == 1 else f"{o.port}..{o.port + o.num_links - 1}"
+            where = f"shared port{'s' if o.num_links > 1 else ''} {o.host}:{ports} " \
+                    f"({o.num_links} link{'s' if o.num_links > 1 else ''})"
+        else:
+            where = f"{o.host}:{o.port}..{o.port + n - 1}" if n > 1 else f"{o.host}:{o.port}"
+        sysids = f"1..{min(n, o.per_link if o.shared_port else 250)}"
+        return (f"ready: {n} vehicle{'s' if n > 1 else ''} ({o.autopilot}), system ids {sysids}, "
+                f"sending to {where}, physics {o.rate_hz:g} Hz, telemetry {o.telemetry_hz:g} Hz"
+                f"{', signed' if o.signing_key else ''}")
+
+    def now(self) -> float:
+        return time.monotonic() - self.t_start
+
+    # ------------------------------------------------------------ sending
+    def _send(self, i: int, msg) -> None:
+        if self._is_silent(i):
+            return
+        data = self.packers[i].pack(msg)
+        link = self.links[self.vehicle_link[i]]
+        self._emit(link, data)
+
+    def _is_silent(self, i: int) -> bool:
+        return self.vehicles[i].silent if self.vehicles else False
+
+    def _emit(self, link: _Link, data: bytes) -> None:
+        o = self.options
+        if o.loss and self.rng.random() < o.loss:
+            self.stats["dropped_out"] += 1
+            return
+        delay = self._fault_delay()
+        if delay > 0:
+            self._push(delay, "out", link, data, link.peer)
+            return
+        self._sendto(link, data, link.peer)
+
+    def _sendto(self, link, data, addr) -> None:
+        try:
+            link.sock.sendto(data, addr)
+            self.stats["datagrams_out"] += 1
+        except BlockingIOError:
+            self.stats["send_buffer_full"] += 1
+        except OSError:
+            self.stats["send_errors"] += 1
+
+    def _fault_delay(self) -> float:
+        o = self.options
+        delay = o.delay_s
+        if o.jitter_s:
+            delay += self.rng.random() * o.jitter_s
+        if o.reorder and self.rng.random() < o.reorder:
+            delay += 0.005 + 0.02 * self.rng.random()
+        return delay
+
+    def _push(self, delay, kind, link, data, addr) -> None:
+        self._queue_seq += 1
+        heapq.heappush(self._queue, (self.now() + delay, self._queue_seq, kind, link.index, data,
+                                     addr))
+
+    # ------------------------------------------------------------ receiving
+    def _receive(self, link: _Link, data: bytes, addr) -> None:
+        msgs = link.decoder.decode(data)
+        if not msgs:
+            return
+        link.peer = addr
+        now = self.now()
+        for msg in msgs:
+            target = getattr(msg, "target_system", None)
+            comp = getattr(msg, "target_component", 0)
+            if target is None or comp not in (0, 1):
+                continue
+            if target == 0:
+                indices = link.vehicles
+            else:
+                i = link.by_sysid.get(target)
+                if i is None:
+                    self.stats["unknown_target"] += 1
+                    continue
+                indices = (i,)
+            for i in indices:
+                v = self.vehicles[i]
+                if v.silent:
+                    continue
+                pos = self.state["position"][i]
+                yaw = float(yaw_from_quaternion(self.state["quaternion"][i]))
+                v.handle(msg, now, pos, yaw, bool(self.state["on_ground"][i]), self)
+                self._refresh(i, now, 0.0)
+
+    def _drain(self, link: _Link) -> None:
+        o = self.options
+        for _ in range(512):
+            try:
+                data, addr = link.sock.recvfrom(4096)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # ICMP port unreachable from a previous send, on Linux
+                self.stats["recv_errors"] += 1
+                continue
+            self.stats["datagrams_in"] += 1
+            if o.loss and self.rng.random() < o.loss:
+                self.stats["dropped_in"] += 1
+                continue
+            delay = self._fault_delay()
+            if delay > 0:
+                self._push(delay, "in", link, data, addr)
+            else:
+                self._receive(link, data, addr)
+
+    # ----------------------------------------------------- vehicles, physics
+    def _refresh(self, i: int, now: float, dt: float) -> None:
+        v = self.vehicles[i]
+        pos = self.state["position"][i]
+        yaw = float(yaw_from_quaternion(self.state["quaternion"][i]))
+        p, vel, acc, y = v.setpoint(now, pos, yaw, dt)
+        self.sp_pos[i], self.sp_vel[i], self.sp_acc[i], self.sp_yaw[i] = p, vel, acc, y
+        self.armed[i] = v.armed
+
+    def _logic(self, now: float) -> None:
+        dt = now - self._last_logic
+        self._last_logic = now
+        st = self.state
+        yaws = yaw_from_quaternion(st["quaternion"])
+        for i, v in enumerate(self.vehicles):
+            if v.silent:
+                continue
+            v.update(now, st["position"][i], st["velocity"][i], float(yaws[i]),
+                     bool(st["on_ground"][i]))
+            self._refresh(i, now, dt)
+        for i, t in list(self._silence.items()):
+            if now >= t:
+                self.vehicles[i].silent = True
+                del self._silence[i]
+                self.log(f"dcdc-sitl: vehicle {self.vehicles[i].sysid} (index {i}) stops answering "
+                         f"at {now:.1f} s")
+        while self._rotor_failures and self._rotor_failures[0][2] <= now:
+            i, rotor, _ = self._rotor_failures.pop(0)
+            self.bank.fail_rotor(i, rotor)
+            self.log(f"dcdc-sitl: vehicle index {i} loses rotor {rotor} at {now:.1f} s")
+
+    def _physics(self, now: float) -> None:
+        o = self.options
+        if self.physics_wall_start is None:
+            self.physics_wall_start = now
+        due = int((now - self.physics_wall_start) * o.rate_hz) - self.steps_done
+        if due <= 0:
+            return
+        cap = int(0.1 * o.rate_hz)
+        if due > cap:  # fell behind by more than 0.1 s: drop the excess, count it
+            self.stats["overrun_steps"] += due - cap
+            self.physics_wall_start += (due - cap) / o.rate_hz
+            due = cap
+        self.bank.set_armed(self.armed)
+        self.bank.set_setpoints(self.sp_pos, self.sp_vel, self.sp_acc, self.sp_yaw)
+        self.bank.step(due / o.rate_hz)
+        self.steps_done += due
+        self.stats["physics_calls"] += 1
+        self.state = self.bank.state()
+
+    def _telemetry(self, now: float) -> None:
+        due = self.next_due <= now
+        if not due.any():
+            return
+        rows, cols = np.nonzero(due)
+        late = self.next_due[rows, cols] + self.intervals[rows, cols] < now
+        self.next_due[rows, cols] = np.where(late, now, self.next_due[rows, cols]) + \
+            self.intervals[rows, cols]
+        for i, k in zip(rows.tolist(), cols.tolist()):
+            if not self.vehicles[i].silent:
+                self._send_stream(i, _STREAM_IDS[k], now)
+
+    def _send_stream(self, i: int, mid: int, now: float) -> bool:
+        v = self.vehicles[i]
+        st = self.state
+        ms = int(now * 1000) & 0xFFFFFFFF
+        mav = v.mav
+        if mid == 0:
+            msg = v.heartbeat()
+        elif mid == 1:
+            msg = v.sys_status()
+        elif mid == 245:
+            msg = mav.extended_sys_state_encode(0, v.landed_state(bool(st["on_ground"][i])))
+        elif mid == 32:
+            p = enu_to_ned(st["position"][i] - v.origin_enu)
+            vel = enu_to_ned(st["velocity"][i])
+            msg = mav.local_position_ned_encode(ms, *map(float, p), *map(float, vel))
+        elif mid == 33:
+            pos = st["position"][i]
+            lat, lon, alt = self.geo.enu_to_geodetic(pos)
+            vel = enu_to_ned(st["velocity"][i])
+            hdg = math.degrees(math.pi / 2 - float(yaw_from_quaternion(st["quaternion"][i]))) % 360
+            msg = mav.global_position_int_encode(
+                ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                int(round((pos[2] - v.home_enu[2]) * 1000)), *[int(round(c * 100)) for c in vel],
+                int(round(hdg * 100)) % 36000)
+        elif mid in (31, 30):
+            q = quaternion_enu_flu_to_ned_frd(st["quaternion"][i])
+            w = st["angular_velocity"][i] * np.array([1.0, -1.0, -1.0])
+            if mid == 31:
+                msg = mav.attitude_quaternion_encode(ms, *map(float, q), *map(float, w))
+            else:
+                w0, x, y, z = q
+                roll = math.atan2(2 * (w0 * x + y * z), 1 - 2 * (x * x + y * y))
+                pitch = math.asin(max(-1.0, min(1.0, 2 * (w0 * y - z * x))))
+                yaw = math.atan2(2 * (w0 * z + x * y), 1 - 2 * (y * y + z * z))
+                msg = mav.attitude_encode(ms, roll, pitch, yaw, *map(float, w))
+        elif mid == 85:
+            msg = v.position_target(ms)
+            if msg is None:
+                return True
+        elif mid == 242:
+            msg = v.home_position()
+        elif mid == 148:
+            msg = v.autopilot_version()
+        else:
+            return False
+        self._send(i, msg)
+        return True
+
+    # the vehicles call these
+    def set_interval(self, i: int, mid: int, interval_us: float) -> bool:
+        if mid not in STREAMS:
+            return False
+        k = _STREAM_IDS.index(mid)
+        if not math.isfinite(interval_us) or interval_us < -1:
+            return False
+        if interval_us == -1:
+            self.intervals[i, k] = math.inf
+        elif interval_us == 0:
+            self.intervals[i, k] = self._default_interval(mid)
+        else:
+            self.intervals[i, k] = max(interval_us / 1e6, 0.004)
+        self.next_due[i, k] = self.now()
+        return True
+
+    def send_requested(self, i: int, mid: int) -> bool:
+        if mid not in STREAMS and mid != 148:
+            return False
+        return self._send_stream(i, mid, self.now())
+
+    # ------------------------------------------------------------ the loop
+    def run_once(self, max_wait: float | None = None) -> None:
+        """One loop iteration: wait for datagrams until the next physics
+        tick, then deliver faults' queue, physics, logic and telemetry."""
+        o = self.options
+        now = self.now()
+        wait = o.tick_s if max_wait is None else max_wait
+        if self._queue:
+            wait = min(wait, max(0.0, self._queue[0][0] - now))
+        for key, _ in self.selector.select(max(0.0, wait)):
+            self._drain(key.data)
+        now = self.now()
+        while self._queue and self._queue[0][0] <= now:
+            _, _, kind, k, data, addr = heapq.heappop(self._queue)
+            link = self.links[k]
+            if kind == "in":
+                self._receive(link, data, addr)
+            else:
+                self._sendto(link, data, addr)
+        self._physics(now)
+        if now - self._last_logic >= 1.0 / o.logic_hz:
+            self._logic(now)
+        self._telemetry(now)
+
+    def run(self, duration_s: float | None = None) -> None:
+        if not self._started:
+            self.start()
+        end = None if duration_s is None else self.now() + duration_s
+        while not self._stop.is_set() and (end is None or self.now() < end):
+            self.run_once()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def close(self) -> None:
+        for link in self.links:
+            try:
+                self.selector.unregister(link.sock)
+            except (KeyError, ValueError):
+                pass
+            link.sock.close()
+        self.links = []
+
+    # ------------------------------------------------------------ reporting
+    def report(self) -> dict:
+        """Counters: datagrams, decode problems, rejected setpoints, physics."""
+        decode: Counter[str] = Counter()
+        bad = 0
+        for link in self.links:
+            decode.update(link.decoder.stats)
+            bad += link.decoder.bad_datagrams
+        wall = (self.now() - self.physics_wall_start) if self.physics_wall_start is not None else 0.0
+        sim = self.steps_done / self.options.rate_hz
+        return {
+            "vehicles": self.options.vehicles,
+            "datagrams_in": self.stats["datagrams_in"], "datagrams_out": self.stats["datagrams_out"],
+            "dropped_in": self.stats["dropped_in"], "dropped_out": self.stats["dropped_out"],
+            "bad_datagrams": bad, "decode": dict(decode),
+            "setpoints": sum(v.stats["setpoints"] for v in self.vehicles),
+            "setpoints_rejected": sum(v.stats["rejected"] for v in self.vehicles),
+            "physics_steps": self.steps_done, "physics_calls": self.stats["physics_calls"],
+            "overrun_steps": self.stats["overrun_steps"],
+            "real_time_factor": sim / wall if wall > 0 else None,
+        }

@@ -1,0 +1,498 @@
+"""One simulated autopilot's MAVLink behaviour: modes, arming, commands and
+their ACKs, parameters, setpoint validation, offboard rules and failsafes.
+
+A :class:`Vehicle` holds no physics: the harness owns one batched vehicle
+bank, and a vehicle reads its row of the bank's state and writes its row of
+the setpoint arrays. Times are harness seconds (monotonic, from start).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections import deque
+
+import numpy as np
+
+from dcdc.mavlink import px4 as ap
+from dcdc.mavlink.frames import enu_to_ned, ned_to_enu
+from dcdc.mavlink.wire import mavlink2
+
+PARAM_REAL32, PARAM_INT32 = 9, 6
+
+# name -> (type, default, min, max). The harness's failsafe parameters.
+PX4_PARAMS = {
+    "COM_OF_LOSS_T": (PARAM_REAL32, 1.0, 0.0, 60.0),    # s without setpoints before the failsafe
+    "COM_OBL_RC_ACT": (PARAM_INT32, 0, 0, 7),          # after the hold: 5 = keep holding, else land
+    "COM_FAIL_ACT_T": (PARAM_REAL32, 5.0, 0.0, 25.0),  # s of hold before that action
+    "COM_DISARM_LAND": (PARAM_REAL32, 2.0, -1.0, 20.0),  # s landed before auto-disarm (<0: never)
+    "MIS_TAKEOFF_ALT": (PARAM_REAL32, 2.5, 0.0, 80.0),  # m above home for NAV_TAKEOFF without alt
+    "MPC_LAND_SPEED": (PARAM_REAL32, 0.7, 0.2, 5.0),   # m/s descent in AUTO.LAND
+}
+APM_PARAMS = {
+    "GUID_TIMEOUT": (PARAM_REAL32, 3.0, 0.1, 5.0),     # s a velocity/acceleration target lasts
+    "LAND_SPEED": (PARAM_INT32, 50, 30, 200),          # cm/s final descent
+    "FS_GCS_ENABLE": (PARAM_INT32, 0, 0, 7),
+    "PILOT_TKOFF_ALT": (PARAM_REAL32, 0.0, 0.0, 1000.0),
+}
+
+# Absurd targets are rejected: farther than this from the origin, faster, harder.
+MAX_POSITION_M = 10_000.0
+MAX_SPEED_MS = 50.0
+MAX_ACCEL_MS2 = 50.0
+
+SENSORS = (0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x8000 | 0x200000 | 0x10000000)  # gyro accel mag baro GPS motors AHRS prearm
+
+CAP_PARAM_FLOAT = 1 << 1
+CAP_SET_POSITION_TARGET_LOCAL_NED = 1 << 7
+CAP_MAVLINK2 = 1 << 13
+CAP_PARAM_ENCODE_BYTEWISE = 1 << 11
+CAP_PARAM_ENCODE_C_CAST = 1 << 17
+
+
+class Target:
+    """A validated setpoint in the shared ENU frame (None = field unused)."""
+    __slots__ = ("position", "velocity", "acceleration", "yaw", "received_s", "frame", "type_mask",
+                 "raw")
+
+    def __init__(self, position, velocity, acceleration, yaw, received_s, frame, type_mask, raw):
+        self.position, self.velocity, self.acceleration = position, velocity, acceleration
+        self.yaw, self.received_s, self.frame, self.type_mask, self.raw = \
+            yaw, received_s, frame, type_mask, raw
+
+
+class Vehicle:
+    """Protocol state of vehicle ``index`` (system id ``sysid``, component 1).
+
+    ``origin_enu`` is its LOCAL_NED origin in the shared ENU frame, ``home_enu``
+    its home (spawn point). ``send(msg)`` queues a message to its ground
+    station; ``log(text)`` reports to the harness's stderr.
+    """
+
+    def __init__(self, index: int, sysid: int, autopilot: int, home_enu, origin_enu, ground_z: float,
+                 send, geo):
+        self.index, self.sysid, self.autopilot = index, sysid, autopilot
+        self.px4 = autopilot == ap.AUTOPILOT_PX4
+        self.home_enu = np.asarray(home_enu, dtype=float)
+        self.origin_enu = np.asarray(origin_enu, dtype=float)
+        self.ground_z = ground_z
+        self.send = send
+        self.geo = geo
+        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)  # encoder only
+        table = PX4_PARAMS if self.px4 else APM_PARAMS
+        self.param_spec = dict(table)
+        self.params = {name: spec[1] for name, spec in table.items()}
+        self.armed = False
+        self.behaviour = "hold"   # hold | offboard | takeoff | land | guided
+        self.custom_mode = (ap.px4_custom_mode(ap.PX4_AUTO, ap.PX4_AUTO_LOITER) if self.px4
+                            else ap.APM_STABILIZE)
+        self.target: Target | None = None
+        self.setpoint_times: deque[float] = deque(maxlen=8)
+        self.hold_point = self.home_enu.copy()
+        self.hold_yaw = 0.0
+        self.takeoff_alt_enu = None
+        self.land_z = None
+        self.failsafe = None       # None | ("hold", since_s) | ("land", since_s)
+        self.landed_since = None
+        self.airborne = False      # ArduPilot: took off (position targets used only then)
+        self.silent = False
+        self.stats = {"setpoints": 0, "rejected": 0, "commands": 0, "unsupported": 0}
+        self.rejected_reasons: dict[str, int] = {}
+        self.statustexts: list[str] = []
+
+    # ----------------------------------------------------------------- helpers
+    @property
+    def in_offboard(self) -> bool:
+        return self.behaviour == "offboard"
+
+    def mode_label(self) -> str:
+        return ap.mode_name(self.autopilot, self.custom_mode)
+
+    def status(self, severity: int, text: str) -> None:
+        self.statustexts.append(text)
+        self.send(self.mav.statustext_encode(severity, text.encode()[:50]))
+
+    def stream_ok(self, now: float) -> bool:
+        """Setpoints arriving above 2 Hz: at least 3 in the last second, the
+        latest less than 0.5 s old."""
+        times = self.setpoint_times
+        if not times or now - times[-1] > 0.5:
+            return False
+        return sum(1 for t in times if now - t <= 1.0) >= 3
+
+    def _set_mode(self, behaviour: str, custom_mode: int, pos_enu, yaw: float | None = None) -> None:
+        self.behaviour, self.custom_mode = behaviour, custom_mode
+        if behaviour == "hold":
+            self.hold_point = np.array(pos_enu, dtype=float)
+            if yaw is not None:
+                self.hold_yaw = yaw
+
+    def _hold_mode(self) -> int:
+        return ap.px4_custom_mode(ap.PX4_AUTO, ap.PX4_AUTO_LOITER) if self.px4 else ap.APM_LOITER
+
+    def _land_mode(self) -> int:
+        return ap.px4_custom_mode(ap.PX4_AUTO, ap.PX4_AUTO_LAND) if self.px4 else ap.APM_LAND
+
+    def _start_land(self, pos) -> None:
+        self._set_mode("land", self._land_mode(), pos)
+        self.land_z = float(pos[2])
+        self.hold_point = np.array(pos, dtype=float)
+
+    # ------------------------------------------------------------ the physics
+    def setpoint(self, now: float, pos, yaw: float, dt: float):
+        """What the controller tracks now: (position (3,), velocity (3,) or
+        NaN, acceleration (3,) or NaN, yaw) in ENU, given the vehicle's
+        position ``pos`` and heading ``yaw``; ``dt`` since the last call."""
+        nan3 = np.full(3, np.nan)
+        b = self.behaviour
+        if not self.armed:
+            return np.array([pos[0], pos[1], min(pos[2], self.ground_z)]), nan3, nan3, yaw
+        if b == "offboard" or (b == "guided" and self.airborne and self.target is not None):
+            t = self.target
+            if t is None:
+                return self.hold_point, nan3, nan3, self.hold_yaw
+            if t.position is not None:
+                p = t.position
+            else:
+                # Velocity-only target: move the position setpoint along it.
+                p = t.raw + t.velocity * (now - t.received_s)
+            v = t.velocity if t.velocity is not None else nan3
+            a = t.acceleration if t.acceleration is not None else nan3
+            y = t.yaw if t.yaw is not None else self.hold_yaw
+            return p, v, a, y
+        if b == "takeoff" or (b == "guided" and self.takeoff_alt_enu is not None):
+            goal = np.array([self.hold_point[0], self.hold_point[1], self.takeoff_alt_enu])
+            return goal, nan3, nan3, self.hold_yaw
+        if b == "land":
+            speed = self._land_speed()
+            self.land_z = max(self.ground_z - 0.5, (self.land_z if self.land_z is not None
+                                                    else pos[2]) - speed * dt)
+            return (np.array([self.hold_point[0], self.hold_point[1], self.land_z]),
+                    np.array([0.0, 0.0, -speed if self.land_z > self.ground_z - 0.5 else 0.0]),
+                    nan3, self.hold_yaw)
+        return self.hold_point, nan3, nan3, self.hold_yaw
+
+    def _land_speed(self) -> float:
+        return float(self.params["MPC_LAND_SPEED"]) if self.px4 else self.params["LAND_SPEED"] / 100.0
+
+    def update(self, now: float, pos, vel, yaw: float, on_ground: bool) -> bool:
+        """Mode logic and failsafes; returns the armed flag the bank should use."""
+        if self.behaviour == "offboard" and self.failsafe is None:
+            last = self.setpoint_times[-1] if self.setpoint_times else -math.inf
+            if now - last > float(self.params["COM_OF_LOSS_T"]):
+                self.failsafe = ("hold", now)
+                self._set_mode("hold", self._hold_mode(), pos, yaw)
+                self.status(2, "Failsafe: offboard signal lost, holding")
+        if self.failsafe is not None and self.failsafe[0] == "hold" and self.behaviour == "hold":
+            if (int(self.params["COM_OBL_RC_ACT"]) != 5
+                    and now - self.failsafe[1] > float(self.params["COM_FAIL_ACT_T"])):
+                self.failsafe = ("land", now)
+                self._start_land(pos)
+                self.status(2, "Failsafe: no offboard signal, landing")
+        if self.behaviour == "takeoff" or (self.behaviour == "guided" and self.takeoff_alt_enu is not None):
+            if pos[2] >= self.takeoff_alt_enu - 0.3:
+                if self.behaviour == "takeoff":
+                    self._set_mode("hold", self._hold_mode(),
+                                   (self.hold_point[0], self.hold_point[1], self.takeoff_alt_enu))
+                else:
+                    self.hold_point = np.array([self.hold_point[0], self.hold_point[1],
+                                                self.takeoff_alt_enu])
+                self.takeoff_alt_enu = None
+                self.airborne = True
+        if not on_ground:
+            self.airborne = self.airborne or pos[2] > self.ground_z + 0.5
+        if self.armed and on_ground and self.behaviour == "land":
+            if self.landed_since is None:
+                self.landed_since = now
+            delay = float(self.params.get("COM_DISARM_LAND", 2.0))
+            if delay >= 0 and now - self.landed_since >= (delay if self.px4 else 1.0):
+                self.armed = False
+                self.airborne = False
+                self.status(6, "Landing detected, disarmed")
+        else:
+            self.landed_since = None
+        return self.armed
+
+    def landed_state(self, on_ground: bool) -> int:
+        if self.behaviour == "land" and self.armed and not on_ground:
+            return ap.LANDED_LANDING
+        if self.behaviour == "takeoff" or self.takeoff_alt_enu is not None:
+            return ap.LANDED_TAKEOFF
+        return ap.LANDED_ON_GROUND if on_ground or not self.armed else ap.LANDED_IN_AIR
+
+    # --------------------------------------------------------------- messages
+    def heartbeat(self):
+        base = ap.BASE_CUSTOM | (ap.BASE_ARMED if self.armed else 0)
+        status = ap.STATE_ACTIVE if self.armed else ap.STATE_STANDBY
+        if self.failsafe is not None:
+            status = ap.STATE_CRITICAL
+        return self.mav.heartbeat_encode(ap.TYPE_QUADROTOR, self.autopilot, base, self.custom_mode,
+                                         status, 3)
+
+    def sys_status(self):
+        return self.mav.sys_status_encode(SENSORS, SENSORS, SENSORS, 100, 16200, 500, 90,
+                                          0, 0, 0, 0, 0, 0)
+
+    def autopilot_version(self):
+        caps = CAP_PARAM_FLOAT | CAP_SET_POSITION_TARGET_LOCAL_NED | CAP_MAVLINK2 | (
+            CAP_PARAM_ENCODE_BYTEWISE if self.px4 else CAP_PARAM_ENCODE_C_CAST)
+        version = (1 << 24) | (15 << 16) | (0 << 8) | 255 if self.px4 else (4 << 24) | (5 << 16) | 255
+        return self.mav.autopilot_version_encode(caps, version, version, 0, 0, [0] * 8, [0] * 8,
+                                                 [0] * 8, 0, 0, 0x10000 + self.sysid)
+
+    def home_position(self):
+        lat, lon, alt = self.geo.enu_to_geodetic(self.home_enu)
+        x, y, z = enu_to_ned(self.home_enu - self.origin_enu)
+        return self.mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                             int(round(alt * 1000)), float(x), float(y), float(z),
+                                             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+
+    def position_target(self, time_ms: int):
+        t = self.target
+        if t is None:
+            return None
+        local = enu_to_ned(t.position - self.origin_enu) if t.position is not None else np.zeros(3)
+        v = enu_to_ned(t.velocity) if t.velocity is not None else np.zeros(3)
+        a = enu_to_ned(t.acceleration) if t.acceleration is not None else np.zeros(3)
+        yaw = math.pi / 2 - t.yaw if t.yaw is not None else 0.0
+        return self.mav.position_target_local_ned_encode(
+            time_ms, ap.FRAME_LOCAL_NED, t.type_mask, *map(float, local), *map(float, v),
+            *map(float, a), float(yaw), 0.0)
+
+    def param_value(self, name: str, index: int):
+        ptype = self.param_spec[name][0]
+        value = self.params[name]
+        if ptype == PARAM_INT32 and self.px4:  # PX4 encodes integers bytewise
+            wire_value = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        else:
+            wire_value = float(value)
+        return self.mav.param_value_encode(name.encode(), wire_value, ptype, len(self.params), index)
+
+    def _ack(self, msg, command: int, result: int) -> None:
+        self.send(self.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),
+                                              msg.get_srcComponent()))
+
+    def _reject(self, reason: str) -> None:
+        self.stats["rejected"] += 1
+        self.rejected_reasons[reason] = self.rejected_reasons.get(reason, 0) + 1
+
+    def handle(self, msg, now: float, pos, yaw: float, on_ground: bool, harness) -> None:
+        """React to one message addressed to this vehicle (or broadcast)."""
+        mtype = msg.get_msgId()
+        if mtype == 84:
+            self._set_position_target(msg, now, pos, yaw)
+        elif mtype in (76, 75):  # COMMAND_LONG, COMMAND_INT
+            self._command(msg, now, pos, yaw, on_ground, harness)
+        elif mtype == 11:  # SET_MODE (legacy)
+            self._do_set_mode(msg, msg.base_mode, msg.custom_mode, now, pos, yaw, on_ground,
+                              legacy=True)
+        elif mtype == 20:  # PARAM_REQUEST_READ
+            names = list(self.params)
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+            if msg.param_index >= 0:
+                if msg.param_index < len(names):
+                    self.send(self.param_value(names[msg.param_index], msg.param_index))
+            elif name in self.params:
+                self.send(self.param_value(name, names.index(name)))
+        elif mtype == 21:  # PARAM_REQUEST_LIST
+            for k, name in enumerate(self.params):
+                self.send(self.param_value(name, k))
+        elif mtype == 23:  # PARAM_SET
+            self._param_set(msg)
+
+    def _param_set(self, msg) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        if name not in self.params:
+            return
+        ptype, _, lo, hi = self.param_spec[name]
+        value = msg.param_value
+        if ptype == PARAM_INT32 and self.px4:
+            value = struct.unpack("<i", struct.pack("<f", value))[0]
+        elif ptype == PARAM_INT32:
+            value = int(round(value)) if math.isfinite(value) else value
+        if isinstance(value, float) and not math.isfinite(value) or not lo <= value <= hi:
+            self.status(4, f"param {name}: {value} out of range")
+        else:
+            self.params[name] = int(value) if ptype == PARAM_INT32 else float(value)
+        self.send(self.param_value(name, list(self.params).index(name)))
+
+    def _set_position_target(self, msg, now, pos, yaw) -> None:
+        frames = (ap.FRAME_LOCAL_NED, ap.FRAME_BODY_NED) if self.px4 else (
+            ap.FRAME_LOCAL_NED, ap.FRAME_LOCAL_OFFSET_NED, ap.FRAME_BODY_NED, ap.FRAME_BODY_OFFSET_NED)
+        frame, mask = msg.coordinate_frame, msg.type_mask
+        if frame not in frames:
+            return self._reject("frame")
+        if mask & 512:
+            return self._reject("force")
+        groups = [(mask >> s) & 7 for s in (0, 3, 6)]
+        if any(g not in (0, 7) for g in groups):
+            return self._reject("partial_mask")
+        use_p, use_v, use_a = (g == 0 for g in groups)
+        use_yaw = not mask & 1024
+        if not (use_p or use_v):
+            return self._reject("no_position_or_velocity")
+        p = np.array([msg.x, msg.y, msg.z]) if use_p else None
+        v = np.array([msg.vx, msg.vy, msg.vz]) if use_v else None
+        a = np.array([msg.afx, msg.afy, msg.afz]) if use_a else None
+        used = [x for x in (p, v, a) if x is not None] + ([np.array([msg.yaw])] if use_yaw else [])
+        if not all(np.all(np.isfinite(x)) for x in used):
+            return self._reject("nan")
+        if (p is not None and np.max(np.abs(p)) > MAX_POSITION_M
+                or v is not None and np.linalg.norm(v) > MAX_SPEED_MS
+                or a is not None and np.linalg.norm(a) > MAX_ACCEL_MS2
+                or use_yaw and abs(msg.yaw) > 4 * math.pi):
+            return self._reject("range")
+        # Into the shared ENU frame.
+        if frame in (ap.FRAME_BODY_NED, ap.FRAME_BODY_OFFSET_NED):
+            c, s = math.cos(math.pi / 2 - yaw), math.sin(math.pi / 2 - yaw)  # vehicle yaw in NED
+            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            p = None if p is None else rot @ p
+            v = None if v is None else rot @ v
+            a = None if a is None else rot @ a
+        p_enu = None
+        if p is not None:
+            p_enu = (ned_to_enu(p) + (pos if frame != ap.FRAME_LOCAL_NED else self.origin_enu))
+        target = Target(p_enu, None if v is None else ned_to_enu(v),
+                        None if a is None else ned_to_enu(a),
+                        (math.pi / 2 - msg.yaw) if use_yaw else None, now, frame, mask,
+                        np.array(pos, dtype=float))
+        self.target = target
+        self.setpoint_times.append(now)
+        self.stats["setpoints"] += 1
+        if self.behaviour == "offboard" and target.yaw is not None:
+            self.hold_yaw = target.yaw
+
+    def _command(self, msg, now, pos, yaw, on_ground, harness) -> None:
+        self.stats["commands"] += 1
+        cmd = msg.command
+        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+        if msg.get_msgId() == 76:
+            p += [msg.param5, msg.param6, msg.param7]
+        else:
+            p += [msg.x / 1e7 if msg.x else math.nan, msg.y / 1e7 if msg.y else math.nan, msg.z]
+        if cmd == ap.CMD_ARM_DISARM:
+            self._ack(msg, cmd, self._arm(p[0], p[1], now, pos, on_ground))
+        elif cmd == ap.CMD_DO_SET_MODE:
+            if self.px4:
+                custom = ap.px4_custom_mode(int(p[1]) if math.isfinite(p[1]) else 0,
+                                            int(p[2]) if math.isfinite(p[2]) else 0)
+            else:
+                custom = int(p[1]) if math.isfinite(p[1]) else -1
+            self._ack(msg, cmd, self._do_set_mode(msg, p[0], custom, now, pos, yaw, on_ground))
+        elif cmd == ap.CMD_NAV_TAKEOFF:
+            self._ack(msg, cmd, self._takeoff(p[6], pos, yaw, on_ground))
+        elif cmd == ap.CMD_NAV_LAND:
+            if not self.armed:
+                self._ack(msg, cmd, ap.DENIED)
+            else:
+                self.failsafe = None
+                self._start_land(pos)
+                self._ack(msg, cmd, ap.ACCEPTED)
+        elif cmd == ap.CMD_SET_MESSAGE_INTERVAL:
+            ok = harness.set_interval(self.index, int(p[0]), p[1])
+            self._ack(msg, cmd, ap.ACCEPTED if ok else ap.UNSUPPORTED)
+        elif cmd == ap.CMD_REQUEST_MESSAGE:
+            ok = harness.send_requested(self.index, int(p[0]) if math.isfinite(p[0]) else -1)
+            self._ack(msg, cmd, ap.ACCEPTED if ok else ap.UNSUPPORTED)
+        elif cmd == ap.CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(msg, cmd, ap.ACCEPTED)
+            self.send(self.autopilot_version())
+        elif cmd == ap.CMD_GET_HOME_POSITION:
+            self._ack(msg, cmd, ap.ACCEPTED)
+            self.send(self.home_position())
+        else:
+            self.stats["unsupported"] += 1
+            self._ack(msg, cmd, ap.UNSUPPORTED)
+
+    def _arm(self, arm: float, force: float, now, pos, on_ground) -> int:
+        if arm == 1.0:
+            if self.armed:
+                return ap.ACCEPTED
+            if self.behaviour == "land":
+                self.status(4, "Arming denied: landing")
+                return ap.DENIED
+            if self.behaviour == "offboard" and not self.stream_ok(now):
+                self.status(4, "Arming denied: no offboard setpoints")
+                return ap.DENIED
+            if not self.px4 and self.custom_mode not in (ap.APM_GUIDED, ap.APM_STABILIZE,
+                                                         ap.APM_LOITER):
+                return ap.DENIED
+            self.armed = True
+            self.failsafe = None
+            if self.behaviour == "hold":
+                self.hold_point = np.array([pos[0], pos[1], pos[2]])
+            self.status(6, "Armed by external command")
+            return ap.ACCEPTED
+        if arm == 0.0:
+            if not self.armed:
+                return ap.ACCEPTED
+            if not on_ground and int(force) != ap.FORCE_DISARM_MAGIC:
+                self.status(4, "Disarming denied: not landed")
+                return ap.DENIED
+            self.armed = False
+            self.airborne = False
+            self.status(6, "Disarmed by external command")
+            return ap.ACCEPTED
+        return ap.DENIED
+
+    def _do_set_mode(self, msg, base_mode, custom: int, now, pos, yaw, on_ground, legacy=False):
+        if not (int(base_mode) & ap.BASE_CUSTOM):
+            return ap.DENIED
+        if self.px4:
+            main, sub = ap.px4_main_sub(custom)
+            if main == ap.PX4_OFFBOARD:
+                if not self.stream_ok(now):
+                    self.status(4, "Switching to Offboard denied: no setpoints")
+                    return ap.DENIED
+                self.failsafe = None
+                self._set_mode("offboard", custom, pos)
+            elif main == ap.PX4_AUTO and sub == ap.PX4_AUTO_LOITER or main in (
+                    ap.PX4_POSCTL, ap.PX4_ALTCTL, ap.PX4_MANUAL, ap.PX4_STABILIZED):
+                self.failsafe = None
+                self._set_mode("hold", custom, pos, yaw)
+            elif main == ap.PX4_AUTO and sub == ap.PX4_AUTO_LAND:
+                if not self.armed:
+                    self._set_mode("hold", self._hold_mode(), pos, yaw)
+                    return ap.DENIED
+                self.failsafe = None
+                self._start_land(pos)
+            elif main == ap.PX4_AUTO and sub == ap.PX4_AUTO_TAKEOFF:
+                return self._takeoff(math.nan, pos, yaw, on_ground)
+            else:
+                return ap.UNSUPPORTED
+            return ap.ACCEPTED
+        if custom == ap.APM_GUIDED:
+            self.failsafe = None
+            self._set_mode("guided", custom, pos)
+            self.hold_point = np.array(pos, dtype=float)
+            self.target = None
+        elif custom in (ap.APM_LOITER, ap.APM_STABILIZE):
+            self._set_mode("hold", custom, pos, yaw)
+        elif custom == ap.APM_LAND:
+            self._start_land(pos)
+        else:
+            return ap.UNSUPPORTED
+        return ap.ACCEPTED
+
+    def _takeoff(self, alt_amsl: float, pos, yaw, on_ground) -> int:
+        if not self.armed:
+            self.status(4, "Takeoff denied: disarmed")
+            return ap.DENIED
+        if self.takeoff_alt_enu is not None:
+            return ap.FAILED  # a second takeoff during a takeoff, as ArduPilot
+        if self.px4:
+            if math.isfinite(alt_amsl):
+                alt = alt_amsl - self.geo.alt_m
+            else:
+                alt = self.home_enu[2] + float(self.params["MIS_TAKEOFF_ALT"])
+            self._set_mode("takeoff", ap.px4_custom_mode(ap.PX4_AUTO, ap.PX4_AUTO_TAKEOFF), pos)
+            self.hold_point = np.array(pos, dtype=float)
+        else:
+            if self.custom_mode != ap.APM_GUIDED or self.airborne:
+                return ap.FAILED
+            # ArduPilot: param7 is the altitude above home.
+            alt = self.home_enu[2] + (alt_amsl if math.isfinite(alt_amsl) else 2.5)
+            self.hold_point = np.array(pos, dtype=float)
+        self.takeoff_alt_enu = float(alt)
+        self.hold_yaw = yaw
+        return ap.ACCEPTED

@@ -1,0 +1,597 @@
+"""Fly a plan on PX4 or ArduPilot vehicles over MAVLink.
+
+The :class:`Bridge` takes a link object (see :mod:`dcdc.mavlink.link`) and a
+plan; nothing blocks in the constructor. :meth:`Bridge.fly` waits for every
+vehicle's heartbeat, reads the homes, converts the plan's shared ENU frame
+into each vehicle's LOCAL_NED, arms, climbs to the formation's start,
+streams setpoints before switching to OFFBOARD (PX4) or takes off in GUIDED
+(ArduPilot), flies the plan with position, velocity and acceleration
+feed-forward, holds, lands and disarms; it returns the flight summary.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import px4 as ap
+from .frames import GeoReference, LocalFrame, enu_to_ned, ned_to_enu, yaw_enu_to_ned
+
+PHASES = ["wait", "ground", "climb", "plan", "hold", "land", "done"]
+
+
+class BridgeError(RuntimeError):
+    """The flight cannot go on: names the vehicle(s) and what happened."""
+
+
+class Aborted(Exception):
+    pass
+
+
+@dataclass
+class BridgeOptions:
+    """Defaults as ``dcdc-mavlink``."""
+    rate_hz: float = 50.0              # setpoint rate per vehicle
+    connect_timeout_s: float = 15.0    # for every heartbeat and home
+    lost_after_s: float = 3.0          # silence after which a vehicle is lost
+    on_lost: str = "hold"              # hold | land | continue
+    command_timeout_s: float = 0.5     # wait per attempt for a COMMAND_ACK
+    command_retries: int = 10          # attempts after the first
+    stream_before_offboard_s: float = 1.5  # setpoints before OFFBOARD (>= 1 s)
+    climb_speed_ms: float = 2.0        # climb to the formation's start
+    settle_s: float = 1.0              # at the start before the plan begins
+    hold_s: float = 2.0                # at the end before landing
+    land_timeout_s: float = 90.0       # until every vehicle reports disarmed
+    placement_tolerance_m: float = 3.0  # home farther than this from its start spot: refuse
+    origin: GeoReference | None = None  # geodetic point of the plan's ENU origin; None: fit to homes
+    yaw_enu: float = 0.0               # heading held by every vehicle (rad, from east)
+    live_period_s: float = 2.0         # live view period on stderr (0: off)
+    skip_s: float = 5.0                # tracking error counts after this much of the plan
+
+    def check(self) -> str | None:
+        if not 1 <= self.rate_hz <= 200:
+            return f"rate must be in [1, 200] Hz, got {self.rate_hz:g}"
+        if self.on_lost not in ("hold", "land", "continue"):
+            return f"on_lost must be hold, land or continue, got {self.on_lost!r}"
+        if self.stream_before_offboard_s < 1.0:
+            return "setpoints must stream at least 1 s before OFFBOARD"
+        if not self.climb_speed_ms > 0:
+            return "climb speed must be positive"
+        if self.command_retries < 0:
+            return "command retries must be >= 0"
+        return None
+
+
+class _Vehicle:
+    def __init__(self, agent: int, key, index: int):
+        self.agent, self.key, self.index = agent, key, index
+        self.autopilot = None
+        self.custom_mode = 0
+        self.armed = False
+        self.last_heartbeat = -math.inf
+        self.last_heard = -math.inf
+        self.home = None           # (lat, lon, alt, x, y, z)
+        self.frame: LocalFrame | None = None
+        self.local = None          # latest LOCAL_NED position
+        self.samples: list[tuple[float, float, float, float, float]] = []  # t_rx, t_boot, x, y, z ENU
+        self.landed_state = 0
+        self.lost = False
+        self.acks: dict[int, int] = {}
+        self.texts: list[str] = []
+
+    @property
+    def px4(self) -> bool:
+        return self.autopilot != ap.AUTOPILOT_ARDUPILOT
+
+    def mode(self) -> str:
+        return ap.mode_name(self.autopilot or ap.AUTOPILOT_PX4, self.custom_mode)
+
+
+def _smoothstep(s):
+    """Quintic 0 -> 1 with zero velocity and acceleration at both ends, and its
+    first two derivatives (in s)."""
+    s = np.clip(s, 0.0, 1.0)
+    return (10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4,
+            60 * s - 180 * s**2 + 120 * s**3)
+
+
+class Bridge:
+    def __init__(self, link, plan, options: BridgeOptions | None = None, log=None,
+                 vehicles: int | None = None):
+        self.link = link
+        self.plan = plan
+        self.options = options or BridgeOptions()
+        problem = self.options.check()
+        if problem:
+            raise ValueError(problem)
+        self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
+        self.ids = list(plan.agent_ids)[: vehicles or len(plan.agent_ids)]
+        self.n = len(self.ids)
+        self.abort_reason = None
+        self.phase = "wait"
+        self.setpoints_sent = 0
+        self.retries = 0
+        self.lost_events: list[tuple[int, float]] = []
+
+    # ------------------------------------------------------------ plumbing
+    def request_abort(self, reason: str = "interrupted") -> None:
+        """Safe from a signal handler: the flight holds, lands and returns."""
+        self.abort_reason = reason
+
+    def _now(self) -> float:
+        return time.monotonic() - self.t_start
+
+    def _handle(self, key, msg, now: float) -> None:
+        v = self.by_key.get(key)
+        if v is None:
+            return
+        if msg.get_srcComponent() != 1:
+            return
+        mid = msg.get_msgId()
+        v.last_heard = now
+        if mid == 0:
+            if msg.type == ap.TYPE_GCS:
+                return
+            v.last_heartbeat = now
+            v.autopilot, v.custom_mode = msg.autopilot, msg.custom_mode
+            v.armed = bool(msg.base_mode & ap.BASE_ARMED)
+        elif mid == 32:
+            v.local = (msg.x, msg.y, msg.z)
+            if v.frame is not None:
+                p = v.frame.position_to_shared(v.local)
+                v.samples.append((now, msg.time_boot_ms / 1000.0, p[0], p[1], p[2]))
+        elif mid == 242:
+            v.home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0,
+                      msg.x, msg.y, msg.z)
+        elif mid == 77:
+            if msg.command not in v.acks:
+                v.acks[msg.command] = msg.result
+        elif mid == 245:
+            v.landed_state = msg.landed_state
+        elif mid == 253:
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+            v.texts.append(text)
+
+    def _pump(self, duration_s: float = 0.0, until=None, stream: bool = True) -> bool:
+        """Process the link for duration_s (or until `until()` is true),
+        streaming setpoints at the rate. Returns whether `until` held."""
+        end = self._now() + duration_s
+        while True:
+            now = self._now()
+            if self.abort_reason is not None and self.phase not in ("land", "done", "abort"):
+                raise Aborted(self.abort_reason)
+            if until is not None and until():
+                return True
+            if now >= end:
+                return until is None
+            wait = min(end - now, max(0.0, self.next_tick - now))
+            for key, msg in self.link.poll(wait):
+                self._handle(key, msg, self._now())
+            now = self._now()
+            if now >= self.next_tick:
+                self.next_tick = max(self.next_tick + self.period, now - self.period)
+                self._tick(now, stream)
+
+    def _tick(self, now: float, stream: bool) -> None:
+        if now >= self.next_heartbeat:
+            self.next_heartbeat = now + 1.0
+            hb = self.link.mav.heartbeat_encode(ap.TYPE_GCS, 8, 0, 0, ap.STATE_ACTIVE, 3)
+            for v in self.vehicles:
+                self.link.send(v.key, hb)
+        self._check_lost(now)
+        if stream and self.desired_fn is not None and self.phase not in ("land", "done", "wait"):
+            p, vel, acc = self.desired_fn(now)
+            self._stream(p, vel, acc, now)
+            self.log_t.append(now)
+            self.log_desired.append(p.copy())
+            self.log_actual.append(self._latest_actual())
+            self.log_phase.append(PHASES.index(self.phase) if self.phase in PHASES else -1)
+        if self.options.live_period_s and now >= self.next_live:
+            self.next_live = now + self.options.live_period_s
+            self._live(now)
+
+    def _latest_actual(self) -> np.ndarray:
+        out = np.full((self.n, 3), np.nan)
+        for v in self.vehicles:
+            if v.samples:
+                out[v.index] = v.samples[-1][2:]
+        return out
+
+    def _stream(self, p, vel, acc, now) -> None:
+        ms = int(now * 1000) & 0xFFFFFFFF
+        yaw = float(yaw_enu_to_ned(self.options.yaw_enu))
+        for v in self.vehicles:
+            if v.lost or v.frame is None:
+                continue
+            lp = v.frame.position_to_local(p[v.index])
+            lv, la = enu_to_ned(vel[v.index]), enu_to_ned(acc[v.index])
+            msg = self.link.mav.set_position_target_local_ned_encode(
+                ms, v.key[1], 1, ap.FRAME_LOCAL_NED, ap.MASK_POS_VEL_ACC_YAW, *map(float, lp),
+                *map(float, lv), *map(float, la), yaw, 0.0)
+            self.link.send(v.key, msg)
+            self.setpoints_sent += 1
+
+    def _check_lost(self, now: float) -> None:
+        if self.phase in ("wait",):
+            return
+        for v in self.vehicles:
+            if not v.lost and now - v.last_heard > self.options.lost_after_s:
+                v.lost = True
+                self.lost_events.append((v.agent, now))
+                self.log(f"dcdc-mavlink: LOST agent {v.agent} ({self.link.describe(v.key)}): "
+                         f"nothing heard for {now - v.last_heard:.1f} s; policy {self.options.on_lost}")
+                if self.options.on_lost != "continue" and self.phase in ("climb", "plan"):
+                    self.abort_reason = f"agent {v.agent} lost"
+
+    def _live(self, now: float) -> None:
+        modes: dict[str, int] = {}
+        for v in self.vehicles:
+            label = ("LOST " if v.lost else "") + v.mode() + (" armed" if v.armed else "")
+            modes[label] = modes.get(label, 0) + 1
+        actual = self._latest_actual()
+        line = f"[{now:6.1f} s] {self.phase:<6} " + ", ".join(f"{k} x{c}" for k, c in sorted(modes.items()))
+        if self.log_desired and self.phase in ("climb", "plan", "hold"):
+            err = np.nanmax(np.abs(actual - self.log_desired[-1])) if np.isfinite(actual).any() else math.nan
+            dmin = _min_chebyshev(actual[np.all(np.isfinite(actual), axis=1)])[0]
+            line += (f" | max err {err:.2f} m (delta {self.plan.scenario.delta_m:g})"
+                     f" | min dist {dmin:.2f} m (2 eps {2 * self.plan.scenario.epsilon_m:g})")
+        lost = sum(v.lost for v in self.vehicles)
+        line += f" | link {self.n - lost}/{self.n} ok"
+        self.log(line)
+
+    def _command_all(self, cmd: int, params, what: str, vehicles=None, accept=(ap.ACCEPTED,),
+                     required: bool = True) -> dict:
+        """Send COMMAND_LONG to every vehicle (params: a list or a function of
+        the vehicle) until each ACKs, retrying a bounded number of times."""
+        pending = [v for v in (vehicles or self.vehicles) if not v.lost]
+        results = {}
+        for attempt in range(self.options.command_retries + 1):
+            if not pending:
+                break
+            if attempt:
+                self.retries += len(pending)
+            for v in pending:
+                v.acks.pop(cmd, None)
+                p = params(v) if callable(params) else params
+                p = list(p) + [0.0] * (7 - len(p))
+                self.link.send(v.key, self.link.mav.command_long_encode(
+                    v.key[1], 1, cmd, min(attempt, 255), *map(float, p)))
+            self._pump(self.options.command_timeout_s,
+                       until=lambda: all(cmd in v.acks for v in pending))
+            still = []
+            for v in pending:
+                result = v.acks.get(cmd)
+                if result in accept:
+                    results[v.agent] = result
+                else:
+                    still.append(v)
+                    if result is not None:
+                        results[v.agent] = result
+            pending = still
+        if pending and required:
+            worst = ", ".join(
+                f"agent {v.agent} ({self.link.describe(v.key)}): "
+                + (f"result {v.acks[cmd]}" if cmd in v.acks else "no ACK")
+                + (f", last message '{v.texts[-1]}'" if v.texts else "") for v in pending[:5])
+            raise BridgeError(f"{what} failed after {self.options.command_retries + 1} attempts: {worst}")
+        return results
+
+    # ------------------------------------------------------------ the flight
+    def fly(self) -> dict:
+        o = self.options
+        self.t_start = time.monotonic()
+        self.period = 1.0 / o.rate_hz
+        self.next_tick = 0.0
+        self.next_heartbeat = 0.0
+        self.next_live = o.live_period_s
+        self.desired_fn = None
+        self.log_t, self.log_desired, self.log_actual, self.log_phase = [], [], [], []
+        keys = self.link.expected(self.n)
+        self.vehicles = [_Vehicle(a, k, i) for i, (a, k) in enumerate(zip(self.ids, keys))]
+        self.by_key = {v.key: v for v in self.vehicles}
+        self.phase_times: dict[str, float] = {}
+        error = None
+        interrupted = None
+        try:
+            self._connect()
+            self._takeoff_and_fly()
+        except Aborted as reason:
+            interrupted = str(reason)
+            self.log(f"dcdc-mavlink: {interrupted}: holding, then landing every vehicle")
+            self._emergency_land()
+        except BridgeError as e:
+            error = str(e)
+            self.log(f"dcdc-mavlink: error: {error}")
+            if self.phase not in ("wait",):
+                self._emergency_land()
+        self.phase = "done"
+        summary = self.summary()
+        summary["error"] = error
+        summary["interrupted"] = interrupted
+        summary["ok"] = bool(error is None and interrupted is None and not summary["lost"]
+                             and summary["assumptions_held"])
+        return summary
+
+    def _connect(self) -> None:
+        o = self.options
+        self.log(f"dcdc-mavlink: waiting for {self.n} vehicles' heartbeats...")
+        ok = self._pump(o.connect_timeout_s, stream=False,
+                        until=lambda: all(v.last_heartbeat > -math.inf for v in self.vehicles))
+        if not ok:
+            missing = [v for v in self.vehicles if v.last_heartbeat == -math.inf]
+            names = ", ".join(f"agent {v.agent} ({self.link.describe(v.key)})" for v in missing[:10])
+            more = f" and {len(missing) - 10} more" if len(missing) > 10 else ""
+            raise BridgeError(f"no heartbeat within {o.connect_timeout_s:g} s from {len(missing)} of "
+                              f"{self.n} vehicles: {names}{more}")
+        # Homes: ask every 1 s until each has answered.
+        deadline = self._now() + o.connect_timeout_s
+        while not all(v.home for v in self.vehicles):
+            for v in self.vehicles:
+                if v.home is None:
+                    self.link.send(v.key, self.link.mav.command_long_encode(
+                        v.key[1], 1, ap.CMD_REQUEST_MESSAGE, 0, 242, 0, 0, 0, 0, 0, 0))
+            self._pump(1.0, stream=False, until=lambda: all(v.home for v in self.vehicles))
+            if self._now() > deadline:
+                missing = [v.agent for v in self.vehicles if v.home is None]
+                raise BridgeError(f"no HOME_POSITION within {o.connect_timeout_s:g} s from agents "
+                                  f"{missing}")
+        self._frames()
+
+    def _frames(self) -> None:
+        """Each vehicle's LOCAL_NED origin in the plan's ENU frame."""
+        o = self.options
+        start = self.plan.positions([self.plan.t0])[0][: self.n]
+        ref0 = GeoReference(*self.vehicles[0].home[:3])
+        homes = np.array([ref0.geodetic_to_enu(v.home[:3]) for v in self.vehicles])
+        ground = np.column_stack([start[:, :2], np.zeros(self.n)])
+        if o.origin is None:
+            offset = np.mean(homes - ground, axis=0)  # the team laid out as planned
+        else:
+            offset = ref0.geodetic_to_enu((o.origin.lat_deg, o.origin.lon_deg, o.origin.alt_m))
+        self.homes_enu = homes - offset
+        for v, h in zip(self.vehicles, self.homes_enu):
+            v.frame = LocalFrame(h - ned_to_enu(v.home[3:6]))
+        misplaced = np.max(np.abs(self.homes_enu[:, :2] - ground[:, :2]), axis=1)
+        bad = np.nonzero(misplaced > o.placement_tolerance_m)[0]
+        if bad.size:
+            worst = ", ".join(f"agent {self.vehicles[i].agent} is {misplaced[i]:.1f} m from its start"
+                              for i in bad[:5])
+            raise BridgeError(f"{bad.size} vehicles are not under their start positions "
+                              f"(tolerance {o.placement_tolerance_m:g} m): {worst}")
+        self.start_enu = start
+
+    def _takeoff_and_fly(self) -> None:
+        o = self.options
+        plan = self.plan
+        n = self.n
+        # Wait for a position from every vehicle (to start from where it is).
+        ok = self._pump(o.connect_timeout_s, stream=False,
+                        until=lambda: all(v.samples for v in self.vehicles))
+        if not ok:
+            raise BridgeError("no LOCAL_POSITION_NED from agents "
+                              f"{[v.agent for v in self.vehicles if not v.samples]}")
+        here = self._latest_actual()
+        zeros = np.zeros((n, 3))
+        self.desired_fn = lambda now: (here, zeros, zeros)
+        self.phase = "ground"
+        self.phase_times["ground"] = self._now()
+        px4 = [v for v in self.vehicles if v.px4]
+        apm = [v for v in self.vehicles if not v.px4]
+        if apm:
+            self._command_all(ap.CMD_DO_SET_MODE, [1, ap.APM_GUIDED], "GUIDED mode", apm)
+        self._command_all(ap.CMD_ARM_DISARM, [1], "arming")
+        climb_from = here.copy()
+        if apm:
+            alt = {v.agent: self.start_enu[v.index, 2] - self.homes_enu[v.index, 2] for v in apm}
+            self._command_all(ap.CMD_NAV_TAKEOFF, lambda v: [0, 0, 0, math.nan, math.nan, math.nan,
+                                                              alt[v.agent]], "takeoff", apm,
+                              accept=(ap.ACCEPTED,))
+            ok = self._pump(60.0, stream=False, until=lambda: all(
+                v.samples and v.samples[-1][4] > self.start_enu[v.index, 2] - 0.5 for v in apm))
+            if not ok:
+                raise BridgeError("ArduPilot takeoff did not reach the start altitude in 60 s")
+            now_pos = self._latest_actual()
+            for v in apm:
+                climb_from[v.index] = now_pos[v.index]
+            self.desired_fn = lambda now: (climb_from, zeros, zeros)
+        if px4:
+            self._pump(o.stream_before_offboard_s)
+            self._command_all(ap.CMD_DO_SET_MODE, [1, ap.PX4_OFFBOARD, 0], "OFFBOARD mode", px4)
+        # Climb to the formation's start along a quintic profile.
+        dist = np.max(np.linalg.norm(self.start_enu - climb_from, axis=1))
+        duration = max(1.0, 1.875 * dist / o.climb_speed_ms)  # peak speed of the quintic = 1.875 avg
+        t0 = self._now()
+        span = self.start_enu - climb_from
+
+        def climb(now):
+            s, ds, dds = _smoothstep((now - t0) / duration)
+            return (climb_from + s * span, span * (ds / duration),
+                    span * (dds / duration**2)) if now - t0 < duration else (self.start_enu, zeros, zeros)
+
+        self.climb = (t0, duration, climb_from.copy())
+        self.desired_fn = climb
+        self.phase = "climb"
+        self.phase_times["climb"] = t0
+        self._pump(duration + o.settle_s)
+        # The plan.
+        t_plan0 = self._now()
+        self.t_plan0 = t_plan0
+
+        def fly(now):
+            t = min(plan.tf, plan.t0 + (now - t_plan0))
+            p = plan.positions([t])[0][:n]
+            if t >= plan.tf:
+                return p, zeros, zeros
+            return p, plan.derivative([t], 1)[0][:n], plan.derivative([t], 2)[0][:n]
+
+        self.desired_fn = fly
+        self.phase = "plan"
+        self.phase_times["plan"] = t_plan0
+        self._pump(plan.tf - plan.t0)
+        self.phase = "hold"
+        self.phase_times["hold"] = self._now()
+        self._pump(o.hold_s)
+        self._land()
+
+    def _land(self) -> None:
+        o = self.options
+        self.phase = "land"
+        self.phase_times["land"] = self._now()
+        live = [v for v in self.vehicles if not v.lost]
+        px4 = [v for v in live if v.px4]
+        apm = [v for v in live if not v.px4]
+        if px4:
+            self._command_all(ap.CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan],
+                              "landing", px4, required=False)
+        if apm:
+            self._command_all(ap.CMD_DO_SET_MODE, [1, ap.APM_LAND], "LAND mode", apm,
+                              required=False)
+        done = self._pump(o.land_timeout_s, stream=False,
+                          until=lambda: all(not v.armed or v.lost for v in self.vehicles))
+        if not done:
+            self.log("dcdc-mavlink: not every vehicle disarmed after landing: "
+                     f"{[v.agent for v in self.vehicles if v.armed and not v.lost]}")
+        self._command_all(ap.CMD_ARM_DISARM, [0], "disarming", required=False,
+                          vehicles=[v for v in self.vehicles if v.armed and not v.lost])
+        self.phase_times["landed"] = self._now()
+
+    def _emergency_land(self) -> None:
+        self.abort_reason = None
+        try:
+            if self.desired_fn is not None and self.phase in ("climb", "plan", "hold", "ground"):
+                frozen = self._latest_actual()
+                current = np.where(np.isfinite(frozen), frozen, self.log_desired[-1]
+                                   if self.log_desired else frozen)
+                zeros = np.zeros((self.n, 3))
+                self.desired_fn = lambda now: (current, zeros, zeros)
+                self.phase = "hold"
+                self._pump(self.options.hold_s)
+            self._land()
+        except (BridgeError, Aborted) as error:
+            self.log(f"dcdc-mavlink: during the emergency landing: {error}")
+
+    # ------------------------------------------------------------ the figures
+    def summary(self) -> dict:
+        plan = self.plan
+        sc = plan.scenario
+        o = self.options
+        lost = sorted(v.agent for v in self.vehicles if v.lost)
+        out = {
+            "vehicles": self.n, "agent_ids": self.ids, "lost": lost,
+            "lost_events": [{"agent": a, "time_s": round(t, 3)} for a, t in self.lost_events],
+            "autopilots": sorted({("ardupilot" if not v.px4 else "px4") for v in self.vehicles
+                                  if v.autopilot is not None}),
+            "setpoints_sent": self.setpoints_sent, "command_retries": self.retries,
+            "rate_hz": o.rate_hz, "seconds": round(self._now(), 3),
+            "delta_m": sc.delta_m, "epsilon_m": sc.epsilon_m,
+            "max_tracking_error_m": None, "max_tracking_error_axes_m": None,
+            "tracking_error_by_agent_m": None, "climb_max_error_m": None,
+            "landing_max_drift_m": None, "min_distance_m": None, "min_distance_pair": None,
+            "telemetry_samples": sum(len(v.samples) for v in self.vehicles),
+        }
+        if "plan" in self.phase_times:
+            self._tracking(out)
+        err = out["max_tracking_error_m"]
+        dmin = out["min_distance_m"]
+        out["within_delta"] = err is not None and err <= sc.delta_m
+        out["min_distance_ok"] = dmin is not None and dmin > 2 * sc.epsilon_m
+        out["assumptions_held"] = bool(out["within_delta"] and out["min_distance_ok"])
+        return out
+
+    def _aligned(self, v: _Vehicle) -> np.ndarray:
+        """(S, 4) samples (t bridge s, x, y, z ENU) with the vehicle's own
+        clock mapped to the bridge's (smallest observed latency)."""
+        s = np.array(v.samples) if v.samples else np.zeros((0, 5))
+        if not len(s):
+            return np.zeros((0, 4))
+        offset = np.min(s[:, 0] - s[:, 1])
+        return np.column_stack([s[:, 1] + offset, s[:, 2:5]])
+
+    def _tracking(self, out: dict) -> None:
+        plan, o = self.plan, self.options
+        t_plan0 = self.phase_times["plan"]
+        end = self.phase_times.get("hold", self._now())
+        lo = t_plan0 + min(o.skip_s, 0.5 * (plan.tf - plan.t0))
+        grid = np.arange(plan.t0, plan.tf + 0.01, 0.01)
+        desired = plan.positions(np.minimum(grid, plan.tf))[:, : self.n]
+        axes = np.zeros(3)
+        by_agent = []
+        climb_err = 0.0
+        land_drift = 0.0
+        for v in self.vehicles:
+            s = self._aligned(v)
+            m = (s[:, 0] >= lo) & (s[:, 0] <= end)
+            e = np.zeros(3)
+            if m.any():
+                tp = plan.t0 + s[m, 0] - t_plan0
+                d = np.column_stack([np.interp(tp, grid, desired[:, v.index, k]) for k in range(3)])
+                e = np.max(np.abs(s[m, 1:] - d), axis=0)
+            axes = np.maximum(axes, e)
+            by_agent.append(round(float(np.max(e)), 4))
+            if hasattr(self, "climb"):
+                c0, dur, frm = self.climb
+                mc = (s[:, 0] >= c0) & (s[:, 0] < t_plan0)
+                if mc.any():
+                    sv, _, _ = _smoothstep((s[mc, 0] - c0) / dur)
+                    d = frm[v.index] + sv[:, None] * (self.start_enu[v.index] - frm[v.index])
+                    climb_err = max(climb_err, float(np.max(np.abs(s[mc, 1:] - d))))
+            if "land" in self.phase_times:
+                ml = s[:, 0] >= self.phase_times["land"]
+                if ml.any():
+                    xy = s[ml, 1:3]
+                    land_drift = max(land_drift, float(np.max(np.abs(xy - xy[0]))))
+        out["max_tracking_error_axes_m"] = [round(float(x), 4) for x in axes]
+        out["max_tracking_error_m"] = round(float(np.max(axes)), 4)
+        out["tracking_error_by_agent_m"] = by_agent
+        out["climb_max_error_m"] = round(climb_err, 4)
+        out["landing_max_drift_m"] = round(land_drift, 4)
+        # Minimum Chebyshev distance between actual positions during the plan and the hold.
+        t = np.array(self.log_t)
+        phase = np.array(self.log_phase)
+        if len(t):
+            actual = np.array(self.log_actual)
+            mask = np.isin(phase, [PHASES.index("plan"), PHASES.index("hold")])
+            stride = max(1, int(len(t) * self.n * self.n / 2e8) + 1) if self.n > 100 else 1
+            best = (math.inf, None)
+            for k in np.nonzero(mask)[0][::stride]:
+                row = actual[k]
+                ok = np.all(np.isfinite(row), axis=1)
+                dmin, pair = _min_chebyshev(row[ok])
+                if dmin < best[0]:
+                    idx = np.nonzero(ok)[0]
+                    best = (dmin, [self.ids[idx[pair[0]]], self.ids[idx[pair[1]]]] if pair else None)
+            if math.isfinite(best[0]):
+                out["min_distance_m"] = round(float(best[0]), 4)
+                out["min_distance_pair"] = best[1]
+
+    def save_log(self, path) -> None:
+        """flight.npz: t (T,) s, actual_enu and desired_enu (T, N, 3) m, phase (T,)
+        (index into `phases`), agent_ids (N,), and each agent's raw telemetry."""
+        arrays = {
+            "t": np.array(self.log_t), "actual_enu": np.array(self.log_actual).reshape(-1, self.n, 3),
+            "desired_enu": np.array(self.log_desired).reshape(-1, self.n, 3),
+            "phase": np.array(self.log_phase, dtype=int), "phases": np.array(PHASES),
+            "agent_ids": np.array(self.ids),
+            "t_plan_start": self.phase_times.get("plan", np.nan),
+        }
+        for v in self.vehicles:
+            arrays[f"telemetry_{v.agent}"] = self._aligned(v)
+        np.savez_compressed(path, **arrays)
+
+
+def _min_chebyshev(points: np.ndarray):
+    """Smallest Chebyshev distance between any two rows, and the pair."""
+    n = len(points)
+    if n < 2:
+        return math.inf, None
+    best, pair = math.inf, None
+    for i in range(n - 1):
+        d = np.max(np.abs(points[i + 1:] - points[i]), axis=1)
+        j = int(np.argmin(d))
+        if d[j] < best:
+            best, pair = float(d[j]), (i, i + 1 + j)
+    return best, pair

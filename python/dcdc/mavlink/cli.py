@@ -1,0 +1,137 @@
+"""The ``dcdc-mavlink`` command: fly a plan over MAVLink.
+
+    dcdc-mavlink --udp HOST:PORT --plan PLAN.npz [--shared-port] [--rate HZ]
+                 [--log OUT.npz] [--signing-key FILE] [--json]
+
+Listens on HOST:PORT + k (one port per vehicle, or one per link of up to 250
+with --shared-port), as a ground station listens to PX4 SITL. Exit status 0
+when the flight went as planned, 1 when a vehicle was lost, the flight was
+cut short or an assumption broke (tracking error above delta, two vehicles
+closer than 2 epsilon), 2 on bad input, 130/143 after SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+
+from ..plan import PlanError, fit_plan, load_plan
+from ..scenario import ScenarioError, load_scenario
+from .bridge import Bridge, BridgeOptions
+from .frames import parse_reference
+from .link import UdpLinks
+from .wire import key_from_passphrase, load_key
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _udp(text: str):
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ValueError(f"--udp {text!r}: expected HOST:PORT with a port in 1..65535")
+    return host, int(port)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="dcdc-mavlink", description=__doc__.split("\n\n")[0])
+    p.add_argument("--udp", required=True, metavar="HOST:PORT",
+                   help="listen here (and on the following ports, one per vehicle or link)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--plan", metavar="PLAN.npz", help="a plan from `dcdc plan`")
+    src.add_argument("--scenario", metavar="SCENARIO", help="a scenario to fit first (file or built-in)")
+    p.add_argument("--vehicles", type=int, default=None,
+                   help="fly the first N agents only (default: all of the plan's)")
+    p.add_argument("--shared-port", action="store_true", help="vehicles share ports, by system id")
+    p.add_argument("--per-link", type=int, default=250, help="vehicles per shared port (default 250)")
+    p.add_argument("--rate", type=float, default=50.0, help="setpoint rate, Hz (default 50)")
+    p.add_argument("--log", metavar="OUT.npz", help="save desired vs actual per vehicle")
+    p.add_argument("--summary", metavar="OUT.json", help="write the summary as JSON to a file")
+    key = p.add_mutually_exclusive_group()
+    key.add_argument("--signing-key", metavar="FILE",
+                     help="MAVLink 2 signing key: 32 bytes, 64 hex digits, or a passphrase line")
+    key.add_argument("--signing-passphrase", metavar="TEXT", help="key = SHA-256 of TEXT")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--on-lost", choices=["hold", "land", "continue"], default="hold",
+                   help="when a vehicle is silent for 3 s: hold all then land (default), land "
+                        "all, or continue")
+    p.add_argument("--timeout", type=float, default=15.0, help="for heartbeats and homes, s (default 15)")
+    p.add_argument("--origin", default="auto", metavar="auto|LAT,LON[,ALT]",
+                   help="geodetic point of the plan's ENU origin (default: fitted to the homes)")
+    p.add_argument("--placement-tolerance", type=float, default=3.0,
+                   help="refuse vehicles farther than this from their start spot, m (default 3)")
+    p.add_argument("--climb-speed", type=float, default=2.0, help="m/s (default 2)")
+    p.add_argument("--hold", type=float, default=2.0, help="hold at the end before landing, s")
+    p.add_argument("--retries", type=int, default=10, help="command retries (default 10)")
+    p.add_argument("--quiet", action="store_true", help="no live view")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        host, port = _udp(args.udp)
+        if args.plan:
+            plan = load_plan(args.plan)
+        else:
+            scenario = load_scenario(args.scenario)
+            print(f"dcdc-mavlink: fitting '{scenario.name}'...", file=sys.stderr)
+            plan = fit_plan(scenario)
+        n = args.vehicles or len(plan.agent_ids)
+        if not 1 <= n <= len(plan.agent_ids):
+            raise ValueError(f"--vehicles {n}: the plan has {len(plan.agent_ids)} agents")
+        key = load_key(args.signing_key) if args.signing_key else (
+            key_from_passphrase(args.signing_passphrase) if args.signing_passphrase else None)
+        options = BridgeOptions(
+            rate_hz=args.rate, connect_timeout_s=args.timeout, on_lost=args.on_lost,
+            command_retries=args.retries, climb_speed_ms=args.climb_speed, hold_s=args.hold,
+            placement_tolerance_m=args.placement_tolerance,
+            origin=None if args.origin == "auto" else parse_reference(args.origin),
+            live_period_s=0.0 if args.quiet else 2.0)
+        problem = options.check()
+        if problem:
+            raise ValueError(problem)
+        link = UdpLinks(host, port, n, shared_port=args.shared_port, per_link=args.per_link,
+                        signing_key=key)
+        link.open()
+    except (PlanError, ScenarioError, ValueError, OSError) as error:
+        print(f"dcdc-mavlink: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    bridge = Bridge(link, plan, options, vehicles=n)
+    received = {}
+
+    def on_signal(signum, frame):
+        received["signal"] = signum
+        bridge.request_abort(f"{signal.Signals(signum).name} received")
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        summary = bridge.fly()
+        summary["decode"] = link.decode_stats()
+        if args.log:
+            bridge.save_log(args.log)
+            print(f"dcdc-mavlink: wrote {args.log}", file=sys.stderr)
+    finally:
+        link.close()
+    text = json.dumps(summary, indent=2)
+    if args.summary:
+        with open(args.summary, "w", encoding="utf-8") as f:
+            f.write(text + "\n")
+    if args.json:
+        print(text)
+    else:
+        err = summary["max_tracking_error_m"]
+        print(f"flew {summary['vehicles']} vehicles in {summary['seconds']:.1f} s: max tracking "
+              f"error {err if err is not None else 'n/a'} m (delta {summary['delta_m']:g}), min "
+              f"distance {summary['min_distance_m']} m (2 eps {2 * summary['epsilon_m']:g}), lost "
+              f"{summary['lost'] or 'none'}, {summary['setpoints_sent']} setpoints"
+              + (f"; ERROR: {summary['error']}" if summary["error"] else ""))
+    if "signal" in received:
+        return 128 + received["signal"]
+    return EXIT_OK if summary["ok"] else EXIT_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,110 @@
+"""The bridge's UDP transport: it listens where PX4 SITL's vehicles send
+(``HOST:PORT + k`` for link k) and addresses each vehicle by (link, system
+id), replying to the address it last heard that vehicle from.
+
+Any object with ``open()``, ``send(key, msg)``, ``poll(timeout_s) -> [(key,
+msg)]``, ``expected(n) -> [key]``, ``describe(key)`` and ``close()`` can be
+handed to :class:`dcdc.mavlink.bridge.Bridge` instead.
+"""
+
+from __future__ import annotations
+
+import selectors
+import socket
+from collections import Counter
+
+from .wire import Decoder, Packer, Signing, mavlink2
+
+
+class UdpLinks:
+    def __init__(self, host: str, port: int, vehicles: int, shared_port: bool = False,
+                 per_link: int = 250, signing_key: bytes | None = None, sysid: int = 255,
+                 compid: int = 190):
+        if not 1 <= per_link <= 250:
+            raise ValueError(f"per_link must be 1..250, got {per_link}")
+        self.host, self.port, self.vehicles = host, port, vehicles
+        self.shared_port, self.per_link = shared_port, per_link
+        self.count = -(-vehicles // per_link) if shared_port else vehicles
+        self.signing_key = signing_key
+        self.signing = Signing(signing_key) if signing_key else None
+        self.packer = Packer(sysid, compid, self.signing)
+        self.mav = self.packer.mav  # for *_encode
+        self.socks: list[socket.socket] = []
+        self.decoders: list[Decoder] = []
+        self.peers: dict[tuple[int, int], tuple] = {}
+        self.stats: Counter[str] = Counter()
+        self.selector = None
+
+    def open(self) -> None:
+        self.selector = selectors.DefaultSelector()
+        for k in range(self.count):
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 21)
+            try:
+                sock.bind((self.host, self.port + k))
+            except OSError as error:
+                sock.close()
+                self.close()
+                raise OSError(f"cannot listen on {self.host}:{self.port + k}: {error.strerror}") \
+                    from None
+            sock.setblocking(False)
+            self.socks.append(sock)
+            self.decoders.append(Decoder(Signing(self.signing_key) if self.signing_key else None))
+            self.selector.register(sock, selectors.EVENT_READ, k)
+
+    def expected(self, n: int) -> list[tuple[int, int]]:
+        """Keys of agents 1..n: agent a is vehicle index a - 1."""
+        if self.shared_port:
+            return [((a - 1) // self.per_link, (a - 1) % self.per_link + 1) for a in range(1, n + 1)]
+        return [(a - 1, (a - 1) % 250 + 1) for a in range(1, n + 1)]
+
+    def describe(self, key) -> str:
+        return f"system id {key[1]} on {self.host}:{self.port + key[0]}"
+
+    def send(self, key, msg) -> None:
+        addr = self.peers.get(key)
+        if addr is None:
+            self.stats["unaddressed"] += 1
+            return
+        data = self.packer.pack(msg)
+        try:
+            self.socks[key[0]].sendto(data, addr)
+            self.stats["sent"] += 1
+        except (BlockingIOError, OSError):
+            self.stats["send_errors"] += 1
+
+    def poll(self, timeout_s: float) -> list:
+        out = []
+        for skey, _ in self.selector.select(max(0.0, timeout_s)):
+            k = skey.data
+            sock, decoder = self.socks[k], self.decoders[k]
+            for _ in range(4096):
+                try:
+                    data, addr = sock.recvfrom(4096)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    continue
+                for msg in decoder.decode(data):
+                    key = (k, msg.get_srcSystem())
+                    if msg.get_srcComponent() == 1:
+                        self.peers[key] = addr
+                    out.append((key, msg))
+        return out
+
+    def decode_stats(self) -> dict:
+        total: Counter[str] = Counter()
+        for d in self.decoders:
+            total.update(d.stats)
+        return dict(total)
+
+    def close(self) -> None:
+        if self.selector is not None:
+            self.selector.close()
+        for s in self.socks:
+            s.close()
+        self.socks = []
+
+
+__all__ = ["UdpLinks", "mavlink2"]

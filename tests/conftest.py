@@ -38,3 +38,56 @@ def write_scenario(tmp_path):
         return path
 
     return write
+
+
+@pytest.fixture
+def sitl():
+    """Start loopback harnesses (dcdc_sitl.Harness in a thread) on free ports;
+    `sitl(vehicles=3, ...)` returns (RunningHarness, base_port). Stopped at
+    the end of the test. Uses the protocol test double unless bank= is given."""
+    from fake_bank import FakeBank
+    from mavharness import RunningHarness, free_ports
+
+    from dcdc_sitl import HarnessOptions
+
+    running = []
+
+    def start(bank=None, **options):
+        n = options.get("vehicles", 1)
+        count = -(-n // options.get("per_link", 250)) if options.get("shared_port") else n
+        port = options.pop("port", None) or free_ports(count)
+        h = RunningHarness(HarnessOptions(port=port, **options), bank=bank or FakeBank(n))
+        running.append(h)
+        return h, port
+
+    yield start
+    from mavharness import close_all
+
+    close_all()
+    for h in running:
+        h.stop()
+
+
+@pytest.fixture
+def short_plan(tmp_path_factory):
+    """A short plan (paper team, 8 s lap of a 16 m x 12 m ellipse at z = 3 m)."""
+    return make_short_plan(tmp_path_factory.mktemp("plan"))
+
+
+def make_short_plan(folder, period=8.0, a=8.0, b=6.0, z=3.0):
+    from importlib import resources
+
+    import dcdc
+
+    text = (resources.files("dcdc.scenarios") / "paper.toml").read_text()
+    for old, new in (("period = 60.0", f"period = {period}"), ("tf = 60.0", f"tf = {period}"),
+                     ("a = 100.0", f"a = {a}"), ("b = 80.0", f"b = {b}"),
+                     ("center = [0.0, 0.0, 10.0]", f"center = [0.0, 0.0, {z}]")):
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    path = folder / "short.toml"
+    path.write_text(text)
+    plan = dcdc.fit_plan(dcdc.load_scenario(path))
+    out = folder / "short.npz"
+    plan.save(out)
+    return out

@@ -49,13 +49,31 @@ class RunningHarness:
         self.harness.close()
 
 
+OPEN = []  # connections the sitl fixture closes at the end of a test
+
+
 def gcs(port: int, **kwargs):
     """A pymavlink ground station listening on 127.0.0.1:port (as MAVSDK's udpin)."""
-    return mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                       source_component=190, **kwargs)
+    OPEN.append(conn)
+    return conn
+
+
+def close_all():
+    while OPEN:
+        OPEN.pop().close()
 
 
 def wait_msg(conn, mtype, timeout=3.0, cond=None):
+    """The first message of mtype (satisfying cond) from the backlog that
+    command() kept, or from the link within timeout s."""
+    backlog = getattr(conn, "backlog", [])
+    for k, msg in enumerate(backlog):
+        if msg.get_type() == mtype and (cond is None or cond(msg)):
+            del backlog[:k + 1]
+            return msg
+    backlog.clear()
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         msg = conn.recv_match(type=mtype, blocking=True, timeout=max(0.01, end - time.monotonic()))
@@ -65,6 +83,25 @@ def wait_msg(conn, mtype, timeout=3.0, cond=None):
 
 
 def command(conn, sysid, cmd, *params, timeout=2.0):
+    """Send COMMAND_LONG, return its COMMAND_ACK (None without); messages
+    received meanwhile stay in conn.backlog for wait_msg."""
     p = list(params) + [0.0] * (7 - len(params))
     conn.mav.command_long_send(sysid, 1, cmd, 0, *p)
-    return wait_msg(conn, "COMMAND_ACK", timeout, cond=lambda m: m.command == cmd)
+    conn.backlog = []
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        msg = conn.recv_match(blocking=True, timeout=max(0.01, end - time.monotonic()))
+        if msg is None:
+            continue
+        if msg.get_type() == "COMMAND_ACK" and msg.command == cmd:
+            return msg
+        conn.backlog.append(msg)
+    return None
+
+
+def fresh(conn, mtype, timeout=3.0, cond=None):
+    """The next message of mtype received after everything already queued."""
+    while conn.recv_match(blocking=False) is not None:
+        pass
+    conn.backlog = []
+    return wait_msg(conn, mtype, timeout, cond)

@@ -467,8 +467,12 @@ class Harness:
         self.next_due[i, k] = self.now()
         return True
 
+    @staticmethod
+    def can_send(mid: int) -> bool:
+        return mid in STREAMS or mid == 148
+
     def send_requested(self, i: int, mid: int) -> bool:
-        if mid not in STREAMS and mid != 148:
+        if not self.can_send(mid):
             return False
         return self._send_stream(i, mid, self.now())
 

@@ -392,8 +392,11 @@ class Vehicle:
             ok = harness.set_interval(self.index, int(p[0]), p[1])
             self._ack(msg, cmd, ap.ACCEPTED if ok else ap.UNSUPPORTED)
         elif cmd == ap.CMD_REQUEST_MESSAGE:
-            ok = harness.send_requested(self.index, int(p[0]) if math.isfinite(p[0]) else -1)
-            self._ack(msg, cmd, ap.ACCEPTED if ok else ap.UNSUPPORTED)
+            mid = int(p[0]) if math.isfinite(p[0]) else -1
+            ok = harness.can_send(mid)
+            self._ack(msg, cmd, ap.ACCEPTED if ok else ap.UNSUPPORTED)  # the ACK first, as PX4
+            if ok:
+                harness.send_requested(self.index, mid)
         elif cmd == ap.CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(msg, cmd, ap.ACCEPTED)
             self.send(self.autopilot_version())

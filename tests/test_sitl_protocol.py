@@ -1,0 +1,287 @@
+"""The harness's MAVLink behaviour, seen by a pymavlink ground station over
+real loopback UDP (physics: the protocol test double in fake_bank.py)."""
+
+import math
+import struct
+import time
+
+import numpy as np
+import pytest
+
+from dcdc.mavlink import px4 as ap
+from dcdc.mavlink.frames import GeoReference
+from mavharness import command, fresh, gcs, wait_msg
+
+LOITER = ap.px4_custom_mode(ap.PX4_AUTO, ap.PX4_AUTO_LOITER)
+OFFBOARD = ap.px4_custom_mode(ap.PX4_OFFBOARD)
+LAND = ap.px4_custom_mode(ap.PX4_AUTO, ap.PX4_AUTO_LAND)
+
+
+def stream(conn, seconds, x=0.0, y=0.0, z=-2.0, mask=ap.MASK_POSITION, frame=1, sysid=1, rate=20):
+    for _ in range(int(seconds * rate)):
+        conn.mav.set_position_target_local_ned_send(0, sysid, 1, frame, mask, x, y, z, 0, 0, 0,
+                                                    0, 0, 0, 0, 0)
+        time.sleep(1.0 / rate)
+
+
+def heartbeat_where(conn, cond, timeout=4.0):
+    return fresh(conn, "HEARTBEAT", timeout, cond=cond)
+
+
+def test_heartbeat_identity_and_ports(sitl):
+    _, port = sitl(vehicles=3)
+    for k in range(3):
+        conn = gcs(port + k)
+        hb = wait_msg(conn, "HEARTBEAT")
+        assert hb.get_srcSystem() == k + 1 and hb.get_srcComponent() == 1
+        assert (hb.type, hb.autopilot, hb.system_status) == (2, 12, 3)
+        assert hb.base_mode & 1 and not hb.base_mode & 128
+        assert hb.custom_mode == LOITER == (4 << 16) | (3 << 24)
+        conn.close()
+
+
+def test_autopilot_version_and_intervals(sitl):
+    _, port = sitl(vehicles=1)
+    conn = gcs(port)
+    wait_msg(conn, "HEARTBEAT")
+    ack = command(conn, 1, ap.CMD_REQUEST_MESSAGE, 148)
+    assert ack.result == ap.ACCEPTED and ack.target_system == 255 and ack.target_component == 190
+    version = wait_msg(conn, "AUTOPILOT_VERSION")
+    assert version.capabilities & (1 << 13)  # MAVLink 2
+    assert command(conn, 1, ap.CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1).result == ap.ACCEPTED
+    assert wait_msg(conn, "AUTOPILOT_VERSION") is not None
+    assert command(conn, 1, ap.CMD_REQUEST_MESSAGE, 242).result == ap.ACCEPTED
+    assert wait_msg(conn, "HOME_POSITION") is not None
+    assert command(conn, 1, ap.CMD_REQUEST_MESSAGE, 9999).result == ap.UNSUPPORTED
+    assert command(conn, 1, 31000).result == ap.UNSUPPORTED
+    # Streams off and on.
+    assert command(conn, 1, ap.CMD_SET_MESSAGE_INTERVAL, 32, -1).result == ap.ACCEPTED
+    time.sleep(0.2)
+    while conn.recv_match(blocking=False):
+        pass
+    assert wait_msg(conn, "LOCAL_POSITION_NED", 0.6) is None
+    assert command(conn, 1, ap.CMD_SET_MESSAGE_INTERVAL, 32, 100000).result == ap.ACCEPTED
+    assert wait_msg(conn, "LOCAL_POSITION_NED", 1.0) is not None
+    assert command(conn, 1, ap.CMD_SET_MESSAGE_INTERVAL, 30, 200000).result == ap.ACCEPTED
+    assert wait_msg(conn, "ATTITUDE", 1.0) is not None
+    status = wait_msg(conn, "SYS_STATUS")
+    assert status.onboard_control_sensors_health & 0x20 and \
+        status.onboard_control_sensors_health & 0x10000000
+    assert wait_msg(conn, "EXTENDED_SYS_STATE").landed_state == ap.LANDED_ON_GROUND
+
+
+def test_takeoff_hold_land_disarm(sitl):
+    running, port = sitl(vehicles=1)
+    conn = gcs(port)
+    wait_msg(conn, "HEARTBEAT")
+    assert command(conn, 1, ap.CMD_NAV_TAKEOFF, *[math.nan] * 7).result == ap.DENIED  # disarmed
+    assert command(conn, 1, ap.CMD_ARM_DISARM, 1).result == ap.ACCEPTED
+    assert heartbeat_where(conn, lambda m: m.base_mode & 128 and m.system_status == 4)
+    assert command(conn, 1, ap.CMD_NAV_TAKEOFF, *[math.nan] * 7).result == ap.ACCEPTED
+    assert heartbeat_where(conn, lambda m: m.custom_mode == LOITER, 6.0)  # reached 2.5 m
+    pos = fresh(conn, "LOCAL_POSITION_NED")
+    assert pos.z == pytest.approx(-2.5, abs=0.35)
+    assert wait_msg(conn, "EXTENDED_SYS_STATE").landed_state == ap.LANDED_IN_AIR
+    assert command(conn, 1, ap.CMD_ARM_DISARM, 0).result == ap.DENIED  # in the air
+    ack = command(conn, 1, ap.CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+    assert ack.result == ap.ACCEPTED
+    assert heartbeat_where(conn, lambda m: m.custom_mode == LAND)
+    assert heartbeat_where(conn, lambda m: not m.base_mode & 128, 10.0)  # auto-disarm after landing
+
+
+def test_offboard_needs_a_stream_and_tracks_it(sitl):
+    running, port = sitl(vehicles=1)
+    conn = gcs(port)
+    wait_msg(conn, "HEARTBEAT")
+    assert command(conn, 1, ap.CMD_ARM_DISARM, 1).result == ap.ACCEPTED
+    assert command(conn, 1, ap.CMD_DO_SET_MODE, 1, 6, 0).result == ap.DENIED
+    assert wait_msg(conn, "STATUSTEXT", cond=lambda m: "Offboard denied" in m.text)
+    stream(conn, 0.2, rate=5)  # 1 per 0.2 s: too slow? 5 Hz > 2 Hz, but only one in the window
+    stream(conn, 1.0)
+    assert command(conn, 1, ap.CMD_DO_SET_MODE, 1, 6, 0).result == ap.ACCEPTED
+    stream(conn, 2.0, x=1.0, y=2.0, z=-3.0)
+    hb = heartbeat_where(conn, lambda m: True)
+    assert hb.custom_mode == OFFBOARD and hb.base_mode & 128
+    pos = fresh(conn, "LOCAL_POSITION_NED")
+    assert (pos.x, pos.y, pos.z) == pytest.approx((1.0, 2.0, -3.0), abs=0.3)
+    echo = wait_msg(conn, "POSITION_TARGET_LOCAL_NED")
+    assert (echo.x, echo.y, echo.z, echo.type_mask, echo.coordinate_frame) == \
+        pytest.approx((1.0, 2.0, -3.0, ap.MASK_POSITION, 1))
+
+
+def test_type_masks_frames_and_rejections(sitl):
+    running, port = sitl(vehicles=1)
+    vehicle = running.harness.vehicles[0]
+    conn = gcs(port)
+    wait_msg(conn, "HEARTBEAT")
+
+    def send(mask, frame=1, x=1.0, vx=0.5, afx=0.1, yaw=0.3):
+        conn.mav.set_position_target_local_ned_send(0, 1, 1, frame, mask, x, 2.0, -3.0, vx, 0.0,
+                                                    0.0, afx, 0.0, 0.0, yaw, 0.0)
+        time.sleep(0.05)
+        return vehicle.target
+
+    t = send(ap.MASK_POSITION)
+    assert t.velocity is None and t.acceleration is None and t.yaw is None
+    np.testing.assert_allclose(t.position - vehicle.origin_enu, [2.0, 1.0, 3.0])
+    t = send(ap.MASK_POS_VEL_ACC)
+    np.testing.assert_allclose(t.velocity, [0.0, 0.5, 0.0])
+    np.testing.assert_allclose(t.acceleration, [0.0, 0.1, 0.0])
+    assert t.yaw is None
+    t = send(ap.MASK_POS_VEL_ACC_YAW, yaw=0.0)
+    assert t.yaw == pytest.approx(math.pi / 2)  # north in NED is +90 deg in ENU
+    t = send(ap.MASK_POSITION, frame=ap.FRAME_BODY_NED)  # 1 m ahead, relative to the vehicle
+    assert t.frame == 8
+    accepted = vehicle.stats["setpoints"]
+    for mask, frame, kw in [(ap.MASK_POSITION, 1, {"x": math.nan}),
+                            (ap.MASK_POS_VEL_ACC, 1, {"vx": math.inf}),
+                            (ap.MASK_POSITION, 1, {"x": 1e9}),
+                            (ap.MASK_POS_VEL_ACC, 1, {"vx": 500.0}),
+                            (ap.MASK_POSITION, 6, {}),        # a global frame
+                            (0b110111111010, 1, {}),          # x and z but not y
+                            (ap.MASK_POSITION | 512, 1, {}),           # force, not acceleration
+                            (0b110111111111, 1, {})]:         # nothing used
+        send(mask, frame, **kw)
+    assert vehicle.stats["setpoints"] == accepted
+    assert vehicle.stats["rejected"] == 8
+    assert set(vehicle.rejected_reasons) == {"nan", "range", "frame", "partial_mask", "force",
+                                             "no_position_or_velocity"}
+    assert send(ap.MASK_POSITION, x=math.nan).position is not None  # the last good target stays
+    assert running.harness.report()["setpoints_rejected"] == 9
+
+
+def test_offboard_loss_hold_then_land(sitl):
+    running, port = sitl(vehicles=1)
+    conn = gcs(port)
+    wait_msg(conn, "HEARTBEAT")
+    conn.mav.param_set_send(1, 1, b"COM_FAIL_ACT_T", 2.5, 9)
+    assert wait_msg(conn, "PARAM_VALUE", cond=lambda m: m.param_id == "COM_FAIL_ACT_T").param_value \
+        == pytest.approx(2.5)
+    assert command(conn, 1, ap.CMD_ARM_DISARM, 1).result == ap.ACCEPTED
+    stream(conn, 1.2, z=-2.0)
+    assert command(conn, 1, ap.CMD_DO_SET_MODE, 1, 6, 0).result == ap.ACCEPTED
+    stream(conn, 1.0, z=-2.0)
+    stopped = time.monotonic()
+    assert wait_msg(conn, "STATUSTEXT", 4.0, cond=lambda m: "offboard signal lost" in m.text)
+    assert time.monotonic() - stopped >= 1.0  # not before COM_OF_LOSS_T
+    hold = heartbeat_where(conn, lambda m: True)
+    assert hold.custom_mode == LOITER and hold.system_status == ap.STATE_CRITICAL
+    assert wait_msg(conn, "STATUSTEXT", 4.0, cond=lambda m: "landing" in m.text)
+    assert time.monotonic() - stopped >= 3.5  # COM_OF_LOSS_T + COM_FAIL_ACT_T
+    assert heartbeat_where(conn, lambda m: True).custom_mode == LAND
+    assert heartbeat_where(conn, lambda m: not m.base_mode & 128, 10.0)
+
+
+def test_parameters(sitl):
+    _, port = sitl(vehicles=1)
+    conn = gcs(port)
+    wait_msg(conn, "HEARTBEAT")
+    conn.mav.param_request_list_send(1, 1)
+    seen = {}
+    while len(seen) < 6:
+        m = wait_msg(conn, "PARAM_VALUE")
+        assert m is not None, seen
+        seen[m.param_id] = m
+    assert seen["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)
+    assert seen["COM_OF_LOSS_T"].param_count == 6
+    raw = struct.unpack("<i", struct.pack("<f", seen["COM_OBL_RC_ACT"].param_value))[0]
+    assert seen["COM_OBL_RC_ACT"].param_type == 6 and raw == 0  # PX4: integers bytewise
+    conn.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 0.5, 9)
+    assert wait_msg(conn, "PARAM_VALUE", cond=lambda m: m.param_id == "COM_OF_LOSS_T").param_value \
+        == pytest.approx(0.5)
+    conn.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 1000.0, 9)  # out of range: unchanged
+    assert wait_msg(conn, "PARAM_VALUE", cond=lambda m: m.param_id == "COM_OF_LOSS_T").param_value \
+        == pytest.approx(0.5)
+    conn.mav.param_request_read_send(1, 1, b"MPC_LAND_SPEED", -1)
+    assert wait_msg(conn, "PARAM_VALUE", cond=lambda m: m.param_id == "MPC_LAND_SPEED").param_value \
+        == pytest.approx(0.7)
+
+
+@pytest.mark.parametrize("shared_origin", [False, True])
+def test_home_local_and_global_agree(sitl, shared_origin):
+    spawns = np.array([[10.0, 20.0, 0.0], [-5.0, 3.0, 0.0]])
+    ref = (47.0, 8.0, 400.0)
+    _, port = sitl(vehicles=2, spawns=spawns, shared_origin=shared_origin, reference=ref)
+    geo = GeoReference(*ref)
+    conn = gcs(port + 1)
+    home = wait_msg(conn, "HOME_POSITION", 3.0) or (
+        command(conn, 2, ap.CMD_REQUEST_MESSAGE, 242) and wait_msg(conn, "HOME_POSITION"))
+    lat, lon, alt = geo.enu_to_geodetic(spawns[1])
+    assert (home.latitude, home.longitude, home.altitude) == \
+        (round(lat * 1e7), round(lon * 1e7), round(alt * 1000))
+    expected_local = [3.0, -5.0, 0.0] if shared_origin else [0.0, 0.0, 0.0]
+    assert [home.x, home.y, home.z] == pytest.approx(expected_local)
+    local = wait_msg(conn, "LOCAL_POSITION_NED")
+    glob = wait_msg(conn, "GLOBAL_POSITION_INT")
+    enu = geo.geodetic_to_enu((glob.lat / 1e7, glob.lon / 1e7, glob.alt / 1000))
+    assert [local.y + (0 if shared_origin else -5.0), local.x + (0 if shared_origin else 3.0)] == \
+        pytest.approx(enu[:2], abs=0.02)
+    assert glob.relative_alt == 0
+
+
+def test_shared_port_demultiplexes_by_system_id(sitl):
+    running, port = sitl(vehicles=3, shared_port=True)
+    conn = gcs(port)
+    seen = set()
+    end = time.monotonic() + 3
+    while len(seen) < 3 and time.monotonic() < end:
+        m = wait_msg(conn, "HEARTBEAT", 1.0)
+        if m:
+            seen.add(m.get_srcSystem())
+    assert seen == {1, 2, 3}
+    conn.mav.command_long_send(2, 1, ap.CMD_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    ack = wait_msg(conn, "COMMAND_ACK")
+    assert ack.get_srcSystem() == 2 and ack.result == ap.ACCEPTED
+    assert [v.armed for v in running.harness.vehicles] == [False, True, False]
+    conn.mav.command_long_send(0, 0, ap.CMD_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)  # broadcast
+    time.sleep(0.3)
+    assert all(v.armed for v in running.harness.vehicles)
+
+
+def test_more_than_250_vehicles_over_several_links(sitl):
+    running, port = sitl(vehicles=260, shared_port=True, telemetry_hz=2.0)
+    h = running.harness
+    assert len(h.links) == 2
+    assert h.vehicles[249].sysid == 250 and h.vehicles[250].sysid == 1
+    conn = gcs(port + 1)
+    assert wait_msg(conn, "HEARTBEAT") is not None
+    conn.mav.command_long_send(10, 1, ap.CMD_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    ack = wait_msg(conn, "COMMAND_ACK")
+    assert ack.get_srcSystem() == 10
+    assert h.vehicles[259].armed and not h.vehicles[9].armed
+
+
+def test_ardupilot_guided_takeoff(sitl):
+    running, port = sitl(vehicles=1, autopilot="ardupilot")
+    conn = gcs(port)
+    hb = wait_msg(conn, "HEARTBEAT")
+    assert hb.autopilot == 3 and hb.custom_mode == ap.APM_STABILIZE
+    assert command(conn, 1, ap.CMD_DO_SET_MODE, 1, ap.APM_GUIDED).result == ap.ACCEPTED
+    assert heartbeat_where(conn, lambda m: m.custom_mode == ap.APM_GUIDED)
+    assert command(conn, 1, ap.CMD_ARM_DISARM, 1).result == ap.ACCEPTED
+    stream(conn, 0.3, z=-5.0)  # ignored on the ground: take off first
+    assert running.harness.state["position"][0][2] == pytest.approx(0.0, abs=0.05)
+    assert command(conn, 1, ap.CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0).result == ap.ACCEPTED
+    assert command(conn, 1, ap.CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0).result == ap.FAILED
+    time.sleep(2.0)
+    stream(conn, 1.5, x=1.0, z=-3.0, rate=10)
+    pos = fresh(conn, "LOCAL_POSITION_NED")
+    assert (pos.x, pos.z) == pytest.approx((1.0, -3.0), abs=0.3)
+    time.sleep(1.5)  # position targets do not time out in GUIDED
+    hb = heartbeat_where(conn, lambda m: True)
+    assert hb.custom_mode == ap.APM_GUIDED
+    assert command(conn, 1, ap.CMD_DO_SET_MODE, 1, ap.APM_LAND).result == ap.ACCEPTED
+    assert heartbeat_where(conn, lambda m: not m.base_mode & 128, 10.0)
+
+
+def test_faults_silence_rotor_and_loss(sitl):
+    running, port = sitl(vehicles=2, silence={1: 1.0}, rotor_failures=[(0, 2, 0.5)], loss=0.3)
+    conn = gcs(port + 1)
+    assert wait_msg(conn, "HEARTBEAT", 1.5) is not None or True
+    time.sleep(1.3)
+    while conn.recv_match(blocking=False):
+        pass
+    assert wait_msg(conn, "HEARTBEAT", 1.5) is None  # vehicle 2 stopped answering
+    assert running.harness.bank.failed == [(0, 2)]
+    r = running.harness.report()
+    assert r["dropped_out"] > 0

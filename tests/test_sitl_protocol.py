@@ -163,11 +163,11 @@ def test_offboard_loss_hold_then_land(sitl):
     stream(conn, 1.0, z=-2.0)
     stopped = time.monotonic()
     assert wait_msg(conn, "STATUSTEXT", 4.0, cond=lambda m: "offboard signal lost" in m.text)
-    assert time.monotonic() - stopped >= 1.0  # not before COM_OF_LOSS_T
+    assert time.monotonic() - stopped >= 0.9  # COM_OF_LOSS_T after the last one (sent 0.05 s before)
     hold = heartbeat_where(conn, lambda m: True)
     assert hold.custom_mode == LOITER and hold.system_status == ap.STATE_CRITICAL
     assert wait_msg(conn, "STATUSTEXT", 4.0, cond=lambda m: "landing" in m.text)
-    assert time.monotonic() - stopped >= 3.5  # COM_OF_LOSS_T + COM_FAIL_ACT_T
+    assert time.monotonic() - stopped >= 3.4  # COM_OF_LOSS_T + COM_FAIL_ACT_T
     assert heartbeat_where(conn, lambda m: True).custom_mode == LAND
     assert heartbeat_where(conn, lambda m: not m.base_mode & 128, 10.0)
 

@@ -81,8 +81,8 @@ def _timed(spec: str, flag: str, n: int, with_rotor: bool = False):
         raise UsageError(f"{flag} {spec!r}: expected {form}") from None
     if not 1 <= vehicle <= n:
         raise UsageError(f"{flag} {spec!r}: vehicle {vehicle} is not in 1..{n}")
-    if with_rotor and not 0 <= rotor <= 3:
-        raise UsageError(f"{flag} {spec!r}: rotor {rotor} is not in 0..3")
+    if with_rotor and not 1 <= rotor <= 4:
+        raise UsageError(f"{flag} {spec!r}: rotor {rotor} is not in 1..4")
     return (vehicle - 1, rotor, t) if with_rotor else (vehicle - 1, t)
 
 
@@ -122,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--silence", action="append", default=[], metavar="VEHICLE@SECONDS",
                    help="vehicle (1..N) stops answering at that time (repeatable)")
     p.add_argument("--fail-rotor", action="append", default=[], metavar="VEHICLE:ROTOR@SECONDS",
-                   help="vehicle (1..N) loses rotor 0..3 at that time (repeatable)")
+                   help="vehicle (1..N) loses rotor 1..4 at that time (repeatable)")
     key = p.add_mutually_exclusive_group()
     key.add_argument("--signing-key", metavar="FILE",
                      help="MAVLink 2 signing key: 32 bytes, 64 hex digits or a passphrase line")

@@ -21,7 +21,7 @@ import numpy as np
 from . import px4 as ap
 from .frames import GeoReference, LocalFrame, enu_to_ned, ned_to_enu, yaw_enu_to_ned
 
-PHASES = ["wait", "ground", "climb", "plan", "hold", "land", "done"]
+PHASES = ["wait", "ground", "climb", "lead-in", "plan", "hold", "land", "done"]
 
 
 class BridgeError(RuntimeError):
@@ -51,6 +51,7 @@ class BridgeOptions:
     yaw_enu: float = 0.0               # heading held by every vehicle (rad, from east)
     live_period_s: float = 2.0         # live view period on stderr (0: off)
     skip_s: float = 5.0                # tracking error counts after this much of the plan
+    lead_accel_ms2: float = 2.0        # lead-in/out: reach the plan's start velocity at this rate
 
     def check(self) -> str | None:
         if not 1 <= self.rate_hz <= 200:
@@ -97,6 +98,28 @@ def _smoothstep(s):
     s = np.clip(s, 0.0, 1.0)
     return (10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4,
             60 * s - 180 * s**2 + 120 * s**3)
+
+
+def _quintic(p0, v0, a0, p1, v1, a1, duration):
+    """Per-row quintic from (p0, v0, a0) at 0 to (p1, v1, a1) at duration;
+    returns f(tau) -> (position, velocity, acceleration), tau clamped."""
+    T = duration
+    c0, c1, c2 = p0, v0, a0 / 2
+    d = p1 - (c0 + c1 * T + c2 * T**2)
+    dv = v1 - (c1 + 2 * c2 * T)
+    da = a1 - 2 * c2
+    c3 = (10 * d - 4 * dv * T + da * T**2 / 2) / T**3
+    c4 = (-15 * d + 7 * dv * T - da * T**2) / T**4
+    c5 = (6 * d - 3 * dv * T + da * T**2 / 2) / T**5
+
+    def at(tau):
+        t = min(max(tau, 0.0), T)
+        pos = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
+        vel = c1 + t * (2 * c2 + t * (3 * c3 + t * (4 * c4 + t * 5 * c5)))
+        acc = 2 * c2 + t * (6 * c3 + t * (12 * c4 + t * 20 * c5))
+        return pos, vel, acc
+
+    return at
 
 
 class Bridge:
@@ -224,7 +247,7 @@ class Bridge:
                 self.lost_events.append((v.agent, now))
                 self.log(f"dcdc-mavlink: LOST agent {v.agent} ({self.link.describe(v.key)}): "
                          f"nothing heard for {now - v.last_heard:.1f} s; policy {self.options.on_lost}")
-                if self.options.on_lost != "continue" and self.phase in ("climb", "plan"):
+                if self.options.on_lost != "continue" and self.phase in ("climb", "lead-in", "plan"):
                     self.abort_reason = f"agent {v.agent} lost"
 
     def _live(self, now: float) -> None:
@@ -234,7 +257,7 @@ class Bridge:
             modes[label] = modes.get(label, 0) + 1
         actual = self._latest_actual()
         line = f"[{now:6.1f} s] {self.phase:<6} " + ", ".join(f"{k} x{c}" for k, c in sorted(modes.items()))
-        if self.log_desired and self.phase in ("climb", "plan", "hold"):
+        if self.log_desired and self.phase in ("climb", "lead-in", "plan", "hold"):
             err = np.nanmax(np.abs(actual - self.log_desired[-1])) if np.isfinite(actual).any() else math.nan
             dmin = _min_chebyshev(actual[np.all(np.isfinite(actual), axis=1)])[0]
             line += (f" | max err {err:.2f} m (delta {self.plan.scenario.delta_m:g})"
@@ -401,40 +424,58 @@ class Bridge:
         if px4:
             self._pump(o.stream_before_offboard_s)
             self._command_all(ap.CMD_DO_SET_MODE, [1, ap.PX4_OFFBOARD, 0], "OFFBOARD mode", px4)
-        # Climb to the formation's start along a quintic profile.
-        dist = np.max(np.linalg.norm(self.start_enu - climb_from, axis=1))
+        # The plan starts (and ends) in motion: a lead-in from rest reaches its
+        # start position with its start velocity and acceleration; a lead-out
+        # brings every vehicle to rest after its end.
+        v_start = plan.derivative([plan.t0], 1)[0][:n]
+        a_start = plan.derivative([plan.t0], 2)[0][:n]
+        lead_in = max(1.0, 1.5 * float(np.max(np.linalg.norm(v_start, axis=1))) / o.lead_accel_ms2)
+        lead_from = self.start_enu - v_start * lead_in / 2
+        lead = _quintic(lead_from, zeros, zeros, self.start_enu, v_start, a_start, lead_in)
+        # Climb to the lead-in's first point along a quintic profile.
+        dist = np.max(np.linalg.norm(lead_from - climb_from, axis=1))
         duration = max(1.0, 1.875 * dist / o.climb_speed_ms)  # peak speed of the quintic = 1.875 avg
         t0 = self._now()
-        span = self.start_enu - climb_from
+        span = lead_from - climb_from
 
         def climb(now):
             s, ds, dds = _smoothstep((now - t0) / duration)
             return (climb_from + s * span, span * (ds / duration),
-                    span * (dds / duration**2)) if now - t0 < duration else (self.start_enu, zeros, zeros)
+                    span * (dds / duration**2)) if now - t0 < duration else (lead_from, zeros, zeros)
 
-        self.climb = (t0, duration, climb_from.copy())
+        self.climb = (t0, duration, climb_from.copy(), lead_from.copy())
         self.desired_fn = climb
         self.phase = "climb"
         self.phase_times["climb"] = t0
         self._pump(duration + o.settle_s)
+        t_lead = self._now()
+        self.desired_fn = lambda now: lead(now - t_lead)
+        self.phase = "lead-in"
+        self.phase_times["lead-in"] = t_lead
+        self._pump(lead_in)
         # The plan.
-        t_plan0 = self._now()
+        t_plan0 = t_lead + lead_in
         self.t_plan0 = t_plan0
 
         def fly(now):
             t = min(plan.tf, plan.t0 + (now - t_plan0))
-            p = plan.positions([t])[0][:n]
-            if t >= plan.tf:
-                return p, zeros, zeros
-            return p, plan.derivative([t], 1)[0][:n], plan.derivative([t], 2)[0][:n]
+            return (plan.positions([t])[0][:n], plan.derivative([t], 1)[0][:n],
+                    plan.derivative([t], 2)[0][:n])
 
         self.desired_fn = fly
         self.phase = "plan"
         self.phase_times["plan"] = t_plan0
-        self._pump(plan.tf - plan.t0)
+        self._pump(plan.tf - plan.t0 - (self._now() - t_plan0))
+        p_end = plan.positions([plan.tf])[0][:n]
+        v_end = plan.derivative([plan.tf], 1)[0][:n]
+        a_end = plan.derivative([plan.tf], 2)[0][:n]
+        lead_out = max(1.0, 1.5 * float(np.max(np.linalg.norm(v_end, axis=1))) / o.lead_accel_ms2)
+        stop = _quintic(p_end, v_end, a_end, p_end + v_end * lead_out / 2, zeros, zeros, lead_out)
+        t_out = self._now()
+        self.desired_fn = lambda now: stop(now - t_out)
         self.phase = "hold"
-        self.phase_times["hold"] = self._now()
-        self._pump(o.hold_s)
+        self.phase_times["hold"] = t_out
+        self._pump(lead_out + o.hold_s)
         self._land()
 
     def _land(self) -> None:
@@ -462,7 +503,8 @@ class Bridge:
     def _emergency_land(self) -> None:
         self.abort_reason = None
         try:
-            if self.desired_fn is not None and self.phase in ("climb", "plan", "hold", "ground"):
+            if self.desired_fn is not None and self.phase in ("climb", "lead-in", "plan", "hold",
+                                                              "ground"):
                 frozen = self._latest_actual()
                 current = np.where(np.isfinite(frozen), frozen, self.log_desired[-1]
                                    if self.log_desired else frozen)
@@ -533,11 +575,11 @@ class Bridge:
             axes = np.maximum(axes, e)
             by_agent.append(round(float(np.max(e)), 4))
             if hasattr(self, "climb"):
-                c0, dur, frm = self.climb
-                mc = (s[:, 0] >= c0) & (s[:, 0] < t_plan0)
+                c0, dur, frm, to = self.climb
+                mc = (s[:, 0] >= c0) & (s[:, 0] < self.phase_times.get("lead-in", t_plan0))
                 if mc.any():
                     sv, _, _ = _smoothstep((s[mc, 0] - c0) / dur)
-                    d = frm[v.index] + sv[:, None] * (self.start_enu[v.index] - frm[v.index])
+                    d = frm[v.index] + sv[:, None] * (to[v.index] - frm[v.index])
                     climb_err = max(climb_err, float(np.max(np.abs(s[mc, 1:] - d))))
             if "land" in self.phase_times:
                 ml = s[:, 0] >= self.phase_times["land"]
@@ -554,7 +596,7 @@ class Bridge:
         phase = np.array(self.log_phase)
         if len(t):
             actual = np.array(self.log_actual)
-            mask = np.isin(phase, [PHASES.index("plan"), PHASES.index("hold")])
+            mask = np.isin(phase, [PHASES.index(p) for p in ("lead-in", "plan", "hold")])
             stride = max(1, int(len(t) * self.n * self.n / 2e8) + 1) if self.n > 100 else 1
             best = (math.inf, None)
             for k in np.nonzero(mask)[0][::stride]:

@@ -73,11 +73,17 @@ def sitl():
 
 @pytest.fixture
 def short_plan(tmp_path_factory):
-    """A short plan (paper team, 8 s lap of a 16 m x 12 m ellipse at z = 3 m)."""
+    """A short plan (paper team, 8 s lap of an 8 m x 6 m ellipse at z = 3 m)."""
     return make_short_plan(tmp_path_factory.mktemp("plan"))
 
 
-def make_short_plan(folder, period=8.0, a=8.0, b=6.0, z=3.0):
+@pytest.fixture
+def tiny_plan(tmp_path_factory):
+    """A 3 s plan (a 4 m x 3 m ellipse at z = 2 m), for flights that test the protocol."""
+    return make_short_plan(tmp_path_factory.mktemp("plan"), period=3.0, a=2.0, b=1.5, z=2.0)
+
+
+def make_short_plan(folder, period=8.0, a=4.0, b=3.0, z=3.0):
     from importlib import resources
 
     import dcdc

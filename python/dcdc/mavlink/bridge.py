@@ -350,14 +350,14 @@ class Bridge:
             more = f" and {len(missing) - 10} more" if len(missing) > 10 else ""
             raise BridgeError(f"no heartbeat within {o.connect_timeout_s:g} s from {len(missing)} of "
                               f"{self.n} vehicles: {names}{more}")
-        # Homes: ask every 1 s until each has answered.
+        # Homes: ask every 0.3 s until each has answered.
         deadline = self._now() + o.connect_timeout_s
         while not all(v.home for v in self.vehicles):
             for v in self.vehicles:
                 if v.home is None:
                     self.link.send(v.key, self.link.mav.command_long_encode(
                         v.key[1], 1, ap.CMD_REQUEST_MESSAGE, 0, 242, 0, 0, 0, 0, 0, 0))
-            self._pump(1.0, stream=False, until=lambda: all(v.home for v in self.vehicles))
+            self._pump(0.3, stream=False, until=lambda: all(v.home for v in self.vehicles))
             if self._now() > deadline:
                 missing = [v.agent for v in self.vehicles if v.home is None]
                 raise BridgeError(f"no HOME_POSITION within {o.connect_timeout_s:g} s from agents "
@@ -406,6 +406,9 @@ class Bridge:
         apm = [v for v in self.vehicles if not v.px4]
         if apm:
             self._command_all(ap.CMD_DO_SET_MODE, [1, ap.APM_GUIDED], "GUIDED mode", apm)
+        if px4:  # out of whatever mode the last flight left (PX4 refuses to arm in AUTO.LAND)
+            self._command_all(ap.CMD_DO_SET_MODE, [1, ap.PX4_AUTO, ap.PX4_AUTO_LOITER],
+                              "Hold mode", px4)
         self._command_all(ap.CMD_ARM_DISARM, [1], "arming")
         climb_from = here.copy()
         if apm:

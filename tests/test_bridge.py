@@ -1,0 +1,190 @@
+"""The bridge flying short plans against the harness over loopback UDP: the
+real vehicle bank (dcdc.VehicleBank) unless a test says otherwise."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import dcdc
+from dcdc.mavlink.bridge import Bridge, BridgeError, BridgeOptions, _quintic
+from dcdc.mavlink.link import UdpLinks
+from dcdc_sitl.cli import load_spawns
+from fake_bank import FakeBank
+from mavharness import free_ports
+
+FAST = dict(climb_speed_ms=4.0, hold_s=0.5, live_period_s=0.0, connect_timeout_s=5.0)
+BIN = Path(sys.executable).parent
+
+
+def fly(plan_path, port, n, **options):
+    plan = dcdc.load_plan(plan_path)
+    link = UdpLinks("127.0.0.1", port, n, shared_port=options.pop("shared_port", False),
+                    signing_key=options.pop("signing_key", None))
+    link.open()
+    try:
+        bridge = Bridge(link, plan, BridgeOptions(**{**FAST, **options}), vehicles=n,
+                        log=lambda text: None)
+        summary = bridge.fly()
+    finally:
+        link.close()
+    return bridge, summary
+
+
+def test_quintic_meets_its_ends():
+    p0, v0, a0 = np.array([[0.0, 1, 2]]), np.zeros((1, 3)), np.zeros((1, 3))
+    p1, v1, a1 = np.array([[5.0, -1, 2]]), np.array([[2.0, 0, 0]]), np.array([[0.0, 1, 0]])
+    f = _quintic(p0, v0, a0, p1, v1, a1, 3.0)
+    for got, want in zip(f(0.0), (p0, v0, a0)):
+        np.testing.assert_allclose(got, want, atol=1e-12)
+    for got, want in zip(f(3.0), (p1, v1, a1)):
+        np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_heartbeat_timeout_names_the_missing_vehicles(sitl, short_plan):
+    running, port = sitl(vehicles=2, spawns=load_spawns(str(short_plan), 0.0)[:2])
+    _, summary = fly(short_plan, port, 3, connect_timeout_s=1.5)
+    assert summary["error"].startswith("no heartbeat within 1.5 s from 1 of 3 vehicles: agent 3 "
+                                       f"(system id 3 on 127.0.0.1:{port + 2})")
+    assert not summary["ok"]
+
+
+def test_misplaced_vehicles_are_refused(sitl, short_plan):
+    spawns = load_spawns(str(short_plan), 0.0)[:3]
+    spawns[1, 0] += 10.0
+    _, port = sitl(vehicles=3, spawns=spawns)
+    _, summary = fly(short_plan, port, 3, origin=dcdc.mavlink.frames.GeoReference(
+        *dcdc.mavlink.frames.DEFAULT_REFERENCE))
+    assert "agent 2 is 10.0 m from its start" in summary["error"]
+
+
+@pytest.mark.parametrize("shared_origin", [False, True])
+def test_flight_px4_real_physics(sitl, short_plan, tmp_path, shared_origin):
+    n = 6
+    running, port = sitl(vehicles=n, spawns=load_spawns(str(short_plan), 0.0)[:n],
+                         bank=dcdc.VehicleBank(n), shared_origin=shared_origin)
+    bridge, summary = fly(short_plan, port, n)
+    assert summary["error"] is None and summary["lost"] == []
+    assert summary["ok"], summary
+    assert summary["max_tracking_error_m"] <= 0.5
+    assert summary["min_distance_m"] > 0.6
+    assert summary["setpoints_sent"] > n * 50 * 8
+    h = running.harness
+    assert not any(v.armed for v in h.vehicles)
+    assert np.all(h.state["position"][:, 2] < 0.05)  # landed
+    bridge.save_log(tmp_path / "flight.npz")
+    with np.load(tmp_path / "flight.npz") as log:
+        assert log["actual_enu"].shape == log["desired_enu"].shape == (len(log["t"]), n, 3)
+        assert log["agent_ids"].tolist() == list(range(1, n + 1))
+        plan_rows = log["phase"] == list(log["phases"]).index("plan")
+        err = np.abs(log["actual_enu"][plan_rows] - log["desired_enu"][plan_rows])
+        assert np.nanmax(err) < 1.0  # sample-and-hold of 30 Hz telemetry against 50 Hz desired
+
+
+def test_flight_ardupilot_guided(sitl, tiny_plan):
+    n = 3
+    running, port = sitl(vehicles=n, spawns=load_spawns(str(tiny_plan), 0.0)[:n],
+                         bank=FakeBank(n), autopilot="ardupilot")
+    bridge, summary = fly(tiny_plan, port, n)
+    assert summary["autopilots"] == ["ardupilot"]
+    assert summary["ok"], summary
+    assert not any(v.armed for v in running.harness.vehicles)
+
+
+def test_lost_vehicle_holds_and_lands_the_rest(sitl, short_plan):
+    n = 3
+    running, port = sitl(vehicles=n, spawns=load_spawns(str(short_plan), 0.0)[:n],
+                         bank=FakeBank(n), silence={1: 9.0})
+    bridge, summary = fly(short_plan, port, n)
+    assert summary["lost"] == [2]
+    assert summary["interrupted"] == "agent 2 lost"
+    assert not summary["ok"]
+    h = running.harness
+    assert not h.vehicles[0].armed and not h.vehicles[2].armed
+
+
+def test_command_retries_under_loss(sitl, tiny_plan):
+    n = 3
+    running, port = sitl(vehicles=n, spawns=load_spawns(str(tiny_plan), 0.0)[:n],
+                         bank=FakeBank(n), loss=0.4, seed=3)
+    bridge, summary = fly(tiny_plan, port, n, hold_s=0.0)
+    assert summary["command_retries"] > 0, (summary["error"], summary["interrupted"], summary["lost"])
+    assert summary["lost"] == []
+    assert summary["error"] is None
+
+
+def test_signed_flight(sitl, tiny_plan):
+    from dcdc.mavlink.wire import key_from_passphrase
+
+    key = key_from_passphrase("team")
+    n = 2
+    running, port = sitl(vehicles=n, spawns=load_spawns(str(tiny_plan), 0.0)[:n],
+                         bank=FakeBank(n), signing_key=key)
+    bridge, summary = fly(tiny_plan, port, n, signing_key=key)
+    assert summary["ok"], summary
+    assert running.harness.report()["decode"].get("rejected_unsigned", 0) == 0
+
+
+def _spawn(args, **kw):
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            stdin=subprocess.DEVNULL, **kw)
+
+
+def test_command_line_flight_and_sigterm(tiny_plan, tmp_path):
+    n = 4
+    port = free_ports(n)
+    sitl = _spawn([str(BIN / "dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{port}",
+                   "--spawn", str(tiny_plan), "--shared-port"])
+    try:
+        ready = sitl.stdout.readline()
+        assert ready.startswith("ready: 4 vehicles (px4), system ids 1..4, sending to shared port "
+                                f"127.0.0.1:{port}"), (ready, sitl.stderr.read())
+        log = tmp_path / "flight.npz"
+        run = subprocess.run([str(BIN / "dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan",
+                              str(tiny_plan), "--vehicles", str(n), "--shared-port", "--json",
+                              "--log", str(log), "--climb-speed", "4", "--hold", "0.5", "--quiet"],
+                             capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+        assert run.returncode == 0, (run.stdout, run.stderr)
+        summary = json.loads(run.stdout)
+        for key in ("vehicles", "lost", "max_tracking_error_m", "min_distance_m",
+                    "setpoints_sent", "seconds"):
+            assert key in summary
+        assert summary["vehicles"] == n and summary["lost"] == []
+        assert log.exists()
+        # SIGTERM in flight: every vehicle holds then lands; non-zero status.
+        bridge = _spawn([str(BIN / "dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan",
+                         str(tiny_plan), "--vehicles", str(n), "--shared-port", "--json",
+                         "--climb-speed", "4", "--hold", "0.5"])
+        time.sleep(6.0)
+        bridge.send_signal(signal.SIGTERM)
+        out, err = bridge.communicate(timeout=60)
+        assert bridge.returncode == 128 + signal.SIGTERM, err
+        summary = json.loads(out)
+        assert summary["interrupted"] == "SIGTERM received"
+        assert "holding, then landing every vehicle" in err
+    finally:
+        sitl.send_signal(signal.SIGINT)
+        sitl.communicate(timeout=10)
+    assert sitl.returncode == 0
+
+
+def test_command_line_errors(tmp_path, short_plan):
+    run = subprocess.run([str(BIN / "dcdc-mavlink"), "--udp", "nowhere", "--plan", str(short_plan)],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and "--udp 'nowhere': expected HOST:PORT" in run.stderr
+    run = subprocess.run([str(BIN / "dcdc-mavlink"), "--udp", "127.0.0.1:14540", "--plan",
+                          str(tmp_path / "missing.npz")], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and "missing.npz: no such plan file" in run.stderr
+    run = subprocess.run([str(BIN / "dcdc-sitl"), "--vehicles", "2", "--fail-rotor", "3:1@2"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and "vehicle 3 is not in 1..2" in run.stderr
+    run = subprocess.run([str(BIN / "dcdc-sitl"), "--loss", "1.5"], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 2 and "loss must be in [0, 1)" in run.stderr

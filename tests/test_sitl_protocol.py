@@ -96,7 +96,13 @@ def test_offboard_needs_a_stream_and_tracks_it(sitl):
     assert command(conn, 1, ap.CMD_ARM_DISARM, 1).result == ap.ACCEPTED
     assert command(conn, 1, ap.CMD_DO_SET_MODE, 1, 6, 0).result == ap.DENIED
     assert wait_msg(conn, "STATUSTEXT", cond=lambda m: "Offboard denied" in m.text)
-    stream(conn, 0.2, rate=5)  # 1 per 0.2 s: too slow? 5 Hz > 2 Hz, but only one in the window
+    stream(conn, 0.1, rate=10)  # one setpoint...
+    time.sleep(0.6)             # ...then silence: not a 2 Hz stream
+    assert command(conn, 1, ap.CMD_DO_SET_MODE, 1, 6, 0).result == ap.DENIED
+    stream(conn, 0.1, rate=10)
+    time.sleep(0.55)
+    stream(conn, 0.1, rate=10)   # two setpoints 0.6 s apart: below 2 Hz
+    assert command(conn, 1, ap.CMD_DO_SET_MODE, 1, 6, 0).result == ap.DENIED
     stream(conn, 1.0)
     assert command(conn, 1, ap.CMD_DO_SET_MODE, 1, 6, 0).result == ap.ACCEPTED
     stream(conn, 2.0, x=1.0, y=2.0, z=-3.0)

@@ -347,6 +347,10 @@ class Harness:
         pos = self.state["position"][i]
         yaw = float(yaw_from_quaternion(self.state["quaternion"][i]))
         p, vel, acc, y = v.setpoint(now, pos, yaw, dt)
+        if self.state["on_ground"][i]:
+            # Yaw is locked on the ground, as PX4 does until take-off (the vehicle
+            # bank also does not lift off while asked to yaw on the ground).
+            y = math.nan
         self.sp_pos[i], self.sp_vel[i], self.sp_acc[i], self.sp_yaw[i] = p, vel, acc, y
         self.armed[i] = v.armed
 

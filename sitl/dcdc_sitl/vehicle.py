@@ -113,12 +113,14 @@ class Vehicle:
         self.send(self.mav.statustext_encode(severity, text.encode()[:50]))
 
     def stream_ok(self, now: float) -> bool:
-        """Setpoints arriving above 2 Hz: at least 3 in the last second, the
-        latest less than 0.5 s old."""
+        """Setpoints arriving above 2 Hz: the latest less than 0.5 s old and,
+        when there are two, less than 0.5 s apart. (PX4 takes the offboard
+        signal as present from the first setpoint, which is what MAVSDK's
+        set-then-start relies on.)"""
         times = self.setpoint_times
         if not times or now - times[-1] > 0.5:
             return False
-        return sum(1 for t in times if now - t <= 1.0) >= 3
+        return len(times) < 2 or times[-1] - times[-2] < 0.5
 
     def _set_mode(self, behaviour: str, custom_mode: int, pos_enu, yaw: float | None = None) -> None:
         self.behaviour, self.custom_mode = behaviour, custom_mode

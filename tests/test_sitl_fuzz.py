@@ -1,0 +1,117 @@
+"""100,000 random and mutated datagrams into a flying harness vehicle: no
+crash, every bad one counted, the vehicle keeps flying and answering."""
+
+import math
+import socket
+import time
+
+import numpy as np
+
+import dcdc
+from dcdc.mavlink import px4 as ap
+from dcdc.mavlink.wire import Packer, mavlink2
+from mavharness import command, fresh, gcs, wait_msg
+
+COUNT = 100_000
+
+
+def _valid_frames(rng):
+    p = Packer(255, 190)
+    m = p.mav
+    return [p.pack(m.set_position_target_local_ned_encode(0, 1, 1, 1, 3576, 1.0, 2.0, -3.0, 0, 0, 0,
+                                                          0, 0, 0, 0, 0)),
+            p.pack(m.command_long_encode(1, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0)),
+            p.pack(m.param_request_list_encode(1, 1)),
+            p.pack(m.heartbeat_encode(6, 8, 0, 0, 4, 3))]
+
+
+def _fuzz(rng, frames, k):
+    """The k-th bad datagram (deterministic for a seed)."""
+    kind = k % 6
+    frame = bytearray(frames[rng.integers(len(frames))])
+    if kind == 0:  # random bytes, one frame start, no other magic byte
+        data = rng.integers(0, 256, rng.integers(1, 300), dtype=np.uint8)
+        data[(data == 0xFD) | (data == 0xFE)] = 0
+        data[0] = 0xFD if rng.random() < 0.9 else rng.integers(0, 0xFD)
+        return bytes(data)
+    if kind == 1:  # truncated
+        return bytes(frame[:rng.integers(1, len(frame))])
+    if kind == 2:  # bad CRC
+        frame[-2] ^= int(rng.integers(1, 256))
+        return bytes(frame)
+    if kind == 3:  # wrong length byte
+        frame[1] = int((frame[1] + rng.integers(1, 255)) % 256)
+        return bytes(frame)
+    if kind == 4:  # unknown message id (valid framing otherwise)
+        frame[7:10] = bytes([0xF0, 0xFF, 0xFF])
+        return bytes(frame)
+    # 1 to 3 bit flips in distinct bytes past the magic byte (CRC-16 catches all of them)
+    for pos in rng.choice(len(frame) - 1, size=int(rng.integers(1, 4)), replace=False) + 1:
+        frame[pos] ^= 1 << int(rng.integers(8))
+    return bytes(frame)
+
+
+def _valid_by_pymavlink(data: bytes) -> bool:
+    """The oracle: the datagram is exactly one well-formed MAVLink 2 frame
+    that pymavlink's own decoder accepts (a few mutations do land on another
+    valid message)."""
+    if len(data) < 12 or data[0] != 0xFD or data[2] & ~1:
+        return False
+    if 12 + data[1] + (13 if data[2] & 1 else 0) != len(data):
+        return False
+    msgtype = mavlink2.mavlink_map.get(data[7] | data[8] << 8 | data[9] << 16)
+    if msgtype is None or data[1] > msgtype.unpacker.size:
+        return False
+    try:
+        mavlink2.MAVLink(None).decode(bytearray(data))
+    except Exception:
+        return False
+    return True
+
+
+def test_fuzz_counts_every_bad_datagram_and_keeps_flying(sitl):
+    running, port = sitl(vehicles=1, bank=dcdc.VehicleBank(1), telemetry_hz=10.0)
+    h = running.harness
+    conn = gcs(port)
+    wait_msg(conn, "HEARTBEAT")
+    assert command(conn, 1, ap.CMD_ARM_DISARM, 1).result == ap.ACCEPTED
+    assert command(conn, 1, ap.CMD_NAV_TAKEOFF, *[math.nan] * 7).result == ap.ACCEPTED
+    assert wait_msg(conn, "HEARTBEAT", 8.0, cond=lambda m: m.custom_mode == ap.px4_custom_mode(
+        ap.PX4_AUTO, ap.PX4_AUTO_LOITER))
+    before = h.report()
+    target = h.links[0].sock.getsockname()
+    rng = np.random.default_rng(2024)
+    frames = _valid_frames(rng)
+    fuzzer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sent = bad = 0
+        while sent < COUNT:
+            for _ in range(min(400, COUNT - sent)):
+                data = _fuzz(rng, frames, sent)
+                bad += not _valid_by_pymavlink(data)
+                fuzzer.sendto(data, target)
+                sent += 1
+            deadline = time.monotonic() + 10
+            while h.stats["datagrams_in"] - before["datagrams_in"] < sent - 50:
+                assert time.monotonic() < deadline, "the harness stopped reading"
+                time.sleep(0.002)
+        deadline = time.monotonic() + 10
+        while h.stats["datagrams_in"] - before["datagrams_in"] < COUNT and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        fuzzer.close()
+    after = h.report()
+    received = after["datagrams_in"] - before["datagrams_in"]
+    assert received >= COUNT  # (plus the ground station's heartbeats)
+    assert bad > COUNT - 10
+    assert after["bad_datagrams"] - before["bad_datagrams"] == bad
+    decode = after["decode"]
+    for problem in ("junk_bytes", "truncated", "bad_crc", "unknown_id"):
+        assert decode.get(problem, 0) > 1000, decode
+    # Still flying where it was, still answering. (A mutation that is a valid
+    # message made the fuzzer the link's peer: the ground station speaks again.)
+    assert h.vehicles[0].armed and h.state["position"][0][2] > 2.0
+    conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+    hb = fresh(conn, "HEARTBEAT", 3.0)
+    assert hb is not None and hb.base_mode & 128
+    assert command(conn, 1, ap.CMD_REQUEST_MESSAGE, 148).result == ap.ACCEPTED

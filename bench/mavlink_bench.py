@@ -39,18 +39,22 @@ def main() -> int:
     p.add_argument("--physics-rate", type=float, default=500.0)
     p.add_argument("--seconds", type=float, default=20.0, help="streaming time")
     p.add_argument("--port", type=int, default=24540)
+    p.add_argument("--external", action="store_true",
+                   help="do not start dcdc-sitl: stream to vehicles already sending to --port "
+                        "(e.g. a profiled harness, or PX4 SITL with --per-link 1 ports)")
     args = p.parse_args()
     n = args.vehicles
     exe = shutil.which("dcdc-sitl") or str(Path(sys.executable).parent / "dcdc-sitl")
     link = UdpLinks("127.0.0.1", args.port, n, shared_port=True, per_link=args.per_link)
     link.open()
     total = args.seconds + 12.0
-    harness = subprocess.Popen(
+    harness = None if args.external else subprocess.Popen(
         [exe, "--vehicles", str(n), "--udp", f"127.0.0.1:{args.port}", "--shared-port",
          "--per-link", str(args.per_link), "--telemetry-rate", str(args.telemetry_rate),
          "--rate", str(args.physics_rate), "--duration", str(total), "--stats"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    harness.stdout.readline()  # ready
+    if harness is not None:
+        harness.stdout.readline()  # ready
     keys = link.expected(n)
     seen: set = set()
     local_counts = {k: 0 for k in keys}
@@ -102,10 +106,14 @@ def main() -> int:
     wall = time.monotonic() - t0
     gcs_cpu = (time.process_time() - cpu0) / wall
     link.close()
-    _, status, usage = os.wait4(harness.pid, 0)
-    stderr = harness.stderr.read()
-    stats = json.loads([line for line in stderr.splitlines() if line.startswith("{")][-1])
-    harness_cpu = (usage.ru_utime + usage.ru_stime) / (time.monotonic() - t_start)
+    if harness is not None:
+        _, status, usage = os.wait4(harness.pid, 0)
+        stderr = harness.stderr.read()
+        stats = json.loads([line for line in stderr.splitlines() if line.startswith("{")][-1])
+        harness_cpu = (usage.ru_utime + usage.ru_stime) / (time.monotonic() - t_start)
+    else:
+        stats = {"real_time_factor": None, "overrun_steps": None, "setpoints": 0}
+        harness_cpu = None
     dt = np.diff(ticks) * 1000
     telemetry = sum(local_counts.values())
     result = {
@@ -120,7 +128,7 @@ def main() -> int:
         "setpoint_period_ms_p50": round(float(np.percentile(dt, 50)), 2),
         "setpoint_period_ms_p99": round(float(np.percentile(dt, 99)), 2),
         "setpoint_period_ms_max": round(float(np.max(dt)), 2),
-        "cpu_per_wall_s_harness": round(harness_cpu, 2),
+        "cpu_per_wall_s_harness": round(harness_cpu, 2) if harness_cpu is not None else None,
         "cpu_per_wall_s_ground_station": round(gcs_cpu, 2),
         "armed_offboard_note": "hover setpoints at 2 m; harness CPU averaged over its whole run",
     }

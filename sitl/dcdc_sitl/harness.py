@@ -33,9 +33,12 @@ from dcdc.mavlink.wire import Decoder, Packer, Signing, mavlink2
 from .vehicle import Vehicle
 
 # Telemetry streams: message id -> default interval (s); None = telemetry rate.
-STREAMS = {0: 1.0, 1: 1.0, 245: 1.0, 32: None, 33: None, 31: None, 85: None, 30: math.inf,
+# GLOBAL_POSITION_INT and the target echo at 10 Hz (PX4's onboard profile streams
+# POSITION_TARGET_LOCAL_NED at 10 Hz); SET_MESSAGE_INTERVAL changes any of them.
+STREAMS = {0: 1.0, 1: 1.0, 245: 1.0, 32: None, 33: 0.1, 31: None, 85: 0.1, 30: math.inf,
            242: math.inf}
 _STREAM_IDS = list(STREAMS)
+MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
 
 
 @dataclass
@@ -103,10 +106,12 @@ class HarnessOptions:
 
 
 class _Link:
-    __slots__ = ("index", "sock", "dest", "peer", "decoder", "signing", "vehicles", "by_sysid")
+    __slots__ = ("index", "sock", "dest", "peer", "decoder", "signing", "vehicles", "by_sysid",
+                 "outbox")
 
     def __init__(self, index, sock, dest, signing):
         self.index, self.sock, self.dest, self.peer = index, sock, dest, dest
+        self.outbox: list[bytes] = []
         self.signing = signing
         self.decoder = Decoder(Signing(signing.key) if signing is not None else None)
         self.vehicles: list[int] = []
@@ -144,6 +149,32 @@ def quaternion_enu_flu_to_ned_frd(q_wxyz):
 def yaw_from_quaternion(q):
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+class _TelemetryCache:
+    """The bank's state converted for every vehicle at once, on first use:
+    LOCAL_NED positions and velocities, geodetic positions, FRD->NED
+    quaternions and FRD body rates, as Python lists."""
+
+    def __init__(self, harness):
+        self.h = harness
+
+    def __getattr__(self, name):
+        h, st = self.h, self.h.state
+        if name in ("local", "vel"):
+            self.local = ((st["position"] - h.origins)[:, [1, 0, 2]] * [1.0, 1.0, -1.0]).tolist()
+            self.vel = (st["velocity"][:, [1, 0, 2]] * [1.0, 1.0, -1.0]).tolist()
+        elif name == "geo":
+            lla = h.geo.enu_to_geodetic(st["position"])
+            rel = st["position"][:, 2] - h.homes_z
+            hdg = np.degrees(math.pi / 2 - h.yaw) % 360.0
+            self.geo = np.column_stack([lla, rel, hdg]).tolist()
+        elif name in ("quat", "rates"):
+            self.quat = quaternion_enu_flu_to_ned_frd(st["quaternion"]).tolist()
+            self.rates = (st["angular_velocity"] * [1.0, -1.0, -1.0]).tolist()
+        else:
+            raise AttributeError(name)
+        return getattr(self, name)
 
 
 class Harness:
@@ -213,7 +244,13 @@ class Harness:
         self.intervals = np.empty((n, len(STREAMS)))
         for k, mid in enumerate(_STREAM_IDS):
             self.intervals[:, k] = self._default_interval(mid)
-        self.next_due = np.where(np.isfinite(self.intervals), 0.0, math.inf)
+        # Spread the vehicles' streams over their periods (not all in one burst).
+        phase = self.rng.uniform(0.0, 1.0, self.intervals.shape) * np.where(
+            np.isfinite(self.intervals), self.intervals, 0.0)
+        self.next_due = np.where(np.isfinite(self.intervals), phase, math.inf)
+        self.origins = np.array([v.origin_enu for v in self.vehicles])
+        self.homes_z = np.array([v.home_enu[2] for v in self.vehicles])
+        self.yaw = np.zeros(n)
         self.steps_done = 0
         self.physics_wall_start = None
         self.state = self.bank.state()
@@ -259,15 +296,34 @@ class Harness:
         return self.vehicles[i].silent if self.vehicles else False
 
     def _emit(self, link: _Link, data: bytes) -> None:
+        link.outbox.append(data)
+
+    def _flush(self) -> None:
+        """Send each link's queued frames, several per datagram (up to
+        MAX_DATAGRAM bytes, as PX4 fills its UDP packets); faults apply per
+        datagram."""
         o = self.options
-        if o.loss and self.rng.random() < o.loss:
-            self.stats["dropped_out"] += 1
-            return
-        delay = self._fault_delay()
-        if delay > 0:
-            self._push(delay, "out", link, data, link.peer)
-            return
-        self._sendto(link, data, link.peer)
+        for link in self.links:
+            if not link.outbox:
+                continue
+            datagrams, current, size = [], [], 0
+            for frame in link.outbox:
+                if size + len(frame) > MAX_DATAGRAM and current:
+                    datagrams.append(b"".join(current))
+                    current, size = [], 0
+                current.append(frame)
+                size += len(frame)
+            datagrams.append(b"".join(current))
+            link.outbox.clear()
+            for data in datagrams:
+                if o.loss and self.rng.random() < o.loss:
+                    self.stats["dropped_out"] += 1
+                    continue
+                delay = self._fault_delay()
+                if delay > 0:
+                    self._push(delay, "out", link, data, link.peer)
+                else:
+                    self._sendto(link, data, link.peer)
 
     def _sendto(self, link, data, addr) -> None:
         try:
@@ -316,9 +372,8 @@ class Harness:
                 v = self.vehicles[i]
                 if v.silent:
                     continue
-                pos = self.state["position"][i]
-                yaw = float(yaw_from_quaternion(self.state["quaternion"][i]))
-                v.handle(msg, now, pos, yaw, bool(self.state["on_ground"][i]), self)
+                v.handle(msg, now, self.state["position"][i], float(self.yaw[i]),
+                         bool(self.state["on_ground"][i]), self)
                 self._refresh(i, now, 0.0)
 
     def _drain(self, link: _Link) -> None:
@@ -344,9 +399,7 @@ class Harness:
     # ----------------------------------------------------- vehicles, physics
     def _refresh(self, i: int, now: float, dt: float) -> None:
         v = self.vehicles[i]
-        pos = self.state["position"][i]
-        yaw = float(yaw_from_quaternion(self.state["quaternion"][i]))
-        p, vel, acc, y = v.setpoint(now, pos, yaw, dt)
+        p, vel, acc, y = v.setpoint(now, self.state["position"][i], float(self.yaw[i]), dt)
         if self.state["on_ground"][i]:
             # Yaw is locked on the ground, as PX4 does until take-off (the vehicle
             # bank also does not lift off while asked to yaw on the ground).
@@ -358,7 +411,7 @@ class Harness:
         dt = now - self._last_logic
         self._last_logic = now
         st = self.state
-        yaws = yaw_from_quaternion(st["quaternion"])
+        yaws = self.yaw
         for i, v in enumerate(self.vehicles):
             if v.silent:
                 continue
@@ -394,6 +447,7 @@ class Harness:
         self.steps_done += due
         self.stats["physics_calls"] += 1
         self.state = self.bank.state()
+        self.yaw = yaw_from_quaternion(self.state["quaternion"])
 
     def _telemetry(self, now: float) -> None:
         due = self.next_due <= now
@@ -403,13 +457,14 @@ class Harness:
         late = self.next_due[rows, cols] + self.intervals[rows, cols] < now
         self.next_due[rows, cols] = np.where(late, now, self.next_due[rows, cols]) + \
             self.intervals[rows, cols]
+        cache = _TelemetryCache(self)
         for i, k in zip(rows.tolist(), cols.tolist()):
             if not self.vehicles[i].silent:
-                self._send_stream(i, _STREAM_IDS[k], now)
+                self._send_stream(i, _STREAM_IDS[k], now, cache)
 
-    def _send_stream(self, i: int, mid: int, now: float) -> bool:
+    def _send_stream(self, i: int, mid: int, now: float, cache=None) -> bool:
         v = self.vehicles[i]
-        st = self.state
+        cache = cache or _TelemetryCache(self)
         ms = int(now * 1000) & 0xFFFFFFFF
         mav = v.mav
         if mid == 0:
@@ -417,31 +472,24 @@ class Harness:
         elif mid == 1:
             msg = v.sys_status()
         elif mid == 245:
-            msg = mav.extended_sys_state_encode(0, v.landed_state(bool(st["on_ground"][i])))
+            msg = mav.extended_sys_state_encode(0, v.landed_state(bool(self.state["on_ground"][i])))
         elif mid == 32:
-            p = enu_to_ned(st["position"][i] - v.origin_enu)
-            vel = enu_to_ned(st["velocity"][i])
-            msg = mav.local_position_ned_encode(ms, *map(float, p), *map(float, vel))
+            msg = mav.local_position_ned_encode(ms, *cache.local[i], *cache.vel[i])
         elif mid == 33:
-            pos = st["position"][i]
-            lat, lon, alt = self.geo.enu_to_geodetic(pos)
-            vel = enu_to_ned(st["velocity"][i])
-            hdg = math.degrees(math.pi / 2 - float(yaw_from_quaternion(st["quaternion"][i]))) % 360
+            lat, lon, alt, rel, hdg = cache.geo[i]
+            vx, vy, vz = cache.vel[i]
             msg = mav.global_position_int_encode(
                 ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-                int(round((pos[2] - v.home_enu[2]) * 1000)), *[int(round(c * 100)) for c in vel],
-                int(round(hdg * 100)) % 36000)
-        elif mid in (31, 30):
-            q = quaternion_enu_flu_to_ned_frd(st["quaternion"][i])
-            w = st["angular_velocity"][i] * np.array([1.0, -1.0, -1.0])
-            if mid == 31:
-                msg = mav.attitude_quaternion_encode(ms, *map(float, q), *map(float, w))
-            else:
-                w0, x, y, z = q
-                roll = math.atan2(2 * (w0 * x + y * z), 1 - 2 * (x * x + y * y))
-                pitch = math.asin(max(-1.0, min(1.0, 2 * (w0 * y - z * x))))
-                yaw = math.atan2(2 * (w0 * z + x * y), 1 - 2 * (y * y + z * z))
-                msg = mav.attitude_encode(ms, roll, pitch, yaw, *map(float, w))
+                int(round(rel * 1000)), int(round(vx * 100)), int(round(vy * 100)),
+                int(round(vz * 100)), int(round(hdg * 100)) % 36000)
+        elif mid == 31:
+            msg = mav.attitude_quaternion_encode(ms, *cache.quat[i], *cache.rates[i])
+        elif mid == 30:
+            w0, x, y, z = cache.quat[i]
+            roll = math.atan2(2 * (w0 * x + y * z), 1 - 2 * (x * x + y * y))
+            pitch = math.asin(max(-1.0, min(1.0, 2 * (w0 * y - z * x))))
+            yaw = math.atan2(2 * (w0 * z + x * y), 1 - 2 * (y * y + z * z))
+            msg = mav.attitude_encode(ms, roll, pitch, yaw, *cache.rates[i])
         elif mid == 85:
             msg = v.position_target(ms)
             if msg is None:
@@ -503,6 +551,7 @@ class Harness:
         if now - self._last_logic >= 1.0 / o.logic_hz:
             self._logic(now)
         self._telemetry(now)
+        self._flush()
 
     def run(self, duration_s: float | None = None) -> None:
         if not self._started:
@@ -532,6 +581,7 @@ class Harness:
             decode.update(link.decoder.stats)
             bad += link.decoder.bad_datagrams
         wall = (self.now() - self.physics_wall_start) if self.physics_wall_start is not None else 0.0
+        wall += self.stats["overrun_steps"] / self.options.rate_hz  # the start moved on overruns
         sim = self.steps_done / self.options.rate_hz
         return {
             "vehicles": self.options.vehicles,

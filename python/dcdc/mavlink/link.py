@@ -15,6 +15,8 @@ from collections import Counter
 
 from .wire import Decoder, Packer, Signing, mavlink2
 
+MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
+
 
 class UdpLinks:
     def __init__(self, host: str, port: int, vehicles: int, shared_port: bool = False,
@@ -32,6 +34,7 @@ class UdpLinks:
         self.socks: list[socket.socket] = []
         self.decoders: list[Decoder] = []
         self.peers: dict[tuple[int, int], tuple] = {}
+        self.outbox: dict[tuple[int, tuple], list[bytes]] = {}
         self.stats: Counter[str] = Counter()
         self.selector = None
 
@@ -63,18 +66,32 @@ class UdpLinks:
         return f"system id {key[1]} on {self.host}:{self.port + key[0]}"
 
     def send(self, key, msg) -> None:
+        """Queue msg for vehicle key; queued frames leave, several per
+        datagram, on the next flush() or poll()."""
         addr = self.peers.get(key)
         if addr is None:
             self.stats["unaddressed"] += 1
             return
-        data = self.packer.pack(msg)
-        try:
-            self.socks[key[0]].sendto(data, addr)
-            self.stats["sent"] += 1
-        except (BlockingIOError, OSError):
-            self.stats["send_errors"] += 1
+        self.outbox.setdefault((key[0], addr), []).append(self.packer.pack(msg))
+
+    def flush(self) -> None:
+        for (k, addr), frames in self.outbox.items():
+            datagram, size = [], 0
+            for frame in frames + [None]:
+                if frame is None or (size + len(frame) > MAX_DATAGRAM and datagram):
+                    try:
+                        self.socks[k].sendto(b"".join(datagram), addr)
+                        self.stats["sent"] += 1
+                    except (BlockingIOError, OSError):
+                        self.stats["send_errors"] += 1
+                    datagram, size = [], 0
+                if frame is not None:
+                    datagram.append(frame)
+                    size += len(frame)
+        self.outbox.clear()
 
     def poll(self, timeout_s: float) -> list:
+        self.flush()
         out = []
         for skey, _ in self.selector.select(max(0.0, timeout_s)):
             k = skey.data
@@ -100,6 +117,8 @@ class UdpLinks:
         return dict(total)
 
     def close(self) -> None:
+        if self.socks:
+            self.flush()
         if self.selector is not None:
             self.selector.close()
         for s in self.socks:

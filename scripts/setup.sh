@@ -4,7 +4,7 @@
 # Idempotent: a second run with unchanged sources installs and builds nothing.
 #
 #   scripts/setup.sh            # dcdc package only
-#   DCDC_SETUP_TESTS=1 scripts/setup.sh   # also the test tools (pytest)
+#   DCDC_SETUP_TESTS=1 scripts/setup.sh   # also the test tools (pytest, MAVSDK, MAVProxy)
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
@@ -36,10 +36,20 @@ command -v ninja >/dev/null || py_missing+=("ninja")
 if [ "${DCDC_SETUP_TESTS:-0}" = 1 ]; then
   need_module pytest "pytest>=7"
   need_module hypothesis "hypothesis>=6"
+  # Interop tests of the MAVLink harness: a real MAVSDK client (the 4.x native
+  # binding) and MAVProxy. Best effort: the tests skip when these are missing.
+  interop_missing=()
+  "$PYTHON" -c "import mavsdk.asyncio" 2>/dev/null || interop_missing+=("mavsdk>=4,<5")
+  "$PYTHON" -c "import MAVProxy" 2>/dev/null || interop_missing+=("MAVProxy")
 fi
 if [ ${#py_missing[@]} -gt 0 ]; then
   echo "setup: installing Python packages: ${py_missing[*]}"
   "$PYTHON" -m pip install -q --root-user-action=ignore "${py_missing[@]}"
+fi
+if [ "${interop_missing[*]:-}" != "" ]; then
+  echo "setup: installing interop test clients: ${interop_missing[*]}"
+  "$PYTHON" -m pip install -q --root-user-action=ignore "${interop_missing[@]}" \
+    || echo "setup: warning: could not install ${interop_missing[*]}; their tests will skip" >&2
 fi
 
 # Rebuild the package only when a source changed since the last install: the

@@ -16,7 +16,8 @@ HERE = Path(__file__).parent
 
 
 def test_mavsdk_connects_arms_flies_offboard_and_lands(sitl):
-    pytest.importorskip("mavsdk", reason="MAVSDK-Python is not installed (pip install mavsdk)")
+    pytest.importorskip("mavsdk.asyncio",
+                        reason="MAVSDK-Python 4.x is not installed (pip install 'mavsdk>=4,<5')")
     _, port = sitl(vehicles=1, bank=dcdc.VehicleBank(1))
     run = subprocess.run([sys.executable, str(HERE / "mavsdk_client.py"), str(port)],
                          capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)

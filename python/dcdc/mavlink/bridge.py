@@ -536,6 +536,8 @@ class Bridge:
             "max_tracking_error_m": None, "max_tracking_error_axes_m": None,
             "tracking_error_by_agent_m": None, "climb_max_error_m": None,
             "landing_max_drift_m": None, "min_distance_m": None, "min_distance_pair": None,
+            "min_distance_time_s": None, "max_tracking_error_agent": None,
+            "max_tracking_error_time_s": None,
             "telemetry_samples": sum(len(v.samples) for v in self.vehicles),
         }
         if "plan" in self.phase_times:
@@ -545,6 +547,13 @@ class Bridge:
         out["within_delta"] = err is not None and err <= sc.delta_m
         out["min_distance_ok"] = dmin is not None and dmin > 2 * sc.epsilon_m
         out["assumptions_held"] = bool(out["within_delta"] and out["min_distance_ok"])
+        # The simulator's report names for the same figures (dcdc.simulate).
+        out["agents"] = self.n
+        out["settle_s"] = o.skip_s
+        out["min_actual_distance_m"] = dmin
+        out["tracking_within_delta"] = out["within_delta"]
+        out["distance_above_2epsilon"] = out["min_distance_ok"]
+        out["certificate_held"] = out["assumptions_held"]
         return out
 
     def _aligned(self, v: _Vehicle) -> np.ndarray:
@@ -565,6 +574,7 @@ class Bridge:
         desired = plan.positions(np.minimum(grid, plan.tf))[:, : self.n]
         axes = np.zeros(3)
         by_agent = []
+        worst = (-1.0, None, None)  # error, agent, plan time
         climb_err = 0.0
         land_drift = 0.0
         for v in self.vehicles:
@@ -574,7 +584,11 @@ class Bridge:
             if m.any():
                 tp = plan.t0 + s[m, 0] - t_plan0
                 d = np.column_stack([np.interp(tp, grid, desired[:, v.index, k]) for k in range(3)])
+                dev = np.max(np.abs(s[m, 1:] - d), axis=1)
                 e = np.max(np.abs(s[m, 1:] - d), axis=0)
+                k = int(np.argmax(dev))
+                if dev[k] > worst[0]:
+                    worst = (float(dev[k]), v.agent, float(tp[k]))
             axes = np.maximum(axes, e)
             by_agent.append(round(float(np.max(e)), 4))
             if hasattr(self, "climb"):
@@ -591,27 +605,36 @@ class Bridge:
                     land_drift = max(land_drift, float(np.max(np.abs(xy - xy[0]))))
         out["max_tracking_error_axes_m"] = [round(float(x), 4) for x in axes]
         out["max_tracking_error_m"] = round(float(np.max(axes)), 4)
+        out["max_tracking_error_agent"] = worst[1]
+        out["max_tracking_error_time_s"] = None if worst[2] is None else round(worst[2], 3)
         out["tracking_error_by_agent_m"] = by_agent
         out["climb_max_error_m"] = round(climb_err, 4)
         out["landing_max_drift_m"] = round(land_drift, 4)
         # Minimum Chebyshev distance between actual positions during the plan and the hold.
         t = np.array(self.log_t)
         phase = np.array(self.log_phase)
+        plan_ticks = t[phase == PHASES.index("plan")]
+        if len(plan_ticks) > 2:
+            dt = np.diff(plan_ticks) * 1000
+            out["setpoint_period_ms_p50"] = round(float(np.percentile(dt, 50)), 3)
+            out["setpoint_period_ms_p99"] = round(float(np.percentile(dt, 99)), 3)
         if len(t):
             actual = np.array(self.log_actual)
             mask = np.isin(phase, [PHASES.index(p) for p in ("lead-in", "plan", "hold")])
             stride = max(1, int(len(t) * self.n * self.n / 2e8) + 1) if self.n > 100 else 1
-            best = (math.inf, None)
+            best = (math.inf, None, None)
             for k in np.nonzero(mask)[0][::stride]:
                 row = actual[k]
                 ok = np.all(np.isfinite(row), axis=1)
                 dmin, pair = _min_chebyshev(row[ok])
                 if dmin < best[0]:
                     idx = np.nonzero(ok)[0]
-                    best = (dmin, [self.ids[idx[pair[0]]], self.ids[idx[pair[1]]]] if pair else None)
+                    best = (dmin, [self.ids[idx[pair[0]]], self.ids[idx[pair[1]]]] if pair else None,
+                            float(t[k] - t_plan0 + plan.t0))
             if math.isfinite(best[0]):
                 out["min_distance_m"] = round(float(best[0]), 4)
                 out["min_distance_pair"] = best[1]
+                out["min_distance_time_s"] = round(best[2], 3)
 
     def save_log(self, path) -> None:
         """flight.npz: t (T,) s, actual_enu and desired_enu (T, N, 3) m, phase (T,)

@@ -39,6 +39,7 @@ def main() -> int:
     p.add_argument("--physics-rate", type=float, default=500.0)
     p.add_argument("--seconds", type=float, default=20.0, help="streaming time")
     p.add_argument("--port", type=int, default=24540)
+    p.add_argument("--processes", type=int, default=1, help="dcdc-sitl --processes")
     p.add_argument("--external", action="store_true",
                    help="do not start dcdc-sitl: stream to vehicles already sending to --port "
                         "(e.g. a profiled harness, or PX4 SITL with --per-link 1 ports)")
@@ -51,7 +52,8 @@ def main() -> int:
     harness = None if args.external else subprocess.Popen(
         [exe, "--vehicles", str(n), "--udp", f"127.0.0.1:{args.port}", "--shared-port",
          "--per-link", str(args.per_link), "--telemetry-rate", str(args.telemetry_rate),
-         "--rate", str(args.physics_rate), "--duration", str(total), "--stats"],
+         "--rate", str(args.physics_rate), "--duration", str(total), "--stats",
+         "--processes", str(args.processes)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if harness is not None:
         harness.stdout.readline()  # ready
@@ -117,7 +119,8 @@ def main() -> int:
     dt = np.diff(ticks) * 1000
     telemetry = sum(local_counts.values())
     result = {
-        "vehicles": n, "links": -(-n // args.per_link), "setpoint_rate_hz": args.rate,
+        "vehicles": n, "links": -(-n // args.per_link), "harness_processes": args.processes,
+        "setpoint_rate_hz": args.rate,
         "telemetry_rate_hz": args.telemetry_rate, "physics_rate_hz": args.physics_rate,
         "connect_s": round(connect_s, 2), "heartbeats_from": len(seen),
         "harness_real_time_factor": stats["real_time_factor"],

@@ -291,3 +291,42 @@ def test_faults_silence_rotor_and_loss(sitl):
     assert running.harness.bank.failed == [(0, 2)]
     r = running.harness.report()
     assert r["dropped_out"] > 0
+
+
+def test_several_processes_share_the_team(tmp_path):
+    """dcdc-sitl --processes 2: the links split over two processes, each with
+    its own vehicle bank; addressing unchanged."""
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from mavharness import free_ports
+
+    port = free_ports(2)
+    proc = subprocess.Popen([str(Path(sys.executable).parent / "dcdc-sitl"), "--vehicles", "4",
+                             "--udp", f"127.0.0.1:{port}", "--shared-port", "--per-link", "2",
+                             "--processes", "2", "--stats"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ready = proc.stdout.readline()
+        assert ready.startswith("ready: 4 vehicles (px4), system ids 1..2") and "2 processes" in ready
+        for link in range(2):
+            conn = gcs(port + link)
+            seen = set()
+            end = time.monotonic() + 4
+            while len(seen) < 2 and time.monotonic() < end:
+                m = wait_msg(conn, "HEARTBEAT", 1.0)
+                if m:
+                    seen.add(m.get_srcSystem())
+            assert seen == {1, 2}
+            ack = command(conn, 2, ap.CMD_ARM_DISARM, 1)
+            assert ack is not None and ack.get_srcSystem() == 2
+            conn.close()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
+    import json
+    stats = json.loads([x for x in err.splitlines() if x.startswith("{")][-1])
+    assert stats["vehicles"] == 4 and len(stats["processes"]) == 2

@@ -128,6 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="MAVLink 2 signing key: 32 bytes, 64 hex digits or a passphrase line")
     key.add_argument("--signing-passphrase", metavar="TEXT",
                      help="signing key = SHA-256 of TEXT (as MAVProxy's `signing key`)")
+    p.add_argument("--processes", type=int, default=1,
+                   help="split the links over this many processes, each with its own vehicle "
+                        "bank (default 1; at most one per core helps)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     p.add_argument("--stats", action="store_true", help="print the counters as JSON on exit (stderr)")
     return p
@@ -166,10 +169,98 @@ def options_from_args(args) -> HarnessOptions:
     return options
 
 
+def split(options: HarnessOptions, processes: int) -> list[HarnessOptions]:
+    """One HarnessOptions per process: contiguous whole links."""
+    import dataclasses
+
+    links = options.num_links
+    per = options.per_link if options.shared_port else 1
+    bounds = [round(k * links / processes) for k in range(processes + 1)]
+    parts = []
+    for a, b in zip(bounds, bounds[1:]):
+        lo, hi = a * per, min(b * per, options.vehicles)
+        if lo >= hi:
+            continue
+        spawns = None if options.spawns is None else options.spawns[lo:hi]
+        if spawns is None:
+            from .harness import grid_spawns
+            spawns = grid_spawns(options.vehicles, options.spacing_m, options.ground_z)[lo:hi]
+        parts.append(dataclasses.replace(
+            options, vehicles=hi - lo, first_index=lo, spawns=spawns, seed=options.seed + lo,
+            silence={i - lo: t for i, t in options.silence.items() if lo <= i < hi},
+            rotor_failures=[(i - lo, r, t) for i, r, t in options.rotor_failures if lo <= i < hi]))
+    return parts
+
+
+def _child(options: HarnessOptions, conn) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    harness = Harness(options)
+    try:
+        harness.start()
+    except (ValueError, RuntimeError, OSError) as error:
+        conn.send(("error", str(error)))
+        return
+    signal.signal(signal.SIGTERM, lambda signum, frame: harness.stop())
+    conn.send(("ready", harness.ready_line()))
+    try:
+        harness.run()
+    finally:
+        conn.send(("stats", harness.report()))
+        harness.close()
+
+
+def _run_processes(args, options: HarnessOptions) -> int:
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    children = []
+    for part in split(options, args.processes):
+        parent_end, child_end = ctx.Pipe()
+        proc = ctx.Process(target=_child, args=(part, child_end), daemon=True)
+        proc.start()
+        children.append((proc, parent_end))
+    for proc, conn in children:
+        kind, text = conn.recv()
+        if kind == "error":
+            print(f"dcdc-sitl: error: {text}", file=sys.stderr)
+            for other, _ in children:
+                other.terminate()
+            return EXIT_BAD_INPUT
+    stop = {"signal": False}
+    signal.signal(signal.SIGINT, lambda s, f: stop.update(signal=True))
+    signal.signal(signal.SIGTERM, lambda s, f: stop.update(signal=True))
+    print(Harness(options).ready_line() + f", {len(children)} processes", flush=True)
+    import time
+    end = None if args.duration is None else time.monotonic() + args.duration
+    while not stop["signal"] and (end is None or time.monotonic() < end) and \
+            all(p.is_alive() for p, _ in children):
+        time.sleep(0.1)
+    reports = []
+    for proc, conn in children:
+        proc.terminate()  # SIGTERM: the child stops its loop and reports
+    for proc, conn in children:
+        if conn.poll(10):
+            reports.append(conn.recv()[1])
+        proc.join(5)
+    if args.stats and reports:
+        merged = {"vehicles": sum(r["vehicles"] for r in reports), "processes": reports}
+        for key in ("datagrams_in", "datagrams_out", "dropped_in", "dropped_out", "bad_datagrams",
+                    "setpoints", "setpoints_rejected", "physics_steps", "overrun_steps"):
+            merged[key] = sum(r[key] for r in reports)
+        factors = [r["real_time_factor"] for r in reports if r["real_time_factor"] is not None]
+        merged["real_time_factor"] = min(factors) if factors else None
+        print(json.dumps(merged), file=sys.stderr, flush=True)
+    return 0
+
+
 def main(argv: list[str] | None = None, bank=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         options = options_from_args(args)
+        if args.processes < 1:
+            raise UsageError(f"--processes {args.processes}: must be >= 1")
+        if args.processes > 1:
+            return _run_processes(args, options)
         harness = Harness(options, bank=bank)
         harness.start()
     except (UsageError, ValueError, RuntimeError, OSError) as error:

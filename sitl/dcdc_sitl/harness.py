@@ -70,6 +70,7 @@ class HarnessOptions:
     silence: dict = field(default_factory=dict)   # index -> time s: stops answering from then
     rotor_failures: list = field(default_factory=list)  # (index, rotor, time s)
     layout: str = "plus"              # rotor layout of the vehicle bank
+    first_index: int = 0              # team index of this process's first vehicle (--processes)
 
     def check(self) -> str | None:
         """None when usable, else what is wrong."""
@@ -98,7 +99,14 @@ class HarnessOptions:
             return f"spawns must be ({self.vehicles}, 3), got {np.shape(self.spawns)}"
         if self.signing_key is not None and len(self.signing_key) != 32:
             return "signing key must be 32 bytes"
+        if self.first_index < 0 or (self.shared_port and self.first_index % self.per_link):
+            return "first_index must start a link"
         return None
+
+    @property
+    def first_link(self) -> int:
+        """Team-wide number of this process's first link (its port offset)."""
+        return self.first_index // self.per_link if self.shared_port else self.first_index
 
     @property
     def num_links(self) -> int:
@@ -217,16 +225,18 @@ class Harness:
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
-            sock.bind((o.bind_host, o.local_port + k if o.local_port else 0))
+            sock.bind((o.bind_host, o.local_port + o.first_link + k if o.local_port else 0))
             sock.setblocking(False)
-            link = _Link(k, sock, (o.host, o.port + k), Signing(key, link_id=0) if key else None)
+            link = _Link(k, sock, (o.host, o.port + o.first_link + k),
+                         Signing(key, link_id=0) if key else None)
             self.links.append(link)
             self.selector.register(sock, selectors.EVENT_READ, link)
         self.packers = []
         self.vehicle_link = np.zeros(n, dtype=int)
         for i in range(n):
             k = i // o.per_link if o.shared_port else i
-            sysid = i % o.per_link + 1 if o.shared_port else i % 250 + 1
+            g = o.first_index + i
+            sysid = g % o.per_link + 1 if o.shared_port else g % 250 + 1
             link = self.links[k]
             link.vehicles.append(i)
             link.by_sysid[sysid] = i

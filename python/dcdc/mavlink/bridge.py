@@ -62,6 +62,8 @@ class BridgeOptions:
             return "setpoints must stream at least 1 s before OFFBOARD"
         if not self.climb_speed_ms > 0:
             return "climb speed must be positive"
+        if not self.lead_accel_ms2 > 0:
+            return "lead-in acceleration must be positive"
         if self.command_retries < 0:
             return "command retries must be >= 0"
         return None

@@ -62,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--placement-tolerance", type=float, default=3.0,
                    help="refuse vehicles farther than this from their start spot, m (default 3)")
     p.add_argument("--climb-speed", type=float, default=2.0, help="m/s (default 2)")
+    p.add_argument("--lead-accel", type=float, default=2.0,
+                   help="lead-in/out acceleration to and from the plan's speed, m/s^2 (default 2)")
     p.add_argument("--hold", type=float, default=2.0, help="hold at the end before landing, s")
     p.add_argument("--retries", type=int, default=10, help="command retries (default 10)")
     p.add_argument("--quiet", action="store_true", help="no live view")
@@ -86,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         options = BridgeOptions(
             rate_hz=args.rate, connect_timeout_s=args.timeout, on_lost=args.on_lost,
             command_retries=args.retries, climb_speed_ms=args.climb_speed, hold_s=args.hold,
+            lead_accel_ms2=args.lead_accel,
             placement_tolerance_m=args.placement_tolerance,
             origin=None if args.origin == "auto" else parse_reference(args.origin),
             live_period_s=0.0 if args.quiet else 2.0)

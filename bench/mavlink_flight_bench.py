@@ -1,0 +1,86 @@
+"""A whole flight over MAVLink: a generated team of N agents (the paper's
+ellipse, 60 s), dcdc-sitl with the real vehicle bank under the plan's start,
+and dcdc-mavlink flying it, both on loopback, 50 Hz setpoints, 30 Hz
+telemetry.
+
+    python bench/mavlink_flight_bench.py --vehicles 250
+
+Prints one JSON object: the harness's real-time factor and overruns, the
+bridge's setpoint period p50/p99 (during the plan), CPU seconds per wall
+second of each process, and the bridge's measured tracking error and
+minimum distance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import dcdc
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--vehicles", type=int, default=250)
+    p.add_argument("--per-link", type=int, default=250)
+    p.add_argument("--port", type=int, default=28540)
+    p.add_argument("--loss", type=float, default=0.0)
+    args = p.parse_args()
+    n = args.vehicles
+    bin_dir = Path(sys.executable).parent
+    with tempfile.TemporaryDirectory() as tmp:
+        scenario = dcdc.layered_team(n)
+        plan = dcdc.fit_plan(scenario)
+        plan_path = Path(tmp) / "plan.npz"
+        plan.save(plan_path)
+        n = len(plan.agent_ids)
+        t0 = time.monotonic()
+        harness = subprocess.Popen(
+            [str(bin_dir / "dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{args.port}",
+             "--shared-port", "--per-link", str(args.per_link), "--spawn", str(plan_path),
+             "--loss", str(args.loss), "--stats"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        harness.stdout.readline()
+        b0 = time.monotonic()
+        bridge = subprocess.Popen(
+            [str(bin_dir / "dcdc-mavlink"), "--udp", f"127.0.0.1:{args.port}", "--plan",
+             str(plan_path), "--shared-port", "--per-link", str(args.per_link), "--json",
+             "--quiet", "--climb-speed", "6", "--lead-accel", "3", "--hold", "1",
+             "--timeout", "30"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        out, err = bridge.communicate()
+        bridge_wall = time.monotonic() - b0
+        harness.send_signal(2)
+        _, _, usage = os.wait4(harness.pid, 0)
+        harness_wall = time.monotonic() - t0
+        stats = json.loads([x for x in harness.stderr.read().splitlines() if x.startswith("{")][-1])
+    summary = json.loads(out) if out.strip() else {"error": err[-500:]}
+    import resource
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    result = {
+        "vehicles": n, "links": -(-n // args.per_link), "loss": args.loss,
+        "flight_s": summary.get("seconds"), "bridge_exit_status": bridge.returncode,
+        "harness_real_time_factor": stats["real_time_factor"],
+        "harness_overrun_steps": stats["overrun_steps"],
+        "setpoint_delivery": round(stats["setpoints"] / max(1, summary.get("setpoints_sent", 1)), 4),
+        "bridge_setpoint_period_ms_p50": summary.get("setpoint_period_ms_p50"),
+        "bridge_setpoint_period_ms_p99": summary.get("setpoint_period_ms_p99"),
+        "cpu_per_wall_s_harness": round((usage.ru_utime + usage.ru_stime) / harness_wall, 2),
+        "cpu_per_wall_s_bridge": round((children.ru_utime + children.ru_stime
+                                        - usage.ru_utime - usage.ru_stime) / bridge_wall, 2),
+        "max_tracking_error_m": summary.get("max_tracking_error_m"),
+        "min_distance_m": summary.get("min_distance_m"),
+        "lost": summary.get("lost"), "error": summary.get("error"),
+    }
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

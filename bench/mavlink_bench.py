@@ -111,7 +111,13 @@ def main() -> int:
     if harness is not None:
         _, status, usage = os.wait4(harness.pid, 0)
         stderr = harness.stderr.read()
-        stats = json.loads([line for line in stderr.splitlines() if line.startswith("{")][-1])
+        lines = [line for line in stderr.splitlines() if line.startswith("{")]
+        if not lines:
+            print(stderr[-3000:], file=sys.stderr)
+        stats = json.loads(lines[-1])
+        problems = [line for line in stderr.splitlines() if not line.startswith("{")]
+        if problems:
+            print("\n".join(problems[-20:]), file=sys.stderr)
         harness_cpu = (usage.ru_utime + usage.ru_stime) / (time.monotonic() - t_start)
     else:
         stats = {"real_time_factor": None, "overrun_steps": None, "setpoints": 0}
@@ -133,6 +139,7 @@ def main() -> int:
         "setpoint_period_ms_max": round(float(np.max(dt)), 2),
         "cpu_per_wall_s_harness": round(harness_cpu, 2) if harness_cpu is not None else None,
         "cpu_per_wall_s_ground_station": round(gcs_cpu, 2),
+        "ground_station_link": dict(link.stats),
         "armed_offboard_note": "hover setpoints at 2 m; harness CPU averaged over its whole run",
     }
     print(json.dumps(result, indent=2))

@@ -16,18 +16,25 @@ from collections import Counter
 from .wire import Decoder, Packer, Signing, mavlink2
 
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
+#: What the bridge reads: HEARTBEAT, LOCAL_POSITION_NED, COMMAND_ACK, HOME_POSITION,
+#: EXTENDED_SYS_STATE, STATUSTEXT. Other telemetry is skipped undecoded.
+BRIDGE_MESSAGES = frozenset({0, 32, 77, 242, 245, 253})
+#: Datagrams read per socket per poll: sending on time comes before reading
+#: every telemetry packet (the kernel drops what a slow reader leaves).
+POLL_BUDGET = 256
 
 
 class UdpLinks:
     def __init__(self, host: str, port: int, vehicles: int, shared_port: bool = False,
                  per_link: int = 250, signing_key: bytes | None = None, sysid: int = 255,
-                 compid: int = 190):
+                 compid: int = 190, wanted=BRIDGE_MESSAGES):
         if not 1 <= per_link <= 250:
             raise ValueError(f"per_link must be 1..250, got {per_link}")
         self.host, self.port, self.vehicles = host, port, vehicles
         self.shared_port, self.per_link = shared_port, per_link
         self.count = -(-vehicles // per_link) if shared_port else vehicles
         self.signing_key = signing_key
+        self.wanted = None if wanted is None else set(wanted)
         self.signing = Signing(signing_key) if signing_key else None
         self.packer = Packer(sysid, compid, self.signing)
         self.mav = self.packer.mav  # for *_encode
@@ -53,7 +60,8 @@ class UdpLinks:
                     from None
             sock.setblocking(False)
             self.socks.append(sock)
-            self.decoders.append(Decoder(Signing(self.signing_key) if self.signing_key else None))
+            self.decoders.append(Decoder(Signing(self.signing_key) if self.signing_key else None,
+                                         self.wanted))
             self.selector.register(sock, selectors.EVENT_READ, k)
 
     def expected(self, n: int) -> list[tuple[int, int]]:
@@ -96,7 +104,7 @@ class UdpLinks:
         for skey, _ in self.selector.select(max(0.0, timeout_s)):
             k = skey.data
             sock, decoder = self.socks[k], self.decoders[k]
-            for _ in range(4096):
+            for _ in range(POLL_BUDGET):
                 try:
                     data, addr = sock.recvfrom(4096)
                 except (BlockingIOError, InterruptedError):

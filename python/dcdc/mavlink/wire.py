@@ -140,11 +140,13 @@ class Decoder:
     signature) and decodes the good ones. ``stats`` counts every frame and
     every problem; ``bad_datagrams`` counts datagrams with at least one
     problem (bytes outside a frame, a truncated, corrupt, unknown or
-    rejected frame)."""
+    rejected frame). With ``wanted``, frames of other message ids are
+    skipped without being checked (a ground station that reads few kinds)."""
 
-    def __init__(self, signing: Signing | None = None):
+    def __init__(self, signing: Signing | None = None, wanted: set[int] | None = None):
         self.mav = mavlink2.MAVLink(None)  # no key: signatures are checked here, first
         self.signing = signing
+        self.wanted = wanted  # message ids to decode; others are skipped unread (None: all)
         self.stats: Counter[str] = Counter()
         self.bad_datagrams = 0
         self.datagrams = 0
@@ -187,6 +189,10 @@ class Decoder:
                 self.stats["truncated"] += 1
                 bad = True
                 break
+            if self.wanted is not None and msgid not in self.wanted:
+                self.stats["skipped"] += 1
+                i += total
+                continue
             frame = data[i:i + total]
             msgtype = mavlink2.mavlink_map.get(msgid)
             if msgtype is None:

@@ -30,6 +30,23 @@ from dcdc.mavlink import px4 as ap  # noqa: E402
 from dcdc.mavlink.link import UdpLinks  # noqa: E402
 
 
+def _cpu_seconds(pid: int) -> float:
+    """utime + stime of a process and its descendants, from /proc (Linux)."""
+    total = 0.0
+    tick = os.sysconf("SC_CLK_TCK")
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / tick
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{task}/children") as f:
+                for child in f.read().split():
+                    total += _cpu_seconds(int(child))
+    except (OSError, IndexError, ValueError):
+        pass
+    return total
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--vehicles", type=int, default=250)
@@ -45,7 +62,8 @@ def main() -> int:
                         "(e.g. a profiled harness, or PX4 SITL with --per-link 1 ports)")
     args = p.parse_args()
     n = args.vehicles
-    exe = shutil.which("dcdc-sitl") or str(Path(sys.executable).parent / "dcdc-sitl")
+    beside = Path(sys.executable).parent / "dcdc-sitl"
+    exe = str(beside) if beside.exists() else shutil.which("dcdc-sitl")
     link = UdpLinks("127.0.0.1", args.port, n, shared_port=True, per_link=args.per_link)
     link.open()
     total = args.seconds + 12.0
@@ -82,6 +100,7 @@ def main() -> int:
     ticks: list[float] = []
     sent = 0
     cpu0 = time.process_time()
+    harness_cpu0 = _cpu_seconds(harness.pid) if harness is not None else 0.0
     for k in local_counts:
         local_counts[k] = 0
     t0 = time.monotonic()
@@ -107,6 +126,8 @@ def main() -> int:
         poll(max(0.0, next_tick - time.monotonic()))
     wall = time.monotonic() - t0
     gcs_cpu = (time.process_time() - cpu0) / wall
+    harness_stream_cpu = ((_cpu_seconds(harness.pid) - harness_cpu0) / wall
+                          if harness is not None else None)
     link.close()
     if harness is not None:
         _, status, usage = os.wait4(harness.pid, 0)
@@ -118,7 +139,7 @@ def main() -> int:
         problems = [line for line in stderr.splitlines() if not line.startswith("{")]
         if problems:
             print("\n".join(problems[-20:]), file=sys.stderr)
-        harness_cpu = (usage.ru_utime + usage.ru_stime) / (time.monotonic() - t_start)
+        harness_cpu = harness_stream_cpu
     else:
         stats = {"real_time_factor": None, "overrun_steps": None, "setpoints": 0}
         harness_cpu = None
@@ -140,7 +161,7 @@ def main() -> int:
         "cpu_per_wall_s_harness": round(harness_cpu, 2) if harness_cpu is not None else None,
         "cpu_per_wall_s_ground_station": round(gcs_cpu, 2),
         "ground_station_link": dict(link.stats),
-        "armed_offboard_note": "hover setpoints at 2 m; harness CPU averaged over its whole run",
+        "note": "hover setpoints at 2 m; CPU seconds per wall second while streaming",
     }
     print(json.dumps(result, indent=2))
     return 0

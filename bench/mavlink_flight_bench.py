@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -33,7 +34,9 @@ def main() -> int:
     p.add_argument("--loss", type=float, default=0.0)
     args = p.parse_args()
     n = args.vehicles
-    bin_dir = Path(sys.executable).parent
+    def script(name):
+        beside = Path(sys.executable).parent / name
+        return str(beside) if beside.exists() else shutil.which(name)
     with tempfile.TemporaryDirectory() as tmp:
         scenario = dcdc.layered_team(n)
         plan = dcdc.fit_plan(scenario)
@@ -42,24 +45,31 @@ def main() -> int:
         n = len(plan.agent_ids)
         t0 = time.monotonic()
         harness = subprocess.Popen(
-            [str(bin_dir / "dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{args.port}",
+            [script("dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{args.port}",
              "--shared-port", "--per-link", str(args.per_link), "--spawn", str(plan_path),
              "--loss", str(args.loss), "--stats"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         harness.stdout.readline()
         b0 = time.monotonic()
         bridge = subprocess.Popen(
-            [str(bin_dir / "dcdc-mavlink"), "--udp", f"127.0.0.1:{args.port}", "--plan",
+            [script("dcdc-mavlink"), "--udp", f"127.0.0.1:{args.port}", "--plan",
              str(plan_path), "--shared-port", "--per-link", str(args.per_link), "--json",
              "--quiet", "--climb-speed", "6", "--lead-accel", "3", "--hold", "1",
              "--timeout", "30"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         out, err = bridge.communicate()
         bridge_wall = time.monotonic() - b0
+        if harness.poll() is not None:
+            raise SystemExit(f"dcdc-sitl exited early ({harness.returncode}): "
+                             f"{harness.stderr.read()[-2000:]}\nbridge: {err[-2000:]}")
         harness.send_signal(2)
         _, _, usage = os.wait4(harness.pid, 0)
         harness_wall = time.monotonic() - t0
-        stats = json.loads([x for x in harness.stderr.read().splitlines() if x.startswith("{")][-1])
+        harness_log = harness.stderr.read().splitlines()
+        stats = json.loads([x for x in harness_log if x.startswith("{")][-1])
+        notes = [x for x in harness_log if not x.startswith("{")]
+        if notes:
+            print("\n".join(notes[-10:]), file=sys.stderr)
     summary = json.loads(out) if out.strip() else {"error": err[-500:]}
     import resource
     children = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -68,6 +78,7 @@ def main() -> int:
         "flight_s": summary.get("seconds"), "bridge_exit_status": bridge.returncode,
         "harness_real_time_factor": stats["real_time_factor"],
         "harness_overrun_steps": stats["overrun_steps"],
+        "diverged_vehicles": stats.get("diverged_vehicles"),
         "setpoint_delivery": round(stats["setpoints"] / max(1, summary.get("setpoints_sent", 1)), 4),
         "bridge_setpoint_period_ms_p50": summary.get("setpoint_period_ms_p50"),
         "bridge_setpoint_period_ms_p99": summary.get("setpoint_period_ms_p99"),

@@ -105,3 +105,16 @@ def fresh(conn, mtype, timeout=3.0, cond=None):
         pass
     conn.backlog = []
     return wait_msg(conn, mtype, timeout, cond)
+
+
+def script(name: str) -> str:
+    """An installed console script: the one beside the running interpreter (a
+    venv's) first, then PATH."""
+    import shutil
+    import sys
+    from pathlib import Path
+
+    beside = Path(sys.executable).parent / name
+    found = str(beside) if beside.exists() else shutil.which(name)
+    assert found, f"the {name} console script is not installed (run scripts/setup.sh)"
+    return found

@@ -2,26 +2,21 @@
 real vehicle bank (dcdc.VehicleBank) unless a test says otherwise."""
 
 import json
-import math
-import os
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import dcdc
-from dcdc.mavlink.bridge import Bridge, BridgeError, BridgeOptions, _quintic
+from dcdc.mavlink.bridge import Bridge, BridgeOptions, _quintic
 from dcdc.mavlink.link import UdpLinks
 from dcdc_sitl.cli import load_spawns
 from fake_bank import FakeBank
-from mavharness import free_ports
+from mavharness import free_ports, script
 
 FAST = dict(climb_speed_ms=4.0, hold_s=0.5, live_period_s=0.0, connect_timeout_s=5.0)
-BIN = Path(sys.executable).parent
 
 
 def fly(plan_path, port, n, **options):
@@ -140,14 +135,14 @@ def _spawn(args, **kw):
 def test_command_line_flight_and_sigterm(tiny_plan, tmp_path):
     n = 4
     port = free_ports(n)
-    sitl = _spawn([str(BIN / "dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{port}",
+    sitl = _spawn([script("dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{port}",
                    "--spawn", str(tiny_plan), "--shared-port"])
     try:
         ready = sitl.stdout.readline()
         assert ready.startswith("ready: 4 vehicles (px4), system ids 1..4, sending to shared port "
                                 f"127.0.0.1:{port}"), (ready, sitl.stderr.read())
         log = tmp_path / "flight.npz"
-        run = subprocess.run([str(BIN / "dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan",
+        run = subprocess.run([script("dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan",
                               str(tiny_plan), "--vehicles", str(n), "--shared-port", "--json",
                               "--log", str(log), "--climb-speed", "4", "--hold", "0.5", "--quiet"],
                              capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
@@ -159,7 +154,7 @@ def test_command_line_flight_and_sigterm(tiny_plan, tmp_path):
         assert summary["vehicles"] == n and summary["lost"] == []
         assert log.exists()
         # SIGTERM in flight: every vehicle holds then lands; non-zero status.
-        bridge = _spawn([str(BIN / "dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan",
+        bridge = _spawn([script("dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan",
                          str(tiny_plan), "--vehicles", str(n), "--shared-port", "--json",
                          "--climb-speed", "4", "--hold", "0.5"])
         time.sleep(6.0)
@@ -176,15 +171,15 @@ def test_command_line_flight_and_sigterm(tiny_plan, tmp_path):
 
 
 def test_command_line_errors(tmp_path, short_plan):
-    run = subprocess.run([str(BIN / "dcdc-mavlink"), "--udp", "nowhere", "--plan", str(short_plan)],
+    run = subprocess.run([script("dcdc-mavlink"), "--udp", "nowhere", "--plan", str(short_plan)],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 2 and "--udp 'nowhere': expected HOST:PORT" in run.stderr
-    run = subprocess.run([str(BIN / "dcdc-mavlink"), "--udp", "127.0.0.1:14540", "--plan",
+    run = subprocess.run([script("dcdc-mavlink"), "--udp", "127.0.0.1:14540", "--plan",
                           str(tmp_path / "missing.npz")], capture_output=True, text=True, timeout=60)
     assert run.returncode == 2 and "missing.npz: no such plan file" in run.stderr
-    run = subprocess.run([str(BIN / "dcdc-sitl"), "--vehicles", "2", "--fail-rotor", "3:1@2"],
+    run = subprocess.run([script("dcdc-sitl"), "--vehicles", "2", "--fail-rotor", "3:1@2"],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 2 and "vehicle 3 is not in 1..2" in run.stderr
-    run = subprocess.run([str(BIN / "dcdc-sitl"), "--loss", "1.5"], capture_output=True, text=True,
+    run = subprocess.run([script("dcdc-sitl"), "--loss", "1.5"], capture_output=True, text=True,
                          timeout=60)
     assert run.returncode == 2 and "loss must be in [0, 1)" in run.stderr

@@ -35,8 +35,9 @@ def test_mavproxy_arms_a_signed_vehicle(sitl, tmp_path):
     import threading
     import time
 
-    exe = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
-    if not Path(exe).exists():
+    beside = Path(sys.executable).parent / "mavproxy.py"
+    exe = str(beside) if beside.exists() else shutil.which("mavproxy.py")
+    if not exe:
         pytest.skip("MAVProxy is not installed (pip install MAVProxy)")
     from dcdc.mavlink.wire import key_from_passphrase
     from fake_bank import FakeBank

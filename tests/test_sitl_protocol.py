@@ -298,13 +298,11 @@ def test_several_processes_share_the_team(tmp_path):
     its own vehicle bank; addressing unchanged."""
     import signal
     import subprocess
-    import sys
-    from pathlib import Path
 
-    from mavharness import free_ports
+    from mavharness import free_ports, script
 
     port = free_ports(2)
-    proc = subprocess.Popen([str(Path(sys.executable).parent / "dcdc-sitl"), "--vehicles", "4",
+    proc = subprocess.Popen([script("dcdc-sitl"), "--vehicles", "4",
                              "--udp", f"127.0.0.1:{port}", "--shared-port", "--per-link", "2",
                              "--processes", "2", "--stats"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -330,3 +328,24 @@ def test_several_processes_share_the_team(tmp_path):
     import json
     stats = json.loads([x for x in err.splitlines() if x.startswith("{")][-1])
     assert stats["vehicles"] == 4 and len(stats["processes"]) == 2
+
+
+def test_a_diverged_vehicle_does_not_stop_the_harness(sitl):
+    """Telemetry integers are clamped to their MAVLink types; the vehicle is
+    reported as diverged."""
+    from fake_bank import FakeBank
+
+    class Wild(FakeBank):
+        def state(self):
+            s = super().state()
+            s["velocity"][0] = [400.0, -400.0, 0.0]  # beyond int16 cm/s
+            return s
+
+    running, port = sitl(vehicles=1, bank=Wild(1))
+    conn = gcs(port)
+    wait_msg(conn, "HEARTBEAT")
+    assert command(conn, 1, ap.CMD_SET_MESSAGE_INTERVAL, 33, 50000).result == ap.ACCEPTED
+    glob = fresh(conn, "GLOBAL_POSITION_INT")
+    assert (glob.vx, glob.vy) == (-32768, 32767)  # north -400 m/s, east 400 m/s, clamped
+    assert running.harness.report()["diverged_vehicles"] == 1
+    assert running.thread.is_alive()

@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dcdc.mavlink import px4 as ap
-from dcdc.mavlink.frames import DEFAULT_REFERENCE, GeoReference, enu_to_ned
-from dcdc.mavlink.wire import Decoder, Packer, Signing, mavlink2
+from dcdc.mavlink.frames import DEFAULT_REFERENCE, GeoReference
+from dcdc.mavlink.wire import Decoder, Packer, Signing
 
 from .vehicle import Vehicle
 
@@ -124,6 +124,15 @@ class _Link:
         self.decoder = Decoder(Signing(signing.key) if signing is not None else None)
         self.vehicles: list[int] = []
         self.by_sysid: dict[int, int] = {}
+
+
+def _int(value: float, bits: int) -> int:
+    """A field of a MAVLink integer type: rounded, clamped to its range (a
+    diverged vehicle must not stop the harness), 0 when not finite."""
+    if not math.isfinite(value):
+        return 0
+    lo, hi = (0, (1 << bits) - 1) if bits == 16 else (-(1 << bits), (1 << bits) - 1)
+    return min(hi, max(lo, int(round(value))))
 
 
 def grid_spawns(n: int, spacing_m: float, ground_z: float = 0.0) -> np.ndarray:
@@ -261,6 +270,7 @@ class Harness:
         self.origins = np.array([v.origin_enu for v in self.vehicles])
         self.homes_z = np.array([v.home_enu[2] for v in self.vehicles])
         self.yaw = np.zeros(n)
+        self._diverged = np.zeros(n, dtype=bool)
         self.steps_done = 0
         self.physics_wall_start = None
         self.state = self.bank.state()
@@ -458,6 +468,15 @@ class Harness:
         self.stats["physics_calls"] += 1
         self.state = self.bank.state()
         self.yaw = yaw_from_quaternion(self.state["quaternion"])
+        wild = ~np.all(np.isfinite(self.state["position"]), axis=1) | (
+            np.max(np.abs(self.state["velocity"]), axis=1) > 100.0)
+        if wild.any():
+            for i in np.nonzero(wild & ~self._diverged)[0].tolist():
+                v = self.vehicles[i]
+                self.log(f"dcdc-sitl: vehicle {v.sysid} (index {v.index + o.first_index}) "
+                         f"diverged at {now:.1f} s: position {self.state['position'][i].tolist()}, "
+                         f"velocity {self.state['velocity'][i].tolist()}, mode {v.mode_label()}")
+            self._diverged |= wild
 
     def _telemetry(self, now: float) -> None:
         due = self.next_due <= now
@@ -489,9 +508,9 @@ class Harness:
             lat, lon, alt, rel, hdg = cache.geo[i]
             vx, vy, vz = cache.vel[i]
             msg = mav.global_position_int_encode(
-                ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-                int(round(rel * 1000)), int(round(vx * 100)), int(round(vy * 100)),
-                int(round(vz * 100)), int(round(hdg * 100)) % 36000)
+                ms, _int(lat * 1e7, 31), _int(lon * 1e7, 31), _int(alt * 1000, 31),
+                _int(rel * 1000, 31), _int(vx * 100, 15), _int(vy * 100, 15), _int(vz * 100, 15),
+                _int(hdg * 100, 16) % 36000)
         elif mid == 31:
             msg = mav.attitude_quaternion_encode(ms, *cache.quat[i], *cache.rates[i])
         elif mid == 30:
@@ -602,5 +621,6 @@ class Harness:
             "setpoints_rejected": sum(v.stats["rejected"] for v in self.vehicles),
             "physics_steps": self.steps_done, "physics_calls": self.stats["physics_calls"],
             "overrun_steps": self.stats["overrun_steps"],
+            "diverged_vehicles": int(self._diverged.sum()) if self._started else 0,
             "real_time_factor": sim / wall if wall > 0 else None,
         }

@@ -15,7 +15,6 @@ from __future__ import annotations
 import hashlib
 import hmac
 import os
-import struct
 import time
 from collections import Counter
 from pathlib import Path as FilePath

@@ -32,6 +32,8 @@ def main() -> int:
     p.add_argument("--per-link", type=int, default=250)
     p.add_argument("--port", type=int, default=28540)
     p.add_argument("--loss", type=float, default=0.0)
+    p.add_argument("--log", help="keep the bridge's flight log here (NPZ)")
+    p.add_argument("--summary", help="keep the bridge's summary here (JSON)")
     args = p.parse_args()
     n = args.vehicles
     def script(name):
@@ -55,7 +57,8 @@ def main() -> int:
             [script("dcdc-mavlink"), "--udp", f"127.0.0.1:{args.port}", "--plan",
              str(plan_path), "--shared-port", "--per-link", str(args.per_link), "--json",
              "--quiet", "--climb-speed", "6", "--lead-accel", "3", "--hold", "1",
-             "--timeout", "30"],
+             "--timeout", "30"] + (["--log", args.log] if args.log else [])
+            + (["--summary", args.summary] if args.summary else []),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         out, err = bridge.communicate()
         bridge_wall = time.monotonic() - b0

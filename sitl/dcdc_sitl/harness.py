@@ -39,6 +39,7 @@ STREAMS = {0: 1.0, 1: 1.0, 245: 1.0, 32: None, 33: 0.1, 31: None, 85: 0.1, 30: m
            242: math.inf}
 _STREAM_IDS = list(STREAMS)
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
+MAX_CATCH_UP_S = 1.0  # physics a late loop catches up in one batched call
 
 
 @dataclass
@@ -456,8 +457,11 @@ class Harness:
         due = int((now - self.physics_wall_start) * o.rate_hz) - self.steps_done
         if due <= 0:
             return
-        cap = int(0.1 * o.rate_hz)
-        if due > cap:  # fell behind by more than 0.1 s: drop the excess, count it
+        # A late loop (the process descheduled, a burst of datagrams) catches up
+        # in one call, so simulated time keeps pace with the wall clock; only
+        # more than MAX_CATCH_UP_S behind is dropped (and counted).
+        cap = int(MAX_CATCH_UP_S * o.rate_hz)
+        if due > cap:
             self.stats["overrun_steps"] += due - cap
             self.physics_wall_start += (due - cap) / o.rate_hz
             due = cap

@@ -15,7 +15,7 @@ from collections import deque
 import numpy as np
 
 from dcdc.mavlink import px4 as ap
-from dcdc.mavlink.frames import enu_to_ned, ned_to_enu
+from dcdc.mavlink.frames import enu_to_ned
 from dcdc.mavlink.wire import mavlink2
 
 PARAM_REAL32, PARAM_INT32 = 9, 6
@@ -40,6 +40,8 @@ APM_PARAMS = {
 MAX_POSITION_M = 10_000.0
 MAX_SPEED_MS = 50.0
 MAX_ACCEL_MS2 = 50.0
+
+_NAN3 = np.full(3, np.nan)
 
 SENSORS = (0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x8000 | 0x200000 | 0x10000000)  # gyro accel mag baro GPS motors AHRS prearm
 
@@ -145,7 +147,7 @@ class Vehicle:
         """What the controller tracks now: (position (3,), velocity (3,) or
         NaN, acceleration (3,) or NaN, yaw) in ENU, given the vehicle's
         position ``pos`` and heading ``yaw``; ``dt`` since the last call."""
-        nan3 = np.full(3, np.nan)
+        nan3 = _NAN3  # copied into the harness arrays, never written
         b = self.behaviour
         if not self.armed:
             return np.array([pos[0], pos[1], min(pos[2], self.ground_z)]), nan3, nan3, yaw
@@ -333,29 +335,36 @@ class Vehicle:
         use_yaw = not mask & 1024
         if not (use_p or use_v):
             return self._reject("no_position_or_velocity")
-        p = np.array([msg.x, msg.y, msg.z]) if use_p else None
-        v = np.array([msg.vx, msg.vy, msg.vz]) if use_v else None
-        a = np.array([msg.afx, msg.afy, msg.afz]) if use_a else None
-        used = [x for x in (p, v, a) if x is not None] + ([np.array([msg.yaw])] if use_yaw else [])
-        if not all(np.all(np.isfinite(x)) for x in used):
+        # Plain floats on this path (it runs for every setpoint of every vehicle).
+        p = (msg.x, msg.y, msg.z) if use_p else None
+        v = (msg.vx, msg.vy, msg.vz) if use_v else None
+        a = (msg.afx, msg.afy, msg.afz) if use_a else None
+        isfinite = math.isfinite
+        for group in (p, v, a):
+            if group is not None and not (isfinite(group[0]) and isfinite(group[1])
+                                          and isfinite(group[2])):
+                return self._reject("nan")
+        if use_yaw and not isfinite(msg.yaw):
             return self._reject("nan")
-        if (p is not None and np.max(np.abs(p)) > MAX_POSITION_M
-                or v is not None and np.linalg.norm(v) > MAX_SPEED_MS
-                or a is not None and np.linalg.norm(a) > MAX_ACCEL_MS2
+        if (p is not None and max(abs(p[0]), abs(p[1]), abs(p[2])) > MAX_POSITION_M
+                or v is not None and math.hypot(*v) > MAX_SPEED_MS
+                or a is not None and math.hypot(*a) > MAX_ACCEL_MS2
                 or use_yaw and abs(msg.yaw) > 4 * math.pi):
             return self._reject("range")
-        # Into the shared ENU frame.
+        # Into the shared ENU frame: (north, east, down) -> (east, north, up).
         if frame in (ap.FRAME_BODY_NED, ap.FRAME_BODY_OFFSET_NED):
             c, s = math.cos(math.pi / 2 - yaw), math.sin(math.pi / 2 - yaw)  # vehicle yaw in NED
-            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            p = None if p is None else rot @ p
-            v = None if v is None else rot @ v
-            a = None if a is None else rot @ a
+
+            def rotate(u):
+                return None if u is None else (c * u[0] - s * u[1], s * u[0] + c * u[1], u[2])
+
+            p, v, a = rotate(p), rotate(v), rotate(a)
         p_enu = None
         if p is not None:
-            p_enu = (ned_to_enu(p) + (pos if frame != ap.FRAME_LOCAL_NED else self.origin_enu))
-        target = Target(p_enu, None if v is None else ned_to_enu(v),
-                        None if a is None else ned_to_enu(a),
+            base = pos if frame != ap.FRAME_LOCAL_NED else self.origin_enu
+            p_enu = np.array((p[1] + base[0], p[0] + base[1], base[2] - p[2]))
+        target = Target(p_enu, None if v is None else np.array((v[1], v[0], -v[2])),
+                        None if a is None else np.array((a[1], a[0], -a[2])),
                         (math.pi / 2 - msg.yaw) if use_yaw else None, now, frame, mask,
                         np.array(pos, dtype=float))
         self.target = target

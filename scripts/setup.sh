@@ -54,7 +54,7 @@ fi
 
 # Rebuild the package only when a source changed since the last install: the
 # installed package carries the hash of the sources it was built from.
-stamp=$(cat pyproject.toml CMakeLists.txt $(git ls-files -co --exclude-standard cpp python 2>/dev/null || find cpp python -type f) 2>/dev/null | sha256sum | cut -d' ' -f1)
+stamp=$(cat pyproject.toml CMakeLists.txt $(git ls-files -co --exclude-standard cpp python sitl 2>/dev/null || find cpp python sitl -type f) 2>/dev/null | sha256sum | cut -d' ' -f1)
 installed_stamp() {
   "$PYTHON" - <<'PY' 2>/dev/null
 import pathlib, dcdc

@@ -54,8 +54,9 @@ def test_short_paper_run_flies_over_mavlink(run_dcdc, write_scenario, tmp_path):
     path = write_scenario(("tf = 60.0", "tf = 12.0"))
     out = tmp_path / "out"
     result = run_dcdc("run", str(path), "-o", str(out), "--json", timeout=600)
-    assert result.returncode == 0, (result.stdout[-2000:], result.stderr[-4000:])
     summary = json.loads(result.stdout)
+    assert result.returncode == 0, ({k: v for k, v in summary.items() if k != "seconds_per_stage"},
+                                    result.stderr[-3000:])
     assert summary["certified"] and summary["ok"] and summary["flight_ok"]
     assert summary["flight_max_tracking_error_m"] <= summary["delta_m"]
     assert summary["flight_min_distance_m"] > summary["two_epsilon_m"]

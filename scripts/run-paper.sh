@@ -1,28 +1,12 @@
 #!/usr/bin/env bash
 # The main job on the built-in paper scenario: set up whatever is missing,
-# validate the paper team, write its desired positions along the ellipse,
-# and fit plans (the paper team from random weights, and the gap passage)
-# into out/paper/.
+# then `dcdc run paper`: validate the team, certify its bounds and compute
+# alpha_min, fit and certify the plan, simulate every vehicle under IOFL, fly
+# the plan over MAVLink on a loopback harness, and write the report, all into
+# out/paper/ (or the folder given as the first argument). Exit status 1 when
+# the plan is not certified or an assumption broke.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 scripts/setup.sh
 out=${1:-out/paper}
-mkdir -p "$out"
-dcdc validate paper
-dcdc scenario paper -o "$out/scenario.toml"
-dcdc positions paper --times 0:60:0.5 -o "$out/positions.csv"
-dcdc positions paper --times 0:60:0.5 -o "$out/positions.npz"
-dcdc positions paper --times 0:60:0.5 --alpha 0.5 -o "$out/positions_alpha_0.5.csv"
-dcdc certify-bounds paper --json > "$out/bounds_certificate.json"
-dcdc alpha-min paper --step 0.01 | tee "$out/alpha_min.txt"
-dcdc plan paper --start random --seed 1 -o "$out/plan.npz"
-dcdc certify "$out/plan.npz" --json > "$out/certificate.json"
-dcdc certify "$out/plan.npz"
-dcdc simulate "$out/plan.npz" -o "$out/simulation.npz" --figures "$out/figures"
-dcdc plan examples/gap.toml -o "$out/gap_plan.npz"
-dcdc certify "$out/gap_plan.npz"
-echo "outputs in $out/: scenario.toml, positions.csv, positions.npz, positions_alpha_0.5.csv,"
-echo "  bounds_certificate.json and alpha_min.txt (every admissible weight is safe; the smallest alpha),"
-echo "  plan.npz (the paper team fitted from random weights) and its certificate.json,"
-echo "  gap_plan.npz (the gap passage), simulation.npz (the plan flown under IOFL)"
-echo "  and figures/ (formation, quadcopter 6's x, y, thrust and rotor speeds, weights, distances)"
+dcdc run paper -o "$out"

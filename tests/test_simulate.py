@@ -69,6 +69,17 @@ def test_paper_plan_tracks_within_delta(paper_plan):
     assert se3.t.shape == (0,)
 
 
+def test_rest_start_is_a_transient_that_saturates_se3(rigid_plan):
+    """From rest the plan's 8.4 m/s initial speed must be caught up: the stiff
+    SE(3) loop clips rotors (reported), the slow IOFL poles leave a large error."""
+    se3 = dcdc.simulate(rigid_plan, controller="se3", start="rest", duration_s=3.0, settle_s=0.0)
+    assert se3.summary["saturated"] and se3.summary["saturated_vehicles"] == 16
+    assert se3.saturated[:5].any() and se3.summary["max_rotor_speed_rad_s"] == pytest.approx(285.9, abs=0.1)
+    iofl = dcdc.simulate(rigid_plan, start="rest", duration_s=3.0, settle_s=0.0)
+    assert iofl.summary["max_tracking_error_m"] > 1.0 and not iofl.summary["tracking_within_delta"]
+    assert np.all(np.isfinite(iofl.position))
+
+
 def test_disturbances_change_the_outcome(rigid_plan):
     failed = dcdc.simulate(rigid_plan, duration_s=4.0, settle_s=0.0, record_rate_hz=10,
                            rotor_failures=[(6, 1, 1.0)])
@@ -237,6 +248,10 @@ def test_vehicle_bank_bad_input():
     bank = dcdc.VehicleBank(2, rate_hz=200.0, layout="x", ground_z=None)
     with pytest.raises(ValueError, match="3 rows; the bank has 2"):
         bank.set_positions(np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"position must have shape \(2, 3\)"):
+        bank.set_setpoints(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r"yaw must have shape \(2,\)"):
+        bank.set_setpoints(np.zeros((2, 3)), yaw=np.zeros(3))
     with pytest.raises(ValueError, match=r"shape \(2,\)"):
         bank.set_armed(np.ones(3, bool))
     with pytest.raises(ValueError, match="rotor must be 1..4"):

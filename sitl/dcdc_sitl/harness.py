@@ -40,6 +40,7 @@ STREAMS = {0: 1.0, 1: 1.0, 245: 1.0, 32: None, 33: 0.1, 31: None, 85: 0.1, 30: m
 _STREAM_IDS = list(STREAMS)
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
 MAX_CATCH_UP_S = 1.0  # physics a late loop catches up in one batched call
+MAX_EXTRAPOLATION_S = 0.5  # a position + velocity target advances along its velocity this long
 
 
 @dataclass
@@ -261,6 +262,8 @@ class Harness:
         self.sp_acc = np.full((n, 3), np.nan)
         self.sp_yaw = np.zeros(n)
         self.armed = np.zeros(n, dtype=bool)
+        self.sp_traj = np.zeros(n, dtype=bool)
+        self.sp_time = np.zeros(n)
         self.intervals = np.empty((n, len(STREAMS)))
         for k, mid in enumerate(_STREAM_IDS):
             self.intervals[:, k] = self._default_interval(mid)
@@ -427,6 +430,12 @@ class Harness:
             y = math.nan
         self.sp_pos[i], self.sp_vel[i], self.sp_acc[i], self.sp_yaw[i] = p, vel, acc, y
         self.armed[i] = v.armed
+        t = v.target
+        # A position + velocity target is a trajectory sample: its position
+        # advances along the velocity (and acceleration) until the next one.
+        self.sp_traj[i] = (t is not None and t.position is not None and t.velocity is not None
+                           and (v.behaviour == "offboard" or v.behaviour == "guided" and v.airborne))
+        self.sp_time[i] = t.received_s if t is not None else now
 
     def _logic(self, now: float) -> None:
         dt = now - self._last_logic
@@ -466,7 +475,13 @@ class Harness:
             self.physics_wall_start += (due - cap) / o.rate_hz
             due = cap
         self.bank.set_armed(self.armed)
-        self.bank.set_setpoints(self.sp_pos, self.sp_vel, self.sp_acc, self.sp_yaw)
+        position = self.sp_pos
+        if self.sp_traj.any():
+            age = np.where(self.sp_traj, np.clip(now - self.sp_time, 0.0, MAX_EXTRAPOLATION_S),
+                           0.0)[:, None]
+            acc = np.nan_to_num(self.sp_acc)
+            position = self.sp_pos + np.nan_to_num(self.sp_vel) * age + 0.5 * acc * age**2
+        self.bank.set_setpoints(position, self.sp_vel, self.sp_acc, self.sp_yaw)
         self.bank.step(due / o.rate_hz)
         self.steps_done += due
         self.stats["physics_calls"] += 1

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import dcdc
+from brute_force import brute_force_min
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -35,15 +36,6 @@ def squeeze(tmp_path):
     return path
 
 
-def brute_force_min(plan, dt=0.02):
-    t = np.arange(plan.t0, plan.tf + dt / 2, dt)
-    p = plan.positions(t)
-    gaps = np.abs(p[:, :, None, :] - p[:, None, :, :]).max(axis=3)
-    n = p.shape[1]
-    gaps[:, np.arange(n), np.arange(n)] = np.inf
-    return gaps.min()
-
-
 @settings(max_examples=8, deadline=None)
 @given(seed=st.integers(min_value=0, max_value=10**6))
 def test_bounds_certificate_holds_for_every_admissible_plan(paper, seed):
@@ -52,7 +44,7 @@ def test_bounds_certificate_holds_for_every_admissible_plan(paper, seed):
     bounds = dcdc.certify_bounds(paper, "independent")
     plan = dcdc.Plan(paper, dcdc.random_start(paper, seed))
     assert bounds["clearance_lower_bound_m"] <= plan.certify()["clearance_lower_bound_m"] + 1e-12
-    assert bounds["clearance_lower_bound_m"] <= brute_force_min(plan) + 1e-12
+    assert bounds["clearance_lower_bound_m"] <= brute_force_min(plan, dt=0.02) + 1e-12
 
 
 def test_paper_bounds_certificate_and_witness(paper):

@@ -9,20 +9,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import dcdc
+from brute_force import brute_force_min
 
 
 @pytest.fixture(scope="module")
 def paper():
     return dcdc.load_scenario("paper")
-
-
-def brute_force_min(plan, dt=0.01):
-    t = np.arange(plan.t0, plan.tf + dt / 2, dt)
-    p = plan.positions(t)
-    gaps = np.abs(p[:, :, None, :] - p[:, None, :, :]).max(axis=3)
-    n = p.shape[1]
-    gaps[:, np.arange(n), np.arange(n)] = np.inf
-    return gaps.min()
 
 
 @settings(max_examples=8, deadline=None)

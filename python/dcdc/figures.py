@@ -119,31 +119,8 @@ def write_figures(result: SimulationResult, out_dir: str | FilePath, plan: Plan 
     ax.legend(ncol=4, fontsize=8)
     save(fig, f"quad{agent}_rotors.png")
 
-    # Weights against their bounds.
-    fig, (a_ax, b_ax) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    times = np.linspace(plan.t0, plan.t0 + (t[-1] - t[0]), min(400, max(t.size, 2)))
-    alphas = np.array([plan.alphas(float(s)) for s in times])
-    for j, leader in enumerate(team.boundary_leaders):
-        a_ax.plot(times, alphas[:, j], lw=1, label=f"alpha {leader}")
-    for bound in (team.alpha_min, team.alpha_max):
-        a_ax.axhline(bound, color="k", ls=":", lw=0.8)
-    a_ax.set_ylabel("alpha")
-    a_ax.legend(fontsize=7, ncol=3)
-    a_ax.set_title("weights over time (dotted: bounds)")
-    betas = [plan.betas(float(s)) for s in times]
-    bounds_seen = set()
-    for f, follower in enumerate(team.followers):
-        lo, hi = team.beta_bounds(follower)
-        values = np.array([b[f] for b in betas])
-        color = plt.cm.tab20(f % 20)
-        for j in range(values.shape[1]):
-            b_ax.plot(times, values[:, j], lw=0.7, color=color)
-        for bound in (lo, hi):
-            if bound not in bounds_seen:
-                bounds_seen.add(bound)
-                b_ax.axhline(bound, color="k", ls=":", lw=0.8)
-    b_ax.set_ylabel("beta")
-    b_ax.set_xlabel("t (s)")
+    # Weights against their bounds, over the span the simulation flew.
+    fig = weights_figure(plan, t_end=plan.t0 + (t[-1] - t[0]), samples=min(400, max(t.size, 2)))
     save(fig, "weights.png")
 
     # Minimum pairwise distance.
@@ -176,6 +153,40 @@ def write_figures(result: SimulationResult, out_dir: str | FilePath, plan: Plan 
     ax.set_title("tracking error, every vehicle")
     save(fig, "tracking_error.png")
     return written
+
+
+def weights_figure(plan: Plan, t_end: float | None = None, samples: int = 400):
+    """A matplotlib figure of every alpha and beta of `plan` over
+    [t0, t_end] (default: the whole plan) against its bounds (dotted)."""
+    plt = _pyplot()
+    team = plan.scenario.team
+    t_end = plan.tf if t_end is None else min(float(t_end), plan.tf)
+    fig, (a_ax, b_ax) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    times = np.linspace(plan.t0, t_end, max(int(samples), 2))
+    alphas = np.array([plan.alphas(float(s)) for s in times])
+    for j, leader in enumerate(team.boundary_leaders):
+        a_ax.plot(times, alphas[:, j], lw=1, label=f"alpha {leader}")
+    for bound in (team.alpha_min, team.alpha_max):
+        a_ax.axhline(bound, color="k", ls=":", lw=0.8)
+    a_ax.set_ylabel("alpha")
+    a_ax.legend(fontsize=7, ncol=3)
+    a_ax.set_title("weights over time (dotted: bounds)")
+    betas = [plan.betas(float(s)) for s in times]
+    bounds_seen = set()
+    for f, follower in enumerate(team.followers):
+        lo, hi = team.beta_bounds(follower)
+        values = np.array([b[f] for b in betas])
+        color = plt.cm.tab20(f % 20)
+        for j in range(values.shape[1]):
+            b_ax.plot(times, values[:, j], lw=0.7, color=color)
+        for bound in (lo, hi):
+            if bound not in bounds_seen:
+                bounds_seen.add(bound)
+                b_ax.axhline(bound, color="k", ls=":", lw=0.8)
+    b_ax.set_ylabel("beta")
+    b_ax.set_xlabel("t (s)")
+    fig.tight_layout()
+    return fig
 
 
 def _vehicle(result: SimulationResult, key: str) -> float | None:

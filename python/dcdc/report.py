@@ -1,0 +1,694 @@
+"""The self-contained HTML report of an output folder (``dcdc report DIR``).
+
+:func:`write_report` reads what the pipeline wrote into an output folder and
+writes ``DIR/report.html`` and the PNG figures ``DIR/figures/*.png``. The
+HTML opens from disk with no network: CSS and JavaScript are inline, the
+figures are embedded as base64 data URIs and the animation's data as JSON.
+
+Files read (only ``plan.npz`` is required):
+
+* ``plan.npz``          the plan (:func:`dcdc.load_plan`)
+* ``certificate.json``  the plan certificate (``plan.certify()``)
+* ``bounds.json``       ``{"certificate": certify_bounds(...), "alpha_min": alpha_min(...)}``
+* ``simulation.npz``    a simulation result (:func:`dcdc.load_result`)
+* ``flight.npz``        a MAVLink flight log: ``t`` (T,) s, ``actual_enu`` and
+  ``desired_enu`` (T, N, 3) ENU m, ``phase`` (T,) index into ``phases``
+  (strings), ``agent_ids`` (N,), ``t_plan_start`` s (plan time is
+  ``t - t_plan_start + plan.t0``; only rows of phase "plan" are drawn)
+* ``summary.json``      the run summary (when no summary is passed)
+
+See docs/report.md for what each section shows and how it is tested.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from pathlib import Path as FilePath
+from typing import Any
+
+import numpy as np
+
+from .plan import Plan, load_plan
+
+# The animation keeps the file small: at most this many frames, and at most
+# about this many drawn points (frames x agents) in total.
+MAX_FRAMES = 600
+POINT_BUDGET = 400_000
+MAX_DRAWN_AGENTS = 2000
+# Pairs closer than this multiple of the required distance are highlighted.
+CLOSE_FACTOR = 1.5
+MAX_CLOSE_PAIRS_PER_FRAME = 200
+LAYER_COLORS = ["#e6550d", "#3182bd", "#31a354", "#756bb1", "#636363", "#d6616b", "#8c6d31"]
+
+
+# ---------------------------------------------------------------- inputs
+
+def _read_json(path: FilePath) -> dict[str, Any] | None:
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except ValueError as error:
+        raise ValueError(f"{path}: not valid JSON: {error}") from None
+
+
+def _jsonable(value: Any) -> Any:
+    """numpy scalars/arrays and non-finite floats made JSON-safe (NaN/inf -> None)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return _jsonable(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+class Flight:
+    """The "plan" phase of a flight log, on the plan's clock."""
+
+    def __init__(self, path: FilePath, plan: Plan):
+        with np.load(path, allow_pickle=False) as data:
+            fields = {k: data[k] for k in data.files}
+        missing = [k for k in ("t", "actual_enu", "desired_enu", "agent_ids") if k not in fields]
+        if missing:
+            raise ValueError(f"{path}: not a flight log: missing {', '.join(missing)}")
+        t = np.asarray(fields["t"], dtype=float)
+        rows = np.ones(t.size, dtype=bool)
+        if "phase" in fields and "phases" in fields:
+            names = [str(p) for p in fields["phases"]]
+            if "plan" in names:
+                rows = np.asarray(fields["phase"]) == names.index("plan")
+        t_plan_start = float(fields["t_plan_start"]) if "t_plan_start" in fields else float(t[0])
+        self.t = t[rows] - t_plan_start + plan.t0
+        self.actual = np.asarray(fields["actual_enu"], dtype=float)[rows]
+        self.desired = np.asarray(fields["desired_enu"], dtype=float)[rows]
+        self.agent_ids = np.asarray(fields["agent_ids"]).astype(int)
+
+    def index_of(self, agent_id: int) -> int:
+        hits = np.flatnonzero(self.agent_ids == agent_id)
+        if hits.size == 0:
+            raise ValueError(f"agent {agent_id} is not in the flight log")
+        return int(hits[0])
+
+    def tracking_error(self) -> np.ndarray:
+        """(T, N) per-axis maximum |actual - desired|, m."""
+        return np.abs(self.actual - self.desired).max(axis=2)
+
+
+# ---------------------------------------------------------------- geometry
+
+def closest_pairs(positions: np.ndarray, times: np.ndarray, agent_ids, k: int = 10) -> list[dict]:
+    """The k pairs whose minimum Chebyshev distance over the time grid is
+    smallest: [{pair: [id, id], min_distance_m, time_s}], closest first.
+
+    Exact on the grid: a pair among the k closest at its worst time is among
+    each member's k nearest neighbours there, so a k+1-nearest query per
+    time (scipy's cKDTree, p = inf) finds it without testing all pairs.
+    """
+    from scipy.spatial import cKDTree
+
+    n = positions.shape[1]
+    if n < 2:
+        return []
+    q = min(n, k + 1)
+    best: dict[tuple[int, int], tuple[float, float]] = {}
+    for t, p in zip(times, positions):
+        dist, idx = cKDTree(p).query(p, k=q, p=np.inf)
+        for i in range(n):
+            for d, j in zip(dist[i, 1:], idx[i, 1:]):
+                key = (i, int(j)) if i < j else (int(j), i)
+                if key not in best or d < best[key][0]:
+                    best[key] = (float(d), float(t))
+    ranked = sorted(best.items(), key=lambda item: item[1][0])[:k]
+    return [{"pair": [int(agent_ids[a]), int(agent_ids[b])], "min_distance_m": d, "time_s": t}
+            for (a, b), (d, t) in ranked]
+
+
+def _close_pairs(p: np.ndarray, radius: float) -> list[list[int]]:
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(p).query_pairs(radius, p=np.inf, output_type="ndarray")
+    if len(pairs) > MAX_CLOSE_PAIRS_PER_FRAME:
+        d = np.abs(p[pairs[:, 0]] - p[pairs[:, 1]]).max(axis=1)
+        pairs = pairs[np.argsort(d)[:MAX_CLOSE_PAIRS_PER_FRAME]]
+    return pairs.tolist()
+
+
+def animation_data(plan: Plan, required_m: float) -> dict[str, Any]:
+    """Frames of desired positions (integer cm) for the 3-D view, the drawn
+    agents, their layers, the path, and per frame the pairs (indices into the
+    drawn agents) within CLOSE_FACTOR x required_m."""
+    team = plan.scenario.team
+    ids = list(team.agent_ids)
+    n = len(ids)
+    drawn = np.arange(n)
+    if n > MAX_DRAWN_AGENTS:  # every k-th agent, but always the primary leaders
+        leaders = [ids.index(i) for i in list(team.boundary_leaders) + [team.core_leader]]
+        drawn = np.unique(np.concatenate([np.linspace(0, n - 1, MAX_DRAWN_AGENTS).round().astype(int),
+                                          leaders]))
+    frames = int(max(2, min(MAX_FRAMES, POINT_BUDGET // max(len(drawn), 1))))
+    times = np.linspace(plan.t0, plan.tf, frames)
+    pos = plan.positions(times)
+    close = [_close_pairs(p[drawn], CLOSE_FACTOR * required_m) for p in pos]
+    path = plan.deformation.path.evaluate(np.linspace(plan.t0, plan.tf, 200), 0)
+    return {
+        "t": np.round(times, 3).tolist(),
+        "ids": [ids[i] for i in drawn],
+        "layers": [int(team.layer(ids[i])) for i in drawn],
+        "agents": n,
+        "cm": np.round(pos[:, drawn, :] * 100).astype(np.int64).tolist(),
+        "close": close,
+        "close_m": CLOSE_FACTOR * required_m,
+        "required_m": required_m,
+        "path_cm": np.round(path * 100).astype(np.int64).tolist(),
+        "colors": LAYER_COLORS,
+    }
+
+
+def team_svg(plan: Plan, width: int = 640, height: int = 480) -> str:
+    """The team at its reference positions (x east, y north) as inline SVG:
+    edges leader -> follower, agents colored by layer, labelled by id."""
+    team = plan.scenario.team
+    ids = list(team.agent_ids)
+    refs = np.asarray(team.references, dtype=float)[:2].T  # (N, 2)
+    lo, hi = refs.min(axis=0), refs.max(axis=0)
+    span = np.maximum(hi - lo, 1e-9)
+    pad = 30
+    scale = min((width - 2 * pad) / span[0], (height - 2 * pad) / span[1])
+    centre = (lo + hi) / 2
+
+    def xy(k: int) -> tuple[float, float]:
+        x = width / 2 + (refs[k, 0] - centre[0]) * scale
+        y = height / 2 - (refs[k, 1] - centre[1]) * scale
+        return round(float(x), 1), round(float(y), 1)
+
+    many = len(ids) > 300
+    parts = [f'<svg viewBox="0 0 {width} {height}" '
+             f'width="{width}" height="{height}" class="team">',
+             '<defs><marker id="arrow" viewBox="0 0 10 10" refX="10" refY="5" markerWidth="5" '
+             'markerHeight="5" orient="auto"><path d="M0,0 L10,5 L0,10 z" fill="#999"/></marker></defs>']
+    edges = []
+    for f in team.followers:
+        for leader in team.leaders(f):
+            (x1, y1), (x2, y2) = xy(ids.index(leader)), xy(ids.index(f))
+            edges.append(f'<line x1="{x1}" y1="{y1}" x2="{x2}" y2="{y2}"'
+                         + ("" if many else ' marker-end="url(#arrow)"') + "/>")
+    parts.append('<g stroke="#999" stroke-width="0.8">' + "".join(edges) + "</g>")
+    r = 2 if many else 9
+    for k, i in enumerate(ids):
+        x, y = xy(k)
+        color = LAYER_COLORS[(team.layer(i) - 1) % len(LAYER_COLORS)]
+        parts.append(f'<circle cx="{x}" cy="{y}" r="{r}" fill="{color}"><title>agent {i}, '
+                     f'layer {team.layer(i)}</title></circle>')
+        if not many:
+            parts.append(f'<text x="{x}" y="{y + 3.5}" text-anchor="middle" font-size="9" '
+                         f'fill="#fff">{i}</text>')
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+# ---------------------------------------------------------------- figures
+
+def _pyplot():
+    from .figures import _pyplot as pyplot
+
+    return pyplot()
+
+
+def flight_figures(flight: Flight, out_dir: FilePath, agent: int, epsilon_m: float | None,
+                   delta_m: float | None, dpi: int = 120) -> dict[str, FilePath]:
+    """Flight counterparts of the simulation's figures: flight_x.png,
+    flight_y.png (agent's actual vs desired), flight_tracking_error.png,
+    flight_min_distance.png. Returns {name: path}."""
+    from scipy.spatial import cKDTree
+
+    plt = _pyplot()
+    out: dict[str, FilePath] = {}
+
+    def save(fig, name: str) -> None:
+        path = out_dir / name
+        fig.tight_layout()
+        fig.savefig(path, dpi=dpi)
+        plt.close(fig)
+        out[name] = path
+
+    t = flight.t
+    if t.size == 0:
+        return out
+    index = flight.index_of(agent)
+    for axis, name in ((0, "x"), (1, "y")):
+        fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5), sharex=True,
+                                          gridspec_kw={"height_ratios": [3, 1]})
+        top.plot(t, flight.desired[:, index, axis], "k--", lw=1.2, label="desired")
+        top.plot(t, flight.actual[:, index, axis], color="C0", lw=1, label="actual (flight)")
+        top.set_ylabel(f"{name} (m)")
+        top.legend()
+        top.set_title(f"quadcopter {agent}: {name} (MAVLink flight)")
+        bottom.plot(t, flight.actual[:, index, axis] - flight.desired[:, index, axis], color="C3", lw=1)
+        bottom.set_ylabel("error (m)")
+        bottom.set_xlabel("plan time t (s)")
+        save(fig, f"flight_{name}.png")
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.semilogy(t, np.maximum(flight.tracking_error(), 1e-16), lw=0.6)
+    if delta_m is not None:
+        ax.axhline(delta_m, color="C3", ls="--", label=f"delta = {delta_m:g} m")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("plan time t (s)")
+    ax.set_ylabel("max-axis error (m)")
+    ax.set_title("tracking error, every vehicle (MAVLink flight)")
+    save(fig, "flight_tracking_error.png")
+
+    if flight.actual.shape[1] >= 2:
+        rows = np.unique(np.linspace(0, t.size - 1, min(t.size, 400)).round().astype(int))
+        dmin = [float(cKDTree(p).query(p, k=2, p=np.inf)[0][:, 1].min()) for p in flight.actual[rows]]
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        ax.plot(t[rows], dmin, lw=1, label="min Chebyshev distance (actual, flight)")
+        if epsilon_m is not None:
+            ax.axhline(2 * epsilon_m, color="C3", ls="--", label=f"2 epsilon = {2 * epsilon_m:g} m")
+        ax.set_ylim(bottom=0)
+        ax.set_xlabel("plan time t (s)")
+        ax.set_ylabel("distance (m)")
+        ax.legend(fontsize=8)
+        save(fig, "flight_min_distance.png")
+    return out
+
+
+def _img(path: FilePath | None, caption: str) -> str:
+    if path is None or not path.exists():
+        return f'<figure class="missing"><div>not available</div><figcaption>{html.escape(caption)}</figcaption></figure>'
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return (f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'
+            f'<figcaption>{html.escape(caption)} <code>figures/{html.escape(path.name)}</code>'
+            '</figcaption></figure>')
+
+
+# ---------------------------------------------------------------- HTML pieces
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}" if math.isfinite(value) else str(value)
+    if value is None:
+        return "–"
+    if isinstance(value, (list, tuple)) and len(value) <= 8 and all(
+            isinstance(v, (int, float, str)) for v in value):
+        return ", ".join(_fmt(v) for v in value)
+    if isinstance(value, (dict, list, tuple)):
+        text = json.dumps(_jsonable(value))
+        return text if len(text) < 200 else text[:197] + "..."
+    return str(value)
+
+
+def _table(rows: dict[str, Any] | list[tuple[str, Any]], cls: str = "kv") -> str:
+    items = rows.items() if isinstance(rows, dict) else rows
+    body = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(_fmt(v))}</td></tr>"
+                   for k, v in items)
+    return f'<table class="{cls}">{body}</table>'
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    rows: list[tuple[str, Any]] = []
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict) and v and len(v) <= 20:
+            rows.extend(_flatten(v, name + "."))
+        else:
+            rows.append((name, v))
+    return rows
+
+
+def _verdict(ok: bool | None, yes: str, no: str) -> str:
+    if ok is None:
+        return '<span class="badge na">n/a</span>'
+    return f'<span class="badge {"ok" if ok else "bad"}">{html.escape(yes if ok else no)}</span>'
+
+
+CERT_KEYS = ("safe", "clearance_lower_bound_m", "sampled_min_m", "required_m", "worst_pair",
+             "worst_time_s", "containment_ok", "max_constraint_violation", "delta_m", "epsilon_m",
+             "segments", "segment_s", "candidate_pairs", "max_interpolation_error_m", "seconds")
+BOUNDS_KEYS = ("safe", "mode", "clearance_lower_bound_m", "clearance_upper_bound_m", "required_m",
+               "worst_pair", "uncertifiable_pairs", "seconds")
+ALPHA_KEYS = ("mode", "found", "alpha_min", "alpha_max", "binding_pair", "table_ii_alpha_min",
+              "clearance_at_unit_alpha_m", "evaluations", "seconds")
+
+
+def _layers_table(plan: Plan) -> str:
+    team = plan.scenario.team
+    by_layer: dict[int, list[int]] = {}
+    for i in team.agent_ids:
+        by_layer.setdefault(int(team.layer(i)), []).append(int(i))
+    rows = []
+    for layer, members in sorted(by_layer.items()):
+        color = LAYER_COLORS[(layer - 1) % len(LAYER_COLORS)]
+        if layer == 1:
+            bounds = f"alpha in [{team.alpha_min:g}, {team.alpha_max:g}]"
+        else:
+            bs = sorted({tuple(team.beta_bounds(i)) for i in members})
+            bounds = "; ".join(f"beta in [{lo:g}, {hi:g}]" for lo, hi in bs)
+        shown = ", ".join(map(str, members[:40])) + (f", ... ({len(members)} agents)"
+                                                      if len(members) > 40 else "")
+        rows.append(f'<tr><th><span class="dot" style="background:{color}"></span>L{layer}</th>'
+                    f"<td>{html.escape(shown)}</td><td>{html.escape(bounds)}</td></tr>")
+    leads = []
+    for f in team.followers[:60]:
+        leads.append(f"{f} &larr; {', '.join(map(str, team.leaders(f)))}")
+    more = f" ... ({len(team.followers)} followers)" if len(team.followers) > 60 else ""
+    return ('<table class="grid"><tr><th>layer</th><th>new agents</th><th>bounds</th></tr>'
+            + "".join(rows) + "</table>"
+            + f"<p class=\"small\">boundary leaders {', '.join(map(str, team.boundary_leaders))}; "
+              f"core leader {team.core_leader}. In-neighbours: {'; '.join(leads)}{more}</p>")
+
+
+def _pairs_table(pairs: list[dict], required_m: float) -> str:
+    rows = "".join(
+        f'<tr class="{"near" if p["min_distance_m"] <= CLOSE_FACTOR * required_m else ""}">'
+        f"<td>{k + 1}</td><td>{p['pair'][0]} &ndash; {p['pair'][1]}</td>"
+        f"<td>{p['min_distance_m']:.3f}</td><td>{p['min_distance_m'] / required_m:.2f}</td>"
+        f"<td>{p['time_s']:.2f}</td></tr>" for k, p in enumerate(pairs))
+    return ('<table class="grid"><tr><th>#</th><th>pair</th><th>min Chebyshev distance (m)</th>'
+            "<th>/ required</th><th>at t (s)</th></tr>" + rows + "</table>")
+
+
+# ---------------------------------------------------------------- the report
+
+def write_report(out_dir: str | FilePath, summary: dict | None = None,
+                 output: str | FilePath | None = None, agent: int | None = None) -> FilePath:
+    """Write ``out_dir/report.html`` (or `output`) and ``out_dir/figures/*.png``
+    from the files of an output folder (module docstring); returns the HTML path.
+
+    summary: the run summary shown at the top (default: ``out_dir/summary.json``
+    when present). agent: id of the vehicle of the per-vehicle figures
+    (default 6, the paper's, when the team has it, else the last agent).
+    Only ``plan.npz`` is required; a missing input leaves its section saying so.
+    """
+    out_dir = FilePath(out_dir)
+    plan_path = out_dir / "plan.npz"
+    plan = load_plan(plan_path)
+    team = plan.scenario.team
+    ids = list(team.agent_ids)
+    if agent is None:
+        agent = 6 if 6 in ids else ids[-1]
+    if summary is None:
+        summary = _read_json(out_dir / "summary.json")
+    certificate = _read_json(out_dir / "certificate.json")
+    bounds = _read_json(out_dir / "bounds.json") or {}
+    figures_dir = out_dir / "figures"
+    figures_dir.mkdir(parents=True, exist_ok=True)
+    notes: list[str] = []
+
+    required = float((certificate or {}).get("required_m") or plan.scenario.required_m)
+    delta = float((certificate or {}).get("delta_m") or plan.scenario.delta_m)
+    epsilon = float((certificate or {}).get("epsilon_m") or plan.scenario.epsilon_m)
+
+    # Figures: the simulation's (figures.py), the whole plan's weights, the flight's.
+    from .figures import weights_figure
+
+    plt = _pyplot()
+    fig = weights_figure(plan)
+    fig.savefig(figures_dir / "plan_weights.png", dpi=120)
+    plt.close(fig)
+    sim_figs: dict[str, FilePath] = {}
+    sim_summary: dict[str, Any] | None = None
+    sim_path = out_dir / "simulation.npz"
+    if sim_path.exists():
+        from .figures import write_figures
+        from .simulate import load_result
+
+        result = load_result(sim_path)
+        sim_summary = result.summary
+        try:
+            sim_figs = {p.name: p for p in write_figures(result, figures_dir, plan=plan, agent=agent)}
+        except ValueError as error:
+            notes.append(f"simulation figures: {error}")
+    else:
+        notes.append("no simulation.npz: the simulation's figures are missing")
+    flight_figs: dict[str, FilePath] = {}
+    flight_info: dict[str, Any] | None = None
+    flight_path = out_dir / "flight.npz"
+    if flight_path.exists():
+        flight = Flight(flight_path, plan)
+        flight_figs = flight_figures(flight, figures_dir, agent, epsilon, delta)
+        if flight.t.size:
+            err = flight.tracking_error()
+            flight_info = {"samples (plan phase)": int(flight.t.size),
+                           "plan time span_s": [round(float(flight.t[0]), 3), round(float(flight.t[-1]), 3)],
+                           "max_tracking_error_m": float(err.max()),
+                           "tracking_within_delta": bool(err.max() <= delta)}
+    else:
+        notes.append("no flight.npz (e.g. --no-fly): the flight's figures are missing")
+
+    # The closest pairs of the plan on a time grid, and the animation's data.
+    grid = np.linspace(plan.t0, plan.tf, 241)
+    pairs = closest_pairs(plan.positions(grid), grid, ids, k=10)
+    anim = animation_data(plan, required)
+    data = {"scenario": plan.scenario.name, "t0": plan.t0, "tf": plan.tf,
+            "closest_pairs": pairs, "animation": anim,
+            "certificate": certificate, "bounds": bounds, "summary": summary}
+    data_json = json.dumps(_jsonable(data), separators=(",", ":"), allow_nan=False)
+    data_json = data_json.replace("</", "<\\/")
+
+    sections: list[str] = []
+    sections.append("<section id=\"summary\"><h2>Summary</h2>"
+                    + (_table(_flatten(summary)) if summary else "<p>no run summary (summary.json)</p>")
+                    + (f"<ul class=\"notes\">{''.join(f'<li>{html.escape(n)}</li>' for n in notes)}</ul>"
+                       if notes else "") + "</section>")
+    sections.append(
+        '<section id="view3d"><h2>The team along its path (desired positions)</h2>'
+        '<div class="viewer"><canvas id="view" width="900" height="560"></canvas>'
+        '<div class="controls"><button id="play" type="button">pause</button>'
+        '<input id="scrub" type="range" min="0" value="0" step="1">'
+        '<span id="time">t = 0 s</span></div>'
+        f'<p class="small">Drag to orbit, wheel to zoom. Red lines: pairs within '
+        f"{CLOSE_FACTOR:g} &times; required = {CLOSE_FACTOR * required:.2f} m (Chebyshev). "
+        f"{len(anim['ids'])} of {anim['agents']} agents drawn, {len(anim['t'])} frames.</p></div></section>")
+    sections.append('<section id="team"><h2>Team: layers and graph</h2><div class="row">'
+                    + team_svg(plan) + "<div>" + _layers_table(plan) + "</div></div></section>")
+    sections.append('<section id="weights"><h2>Weights over time against their bounds</h2>'
+                    + _img(figures_dir / "plan_weights.png", "every alpha and beta over the whole plan")
+                    + "</section>")
+    cert_html = "<h3>Plan certificate " + _verdict(certificate.get("safe") if certificate else None,
+                                                    "safe", "NOT certified") + "</h3>"
+    if certificate:
+        cert_html += _table([(k, certificate.get(k)) for k in CERT_KEYS if k in certificate])
+        cert_html += "<ul class=\"small\">" + "".join(
+            f"<li>{html.escape(a)}</li>" for a in certificate.get("assumptions", [])) + "</ul>"
+    else:
+        cert_html += "<p>no certificate.json</p>"
+    bc, am = bounds.get("certificate"), bounds.get("alpha_min")
+    cert_html += "<h3>Bounds certificate " + _verdict(bc.get("safe") if bc else None, "safe",
+                                                       "not safe") + "</h3>"
+    cert_html += _table([(k, bc.get(k)) for k in BOUNDS_KEYS if k in bc]) if bc else "<p>no bounds.json</p>"
+    if am:
+        cert_html += "<h3>alpha_min</h3>" + _table([(k, am.get(k)) for k in ALPHA_KEYS if k in am])
+    cert_html += (f"<h3>Closest pairs of the plan</h3><p class=\"small\">minimum Chebyshev distance "
+                  f"of desired positions on {grid.size} times over [{plan.t0:g}, {plan.tf:g}] s; "
+                  f"required 2 (delta + epsilon) = {required:.3f} m. The certificate's bound holds "
+                  "over continuous time; this table is sampled.</p>" + _pairs_table(pairs, required))
+    sections.append('<section id="certificate"><h2>Safety certificates</h2>' + cert_html + "</section>")
+
+    def side(sim_name: str | None, flight_name: str | None, caption: str) -> str:
+        return ('<div class="pair">'
+                + _img(sim_figs.get(sim_name) if sim_name else None, f"simulation: {caption}")
+                + _img(flight_figs.get(flight_name) if flight_name else None, f"flight: {caption}")
+                + "</div>")
+
+    info = "<div class=\"row\">"
+    if sim_summary:
+        keys = ("controller", "duration_s", "max_tracking_error_m", "tracking_within_delta",
+                "min_actual_distance_m", "distance_above_2epsilon", "certificate_held", "saturated")
+        info += "<div><h3>simulation</h3>" + _table([(k, sim_summary.get(k)) for k in keys]) + "</div>"
+    if flight_info:
+        info += "<div><h3>flight</h3>" + _table(flight_info) + "</div>"
+    info += "</div>"
+    sections.append(
+        '<section id="figures"><h2>The paper\'s figures: simulation and MAVLink flight</h2>' + info
+        + side(f"quad{agent}_x.png", "flight_x.png", f"quadcopter {agent}, x (Fig. 4)")
+        + side(f"quad{agent}_y.png", "flight_y.png", f"quadcopter {agent}, y (Fig. 5)")
+        + side("tracking_error.png", "flight_tracking_error.png", "tracking error against delta")
+        + side("min_distance.png", "flight_min_distance.png", "minimum distance against 2 epsilon")
+        + '<div class="pair">' + _img(sim_figs.get("formation.png"), "simulation: formation (Fig. 3)")
+        + _img(sim_figs.get(f"quad{agent}_thrust.png"), f"simulation: quadcopter {agent} thrust (Fig. 6)")
+        + "</div><div class=\"pair\">"
+        + _img(sim_figs.get(f"quad{agent}_rotors.png"), f"simulation: quadcopter {agent} rotor speeds (Fig. 7)")
+        + "</div><p class=\"small\">The flight log has no thrust or rotor speeds.</p></section>")
+
+    title = f"dcdc report: {plan.scenario.name}"
+    page = (_TEMPLATE.replace("%TITLE%", html.escape(title))
+            .replace("%CSS%", _CSS)
+            .replace("%HEADER%", f"<h1>{html.escape(title)}</h1><p>{html.escape(plan.scenario.description)}"
+                                 f" &mdash; {len(ids)} agents, t in [{plan.t0:g}, {plan.tf:g}] s</p>")
+            .replace("%SECTIONS%", "\n".join(sections))
+            .replace("%DATA%", data_json)
+            .replace("%JS%", _JS))
+    target = FilePath(output) if output is not None else out_dir / "report.html"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(page, encoding="utf-8")
+    return target
+
+
+_TEMPLATE = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>%TITLE%</title><style>%CSS%</style></head>
+<body><header>%HEADER%<div id="status" data-status="pending">script not run</div></header>
+<nav><a href="#summary">summary</a> <a href="#view3d">3-D view</a> <a href="#team">team</a>
+<a href="#weights">weights</a> <a href="#certificate">certificates</a> <a href="#figures">figures</a></nav>
+<main>
+%SECTIONS%
+</main>
+<script type="application/json" id="dcdc-data">%DATA%</script>
+<script>%JS%</script>
+</body></html>
+"""
+
+_CSS = """
+body{font:14px/1.45 system-ui,sans-serif;margin:0;color:#222;background:#fafafa}
+header{padding:12px 24px;background:#1f2a38;color:#eee}header h1{margin:0 0 4px;font-size:22px}
+header p{margin:0;color:#bbb}
+#status{font:12px monospace;margin-top:6px}#status[data-status=ok]{color:#7c7}
+#status[data-status=error]{color:#f77}
+nav{padding:6px 24px;background:#e8ebef}nav a{margin-right:12px;color:#246}
+main{padding:0 24px 40px}section{margin:18px 0;border-bottom:1px solid #ddd;padding-bottom:12px}
+h2{font-size:18px;margin:12px 0}h3{font-size:15px;margin:10px 0 6px}
+table{border-collapse:collapse;margin:4px 0}td,th{padding:2px 8px;border:1px solid #ddd;
+text-align:left;vertical-align:top;font-size:13px}table.kv th{background:#f0f2f5;font-weight:500}
+table.grid th{background:#f0f2f5}tr.near td{background:#fde0dd}
+.badge{padding:1px 8px;border-radius:8px;font-size:12px;color:#fff}.badge.ok{background:#2a8}
+.badge.bad{background:#c33}.badge.na{background:#999}
+.row{display:flex;flex-wrap:wrap;gap:24px;align-items:flex-start}
+.pair{display:flex;flex-wrap:wrap;gap:12px}figure{margin:6px 0;flex:1 1 420px;max-width:700px}
+figure img{width:100%;border:1px solid #ddd;background:#fff}figure.missing div{height:80px;
+display:flex;align-items:center;justify-content:center;background:#eee;color:#888}
+figcaption{font-size:12px;color:#555}.small{font-size:12px;color:#555}
+.dot{display:inline-block;width:10px;height:10px;border-radius:5px;margin-right:4px}
+svg.team{background:#fff;border:1px solid #ddd;max-width:100%;height:auto}
+.viewer canvas{border:1px solid #333;max-width:100%;cursor:grab;touch-action:none}
+.controls{display:flex;gap:10px;align-items:center;max-width:900px}
+.controls input{flex:1}.controls span{font:13px monospace;min-width:110px}
+"""
+
+# Small and defensive: every failure lands in #status (data-status="error"),
+# which the browser test reads back with --dump-dom.
+_JS = r"""
+(function () {
+  var status = document.getElementById('status');
+  var errors = [];
+  function fail(msg) {
+    errors.push(String(msg));
+    status.setAttribute('data-status', 'error');
+    status.textContent = 'error: ' + errors.join(' | ');
+  }
+  window.onerror = function (msg, src, line) { fail(msg + ' (line ' + line + ')'); };
+  window.addEventListener('unhandledrejection', function (e) { fail('unhandled rejection: ' + e.reason); });
+  var consoleError = console.error;
+  console.error = function () {
+    fail('console.error: ' + Array.prototype.join.call(arguments, ' '));
+    consoleError.apply(console, arguments);
+  };
+
+  var data = JSON.parse(document.getElementById('dcdc-data').textContent);
+  var A = data.animation, F = A.cm.length, N = A.ids.length;
+  var canvas = document.getElementById('view'), g = canvas.getContext('2d');
+  var scrub = document.getElementById('scrub'), play = document.getElementById('play');
+  var label = document.getElementById('time');
+  scrub.max = String(F - 1);
+
+  // Bounds of everything drawn, in metres.
+  var lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
+  function grow(p) { for (var a = 0; a < 3; a++) { var v = p[a] / 100;
+    if (v < lo[a]) lo[a] = v; if (v > hi[a]) hi[a] = v; } }
+  for (var f = 0; f < F; f++) for (var i = 0; i < N; i++) grow(A.cm[f][i]);
+  A.path_cm.forEach(grow);
+  var c = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2];
+  var radius = Math.max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], 1) / 2;
+  var yaw = -0.6, pitch = 0.75, zoom = 1.0;
+
+  // Orbit camera: rotate about z (yaw), tilt about the view's x (pitch), perspective.
+  function project(p) {
+    var x = p[0] / 100 - c[0], y = p[1] / 100 - c[1], z = p[2] / 100 - c[2];
+    var cy = Math.cos(yaw), sy = Math.sin(yaw), cp = Math.cos(pitch), sp = Math.sin(pitch);
+    var x1 = cy * x - sy * y, y1 = sy * x + cy * y;
+    var depth = cp * y1 + sp * z, up = -sp * y1 + cp * z;
+    var dist = 3.2 * radius, s = zoom * Math.min(canvas.width, canvas.height) * 0.9 / (dist - depth);
+    return [canvas.width / 2 + x1 * s * 1.6, canvas.height / 2 - up * s * 1.6, depth];
+  }
+  function line(a, b) { g.beginPath(); g.moveTo(a[0], a[1]); g.lineTo(b[0], b[1]); g.stroke(); }
+
+  var frame = 0;
+  function draw() {
+    g.fillStyle = '#10151d';
+    g.fillRect(0, 0, canvas.width, canvas.height);
+    // ground grid at the lowest z
+    g.strokeStyle = '#2a3340'; g.lineWidth = 1;
+    var step = Math.pow(10, Math.floor(Math.log(radius) / Math.LN10));
+    var z0 = lo[2] * 100;
+    for (var gx = Math.floor(lo[0] / step) * step; gx <= hi[0] + 1e-9; gx += step)
+      line(project([gx * 100, lo[1] * 100, z0]), project([gx * 100, hi[1] * 100, z0]));
+    for (var gy = Math.floor(lo[1] / step) * step; gy <= hi[1] + 1e-9; gy += step)
+      line(project([lo[0] * 100, gy * 100, z0]), project([hi[0] * 100, gy * 100, z0]));
+    // the path d(t)
+    g.strokeStyle = '#8899aa'; g.lineWidth = 1.5; g.beginPath();
+    A.path_cm.forEach(function (p, k) { var q = project(p); if (k) g.lineTo(q[0], q[1]); else g.moveTo(q[0], q[1]); });
+    g.stroke();
+    var P = A.cm[frame], Q = new Array(N);
+    for (var i = 0; i < N; i++) Q[i] = project(P[i]);
+    // close pairs
+    g.strokeStyle = '#ff3b30'; g.lineWidth = 2;
+    A.close[frame].forEach(function (pr) { line(Q[pr[0]], Q[pr[1]]); });
+    // agents, far first
+    var order = []; for (var k = 0; k < N; k++) order.push(k);
+    order.sort(function (a, b) { return Q[a][2] - Q[b][2]; });
+    var r = N > 500 ? 1.5 : 4;
+    order.forEach(function (k) {
+      g.fillStyle = A.colors[(A.layers[k] - 1) % A.colors.length];
+      g.beginPath(); g.arc(Q[k][0], Q[k][1], r, 0, 2 * Math.PI); g.fill();
+    });
+    g.fillStyle = '#ccd'; g.font = '13px monospace';
+    g.fillText('t = ' + A.t[frame].toFixed(2) + ' s   close pairs: ' + A.close[frame].length, 10, 20);
+    label.textContent = 't = ' + A.t[frame].toFixed(2) + ' s';
+    scrub.value = String(frame);
+  }
+
+  var playing = true, last = null, fps = Math.max(10, Math.min(60, F / 20));
+  function tick(now) {
+    if (playing) {
+      if (last === null || now - last >= 1000 / fps) {
+        frame = (frame + 1) % F; last = now; draw();
+      }
+    }
+    window.requestAnimationFrame(tick);
+  }
+  play.addEventListener('click', function () {
+    playing = !playing; last = null; play.textContent = playing ? 'pause' : 'play';
+  });
+  scrub.addEventListener('input', function () { frame = parseInt(scrub.value, 10) || 0; draw(); });
+  var drag = null;
+  canvas.addEventListener('pointerdown', function (e) { drag = [e.clientX, e.clientY]; });
+  window.addEventListener('pointerup', function () { drag = null; });
+  canvas.addEventListener('pointermove', function (e) {
+    if (!drag) return;
+    yaw += (e.clientX - drag[0]) * 0.01;
+    pitch = Math.max(0.05, Math.min(1.55, pitch + (e.clientY - drag[1]) * 0.01));
+    drag = [e.clientX, e.clientY]; draw();
+  });
+  canvas.addEventListener('wheel', function (e) {
+    e.preventDefault(); zoom *= e.deltaY < 0 ? 1.1 : 1 / 1.1; draw();
+  }, {passive: false});
+
+  draw();
+  if (!errors.length) {
+    status.setAttribute('data-status', 'ok');
+    status.textContent = 'ok: ' + F + ' frames, ' + N + ' agents drawn';
+  }
+  window.requestAnimationFrame(tick);
+})();
+"""

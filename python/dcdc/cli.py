@@ -441,6 +441,17 @@ def cmd_report_figures(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from .report import write_report
+
+    folder = FilePath(args.dir)
+    if not (folder / "plan.npz").exists():
+        raise UsageError(f"{folder}: no plan.npz (an output folder of dcdc run, or of dcdc plan -o DIR/plan.npz)")
+    path = write_report(folder, output=args.output, agent=args.agent)
+    print(path)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dcdc",
@@ -599,6 +610,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", metavar="DIR", required=True)
     p.add_argument("--agent", type=int, default=6, help="agent of the per-vehicle figures (default 6)")
     p.set_defaults(run=cmd_report_figures)
+
+    p = sub.add_parser(
+        "report", help="write the self-contained HTML report of an output folder",
+        description="Read DIR/plan.npz and, when present, DIR/certificate.json, DIR/bounds.json, "
+                    "DIR/simulation.npz, DIR/flight.npz and DIR/summary.json; write DIR/report.html "
+                    "(opens from disk, no network: figures and data embedded) and the PNG figures "
+                    "in DIR/figures. See docs/report.md.")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("-o", "--output", metavar="FILE", default=None,
+                   help="the HTML file (default DIR/report.html)")
+    p.add_argument("--agent", type=int, default=None,
+                   help="agent of the per-vehicle figures (default 6 when present, else the last)")
+    p.set_defaults(run=cmd_report)
     return parser
 
 

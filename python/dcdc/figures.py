@@ -155,9 +155,11 @@ def write_figures(result: SimulationResult, out_dir: str | FilePath, plan: Plan 
     return written
 
 
-def weights_figure(plan: Plan, t_end: float | None = None, samples: int = 400):
+def weights_figure(plan: Plan, t_end: float | None = None, samples: int = 400,
+                   max_followers: int = 200):
     """A matplotlib figure of every alpha and beta of `plan` over
-    [t0, t_end] (default: the whole plan) against its bounds (dotted)."""
+    [t0, t_end] (default: the whole plan) against its bounds (dotted); of at
+    most `max_followers` followers, evenly picked, in a larger team."""
     plt = _pyplot()
     team = plan.scenario.team
     t_end = plan.tf if t_end is None else min(float(t_end), plan.tf)
@@ -173,7 +175,12 @@ def weights_figure(plan: Plan, t_end: float | None = None, samples: int = 400):
     a_ax.set_title("weights over time (dotted: bounds)")
     betas = [plan.betas(float(s)) for s in times]
     bounds_seen = set()
-    for f, follower in enumerate(team.followers):
+    followers = list(enumerate(team.followers))
+    if len(followers) > max_followers:
+        picks = np.unique(np.linspace(0, len(followers) - 1, max_followers).round().astype(int))
+        b_ax.set_title(f"{picks.size} of {len(followers)} followers", fontsize=9)
+        followers = [followers[k] for k in picks]
+    for f, follower in followers:
         lo, hi = team.beta_bounds(follower)
         values = np.array([b[f] for b in betas])
         color = plt.cm.tab20(f % 20)

@@ -119,13 +119,18 @@ def closest_pairs(positions: np.ndarray, times: np.ndarray, agent_ids, k: int = 
         return []
     q = min(n, k + 1)
     best: dict[tuple[int, int], tuple[float, float]] = {}
+    threshold = np.inf  # the k-th smallest pair minimum so far: nothing above it can rank
     for t, p in zip(times, positions):
         dist, idx = cKDTree(p).query(p, k=q, p=np.inf)
-        for i in range(n):
-            for d, j in zip(dist[i, 1:], idx[i, 1:]):
-                key = (i, int(j)) if i < j else (int(j), i)
-                if key not in best or d < best[key][0]:
-                    best[key] = (float(d), float(t))
+        rows, cols = np.nonzero(dist[:, 1:] <= threshold)
+        for i, c in zip(rows.tolist(), cols.tolist()):
+            j, d = int(idx[i, c + 1]), float(dist[i, c + 1])
+            key = (i, j) if i < j else (j, i)
+            if key not in best or d < best[key][0]:
+                best[key] = (d, float(t))
+        if len(best) >= k:
+            threshold = sorted(v[0] for v in best.values())[k - 1]
+            best = {key: v for key, v in best.items() if v[0] <= threshold}
     ranked = sorted(best.items(), key=lambda item: item[1][0])[:k]
     return [{"pair": [int(agent_ids[a]), int(agent_ids[b])], "min_distance_m": d, "time_s": t}
             for (a, b), (d, t) in ranked]
@@ -159,7 +164,7 @@ def animation_data(plan: Plan, required_m: float) -> dict[str, Any]:
     close = [_close_pairs(p[drawn], CLOSE_FACTOR * required_m) for p in pos]
     path = plan.deformation.path.evaluate(np.linspace(plan.t0, plan.tf, 200), 0)
     return {
-        "t": np.round(times, 3).tolist(),
+        "t": np.round(times, 4).tolist(),
         "ids": [ids[i] for i in drawn],
         "layers": [int(team.layer(ids[i])) for i in drawn],
         "agents": n,
@@ -447,7 +452,7 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
         notes.append("no flight.npz (e.g. --no-fly): the flight's figures are missing")
 
     # The closest pairs of the plan on a time grid, and the animation's data.
-    grid = np.linspace(plan.t0, plan.tf, 241)
+    grid = np.linspace(plan.t0, plan.tf, 241 if len(ids) <= MAX_DRAWN_AGENTS else 121)
     pairs = closest_pairs(plan.positions(grid), grid, ids, k=10)
     anim = animation_data(plan, required)
     data = {"scenario": plan.scenario.name, "t0": plan.t0, "tf": plan.tf,

@@ -1,0 +1,232 @@
+"""The HTML report (dcdc.report, `dcdc report`): its structure, and the page
+loaded in a real browser (Debian's headless chromium): no console errors, the
+page's own status element says ok, and a screenshot shows the 3-D view's
+canvas drawn. Broken reports must be caught by the same checks."""
+
+import json
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import dcdc
+from dcdc.report import CLOSE_FACTOR, MAX_FRAMES, write_report
+
+# The 3-D view's background (the script fills the canvas with it; CSS does not).
+CANVAS_BG = (0x10, 0x15, 0x1D)
+PHASES = np.array(["climb", "lead-in", "plan", "hold", "land"])
+
+
+def make_output_folder(out: Path, flight: bool = True, simulation: bool = True) -> dcdc.Plan:
+    """What `dcdc run` leaves: plan, certificates, a short simulation, a synthetic flight."""
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = dcdc.load_scenario("paper")
+    plan = dcdc.fit_plan(scenario)
+    plan.save(out / "plan.npz")
+    cert = plan.certify()
+    (out / "certificate.json").write_text(json.dumps(cert))
+    bounds = {"certificate": dcdc.certify_bounds(scenario), "alpha_min": dcdc.alpha_min(scenario)}
+    (out / "bounds.json").write_text(json.dumps(bounds))
+    if simulation:
+        dcdc.simulate(plan, duration_s=5, rate_hz=500, record_rate_hz=20).save(out / "simulation.npz")
+    if flight:
+        # climb (hovering at the start), the plan's first 8 s with 5 cm noise, hold.
+        rng = np.random.default_rng(0)
+        t_plan = np.linspace(plan.t0, plan.t0 + 8, 81)
+        desired = plan.positions(t_plan)
+        t_start = 20.0
+        t = np.concatenate([np.linspace(0, 19.9, 20), t_plan - plan.t0 + t_start,
+                            t_start + 8 + np.linspace(0.1, 5, 5)])
+        des = np.concatenate([np.repeat(desired[:1], 20, 0), desired, np.repeat(desired[-1:], 5, 0)])
+        phase = np.array([0] * 20 + [2] * 81 + [3] * 5)
+        np.savez(out / "flight.npz", t=t, actual_enu=des + rng.normal(0, 0.05, des.shape),
+                 desired_enu=des, phase=phase, phases=PHASES, agent_ids=np.array(plan.agent_ids),
+                 t_plan_start=t_start)
+    summary = {"certified": bool(cert["safe"]), "clearance_lower_bound_m": cert["clearance_lower_bound_m"],
+               "required_m": cert["required_m"], "delta_m": cert["delta_m"],
+               "seconds_per_stage": {"plan": 0.1, "simulate": 1.0}}
+    (out / "summary.json").write_text(json.dumps(summary))
+    return plan
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    plan = make_output_folder(out)
+    report = write_report(out)
+    return out, plan, report
+
+
+def embedded_data(text: str) -> dict:
+    match = re.search(r'<script type="application/json" id="dcdc-data">(.*?)</script>', text, re.S)
+    assert match, "no embedded data"
+    return json.loads(match.group(1))
+
+
+# ---------------------------------------------------------------- structure
+
+def test_report_is_self_contained(folder):
+    out, plan, report = folder
+    assert report == out / "report.html"
+    text = report.read_text()
+    # No network: no external src/href, no stylesheet links, every image a data URI.
+    assert not re.search(r'''(?:src|href)\s*=\s*["']?\s*(?:https?:)?//''', text, re.I)
+    assert "<link" not in text.lower()
+    images = re.findall(r'<img[^>]*src="([^"]*)"', text)
+    assert len(images) >= 12 and all(s.startswith("data:image/png;base64,") for s in images)
+    for name in ("formation.png", "quad6_x.png", "quad6_y.png", "quad6_thrust.png",
+                 "quad6_rotors.png", "tracking_error.png", "min_distance.png", "plan_weights.png",
+                 "flight_x.png", "flight_y.png", "flight_tracking_error.png",
+                 "flight_min_distance.png"):
+        assert (out / "figures" / name).stat().st_size > 1000, name
+    for section in ("summary", "view3d", "team", "weights", "certificate", "figures"):
+        assert f'<section id="{section}">' in text
+    assert text.count("<circle") == len(plan.agent_ids)  # the team graph
+    assert "seconds_per_stage.simulate" in text  # the summary table, flattened
+
+
+def test_embedded_data(folder):
+    out, plan, report = folder
+    data = embedded_data(report.read_text())
+    anim = data["animation"]
+    n = len(plan.agent_ids)
+    assert anim["ids"] == list(plan.agent_ids) and anim["agents"] == n
+    frames = np.array(anim["cm"])
+    assert frames.shape == (len(anim["t"]), n, 3) and 2 <= frames.shape[0] <= MAX_FRAMES
+    assert frames.dtype.kind == "i"  # centimetres
+    np.testing.assert_allclose(frames / 100, plan.positions(np.array(anim["t"])), atol=0.006)
+    required = plan.scenario.required_m
+    assert anim["close_m"] == pytest.approx(CLOSE_FACTOR * required)
+    for f in (0, len(anim["t"]) // 2):  # highlighted pairs are exactly those within close_m
+        p = frames[f] / 100
+        d = np.abs(p[:, None] - p[None]).max(-1)
+        expected = {(i, j) for i in range(n) for j in range(i + 1, n) if d[i, j] <= anim["close_m"] - 0.02}
+        got = {tuple(sorted(pr)) for pr in anim["close"][f]}
+        assert expected <= got
+    # The closest pairs against brute force on the same grid.
+    pairs = data["closest_pairs"]
+    assert len(pairs) == 10
+    grid = np.linspace(plan.t0, plan.tf, 241)
+    pos = plan.positions(grid)
+    d = np.abs(pos[:, :, None] - pos[:, None]).max(-1)
+    iu = np.triu_indices(n, 1)
+    minima = d[:, iu[0], iu[1]].min(axis=0)
+    np.testing.assert_allclose([p["min_distance_m"] for p in pairs], np.sort(minima)[:10])
+    cert = json.loads((out / "certificate.json").read_text())
+    assert pairs[0]["min_distance_m"] >= cert["clearance_lower_bound_m"] - 1e-9
+    assert data["certificate"]["safe"] == cert["safe"]
+    assert data["bounds"]["alpha_min"]["alpha_min"] is not None
+
+
+def test_report_without_simulation_or_flight(tmp_path):
+    make_output_folder(tmp_path, flight=False, simulation=False)
+    (tmp_path / "summary.json").unlink()
+    text = write_report(tmp_path).read_text()
+    assert "no simulation.npz" in text and "no flight.npz" in text
+    assert "no run summary" in text
+    assert embedded_data(text)["summary"] is None
+
+
+def test_cli_report(folder, run_dcdc, tmp_path):
+    out, _, _ = folder
+    target = tmp_path / "elsewhere.html"
+    result = run_dcdc("report", str(out), "-o", str(target), check_rc=0)
+    assert str(target) in result.stdout and target.stat().st_size > 10_000
+    result = run_dcdc("report", str(tmp_path / "missing"), check_rc=2)
+    assert "no plan.npz" in result.stderr
+
+
+# ---------------------------------------------------------------- the browser
+
+def chromium_path() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+@pytest.fixture(scope="module")
+def chromium():
+    path = chromium_path()
+    if path is None:
+        pytest.skip("headless chromium is not installed (Debian: apt-get install chromium, "
+                    "or DCDC_SETUP_TESTS=1 scripts/setup.sh)")
+    return path
+
+
+def load_in_browser(chromium: str, page: Path, work: Path) -> dict:
+    """Load `page` from disk twice: --dump-dom (the DOM after its scripts ran
+    for a second of virtual time, with the console on stderr) and a
+    screenshot of the 3-D view. Returns status, console lines, canvas pixels."""
+    work.mkdir(parents=True, exist_ok=True)
+    base = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+            "--hide-scrollbars", "--mute-audio", f"--user-data-dir={work / 'profile'}"]
+    url = page.resolve().as_uri()
+    dom = subprocess.run(base + ["--enable-logging=stderr", "--v=0", "--virtual-time-budget=1000",
+                                 "--dump-dom", url],
+                         capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    status = re.search(r'<div id="status" data-status="([^"]*)">([^<]*)<', dom.stdout)
+    console = [line for line in dom.stderr.splitlines() if ":CONSOLE" in line or "Uncaught" in line]
+    shot = work / "shot.png"
+    subprocess.run(base + ["--window-size=1000,800", f"--screenshot={shot}", url + "#view3d"],
+                   capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    return {"status": status.group(1) if status else None,
+            "message": status.group(2) if status else dom.stdout[:300],
+            "console": console, "canvas": canvas_pixels(shot)}
+
+
+def canvas_pixels(png: Path) -> dict:
+    """Find the canvas by its background colour in the screenshot; count the
+    pixels inside its bounding box that are not background (agents, path, text)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    assert png.exists(), "chromium wrote no screenshot"
+    rgb = np.round(plt.imread(png)[..., :3] * 255).astype(int)
+    bg = np.all(np.abs(rgb - np.array(CANVAS_BG)) <= 2, axis=2)
+    if bg.sum() < 10_000:
+        return {"background": int(bg.sum()), "drawn": 0}
+    rows, cols = np.nonzero(bg)
+    box = rgb[rows.min():rows.max() + 1, cols.min():cols.max() + 1]
+    inside = ~bg[rows.min():rows.max() + 1, cols.min():cols.max() + 1]
+    colourful = inside & (box.max(axis=2) - box.min(axis=2) > 60)  # layer colours, red pairs
+    return {"background": int(bg.sum()), "drawn": int(inside.sum()), "colourful": int(colourful.sum())}
+
+
+def test_report_in_browser(folder, chromium, tmp_path):
+    _, _, report = folder
+    seen = load_in_browser(chromium, report, tmp_path)
+    assert seen["status"] == "ok", seen
+    assert seen["console"] == [], seen["console"]
+    assert seen["canvas"]["background"] > 100_000, seen["canvas"]
+    assert seen["canvas"]["drawn"] > 500 and seen["canvas"]["colourful"] > 100, seen["canvas"]
+
+
+def broken(text: str, how: str) -> str:
+    if how == "script-error":  # a typo: data.animaton is undefined -> TypeError
+        assert "var A = data.animation" in text
+        return text.replace("var A = data.animation", "var A = data.animaton", 1)
+    if how == "bad-data":  # a stray brace in the embedded JSON -> JSON.parse throws
+        assert 'id="dcdc-data">{' in text
+        return text.replace('id="dcdc-data">{', 'id="dcdc-data">{{', 1)
+    if how == "no-script":  # the viewer's script is gone: nothing draws, nothing reports
+        return re.sub(r"<script>.*?</script>", "", text, flags=re.S)
+    raise ValueError(how)
+
+
+@pytest.mark.parametrize("how", ["script-error", "bad-data", "no-script"])
+def test_broken_report_is_detected(folder, chromium, tmp_path, how):
+    _, _, report = folder
+    page = tmp_path / "broken.html"
+    page.write_text(broken(report.read_text(), how))
+    seen = load_in_browser(chromium, page, tmp_path)
+    assert seen["status"] != "ok", seen
+    if how != "no-script":
+        assert seen["status"] == "error" and any("Uncaught" in c for c in seen["console"]), seen
+    assert seen["canvas"]["drawn"] == 0 or seen["canvas"]["background"] < 100_000, seen["canvas"]

@@ -4,12 +4,16 @@
 # Idempotent: a second run with unchanged sources installs and builds nothing.
 #
 #   scripts/setup.sh            # dcdc package only
-#   DCDC_SETUP_TESTS=1 scripts/setup.sh   # also the test tools (pytest)
+#   DCDC_SETUP_TESTS=1 scripts/setup.sh   # also the test tools (pytest, and headless
+#                                         # chromium for the report's browser test)
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
 PYTHON=${PYTHON:-python3}
 APT_PACKAGES=(g++ libeigen3-dev libceres-dev libgtest-dev)
+if [ "${DCDC_SETUP_TESTS:-0}" = 1 ]; then
+  APT_PACKAGES+=(chromium)  # tests/test_report.py loads the HTML report in headless chromium
+fi
 
 missing=()
 for pkg in "${APT_PACKAGES[@]}"; do

@@ -41,7 +41,8 @@ MAX_DRAWN_AGENTS = 2000
 # Pairs closer than this multiple of the required distance are highlighted.
 CLOSE_FACTOR = 1.5
 MAX_CLOSE_PAIRS_PER_FRAME = 200
-LAYER_COLORS = ["#e6550d", "#3182bd", "#31a354", "#756bb1", "#636363", "#d6616b", "#8c6d31"]
+LAYER_COLORS = ["#e6550d", "#3182bd", "#31a354", "#756bb1", "#e7ba52", "#17becf", "#d6616b",
+                "#8c6d31", "#bcbd22", "#ce6dbd"]
 
 
 # ---------------------------------------------------------------- inputs

@@ -106,6 +106,13 @@ def test_embedded_data(folder):
         expected = {(i, j) for i in range(n) for j in range(i + 1, n) if d[i, j] <= anim["close_m"] - 0.02}
         got = {tuple(sorted(pr)) for pr in anim["close"][f]}
         assert expected <= got
+    # Actual positions for the rings: the simulation's first 5 s, the flight's plan phase (0-8 s).
+    t = np.array(anim["t"])
+    for key, end, noise in (("sim_cm", 5.0, 0.3), ("flight_cm", 8.0, 0.3)):
+        present = np.array([f is not None for f in anim[key]])
+        np.testing.assert_array_equal(present, t <= end + 1e-9)
+        rings = np.array([f for f in anim[key] if f is not None]) / 100
+        assert np.abs(rings - frames[present] / 100).max() < noise, key
     # The closest pairs against brute force on the same grid.
     pairs = data["closest_pairs"]
     assert len(pairs) == 10
@@ -125,6 +132,8 @@ def test_report_without_simulation_or_flight(tmp_path):
     make_output_folder(tmp_path, flight=False, simulation=False)
     (tmp_path / "summary.json").unlink()
     text = write_report(tmp_path).read_text()
+    anim = embedded_data(text)["animation"]
+    assert anim["sim_cm"] is None and anim["flight_cm"] is None
     assert "no simulation.npz" in text and "no flight.npz" in text
     assert "no run summary" in text
     assert embedded_data(text)["summary"] is None
@@ -158,24 +167,26 @@ def chromium():
     return path
 
 
-def load_in_browser(chromium: str, page: Path, work: Path) -> dict:
+def load_in_browser(chromium: str, page: Path, work: Path, query: str = "") -> dict:
     """Load `page` from disk twice: --dump-dom (the DOM after its scripts ran
     for a second of virtual time, with the console on stderr) and a
     screenshot of the 3-D view. Returns status, console lines, canvas pixels."""
     work.mkdir(parents=True, exist_ok=True)
     base = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
             "--hide-scrollbars", "--mute-audio", f"--user-data-dir={work / 'profile'}"]
-    url = page.resolve().as_uri()
+    url = page.resolve().as_uri() + query
     dom = subprocess.run(base + ["--enable-logging=stderr", "--v=0", "--virtual-time-budget=1000",
                                  "--dump-dom", url],
                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
     status = re.search(r'<div id="status" data-status="([^"]*)">([^<]*)<', dom.stdout)
+    label = re.search(r'<span id="time">([^<]*)<', dom.stdout)
     console = [line for line in dom.stderr.splitlines() if ":CONSOLE" in line or "Uncaught" in line]
     shot = work / "shot.png"
     subprocess.run(base + ["--window-size=1000,800", f"--screenshot={shot}", url + "#view3d"],
                    capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
     return {"status": status.group(1) if status else None,
             "message": status.group(2) if status else dom.stdout[:300],
+            "frame_label": label.group(1) if label else None,
             "console": console, "canvas": canvas_pixels(shot)}
 
 
@@ -199,13 +210,16 @@ def canvas_pixels(png: Path) -> dict:
     return {"background": int(bg.sum()), "drawn": int(inside.sum()), "colourful": int(colourful.sum())}
 
 
-def test_report_in_browser(folder, chromium, tmp_path):
+@pytest.mark.parametrize("query", ["", "?frame=300&follow=1&paused"])
+def test_report_in_browser(folder, chromium, tmp_path, query):
     _, _, report = folder
-    seen = load_in_browser(chromium, report, tmp_path)
+    seen = load_in_browser(chromium, report, tmp_path, query)
     assert seen["status"] == "ok", seen
     assert seen["console"] == [], seen["console"]
     assert seen["canvas"]["background"] > 100_000, seen["canvas"]
     assert seen["canvas"]["drawn"] > 500 and seen["canvas"]["colourful"] > 100, seen["canvas"]
+    if query:  # paused at frame 300 of 600: the DOM shows that frame's time
+        assert seen["frame_label"] == "t = 30.05 s", seen
 
 
 def broken(text: str, how: str) -> str:

@@ -178,6 +178,23 @@ def animation_data(plan: Plan, required_m: float) -> dict[str, Any]:
     }
 
 
+def overlay_frames(times: np.ndarray, drawn_ids: list[int], t: np.ndarray, positions: np.ndarray,
+                   agent_ids) -> list | None:
+    """Actual positions (T, N, 3) recorded at times t, interpolated linearly
+    at the animation's frame times for the drawn agents, integer cm; None for
+    a frame outside the recording (or when an agent is missing)."""
+    index = {int(i): k for k, i in enumerate(np.asarray(agent_ids).tolist())}
+    if t.size < 2 or any(i not in index for i in drawn_ids):
+        return None
+    cols = [index[i] for i in drawn_ids]
+    sub = positions[:, cols, :]
+    inside = (times >= t[0]) & (times <= t[-1])
+    k = np.clip(np.searchsorted(t, times) - 1, 0, t.size - 2)
+    w = ((times - t[k]) / np.maximum(t[k + 1] - t[k], 1e-12))[:, None, None]
+    frames = np.round(((1 - w) * sub[k] + w * sub[k + 1]) * 100).astype(np.int64)
+    return [f.tolist() if ok else None for f, ok in zip(frames, inside)]
+
+
 def team_svg(plan: Plan, width: int = 640, height: int = 480) -> str:
     """The team at its reference positions (x east, y north) as inline SVG:
     edges leader -> follower, agents colored by layer, labelled by id."""
@@ -424,6 +441,7 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
     plt.close(fig)
     sim_figs: dict[str, FilePath] = {}
     sim_summary: dict[str, Any] | None = None
+    result = flight = None
     sim_path = out_dir / "simulation.npz"
     if sim_path.exists():
         from .figures import write_figures
@@ -442,7 +460,10 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
     flight_path = out_dir / "flight.npz"
     if flight_path.exists():
         flight = Flight(flight_path, plan)
-        flight_figs = flight_figures(flight, figures_dir, agent, epsilon, delta)
+        try:
+            flight_figs = flight_figures(flight, figures_dir, agent, epsilon, delta)
+        except ValueError as error:
+            notes.append(f"flight figures: {error}")
         if flight.t.size:
             err = flight.tracking_error()
             flight_info = {"samples (plan phase)": int(flight.t.size),
@@ -456,14 +477,27 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
     grid = np.linspace(plan.t0, plan.tf, 241 if len(ids) <= MAX_DRAWN_AGENTS else 121)
     pairs = closest_pairs(plan.positions(grid), grid, ids, k=10)
     anim = animation_data(plan, required)
+    frame_times = np.asarray(anim["t"])
+    anim["sim_cm"] = (overlay_frames(frame_times, anim["ids"], result.t, result.position, result.agent_ids)
+                      if result is not None and result.t.size else None)
+    anim["flight_cm"] = (overlay_frames(frame_times, anim["ids"], flight.t, flight.actual, flight.agent_ids)
+                         if flight is not None and flight.t.size else None)
     data = {"scenario": plan.scenario.name, "t0": plan.t0, "tf": plan.tf,
             "closest_pairs": pairs, "animation": anim,
             "certificate": certificate, "bounds": bounds, "summary": summary}
     data_json = json.dumps(_jsonable(data), separators=(",", ":"), allow_nan=False)
     data_json = data_json.replace("</", "<\\/")
 
+    verdicts = (
+        "<p class=\"verdicts\">plan certificate "
+        + _verdict(certificate.get("safe") if certificate else None, "certified", "NOT certified")
+        + " simulation tracking &le; delta "
+        + _verdict(sim_summary.get("tracking_within_delta") if sim_summary else None, "yes", "no")
+        + " flight tracking &le; delta "
+        + _verdict(flight_info.get("tracking_within_delta") if flight_info else None, "yes", "no")
+        + "</p>")
     sections: list[str] = []
-    sections.append("<section id=\"summary\"><h2>Summary</h2>"
+    sections.append("<section id=\"summary\"><h2>Summary</h2>" + verdicts
                     + (_table(_flatten(summary)) if summary else "<p>no run summary (summary.json)</p>")
                     + (f"<ul class=\"notes\">{''.join(f'<li>{html.escape(n)}</li>' for n in notes)}</ul>"
                        if notes else "") + "</section>")
@@ -472,10 +506,14 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
         '<div class="viewer"><canvas id="view" width="900" height="560"></canvas>'
         '<div class="controls"><button id="play" type="button">pause</button>'
         '<input id="scrub" type="range" min="0" value="0" step="1">'
-        '<span id="time">t = 0 s</span></div>'
+        '<span id="time">t = 0 s</span>'
+        '<label><input id="show-sim" type="checkbox" checked> simulation (white rings)</label>'
+        '<label><input id="show-flight" type="checkbox" checked> flight (yellow rings)</label>'
+        '<label><input id="follow" type="checkbox"> follow the team</label></div>'
         f'<p class="small">Drag to orbit, wheel to zoom. Red lines: pairs within '
         f"{CLOSE_FACTOR:g} &times; required = {CLOSE_FACTOR * required:.2f} m (Chebyshev). "
-        f"{len(anim['ids'])} of {anim['agents']} agents drawn, {len(anim['t'])} frames.</p></div></section>")
+        f"{len(anim['ids'])} of {anim['agents']} agents drawn, {len(anim['t'])} frames. Rings: actual "
+        "positions where the simulation or the flight recorded them (plan time).</p></div></section>")
     sections.append('<section id="team"><h2>Team: layers and graph</h2><div class="row">'
                     + team_svg(plan) + "<div>" + _layers_table(plan) + "</div></div></section>")
     sections.append('<section id="weights"><h2>Weights over time against their bounds</h2>'
@@ -579,7 +617,8 @@ figcaption{font-size:12px;color:#555}.small{font-size:12px;color:#555}
 svg.team{background:#fff;border:1px solid #ddd;max-width:100%;height:auto}
 .viewer canvas{border:1px solid #333;max-width:100%;cursor:grab;touch-action:none}
 .controls{display:flex;gap:10px;align-items:center;max-width:900px}
-.controls input{flex:1}.controls span{font:13px monospace;min-width:110px}
+.controls input[type=range]{flex:1}.controls label{font-size:12px;white-space:nowrap}
+.verdicts .badge{margin-right:14px}.controls span{font:13px monospace;min-width:110px}
 """
 
 # Small and defensive: every failure lands in #status (data-status="error"),
@@ -629,8 +668,15 @@ _JS = r"""
   }
   function line(a, b) { g.beginPath(); g.moveTo(a[0], a[1]); g.lineTo(b[0], b[1]); g.stroke(); }
 
-  var frame = 0;
+  var frame = 0, follow = document.getElementById('follow');
+  var home = [c.slice(), radius];
   function draw() {
+    if (follow && follow.checked) {  // centre on this frame's team, zoom to its extent
+      var m = [0, 0, 0], P0 = A.cm[frame], ext = 1;
+      for (var i = 0; i < N; i++) for (var a = 0; a < 3; a++) m[a] += P0[i][a] / 100 / N;
+      for (var i = 0; i < N; i++) for (var a = 0; a < 3; a++) ext = Math.max(ext, Math.abs(P0[i][a] / 100 - m[a]));
+      c = m; radius = 1.3 * ext;
+    } else { c = home[0]; radius = home[1]; }
     g.fillStyle = '#10151d';
     g.fillRect(0, 0, canvas.width, canvas.height);
     // ground grid at the lowest z
@@ -650,6 +696,16 @@ _JS = r"""
     // close pairs
     g.strokeStyle = '#ff3b30'; g.lineWidth = 2;
     A.close[frame].forEach(function (pr) { line(Q[pr[0]], Q[pr[1]]); });
+    // actual positions (simulation, flight) as rings where recorded
+    [['sim_cm', 'show-sim', '#ffffff', 9], ['flight_cm', 'show-flight', '#ffd60a', 6.5]].forEach(function (o) {
+      var box = document.getElementById(o[1]);
+      var R = A[o[0]] && A[o[0]][frame];
+      if (box) box.disabled = !A[o[0]];
+      if (!R || !box || !box.checked) return;
+      g.strokeStyle = o[2]; g.lineWidth = 1;
+      for (var i = 0; i < N; i++) { var q = project(R[i]);
+        g.beginPath(); g.arc(q[0], q[1], N > 500 ? o[3] / 2.5 : o[3], 0, 2 * Math.PI); g.stroke(); }
+    });
     // agents, far first
     var order = []; for (var k = 0; k < N; k++) order.push(k);
     order.sort(function (a, b) { return Q[a][2] - Q[b][2]; });
@@ -677,6 +733,9 @@ _JS = r"""
     playing = !playing; last = null; play.textContent = playing ? 'pause' : 'play';
   });
   scrub.addEventListener('input', function () { frame = parseInt(scrub.value, 10) || 0; draw(); });
+  ['show-sim', 'show-flight', 'follow'].forEach(function (id) {
+    var box = document.getElementById(id); if (box) box.addEventListener('change', draw);
+  });
   var drag = null;
   canvas.addEventListener('pointerdown', function (e) { drag = [e.clientX, e.clientY]; });
   window.addEventListener('pointerup', function () { drag = null; });
@@ -689,6 +748,13 @@ _JS = r"""
   canvas.addEventListener('wheel', function (e) {
     e.preventDefault(); zoom *= e.deltaY < 0 ? 1.1 : 1 / 1.1; draw();
   }, {passive: false});
+
+  // A moment can be linked: report.html?frame=120&follow=1&paused
+  var query = window.location.search || '';
+  var fm = /[?&]frame=(\d+)/.exec(query);
+  if (fm) frame = Math.min(F - 1, parseInt(fm[1], 10));
+  if (follow && /[?&]follow=1/.test(query)) follow.checked = true;
+  if (/[?&]paused/.test(query)) { playing = false; play.textContent = 'play'; }
 
   draw();
   if (!errors.length) {

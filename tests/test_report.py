@@ -45,7 +45,8 @@ def make_output_folder(out: Path, flight: bool = True, simulation: bool = True) 
         np.savez(out / "flight.npz", t=t, actual_enu=des + rng.normal(0, 0.05, des.shape),
                  desired_enu=des, phase=phase, phases=PHASES, agent_ids=np.array(plan.agent_ids),
                  t_plan_start=t_start)
-    summary = {"certified": bool(cert["safe"]), "clearance_lower_bound_m": cert["clearance_lower_bound_m"],
+    summary = {"certified": bool(cert["safe"]), "scenario": "paper", "agents": len(plan.agent_ids),
+               "flight_max_tracking_error_m": 0.2, "sim_max_tracking_error_m": 0.01, "clearance_lower_bound_m": cert["clearance_lower_bound_m"],
                "required_m": cert["required_m"], "delta_m": cert["delta_m"],
                "seconds_per_stage": {"plan": 0.1, "simulate": 1.0}}
     (out / "summary.json").write_text(json.dumps(summary))
@@ -170,7 +171,8 @@ def chromium():
 def load_in_browser(chromium: str, page: Path, work: Path, query: str = "") -> dict:
     """Load `page` from disk twice: --dump-dom (the DOM after its scripts ran
     for a second of virtual time, with the console on stderr) and a
-    screenshot of the 3-D view. Returns status, console lines, canvas pixels."""
+    screenshot of the page's top 3000 px, where the 3-D view is. Returns
+    status, console lines, the time label, canvas pixels."""
     work.mkdir(parents=True, exist_ok=True)
     base = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
             "--hide-scrollbars", "--mute-audio", f"--user-data-dir={work / 'profile'}"]
@@ -182,7 +184,9 @@ def load_in_browser(chromium: str, page: Path, work: Path, query: str = "") -> d
     label = re.search(r'<span id="time">([^<]*)<', dom.stdout)
     console = [line for line in dom.stderr.splitlines() if ":CONSOLE" in line or "Uncaught" in line]
     shot = work / "shot.png"
-    subprocess.run(base + ["--window-size=1000,800", f"--screenshot={shot}", url + "#view3d"],
+    # A tall window instead of report.html#view3d: headless chromium's screenshot does not
+    # reliably follow the anchor, and the view is the second section, well inside 3000 px.
+    subprocess.run(base + ["--window-size=1000,3000", f"--screenshot={shot}", url],
                    capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
     return {"status": status.group(1) if status else None,
             "message": status.group(2) if status else dom.stdout[:300],

@@ -428,9 +428,13 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
     figures_dir.mkdir(parents=True, exist_ok=True)
     notes: list[str] = []
 
-    required = float((certificate or {}).get("required_m") or plan.scenario.required_m)
-    delta = float((certificate or {}).get("delta_m") or plan.scenario.delta_m)
-    epsilon = float((certificate or {}).get("epsilon_m") or plan.scenario.epsilon_m)
+    def assumed(key: str, default: float) -> float:  # the certificate's, else the scenario's
+        value = (certificate or {}).get(key)
+        return default if value is None else float(value)
+
+    delta = assumed("delta_m", plan.scenario.delta_m)
+    epsilon = assumed("epsilon_m", plan.scenario.epsilon_m)
+    required = assumed("required_m", 2.0 * (delta + epsilon))
 
     # Figures: the simulation's (figures.py), the whole plan's weights, the flight's.
     from .figures import weights_figure

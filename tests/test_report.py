@@ -17,7 +17,7 @@ from dcdc.report import CLOSE_FACTOR, MAX_FRAMES, write_report
 
 # The 3-D view's background (the script fills the canvas with it; CSS does not).
 CANVAS_BG = (0x10, 0x15, 0x1D)
-PHASES = np.array(["climb", "lead-in", "plan", "hold", "land"])
+PHASES = np.array(["wait", "ground", "climb", "lead-in", "plan", "hold", "land", "done"])
 
 
 def make_output_folder(out: Path, flight: bool = True, simulation: bool = True) -> dcdc.Plan:
@@ -41,8 +41,10 @@ def make_output_folder(out: Path, flight: bool = True, simulation: bool = True) 
         t = np.concatenate([np.linspace(0, 19.9, 20), t_plan - plan.t0 + t_start,
                             t_start + 8 + np.linspace(0.1, 5, 5)])
         des = np.concatenate([np.repeat(desired[:1], 20, 0), desired, np.repeat(desired[-1:], 5, 0)])
-        phase = np.array([0] * 20 + [2] * 81 + [3] * 5)
-        np.savez(out / "flight.npz", t=t, actual_enu=des + rng.normal(0, 0.05, des.shape),
+        phase = np.array([2] * 20 + [4] * 81 + [5] * 5)  # climb, plan, hold
+        actual = des + rng.normal(0, 0.05, des.shape)
+        actual[40:43, 2] = np.nan  # agent 3's telemetry missing for three samples (as the bridge logs it)
+        np.savez(out / "flight.npz", t=t, actual_enu=actual,
                  desired_enu=des, phase=phase, phases=PHASES, agent_ids=np.array(plan.agent_ids),
                  t_plan_start=t_start)
     summary = {"certified": bool(cert["safe"]), "scenario": "paper", "agents": len(plan.agent_ids),
@@ -112,8 +114,11 @@ def test_embedded_data(folder):
     for key, end, noise in (("sim_cm", 5.0, 0.3), ("flight_cm", 8.0, 0.3)):
         present = np.array([f is not None for f in anim[key]])
         np.testing.assert_array_equal(present, t <= end + 1e-9)
-        rings = np.array([f for f in anim[key] if f is not None]) / 100
-        assert np.abs(rings - frames[present] / 100).max() < noise, key
+        rings = np.array([[p if p is not None else [np.nan] * 3 for p in f]
+                          for f in anim[key] if f is not None], dtype=float) / 100
+        error = np.abs(rings - frames[present] / 100)
+        assert np.nanmax(error) < noise, key
+        assert np.isnan(error).any() == (key == "flight_cm")  # the missing samples stay missing
     # The closest pairs against brute force on the same grid.
     pairs = data["closest_pairs"]
     assert len(pairs) == 10

@@ -86,7 +86,9 @@ class Flight:
             names = [str(p) for p in fields["phases"]]
             if "plan" in names:
                 rows = np.asarray(fields["phase"]) == names.index("plan")
-        t_plan_start = float(fields["t_plan_start"]) if "t_plan_start" in fields else float(t[0])
+        t_plan_start = float(fields["t_plan_start"]) if "t_plan_start" in fields else math.nan
+        if not math.isfinite(t_plan_start):  # not recorded: the first row of the plan phase
+            t_plan_start = float(t[rows][0]) if rows.any() else 0.0
         self.t = t[rows] - t_plan_start + plan.t0
         self.actual = np.asarray(fields["actual_enu"], dtype=float)[rows]
         self.desired = np.asarray(fields["desired_enu"], dtype=float)[rows]
@@ -99,7 +101,7 @@ class Flight:
         return int(hits[0])
 
     def tracking_error(self) -> np.ndarray:
-        """(T, N) per-axis maximum |actual - desired|, m."""
+        """(T, N) per-axis maximum |actual - desired|, m; NaN where telemetry was missing."""
         return np.abs(self.actual - self.desired).max(axis=2)
 
 
@@ -182,7 +184,8 @@ def overlay_frames(times: np.ndarray, drawn_ids: list[int], t: np.ndarray, posit
                    agent_ids) -> list | None:
     """Actual positions (T, N, 3) recorded at times t, interpolated linearly
     at the animation's frame times for the drawn agents, integer cm; None for
-    a frame outside the recording (or when an agent is missing)."""
+    a frame outside the recording and for an agent whose sample is missing
+    (NaN); None altogether when an agent is not in the recording."""
     index = {int(i): k for k, i in enumerate(np.asarray(agent_ids).tolist())}
     if t.size < 2 or any(i not in index for i in drawn_ids):
         return None
@@ -191,8 +194,11 @@ def overlay_frames(times: np.ndarray, drawn_ids: list[int], t: np.ndarray, posit
     inside = (times >= t[0]) & (times <= t[-1])
     k = np.clip(np.searchsorted(t, times) - 1, 0, t.size - 2)
     w = ((times - t[k]) / np.maximum(t[k + 1] - t[k], 1e-12))[:, None, None]
-    frames = np.round(((1 - w) * sub[k] + w * sub[k + 1]) * 100).astype(np.int64)
-    return [f.tolist() if ok else None for f, ok in zip(frames, inside)]
+    cm = np.round(((1 - w) * sub[k] + w * sub[k + 1]) * 100)
+    finite = np.all(np.isfinite(cm), axis=2)
+    frames = np.where(finite[..., None], cm, 0).astype(np.int64).tolist()
+    return [None if not ok else [p if good else None for p, good in zip(f, fin)]
+            for f, fin, ok in zip(frames, finite.tolist(), inside)]
 
 
 def team_svg(plan: Plan, width: int = 640, height: int = 480) -> str:
@@ -280,7 +286,7 @@ def flight_figures(flight: Flight, out_dir: FilePath, agent: int, epsilon_m: flo
         save(fig, f"flight_{name}.png")
 
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    ax.semilogy(t, np.maximum(flight.tracking_error(), 1e-16), lw=0.6)
+    ax.semilogy(t, np.fmax(flight.tracking_error(), 1e-16), lw=0.6)
     if delta_m is not None:
         ax.axhline(delta_m, color="C3", ls="--", label=f"delta = {delta_m:g} m")
         ax.legend(fontsize=8)
@@ -291,7 +297,11 @@ def flight_figures(flight: Flight, out_dir: FilePath, agent: int, epsilon_m: flo
 
     if flight.actual.shape[1] >= 2:
         rows = np.unique(np.linspace(0, t.size - 1, min(t.size, 400)).round().astype(int))
-        dmin = [float(cKDTree(p).query(p, k=2, p=np.inf)[0][:, 1].min()) for p in flight.actual[rows]]
+        dmin = []
+        for p in flight.actual[rows]:
+            p = p[np.all(np.isfinite(p), axis=1)]  # vehicles whose telemetry is missing
+            dmin.append(float(cKDTree(p).query(p, k=2, p=np.inf)[0][:, 1].min()) if len(p) >= 2
+                        else math.nan)
         fig, ax = plt.subplots(figsize=(7, 3.5))
         ax.plot(t[rows], dmin, lw=1, label="min Chebyshev distance (actual, flight)")
         if epsilon_m is not None:
@@ -470,10 +480,12 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
             notes.append(f"flight figures: {error}")
         if flight.t.size:
             err = flight.tracking_error()
+            worst = float(np.nanmax(err)) if np.isfinite(err).any() else math.nan
             flight_info = {"samples (plan phase)": int(flight.t.size),
                            "plan time span_s": [round(float(flight.t[0]), 3), round(float(flight.t[-1]), 3)],
-                           "max_tracking_error_m": float(err.max()),
-                           "tracking_within_delta": bool(err.max() <= delta)}
+                           "max_tracking_error_m": worst,
+                           "missing samples (vehicle x time)": int((~np.isfinite(err)).sum()),
+                           "tracking_within_delta": bool(worst <= delta) if math.isfinite(worst) else None}
     else:
         notes.append("no flight.npz (e.g. --no-fly): the flight's figures are missing")
 
@@ -707,7 +719,7 @@ _JS = r"""
       if (box) box.disabled = !A[o[0]];
       if (!R || !box || !box.checked) return;
       g.strokeStyle = o[2]; g.lineWidth = 1;
-      for (var i = 0; i < N; i++) { var q = project(R[i]);
+      for (var i = 0; i < N; i++) { if (!R[i]) continue; var q = project(R[i]);
         g.beginPath(); g.arc(q[0], q[1], N > 500 ? o[3] / 2.5 : o[3], 0, 2 * Math.PI); g.stroke(); }
     });
     // agents, far first

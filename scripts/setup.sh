@@ -4,8 +4,8 @@
 # Idempotent: a second run with unchanged sources installs and builds nothing.
 #
 #   scripts/setup.sh            # dcdc package only
-#   DCDC_SETUP_TESTS=1 scripts/setup.sh   # also the test tools (pytest, and headless
-#                                         # chromium for the report's browser test)
+#   DCDC_SETUP_TESTS=1 scripts/setup.sh   # also the test tools (pytest, MAVSDK, MAVProxy,
+#                                         # headless chromium for the report's browser test)
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
@@ -34,20 +34,31 @@ need_module scipy "scipy>=1.10"
 need_module matplotlib "matplotlib>=3.6"
 need_module scikit_build_core "scikit-build-core>=0.10"
 need_module pybind11 "pybind11>=2.12"
+need_module pymavlink "pymavlink>=2.4.40"
 command -v cmake >/dev/null || py_missing+=("cmake>=3.18")
 command -v ninja >/dev/null || py_missing+=("ninja")
 if [ "${DCDC_SETUP_TESTS:-0}" = 1 ]; then
   need_module pytest "pytest>=7"
   need_module hypothesis "hypothesis>=6"
+  # Interop tests of the MAVLink harness: a real MAVSDK client (the 4.x native
+  # binding) and MAVProxy. Best effort: the tests skip when these are missing.
+  interop_missing=()
+  "$PYTHON" -c "import mavsdk.asyncio" 2>/dev/null || interop_missing+=("mavsdk>=4,<5")
+  "$PYTHON" -c "import MAVProxy" 2>/dev/null || interop_missing+=("MAVProxy")
 fi
 if [ ${#py_missing[@]} -gt 0 ]; then
   echo "setup: installing Python packages: ${py_missing[*]}"
   "$PYTHON" -m pip install -q --root-user-action=ignore "${py_missing[@]}"
 fi
+if [ "${interop_missing[*]:-}" != "" ]; then
+  echo "setup: installing interop test clients: ${interop_missing[*]}"
+  "$PYTHON" -m pip install -q --root-user-action=ignore "${interop_missing[@]}" \
+    || echo "setup: warning: could not install ${interop_missing[*]}; their tests will skip" >&2
+fi
 
 # Rebuild the package only when a source changed since the last install: the
 # installed package carries the hash of the sources it was built from.
-stamp=$(cat pyproject.toml CMakeLists.txt $(git ls-files -co --exclude-standard cpp python 2>/dev/null || find cpp python -type f) 2>/dev/null | sha256sum | cut -d' ' -f1)
+stamp=$(cat pyproject.toml CMakeLists.txt $(git ls-files -co --exclude-standard cpp python sitl 2>/dev/null || find cpp python sitl -type f) 2>/dev/null | sha256sum | cut -d' ' -f1)
 installed_stamp() {
   "$PYTHON" - <<'PY' 2>/dev/null
 import pathlib, dcdc

@@ -1,0 +1,630 @@
+"""The loopback MAVLink harness: N simulated PX4 (or ArduPilot) vehicles on
+UDP, their physics one batched vehicle bank stepped in real time.
+
+Addressing as PX4 multi-vehicle SITL: vehicle ``i`` (0-based) has system id
+``i % per_link + 1`` and component 1, and sends from its own socket to
+``HOST:PORT + i``; with ``shared_port`` the vehicles of link ``k`` (at most
+``per_link``, system ids 1..per_link) share one socket that sends to
+``HOST:PORT + k``, and incoming messages are demultiplexed by target system.
+Each link answers whoever last sent it a valid packet.
+
+No sockets are opened and no physics is created in the constructor:
+:meth:`Harness.start` does that, :meth:`Harness.run` loops until stopped.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import selectors
+import socket
+import sys
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dcdc.mavlink import px4 as ap
+from dcdc.mavlink.frames import DEFAULT_REFERENCE, GeoReference
+from dcdc.mavlink.wire import Decoder, Packer, Signing
+
+from .vehicle import Vehicle
+
+# Telemetry streams: message id -> default interval (s); None = telemetry rate.
+# GLOBAL_POSITION_INT and the target echo at 10 Hz (PX4's onboard profile streams
+# POSITION_TARGET_LOCAL_NED at 10 Hz); SET_MESSAGE_INTERVAL changes any of them.
+STREAMS = {0: 1.0, 1: 1.0, 245: 1.0, 32: None, 33: 0.1, 31: None, 85: 0.1, 30: math.inf,
+           242: math.inf}
+_STREAM_IDS = list(STREAMS)
+MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
+MAX_CATCH_UP_S = 1.0  # physics a late loop catches up in one batched call
+
+
+@dataclass
+class HarnessOptions:
+    """Everything a harness run needs; defaults as ``dcdc-sitl``."""
+    vehicles: int = 1                 # number of vehicles N
+    host: str = "127.0.0.1"           # where the ground station listens
+    port: int = 14540                 # vehicle i sends to port + i (link k to port + k when shared)
+    shared_port: bool = False         # one socket per link of up to per_link vehicles
+    per_link: int = 250               # vehicles per link; system ids 1..per_link on each
+    bind_host: str = "127.0.0.1"      # local address of the vehicles' sockets
+    local_port: int = 0               # first local port (vehicle/link k binds local_port + k); 0 = any
+    autopilot: str = "px4"            # px4 | ardupilot (HEARTBEAT autopilot, modes, takeoff rules)
+    rate_hz: float = 500.0            # physics rate
+    tick_s: float = 0.01              # wall time between batched physics calls
+    logic_hz: float = 20.0            # mode logic and failsafe checks
+    telemetry_hz: float = 30.0        # position, attitude and target echo rate
+    spawns: np.ndarray | None = None  # (N, 3) ENU spawn points; default a 3 m grid
+    spacing_m: float = 3.0            # default grid spacing
+    ground_z: float = 0.0             # ENU height of the ground
+    shared_origin: bool = False       # every LOCAL_NED origin at the geodetic reference
+    reference: tuple = DEFAULT_REFERENCE  # lat, lon (deg), alt (m AMSL) of ENU (0, 0, 0)
+    signing_key: bytes | None = None  # 32 bytes: sign outgoing, reject unsigned/bad/replayed
+    loss: float = 0.0                 # probability of dropping a datagram (each direction)
+    delay_s: float = 0.0              # added latency (each direction)
+    jitter_s: float = 0.0             # uniform extra latency in [0, jitter_s]
+    reorder: float = 0.0              # probability a datagram is held back 5-25 ms (overtaken)
+    seed: int = 0                     # fault injection randomness
+    silence: dict = field(default_factory=dict)   # index -> time s: stops answering from then
+    rotor_failures: list = field(default_factory=list)  # (index, rotor, time s)
+    layout: str = "plus"              # rotor layout of the vehicle bank
+    first_index: int = 0              # team index of this process's first vehicle (--processes)
+
+    def check(self) -> str | None:
+        """None when usable, else what is wrong."""
+        if self.vehicles < 1:
+            return f"vehicles must be >= 1, got {self.vehicles}"
+        if not 1 <= self.per_link <= 250:
+            return f"per_link must be 1..250, got {self.per_link}"
+        if not self.shared_port and self.vehicles > 250 and self.per_link != 250:
+            return "per_link only applies with shared_port"
+        links = self.num_links
+        top = self.port + (links if self.shared_port else self.vehicles) - 1
+        if not 1 <= self.port <= 65535 or top > 65535:
+            return f"ports {self.port}..{top} are outside 1..65535"
+        if self.autopilot not in ("px4", "ardupilot"):
+            return f"autopilot must be px4 or ardupilot, got {self.autopilot!r}"
+        if not self.rate_hz >= 50:
+            return f"physics rate must be >= 50 Hz, got {self.rate_hz:g}"
+        if not 0 < self.telemetry_hz <= 250:
+            return f"telemetry rate must be in (0, 250] Hz, got {self.telemetry_hz:g}"
+        for name in ("loss", "reorder"):
+            if not 0 <= getattr(self, name) < 1:
+                return f"{name} must be in [0, 1), got {getattr(self, name):g}"
+        if self.delay_s < 0 or self.jitter_s < 0:
+            return "delay and jitter must be >= 0"
+        if self.spawns is not None and np.shape(self.spawns) != (self.vehicles, 3):
+            return f"spawns must be ({self.vehicles}, 3), got {np.shape(self.spawns)}"
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            return "signing key must be 32 bytes"
+        if self.first_index < 0 or (self.shared_port and self.first_index % self.per_link):
+            return "first_index must start a link"
+        return None
+
+    @property
+    def first_link(self) -> int:
+        """Team-wide number of this process's first link (its port offset)."""
+        return self.first_index // self.per_link if self.shared_port else self.first_index
+
+    @property
+    def num_links(self) -> int:
+        return -(-self.vehicles // self.per_link) if self.shared_port else self.vehicles
+
+
+class _Link:
+    __slots__ = ("index", "sock", "dest", "peer", "decoder", "signing", "vehicles", "by_sysid",
+                 "outbox")
+
+    def __init__(self, index, sock, dest, signing):
+        self.index, self.sock, self.dest, self.peer = index, sock, dest, dest
+        self.outbox: list[bytes] = []
+        self.signing = signing
+        self.decoder = Decoder(Signing(signing.key) if signing is not None else None)
+        self.vehicles: list[int] = []
+        self.by_sysid: dict[int, int] = {}
+
+
+def _int(value: float, bits: int) -> int:
+    """A field of a MAVLink integer type: rounded, clamped to its range (a
+    diverged vehicle must not stop the harness), 0 when not finite."""
+    if not math.isfinite(value):
+        return 0
+    lo, hi = (0, (1 << bits) - 1) if bits == 16 else (-(1 << bits), (1 << bits) - 1)
+    return min(hi, max(lo, int(round(value))))
+
+
+def grid_spawns(n: int, spacing_m: float, ground_z: float = 0.0) -> np.ndarray:
+    """n points on a square grid centred on the origin, on the ground."""
+    side = int(math.ceil(math.sqrt(n)))
+    k = np.arange(n)
+    xy = np.stack([k % side, k // side], axis=1) * spacing_m
+    xy = xy - (side - 1) * spacing_m / 2
+    return np.column_stack([xy, np.full(n, ground_z)])
+
+
+def _qmul(a, b):
+    w1, x1, y1, z1 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    w2, x2, y2, z2 = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2],
+                    axis=-1)
+
+
+_Q_NED_ENU = np.array([0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0])
+_Q_FLU_FRD = np.array([0.0, 1.0, 0.0, 0.0])
+
+
+def quaternion_enu_flu_to_ned_frd(q_wxyz):
+    """(..., 4) body FLU -> ENU quaternions to body FRD -> NED (MAVLink's)."""
+    q = _qmul(_qmul(np.broadcast_to(_Q_NED_ENU, np.shape(q_wxyz)), q_wxyz),
+              np.broadcast_to(_Q_FLU_FRD, np.shape(q_wxyz)))
+    return q * np.where(q[..., :1] < 0, -1.0, 1.0)
+
+
+def yaw_from_quaternion(q):
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+class _TelemetryCache:
+    """The bank's state converted for every vehicle at once, on first use:
+    LOCAL_NED positions and velocities, geodetic positions, FRD->NED
+    quaternions and FRD body rates, as Python lists."""
+
+    def __init__(self, harness):
+        self.h = harness
+
+    def __getattr__(self, name):
+        h, st = self.h, self.h.state
+        if name in ("local", "vel"):
+            self.local = ((st["position"] - h.origins)[:, [1, 0, 2]] * [1.0, 1.0, -1.0]).tolist()
+            self.vel = (st["velocity"][:, [1, 0, 2]] * [1.0, 1.0, -1.0]).tolist()
+        elif name == "geo":
+            lla = h.geo.enu_to_geodetic(st["position"])
+            rel = st["position"][:, 2] - h.homes_z
+            hdg = np.degrees(math.pi / 2 - h.yaw) % 360.0
+            self.geo = np.column_stack([lla, rel, hdg]).tolist()
+        elif name in ("quat", "rates"):
+            self.quat = quaternion_enu_flu_to_ned_frd(st["quaternion"]).tolist()
+            self.rates = (st["angular_velocity"] * [1.0, -1.0, -1.0]).tolist()
+        else:
+            raise AttributeError(name)
+        return getattr(self, name)
+
+
+class Harness:
+    def __init__(self, options: HarnessOptions, bank=None, log=None):
+        problem = options.check()
+        if problem:
+            raise ValueError(problem)
+        self.options = options
+        self._bank = bank
+        self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
+        self.vehicles: list[Vehicle] = []
+        self.links: list[_Link] = []
+        self.stats: Counter[str] = Counter()
+        self._stop = threading.Event()
+        self._started = False
+
+    # --------------------------------------------------------------- set-up
+    def start(self) -> None:
+        o = self.options
+        n = o.vehicles
+        self.geo = GeoReference(*o.reference)
+        spawns = np.asarray(o.spawns, dtype=float) if o.spawns is not None else grid_spawns(
+            n, o.spacing_m, o.ground_z)
+        self.spawns = spawns
+        if self._bank is None:
+            try:
+                from dcdc import VehicleBank
+            except ImportError:
+                raise RuntimeError("dcdc.VehicleBank is missing: this dcdc build has no vehicle "
+                                   "simulator (issue 5); rebuild from a tree that has it") from None
+            self._bank = VehicleBank(n, rate_hz=o.rate_hz, layout=o.layout, ground_z=o.ground_z)
+        self.bank = self._bank
+        self.bank.set_positions(spawns)
+        self.rng = np.random.default_rng(o.seed)
+        self.t_start = time.monotonic()
+        key = o.signing_key
+        self.selector = selectors.DefaultSelector()
+        autopilot = ap.AUTOPILOT_PX4 if o.autopilot == "px4" else ap.AUTOPILOT_ARDUPILOT
+        for k in range(o.num_links):
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+            sock.bind((o.bind_host, o.local_port + o.first_link + k if o.local_port else 0))
+            sock.setblocking(False)
+            link = _Link(k, sock, (o.host, o.port + o.first_link + k),
+                         Signing(key, link_id=0) if key else None)
+            self.links.append(link)
+            self.selector.register(sock, selectors.EVENT_READ, link)
+        self.packers = []
+        self.vehicle_link = np.zeros(n, dtype=int)
+        for i in range(n):
+            k = i // o.per_link if o.shared_port else i
+            g = o.first_index + i
+            sysid = g % o.per_link + 1 if o.shared_port else g % 250 + 1
+            link = self.links[k]
+            link.vehicles.append(i)
+            link.by_sysid[sysid] = i
+            self.vehicle_link[i] = k
+            origin = np.zeros(3) if o.shared_origin else spawns[i]
+            v = Vehicle(i, sysid, autopilot, spawns[i], origin, o.ground_z,
+                        (lambda msg, i=i: self._send(i, msg)), self.geo)
+            self.vehicles.append(v)
+            self.packers.append(Packer(sysid, 1, link.signing))
+        self.sp_pos = spawns.copy()
+        self.sp_vel = np.full((n, 3), np.nan)
+        self.sp_acc = np.full((n, 3), np.nan)
+        self.sp_yaw = np.zeros(n)
+        self.armed = np.zeros(n, dtype=bool)
+        self.intervals = np.empty((n, len(STREAMS)))
+        for k, mid in enumerate(_STREAM_IDS):
+            self.intervals[:, k] = self._default_interval(mid)
+        # Spread the vehicles' streams over their periods (not all in one burst).
+        phase = self.rng.uniform(0.0, 1.0, self.intervals.shape) * np.where(
+            np.isfinite(self.intervals), self.intervals, 0.0)
+        self.next_due = np.where(np.isfinite(self.intervals), phase, math.inf)
+        self.origins = np.array([v.origin_enu for v in self.vehicles])
+        self.homes_z = np.array([v.home_enu[2] for v in self.vehicles])
+        self.yaw = np.zeros(n)
+        self._diverged = np.zeros(n, dtype=bool)
+        self.steps_done = 0
+        self.physics_wall_start = None
+        self.state = self.bank.state()
+        self._queue: list = []  # delayed datagrams: (release, seq, kind, link, data, addr)
+        self._queue_seq = 0
+        self._last_logic = 0.0
+        self._silence = dict(o.silence)
+        self._rotor_failures = sorted(o.rotor_failures, key=lambda f: f[2])
+        self._started = True
+        for i in range(n):
+            self._send(i, self.vehicles[i].home_position())
+
+    def _default_interval(self, mid: int) -> float:
+        d = STREAMS[mid]
+        return 1.0 / self.options.telemetry_hz if d is None else d
+
+    def ready_line(self) -> str:
+        o = self.options
+        n = o.vehicles
+        if o.shared_port:
+            ports = f"{o.port}" if o.num_links == 1 else f"{o.port}..{o.port + o.num_links - 1}"
+            where = f"shared port{'s' if o.num_links > 1 else ''} {o.host}:{ports} " \
+                    f"({o.num_links} link{'s' if o.num_links > 1 else ''})"
+        else:
+            where = f"{o.host}:{o.port}..{o.port + n - 1}" if n > 1 else f"{o.host}:{o.port}"
+        sysids = f"1..{min(n, o.per_link if o.shared_port else 250)}"
+        return (f"ready: {n} vehicle{'s' if n > 1 else ''} ({o.autopilot}), system ids {sysids}, "
+                f"sending to {where}, physics {o.rate_hz:g} Hz, telemetry {o.telemetry_hz:g} Hz"
+                f"{', signed' if o.signing_key else ''}")
+
+    def now(self) -> float:
+        return time.monotonic() - self.t_start
+
+    # ------------------------------------------------------------ sending
+    def _send(self, i: int, msg) -> None:
+        if self._is_silent(i):
+            return
+        data = self.packers[i].pack(msg)
+        link = self.links[self.vehicle_link[i]]
+        self._emit(link, data)
+
+    def _is_silent(self, i: int) -> bool:
+        return self.vehicles[i].silent if self.vehicles else False
+
+    def _emit(self, link: _Link, data: bytes) -> None:
+        link.outbox.append(data)
+
+    def _flush(self) -> None:
+        """Send each link's queued frames, several per datagram (up to
+        MAX_DATAGRAM bytes, as PX4 fills its UDP packets); faults apply per
+        datagram."""
+        o = self.options
+        for link in self.links:
+            if not link.outbox:
+                continue
+            datagrams, current, size = [], [], 0
+            for frame in link.outbox:
+                if size + len(frame) > MAX_DATAGRAM and current:
+                    datagrams.append(b"".join(current))
+                    current, size = [], 0
+                current.append(frame)
+                size += len(frame)
+            datagrams.append(b"".join(current))
+            link.outbox.clear()
+            for data in datagrams:
+                if o.loss and self.rng.random() < o.loss:
+                    self.stats["dropped_out"] += 1
+                    continue
+                delay = self._fault_delay()
+                if delay > 0:
+                    self._push(delay, "out", link, data, link.peer)
+                else:
+                    self._sendto(link, data, link.peer)
+
+    def _sendto(self, link, data, addr) -> None:
+        try:
+            link.sock.sendto(data, addr)
+            self.stats["datagrams_out"] += 1
+        except BlockingIOError:
+            self.stats["send_buffer_full"] += 1
+        except OSError:
+            self.stats["send_errors"] += 1
+
+    def _fault_delay(self) -> float:
+        o = self.options
+        delay = o.delay_s
+        if o.jitter_s:
+            delay += self.rng.random() * o.jitter_s
+        if o.reorder and self.rng.random() < o.reorder:
+            delay += 0.005 + 0.02 * self.rng.random()
+        return delay
+
+    def _push(self, delay, kind, link, data, addr) -> None:
+        self._queue_seq += 1
+        heapq.heappush(self._queue, (self.now() + delay, self._queue_seq, kind, link.index, data,
+                                     addr))
+
+    # ------------------------------------------------------------ receiving
+    def _receive(self, link: _Link, data: bytes, addr) -> None:
+        msgs = link.decoder.decode(data)
+        if not msgs:
+            return
+        link.peer = addr
+        now = self.now()
+        for msg in msgs:
+            target = getattr(msg, "target_system", None)
+            comp = getattr(msg, "target_component", 0)
+            if target is None or comp not in (0, 1):
+                continue
+            if target == 0:
+                indices = link.vehicles
+            else:
+                i = link.by_sysid.get(target)
+                if i is None:
+                    self.stats["unknown_target"] += 1
+                    continue
+                indices = (i,)
+            for i in indices:
+                v = self.vehicles[i]
+                if v.silent:
+                    continue
+                v.handle(msg, now, self.state["position"][i], float(self.yaw[i]),
+                         bool(self.state["on_ground"][i]), self)
+                self._refresh(i, now, 0.0)
+
+    def _drain(self, link: _Link) -> None:
+        o = self.options
+        for _ in range(512):
+            try:
+                data, addr = link.sock.recvfrom(4096)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # ICMP port unreachable from a previous send, on Linux
+                self.stats["recv_errors"] += 1
+                continue
+            self.stats["datagrams_in"] += 1
+            if o.loss and self.rng.random() < o.loss:
+                self.stats["dropped_in"] += 1
+                continue
+            delay = self._fault_delay()
+            if delay > 0:
+                self._push(delay, "in", link, data, addr)
+            else:
+                self._receive(link, data, addr)
+
+    # ----------------------------------------------------- vehicles, physics
+    def _refresh(self, i: int, now: float, dt: float) -> None:
+        v = self.vehicles[i]
+        p, vel, acc, y = v.setpoint(now, self.state["position"][i], float(self.yaw[i]), dt)
+        if self.state["on_ground"][i]:
+            # Yaw is locked on the ground, as PX4 does until take-off (the vehicle
+            # bank also does not lift off while asked to yaw on the ground).
+            y = math.nan
+        self.sp_pos[i], self.sp_vel[i], self.sp_acc[i], self.sp_yaw[i] = p, vel, acc, y
+        self.armed[i] = v.armed
+
+    def _logic(self, now: float) -> None:
+        dt = now - self._last_logic
+        self._last_logic = now
+        st = self.state
+        yaws = self.yaw
+        for i, v in enumerate(self.vehicles):
+            if v.silent:
+                continue
+            v.update(now, st["position"][i], st["velocity"][i], float(yaws[i]),
+                     bool(st["on_ground"][i]))
+            self._refresh(i, now, dt)
+        for i, t in list(self._silence.items()):
+            if now >= t:
+                self.vehicles[i].silent = True
+                del self._silence[i]
+                self.log(f"dcdc-sitl: vehicle {self.vehicles[i].sysid} (index {i}) stops answering "
+                         f"at {now:.1f} s")
+        while self._rotor_failures and self._rotor_failures[0][2] <= now:
+            i, rotor, _ = self._rotor_failures.pop(0)
+            self.bank.fail_rotor(i, rotor)
+            self.log(f"dcdc-sitl: vehicle index {i} loses rotor {rotor} at {now:.1f} s")
+
+    def _physics(self, now: float) -> None:
+        o = self.options
+        if self.physics_wall_start is None:
+            self.physics_wall_start = now
+        due = int((now - self.physics_wall_start) * o.rate_hz) - self.steps_done
+        if due <= 0:
+            return
+        # A late loop (the process descheduled, a burst of datagrams) catches up
+        # in one call, so simulated time keeps pace with the wall clock; only
+        # more than MAX_CATCH_UP_S behind is dropped (and counted).
+        cap = int(MAX_CATCH_UP_S * o.rate_hz)
+        if due > cap:
+            self.stats["overrun_steps"] += due - cap
+            self.physics_wall_start += (due - cap) / o.rate_hz
+            due = cap
+        self.bank.set_armed(self.armed)
+        self.bank.set_setpoints(self.sp_pos, self.sp_vel, self.sp_acc, self.sp_yaw)
+        self.bank.step(due / o.rate_hz)
+        self.steps_done += due
+        self.stats["physics_calls"] += 1
+        self.state = self.bank.state()
+        self.yaw = yaw_from_quaternion(self.state["quaternion"])
+        wild = ~np.all(np.isfinite(self.state["position"]), axis=1) | (
+            np.max(np.abs(self.state["velocity"]), axis=1) > 100.0)
+        if wild.any():
+            for i in np.nonzero(wild & ~self._diverged)[0].tolist():
+                v = self.vehicles[i]
+                self.log(f"dcdc-sitl: vehicle {v.sysid} (index {v.index + o.first_index}) "
+                         f"diverged at {now:.1f} s: position {self.state['position'][i].tolist()}, "
+                         f"velocity {self.state['velocity'][i].tolist()}, mode {v.mode_label()}")
+            self._diverged |= wild
+
+    def _telemetry(self, now: float) -> None:
+        due = self.next_due <= now
+        if not due.any():
+            return
+        rows, cols = np.nonzero(due)
+        late = self.next_due[rows, cols] + self.intervals[rows, cols] < now
+        self.next_due[rows, cols] = np.where(late, now, self.next_due[rows, cols]) + \
+            self.intervals[rows, cols]
+        cache = _TelemetryCache(self)
+        for i, k in zip(rows.tolist(), cols.tolist()):
+            if not self.vehicles[i].silent:
+                self._send_stream(i, _STREAM_IDS[k], now, cache)
+
+    def _send_stream(self, i: int, mid: int, now: float, cache=None) -> bool:
+        v = self.vehicles[i]
+        cache = cache or _TelemetryCache(self)
+        ms = int(now * 1000) & 0xFFFFFFFF
+        mav = v.mav
+        if mid == 0:
+            msg = v.heartbeat()
+        elif mid == 1:
+            msg = v.sys_status()
+        elif mid == 245:
+            msg = mav.extended_sys_state_encode(0, v.landed_state(bool(self.state["on_ground"][i])))
+        elif mid == 32:
+            msg = mav.local_position_ned_encode(ms, *cache.local[i], *cache.vel[i])
+        elif mid == 33:
+            lat, lon, alt, rel, hdg = cache.geo[i]
+            vx, vy, vz = cache.vel[i]
+            msg = mav.global_position_int_encode(
+                ms, _int(lat * 1e7, 31), _int(lon * 1e7, 31), _int(alt * 1000, 31),
+                _int(rel * 1000, 31), _int(vx * 100, 15), _int(vy * 100, 15), _int(vz * 100, 15),
+                _int(hdg * 100, 16) % 36000)
+        elif mid == 31:
+            msg = mav.attitude_quaternion_encode(ms, *cache.quat[i], *cache.rates[i])
+        elif mid == 30:
+            w0, x, y, z = cache.quat[i]
+            roll = math.atan2(2 * (w0 * x + y * z), 1 - 2 * (x * x + y * y))
+            pitch = math.asin(max(-1.0, min(1.0, 2 * (w0 * y - z * x))))
+            yaw = math.atan2(2 * (w0 * z + x * y), 1 - 2 * (y * y + z * z))
+            msg = mav.attitude_encode(ms, roll, pitch, yaw, *cache.rates[i])
+        elif mid == 85:
+            msg = v.position_target(ms)
+            if msg is None:
+                return True
+        elif mid == 242:
+            msg = v.home_position()
+        elif mid == 148:
+            msg = v.autopilot_version()
+        else:
+            return False
+        self._send(i, msg)
+        return True
+
+    # the vehicles call these
+    def set_interval(self, i: int, mid: int, interval_us: float) -> bool:
+        if mid not in STREAMS:
+            return False
+        k = _STREAM_IDS.index(mid)
+        if not math.isfinite(interval_us) or interval_us < -1:
+            return False
+        if interval_us == -1:
+            self.intervals[i, k] = math.inf
+        elif interval_us == 0:
+            self.intervals[i, k] = self._default_interval(mid)
+        else:
+            self.intervals[i, k] = max(interval_us / 1e6, 0.004)
+        self.next_due[i, k] = self.now()
+        return True
+
+    @staticmethod
+    def can_send(mid: int) -> bool:
+        return mid in STREAMS or mid == 148
+
+    def send_requested(self, i: int, mid: int) -> bool:
+        if not self.can_send(mid):
+            return False
+        return self._send_stream(i, mid, self.now())
+
+    # ------------------------------------------------------------ the loop
+    def run_once(self, max_wait: float | None = None) -> None:
+        """One loop iteration: wait for datagrams until the next physics
+        tick, then deliver faults' queue, physics, logic and telemetry."""
+        o = self.options
+        now = self.now()
+        wait = o.tick_s if max_wait is None else max_wait
+        if self._queue:
+            wait = min(wait, max(0.0, self._queue[0][0] - now))
+        for key, _ in self.selector.select(max(0.0, wait)):
+            self._drain(key.data)
+        now = self.now()
+        while self._queue and self._queue[0][0] <= now:
+            _, _, kind, k, data, addr = heapq.heappop(self._queue)
+            link = self.links[k]
+            if kind == "in":
+                self._receive(link, data, addr)
+            else:
+                self._sendto(link, data, addr)
+        self._physics(now)
+        if now - self._last_logic >= 1.0 / o.logic_hz:
+            self._logic(now)
+        self._telemetry(now)
+        self._flush()
+
+    def run(self, duration_s: float | None = None) -> None:
+        if not self._started:
+            self.start()
+        end = None if duration_s is None else self.now() + duration_s
+        while not self._stop.is_set() and (end is None or self.now() < end):
+            self.run_once()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def close(self) -> None:
+        for link in self.links:
+            try:
+                self.selector.unregister(link.sock)
+            except (KeyError, ValueError):
+                pass
+            link.sock.close()
+        self.links = []
+
+    # ------------------------------------------------------------ reporting
+    def report(self) -> dict:
+        """Counters: datagrams, decode problems, rejected setpoints, physics."""
+        decode: Counter[str] = Counter()
+        bad = 0
+        for link in self.links:
+            decode.update(link.decoder.stats)
+            bad += link.decoder.bad_datagrams
+        wall = (self.now() - self.physics_wall_start) if self.physics_wall_start is not None else 0.0
+        wall += self.stats["overrun_steps"] / self.options.rate_hz  # the start moved on overruns
+        sim = self.steps_done / self.options.rate_hz
+        return {
+            "vehicles": self.options.vehicles,
+            "datagrams_in": self.stats["datagrams_in"], "datagrams_out": self.stats["datagrams_out"],
+            "dropped_in": self.stats["dropped_in"], "dropped_out": self.stats["dropped_out"],
+            "bad_datagrams": bad, "decode": dict(decode),
+            "setpoints": sum(v.stats["setpoints"] for v in self.vehicles),
+            "setpoints_rejected": sum(v.stats["rejected"] for v in self.vehicles),
+            "physics_steps": self.steps_done, "physics_calls": self.stats["physics_calls"],
+            "overrun_steps": self.stats["overrun_steps"],
+            "diverged_vehicles": int(self._diverged.sum()) if self._started else 0,
+            "real_time_factor": sim / wall if wall > 0 else None,
+        }

@@ -1,0 +1,120 @@
+"""Helpers for the MAVLink tests: a harness in a background thread on free
+loopback ports, and a pymavlink ground station listening on them."""
+
+import os
+import socket
+import threading
+import time
+
+os.environ["MAVLINK20"] = "1"  # before pymavlink.mavutil is imported anywhere
+
+from pymavlink import mavutil  # noqa: E402
+
+from dcdc_sitl import Harness, HarnessOptions  # noqa: E402
+
+
+def free_ports(count: int) -> int:
+    """A base port with `count` free consecutive UDP ports on loopback."""
+    for attempt in range(200):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            base = s.getsockname()[1]
+        if base + count > 65000:
+            continue
+        socks = []
+        try:
+            for k in range(count):
+                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(t)
+                t.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for t in socks:
+                t.close()
+    raise RuntimeError("no free port range")
+
+
+class RunningHarness:
+    def __init__(self, options: HarnessOptions, bank=None):
+        self.harness = Harness(options, bank=bank, log=lambda text: None)
+        self.harness.start()
+        self.thread = threading.Thread(target=self.harness.run, daemon=True)
+        self.thread.start()
+
+    def stop(self):
+        self.harness.stop()
+        self.thread.join(5)
+        self.harness.close()
+
+
+OPEN = []  # connections the sitl fixture closes at the end of a test
+
+
+def gcs(port: int, **kwargs):
+    """A pymavlink ground station listening on 127.0.0.1:port (as MAVSDK's udpin)."""
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
+                                      source_component=190, **kwargs)
+    OPEN.append(conn)
+    return conn
+
+
+def close_all():
+    while OPEN:
+        OPEN.pop().close()
+
+
+def wait_msg(conn, mtype, timeout=3.0, cond=None):
+    """The first message of mtype (satisfying cond) from the backlog that
+    command() kept, or from the link within timeout s."""
+    backlog = getattr(conn, "backlog", [])
+    for k, msg in enumerate(backlog):
+        if msg.get_type() == mtype and (cond is None or cond(msg)):
+            del backlog[:k + 1]
+            return msg
+    backlog.clear()
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        msg = conn.recv_match(type=mtype, blocking=True, timeout=max(0.01, end - time.monotonic()))
+        if msg is not None and (cond is None or cond(msg)):
+            return msg
+    return None
+
+
+def command(conn, sysid, cmd, *params, timeout=2.0):
+    """Send COMMAND_LONG, return its COMMAND_ACK (None without); messages
+    received meanwhile stay in conn.backlog for wait_msg."""
+    p = list(params) + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(sysid, 1, cmd, 0, *p)
+    conn.backlog = []
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        msg = conn.recv_match(blocking=True, timeout=max(0.01, end - time.monotonic()))
+        if msg is None:
+            continue
+        if msg.get_type() == "COMMAND_ACK" and msg.command == cmd:
+            return msg
+        conn.backlog.append(msg)
+    return None
+
+
+def fresh(conn, mtype, timeout=3.0, cond=None):
+    """The next message of mtype received after everything already queued."""
+    while conn.recv_match(blocking=False) is not None:
+        pass
+    conn.backlog = []
+    return wait_msg(conn, mtype, timeout, cond)
+
+
+def script(name: str) -> str:
+    """An installed console script: the one beside the running interpreter (a
+    venv's) first, then PATH."""
+    import shutil
+    import sys
+    from pathlib import Path
+
+    beside = Path(sys.executable).parent / name
+    found = str(beside) if beside.exists() else shutil.which(name)
+    assert found, f"the {name} console script is not installed (run scripts/setup.sh)"
+    return found

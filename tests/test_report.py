@@ -20,7 +20,8 @@ CANVAS_BG = (0x10, 0x15, 0x1D)
 PHASES = np.array(["wait", "ground", "climb", "lead-in", "plan", "hold", "land", "done"])
 
 
-def make_output_folder(out: Path, flight: bool = True, simulation: bool = True) -> dcdc.Plan:
+def make_output_folder(out: Path, flight: bool = True, simulation: bool = True,
+                       telemetry_log: bool = False) -> dcdc.Plan:
     """What `dcdc run` leaves: plan, certificates, a short simulation, a synthetic flight."""
     out.mkdir(parents=True, exist_ok=True)
     scenario = dcdc.load_scenario("paper")
@@ -44,7 +45,12 @@ def make_output_folder(out: Path, flight: bool = True, simulation: bool = True) 
         phase = np.array([2] * 20 + [4] * 81 + [5] * 5)  # climb, plan, hold
         actual = des + rng.normal(0, 0.05, des.shape)
         actual[40:43, 2] = np.nan  # agent 3's telemetry missing for three samples (as the bridge logs it)
-        np.savez(out / "flight.npz", t=t, actual_enu=actual,
+        # Time-stamped telemetry, as the bridge logs it: the true positions every 0.05 s.
+        tel_t = np.arange(t_start - 2, t_start + 8.5, 0.05)
+        tel_p = plan.positions(np.clip(tel_t - t_start + plan.t0, plan.t0, plan.tf))
+        telemetry = {f"telemetry_{i}": np.column_stack([tel_t, tel_p[:, k]])
+                     for k, i in enumerate(plan.agent_ids)}
+        np.savez(out / "flight.npz", **(telemetry if telemetry_log else {}), t=t, actual_enu=actual,
                  desired_enu=des, phase=phase, phases=PHASES, agent_ids=np.array(plan.agent_ids),
                  t_plan_start=t_start)
     summary = {"certified": bool(cert["safe"]), "scenario": "paper", "agents": len(plan.agent_ids),
@@ -132,6 +138,18 @@ def test_embedded_data(folder):
     assert pairs[0]["min_distance_m"] >= cert["clearance_lower_bound_m"] - 1e-9
     assert data["certificate"]["safe"] == cert["safe"]
     assert data["bounds"]["alpha_min"]["alpha_min"] is not None
+
+
+def test_flight_telemetry_replaces_the_per_tick_log(tmp_path):
+    make_output_folder(tmp_path, simulation=False, telemetry_log=True)
+    text = write_report(tmp_path).read_text()
+    assert "time-stamped telemetry interpolated" in text
+    anim = embedded_data(text)["animation"]
+    frames = np.array(anim["cm"]) / 100
+    rings = [(k, f) for k, f in enumerate(anim["flight_cm"]) if f is not None]
+    assert len(rings) >= 70  # 8 s of the 60 s plan, 600 frames
+    for k, f in rings:  # the telemetry is the plan itself: rings on the agents, no 5 cm noise
+        assert np.abs(np.array(f) / 100 - frames[k]).max() <= 0.011
 
 
 def test_report_without_simulation_or_flight(tmp_path):

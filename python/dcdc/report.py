@@ -93,6 +93,25 @@ class Flight:
         self.actual = np.asarray(fields["actual_enu"], dtype=float)[rows]
         self.desired = np.asarray(fields["desired_enu"], dtype=float)[rows]
         self.agent_ids = np.asarray(fields["agent_ids"]).astype(int)
+        # actual_enu holds, at each setpoint tick, the latest telemetry received, so it lags by
+        # up to a telemetry period. The bridge also logs each vehicle's time-stamped telemetry
+        # (telemetry_ID: (S, 4) bridge time s, x, y, z ENU m); when every vehicle has it, the
+        # actual positions are those samples interpolated at the ticks, as the bridge's own
+        # tracking summary measures them (NaN outside a vehicle's samples).
+        self.source = "per-tick log (actual_enu)"
+        keys = [f"telemetry_{i}" for i in self.agent_ids]
+        if self.t.size and all(k in fields and np.asarray(fields[k]).ndim == 2 and len(fields[k]) >= 2
+                               for k in keys):
+            ticks = t[rows]
+            actual = np.full_like(self.actual, np.nan)
+            for n, key in enumerate(keys):
+                tel = np.asarray(fields[key], dtype=float)
+                tel = tel[np.argsort(tel[:, 0], kind="stable")]
+                inside = (ticks >= tel[0, 0]) & (ticks <= tel[-1, 0])
+                for axis in range(3):
+                    actual[inside, n, axis] = np.interp(ticks[inside], tel[:, 0], tel[:, 1 + axis])
+            self.actual = actual
+            self.source = "time-stamped telemetry interpolated at the setpoint ticks"
 
     def index_of(self, agent_id: int) -> int:
         hits = np.flatnonzero(self.agent_ids == agent_id)
@@ -485,6 +504,7 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
                            "plan time span_s": [round(float(flight.t[0]), 3), round(float(flight.t[-1]), 3)],
                            "max_tracking_error_m": worst,
                            "missing samples (vehicle x time)": int((~np.isfinite(err)).sum()),
+                           "actual positions from": flight.source,
                            "tracking_within_delta": bool(worst <= delta) if math.isfinite(worst) else None}
     else:
         notes.append("no flight.npz (e.g. --no-fly): the flight's figures are missing")

@@ -3,6 +3,10 @@ generated teams, and the paper's scan against the fast search.
 
     python bench/bounds_bench.py [--sizes 16 100 1000] [--repeat 5]
 
+16 is the paper team; other sizes are generated grid teams with the narrow
+bounds of examples/grid100.toml (8 m spacing, beta in [0.45, 0.55]), which
+certify. Independent alphas are run up to 64 agents only: their branch and
+bound grows with the number of ancestors (docs/safety.md).
 Each certificate runs `--repeat` times and the median is reported. The
 scan uses step 0.01 (uniform) and 0.05 (independent); the ratio compares
 the scan's time with the fast search's in the same run.
@@ -25,9 +29,10 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     scenarios = {}
     for n in args.sizes:
-        scenario = dcdc.load_scenario("paper") if n == 16 else dcdc.layered_team(n)
+        scenario = dcdc.load_scenario("paper") if n == 16 else \
+            dcdc.layered_team(n, spacing_m=8.0, beta=(0.45, 0.55))
         scenarios[n] = scenario
-        for mode in ("uniform", "independent"):
+        for mode in ("uniform", "independent") if n <= 64 else ("uniform",):
             times, cert = [], None
             for _ in range(args.repeat):
                 cert = dcdc.certify_bounds(scenario, mode)
@@ -42,7 +47,7 @@ def main() -> None:
     for n, scenario in scenarios.items():
         if n > 100:
             continue
-        for mode, step in (("uniform", 0.01), ("independent", 0.05)):
+        for mode, step in (("uniform", 0.01), ("independent", 0.05)) if n <= 64 else (("uniform", 0.01),):
             r = dcdc.alpha_min(scenario, mode, step=step)
             scan = r["scan"]
             alpha = "none" if r["alpha_min"] is None else f"{r['alpha_min']:.4f}"

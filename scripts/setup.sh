@@ -4,8 +4,7 @@
 # Idempotent: a second run with unchanged sources installs and builds nothing.
 #
 #   scripts/setup.sh            # dcdc package only
-#   DCDC_SETUP_TESTS=1 scripts/setup.sh   # also the test tools (pytest, MAVSDK, MAVProxy,
-#                                         # headless chromium for the report's browser test)
+#   DCDC_SETUP_TESTS=1 scripts/setup.sh   # also the test tools (pytest, MAVSDK, Chromium)
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
@@ -40,11 +39,11 @@ command -v ninja >/dev/null || py_missing+=("ninja")
 if [ "${DCDC_SETUP_TESTS:-0}" = 1 ]; then
   need_module pytest "pytest>=7"
   need_module hypothesis "hypothesis>=6"
-  # Interop tests of the MAVLink harness: a real MAVSDK client (the 4.x native
-  # binding) and MAVProxy. Best effort: the tests skip when these are missing.
+  # Interop test of the MAVLink harness with a real MAVSDK client (the 4.x
+  # native binding). Best effort: the test skips when it is missing. (MAVProxy
+  # has a test too, but it pulls in opencv and vtk: install it by hand.)
   interop_missing=()
   "$PYTHON" -c "import mavsdk.asyncio" 2>/dev/null || interop_missing+=("mavsdk>=4,<5")
-  "$PYTHON" -c "import MAVProxy" 2>/dev/null || interop_missing+=("MAVProxy")
 fi
 if [ ${#py_missing[@]} -gt 0 ]; then
   echo "setup: installing Python packages: ${py_missing[*]}"

@@ -10,6 +10,9 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
 PYTHON=${PYTHON:-python3}
 APT_PACKAGES=(g++ libeigen3-dev libceres-dev libgtest-dev)
+if [ "${DCDC_SETUP_TESTS:-0}" = 1 ]; then
+  APT_PACKAGES+=(chromium)  # tests/test_report.py loads the HTML report in headless chromium
+fi
 
 missing=()
 for pkg in "${APT_PACKAGES[@]}"; do

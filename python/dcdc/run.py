@@ -224,12 +224,10 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
                    worst_pair=cert["worst_pair"])
 
     def simulate_stage():
-        from .figures import write_figures
         from .simulate import simulate
 
         result = simulate(plan, controller="iofl", progress=sim_progress)
         result.save(out / "simulation.npz")
-        write_figures(result, out / "figures", plan=plan)
         s = result.summary
         (out / "simulation.json").write_text(json.dumps(s, indent=2), encoding="utf-8")
         echo(f"  IOFL: max tracking error {s['max_tracking_error_m']:.2e} m (delta {scenario.delta_m:g}), "
@@ -267,12 +265,11 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     summary["seconds_per_stage"] = stages.seconds
 
     def report():
-        try:
-            from .report import write_report
-        except ImportError:  # the report module is not installed in this build
-            echo("  (no report module: skipped)")
-            return None
-        return write_report(out, summary)
+        from .report import write_report
+
+        path = write_report(out, summary)
+        echo(f"  wrote {path} and {out / 'figures'}/*.png")
+        return path
 
     stages("report", "report.html and figures", report)
     summary["seconds_per_stage"] = stages.seconds

@@ -134,6 +134,10 @@ def fly(plan_path: str | FilePath, log_path: str | FilePath, summary_path: str |
     return summary
 
 
+def write_json(path: FilePath, value: Any) -> None:
+    path.write_text(json.dumps(value, indent=2, default=numpy_default), encoding="utf-8")
+
+
 class Stages:
     """Runs the stages in order, timing each and printing a header line."""
 
@@ -180,7 +184,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
         if team.size <= INDEPENDENT_BOUNDS_MAX_AGENTS:
             record["independent"] = certify_bounds(scenario, "independent")
             record["alpha_min_independent"] = alpha_min(scenario, "independent")
-        (out / "bounds.json").write_text(json.dumps(record, indent=2), encoding="utf-8")
+        write_json(out / "bounds.json", record)
         echo(f"  every admissible weight (uniform alpha in [{team.alpha_min:g}, {team.alpha_max:g}]): "
              f"{'SAFE' if cert['safe'] else 'NOT CERTIFIED'}, clearance >= "
              f"{cert['clearance_lower_bound_m']:.3f} m (pair {cert['worst_pair']})")
@@ -213,7 +217,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
 
     def certify():
         cert = plan.certify()
-        (out / "certificate.json").write_text(json.dumps(cert, indent=2), encoding="utf-8")
+        write_json(out / "certificate.json", cert)
         echo(f"  {'SAFE' if cert['safe'] else 'NOT CERTIFIED'}: clearance >= "
              f"{cert['clearance_lower_bound_m']:.4f} m over all t (required {cert['required_m']:g} m), "
              f"closest pair {cert['worst_pair']} at t = {cert['worst_time_s']:.2f} s")
@@ -229,7 +233,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
         result = simulate(plan, controller="iofl", progress=sim_progress)
         result.save(out / "simulation.npz")
         s = result.summary
-        (out / "simulation.json").write_text(json.dumps(s, indent=2), encoding="utf-8")
+        write_json(out / "simulation.json", s)
         echo(f"  IOFL: max tracking error {s['max_tracking_error_m']:.2e} m (delta {scenario.delta_m:g}), "
              f"min actual distance {s['min_actual_distance_m']:.3f} m (2 epsilon "
              f"{2 * scenario.epsilon_m:g}); {s['vehicle_steps']:,} vehicle-steps in {s['seconds']:.2f} s")
@@ -273,7 +277,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
 
     stages("report", "report.html and figures", report)
     summary["seconds_per_stage"] = stages.seconds
-    (out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    write_json(out / "summary.json", summary)
     return summary
 
 

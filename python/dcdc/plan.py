@@ -110,19 +110,28 @@ class Plan:
                      t0=self.t0, tf=self.tf)
 
 
-def load_plan(path: str | FilePath) -> Plan:
-    """Load a plan written by :meth:`Plan.save` (or ``dcdc plan``)."""
+def read_npz(path: str | FilePath, what: str, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Every array of an NPZ file (no pickles), or a PlanError that names the
+    file and says it is no `what`: missing, unreadable, or without one of
+    the `required` keys."""
     path = FilePath(path)
     try:
         with np.load(path, allow_pickle=False) as data:
             fields = {k: data[k] for k in data.files}
     except FileNotFoundError:
-        raise PlanError(f"{path}: no such plan file") from None
+        raise PlanError(f"{path}: no such {what} file") from None
     except (OSError, ValueError) as error:
-        raise PlanError(f"{path}: not a dcdc plan (NPZ) file: {error}") from None
-    missing = [k for k in ("format", "params", "scenario") if k not in fields]
+        raise PlanError(f"{path}: not a dcdc {what} (NPZ) file: {error}") from None
+    missing = [k for k in required if k not in fields]
     if missing:
-        raise PlanError(f"{path}: not a dcdc plan: missing {', '.join(missing)}")
+        raise PlanError(f"{path}: not a dcdc {what}: missing {', '.join(missing)}")
+    return fields
+
+
+def load_plan(path: str | FilePath) -> Plan:
+    """Load a plan written by :meth:`Plan.save` (or ``dcdc plan``)."""
+    path = FilePath(path)
+    fields = read_npz(path, "plan", ("format", "params", "scenario"))
     if str(fields["format"]) != PLAN_FORMAT:
         raise PlanError(f"{path}: plan format {str(fields['format'])!r}, expected {PLAN_FORMAT!r}")
     try:

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from .plan import Plan, load_plan
+from .plan import Plan, load_plan, read_npz
 
 # The animation keeps the file small: at most this many frames, and at most
 # about this many drawn points (frames x agents) in total.
@@ -75,11 +75,7 @@ class Flight:
     """The "plan" phase of a flight log, on the plan's clock."""
 
     def __init__(self, path: FilePath, plan: Plan):
-        with np.load(path, allow_pickle=False) as data:
-            fields = {k: data[k] for k in data.files}
-        missing = [k for k in ("t", "actual_enu", "desired_enu", "agent_ids") if k not in fields]
-        if missing:
-            raise ValueError(f"{path}: not a flight log: missing {', '.join(missing)}")
+        fields = read_npz(path, "flight log", ("t", "actual_enu", "desired_enu", "agent_ids"))
         t = np.asarray(fields["t"], dtype=float)
         rows = np.ones(t.size, dtype=bool)
         if "phase" in fields and "phases" in fields:

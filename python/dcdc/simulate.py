@@ -19,7 +19,7 @@ from typing import Any, Callable, Iterable, Mapping
 import numpy as np
 
 from . import _core
-from .plan import Plan, PlanError, load_plan
+from .plan import Plan, PlanError, load_plan, read_npz
 from .scenario import load_scenario_text
 
 RESULT_FORMAT = "dcdc-sim-1"
@@ -113,13 +113,7 @@ _SUMMARY_KEYS = (
 def load_result(path: str | FilePath) -> SimulationResult:
     """Read a result written by :meth:`SimulationResult.save` (or ``dcdc simulate``)."""
     path = FilePath(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            fields = {k: data[k] for k in data.files}
-    except FileNotFoundError:
-        raise PlanError(f"{path}: no such simulation result file") from None
-    except (OSError, ValueError) as error:
-        raise PlanError(f"{path}: not a dcdc simulation result (NPZ): {error}") from None
+    fields = read_npz(path, "simulation result")
     if str(fields.get("format", "")) != RESULT_FORMAT:
         raise PlanError(f"{path}: not a dcdc simulation result (format "
                         f"{str(fields.get('format', 'missing'))!r}, expected {RESULT_FORMAT!r})")

@@ -461,13 +461,26 @@ def cmd_run(args: argparse.Namespace) -> int:
     fit_progress = _FitProgress("ceres", None)
     summary = run(scenario, args.output, fly_plan=not args.no_fly, start=args.start, seed=args.seed,
                   certify_policy=args.certify, echo=echo, fit_progress=fit_progress,
-                  sim_progress=_SimProgress())
+                  sim_progress=_SimProgress(), fly_speed=args.fly_speed)
     if args.json:
         json.dump(summary, sys.stdout, indent=2, default=numpy_default)
         sys.stdout.write("\n")
     else:
         print("\n".join(summary_lines(summary, args.output)))
     return EXIT_OK if summary["ok"] else EXIT_NOT_CERTIFIED
+
+
+def flight_speed(text: str) -> float | None:
+    """--speed / --fly-speed: a positive number, or 'lockstep' (None)."""
+    if text == "lockstep":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'lockstep', got {text!r}") from None
+    if not 0.01 <= value <= 1000:
+        raise argparse.ArgumentTypeError(f"{text}: must be in [0.01, 1000] or 'lockstep'")
+    return value
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
@@ -478,7 +491,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     output = FilePath(args.output)
     summary_path = FilePath(args.summary) if args.summary else output.with_suffix(".json")
     echo = (lambda text: print(text, file=sys.stderr, flush=True)) if args.json else print
-    summary = fly(args.plan, output, summary_path, rate_hz=args.rate, echo=echo)
+    summary = fly(args.plan, output, summary_path, rate_hz=args.rate, echo=echo, speed=args.speed)
     if args.json:
         json.dump(summary, sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -603,6 +616,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", metavar="SCENARIO")
     p.add_argument("-o", "--output", metavar="DIR", required=True)
     p.add_argument("--no-fly", action="store_true", help="stop after the simulation (no MAVLink flight)")
+    p.add_argument("--fly-speed", type=flight_speed, default=None, metavar="K|lockstep",
+                   help="the flight's clock, as `dcdc fly --speed` (default lockstep)")
     p.add_argument("--start", choices=["reference", "random"], default="random",
                    help="initial weights of the fit (default random, as the paper trains)")
     p.add_argument("--seed", type=int, default=1, help="seed of --start random (default 1)")
@@ -623,6 +638,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", metavar="FLIGHT.npz", required=True)
     p.add_argument("--summary", metavar="FLIGHT.json", help="default: beside the log")
     p.add_argument("--rate", type=float, default=50.0, help="setpoint rate, Hz (default 50)")
+    p.add_argument("--speed", type=flight_speed, default=None, metavar="K|lockstep",
+                   help="the harness's clock: K simulated seconds per wall second (1 = real "
+                        "time), or 'lockstep' (default: as fast as the bridge keeps up, the "
+                        "same result however busy the machine is)")
     p.add_argument("--json", action="store_true", help="print the bridge's summary as JSON")
     p.set_defaults(run=cmd_fly)
     p = sub.add_parser(

@@ -69,13 +69,18 @@ def free_port_block(count: int, start: int = 14540, host: str = "127.0.0.1") -> 
 
 def fly(plan_path: str | FilePath, log_path: str | FilePath, summary_path: str | FilePath,
         rate_hz: float = 50.0, physics_hz: float = 500.0, echo: Callable[[str], Any] | None = print,
-        timeout_s: float | None = None, extra_bridge_args: list[str] | None = None) -> dict[str, Any]:
+        timeout_s: float | None = None, extra_bridge_args: list[str] | None = None,
+        speed: float | None = None) -> dict[str, Any]:
     """Fly a plan through MAVLink: start ``dcdc-sitl`` with one vehicle per
     agent spawned on the ground under the formation's start, run
     ``dcdc-mavlink`` against it (arm, climb, offboard, the plan with
     position/velocity/acceleration feed-forward, hold, land, disarm), and
     return the bridge's summary (also written to `summary_path`; the log to
-    `log_path`). The bridge's live status lines go to `echo`."""
+    `log_path`). The bridge's live status lines go to `echo`.
+
+    `speed`: the harness runs K simulated seconds per wall second; None
+    (the default) runs harness and bridge in lockstep, as fast as they go,
+    with a result that does not depend on the machine's load."""
     plan = load_plan(plan_path)
     n = len(plan.agent_ids)
     shared = n > 64
@@ -88,6 +93,11 @@ def fly(plan_path: str | FilePath, log_path: str | FilePath, summary_path: str |
     if shared:
         sitl_cmd.append("--shared-port")
         bridge_cmd.append("--shared-port")
+    if speed is None:
+        sitl_cmd.append("--lockstep")
+        bridge_cmd.append("--lockstep")
+    else:
+        sitl_cmd += ["--speed", f"{speed:g}"]
     bridge_cmd += extra_bridge_args or []
     limit = timeout_s or (plan.tf - plan.t0) + 300.0
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
@@ -156,7 +166,8 @@ class Stages:
 
 def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
         start: str = "random", seed: int = 1, certify_policy: str = "repair",
-        echo: Callable[[str], Any] = print, fit_progress=None, sim_progress=None) -> dict[str, Any]:
+        echo: Callable[[str], Any] = print, fit_progress=None, sim_progress=None,
+        fly_speed: float | None = None) -> dict[str, Any]:
     """The whole pipeline into `out_dir`; returns the summary (also written
     to ``summary.json``). ``summary["ok"]`` is False when the plan is not
     certified or the simulation or the flight broke an assumption."""
@@ -248,7 +259,8 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     if fly_plan and cert["safe"]:
         def fly_stage():
             try:
-                return fly(out / "plan.npz", out / "flight.npz", out / "flight.json", echo=echo)
+                return fly(out / "plan.npz", out / "flight.npz", out / "flight.json", echo=echo,
+                           speed=fly_speed)
             except FlightError as error:
                 echo(f"  flight failed: {error}")
                 return {"ok": False, "error": str(error)}

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 from pathlib import Path as FilePath
@@ -68,6 +69,18 @@ def load_spawns(source: str, ground_z: float) -> np.ndarray:
     return np.column_stack([start[:, :2], np.full(len(start), ground_z)])
 
 
+def _speed(text: str) -> float:
+    if text == "max":
+        return math.inf
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'max', got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number or 'max', got {text!r}")
+    return value
+
+
 def _timed(spec: str, flag: str, n: int, with_rotor: bool = False):
     try:
         who, _, when = spec.partition("@")
@@ -107,6 +120,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "the x,y[,z] rows of a CSV/.npy file (default: a 3 m grid)")
     p.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4")
     p.add_argument("--rate", type=float, default=500.0, help="physics rate, Hz (default 500)")
+    p.add_argument("--speed", type=_speed, default=None, metavar="K",
+                   help="simulated seconds per wall second (default 1; with --lockstep default "
+                        "'max': as fast as the ground station answers)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="advance simulated time one round at a time, each after the ground "
+                        "station answers its TIMESYNC (dcdc-mavlink --lockstep): load can slow a "
+                        "flight but not change it")
+    p.add_argument("--clock-rate", type=float, default=1.0, metavar="R",
+                   help="the vehicles' clock (time_boot_ms, TIMESYNC) runs R times simulated "
+                        "time: 1.02 is a clock 2%% fast (default 1)")
     p.add_argument("--telemetry-rate", type=float, default=30.0,
                    help="position/attitude stream rate, Hz (default 30)")
     p.add_argument("--shared-origin", action="store_true",
@@ -131,7 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--processes", type=int, default=1,
                    help="split the links over this many processes, each with its own vehicle "
                         "bank (default 1; at most one per core helps)")
-    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--duration", type=float, default=None,
+                   help="stop after this many simulated seconds")
     p.add_argument("--stats", action="store_true", help="print the counters as JSON on exit (stderr)")
     return p
 
@@ -162,7 +186,11 @@ def options_from_args(args) -> HarnessOptions:
         telemetry_hz=args.telemetry_rate, spawns=spawns, shared_origin=args.shared_origin,
         reference=(ref.lat_deg, ref.lon_deg, ref.alt_m), signing_key=key, loss=args.loss,
         delay_s=args.delay, jitter_s=args.jitter, reorder=args.reorder, seed=args.seed,
-        silence=silence, rotor_failures=rotors)
+        silence=silence, rotor_failures=rotors, lockstep=args.lockstep,
+        speed=args.speed if args.speed is not None else (math.inf if args.lockstep else 1.0),
+        vehicle_clock_rate=args.clock_rate)
+    if args.lockstep and args.processes > 1:
+        raise UsageError("--lockstep needs one process (--processes 1): one simulated clock")
     problem = options.check()
     if problem:
         raise UsageError(problem)
@@ -245,7 +273,7 @@ def _run_processes(args, options: HarnessOptions) -> int:
     if args.stats and reports:
         merged = {"vehicles": sum(r["vehicles"] for r in reports), "processes": reports}
         for key in ("datagrams_in", "datagrams_out", "dropped_in", "dropped_out", "bad_datagrams",
-                    "setpoints", "setpoints_rejected", "physics_steps", "overrun_steps"):
+                    "setpoints", "setpoints_rejected", "physics_steps"):
             merged[key] = sum(r[key] for r in reports)
         factors = [r["real_time_factor"] for r in reports if r["real_time_factor"] is not None]
         merged["real_time_factor"] = min(factors) if factors else None

@@ -1,5 +1,7 @@
 """The loopback MAVLink harness: N simulated PX4 (or ArduPilot) vehicles on
-UDP, their physics one batched vehicle bank stepped in real time.
+UDP, their physics one batched vehicle bank stepped on simulated time (the
+wall clock, K times faster, or in lockstep with the ground station: see
+:mod:`dcdc_sitl.clock`).
 
 Addressing as PX4 multi-vehicle SITL: vehicle ``i`` (0-based) has system id
 ``i % per_link + 1`` and component 1, and sends from its own socket to
@@ -30,6 +32,7 @@ from dcdc.mavlink import px4 as ap
 from dcdc.mavlink.frames import DEFAULT_REFERENCE, GeoReference
 from dcdc.mavlink.wire import Decoder, Packer, Signing
 
+from .clock import DETACH_S, RESEND_S, SimClock
 from .vehicle import Vehicle
 
 # Telemetry streams: message id -> default interval (s); None = telemetry rate.
@@ -39,7 +42,6 @@ STREAMS = {0: 1.0, 1: 1.0, 245: 1.0, 32: None, 33: 0.1, 31: None, 85: 0.1, 30: m
            242: math.inf}
 _STREAM_IDS = list(STREAMS)
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
-MAX_CATCH_UP_S = 1.0  # physics a late loop catches up in one batched call
 MAX_EXTRAPOLATION_S = 0.5  # a position + velocity target advances along its velocity this long
 
 
@@ -55,7 +57,10 @@ class HarnessOptions:
     local_port: int = 0               # first local port (vehicle/link k binds local_port + k); 0 = any
     autopilot: str = "px4"            # px4 | ardupilot (HEARTBEAT autopilot, modes, takeoff rules)
     rate_hz: float = 500.0            # physics rate
-    tick_s: float = 0.01              # wall time between batched physics calls
+    tick_s: float = 0.01              # simulated time between batched physics calls (a lockstep round)
+    speed: float = 1.0                # simulated seconds per wall second (inf: lockstep as fast as it goes)
+    lockstep: bool = False            # advance only as fast as the ground station answers TIMESYNC
+    vehicle_clock_rate: float = 1.0   # the vehicles' clock (time_boot_ms) against simulated time
     logic_hz: float = 20.0            # mode logic and failsafe checks
     telemetry_hz: float = 30.0        # position, attitude and target echo rate
     spawns: np.ndarray | None = None  # (N, 3) ENU spawn points; default a 3 m grid
@@ -88,6 +93,13 @@ class HarnessOptions:
             return f"ports {self.port}..{top} are outside 1..65535"
         if self.autopilot not in ("px4", "ardupilot"):
             return f"autopilot must be px4 or ardupilot, got {self.autopilot!r}"
+        if not (0.01 <= self.speed <= 1000 or (self.lockstep and self.speed == math.inf)):
+            return (f"speed must be in [0.01, 1000] (or unlimited with lockstep), "
+                    f"got {self.speed:g}")
+        if not 0.5 <= self.vehicle_clock_rate <= 2.0:
+            return f"vehicle clock rate must be in [0.5, 2], got {self.vehicle_clock_rate:g}"
+        if not 0.001 <= self.tick_s <= 0.1:
+            return f"tick must be in [0.001, 0.1] s, got {self.tick_s:g}"
         if not self.rate_hz >= 50:
             return f"physics rate must be >= 50 Hz, got {self.rate_hz:g}"
         if not 0 < self.telemetry_hz <= 250:
@@ -135,6 +147,12 @@ def _int(value: float, bits: int) -> int:
         return 0
     lo, hi = (0, (1 << bits) - 1) if bits == 16 else (-(1 << bits), (1 << bits) - 1)
     return min(hi, max(lo, int(round(value))))
+
+
+def _is_timesync_datagram(data: bytes) -> bool:
+    """One MAVLink 2 TIMESYNC frame alone in a datagram (the lockstep clock's)."""
+    return (len(data) >= 12 and data[0] == 0xFD and data[7:10] == b"\x6f\x00\x00"
+            and len(data) == 12 + data[1] + (13 if data[2] & 1 else 0))
 
 
 def grid_spawns(n: int, spacing_m: float, ground_z: float = 0.0) -> np.ndarray:
@@ -228,7 +246,13 @@ class Harness:
         self.bank = self._bank
         self.bank.set_positions(spawns)
         self.rng = np.random.default_rng(o.seed)
-        self.t_start = time.monotonic()
+        self.clock = SimClock(o.speed, o.lockstep, o.vehicle_clock_rate)
+        self._engaged = False        # lockstep: a ground station answers the rounds' TIMESYNC
+        self._awaiting = None        # lockstep: ts1 (ns) of the round's unanswered request
+        self._awaiting_wall = 0.0
+        self._resends = 0            # lockstep: requests sent again this round
+        self._answered = False       # lockstep: a ground station has answered once
+        self._sent_marks: set[int] = set()
         key = o.signing_key
         self.selector = selectors.DefaultSelector()
         autopilot = ap.AUTOPILOT_PX4 if o.autopilot == "px4" else ap.AUTOPILOT_ARDUPILOT
@@ -276,7 +300,6 @@ class Harness:
         self.yaw = np.zeros(n)
         self._diverged = np.zeros(n, dtype=bool)
         self.steps_done = 0
-        self.physics_wall_start = None
         self.state = self.bank.state()
         self._queue: list = []  # delayed datagrams: (release, seq, kind, link, data, addr)
         self._queue_seq = 0
@@ -286,6 +309,12 @@ class Harness:
         self._started = True
         for i in range(n):
             self._send(i, self.vehicles[i].home_position())
+        if o.lockstep:
+            # Simulated time stays at 0 until a ground station answers: every
+            # lockstep flight starts from the same state at the same time.
+            self._engaged = True
+            self._flush()
+            self._mark(0.0)
 
     def _default_interval(self, mid: int) -> float:
         d = STREAMS[mid]
@@ -303,10 +332,13 @@ class Harness:
         sysids = f"1..{min(n, o.per_link if o.shared_port else 250)}"
         return (f"ready: {n} vehicle{'s' if n > 1 else ''} ({o.autopilot}), system ids {sysids}, "
                 f"sending to {where}, physics {o.rate_hz:g} Hz, telemetry {o.telemetry_hz:g} Hz"
-                f"{', signed' if o.signing_key else ''}")
+                f"{', signed' if o.signing_key else ''}, clock "
+                + ("lockstep" + (f" (at most {o.speed:g}x)" if math.isfinite(o.speed) else "")
+                   if o.lockstep else f"{o.speed:g}x wall"))
 
     def now(self) -> float:
-        return time.monotonic() - self.t_start
+        """Simulated seconds since start."""
+        return self.clock.t
 
     # ------------------------------------------------------------ sending
     def _send(self, i: int, msg) -> None:
@@ -380,6 +412,9 @@ class Harness:
         link.peer = addr
         now = self.now()
         for msg in msgs:
+            if msg.get_msgId() == 111:
+                self._timesync(link, msg, now)
+                continue
             target = getattr(msg, "target_system", None)
             comp = getattr(msg, "target_component", 0)
             if target is None or comp not in (0, 1):
@@ -411,6 +446,9 @@ class Harness:
                 self.stats["recv_errors"] += 1
                 continue
             self.stats["datagrams_in"] += 1
+            if o.lockstep and _is_timesync_datagram(data):
+                self._receive(link, data, addr)  # the lockstep clock, not the vehicles' link
+                continue
             if o.loss and self.rng.random() < o.loss:
                 self.stats["dropped_in"] += 1
                 continue
@@ -461,19 +499,11 @@ class Harness:
 
     def _physics(self, now: float) -> None:
         o = self.options
-        if self.physics_wall_start is None:
-            self.physics_wall_start = now
-        due = int((now - self.physics_wall_start) * o.rate_hz) - self.steps_done
+        # Whole physics steps up to simulated time `now` (the clock caps how far
+        # a late loop catches up; see dcdc_sitl.clock).
+        due = int(now * o.rate_hz + 1e-6) - self.steps_done
         if due <= 0:
             return
-        # A late loop (the process descheduled, a burst of datagrams) catches up
-        # in one call, so simulated time keeps pace with the wall clock; only
-        # more than MAX_CATCH_UP_S behind is dropped (and counted).
-        cap = int(MAX_CATCH_UP_S * o.rate_hz)
-        if due > cap:
-            self.stats["overrun_steps"] += due - cap
-            self.physics_wall_start += (due - cap) / o.rate_hz
-            due = cap
         self.bank.set_armed(self.armed)
         position = self.sp_pos
         if self.sp_traj.any():
@@ -513,7 +543,7 @@ class Harness:
     def _send_stream(self, i: int, mid: int, now: float, cache=None) -> bool:
         v = self.vehicles[i]
         cache = cache or _TelemetryCache(self)
-        ms = int(now * 1000) & 0xFFFFFFFF
+        ms = self.clock.vehicle_ms(now)
         mav = v.mav
         if mid == 0:
             msg = v.heartbeat()
@@ -576,18 +606,52 @@ class Harness:
             return False
         return self._send_stream(i, mid, self.now())
 
+    # ------------------------------------------------------------ clocks
+    def _timesync(self, link: _Link, msg, now: float) -> None:
+        """TIMESYNC: answer a ground station's request from the link's first
+        answering vehicle (as PX4 and ArduPilot do); a ground station's
+        answer to the lockstep round's request releases the round."""
+        if msg.tc1 == 0:
+            for i in link.vehicles:
+                if not self.vehicles[i].silent:
+                    self._send(i, self.vehicles[i].mav.timesync_encode(self.clock.vehicle_ns(now),
+                                                                       msg.ts1))
+                    break
+            return
+        if not self.options.lockstep:
+            return
+        if msg.ts1 == self._awaiting:
+            self._awaiting = None
+            if not self._answered:
+                self._answered = True
+                self.log(f"dcdc-sitl: lockstep with the ground station from {self.now():.2f} s")
+        elif not self._engaged and msg.ts1 in self._sent_marks:
+            self._engaged = True
+            self._awaiting = None
+            self.log(f"dcdc-sitl: lockstep with the ground station from {self.now():.2f} s")
+
+    def _mark(self, now: float) -> None:
+        """Send the round's TIMESYNC request, alone in its datagram and after
+        the round's telemetry, from the first vehicle still answering."""
+        i = next((i for i, v in enumerate(self.vehicles) if not v.silent), None)
+        if i is None:
+            return
+        ts = self.clock.vehicle_ns(now)
+        link = self.links[self.vehicle_link[i]]
+        self._sendto(link, self.packers[i].pack(self.vehicles[i].mav.timesync_encode(0, ts)),
+                     link.peer)
+        self._awaiting = ts if self._engaged else None
+        self._awaiting_wall = time.monotonic()
+        if not self._engaged:
+            self._sent_marks.add(ts)
+            if len(self._sent_marks) > 256:
+                self._sent_marks = {ts}
+
     # ------------------------------------------------------------ the loop
-    def run_once(self, max_wait: float | None = None) -> None:
-        """One loop iteration: wait for datagrams until the next physics
-        tick, then deliver faults' queue, physics, logic and telemetry."""
+    def _advance(self, now: float) -> None:
+        """Everything due up to simulated time `now`: the fault queue, the
+        physics, mode logic, telemetry; then send."""
         o = self.options
-        now = self.now()
-        wait = o.tick_s if max_wait is None else max_wait
-        if self._queue:
-            wait = min(wait, max(0.0, self._queue[0][0] - now))
-        for key, _ in self.selector.select(max(0.0, wait)):
-            self._drain(key.data)
-        now = self.now()
         while self._queue and self._queue[0][0] <= now:
             _, _, kind, k, data, addr = heapq.heappop(self._queue)
             link = self.links[k]
@@ -596,15 +660,82 @@ class Harness:
             else:
                 self._sendto(link, data, addr)
         self._physics(now)
-        if now - self._last_logic >= 1.0 / o.logic_hz:
+        if now - self._last_logic >= 1.0 / o.logic_hz - 1e-9:
             self._logic(now)
         self._telemetry(now)
         self._flush()
 
+    def run_once(self, max_wait: float | None = None) -> None:
+        """One loop iteration: free-running, wait for datagrams until the
+        next physics tick, then advance simulated time with the wall clock;
+        in lockstep, wait for the ground station's answer to the last round,
+        then advance one round."""
+        if self._engaged:
+            self._lockstep_round()
+            return
+        o = self.options
+        clock = self.clock
+        now = self.now()
+        wait = o.tick_s / clock.free_speed if max_wait is None else max_wait
+        if self._queue:
+            wait = min(wait, max(0.0, (self._queue[0][0] - now) / clock.free_speed))
+        for key, _ in self.selector.select(max(0.0, wait)):
+            self._drain(key.data)
+        if self._engaged:  # a ground station answered: the next round waits for it
+            clock.rewind_wall()
+            return
+        now = clock.run_free()
+        self._advance(now)
+        if o.lockstep:
+            self._mark(now)
+
+    def _lockstep_round(self) -> None:
+        o = self.options
+        if self._awaiting is not None:
+            for key, _ in self.selector.select(0.05):
+                self._drain(key.data)
+            if self._awaiting is not None:
+                waited = time.monotonic() - self._awaiting_wall
+                if not self._answered:  # nobody yet: keep asking, time stays where it is
+                    if waited > RESEND_S * (1 + self._resends):
+                        self._resends += 1
+                        self._resend_mark(self._awaiting)
+                    return
+                if waited > DETACH_S:
+                    self._engaged = False
+                    self._awaiting = None
+                    self.clock.rewind_wall()
+                    self.log(f"dcdc-sitl: no TIMESYNC answer for {DETACH_S:g} s: running free at "
+                             f"{self.now():.2f} s")
+                elif waited > RESEND_S * (1 + self._resends):
+                    self.stats["lockstep_resends"] += 1
+                    self._resends += 1
+                    self._resend_mark(self._awaiting)
+                return
+            # Everything the ground station sent before its answer is queued now.
+            for link in self.links:
+                self._drain(link)
+        self._resends = 0
+        if math.isfinite(o.speed):
+            behind = self._awaiting_wall + o.tick_s / o.speed - time.monotonic()
+            if behind > 0:
+                time.sleep(behind)
+        now = self.clock.step(o.tick_s)
+        self.stats["lockstep_rounds"] += 1
+        self._advance(now)
+        self._mark(now)
+
+    def _resend_mark(self, ts: int) -> None:
+        i = next((i for i, v in enumerate(self.vehicles) if not v.silent), None)
+        if i is not None:
+            link = self.links[self.vehicle_link[i]]
+            self._sendto(link, self.packers[i].pack(self.vehicles[i].mav.timesync_encode(0, ts)),
+                         link.peer)
+
     def run(self, duration_s: float | None = None) -> None:
         if not self._started:
             self.start()
-        end = None if duration_s is None else self.now() + duration_s
+        end = None if duration_s is None else self.now() + duration_s  # simulated seconds
         while not self._stop.is_set() and (end is None or self.now() < end):
             self.run_once()
 
@@ -628,9 +759,6 @@ class Harness:
         for link in self.links:
             decode.update(link.decoder.stats)
             bad += link.decoder.bad_datagrams
-        wall = (self.now() - self.physics_wall_start) if self.physics_wall_start is not None else 0.0
-        wall += self.stats["overrun_steps"] / self.options.rate_hz  # the start moved on overruns
-        sim = self.steps_done / self.options.rate_hz
         return {
             "vehicles": self.options.vehicles,
             "datagrams_in": self.stats["datagrams_in"], "datagrams_out": self.stats["datagrams_out"],
@@ -639,7 +767,9 @@ class Harness:
             "setpoints": sum(v.stats["setpoints"] for v in self.vehicles),
             "setpoints_rejected": sum(v.stats["rejected"] for v in self.vehicles),
             "physics_steps": self.steps_done, "physics_calls": self.stats["physics_calls"],
-            "overrun_steps": self.stats["overrun_steps"],
+            "simulated_s": round(self.now(), 3), "slipped_s": round(self.clock.slipped_s, 3),
+            "lockstep_rounds": self.stats["lockstep_rounds"],
+            "lockstep_resends": self.stats["lockstep_resends"],
             "diverged_vehicles": int(self._diverged.sum()) if self._started else 0,
-            "real_time_factor": sim / wall if wall > 0 else None,
+            "real_time_factor": self.clock.real_time_factor() if self._started else None,
         }

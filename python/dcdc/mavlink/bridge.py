@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import px4 as ap
+from .clock import MissionClock
 from .frames import GeoReference, LocalFrame, enu_to_ned, ned_to_enu, yaw_enu_to_ned
 
 PHASES = ["wait", "ground", "climb", "lead-in", "plan", "hold", "land", "done"]
@@ -52,6 +53,7 @@ class BridgeOptions:
     live_period_s: float = 2.0         # live view period on stderr (0: off)
     skip_s: float = 5.0                # tracking error counts after this much of the plan
     lead_accel_ms2: float = 2.0        # lead-in/out: reach the plan's start velocity at this rate
+    lockstep: bool = False             # the vehicles' simulator waits for our TIMESYNC answers
 
     def check(self) -> str | None:
         if not 1 <= self.rate_hz <= 200:
@@ -80,7 +82,7 @@ class _Vehicle:
         self.home = None           # (lat, lon, alt, x, y, z)
         self.frame: LocalFrame | None = None
         self.local = None          # latest LOCAL_NED position
-        self.samples: list[tuple[float, float, float, float, float]] = []  # t_rx, t_boot, x, y, z ENU
+        self.samples: list[tuple[float, float, float, float, float]] = []  # t_rx, t_vehicle, x, y, z ENU
         self.landed_state = 0
         self.lost = False
         self.acks: dict[int, int] = {}
@@ -148,7 +150,8 @@ class Bridge:
         self.abort_reason = reason
 
     def _now(self) -> float:
-        return time.monotonic() - self.t_start
+        """Mission seconds: the vehicles' clock (dcdc.mavlink.clock)."""
+        return self.clock.now()
 
     def _handle(self, key, msg, now: float) -> None:
         v = self.by_key.get(key)
@@ -166,9 +169,13 @@ class Bridge:
             v.armed = bool(msg.base_mode & ap.BASE_ARMED)
         elif mid == 32:
             v.local = (msg.x, msg.y, msg.z)
+            self.clock.observe(key, msg.time_boot_ms / 1000.0)
             if v.frame is not None:
                 p = v.frame.position_to_shared(v.local)
                 v.samples.append((now, msg.time_boot_ms / 1000.0, p[0], p[1], p[2]))
+        elif mid == 111:
+            if msg.tc1 == 0:  # a request: answered after what arrived with it is handled
+                self.timesync_requests.append((key, msg.ts1))
         elif mid == 242:
             v.home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0,
                       msg.x, msg.y, msg.z)
@@ -193,13 +200,48 @@ class Bridge:
                 return True
             if now >= end:
                 return until is None
-            wait = min(end - now, max(0.0, self.next_tick - now))
-            for key, msg in self.link.poll(wait):
-                self._handle(key, msg, self._now())
+            self._read(min(end - now, max(0.0, self.next_tick - now)))
             now = self._now()
-            if now >= self.next_tick:
-                self.next_tick = max(self.next_tick + self.period, now - self.period)
-                self._tick(now, stream)
+            if now >= self.next_tick - 1e-9:
+                # Ticks at their scheduled times (a late one at now): the
+                # setpoints are a function of the tick, not of the loop's delay.
+                t_tick = self.next_tick if now - self.next_tick < self.period else now
+                self.next_tick = t_tick + self.period
+                self._tick(t_tick, stream)
+
+    def _read(self, wait: float) -> None:
+        """Handle what arrives within `wait` s. In lockstep, once the
+        simulator's clock is seen, a round is read whole — up to its TIMESYNC
+        request, which the simulator sends after the round's telemetry, and
+        what came with it — and only then does the clock move to the round's
+        end: nothing is decided mid-round, so a flight does not depend on how
+        the datagrams were batched. The round's TIMESYNC is answered here,
+        when the bridge is about to wait, after everything it decided since."""
+        if self.timesync_requests:
+            self._answer_timesync()
+        for key, msg in self.link.poll(wait):
+            self._handle(key, msg, self._now())
+        if not self.options.lockstep:
+            return
+        while self.clock.attached and not self.timesync_requests and not self.clock.stalled:
+            for key, msg in self.link.poll(0.05):
+                self._handle(key, msg, self._now())
+        if self.timesync_requests:
+            for key, msg in self.link.poll(0.0):
+                self._handle(key, msg, self._now())
+            for _, ts1 in self.timesync_requests:
+                if self.clock.mark(ts1 / 1e9):  # ticks on the vehicles' grid from now on
+                    self.next_tick = round(self._now() / self.period) * self.period
+
+    def _answer_timesync(self) -> None:
+        """TIMESYNC answers (tc1 = our clock, ns; ts1 echoed), each alone in
+        its datagram after everything sent before it."""
+        self.link.flush()
+        tc1 = int(self._now() * 1e9)
+        for key, ts1 in self.timesync_requests:
+            self.link.send(key, self.link.mav.timesync_encode(tc1, ts1))
+            self.link.flush()
+        self.timesync_requests.clear()
 
     def _tick(self, now: float, stream: bool) -> None:
         if now >= self.next_heartbeat:
@@ -308,7 +350,9 @@ class Bridge:
     # ------------------------------------------------------------ the flight
     def fly(self) -> dict:
         o = self.options
-        self.t_start = time.monotonic()
+        self.clock = MissionClock(lockstep=o.lockstep, grid_s=1.0 / o.rate_hz)
+        self.wall_start = time.monotonic()
+        self.timesync_requests: list = []
         self.period = 1.0 / o.rate_hz
         self.next_tick = 0.0
         self.next_heartbeat = 0.0
@@ -334,6 +378,8 @@ class Bridge:
             if self.phase not in ("wait",):
                 self._emergency_land()
         self.phase = "done"
+        if self.timesync_requests:  # let a lockstep simulator run on
+            self._answer_timesync()
         summary = self.summary()
         summary["error"] = error
         summary["interrupted"] = interrupted
@@ -534,6 +580,9 @@ class Bridge:
                                   if v.autopilot is not None}),
             "setpoints_sent": self.setpoints_sent, "command_retries": self.retries,
             "rate_hz": o.rate_hz, "seconds": round(self._now(), 3),
+            "wall_seconds": round(time.monotonic() - self.wall_start, 3),
+            "clock": {"mode": "lockstep" if o.lockstep else "free",
+                      "vehicle_rate": round(self.clock.rate, 4)},
             "delta_m": sc.delta_m, "epsilon_m": sc.epsilon_m,
             "max_tracking_error_m": None, "max_tracking_error_axes_m": None,
             "tracking_error_by_agent_m": None, "climb_max_error_m": None,
@@ -559,13 +608,12 @@ class Bridge:
         return out
 
     def _aligned(self, v: _Vehicle) -> np.ndarray:
-        """(S, 4) samples (t bridge s, x, y, z ENU) with the vehicle's own
-        clock mapped to the bridge's (smallest observed latency)."""
+        """(S, 4) samples (t mission s, x, y, z ENU): each stamp on the
+        vehicle's own clock mapped to the mission clock (clock.py)."""
         s = np.array(v.samples) if v.samples else np.zeros((0, 5))
         if not len(s):
             return np.zeros((0, 4))
-        offset = np.min(s[:, 0] - s[:, 1])
-        return np.column_stack([s[:, 1] + offset, s[:, 2:5]])
+        return np.column_stack([self.clock.map_samples(s[:, 0], s[:, 1]), s[:, 2:5]])
 
     def _tracking(self, out: dict) -> None:
         plan, o = self.plan, self.options

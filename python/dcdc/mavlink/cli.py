@@ -67,6 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hold", type=float, default=2.0, help="hold at the end before landing, s")
     p.add_argument("--retries", type=int, default=10, help="command retries (default 10)")
     p.add_argument("--quiet", action="store_true", help="no live view")
+    p.add_argument("--lockstep", action="store_true",
+                   help="the vehicles are a simulator in lockstep with this bridge (dcdc-sitl "
+                        "--lockstep): the bridge's clock is their TIMESYNC time and never runs "
+                        "ahead of it (default: follow their clock's rate, whatever it is)")
     return p
 
 
@@ -88,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         options = BridgeOptions(
             rate_hz=args.rate, connect_timeout_s=args.timeout, on_lost=args.on_lost,
             command_retries=args.retries, climb_speed_ms=args.climb_speed, hold_s=args.hold,
-            lead_accel_ms2=args.lead_accel,
+            lead_accel_ms2=args.lead_accel, lockstep=args.lockstep,
             placement_tolerance_m=args.placement_tolerance,
             origin=None if args.origin == "auto" else parse_reference(args.origin),
             live_period_s=0.0 if args.quiet else 2.0)

@@ -2,9 +2,10 @@
 (``HOST:PORT + k`` for link k) and addresses each vehicle by (link, system
 id), replying to the address it last heard that vehicle from.
 
-Any object with ``open()``, ``send(key, msg)``, ``poll(timeout_s) -> [(key,
-msg)]``, ``expected(n) -> [key]``, ``describe(key)`` and ``close()`` can be
-handed to :class:`dcdc.mavlink.bridge.Bridge` instead.
+Any object with ``open()``, ``send(key, msg)``, ``flush()`` (send what is
+queued), ``poll(timeout_s) -> [(key, msg)]`` (flushes, then reads),
+``expected(n) -> [key]``, ``describe(key)`` and ``close()`` can be handed to
+:class:`dcdc.mavlink.bridge.Bridge` instead.
 """
 
 from __future__ import annotations
@@ -16,9 +17,9 @@ from collections import Counter
 from .wire import Decoder, Packer, Signing, mavlink2
 
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
-#: What the bridge reads: HEARTBEAT, LOCAL_POSITION_NED, COMMAND_ACK, HOME_POSITION,
-#: EXTENDED_SYS_STATE, STATUSTEXT. Other telemetry is skipped undecoded.
-BRIDGE_MESSAGES = frozenset({0, 32, 77, 242, 245, 253})
+#: What the bridge reads: HEARTBEAT, LOCAL_POSITION_NED, TIMESYNC, COMMAND_ACK,
+#: HOME_POSITION, EXTENDED_SYS_STATE, STATUSTEXT. Other telemetry is skipped undecoded.
+BRIDGE_MESSAGES = frozenset({0, 32, 77, 111, 242, 245, 253})
 #: Datagrams read per socket per poll: sending on time comes before reading
 #: every telemetry packet (the kernel drops what a slow reader leaves).
 POLL_BUDGET = 256

@@ -1,0 +1,178 @@
+"""The bridge's clock: mission seconds that follow the vehicles' clock.
+
+A vehicle's clock is not the ground station's. PX4 SITL's ran 1.7% slower
+than the wall clock on a loaded machine; a simulator started with
+``--speedup 10`` (ArduPilot) or ``PX4_SIM_SPEED_FACTOR=10`` (PX4) runs ten
+times faster; a simulator in lockstep runs exactly as fast as its ground
+station lets it. The bridge times everything — setpoint ticks, phase
+durations, command timeouts, loss detection — in *mission seconds* from
+:class:`MissionClock`, which runs at the vehicles' rate:
+
+* **free** (the default): each vehicle's ``time_boot_ms`` is observed on
+  arrival; its rate against the wall clock is the slope over a sliding
+  window (``WINDOW_S``), and the mission clock runs at the median rate of
+  the vehicles heard lately (1 before any is). The rate is re-estimated
+  every ``UPDATE_S`` and the clock re-anchored, so it never jumps.
+* **lockstep** (``dcdc-mavlink --lockstep``, with ``dcdc-sitl --lockstep``):
+  the clock *is* the vehicles' time carried by their TIMESYNC requests; it
+  never runs ahead of them, so the bridge ticks exactly where the simulator
+  waits. If no request arrives for ``FALLBACK_S`` of wall time (the
+  simulator gone), it runs on at the wall clock's rate so that timeouts
+  still expire.
+
+Telemetry is compared with the plan on the mission clock. Each vehicle's
+samples ``(t_rx, t_vehicle)`` are mapped by :func:`map_to_mission`: the
+lower envelope of arrival time against the vehicle's stamp (the least
+delayed samples, per ``BIN_S`` of vehicle time), so network delay and a
+clock that runs at another rate or drifts do not count as tracking error.
+In lockstep the map is exact: mission = vehicle time + the clock's offset.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from collections import deque
+
+import numpy as np
+
+WINDOW_S = 3.0     # wall seconds of each vehicle's clock history for its rate
+UPDATE_S = 0.25    # wall seconds between rate estimates
+MIN_SPAN_S = 0.5   # wall seconds of history before a vehicle's rate counts
+STALE_S = 1.0      # a vehicle not heard for this long (wall) does not vote
+FALLBACK_S = 5.0   # lockstep: wall seconds without the simulator before running on the wall clock
+BIN_S = 2.0        # vehicle seconds per lower-envelope knot in map_to_mission
+
+
+class MissionClock:
+    """Mission seconds since :meth:`start`, at the vehicles' rate.
+
+    ``rate`` is vehicle seconds per wall second (1 in real time, about K at
+    ``--speedup K``). Call :meth:`observe` with every time-stamped sample
+    and, in lockstep, :meth:`mark` with every TIMESYNC request's time.
+    """
+
+    def __init__(self, lockstep: bool = False, grid_s: float = 0.0, wall=time.monotonic):
+        self.lockstep = lockstep
+        self.grid_s = grid_s  # lockstep: mission - vehicle time is a multiple of this
+        self.wall = wall
+        self.start()
+
+    def start(self) -> None:
+        self.rate = 1.0
+        self._w0 = self.wall()
+        self._m0 = 0.0
+        self._history: dict = {}
+        self._last_update = self._w0
+        self._offset = None         # lockstep: mission = vehicle time + offset
+        self._mark_vehicle = None
+        self._mark_wall = None
+        self._last = 0.0
+
+    def now(self) -> float:
+        w = self.wall()
+        if self.lockstep and self._offset is not None:
+            t = self._mark_vehicle + self._offset
+            stale = w - self._mark_wall - FALLBACK_S
+            if stale > 0:
+                t += stale * self.rate
+        else:
+            t = self._m0 + self.rate * (w - self._w0)
+        self._last = t = max(t, self._last)  # never backwards
+        return t
+
+    @property
+    def attached(self) -> bool:
+        """Lockstep: the simulator's clock has been seen."""
+        return self._offset is not None
+
+    @property
+    def stalled(self) -> bool:
+        """Lockstep: no TIMESYNC request from the simulator for FALLBACK_S."""
+        return self._offset is not None and self.wall() - self._mark_wall > FALLBACK_S
+
+    def mark(self, t_vehicle_s: float) -> bool:
+        """A lockstep simulator's TIMESYNC request at vehicle time t; returns
+        True the first time (the clock is then the vehicles')."""
+        first = self._offset is None
+        if first:
+            offset = self.now() - t_vehicle_s
+            if self.grid_s > 0:  # ticks on multiples of grid_s fall on the vehicles' grid too
+                offset = math.ceil(offset / self.grid_s) * self.grid_s
+            self._offset = offset
+        if self._mark_vehicle is None or t_vehicle_s > self._mark_vehicle:
+            self._mark_vehicle = t_vehicle_s
+        self._mark_wall = self.wall()
+        return first
+
+    def observe(self, key, t_vehicle_s: float) -> None:
+        """A sample stamped t_vehicle_s (the vehicle's clock) arrived now."""
+        w = self.wall()
+        h = self._history.get(key)
+        if h is None:
+            h = self._history[key] = deque()
+        if h and t_vehicle_s < h[-1][1] - 1.0:  # the vehicle rebooted
+            h.clear()
+        if not h or w - h[-1][0] >= 0.05:
+            h.append((w, t_vehicle_s))
+        while w - h[0][0] > WINDOW_S:
+            h.popleft()
+        if w - self._last_update >= UPDATE_S:
+            self._update(w)
+
+    def _update(self, w: float) -> None:
+        self._last_update = w
+        rates = []
+        for h in self._history.values():
+            if len(h) >= 2 and w - h[-1][0] < STALE_S and h[-1][0] - h[0][0] >= MIN_SPAN_S:
+                rates.append((h[-1][1] - h[0][1]) / (h[-1][0] - h[0][0]))
+        if not rates:
+            return
+        rate = min(1000.0, max(0.001, statistics.median(rates)))
+        if not self.lockstep or self._offset is None:
+            self._m0 = self._m0 + self.rate * (w - self._w0)
+            self._w0 = w
+        self.rate = rate
+
+    def map_samples(self, t_rx: np.ndarray, t_vehicle: np.ndarray) -> np.ndarray:
+        """Mission times of one vehicle's samples (arrival times t_rx on this
+        clock, stamps t_vehicle on the vehicle's)."""
+        if self.lockstep and self._offset is not None:
+            return np.asarray(t_vehicle, dtype=float) + self._offset
+        return map_to_mission(t_rx, t_vehicle)
+
+
+def map_to_mission(t_rx, t_vehicle, bin_s: float = BIN_S) -> np.ndarray:
+    """Place samples stamped on a vehicle's clock on the receiver's clock.
+
+    A sample cannot arrive before it was sent, so the earliest arrivals
+    bound the clocks' relation: the slope of arrival against stamp (least
+    squares) detrends, then in each ``bin_s`` of vehicle time the sample
+    with the smallest detrended delay is a knot; the map is the
+    piecewise-linear line through the knots (extended with the slope).
+    A rate difference or drift between the clocks is followed; the delay of
+    the fastest sample in each bin is all that remains (sub-millisecond on
+    loopback)."""
+    t_rx = np.asarray(t_rx, dtype=float)
+    tv = np.asarray(t_vehicle, dtype=float)
+    if len(tv) == 0:
+        return tv.copy()
+    span = tv[-1] - tv[0]
+    slope = 1.0
+    if len(tv) >= 3 and span > 0.5:
+        slope = float(np.polyfit(tv - tv[0], t_rx - t_rx[0], 1)[0])
+        if not math.isfinite(slope) or slope <= 0:
+            slope = 1.0
+    delay = t_rx - slope * tv
+    bins = np.floor((tv - tv[0]) / bin_s).astype(int)
+    knots_v, knots_r = [], []
+    for b in np.unique(bins):
+        idx = np.nonzero(bins == b)[0]
+        k = idx[np.argmin(delay[idx])]
+        knots_v.append(tv[k])
+        knots_r.append(slope * tv[k] + delay[k])
+    kv, kr = np.array(knots_v), np.array(knots_r)
+    out = np.interp(tv, kv, kr)
+    out = np.where(tv < kv[0], kr[0] + slope * (tv - kv[0]), out)
+    return np.where(tv > kv[-1], kr[-1] + slope * (tv - kv[-1]), out)

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <map>
 #include <sstream>
+#include <stdexcept>
 
 #include "dcdc/simplex.hpp"
 #include "fit_coordinates.hpp"
@@ -183,8 +184,11 @@ int ReleaseInward(ceres::Problem& problem, const std::vector<double*>& blocks,
   evaluate.parameter_blocks = blocks;
   double cost = 0.0;
   std::vector<double> gradient;
-  problem.Evaluate(evaluate, &cost, nullptr, &gradient, nullptr);
+  const bool ok = problem.Evaluate(evaluate, &cost, nullptr, &gradient, nullptr);
   active->enabled = true;
+  // A gradient that is not finite releases nothing; the fit's final check
+  // of the objective reports it.
+  if (!ok || gradient.size() != static_cast<size_t>(u.size())) return 0;
   // Moving a coordinate across its whole range changes the cost by about
   // |g| (upper - lower): below a millionth of the cost, or below the
   // tolerance at which the fit stops anyway, that is noise.
@@ -368,13 +372,17 @@ Assembled Assemble(const Deformation& deformation, const FitOptions& options,
   return out;
 }
 
+// A term's value (sum of its squared residuals), NaN when a residual is not
+// finite (Ceres' Evaluate then fails and leaves its outputs unset).
 double TermValue(ceres::Problem& problem, const std::vector<ceres::ResidualBlockId>& ids) {
   if (ids.empty()) return 0.0;
   ceres::Problem::EvaluateOptions evaluate;
   evaluate.residual_blocks = ids;
   evaluate.apply_loss_function = false;
   double cost = 0.0;
-  problem.Evaluate(evaluate, &cost, nullptr, nullptr, nullptr);
+  if (!problem.Evaluate(evaluate, &cost, nullptr, nullptr, nullptr) || !Finite(cost)) {
+    return std::numeric_limits<double>::quiet_NaN();
+  }
   return 2.0 * cost;
 }
 
@@ -403,7 +411,9 @@ Eigen::VectorXd FeasibleStart(const Deformation& deformation, const Eigen::Vecto
 std::string FitOptions::IsValid(const Deformation& deformation) const {
   std::ostringstream s;
   auto weight_ok = [&](const char* name, double w) {
-    if (!Finite(w) || w < 0) s << name << " = " << w << " must be a finite non-negative weight; ";
+    if (!Finite(w) || w < 0 || w > kMaxTermWeight) {
+      s << name << " = " << w << " must be a finite weight in [0, " << kMaxTermWeight << "]; ";
+    }
   };
   weight_ok("paper_loss weight", paper_loss_weight);
   weight_ok("smoothness weight", smoothness_weight);
@@ -499,6 +509,16 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
   for (const auto& [name, weight] : weights) {
     if (assembled.terms.count(name)) {
       report.terms.push_back({name, weight, TermValue(problem, assembled.terms[name]), 0.0});
+    }
+  }
+  // Non-finite residuals at the start (an objective that overflows) would
+  // stop every solver at once; say which term, before any solver runs.
+  for (const TermCost& term : report.terms) {
+    if (!Finite(term.before)) {
+      std::ostringstream s;
+      s << "fit: the " << term.name << " term (weight " << term.weight
+        << ") is not finite at the initial weights: its residuals overflow or are NaN";
+      throw std::invalid_argument(s.str());
     }
   }
   report.paper_loss_before = PaperLoss(deformation, x0, options.report_samples);
@@ -654,6 +674,15 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
   }
   const Eigen::VectorXd x = ToW(deformation, coords, u);
   report.paper_loss_after = PaperLoss(deformation, x, options.report_samples);
+  // Every solver only accepts steps of finite cost, so this holds unless
+  // something upstream broke; a plan of NaN weights must never be returned.
+  if (!x.allFinite() || !Finite(report.cost_after) || !Finite(report.paper_loss_after)) {
+    std::ostringstream s;
+    s << "fit: the " << (x.allFinite() ? "objective" : "weights")
+      << " became non-finite (NaN or infinity) after " << report.iterations
+      << " iterations (" << report.termination << ": " << report.message << ")";
+    throw std::runtime_error(s.str());
+  }
   report.max_constraint_violation = deformation.MaxConstraintViolation(x);
   report.params = x;
   report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

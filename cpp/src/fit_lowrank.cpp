@@ -4,6 +4,7 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace dcdc::internal {
 namespace {
@@ -17,7 +18,9 @@ struct Linearisation {
   Eigen::VectorXd gradient;   // J^T residuals
 };
 
-// Cost, and (if asked) residuals and Jacobian as CRS, of some residual blocks.
+// Cost, and (if asked) residuals and Jacobian as CRS, of some residual
+// blocks; NaN when a residual or Jacobian entry is not finite (Ceres'
+// Evaluate then fails and leaves its outputs unset or partial).
 double EvaluatePart(ceres::Problem& problem, const std::vector<double*>& blocks,
                     const std::vector<ceres::ResidualBlockId>& ids,
                     std::vector<double>* residuals = nullptr,
@@ -29,7 +32,17 @@ double EvaluatePart(ceres::Problem& problem, const std::vector<double*>& blocks,
   options.parameter_blocks = blocks;
   options.residual_blocks = ids;
   double cost = 0.0;
-  problem.Evaluate(options, &cost, residuals, nullptr, jacobian);
+  if (!problem.Evaluate(options, &cost, residuals, nullptr, jacobian) || !std::isfinite(cost)) {
+    return std::numeric_limits<double>::quiet_NaN();
+  }
+  if (residuals != nullptr &&
+      !Eigen::Map<const Eigen::VectorXd>(residuals->data(), residuals->size()).allFinite()) {
+    return std::numeric_limits<double>::quiet_NaN();
+  }
+  if (jacobian != nullptr &&
+      !Eigen::Map<const Eigen::VectorXd>(jacobian->values.data(), jacobian->values.size()).allFinite()) {
+    return std::numeric_limits<double>::quiet_NaN();
+  }
   return cost;
 }
 
@@ -44,6 +57,9 @@ Linearisation Linearise(ceres::Problem& problem, const std::vector<double*>& blo
   lin.cost = EvaluatePart(problem, blocks, functional, &rf, &jf) +
              EvaluatePart(problem, blocks, separable, &rs, &js);
   lin.gradient = Eigen::VectorXd::Zero(p);
+  // Not finite: the residuals and Jacobians are not there to read (reading
+  // them anyway was the segmentation fault of smoothness = 1e308).
+  if (!std::isfinite(lin.cost)) return lin;
   lin.jf = RowMatrix::Zero(static_cast<Eigen::Index>(rf.size()), p);
   for (size_t row = 0; row < rf.size(); ++row) {
     for (int k = jf.rows[row]; k < jf.rows[row + 1]; ++k) {
@@ -134,6 +150,11 @@ LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>&
   LowRankSummary summary;
   Linearisation lin = Linearise(problem, blocks, block_of, starts, sizes, functional, separable, p);
   summary.final_cost = lin.cost;
+  if (!std::isfinite(lin.cost)) {
+    summary.termination = ceres::FAILURE;
+    summary.message = "the objective or its Jacobian is not finite (NaN or infinity) at the start";
+    return summary;
+  }
   double mu = -1.0, nu = 2.0;
   for (int iteration = 0;; ++iteration) {
     const ceres::CallbackReturnType verdict = callback(iteration, lin.cost);
@@ -187,7 +208,16 @@ LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>&
         mu *= std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3));
         nu = 2.0;
         const double previous = lin.cost;
-        lin = Linearise(problem, blocks, block_of, starts, sizes, functional, separable, p);
+        Linearisation next = Linearise(problem, blocks, block_of, starts, sizes, functional, separable, p);
+        if (!std::isfinite(next.cost)) {
+          // The cost was finite there but the Jacobian is not: stay at the
+          // last good point and say so.
+          u = old;
+          summary.termination = ceres::FAILURE;
+          summary.message = "the Jacobian is not finite (NaN or infinity) after a step";
+          return summary;
+        }
+        lin = std::move(next);
         summary.final_cost = lin.cost;
         if (previous - lin.cost <= options.function_tolerance * previous) {
           summary.termination = ceres::CONVERGENCE;

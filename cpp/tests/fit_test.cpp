@@ -7,6 +7,7 @@
 
 #include "../src/fit_coordinates.hpp"
 #include "../src/fit_costs.hpp"
+#include "../src/fit_lowrank.hpp"
 #include "test_teams.hpp"
 
 namespace dcdc {
@@ -185,6 +186,81 @@ TEST_F(PaperFit, BadInputIsRejectedBeforeCeres) {
   bad = options;
   bad.smoothness_order = 0;
   EXPECT_THROW(Fit(deformation_, start, bad), std::invalid_argument);
+}
+
+// smoothness = 1e308 overflowed the smoothness residuals' scale to infinity
+// (sqrt(w h) / h^m), so every residual was NaN, and the low-rank solver
+// read the Jacobian Ceres had not written: a segmentation fault.
+TEST_F(PaperFit, OverflowingWeightIsRefusedNotACrash) {
+  const Eigen::VectorXd start = deformation_.ReferenceParameters();
+  for (double w : {1e308, 1e13, kMaxTermWeight * 2}) {
+    FitOptions bad;
+    bad.smoothness_weight = w;
+    const std::string why = bad.IsValid(deformation_);
+    EXPECT_NE(why.find("smoothness weight"), std::string::npos) << why;
+    EXPECT_NE(why.find("[0, 1e+12]"), std::string::npos) << why;
+    EXPECT_THROW(Fit(deformation_, start, bad), std::invalid_argument);
+    bad = FitOptions();
+    ShapeTarget target = AgentNineSlides();
+    target.weight = w;
+    bad.targets = {target};
+    EXPECT_NE(bad.IsValid(deformation_).find("target 1 weight"), std::string::npos);
+  }
+  FitOptions largest;
+  largest.smoothness_weight = kMaxTermWeight;
+  largest.max_iterations = 5;
+  const FitReport report = Fit(deformation_, start, largest);
+  EXPECT_TRUE(report.params.allFinite());
+  EXPECT_TRUE(std::isfinite(report.cost_after));
+}
+
+// r(x) = x - 2 on one coordinate in [0, 3], whose residual (or only its
+// Jacobian) is NaN beyond x = 1.5, or everywhere.
+class NanBeyond final : public ceres::SizedCostFunction<1, 1> {
+ public:
+  NanBeyond(double limit, bool jacobian_only) : limit_(limit), jacobian_only_(jacobian_only) {}
+  bool Evaluate(double const* const* x, double* r, double** jacobians) const override {
+    const bool beyond = x[0][0] > limit_;
+    r[0] = beyond && !jacobian_only_ ? NAN : x[0][0] - 2.0;
+    if (jacobians != nullptr && jacobians[0] != nullptr) jacobians[0][0] = beyond ? NAN : 1.0;
+    return true;
+  }
+
+ private:
+  double limit_;
+  bool jacobian_only_;
+};
+
+internal::LowRankSummary SolveOne(double limit, bool jacobian_only, Eigen::VectorXd* u) {
+  ceres::Problem problem;
+  *u = Eigen::VectorXd::Zero(1);
+  const ceres::ResidualBlockId id =
+      problem.AddResidualBlock(new NanBeyond(limit, jacobian_only), nullptr, u->data());
+  const auto go_on = [](int, double) { return ceres::SOLVER_CONTINUE; };
+  return internal::SolveLowRank(problem, {u->data()}, {1}, {}, {id}, *u, Eigen::VectorXd::Zero(1),
+                                Eigen::VectorXd::Constant(1, 3.0), internal::LowRankOptions(), go_on);
+}
+
+TEST(LowRankSolver, NonFiniteResidualsEndTheSolveInsteadOfCrashing) {
+  Eigen::VectorXd u;
+  // NaN at the start: a failure, the start untouched.
+  internal::LowRankSummary summary = SolveOne(-1.0, false, &u);
+  EXPECT_EQ(summary.termination, ceres::FAILURE);
+  EXPECT_NE(summary.message.find("not finite"), std::string::npos) << summary.message;
+  EXPECT_EQ(u[0], 0.0);
+  // NaN cost beyond 1.5: the full step to 2 is rejected, shorter ones are
+  // taken, and the solve ends at a finite point.
+  summary = SolveOne(1.5, false, &u);
+  EXPECT_NE(summary.termination, ceres::FAILURE) << summary.message;
+  EXPECT_TRUE(u.allFinite());
+  EXPECT_LE(u[0], 1.5);
+  EXPECT_GT(u[0], 1.0);
+  // A finite cost but a NaN Jacobian beyond 1.5: the step to 2 is taken,
+  // then the solve stops at the last good point with a failure.
+  summary = SolveOne(1.5, true, &u);
+  EXPECT_EQ(summary.termination, ceres::FAILURE);
+  EXPECT_NE(summary.message.find("Jacobian is not finite"), std::string::npos) << summary.message;
+  EXPECT_EQ(u[0], 0.0);
 }
 
 TEST(Fit, FollowerWithManyLeaders) {

@@ -75,6 +75,13 @@ struct ShapeTarget {
   double weight = 1.0;
 };
 
+// The largest weight of any objective term. The objective is a sum of
+// squared residuals, each scaled by sqrt(weight) (and the smoothness term by
+// h^-m as well): a weight near the double range overflows to infinity and
+// NaN (smoothness = 1e308 did, and crashed the solver). 1e12 leaves ~280
+// orders of magnitude of headroom; the scenario loader allows up to 1e6.
+constexpr double kMaxTermWeight = 1e12;
+
 struct FitOptions {
   double paper_loss_weight = 1.0;   // weight of the paper's loss
   int paper_loss_samples = 0;       // the fit's grid for the paper's loss on [t0, tf];
@@ -139,7 +146,11 @@ double PaperLoss(const Deformation& deformation, const Eigen::VectorXd& params, 
 
 // The Ceres fit from `initial` (which must satisfy every constraint; see
 // Deformation::MaxConstraintViolation). Throws std::invalid_argument for bad
-// input, before Ceres is called; an unconverged fit is reported, not thrown.
+// input, before Ceres is called, including an objective that is not finite
+// at `initial` (the message names the term); an unconverged fit is
+// reported, not thrown. A step whose cost or Jacobian is not finite is
+// rejected, and if the result still were not finite, std::runtime_error is
+// thrown rather than NaN weights returned.
 FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
               const FitOptions& options);
 

@@ -178,3 +178,146 @@ def test_identical_leader_sets_warn_but_load(write_scenario):
     s = dcdc.load_scenario(path)
     assert s.team.uncertifiable_pairs == [(9, 10)]
     assert "agents 9 and 10 have the same leaders" in s.team.warnings[0]
+
+
+# ---------------------------------------------------------------- ranges (issue 13)
+
+FIT = ("[team]\n", "[fit]\n{}\n\n[team]\n")  # a [fit] table before [team]
+TARGET = ("[team]\n", "[[fit.targets]]\n{}\n\n[team]\n")
+HUGE = 999999999999  # beyond 32 bits: pybind11 refused it with a TypeError
+
+
+def _fit(line):
+    return [(FIT[0], FIT[1].format(line))]
+
+
+def _target(lines):
+    return [(TARGET[0], TARGET[1].format(lines))]
+
+
+@pytest.mark.parametrize("edits, where, needles", [
+    # integers beyond 32 bits, every int key
+    (_fit(f"max_iterations = {HUGE}"), ("[fit]", "max_iterations"),
+     [f"fit.max_iterations = {HUGE} must be in 1..100000"]),
+    (_fit(f"samples = {HUGE}"), ("[fit]", "samples"), [f"fit.samples = {HUGE} must be in 0..10000"]),
+    (_fit(f"smoothness_order = {HUGE}"), ("[fit]", "smoothness_order"), ["must be in 1..4"]),
+    ([("id = 9\n", f"id = {HUGE}\n")], (f"id = {HUGE}", "id"),
+     [f"agents[8] (agent {HUGE}).id = {HUGE} must be an agent id in 1..1000000"]),
+    ([("degree = 5 ", f"degree = {HUGE} ")], ("[weights]", "degree"),
+     [f"weights.degree = {HUGE} must be in 1..15"]),
+    ([("control_points = 16 ", f"control_points = {HUGE} ")], ("[weights]", "control_points"),
+     [f"weights.control_points = {HUGE} must be in 2..1000"]),
+    ([("leaders = [5, 2]", f"leaders = [5, {HUGE}]")], AGENT_9,
+     [f"agents[8] (agent 9).leaders = [5, {HUGE}]: {HUGE} must be an agent id in 1..1000000"]),
+    ([("boundary_leaders = [1, 2, 3]", f"boundary_leaders = [1, 2, {HUGE}]")],
+     ("[team]", "boundary_leaders"), [f"team.boundary_leaders = [1, 2, {HUGE}]: {HUGE} must be"]),
+    ([("core_leader = 4", f"core_leader = {HUGE}")], ("[team]", "core_leader"),
+     [f"team.core_leader = {HUGE} must be an agent id"]),
+    ([("agents = [5, 6, 7]", f"agents = [5, 6, {HUGE}]")], ("[[team.layers]]", "agents ="),
+     [f"team.layers[0] (layer 2).agents = [5, 6, {HUGE}]: {HUGE} must be"]),
+    (_target(f"agents = [{HUGE}]\ntime = 3.0\nscale = [1.0, 1.0, 1.0]"), ("[[fit.targets]]", "agents"),
+     [f"fit.targets[0].agents = [{HUGE}]: {HUGE} must be an agent id"]),
+    (_target(f"agents = [9]\nwindow = [1.0, 2.0]\nsamples = {HUGE}\nscale = [1.0, 1.0, 1.0]"),
+     ("[[fit.targets]]", "samples"), [f"fit.targets[0].samples = {HUGE} must be in 2..10000"]),
+    # an integer beyond a double's range where a number is expected
+    ([("a = 100.0", "a = 1" + "0" * 400)], ("[path]", "a = 1"), ["path.a = 1000", "(0, 1e6] m"]),
+    # finite but absurd numbers
+    (_fit("smoothness = 1e308"), ("[fit]", "smoothness"),
+     ["fit.smoothness = 1e+308 must be a non-negative weight in [0, 1e6]"]),
+    (_fit("paper_loss = 1e7"), ("[fit]", "paper_loss"), ["fit.paper_loss = 10000000.0 must be"]),
+    (_fit("reference = 1e308"), ("[fit]", "reference"), ["fit.reference = 1e+308"]),
+    (_target("agents = [9]\ntime = 3.0\nscale = [1.0, 1.0, 1.0]\nweight = 1e308"),
+     ("[[fit.targets]]", "weight"), ["fit.targets[0].weight = 1e+308 must be a non-negative weight"]),
+    ([("period = 60.0 ", "period = 1e308 ")], ("[path]", "period"),
+     ["path.period = 1e+308 must be in (0, 1e5] s"]),
+    ([("period = 60.0 ", "period = 0.0 ")], ("[path]", "period"), ["path.period = 0.0 must be in (0"]),
+    ([("delta = 0.5 ", "delta = 1e308 ")], ("[safety]", "delta"),
+     ["safety.delta = 1e+308 must be in [0, 1000] m"]),
+    ([("reference = [0.0, 30.0, 0.0]", "reference = [0.0, 1e308, 0.0]")], ("id = 1", "reference"),
+     ["agents[0] (agent 1).reference = [0.0, 1e+308, 0.0]: 1e+308 must be in [-1e6, 1e6] m"]),
+    ([("beta_min = 0.35", "beta_min = 1e308")], ("beta_min = 1e308", "beta_min"),
+     ["team.layers[1] (layer 3).beta_min = 1e+308 must be in [0, 1]"]),
+])
+def test_out_of_range_numbers_name_file_line_key_and_value(write_scenario, edits, where, needles):
+    path = write_scenario(*edits)
+    with pytest.raises(dcdc.ScenarioError) as info:
+        dcdc.load_scenario(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}:{_line(path, *where)}: "), message
+    for needle in needles:
+        assert needle in message, f"{needle!r} not in {message!r}"
+
+
+def test_every_range_is_documented():
+    """Each ranged key's limits appear in its row of docs/scenario.md."""
+    from pathlib import Path
+
+    from dcdc.scenario import _SCHEMA, _number
+
+    rows = [line for line in (Path(__file__).resolve().parent.parent / "docs" / "scenario.md")
+            .read_text().splitlines() if line.startswith("| `")]
+    for section, keys in _SCHEMA.items():
+        for key, spec in keys.items():
+            if spec.low is None:
+                continue
+            limits = [_number(spec.low), _number(spec.high)]
+            if key == "agents" and section == "fit.targets":
+                continue  # "ids in the team"
+            mine = [r for r in rows if f"`{key}`" in r.split("|")[1]
+                    and all(x in r for x in limits)]
+            assert mine, f"[{section}] {key}: range {spec.describe()} not in docs/scenario.md"
+
+
+def test_plan_refuses_an_overflowing_weight_without_crashing(write_scenario, run_dcdc, tmp_path):
+    # smoothness = 1e308 loaded, then the fit's residuals overflowed to NaN
+    # and `dcdc plan` died of a segmentation fault.
+    path = write_scenario(*_fit("smoothness = 1e308"))
+    result = run_dcdc("plan", str(path), "-o", str(tmp_path / "plan.npz"))
+    assert result.returncode == 2, (result.returncode, result.stderr[-2000:])
+    assert "fit.smoothness = 1e+308" in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "plan.npz").exists()
+
+
+def test_core_fit_refuses_an_overflowing_weight_in_a_subprocess():
+    """The core's own guard, past the loader: a ValueError naming the
+    weight, not a crash (run apart, since the crash killed the process)."""
+    import subprocess
+    import sys
+
+    script = (
+        "import dcdc\n"
+        "from dcdc import _core\n"
+        "s = dcdc.load_scenario('paper')\n"
+        "d = s.deformation()\n"
+        "o = s.fit_options()\n"
+        "o.smoothness_weight = 1e308\n"
+        "try:\n"
+        "    _core.fit(d, d.reference_parameters(), o, None)\n"
+        "except ValueError as error:\n"
+        "    print(error)\n")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, (result.returncode, result.stderr[-2000:])
+    assert "smoothness weight = 1e+308" in result.stdout, result.stdout
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_plans_with_non_finite_weights_are_refused(run_dcdc, tmp_path, bad):
+    from dcdc.plan import Plan
+
+    paper = dcdc.load_scenario("paper")
+    path = tmp_path / "plan.npz"
+    Plan(paper, paper.deformation().reference_parameters()).save(path)
+    with np.load(path) as data:
+        fields = {k: data[k] for k in data.files}
+    fields["params"] = fields["params"].copy()
+    fields["params"][7] = bad
+    np.savez(path, **fields)
+    with pytest.raises(dcdc.PlanError, match=rf"{path}: plan weights are not finite: 1 of 432, "
+                                             rf"the first parameter 7 = {bad}"):
+        dcdc.load_plan(path)
+    for command in (["certify", str(path)], ["simulate", str(path), "-o", str(tmp_path / "s.npz")]):
+        result = run_dcdc(*command)
+        assert result.returncode == 2, (command, result.returncode, result.stderr[-2000:])
+        assert f"{path}: plan weights are not finite" in result.stderr, result.stderr
+        assert "Traceback" not in result.stderr

@@ -2,9 +2,12 @@
 the safety parameters, in TOML (DESIGN.md §4). The paper's scenario is built
 in under the name ``paper``; ``dcdc scenario paper`` prints it.
 
-Every key, its unit and its default is listed in ``docs/scenario.md``. Bad
-input raises :class:`ScenarioError` naming the file, the line where it can be
-found, the key, the agent and the value.
+Every key, its unit, its range and its default is listed in
+``docs/scenario.md``; ``_SCHEMA`` is the same table in code, and
+``_Loader.take`` checks each value against it (kind, finiteness, range)
+before anything reaches the core. Bad input raises :class:`ScenarioError`
+naming the file, the line where it can be found, the key, the agent and the
+value.
 """
 
 from __future__ import annotations
@@ -24,26 +27,103 @@ from . import _core
 
 _BUILTIN_PACKAGE = "dcdc.scenarios"
 
-# Schema: section -> {key: kind}; kinds are checked by _take().
-_SCHEMA: dict[str, dict[str, str]] = {
-    "": {"name": "str", "description": "str", "path": "table", "time": "table",
-         "weights": "table", "safety": "table", "team": "table", "agents": "array-of-tables",
-         "fit": "table"},
-    "path": {"type": "str", "a": "float", "b": "float", "period": "float", "center": "vec3",
-             "phase": "float", "times": "floats", "points": "vec3s"},
-    "time": {"t0": "float", "tf": "float"},
-    "weights": {"degree": "int", "control_points": "int"},
-    "safety": {"delta": "float", "epsilon": "float"},
-    "team": {"boundary_leaders": "ints", "core_leader": "int", "alpha_min": "float",
-             "alpha_max": "float", "reach_tolerance": "float", "layers": "array-of-tables"},
-    "team.layers": {"agents": "ints", "beta_min": "float", "beta_max": "float"},
-    "agents": {"id": "int", "reference": "vec3", "leaders": "ints", "weights": "floats"},
-    "fit": {"paper_loss": "float", "samples": "int", "smoothness": "float",
-            "smoothness_order": "int", "reference": "float", "max_iterations": "int",
-            "linear_solver": "str", "targets": "array-of-tables"},
-    "fit.targets": {"agents": "agents", "time": "float", "window": "floats", "samples": "int",
-                    "positions": "vec3s", "scale": "vec3", "frame": "str", "axes": "str",
-                    "weight": "float"},
+@dataclass(frozen=True)
+class _Key:
+    """One key of a scenario file: its kind, the range every number in it
+    must lie in (inclusive; `low_open` excludes `low`), its unit, and what
+    it is called in messages ("a non-negative weight")."""
+
+    kind: str
+    low: float | None = None
+    high: float | None = None
+    unit: str = ""
+    what: str = ""
+    low_open: bool = False
+
+    def allows(self, v: int | float) -> bool:
+        if self.low is not None and (v <= self.low if self.low_open else v < self.low):
+            return False
+        return self.high is None or v <= self.high
+
+    def describe(self) -> str:
+        """The range as messages and docs/scenario.md give it: "in 1..15",
+        "in [0, 1e6] m", "in (0, 1e6] s"."""
+        unit = f" {self.unit}" if self.unit else ""
+        what = f"{self.what} " if self.what else ""
+        if self.kind in ("int", "ints", "agents"):
+            return f"{what}in {_number(self.low)}..{_number(self.high)}"
+        left = "(" if self.low_open else "["
+        return f"{what}in {left}{_number(self.low)}, {_number(self.high)}]{unit}"
+
+
+def _number(x: float | None) -> str:
+    """A range limit as written in docs/scenario.md: integers in full
+    (1000000), floats short (1e6, 1000, 0.5)."""
+    if x is None:
+        return "inf"
+    if isinstance(x, int) or (float(x).is_integer() and abs(x) < 1e4):
+        return str(int(x))
+    if abs(x) < 1e4:
+        return repr(float(x))
+    mantissa, exponent = f"{x:e}".split("e")
+    return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
+
+
+# The documented ranges (docs/scenario.md): lengths in metres, times in
+# seconds. Generous for any quadcopter team, and far enough from the
+# limits of doubles and of the core's 32-bit integers that nothing derived
+# from them overflows.
+_MAX_COORDINATE_M = 1e6     # any position, centre or semi-axis
+_MAX_TIME_S = 1e5           # any time or period (27 h)
+_MAX_WEIGHT = 1e6           # any objective weight (the core refuses above 1e12)
+_MAX_ID = 1_000_000         # agent ids
+_MAX_SAMPLES = 10_000       # fit time grids
+_MAX_CONTROL_POINTS = 1000  # per weight
+_MAX_ITERATIONS = 100_000
+
+_STR, _TABLE, _TABLES = _Key("str"), _Key("table"), _Key("array-of-tables")
+_ID = dict(low=1, high=_MAX_ID, what="an agent id")
+_POSITION = dict(low=-_MAX_COORDINATE_M, high=_MAX_COORDINATE_M, unit="m")
+_TIME = dict(low=-_MAX_TIME_S, high=_MAX_TIME_S, unit="s")
+_WEIGHT = dict(low=0.0, high=_MAX_WEIGHT, what="a non-negative weight")
+_DISTANCE = dict(low=0.0, high=1e3, unit="m")
+
+# Schema: section -> {key: _Key}; take() checks kinds and ranges.
+_SCHEMA: dict[str, dict[str, _Key]] = {
+    "": {"name": _STR, "description": _STR, "path": _TABLE, "time": _TABLE, "weights": _TABLE,
+         "safety": _TABLE, "team": _TABLE, "agents": _TABLES, "fit": _TABLE},
+    "path": {"type": _STR,
+             "a": _Key("float", 0.0, _MAX_COORDINATE_M, "m", low_open=True),
+             "b": _Key("float", 0.0, _MAX_COORDINATE_M, "m", low_open=True),
+             "period": _Key("float", 0.0, _MAX_TIME_S, "s", low_open=True),
+             "center": _Key("vec3", **_POSITION),
+             "phase": _Key("float", -1e3, 1e3, "rad"),
+             "times": _Key("floats", **_TIME),
+             "points": _Key("vec3s", **_POSITION)},
+    "time": {"t0": _Key("float", **_TIME), "tf": _Key("float", **_TIME)},
+    "weights": {"degree": _Key("int", 1, 15),
+                "control_points": _Key("int", 2, _MAX_CONTROL_POINTS)},
+    "safety": {"delta": _Key("float", **_DISTANCE), "epsilon": _Key("float", **_DISTANCE)},
+    "team": {"boundary_leaders": _Key("ints", **_ID), "core_leader": _Key("int", **_ID),
+             "alpha_min": _Key("float", 0.0, 1e3, low_open=True),
+             "alpha_max": _Key("float", 0.0, 1e3, low_open=True),
+             "reach_tolerance": _Key("float", **_DISTANCE), "layers": _TABLES},
+    "team.layers": {"agents": _Key("ints", **_ID), "beta_min": _Key("float", 0.0, 1.0),
+                    "beta_max": _Key("float", 0.0, 1.0)},
+    "agents": {"id": _Key("int", **_ID), "reference": _Key("vec3", **_POSITION),
+               "leaders": _Key("ints", **_ID), "weights": _Key("floats", 0.0, 1.0)},
+    "fit": {"paper_loss": _Key("float", **_WEIGHT),
+            "samples": _Key("int", 0, _MAX_SAMPLES),
+            "smoothness": _Key("float", **_WEIGHT),
+            "smoothness_order": _Key("int", 1, 4),
+            "reference": _Key("float", **_WEIGHT),
+            "max_iterations": _Key("int", 1, _MAX_ITERATIONS),
+            "linear_solver": _STR, "targets": _TABLES},
+    "fit.targets": {"agents": _Key("agents", **_ID), "time": _Key("float", **_TIME),
+                    "window": _Key("floats", **_TIME), "samples": _Key("int", 2, _MAX_SAMPLES),
+                    "positions": _Key("vec3s", **_POSITION),
+                    "scale": _Key("vec3", -1e3, 1e3), "frame": _STR, "axes": _STR,
+                    "weight": _Key("float", **_WEIGHT)},
 }
 
 # Defaults of the [fit] table (the objective's weights; see docs/scenario.md).
@@ -261,43 +341,63 @@ class _Loader:
 
     def take(self, table: dict[str, Any], key: str, section: str, where: str,
              default: Any = None, agent: int | None = None, index: int = 0) -> Any:
+        """table[key] checked against its _SCHEMA entry (kind and range), or
+        `default` when absent; a ScenarioError names file:line, key, agent
+        and value otherwise."""
         if key not in table:
             return default
-        kind = _SCHEMA[section][key]
+        spec = _SCHEMA[section][key]
+        kind = spec.kind
         value = table[key]
         full = f"{where}.{key}" if where else key
 
+        def fail(message: str) -> None:
+            self.fail(message, section or None, key, agent, index)
+
         def bad(expected: str) -> None:
-            self.fail(f"{full} must be {expected}, got {value!r}", section or None, key, agent, index)
+            fail(f"{full} must be {expected}, got {value!r}")
+
+        def in_range(v: int | float) -> None:
+            # Compared before any conversion: a TOML integer can exceed a
+            # double's range (and the core's 32 bits).
+            if not spec.allows(v):
+                shown = f"{full} = {value!r}" if v is value else f"{full} = {value!r}: {v!r}"
+                fail(f"{shown} must be {spec.describe()}")
 
         def number(v: Any) -> float:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 bad("a number" if kind == "float" else "numbers")
-            if not math.isfinite(v):
-                self.fail(f"{full} = {value!r} is not finite", section or None, key, agent, index)
+            if isinstance(v, float) and not math.isfinite(v):
+                fail(f"{full} = {value!r} is not finite")
+            in_range(v)
             return float(v)
+
+        def integer(v: Any) -> int:
+            if isinstance(v, bool) or not isinstance(v, int):
+                bad("an integer" if kind == "int" else
+                    "a list of integers" if kind == "ints" else '"all" or a non-empty list of agent ids')
+            in_range(v)
+            return v
 
         if kind == "str":
             if not isinstance(value, str):
                 bad("a string")
             return value
         if kind == "int":
-            if isinstance(value, bool) or not isinstance(value, int):
-                bad("an integer")
-            return value
+            return integer(value)
         if kind == "float":
             return number(value)
         if kind == "ints":
-            if not isinstance(value, list) or any(isinstance(v, bool) or not isinstance(v, int) for v in value):
+            if not isinstance(value, list):
                 bad("a list of integers")
-            return list(value)
+            return [integer(v) for v in value]
         if kind == "floats":
             if not isinstance(value, list):
                 bad("a list of numbers")
             return [number(v) for v in value]
         if kind == "vec3":
             if not isinstance(value, list) or len(value) != 3:
-                bad("three numbers [x, y, z] in metres")
+                bad("three numbers [x, y, z] in metres" if spec.unit == "m" else "three numbers [x, y, z]")
             return [number(v) for v in value]
         if kind == "vec3s":
             if not isinstance(value, list) or any(not isinstance(p, list) or len(p) != 3 for p in value):
@@ -306,10 +406,9 @@ class _Loader:
         if kind == "agents":
             if value == "all":
                 return "all"
-            if not isinstance(value, list) or not value or any(
-                    isinstance(v, bool) or not isinstance(v, int) for v in value):
+            if not isinstance(value, list) or not value:
                 bad('"all" or a non-empty list of agent ids')
-            return list(value)
+            return [integer(v) for v in value]
         if kind in ("table", "array-of-tables"):
             if kind == "table" and not isinstance(value, dict):
                 bad("a table")
@@ -344,8 +443,6 @@ class _Loader:
         self.check_keys(weights_table, "weights", "weights")
         degree = self.take(weights_table, "degree", "weights", "weights", default=5)
         control_points = self.take(weights_table, "control_points", "weights", "weights", default=16)
-        if not 1 <= degree <= 15:
-            self.fail(f"weights.degree = {degree} must be in 1..15", "weights", "degree")
         if control_points < degree + 1:
             self.fail(f"weights.control_points = {control_points} must be at least degree + 1 = "
                       f"{degree + 1}", "weights", "control_points")
@@ -354,9 +451,6 @@ class _Loader:
         self.check_keys(safety_table, "safety", "safety")
         delta = self.take(safety_table, "delta", "safety", "safety", default=0.5)
         epsilon = self.take(safety_table, "epsilon", "safety", "safety", default=0.3)
-        for key, value in (("delta", delta), ("epsilon", epsilon)):
-            if value < 0:
-                self.fail(f"safety.{key} = {value} m must not be negative", "safety", key)
 
         team, team_data, agents_data = self._team(data)
         fit_data = self._fit(data, team, t0, tf, control_points)
@@ -481,21 +575,10 @@ class _Loader:
         out: dict[str, Any] = {}
         for key, default in FIT_DEFAULTS.items():
             out[key] = self.take(table, key, "fit", "fit", default=default)
-        for key in ("paper_loss", "smoothness", "reference"):
-            if out[key] < 0:
-                self.fail(f"fit.{key} = {out[key]} must be a non-negative weight", "fit", key)
-        if out["samples"] < 0:
-            self.fail(f"fit.samples = {out['samples']} must be >= 0 (0: automatic)", "fit", "samples")
-        if not 1 <= out["smoothness_order"] <= 4:
-            self.fail(f"fit.smoothness_order = {out['smoothness_order']} must be 1..4", "fit",
-                      "smoothness_order")
         if out["smoothness"] > 0 and out["smoothness_order"] >= control_points:
             self.fail(f"fit.smoothness_order = {out['smoothness_order']} needs more than that many "
                       f"control points (weights.control_points = {control_points})", "fit",
                       "smoothness_order")
-        if out["max_iterations"] < 1:
-            self.fail(f"fit.max_iterations = {out['max_iterations']} must be >= 1", "fit",
-                      "max_iterations")
         solvers = ("auto", "lowrank", "dense_qr", "dense_normal_cholesky")
         if out["linear_solver"] not in solvers:
             self.fail(f"fit.linear_solver = {out['linear_solver']!r} is not one of "
@@ -529,9 +612,6 @@ class _Loader:
                               "fit.targets", "window", index=k)
                 t["window"] = window
                 t["samples"] = self.take(target, "samples", "fit.targets", where, index=k, default=11)
-                if t["samples"] < 2:
-                    self.fail(f"{where}.samples = {t['samples']} must be >= 2 for a window",
-                              "fit.targets", "samples", index=k)
             if t["window"][0] < t0 or t["window"][1] > tf:
                 self.fail(f"{where}: time {t['window']} s is outside the scenario's [{t0}, {tf}] s",
                           "fit.targets", "window" if has_window else "time", index=k)
@@ -557,9 +637,6 @@ class _Loader:
                 self.fail(f"{where}.axes must be letters of 'xyz', got {t['axes']!r}",
                           "fit.targets", "axes", index=k)
             t["weight"] = self.take(target, "weight", "fit.targets", where, index=k, default=1.0)
-            if t["weight"] < 0:
-                self.fail(f"{where}.weight = {t['weight']} must be non-negative", "fit.targets",
-                          "weight", index=k)
             targets.append(t)
         out["targets"] = targets
         return out

@@ -39,6 +39,11 @@ class Plan:
         if params.shape != (self.deformation.num_parameters,):
             raise PlanError(f"plan has {params.size} parameters; scenario '{scenario.name}' "
                             f"needs {self.deformation.num_parameters}")
+        bad = np.flatnonzero(~np.isfinite(params))
+        if bad.size:
+            raise PlanError(f"plan weights are not finite: {bad.size} of {params.size}, the "
+                            f"first parameter {bad[0]} = {params[bad[0]]} (a damaged or edited "
+                            f"plan file)")
         self.params = params
         self.report = report or {}
 

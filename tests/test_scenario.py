@@ -321,3 +321,14 @@ def test_plans_with_non_finite_weights_are_refused(run_dcdc, tmp_path, bad):
         assert result.returncode == 2, (command, result.returncode, result.stderr[-2000:])
         assert f"{path}: plan weights are not finite" in result.stderr, result.stderr
         assert "Traceback" not in result.stderr
+
+
+def test_a_diverging_baseline_fit_writes_no_plan(run_dcdc, tmp_path):
+    # The paper's method with a huge learning rate diverged to infinite
+    # weights, and `dcdc plan` wrote them to the plan file.
+    out = tmp_path / "sgd.npz"
+    result = run_dcdc("plan", "paper", "-o", str(out), "--method", "sgd", "--lr", "1e308",
+                      "--epochs", "20")
+    assert result.returncode == 2, (result.returncode, result.stderr[-2000:])
+    assert "sgd fit: the weights diverged" in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr and not out.exists()

@@ -42,8 +42,7 @@ class Plan:
         bad = np.flatnonzero(~np.isfinite(params))
         if bad.size:
             raise PlanError(f"plan weights are not finite: {bad.size} of {params.size}, the "
-                            f"first parameter {bad[0]} = {params[bad[0]]} (a damaged or edited "
-                            f"plan file)")
+                            f"first parameter {bad[0]} = {params[bad[0]]}")
         self.params = params
         self.report = report or {}
 
@@ -230,6 +229,11 @@ def fit_plan(scenario: Scenario, method: str = "ceres", start: str | np.ndarray 
         report = _core.fit_baseline(d, initial, baseline, progress)
     else:
         raise ValueError(f"method must be 'ceres' or 'sgd', got {method!r}")
+    if not np.all(np.isfinite(report["params"])):
+        # The baseline reports a divergence (a learning rate too large); the
+        # Ceres fit throws before it would return such weights.
+        raise ValueError(f"{method} fit: {report['message']} after {report['iterations']} "
+                         f"iterations; the weights are not finite, no plan made")
     report["start"] = start if isinstance(start, str) else "given"
     plan = Plan(scenario, report["params"], report)
 

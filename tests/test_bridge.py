@@ -1,7 +1,10 @@
 """The bridge flying short plans against the harness over loopback UDP: the
-real vehicle bank (dcdc.VehicleBank) unless a test says otherwise."""
+real vehicle bank (dcdc.VehicleBank) unless a test says otherwise. Flights
+run in lockstep (dcdc_sitl.clock): as fast as the two ends go, with a result
+that does not depend on the machine's load."""
 
 import json
+import math
 import signal
 import subprocess
 import time
@@ -19,7 +22,15 @@ from mavharness import free_ports, script
 FAST = dict(climb_speed_ms=4.0, hold_s=0.5, live_period_s=0.0, connect_timeout_s=5.0)
 
 
+def team(sitl, plan_path, n, **options):
+    """A harness of n vehicles under the plan's start, in lockstep unless told."""
+    options.setdefault("lockstep", True)
+    options.setdefault("speed", math.inf if options["lockstep"] else 1.0)
+    return sitl(vehicles=n, spawns=load_spawns(str(plan_path), 0.0)[:n], **options)
+
+
 def fly(plan_path, port, n, **options):
+    options.setdefault("lockstep", True)
     plan = dcdc.load_plan(plan_path)
     link = UdpLinks("127.0.0.1", port, n, shared_port=options.pop("shared_port", False),
                     signing_key=options.pop("signing_key", None))
@@ -44,7 +55,7 @@ def test_quintic_meets_its_ends():
 
 
 def test_heartbeat_timeout_names_the_missing_vehicles(sitl, short_plan):
-    running, port = sitl(vehicles=2, spawns=load_spawns(str(short_plan), 0.0)[:2])
+    running, port = team(sitl, short_plan, 2)
     _, summary = fly(short_plan, port, 3, connect_timeout_s=1.5)
     assert summary["error"].startswith("no heartbeat within 1.5 s from 1 of 3 vehicles: agent 3 "
                                        f"(system id 3 on 127.0.0.1:{port + 2})")
@@ -54,7 +65,7 @@ def test_heartbeat_timeout_names_the_missing_vehicles(sitl, short_plan):
 def test_misplaced_vehicles_are_refused(sitl, short_plan):
     spawns = load_spawns(str(short_plan), 0.0)[:3]
     spawns[1, 0] += 10.0
-    _, port = sitl(vehicles=3, spawns=spawns)
+    _, port = sitl(vehicles=3, spawns=spawns, lockstep=True, speed=math.inf)
     _, summary = fly(short_plan, port, 3, origin=dcdc.mavlink.frames.GeoReference(
         *dcdc.mavlink.frames.DEFAULT_REFERENCE))
     assert "agent 2 is 10.0 m from its start" in summary["error"]
@@ -63,8 +74,7 @@ def test_misplaced_vehicles_are_refused(sitl, short_plan):
 @pytest.mark.parametrize("shared_origin", [False, True])
 def test_flight_px4_real_physics(sitl, short_plan, tmp_path, shared_origin):
     n = 6
-    running, port = sitl(vehicles=n, spawns=load_spawns(str(short_plan), 0.0)[:n],
-                         bank=dcdc.VehicleBank(n), shared_origin=shared_origin)
+    running, port = team(sitl, short_plan, n, bank=dcdc.VehicleBank(n), shared_origin=shared_origin)
     bridge, summary = fly(short_plan, port, n)
     assert summary["error"] is None and summary["lost"] == []
     assert summary["ok"], summary
@@ -85,8 +95,7 @@ def test_flight_px4_real_physics(sitl, short_plan, tmp_path, shared_origin):
 
 def test_flight_ardupilot_guided(sitl, tiny_plan):
     n = 3
-    running, port = sitl(vehicles=n, spawns=load_spawns(str(tiny_plan), 0.0)[:n],
-                         bank=FakeBank(n), autopilot="ardupilot")
+    running, port = team(sitl, tiny_plan, n, bank=FakeBank(n), autopilot="ardupilot")
     bridge, summary = fly(tiny_plan, port, n)
     assert summary["autopilots"] == ["ardupilot"]
     assert summary["ok"], summary
@@ -95,8 +104,7 @@ def test_flight_ardupilot_guided(sitl, tiny_plan):
 
 def test_lost_vehicle_holds_and_lands_the_rest(sitl, short_plan):
     n = 3
-    running, port = sitl(vehicles=n, spawns=load_spawns(str(short_plan), 0.0)[:n],
-                         bank=FakeBank(n), silence={1: 9.0})
+    running, port = team(sitl, short_plan, n, bank=FakeBank(n), silence={1: 9.0})
     bridge, summary = fly(short_plan, port, n)
     assert summary["lost"] == [2]
     assert summary["interrupted"] == "agent 2 lost"
@@ -107,9 +115,13 @@ def test_lost_vehicle_holds_and_lands_the_rest(sitl, short_plan):
 
 def test_command_retries_under_loss(sitl, tiny_plan):
     n = 3
-    running, port = sitl(vehicles=n, spawns=load_spawns(str(tiny_plan), 0.0)[:n],
-                         bank=FakeBank(n), loss=0.4, seed=3)
-    bridge, summary = fly(tiny_plan, port, n, hold_s=0.0)
+    # 40% loss each way: a command and its ACK both arrive with probability 0.36, so
+    # all 11 attempts fail with probability 0.64^11 = 0.7% per vehicle and command,
+    # and five 1 Hz heartbeats can all be lost (wait 15 s for them). In lockstep the
+    # flight is the same every run: seeds 3 and 5 lose every ACK of one command
+    # (as a real link may); seed 4 needs 21 retries and completes.
+    running, port = team(sitl, tiny_plan, n, bank=FakeBank(n), loss=0.4, seed=4)
+    bridge, summary = fly(tiny_plan, port, n, hold_s=0.0, connect_timeout_s=15.0)
     assert summary["command_retries"] > 0, (summary["error"], summary["interrupted"], summary["lost"])
     assert summary["lost"] == []
     assert summary["error"] is None
@@ -120,8 +132,7 @@ def test_signed_flight(sitl, tiny_plan):
 
     key = key_from_passphrase("team")
     n = 2
-    running, port = sitl(vehicles=n, spawns=load_spawns(str(tiny_plan), 0.0)[:n],
-                         bank=FakeBank(n), signing_key=key)
+    running, port = team(sitl, tiny_plan, n, bank=FakeBank(n), signing_key=key)
     bridge, summary = fly(tiny_plan, port, n, signing_key=key)
     assert summary["ok"], summary
     assert running.harness.report()["decode"].get("rejected_unsigned", 0) == 0

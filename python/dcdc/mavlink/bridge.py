@@ -85,6 +85,10 @@ class _Vehicle:
         self.samples: list[tuple[float, float, float, float, float]] = []  # t_rx, t_vehicle, x, y, z ENU
         self.landed_state = 0
         self.lost = False
+        # Setpoints go to this vehicle: PX4 from the ground (OFFBOARD needs the
+        # stream first), ArduPilot once its take-off is done (a GUIDED target
+        # during NAV_TAKEOFF ends the take-off at that target).
+        self.streaming = False
         self.acks: dict[int, int] = {}
         self.texts: list[str] = []
 
@@ -272,7 +276,7 @@ class Bridge:
         ms = int(now * 1000) & 0xFFFFFFFF
         yaw = float(yaw_enu_to_ned(self.options.yaw_enu))
         for v in self.vehicles:
-            if v.lost or v.frame is None:
+            if v.lost or v.frame is None or not v.streaming:
                 continue
             lp = v.frame.position_to_local(p[v.index])
             lv, la = enu_to_ned(vel[v.index]), enu_to_ned(acc[v.index])
@@ -452,6 +456,8 @@ class Bridge:
         self.phase_times["ground"] = self._now()
         px4 = [v for v in self.vehicles if v.px4]
         apm = [v for v in self.vehicles if not v.px4]
+        for v in px4:
+            v.streaming = True
         if apm:
             self._command_all(ap.CMD_DO_SET_MODE, [1, ap.APM_GUIDED], "GUIDED mode", apm)
         if px4:  # out of whatever mode the last flight left (PX4 refuses to arm in AUTO.LAND)
@@ -471,6 +477,7 @@ class Bridge:
             now_pos = self._latest_actual()
             for v in apm:
                 climb_from[v.index] = now_pos[v.index]
+                v.streaming = True
             self.desired_fn = lambda now: (climb_from, zeros, zeros)
         if px4:
             self._pump(o.stream_before_offboard_s)

@@ -138,6 +138,24 @@ def test_signed_flight(sitl, tiny_plan):
     assert running.harness.report()["decode"].get("rejected_unsigned", 0) == 0
 
 
+def _read_until(stream, text: str, timeout_s: float) -> str:
+    """Lines of a child's pipe up to the first containing `text` (the live
+    view's phase), within timeout_s of wall time."""
+    import select
+
+    lines, end = [], time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        ready, _, _ = select.select([stream], [], [], 0.5)
+        if ready:
+            line = stream.readline()
+            if not line:
+                break
+            lines.append(line)
+            if text in line:
+                return "".join(lines)
+    raise AssertionError(f"no {text!r} line within {timeout_s} s: {''.join(lines)[-2000:]}")
+
+
 def _spawn(args, **kw):
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             stdin=subprocess.DEVNULL, **kw)
@@ -147,7 +165,7 @@ def test_command_line_flight_and_sigterm(tiny_plan, tmp_path):
     n = 4
     port = free_ports(n)
     sitl = _spawn([script("dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{port}",
-                   "--spawn", str(tiny_plan), "--shared-port"])
+                   "--spawn", str(tiny_plan), "--shared-port", "--lockstep"])
     try:
         ready = sitl.stdout.readline()
         assert ready.startswith("ready: 4 vehicles (px4), system ids 1..4, sending to shared port "
@@ -155,7 +173,8 @@ def test_command_line_flight_and_sigterm(tiny_plan, tmp_path):
         log = tmp_path / "flight.npz"
         run = subprocess.run([script("dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan",
                               str(tiny_plan), "--vehicles", str(n), "--shared-port", "--json",
-                              "--log", str(log), "--climb-speed", "4", "--hold", "0.5", "--quiet"],
+                              "--log", str(log), "--climb-speed", "4", "--hold", "0.5", "--quiet",
+                              "--lockstep"],
                              capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
         assert run.returncode == 0, (run.stdout, run.stderr)
         summary = json.loads(run.stdout)
@@ -164,13 +183,15 @@ def test_command_line_flight_and_sigterm(tiny_plan, tmp_path):
             assert key in summary
         assert summary["vehicles"] == n and summary["lost"] == []
         assert log.exists()
-        # SIGTERM in flight: every vehicle holds then lands; non-zero status.
+        # SIGTERM in flight: every vehicle holds then lands; non-zero status. The
+        # harness, still in lockstep, goes on with the second bridge.
         bridge = _spawn([script("dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan",
                          str(tiny_plan), "--vehicles", str(n), "--shared-port", "--json",
-                         "--climb-speed", "4", "--hold", "0.5"])
-        time.sleep(6.0)
+                         "--climb-speed", "4", "--hold", "0.5", "--lockstep"])
+        seen = _read_until(bridge.stderr, " plan ", timeout_s=60)
         bridge.send_signal(signal.SIGTERM)
         out, err = bridge.communicate(timeout=60)
+        err = seen + err
         assert bridge.returncode == 128 + signal.SIGTERM, err
         summary = json.loads(out)
         assert summary["interrupted"] == "SIGTERM received"

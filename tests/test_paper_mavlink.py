@@ -2,7 +2,8 @@
 datagrams lost in each direction: every vehicle within delta of its desired
 position (per axis, telemetry, after the plan's first 5 s) and no two closer
 than 2 epsilon (Chebyshev, actual positions). The harness runs as its own
-process (dcdc-sitl), as it would beside a real ground station."""
+process (dcdc-sitl), as it would beside a real ground station, in lockstep
+with the bridge: the same flight however busy the machine is."""
 
 import json
 import signal
@@ -22,7 +23,7 @@ def test_paper_plan_over_lossy_mavlink(tmp_path):
     port = free_ports(n)
     sitl = subprocess.Popen([script("dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{port}",
                              "--spawn", str(tmp_path / "paper.npz"), "--loss", "0.2", "--seed", "7",
-                             "--stats"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             "--stats", "--lockstep"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             stdin=subprocess.DEVNULL)
     try:
         assert sitl.stdout.readline().startswith("ready: 16 vehicles")
@@ -30,7 +31,7 @@ def test_paper_plan_over_lossy_mavlink(tmp_path):
         link.open()
         try:
             bridge = Bridge(link, plan, BridgeOptions(climb_speed_ms=6.0, lead_accel_ms2=3.0,
-                                                      hold_s=0.5, live_period_s=0.0),
+                                                      hold_s=0.5, live_period_s=0.0, lockstep=True),
                             log=lambda text: None)
             summary = bridge.fly()
         finally:

@@ -1,0 +1,165 @@
+"""Clocks: the bridge follows the vehicles' clock (dcdc.mavlink.clock), the
+harness runs on simulated time (dcdc_sitl.clock). Flights here run free
+(not in lockstep) where the test is about a clock that is not the wall's."""
+
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import dcdc
+from dcdc.mavlink.bridge import Bridge, BridgeOptions
+from dcdc.mavlink.clock import MissionClock, map_to_mission
+from dcdc.mavlink.link import UdpLinks
+from dcdc_sitl.cli import load_spawns
+from fake_bank import FakeBank
+from mavharness import fresh, gcs, wait_msg
+
+FAST = dict(climb_speed_ms=4.0, hold_s=0.5, live_period_s=0.0, connect_timeout_s=5.0)
+
+
+class FakeWall:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+
+@pytest.mark.parametrize("rate", [0.98, 1.0, 1.02, 10.0])
+def test_mapping_follows_a_clock_of_another_rate(rate):
+    """Samples stamped by a vehicle clock running `rate` times the receiver's,
+    delayed 1-3 ms with occasional 80 ms spikes, map back onto the receiver's
+    clock to within the smallest delay; a fixed offset (the old map) drifts."""
+    rng = np.random.default_rng(1)
+    t_rx_true = np.arange(0.0, 120.0, 1 / 30)             # receiver seconds when sent
+    stamps = 5.0 + rate * t_rx_true                       # the vehicle's clock
+    delay = 0.001 + 0.002 * rng.random(len(stamps))
+    delay[rng.random(len(stamps)) < 0.05] += 0.08
+    mapped = map_to_mission(t_rx_true + delay, stamps)
+    assert np.max(np.abs(mapped - t_rx_true)) < 0.004
+    fixed = stamps + np.min(t_rx_true + delay - stamps)
+    if rate != 1.0:
+        assert np.max(np.abs(fixed - t_rx_true)) > 2.0   # what a fixed offset gets wrong
+
+
+def test_mission_clock_runs_at_the_vehicles_rate():
+    wall = FakeWall()
+    clock = MissionClock(wall=wall)
+    assert clock.now() == 0.0
+    for k in range(200):                 # 10 s of wall time, vehicles at 4x, 30 Hz
+        wall.t += 0.05
+        for key in range(3):
+            clock.observe(key, 7.0 + 4.0 * (wall.t - 100.0) + 0.001 * key)
+    assert clock.rate == pytest.approx(4.0, rel=1e-3)
+    before = clock.now()
+    wall.t += 1.0
+    assert clock.now() - before == pytest.approx(4.0, rel=1e-3)
+
+
+def test_lockstep_clock_is_the_vehicles_time_and_falls_back():
+    wall = FakeWall()
+    clock = MissionClock(lockstep=True, grid_s=0.02, wall=wall)
+    wall.t += 0.3
+    assert clock.now() == pytest.approx(0.3)
+    assert clock.mark(12.0)                       # first mark: offset on the 20 ms grid
+    offset = clock.now() - 12.0
+    assert offset == pytest.approx(round(offset / 0.02) * 0.02) and clock.now() >= 0.3 - 1e-9
+    wall.t += 3.0                                 # wall time passes, the vehicles wait
+    assert clock.now() == pytest.approx(12.0 + offset)
+    assert not clock.mark(12.01)
+    assert clock.now() == pytest.approx(12.01 + offset)
+    np.testing.assert_allclose(clock.map_samples(np.zeros(2), [12.0, 12.5]),
+                               [12.0 + offset, 12.5 + offset])
+    wall.t += 10.0                                # the simulator is gone: run on
+    assert clock.stalled and clock.now() > 12.01 + offset + 4.0
+
+
+def _fly(plan_path, n, sitl, lockstep, **harness):
+    running, port = sitl(vehicles=n, spawns=load_spawns(str(plan_path), 0.0)[:n],
+                         lockstep=lockstep, speed=harness.pop("speed", math.inf if lockstep else 1.0),
+                         **harness)
+    plan = dcdc.load_plan(plan_path)
+    link = UdpLinks("127.0.0.1", port, n)
+    link.open()
+    try:
+        bridge = Bridge(link, plan, BridgeOptions(**FAST, lockstep=lockstep), vehicles=n,
+                        log=lambda text: None)
+        summary = bridge.fly()
+    finally:
+        link.close()
+    return running, bridge, summary
+
+
+@pytest.mark.parametrize("vehicle_rate", [0.98, 1.02])
+def test_flight_on_a_clock_two_percent_off(sitl, short_plan, vehicle_rate):
+    """The harness's vehicles stamp their telemetry with a clock 2% fast or
+    slow (free-running at 4x): the bridge flies on their clock and the
+    summary's tracking error stays that of the flight, not of the clocks."""
+    n = 3
+    running, bridge, summary = _fly(short_plan, n, sitl, lockstep=False, speed=4.0,
+                                    bank=dcdc.VehicleBank(n), vehicle_clock_rate=vehicle_rate)
+    assert summary["error"] is None and summary["ok"], summary
+    assert summary["clock"]["vehicle_rate"] == pytest.approx(4.0 * vehicle_rate, rel=0.03)
+    assert summary["max_tracking_error_m"] < 0.2
+    # The flight's timeline is the vehicles': a second of their clock is a
+    # mission second (arrival on the mission clock against the stamps).
+    s = np.array(bridge.vehicles[0].samples)
+    late = s[:, 1] > s[0, 1] + 5.0  # once the rate is known
+    assert np.polyfit(s[late, 1], s[late, 0], 1)[0] == pytest.approx(1.0, abs=0.01)
+
+
+def test_lockstep_flight_does_not_depend_on_load(sitl, short_plan):
+    """The same lockstep flight twice, the second with both cores kept busy
+    by other processes: the same tracking, distances and timeline."""
+    n = 4
+    _, _, quiet = _fly(short_plan, n, sitl, lockstep=True, bank=dcdc.VehicleBank(n))
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 2)]
+    try:
+        _, _, busy = _fly(short_plan, n, sitl, lockstep=True, bank=dcdc.VehicleBank(n))
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    for key in ("max_tracking_error_m", "max_tracking_error_axes_m", "tracking_error_by_agent_m",
+                "min_distance_m", "min_distance_pair", "setpoints_sent", "telemetry_samples"):
+        assert quiet[key] == busy[key], key
+    assert quiet["ok"] and busy["ok"]
+    assert busy["seconds"] == pytest.approx(quiet["seconds"], abs=0.011)
+
+
+def test_harness_speed_and_timesync(sitl):
+    """--speed 5: five simulated seconds per wall second (the vehicles'
+    time_boot_ms and TIMESYNC say so); TIMESYNC requests are answered."""
+    running, port = sitl(vehicles=1, speed=5.0)
+    conn = gcs(port)
+    first = fresh(conn, "LOCAL_POSITION_NED")
+    t0 = time.monotonic()
+    time.sleep(1.0)
+    last = fresh(conn, "LOCAL_POSITION_NED")
+    rate = (last.time_boot_ms - first.time_boot_ms) / 1000.0 / (time.monotonic() - t0)
+    assert 3.0 < rate < 5.5  # generous: a busy machine slips the simulated clock, never speeds it
+    conn.mav.timesync_send(0, 123456789)
+    reply = wait_msg(conn, "TIMESYNC", cond=lambda m: m.ts1 == 123456789)
+    assert reply is not None and reply.tc1 > 0
+    assert abs(reply.tc1 / 1e6 - last.time_boot_ms) < 5000
+    report = running.harness.report()
+    assert report["simulated_s"] > 0
+
+
+def test_speed_command_line_errors():
+    from mavharness import script
+
+    run = subprocess.run([script("dcdc-sitl"), "--speed", "0"], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 2 and "must be a positive number or 'max'" in run.stderr
+    run = subprocess.run([script("dcdc-sitl"), "--lockstep", "--processes", "2", "--vehicles", "4"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and "--lockstep needs one process" in run.stderr
+    run = subprocess.run([script("dcdc-sitl"), "--clock-rate", "3"], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 2 and "vehicle clock rate must be in [0.5, 2]" in run.stderr

@@ -161,45 +161,70 @@ def _spawn(args, **kw):
                             stdin=subprocess.DEVNULL, **kw)
 
 
-def test_command_line_flight_and_sigterm(tiny_plan, tmp_path):
+class _Sitl:
+    """dcdc-sitl as a process under the tiny plan's start, stopped on exit."""
+
+    def __init__(self, plan, n, *flags):
+        self.port = free_ports(n)
+        self.proc = _spawn([script("dcdc-sitl"), "--vehicles", str(n), "--udp",
+                            f"127.0.0.1:{self.port}", "--spawn", str(plan), "--shared-port", *flags])
+        self.ready = self.proc.stdout.readline()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.proc.send_signal(signal.SIGINT)
+        self.proc.communicate(timeout=10)
+        assert self.proc.returncode == 0
+
+
+def _bridge_args(port, plan, n, *flags):
+    return [script("dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan", str(plan), "--vehicles",
+            str(n), "--shared-port", "--json", "--climb-speed", "4", "--hold", "0.5", *flags]
+
+
+def test_command_line_flight_on_the_wall_clock(tiny_plan, tmp_path):
+    """dcdc-sitl and dcdc-mavlink as processes on the wall clock (--speed 1,
+    the default): the checks that are about real time, with generous margins."""
     n = 4
-    port = free_ports(n)
-    sitl = _spawn([script("dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{port}",
-                   "--spawn", str(tiny_plan), "--shared-port", "--lockstep"])
-    try:
-        ready = sitl.stdout.readline()
-        assert ready.startswith("ready: 4 vehicles (px4), system ids 1..4, sending to shared port "
-                                f"127.0.0.1:{port}"), (ready, sitl.stderr.read())
+    with _Sitl(tiny_plan, n) as sitl:
+        assert sitl.ready.startswith("ready: 4 vehicles (px4), system ids 1..4, sending to shared "
+                                     f"port 127.0.0.1:{sitl.port}"), sitl.ready
+        assert "clock 1x wall" in sitl.ready
         log = tmp_path / "flight.npz"
-        run = subprocess.run([script("dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan",
-                              str(tiny_plan), "--vehicles", str(n), "--shared-port", "--json",
-                              "--log", str(log), "--climb-speed", "4", "--hold", "0.5", "--quiet",
-                              "--lockstep"],
+        run = subprocess.run(_bridge_args(sitl.port, tiny_plan, n, "--log", str(log), "--quiet"),
                              capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
-        assert run.returncode == 0, (run.stdout, run.stderr)
-        summary = json.loads(run.stdout)
-        for key in ("vehicles", "lost", "max_tracking_error_m", "min_distance_m",
-                    "setpoints_sent", "seconds"):
-            assert key in summary
-        assert summary["vehicles"] == n and summary["lost"] == []
-        assert log.exists()
-        # SIGTERM in flight: every vehicle holds then lands; non-zero status. The
-        # harness, still in lockstep, goes on with the second bridge.
-        bridge = _spawn([script("dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan",
-                         str(tiny_plan), "--vehicles", str(n), "--shared-port", "--json",
-                         "--climb-speed", "4", "--hold", "0.5", "--lockstep"])
+    assert run.returncode == 0, (run.stdout, run.stderr)
+    summary = json.loads(run.stdout)
+    for key in ("vehicles", "lost", "max_tracking_error_m", "min_distance_m", "setpoints_sent",
+                "seconds", "wall_seconds", "clock"):
+        assert key in summary
+    assert summary["vehicles"] == n and summary["lost"] == []
+    assert log.exists()
+    # 50 Hz setpoints as the vehicles see them (p50 within 20%, p99 under 100 ms),
+    # and the flight as long on the wall clock as on the vehicles'.
+    assert summary["clock"] == {"mode": "free", "vehicle_rate": pytest.approx(1.0, abs=0.1)}
+    assert summary["wall_seconds"] == pytest.approx(summary["seconds"], rel=0.15)
+    assert 16.0 <= summary["setpoint_period_ms_p50"] <= 24.0
+    assert summary["setpoint_period_ms_p99"] < 100.0
+
+
+def test_command_line_sigterm_holds_and_lands(tiny_plan):
+    """SIGTERM in flight (lockstep): every vehicle holds then lands; exit 143."""
+    n = 4
+    with _Sitl(tiny_plan, n, "--lockstep") as sitl:
+        assert "clock lockstep" in sitl.ready
+        bridge = _spawn(_bridge_args(sitl.port, tiny_plan, n, "--lockstep"))
         seen = _read_until(bridge.stderr, " plan ", timeout_s=60)
         bridge.send_signal(signal.SIGTERM)
         out, err = bridge.communicate(timeout=60)
-        err = seen + err
-        assert bridge.returncode == 128 + signal.SIGTERM, err
-        summary = json.loads(out)
-        assert summary["interrupted"] == "SIGTERM received"
-        assert "holding, then landing every vehicle" in err
-    finally:
-        sitl.send_signal(signal.SIGINT)
-        sitl.communicate(timeout=10)
-    assert sitl.returncode == 0
+    err = seen + err
+    assert bridge.returncode == 128 + signal.SIGTERM, err
+    summary = json.loads(out)
+    assert summary["interrupted"] == "SIGTERM received"
+    assert "holding, then landing every vehicle" in err
+    assert summary["lost"] == []
 
 
 def test_command_line_errors(tmp_path, short_plan):

@@ -163,3 +163,4 @@ def test_speed_command_line_errors():
     run = subprocess.run([script("dcdc-sitl"), "--clock-rate", "3"], capture_output=True, text=True,
                          timeout=60)
     assert run.returncode == 2 and "vehicle clock rate must be in [0.5, 2]" in run.stderr
+

@@ -71,7 +71,7 @@ def test_autopilot_version_and_intervals(sitl):
 
 
 def test_takeoff_hold_land_disarm(sitl):
-    running, port = sitl(vehicles=1)
+    running, port = sitl(vehicles=1, speed=4.0)  # the climb and the landing at 4x
     conn = gcs(port)
     wait_msg(conn, "HEARTBEAT")
     assert command(conn, 1, ap.CMD_NAV_TAKEOFF, *[math.nan] * 7).result == ap.DENIED  # disarmed
@@ -258,7 +258,7 @@ def test_more_than_250_vehicles_over_several_links(sitl):
 
 
 def test_ardupilot_guided_takeoff(sitl):
-    running, port = sitl(vehicles=1, autopilot="ardupilot")
+    running, port = sitl(vehicles=1, autopilot="ardupilot", speed=4.0)  # take-off, landing at 4x
     conn = gcs(port)
     hb = wait_msg(conn, "HEARTBEAT")
     assert hb.autopilot == 3 and hb.custom_mode == ap.APM_STABILIZE
@@ -269,11 +269,11 @@ def test_ardupilot_guided_takeoff(sitl):
     assert running.harness.state["position"][0][2] == pytest.approx(0.0, abs=0.05)
     assert command(conn, 1, ap.CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0).result == ap.ACCEPTED
     assert command(conn, 1, ap.CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0).result == ap.FAILED
-    time.sleep(2.0)
-    stream(conn, 1.5, x=1.0, z=-3.0, rate=10)
+    time.sleep(0.5)
+    stream(conn, 0.5, x=1.0, z=-3.0, rate=10)
     pos = fresh(conn, "LOCAL_POSITION_NED")
     assert (pos.x, pos.z) == pytest.approx((1.0, -3.0), abs=0.3)
-    time.sleep(1.5)  # position targets do not time out in GUIDED
+    time.sleep(1.5)  # 6 s: position targets do not time out in GUIDED (GUID_TIMEOUT 3 s)
     hb = heartbeat_where(conn, lambda m: True)
     assert hb.custom_mode == ap.APM_GUIDED
     assert command(conn, 1, ap.CMD_DO_SET_MODE, 1, ap.APM_LAND).result == ap.ACCEPTED

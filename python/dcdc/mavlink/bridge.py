@@ -258,6 +258,7 @@ class Bridge:
             p, vel, acc = self.desired_fn(now)
             self._stream(p, vel, acc, now)
             self.log_t.append(now)
+            self.log_wall.append(time.monotonic())
             self.log_desired.append(p.copy())
             self.log_actual.append(self._latest_actual())
             self.log_phase.append(PHASES.index(self.phase) if self.phase in PHASES else -1)
@@ -363,6 +364,7 @@ class Bridge:
         self.next_live = o.live_period_s
         self.desired_fn = None
         self.log_t, self.log_desired, self.log_actual, self.log_phase = [], [], [], []
+        self.log_wall: list[float] = []  # when each tick's setpoints left, wall clock
         keys = self.link.expected(self.n)
         self.vehicles = [_Vehicle(a, k, i) for i, (a, k) in enumerate(zip(self.ids, keys))]
         self.by_key = {v.key: v for v in self.vehicles}
@@ -670,9 +672,10 @@ class Bridge:
         # Minimum Chebyshev distance between actual positions during the plan and the hold.
         t = np.array(self.log_t)
         phase = np.array(self.log_phase)
-        plan_ticks = t[phase == PHASES.index("plan")]
+        plan_ticks = np.array(self.log_wall)[phase == PHASES.index("plan")]
         if len(plan_ticks) > 2:
-            dt = np.diff(plan_ticks) * 1000
+            # As the vehicles see it: wall-clock gaps between ticks at their clock's rate.
+            dt = np.diff(plan_ticks) * 1000 * self.clock.rate
             out["setpoint_period_ms_p50"] = round(float(np.percentile(dt, 50)), 3)
             out["setpoint_period_ms_p99"] = round(float(np.percentile(dt, 99)), 3)
         if len(t):

@@ -39,6 +39,7 @@ command -v ninja >/dev/null || py_missing+=("ninja")
 if [ "${DCDC_SETUP_TESTS:-0}" = 1 ]; then
   need_module pytest "pytest>=7"
   need_module hypothesis "hypothesis>=6"
+  need_module xdist "pytest-xdist>=3"
   # Interop test of the MAVLink harness with a real MAVSDK client (the 4.x
   # native binding). Best effort: the test skips when it is missing. (MAVProxy
   # has a test too, but it pulls in opencv and vtk: install it by hand.)

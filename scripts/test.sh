@@ -17,6 +17,10 @@ status=0
 echo "== ctest"
 ctest --test-dir build --output-on-failure -j 2 || status=1
 echo "== pytest"
-"$PYTHON" -m pytest tests || status=1
+# Two workers (pytest-xdist): most flights run in lockstep and the rest keep
+# margins for a busy machine, so the suite's results do not depend on load.
+workers=()
+if "$PYTHON" -c "import xdist" 2>/dev/null; then workers=(-n "${DCDC_TEST_WORKERS:-2}"); fi
+"$PYTHON" -m pytest tests -p no:benchmark "${workers[@]}" || status=1
 if [ $status -ne 0 ]; then echo "test: FAILED" >&2; else echo "test: all passed"; fi
 exit $status

@@ -59,6 +59,7 @@ def sitl():
         n = options.get("vehicles", 1)
         count = -(-n // options.get("per_link", 250)) if options.get("shared_port") else n
         port = options.pop("port", None) or free_ports(count)
+        options.setdefault("settle_s", 0.0)  # estimators settled, unless a test says otherwise
         h = RunningHarness(HarnessOptions(port=port, **options), bank=bank or FakeBank(n))
         running.append(h)
         return h, port

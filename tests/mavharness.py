@@ -13,20 +13,28 @@ from pymavlink import mavutil  # noqa: E402
 from dcdc_sitl import Harness, HarnessOptions  # noqa: E402
 
 
+_NEXT = 0
+
+
 def free_ports(count: int) -> int:
-    """A base port with `count` free consecutive UDP ports on loopback."""
+    """A base port with `count` free consecutive UDP ports on loopback,
+    below the kernel's ephemeral range (32768-60999 here), so no socket bound
+    to port 0 (a harness's vehicles, a client) can take one later; each
+    pytest-xdist worker searches its own stretch of 20000-32000."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    k = int(worker[2:]) if worker[2:].isdigit() else 0
+    lo = 20000 + (k % 4) * 3000
+    global _NEXT
+    start = lo + (os.getpid() * 37 + _NEXT) % 2000
+    _NEXT += 97  # each call elsewhere: no stale datagram of a finished test arrives
     for attempt in range(200):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + count > 65000:
-            continue
+        base = lo + (start - lo + attempt * max(count, 16)) % (3000 - count)
         socks = []
         try:
-            for k in range(count):
+            for j in range(count):
                 t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 socks.append(t)
-                t.bind(("127.0.0.1", base + k))
+                t.bind(("127.0.0.1", base + j))
             return base
         except OSError:
             continue

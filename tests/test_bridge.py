@@ -26,6 +26,7 @@ def team(sitl, plan_path, n, **options):
     """A harness of n vehicles under the plan's start, in lockstep unless told."""
     options.setdefault("lockstep", True)
     options.setdefault("speed", math.inf if options["lockstep"] else 1.0)
+    options.setdefault("settle_s", 2.0)  # the estimators settle fast here (real: 8 s PX4, 30 s ArduPilot)
     return sitl(vehicles=n, spawns=load_spawns(str(plan_path), 0.0)[:n], **options)
 
 
@@ -188,7 +189,7 @@ def test_command_line_flight_on_the_wall_clock(tiny_plan, tmp_path):
     """dcdc-sitl and dcdc-mavlink as processes on the wall clock (--speed 1,
     the default): the checks that are about real time, with generous margins."""
     n = 4
-    with _Sitl(tiny_plan, n) as sitl:
+    with _Sitl(tiny_plan, n, "--settle", "1") as sitl:
         assert sitl.ready.startswith("ready: 4 vehicles (px4), system ids 1..4, sending to shared "
                                      f"port 127.0.0.1:{sitl.port}"), sitl.ready
         assert "clock 1x wall" in sitl.ready
@@ -213,7 +214,7 @@ def test_command_line_flight_on_the_wall_clock(tiny_plan, tmp_path):
 def test_command_line_sigterm_holds_and_lands(tiny_plan):
     """SIGTERM in flight (lockstep): every vehicle holds then lands; exit 143."""
     n = 4
-    with _Sitl(tiny_plan, n, "--lockstep") as sitl:
+    with _Sitl(tiny_plan, n, "--lockstep", "--settle", "1") as sitl:
         assert "clock lockstep" in sitl.ready
         bridge = _spawn(_bridge_args(sitl.port, tiny_plan, n, "--lockstep"))
         seen = _read_until(bridge.stderr, " plan ", timeout_s=60)
@@ -240,3 +241,126 @@ def test_command_line_errors(tmp_path, short_plan):
     run = subprocess.run([script("dcdc-sitl"), "--loss", "1.5"], capture_output=True, text=True,
                          timeout=60)
     assert run.returncode == 2 and "loss must be in [0, 1)" in run.stderr
+
+
+# ---------------------------------------------------------------- real autopilots' ways
+def test_sixteen_vehicles_on_px4s_ports(sitl, short_plan, tmp_path):
+    """PX4's start-up script: instances above 9 all send to PORT + 9. The
+    bridge finds each vehicle by system id on whichever port it arrives."""
+    plan = dcdc.load_plan(short_plan)
+    n = len(plan.agent_ids)
+    assert n == 16
+    running, port = team(sitl, short_plan, n, bank=FakeBank(n))
+    dests = [link.dest[1] - port for link in running.harness.links]
+    assert dests == list(range(10)) + [9] * 6
+    bridge, summary = fly(short_plan, port, n)
+    assert summary["ok"], summary
+    assert summary["vehicles"] == 16 and summary["lost"] == []
+
+
+def test_strangers_on_the_ports_are_counted_and_never_flown(sitl, tiny_plan):
+    """A system id not in the plan, a ground station's heartbeat, another
+    component and a second sender claiming system id 2: counted, dropped."""
+    import socket
+    import threading
+
+    from dcdc.mavlink.wire import Packer
+
+    n = 3
+    running, port = team(sitl, tiny_plan, n, bank=FakeBank(n))
+    stop = threading.Event()
+
+    def intruders():
+        socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(4)]
+        senders = [(Packer(77, 1), 0), (Packer(200, 190), 1), (Packer(1, 42), 0), (Packer(2, 1), 1)]
+        try:
+            while not stop.is_set():
+                for sock, (packer, k) in zip(socks, senders):
+                    hb = packer.mav.heartbeat_encode(2, 12, 1, 0, 3, 3)
+                    sock.sendto(packer.pack(hb), ("127.0.0.1", port + k))
+                stop.wait(0.02)
+        finally:
+            for sock in socks:
+                sock.close()
+
+    thread = threading.Thread(target=intruders, daemon=True)
+    plan = dcdc.load_plan(tiny_plan)
+    link = UdpLinks("127.0.0.1", port, n)
+    link.open()
+    try:
+        bridge = Bridge(link, plan, BridgeOptions(**{**FAST, "lockstep": True}), vehicles=n,
+                        log=lambda text: None)
+        # The real vehicle 2 must be heard first for the impostor to be the duplicate.
+        thread_started = False
+        original = bridge._connect
+
+        def connect():
+            nonlocal thread_started
+            original()
+            thread.start()
+            thread_started = True
+
+        bridge._connect = connect
+        summary = bridge.fly()
+    finally:
+        stop.set()
+        link.close()
+    assert thread_started
+    traffic = link.traffic_stats()
+    assert summary["ok"], summary
+    for kind in ("unknown_system", "other_component", "duplicate_system"):
+        assert traffic.get(kind, 0) > 10, traffic
+
+
+def test_bridge_asks_for_streams_and_waits_for_prearm(sitl, tiny_plan):
+    """ArduPilot as it is: nothing but HEARTBEAT until asked, arming refused
+    (PreArm) until its estimator settles. The bridge asks for each stream,
+    waits, says who waits and why, then flies."""
+    n = 3
+    lines = []
+    running, port = team(sitl, tiny_plan, n, bank=FakeBank(n), autopilot="ardupilot", settle_s=20.0)
+    plan = dcdc.load_plan(tiny_plan)
+    link = UdpLinks("127.0.0.1", port, n)
+    link.open()
+    try:
+        summary = Bridge(link, plan, BridgeOptions(**{**FAST, "lockstep": True, "live_period_s": 2.0}),
+                         vehicles=n, log=lines.append).fly()
+    finally:
+        link.close()
+    assert summary["ok"], summary
+    waiting = [x for x in lines if "waiting for pre-arm checks" in x]
+    assert waiting and "agents 1, 2, 3 'PreArm: Need Position Estimate'" in waiting[0], lines
+    assert not any(v.stats["rejected"] for v in running.harness.vehicles)
+
+
+def test_prearm_timeout_names_the_vehicles_and_why(sitl, tiny_plan):
+    n = 2
+    running, port = team(sitl, tiny_plan, n, bank=FakeBank(n), autopilot="ardupilot", settle_s=100.0)
+    _, summary = fly(tiny_plan, port, n, arm_timeout_s=5.0)
+    assert summary["error"].startswith("2 of 2 vehicles not ready to arm after 5 s: agent 1 "
+                                       f"(system id 1 on 127.0.0.1:{port}): 'PreArm: Need Position "
+                                       "Estimate'"), summary["error"]
+    assert not any(v.armed for v in running.harness.vehicles)
+
+
+def test_live_view_and_summary_measure_the_same_error(sitl, short_plan):
+    """One tracking error: the live view's (each vehicle's latest sample
+    against the plan at that sample's time) never exceeds the summary's
+    maximum of the same quantity."""
+    n = 6
+    lines = []
+    running, port = team(sitl, short_plan, n, bank=dcdc.VehicleBank(n))
+    plan = dcdc.load_plan(short_plan)
+    link = UdpLinks("127.0.0.1", port, n)
+    link.open()
+    try:
+        summary = Bridge(link, plan, BridgeOptions(**{**FAST, "lockstep": True, "live_period_s": 0.25}),
+                         vehicles=n, log=lines.append).fly()
+    finally:
+        link.close()
+    assert summary["ok"], summary
+    import re
+    live = [float(m.group(1)) for x in lines for m in [re.search(r"tracking err ([0-9.]+) m", x)] if m]
+    assert len(live) > 10, lines
+    assert max(live) <= summary["max_tracking_error_m"] + 1e-3
+    assert max(live) >= 0.3 * summary["max_tracking_error_m"]

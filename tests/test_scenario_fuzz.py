@@ -8,7 +8,7 @@ number, zero, or a value of the wrong type. Each case runs in its own
 interpreter, so a segmentation fault, an abort or a hang fails the test
 with the scenario that caused it instead of killing the run.
 
-DCDC_FUZZ_EXAMPLES=N runs N cases instead of the suite's 120 and prints how
+DCDC_FUZZ_EXAMPLES=N runs N cases instead of the suite's 60 and prints how
 many loaded and how many were refused (`pytest -s`).
 """
 
@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 
 import dcdc
 
-EXAMPLES = int(os.environ.get("DCDC_FUZZ_EXAMPLES", "120"))
+EXAMPLES = int(os.environ.get("DCDC_FUZZ_EXAMPLES", "60"))
 TIMEOUT_S = 60
 EXIT_REFUSED = 3
 

@@ -262,6 +262,17 @@ def test_ardupilot_guided_takeoff(sitl):
     conn = gcs(port)
     hb = wait_msg(conn, "HEARTBEAT")
     assert hb.autopilot == 3 and hb.custom_mode == ap.APM_STABILIZE
+    # As ArduPilot on a new link: nothing but HEARTBEAT until a ground station asks.
+    seen, end = set(), time.monotonic() + 0.8
+    while time.monotonic() < end:
+        msg = conn.recv_match(blocking=True, timeout=0.1)
+        if msg is not None:
+            seen.add(msg.get_type())
+    assert seen == {"HEARTBEAT"}, seen
+    conn.mav.request_data_stream_send(1, 1, 6, 10, 1)  # MAV_DATA_STREAM_POSITION at 10 Hz
+    assert wait_msg(conn, "LOCAL_POSITION_NED", 1.0) is not None
+    assert command(conn, 1, ap.CMD_SET_MESSAGE_INTERVAL, 1, 500000).result == ap.ACCEPTED
+    assert wait_msg(conn, "SYS_STATUS", 1.0) is not None
     assert command(conn, 1, ap.CMD_DO_SET_MODE, 1, ap.APM_GUIDED).result == ap.ACCEPTED
     assert heartbeat_where(conn, lambda m: m.custom_mode == ap.APM_GUIDED)
     assert command(conn, 1, ap.CMD_ARM_DISARM, 1).result == ap.ACCEPTED
@@ -349,3 +360,29 @@ def test_a_diverged_vehicle_does_not_stop_the_harness(sitl):
     assert (glob.vx, glob.vy) == (-32768, 32767)  # north -400 m/s, east 400 m/s, clamped
     assert running.harness.report()["diverged_vehicles"] == 1
     assert running.thread.is_alive()
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_arming_refused_until_the_estimator_settles(sitl, autopilot):
+    """Both autopilots refuse to arm, each in its own way, until the
+    estimator has settled (settle_s of simulated time, here at 4x): SYS_STATUS
+    clears its pre-arm check bit meanwhile."""
+    running, port = sitl(vehicles=1, autopilot=autopilot, settle_s=3.0, speed=4.0)
+    conn = gcs(port)
+    wait_msg(conn, "HEARTBEAT")
+    assert command(conn, 1, ap.CMD_SET_MESSAGE_INTERVAL, 1, 200000).result == ap.ACCEPTED
+    status = fresh(conn, "SYS_STATUS")
+    assert status.onboard_control_sensors_present & 0x10000000
+    assert not status.onboard_control_sensors_health & 0x10000000
+    ack = command(conn, 1, ap.CMD_ARM_DISARM, 1)
+    if autopilot == "px4":
+        assert ack.result == ap.TEMPORARILY_REJECTED
+        assert wait_msg(conn, "STATUSTEXT", cond=lambda m: m.text.startswith("Preflight Fail"))
+        assert wait_msg(conn, "STATUSTEXT", cond=lambda m: "Arming denied" in m.text)
+    else:
+        assert ack.result == ap.FAILED
+        assert wait_msg(conn, "STATUSTEXT", cond=lambda m: m.text.startswith("Arm: Need Position"))
+        assert "PreArm: Need Position Estimate" in running.harness.vehicles[0].statustexts
+    assert not running.harness.vehicles[0].armed
+    assert fresh(conn, "SYS_STATUS", 3.0, cond=lambda m: m.onboard_control_sensors_health & 0x10000000)
+    assert command(conn, 1, ap.CMD_ARM_DISARM, 1).result == ap.ACCEPTED

@@ -103,7 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="dcdc-sitl",
         description="Loopback MAVLink 2 harness: N simulated quadcopters speaking PX4's (or "
-                    "ArduPilot's) dialect on UDP. Vehicle i (system id i) sends to HOST:PORT+i-1, "
+                    "ArduPilot's) dialect on UDP. Vehicle i (system id i) sends to HOST:PORT+i-1 "
+                    "(vehicles 10 and above all to HOST:PORT+9, as PX4's start-up script does), "
                     "or all to HOST:PORT with --shared-port, and answers whoever replies.")
     p.add_argument("--vehicles", "-n", type=int, default=None,
                    help="number of vehicles (default: as many as --spawn has, else 1)")
@@ -118,7 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spawn", metavar="PLAN|SCENARIO|FILE",
                    help="spawn on the ground under a plan's (PLAN.npz) or scenario's start, or at "
                         "the x,y[,z] rows of a CSV/.npy file (default: a 3 m grid)")
-    p.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4")
+    p.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4",
+                   help="whose dialect: PX4 streams telemetry unasked; ArduPilot sends only "
+                        "HEARTBEAT until asked (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM)")
+    p.add_argument("--settle", type=float, default=None, metavar="SECONDS",
+                   help="estimator settle time after boot, simulated s: arming is refused until "
+                        "then (default as a cold-started SITL vehicle: PX4 8, ArduPilot 30)")
     p.add_argument("--rate", type=float, default=500.0, help="physics rate, Hz (default 500)")
     p.add_argument("--speed", type=_speed, default=None, metavar="K",
                    help="simulated seconds per wall second (default 1; with --lockstep default "
@@ -170,7 +176,7 @@ def options_from_args(args) -> HarnessOptions:
         if len(spawns) < n:
             raise UsageError(f"--spawn {args.spawn}: has {len(spawns)} positions, --vehicles is {n}")
         spawns = spawns[:n]
-    if not args.shared_port and n > 1 and port + n - 1 > 65535:
+    if not args.shared_port and n > 1 and port + min(n, 10) - 1 > 65535:
         raise UsageError(f"--vehicles {n} from port {port} runs past 65535")
     key = None
     if args.signing_key:
@@ -188,7 +194,7 @@ def options_from_args(args) -> HarnessOptions:
         delay_s=args.delay, jitter_s=args.jitter, reorder=args.reorder, seed=args.seed,
         silence=silence, rotor_failures=rotors, lockstep=args.lockstep,
         speed=args.speed if args.speed is not None else (math.inf if args.lockstep else 1.0),
-        vehicle_clock_rate=args.clock_rate)
+        vehicle_clock_rate=args.clock_rate, settle_s=args.settle)
     if args.lockstep and args.processes > 1:
         raise UsageError("--lockstep needs one process (--processes 1): one simulated clock")
     problem = options.check()

@@ -4,8 +4,10 @@ wall clock, K times faster, or in lockstep with the ground station: see
 :mod:`dcdc_sitl.clock`).
 
 Addressing as PX4 multi-vehicle SITL: vehicle ``i`` (0-based) has system id
-``i % per_link + 1`` and component 1, and sends from its own socket to
-``HOST:PORT + i``; with ``shared_port`` the vehicles of link ``k`` (at most
+``i + 1`` and component 1, and sends from its own socket to ``HOST:PORT +
+min(i, 9)`` — PX4's start-up rule: instances above 9 all share PORT + 9 —
+so a ground station tells them apart by system id; with ``shared_port``
+the vehicles of link ``k`` (at most
 ``per_link``, system ids 1..per_link) share one socket that sends to
 ``HOST:PORT + k``, and incoming messages are demultiplexed by target system.
 Each link answers whoever last sent it a valid packet.
@@ -35,6 +37,16 @@ from dcdc.mavlink.wire import Decoder, Packer, Signing
 from .clock import DETACH_S, RESEND_S, SimClock
 from .vehicle import Vehicle
 
+#: PX4's start-up script: instance i's API link sends to PORT + i for i <= 9,
+#: every instance above 9 to PORT + 9.
+PX4_LAST_OWN_PORT = 9
+#: ArduPilot's REQUEST_DATA_STREAM groups (MAV_DATA_STREAM) -> the message ids
+#: of ours each one starts: EXTENDED_STATUS, POSITION, EXTRA1; ALL is every one.
+DATA_STREAMS = {2: (1, 245), 6: (32, 33), 10: (30,)}
+#: Default estimator settle time after boot (simulated s) before arming is
+#: allowed: about what a cold-started SITL vehicle needs for its EKF and GPS.
+SETTLE_S = {"px4": 8.0, "ardupilot": 30.0}
+
 # Telemetry streams: message id -> default interval (s); None = telemetry rate.
 # GLOBAL_POSITION_INT and the target echo at 10 Hz (PX4's onboard profile streams
 # POSITION_TARGET_LOCAL_NED at 10 Hz); SET_MESSAGE_INTERVAL changes any of them.
@@ -61,6 +73,7 @@ class HarnessOptions:
     speed: float = 1.0                # simulated seconds per wall second (inf: lockstep as fast as it goes)
     lockstep: bool = False            # advance only as fast as the ground station answers TIMESYNC
     vehicle_clock_rate: float = 1.0   # the vehicles' clock (time_boot_ms) against simulated time
+    settle_s: float | None = None     # estimator settle time before arming; None: SETTLE_S[autopilot]
     logic_hz: float = 20.0            # mode logic and failsafe checks
     telemetry_hz: float = 30.0        # position, attitude and target echo rate
     spawns: np.ndarray | None = None  # (N, 3) ENU spawn points; default a 3 m grid
@@ -88,11 +101,17 @@ class HarnessOptions:
         if not self.shared_port and self.vehicles > 250 and self.per_link != 250:
             return "per_link only applies with shared_port"
         links = self.num_links
-        top = self.port + (links if self.shared_port else self.vehicles) - 1
+        if not self.shared_port and self.first_index + self.vehicles > 250:
+            return (f"{self.first_index + self.vehicles} vehicles need shared ports (system ids "
+                    f"are 1..250 and vehicles above 9 share a port): use shared_port")
+        top = self.port + (links - 1 if self.shared_port else
+                           min(self.first_index + self.vehicles - 1, PX4_LAST_OWN_PORT))
         if not 1 <= self.port <= 65535 or top > 65535:
             return f"ports {self.port}..{top} are outside 1..65535"
         if self.autopilot not in ("px4", "ardupilot"):
             return f"autopilot must be px4 or ardupilot, got {self.autopilot!r}"
+        if self.settle_s is not None and not 0 <= self.settle_s <= 600:
+            return f"settle time must be in [0, 600] s, got {self.settle_s:g}"
         if not (0.01 <= self.speed <= 1000 or (self.lockstep and self.speed == math.inf)):
             return (f"speed must be in [0.01, 1000] (or unlimited with lockstep), "
                     f"got {self.speed:g}")
@@ -262,7 +281,8 @@ class Harness:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
             sock.bind((o.bind_host, o.local_port + o.first_link + k if o.local_port else 0))
             sock.setblocking(False)
-            link = _Link(k, sock, (o.host, o.port + o.first_link + k),
+            offset = o.first_link + k if o.shared_port else min(o.first_index + k, PX4_LAST_OWN_PORT)
+            link = _Link(k, sock, (o.host, o.port + offset),
                          Signing(key, link_id=0) if key else None)
             self.links.append(link)
             self.selector.register(sock, selectors.EVENT_READ, link)
@@ -278,7 +298,8 @@ class Harness:
             self.vehicle_link[i] = k
             origin = np.zeros(3) if o.shared_origin else spawns[i]
             v = Vehicle(i, sysid, autopilot, spawns[i], origin, o.ground_z,
-                        (lambda msg, i=i: self._send(i, msg)), self.geo)
+                        (lambda msg, i=i: self._send(i, msg)), self.geo,
+                        settle_s=SETTLE_S[o.autopilot] if o.settle_s is None else o.settle_s)
             self.vehicles.append(v)
             self.packers.append(Packer(sysid, 1, link.signing))
         self.sp_pos = spawns.copy()
@@ -307,8 +328,9 @@ class Harness:
         self._silence = dict(o.silence)
         self._rotor_failures = sorted(o.rotor_failures, key=lambda f: f[2])
         self._started = True
-        for i in range(n):
-            self._send(i, self.vehicles[i].home_position())
+        if o.autopilot == "px4":  # PX4 announces its home; ArduPilot waits to be asked
+            for i in range(n):
+                self._send(i, self.vehicles[i].home_position())
         if o.lockstep:
             # Simulated time stays at 0 until a ground station answers: every
             # lockstep flight starts from the same state at the same time.
@@ -317,6 +339,11 @@ class Harness:
             self._mark(0.0)
 
     def _default_interval(self, mid: int) -> float:
+        """What a stream runs at unasked (and after SET_MESSAGE_INTERVAL 0):
+        PX4's onboard link streams; ArduPilot sends only HEARTBEAT until a
+        ground station asks (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM)."""
+        if self.options.autopilot == "ardupilot" and mid != 0:
+            return math.inf
         d = STREAMS[mid]
         return 1.0 / self.options.telemetry_hz if d is None else d
 
@@ -328,7 +355,10 @@ class Harness:
             where = f"shared port{'s' if o.num_links > 1 else ''} {o.host}:{ports} " \
                     f"({o.num_links} link{'s' if o.num_links > 1 else ''})"
         else:
-            where = f"{o.host}:{o.port}..{o.port + n - 1}" if n > 1 else f"{o.host}:{o.port}"
+            top = o.port + min(n - 1, PX4_LAST_OWN_PORT)
+            where = f"{o.host}:{o.port}..{top}" if n > 1 else f"{o.host}:{o.port}"
+            if n > PX4_LAST_OWN_PORT + 1:
+                where += f" (vehicles {PX4_LAST_OWN_PORT + 1}..{n} all to {top}, as PX4)"
         sysids = f"1..{min(n, o.per_link if o.shared_port else 250)}"
         return (f"ready: {n} vehicle{'s' if n > 1 else ''} ({o.autopilot}), system ids {sysids}, "
                 f"sending to {where}, physics {o.rate_hz:g} Hz, telemetry {o.telemetry_hz:g} Hz"
@@ -548,7 +578,7 @@ class Harness:
         if mid == 0:
             msg = v.heartbeat()
         elif mid == 1:
-            msg = v.sys_status()
+            msg = v.sys_status(now)
         elif mid == 245:
             msg = mav.extended_sys_state_encode(0, v.landed_state(bool(self.state["on_ground"][i])))
         elif mid == 32:
@@ -596,6 +626,15 @@ class Harness:
             self.intervals[i, k] = max(interval_us / 1e6, 0.004)
         self.next_due[i, k] = self.now()
         return True
+
+    def request_data_stream(self, i: int, stream_id: int, rate_hz: float, start: bool) -> None:
+        """ArduPilot's REQUEST_DATA_STREAM: a group of streams at rate_hz (0 or
+        start_stop 0: off)."""
+        groups = DATA_STREAMS.values() if stream_id == 0 else [DATA_STREAMS.get(stream_id, ())]
+        for mids in groups:
+            for mid in mids:
+                interval = 1e6 / rate_hz if start and rate_hz > 0 else -1
+                self.set_interval(i, mid, interval)
 
     @staticmethod
     def can_send(mid: int) -> bool:

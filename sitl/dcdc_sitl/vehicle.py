@@ -43,7 +43,12 @@ MAX_ACCEL_MS2 = 50.0
 
 _NAN3 = np.full(3, np.nan)
 
-SENSORS = (0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x8000 | 0x200000 | 0x10000000)  # gyro accel mag baro GPS motors AHRS prearm
+GPS, AHRS, PREARM = 0x20, 0x200000, 0x10000000
+SENSORS = (0x1 | 0x2 | 0x4 | 0x8 | GPS | 0x8000 | AHRS | PREARM)  # gyro accel mag baro GPS motors AHRS prearm
+#: Why arming is refused before the estimator settles, as each autopilot says it.
+PREARM_TEXT_PX4 = "Preflight Fail: No valid position estimate"
+PREARM_TEXT_APM = "PreArm: Need Position Estimate"
+PREARM_PERIOD_S = 5.0  # ArduPilot repeats its PreArm failures while disarmed
 
 CAP_PARAM_FLOAT = 1 << 1
 CAP_SET_POSITION_TARGET_LOCAL_NED = 1 << 7
@@ -72,7 +77,7 @@ class Vehicle:
     """
 
     def __init__(self, index: int, sysid: int, autopilot: int, home_enu, origin_enu, ground_z: float,
-                 send, geo):
+                 send, geo, settle_s: float = 0.0):
         self.index, self.sysid, self.autopilot = index, sysid, autopilot
         self.px4 = autopilot == ap.AUTOPILOT_PX4
         self.home_enu = np.asarray(home_enu, dtype=float)
@@ -101,6 +106,8 @@ class Vehicle:
         self.stats = {"setpoints": 0, "rejected": 0, "commands": 0, "unsupported": 0}
         self.rejected_reasons: dict[str, int] = {}
         self.statustexts: list[str] = []
+        self.settle_s = settle_s   # estimator settle time after boot: arming refused until then
+        self.next_prearm_text = 0.0
 
     # ----------------------------------------------------------------- helpers
     @property
@@ -181,6 +188,9 @@ class Vehicle:
 
     def update(self, now: float, pos, vel, yaw: float, on_ground: bool) -> bool:
         """Mode logic and failsafes; returns the armed flag the bank should use."""
+        if not self.px4 and not self.armed and not self.settled(now) and now >= self.next_prearm_text:
+            self.next_prearm_text = now + PREARM_PERIOD_S
+            self.status(3, PREARM_TEXT_APM)
         if self.behaviour == "offboard" and self.failsafe is None:
             last = self.setpoint_times[-1] if self.setpoint_times else -math.inf
             if now - last > float(self.params["COM_OF_LOSS_T"]):
@@ -233,8 +243,18 @@ class Vehicle:
         return self.mav.heartbeat_encode(ap.TYPE_QUADROTOR, self.autopilot, base, self.custom_mode,
                                          status, 3)
 
-    def sys_status(self):
-        return self.mav.sys_status_encode(SENSORS, SENSORS, SENSORS, 100, 16200, 500, 90,
+    def settled(self, now: float) -> bool:
+        """The estimator has a position: arming checks can pass."""
+        return now >= self.settle_s
+
+    def not_ready_text(self) -> str:
+        return PREARM_TEXT_PX4 if self.px4 else PREARM_TEXT_APM
+
+    def sys_status(self, now: float = math.inf):
+        """Sensors present, enabled, healthy; the pre-arm check bit and the
+        GPS and AHRS health only once the estimator has settled."""
+        health = SENSORS if self.settled(now) else SENSORS & ~(PREARM | GPS | AHRS)
+        return self.mav.sys_status_encode(SENSORS, SENSORS, health, 100, 16200, 500, 90,
                                           0, 0, 0, 0, 0, 0)
 
     def autopilot_version(self):
@@ -290,6 +310,10 @@ class Vehicle:
         elif mtype == 11:  # SET_MODE (legacy)
             self._do_set_mode(msg, msg.base_mode, msg.custom_mode, now, pos, yaw, on_ground,
                               legacy=True)
+        elif mtype == 66:  # REQUEST_DATA_STREAM (ArduPilot; PX4 ignores it)
+            if not self.px4:
+                harness.request_data_stream(self.index, msg.req_stream_id, msg.req_message_rate,
+                                            bool(msg.start_stop))
         elif mtype == 20:  # PARAM_REQUEST_READ
             names = list(self.params)
             name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
@@ -422,6 +446,15 @@ class Vehicle:
         if arm == 1.0:
             if self.armed:
                 return ap.ACCEPTED
+            if not self.settled(now) and int(force) != ap.FORCE_DISARM_MAGIC:
+                # PX4: "Arming denied: ..." and TEMPORARILY_REJECTED; ArduPilot: the
+                # failing check prefixed "Arm: " and FAILED.
+                if self.px4:
+                    self.status(4, PREARM_TEXT_PX4)
+                    self.status(4, "Arming denied: Resolve system health failures first")
+                    return ap.TEMPORARILY_REJECTED
+                self.status(3, "Arm: " + PREARM_TEXT_APM.removeprefix("PreArm: "))
+                return ap.FAILED
             if self.behaviour == "land":
                 self.status(4, "Arming denied: landing")
                 return ap.DENIED

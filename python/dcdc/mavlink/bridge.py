@@ -24,6 +24,15 @@ from .frames import GeoReference, LocalFrame, enu_to_ned, ned_to_enu, yaw_enu_to
 
 PHASES = ["wait", "ground", "climb", "lead-in", "plan", "hold", "land", "done"]
 
+#: The streams the bridge reads, at the rate it asks each vehicle for (Hz):
+#: LOCAL_POSITION_NED, SYS_STATUS (the pre-arm check bit), EXTENDED_SYS_STATE.
+STREAMS_WANTED = {32: 30.0, 1: 2.0, 245: 1.0}
+#: For an autopilot that refuses SET_MESSAGE_INTERVAL: the REQUEST_DATA_STREAM
+#: group (MAV_DATA_STREAM POSITION, EXTENDED_STATUS) carrying each of them.
+DATA_STREAM_OF = {32: 6, 1: 2, 245: 2}
+STREAM_NAMES = {32: "LOCAL_POSITION_NED", 1: "SYS_STATUS", 245: "EXTENDED_SYS_STATE"}
+SYS_STATUS_PREARM = 0x10000000
+
 
 class BridgeError(RuntimeError):
     """The flight cannot go on: names the vehicle(s) and what happened."""
@@ -54,6 +63,8 @@ class BridgeOptions:
     skip_s: float = 5.0                # tracking error counts after this much of the plan
     lead_accel_ms2: float = 2.0        # lead-in/out: reach the plan's start velocity at this rate
     lockstep: bool = False             # the vehicles' simulator waits for our TIMESYNC answers
+    stream_timeout_s: float = 15.0     # for every vehicle's requested streams to arrive
+    arm_timeout_s: float = 120.0       # for every vehicle to pass its pre-arm checks
 
     def check(self) -> str | None:
         if not 1 <= self.rate_hz <= 200:
@@ -68,6 +79,8 @@ class BridgeOptions:
             return "lead-in acceleration must be positive"
         if self.command_retries < 0:
             return "command retries must be >= 0"
+        if not self.stream_timeout_s > 0 or not self.arm_timeout_s > 0:
+            return "stream and arm timeouts must be positive"
         return None
 
 
@@ -91,6 +104,19 @@ class _Vehicle:
         self.streaming = False
         self.acks: dict[int, int] = {}
         self.texts: list[str] = []
+        self.sensors = None        # SYS_STATUS (present, enabled, healthy) bits
+        self.streams: set[int] = set()  # stream message ids received
+
+    def ready_to_arm(self) -> bool:
+        """Its pre-arm checks pass (SYS_STATUS' pre-arm bit), or it does not
+        report them (then arming itself is the check)."""
+        if self.sensors is None:
+            return False
+        present, _, healthy = self.sensors
+        return not present & SYS_STATUS_PREARM or bool(healthy & SYS_STATUS_PREARM)
+
+    def last_reason(self) -> str:
+        return self.texts[-1] if self.texts else "no message"
 
     @property
     def px4(self) -> bool:
@@ -165,6 +191,7 @@ class Bridge:
             return
         mid = msg.get_msgId()
         v.last_heard = now
+        v.streams.add(mid)
         if mid == 0:
             if msg.type == ap.TYPE_GCS:
                 return
@@ -188,6 +215,9 @@ class Bridge:
                 v.acks[msg.command] = msg.result
         elif mid == 245:
             v.landed_state = msg.landed_state
+        elif mid == 1:
+            v.sensors = (msg.onboard_control_sensors_present, msg.onboard_control_sensors_enabled,
+                         msg.onboard_control_sensors_health)
         elif mid == 253:
             text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
             v.texts.append(text)
@@ -306,22 +336,60 @@ class Bridge:
             modes[label] = modes.get(label, 0) + 1
         actual = self._latest_actual()
         line = f"[{now:6.1f} s] {self.phase:<6} " + ", ".join(f"{k} x{c}" for k, c in sorted(modes.items()))
-        if self.log_desired and self.phase in ("climb", "lead-in", "plan", "hold"):
-            err = np.nanmax(np.abs(actual - self.log_desired[-1])) if np.isfinite(actual).any() else math.nan
+        if self.phase_detail:
+            line += f" | {self.phase_detail}"
+            if self.phase_detail == "waiting for pre-arm checks":
+                reasons: dict[str, list[int]] = {}
+                for v in self.vehicles:
+                    if not v.ready_to_arm():
+                        why = v.last_reason() if v.sensors is not None else "no SYS_STATUS"
+                        reasons.setdefault(why, []).append(v.agent)
+                line += ": " + "; ".join(f"agents {_ids(a)} '{why}'" for why, a in reasons.items())
+            elif self.phase_detail == "waiting for position streams":
+                line += ": agents " + _ids([v.agent for v in self.vehicles if 32 not in v.streams])
+        if self.phase == "plan":
+            err = self._current_tracking_error()
+            line += (f" | tracking err {err:.3f} m (delta {self.plan.scenario.delta_m:g})"
+                     if err is not None else " | tracking err -")
+        if self.phase in ("climb", "lead-in", "plan", "hold"):
             dmin = _min_chebyshev(actual[np.all(np.isfinite(actual), axis=1)])[0]
-            line += (f" | max err {err:.2f} m (delta {self.plan.scenario.delta_m:g})"
-                     f" | min dist {dmin:.2f} m (2 eps {2 * self.plan.scenario.epsilon_m:g})")
+            line += f" | min dist {dmin:.2f} m (2 eps {2 * self.plan.scenario.epsilon_m:g})"
         lost = sum(v.lost for v in self.vehicles)
         line += f" | link {self.n - lost}/{self.n} ok"
         self.log(line)
 
+    def _current_tracking_error(self) -> float | None:
+        """The summary's tracking error (docs/mavlink.md) on each vehicle's
+        latest sample: its stamp on the mission clock, against the plan's
+        desired position at that time; None before the plan's first skip_s."""
+        plan, o = self.plan, self.options
+        t_plan0 = self.phase_times.get("plan")
+        if t_plan0 is None:
+            return None
+        lo = t_plan0 + min(o.skip_s, 0.5 * (plan.tf - plan.t0))
+        rows, times, points = [], [], []
+        for v in self.vehicles:
+            if v.samples and not v.lost:
+                t_rx, t_vehicle, x, y, z = v.samples[-1]
+                t = self.clock.map_live(v.key, t_rx, t_vehicle)
+                if t >= lo:
+                    rows.append(v.index)
+                    times.append(min(plan.tf, plan.t0 + t - t_plan0))
+                    points.append((x, y, z))
+        if not rows:
+            return None
+        desired = plan.positions(np.array(times))[np.arange(len(rows)), rows]
+        return float(np.max(np.abs(np.array(points) - desired)))
+
     def _command_all(self, cmd: int, params, what: str, vehicles=None, accept=(ap.ACCEPTED,),
-                     required: bool = True) -> dict:
+                     required: bool = True, retries: int | None = None) -> dict:
         """Send COMMAND_LONG to every vehicle (params: a list or a function of
-        the vehicle) until each ACKs, retrying a bounded number of times."""
+        the vehicle) until each ACKs, retrying a bounded number of times.
+        Returns each agent's last result (absent: no ACK)."""
         pending = [v for v in (vehicles or self.vehicles) if not v.lost]
         results = {}
-        for attempt in range(self.options.command_retries + 1):
+        retries = self.options.command_retries if retries is None else retries
+        for attempt in range(retries + 1):
             if not pending:
                 break
             if attempt:
@@ -349,7 +417,7 @@ class Bridge:
                 f"agent {v.agent} ({self.link.describe(v.key)}): "
                 + (f"result {v.acks[cmd]}" if cmd in v.acks else "no ACK")
                 + (f", last message '{v.texts[-1]}'" if v.texts else "") for v in pending[:5])
-            raise BridgeError(f"{what} failed after {self.options.command_retries + 1} attempts: {worst}")
+            raise BridgeError(f"{what} failed after {retries + 1} attempts: {worst}")
         return results
 
     # ------------------------------------------------------------ the flight
@@ -358,6 +426,8 @@ class Bridge:
         self.clock = MissionClock(lockstep=o.lockstep, grid_s=1.0 / o.rate_hz)
         self.wall_start = time.monotonic()
         self.timesync_requests: list = []
+        self.phase_detail = ""
+        self.stream_refusals: dict = {}
         self.period = 1.0 / o.rate_hz
         self.next_tick = 0.0
         self.next_heartbeat = 0.0
@@ -404,6 +474,7 @@ class Bridge:
             more = f" and {len(missing) - 10} more" if len(missing) > 10 else ""
             raise BridgeError(f"no heartbeat within {o.connect_timeout_s:g} s from {len(missing)} of "
                               f"{self.n} vehicles: {names}{more}")
+        self._request_streams()
         # Homes: ask every 0.3 s until each has answered.
         deadline = self._now() + o.connect_timeout_s
         while not all(v.home for v in self.vehicles):
@@ -417,6 +488,62 @@ class Bridge:
                 raise BridgeError(f"no HOME_POSITION within {o.connect_timeout_s:g} s from agents "
                                   f"{missing}")
         self._frames()
+
+    def _request_streams(self) -> None:
+        """Ask every vehicle for each stream the bridge reads, at the rate it
+        needs: SET_MESSAGE_INTERVAL, checking its COMMAND_ACK; where it is
+        refused or never acknowledged, REQUEST_DATA_STREAM (ArduPilot's older
+        way). Then wait until every vehicle streams its position, asking again
+        every second; name those that never start."""
+        o = self.options
+        self.phase_detail = "asking for streams"
+        refused: dict[int, list[_Vehicle]] = {}
+        for mid, hz in STREAMS_WANTED.items():
+            results = self._command_all(ap.CMD_SET_MESSAGE_INTERVAL, [mid, 1e6 / hz],
+                                        f"SET_MESSAGE_INTERVAL {STREAM_NAMES[mid]}", required=False,
+                                        retries=2)
+            refused[mid] = [v for v in self.vehicles if results.get(v.agent) != ap.ACCEPTED]
+        self.stream_refusals = {STREAM_NAMES[m]: [v.agent for v in vs] for m, vs in refused.items() if vs}
+
+        def request_data_streams():
+            for mid, vs in refused.items():
+                for v in vs:
+                    if mid not in v.streams:
+                        self.link.send(v.key, self.link.mav.request_data_stream_encode(
+                            v.key[1], 1, DATA_STREAM_OF[mid], int(STREAMS_WANTED[mid]), 1))
+
+        self.phase_detail = "waiting for position streams"
+        deadline = self._now() + o.stream_timeout_s
+        while True:
+            request_data_streams()
+            if self._pump(1.0, stream=False, until=lambda: all(32 in v.streams for v in self.vehicles)):
+                break
+            if self._now() > deadline:
+                silent = [v for v in self.vehicles if 32 not in v.streams]
+                names = ", ".join(f"agent {v.agent} ({self.link.describe(v.key)})" for v in silent[:10])
+                asked = "SET_MESSAGE_INTERVAL" + (" and REQUEST_DATA_STREAM" if refused[32] else "")
+                raise BridgeError(f"no LOCAL_POSITION_NED stream within {o.stream_timeout_s:g} s "
+                                  f"from {len(silent)} of {self.n} vehicles, asked with {asked}: "
+                                  f"{names}")
+        self.phase_detail = ""
+
+    def _wait_ready_to_arm(self) -> None:
+        """Until every vehicle's pre-arm checks pass (SYS_STATUS' pre-arm bit:
+        ArduPilot's PreArm checks, PX4's health and arming checks); the live
+        view says who waits and why; the timeout names them and their last
+        message."""
+        o = self.options
+        waiting = lambda: [v for v in self.vehicles if not v.ready_to_arm()]  # noqa: E731
+        self.phase_detail = "waiting for pre-arm checks"
+        if not self._pump(o.arm_timeout_s, until=lambda: not waiting()):
+            slow = waiting()
+            names = ", ".join(f"agent {v.agent} ({self.link.describe(v.key)}): '{v.last_reason()}'"
+                              if v.sensors is not None else
+                              f"agent {v.agent} ({self.link.describe(v.key)}): no SYS_STATUS"
+                              for v in slow[:10])
+            raise BridgeError(f"{len(slow)} of {self.n} vehicles not ready to arm after "
+                              f"{o.arm_timeout_s:g} s: {names}")
+        self.phase_detail = ""
 
     def _frames(self) -> None:
         """Each vehicle's LOCAL_NED origin in the plan's ENU frame."""
@@ -465,6 +592,7 @@ class Bridge:
         if px4:  # out of whatever mode the last flight left (PX4 refuses to arm in AUTO.LAND)
             self._command_all(ap.CMD_DO_SET_MODE, [1, ap.PX4_AUTO, ap.PX4_AUTO_LOITER],
                               "Hold mode", px4)
+        self._wait_ready_to_arm()
         self._command_all(ap.CMD_ARM_DISARM, [1], "arming")
         climb_from = here.copy()
         if apm:
@@ -599,6 +727,7 @@ class Bridge:
             "min_distance_time_s": None, "max_tracking_error_agent": None,
             "max_tracking_error_time_s": None,
             "telemetry_samples": sum(len(v.samples) for v in self.vehicles),
+            "stream_refusals": self.stream_refusals,
         }
         if "plan" in self.phase_times:
             self._tracking(out)
@@ -709,6 +838,10 @@ class Bridge:
         for v in self.vehicles:
             arrays[f"telemetry_{v.agent}"] = self._aligned(v)
         np.savez_compressed(path, **arrays)
+
+
+def _ids(agents: list[int], most: int = 8) -> str:
+    return ", ".join(map(str, agents[:most])) + (f" and {len(agents) - most} more" if len(agents) > most else "")
 
 
 def _min_chebyshev(points: np.ndarray):

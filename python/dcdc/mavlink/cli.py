@@ -57,6 +57,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="when a vehicle is silent for 3 s: hold all then land (default), land "
                         "all, or continue")
     p.add_argument("--timeout", type=float, default=15.0, help="for heartbeats and homes, s (default 15)")
+    p.add_argument("--stream-timeout", type=float, default=15.0,
+                   help="for every vehicle's requested position stream to arrive, s (default 15)")
+    p.add_argument("--arm-timeout", type=float, default=120.0,
+                   help="for every vehicle to pass its pre-arm checks, s (default 120: a cold "
+                        "ArduPilot SITL needs about 30)")
     p.add_argument("--origin", default="auto", metavar="auto|LAT,LON[,ALT]",
                    help="geodetic point of the plan's ENU origin (default: fitted to the homes)")
     p.add_argument("--placement-tolerance", type=float, default=3.0,
@@ -93,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
             rate_hz=args.rate, connect_timeout_s=args.timeout, on_lost=args.on_lost,
             command_retries=args.retries, climb_speed_ms=args.climb_speed, hold_s=args.hold,
             lead_accel_ms2=args.lead_accel, lockstep=args.lockstep,
+            stream_timeout_s=args.stream_timeout, arm_timeout_s=args.arm_timeout,
             placement_tolerance_m=args.placement_tolerance,
             origin=None if args.origin == "auto" else parse_reference(args.origin),
             live_period_s=0.0 if args.quiet else 2.0)
@@ -117,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         summary = bridge.fly()
         summary["decode"] = link.decode_stats()
+        summary["traffic"] = link.traffic_stats()
         if args.log:
             bridge.save_log(args.log)
             print(f"dcdc-mavlink: wrote {args.log}", file=sys.stderr)

@@ -69,6 +69,7 @@ class MissionClock:
         self._mark_vehicle = None
         self._mark_wall = None
         self._last = 0.0
+        self._live: dict = {}       # key -> deque of (wall, mission - vehicle time)
 
     def now(self) -> float:
         w = self.wall()
@@ -109,6 +110,12 @@ class MissionClock:
     def observe(self, key, t_vehicle_s: float) -> None:
         """A sample stamped t_vehicle_s (the vehicle's clock) arrived now."""
         w = self.wall()
+        lag = self._live.get(key)
+        if lag is None:
+            lag = self._live[key] = deque()
+        lag.append((w, self.now() - t_vehicle_s))
+        while w - lag[0][0] > WINDOW_S:
+            lag.popleft()
         h = self._history.get(key)
         if h is None:
             h = self._history[key] = deque()
@@ -134,6 +141,15 @@ class MissionClock:
             self._m0 = self._m0 + self.rate * (w - self._w0)
             self._w0 = w
         self.rate = rate
+
+    def map_live(self, key, t_rx: float, t_vehicle: float) -> float:
+        """One sample's mission time, now: exact in lockstep; otherwise its
+        stamp plus the least delay seen from that vehicle lately (the live
+        counterpart of map_samples' lower envelope)."""
+        if self.lockstep and self._offset is not None:
+            return t_vehicle + self._offset
+        lag = self._live.get(key)
+        return t_vehicle + min(d for _, d in lag) if lag else t_rx
 
     def map_samples(self, t_rx: np.ndarray, t_vehicle: np.ndarray) -> np.ndarray:
         """Mission times of one vehicle's samples (arrival times t_rx on this

@@ -1,6 +1,16 @@
-"""The bridge's UDP transport: it listens where PX4 SITL's vehicles send
-(``HOST:PORT + k`` for link k) and addresses each vehicle by (link, system
-id), replying to the address it last heard that vehicle from.
+"""The bridge's UDP transport: it listens where PX4 SITL's vehicles send and
+finds each vehicle by its system id on whichever of those ports its packets
+arrive, replying to the address it heard that vehicle from.
+
+Without shared ports it listens on ``HOST:PORT .. PORT + 9`` (fewer for a
+smaller team): PX4's start-up script sends instance i to PORT + i for i <= 9
+and every instance above 9 to PORT + 9, so the port says little and the
+system id says who it is (key ``(0, system id)``, 1..250). With shared
+ports, link k of up to 250 vehicles is ``HOST:PORT + k`` (key ``(k, system
+id)``). Traffic from system ids not in the plan, from components other
+than the autopilot (1), ground-station heartbeats, and a second address
+claiming a system id already heard elsewhere are counted
+(:meth:`traffic_stats`) and dropped, never flown.
 
 Any object with ``open()``, ``send(key, msg)``, ``flush()`` (send what is
 queued), ``poll(timeout_s) -> [(key, msg)]`` (flushes, then reads),
@@ -17,12 +27,14 @@ from collections import Counter
 from .wire import Decoder, Packer, Signing, mavlink2
 
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
-#: What the bridge reads: HEARTBEAT, LOCAL_POSITION_NED, TIMESYNC, COMMAND_ACK,
+#: What the bridge reads: HEARTBEAT, SYS_STATUS, LOCAL_POSITION_NED, TIMESYNC, COMMAND_ACK,
 #: HOME_POSITION, EXTENDED_SYS_STATE, STATUSTEXT. Other telemetry is skipped undecoded.
-BRIDGE_MESSAGES = frozenset({0, 32, 77, 111, 242, 245, 253})
+BRIDGE_MESSAGES = frozenset({0, 1, 32, 77, 111, 242, 245, 253})
 #: Datagrams read per socket per poll: sending on time comes before reading
 #: every telemetry packet (the kernel drops what a slow reader leaves).
 POLL_BUDGET = 256
+#: Ports PX4's start-up script gives its first instances (the rest share the last).
+PX4_PORTS = 10
 
 
 class UdpLinks:
@@ -33,7 +45,10 @@ class UdpLinks:
             raise ValueError(f"per_link must be 1..250, got {per_link}")
         self.host, self.port, self.vehicles = host, port, vehicles
         self.shared_port, self.per_link = shared_port, per_link
-        self.count = -(-vehicles // per_link) if shared_port else vehicles
+        if not shared_port and vehicles > 250:
+            raise ValueError(f"{vehicles} vehicles: system ids are 1..250 on one link; more "
+                             "need shared ports (links of up to 250)")
+        self.count = -(-vehicles // per_link) if shared_port else min(vehicles, PX4_PORTS)
         self.signing_key = signing_key
         self.wanted = None if wanted is None else set(wanted)
         self.signing = Signing(signing_key) if signing_key else None
@@ -41,7 +56,8 @@ class UdpLinks:
         self.mav = self.packer.mav  # for *_encode
         self.socks: list[socket.socket] = []
         self.decoders: list[Decoder] = []
-        self.peers: dict[tuple[int, int], tuple] = {}
+        self.peers: dict[tuple[int, int], tuple] = {}   # key -> (socket index, address)
+        self.known: set | None = None                    # keys of the plan's vehicles
         self.outbox: dict[tuple[int, tuple], list[bytes]] = {}
         self.stats: Counter[str] = Counter()
         self.selector = None
@@ -66,22 +82,32 @@ class UdpLinks:
             self.selector.register(sock, selectors.EVENT_READ, k)
 
     def expected(self, n: int) -> list[tuple[int, int]]:
-        """Keys of agents 1..n: agent a is vehicle index a - 1."""
+        """Keys of agents 1..n: agent a is vehicle index a - 1 (system id a,
+        or a's place in its link of shared ports). Traffic from other keys is
+        dropped from now on."""
         if self.shared_port:
-            return [((a - 1) // self.per_link, (a - 1) % self.per_link + 1) for a in range(1, n + 1)]
-        return [(a - 1, (a - 1) % 250 + 1) for a in range(1, n + 1)]
+            keys = [((a - 1) // self.per_link, (a - 1) % self.per_link + 1) for a in range(1, n + 1)]
+        else:
+            keys = [(0, a) for a in range(1, n + 1)]
+        self.known = set(keys)
+        return keys
 
     def describe(self, key) -> str:
-        return f"system id {key[1]} on {self.host}:{self.port + key[0]}"
+        peer = self.peers.get(key)
+        if peer is not None:
+            k = peer[0]
+        else:  # where it should send: its link's port, or PX4's rule
+            k = key[0] if self.shared_port else min(key[1] - 1, PX4_PORTS - 1)
+        return f"system id {key[1]} on {self.host}:{self.port + k}"
 
     def send(self, key, msg) -> None:
         """Queue msg for vehicle key; queued frames leave, several per
         datagram, on the next flush() or poll()."""
-        addr = self.peers.get(key)
-        if addr is None:
+        peer = self.peers.get(key)
+        if peer is None:
             self.stats["unaddressed"] += 1
             return
-        self.outbox.setdefault((key[0], addr), []).append(self.packer.pack(msg))
+        self.outbox.setdefault(peer, []).append(self.packer.pack(msg))
 
     def flush(self) -> None:
         for (k, addr), frames in self.outbox.items():
@@ -113,11 +139,28 @@ class UdpLinks:
                 except OSError:
                     continue
                 for msg in decoder.decode(data):
-                    key = (k, msg.get_srcSystem())
-                    if msg.get_srcComponent() == 1:
-                        self.peers[key] = addr
+                    key = (k if self.shared_port else 0, msg.get_srcSystem())
+                    if self.known is not None and key not in self.known:
+                        self.stats["unknown_system"] += 1
+                        continue
+                    if msg.get_srcComponent() != 1:
+                        self.stats["other_component"] += 1
+                        continue
+                    if msg.get_msgId() == 0 and msg.type == 6:  # MAV_TYPE_GCS
+                        self.stats["gcs_heartbeat"] += 1
+                        continue
+                    peer = self.peers.setdefault(key, (k, addr))
+                    if peer != (k, addr):
+                        self.stats["duplicate_system"] += 1
+                        continue
                     out.append((key, msg))
         return out
+
+    def traffic_stats(self) -> dict:
+        """Datagrams sent and dropped traffic: unknown_system (not in the
+        plan), other_component, gcs_heartbeat, duplicate_system (a second
+        address for a system id), unaddressed (to a vehicle not yet heard)."""
+        return dict(self.stats)
 
     def decode_stats(self) -> dict:
         total: Counter[str] = Counter()

@@ -92,6 +92,11 @@ def test_flight_px4_real_physics(sitl, short_plan, tmp_path, shared_origin):
         plan_rows = log["phase"] == list(log["phases"]).index("plan")
         err = np.abs(log["actual_enu"][plan_rows] - log["desired_enu"][plan_rows])
         assert np.nanmax(err) < 1.0  # sample-and-hold of 30 Hz telemetry against 50 Hz desired
+    # One tracking error: the report measures the log as the summary did.
+    from dcdc.report import Flight
+
+    report_flight = Flight(tmp_path / "flight.npz", dcdc.load_plan(short_plan))
+    assert report_flight.max_sample_error == pytest.approx(summary["max_tracking_error_m"], abs=1e-4)
 
 
 def test_flight_ardupilot_guided(sitl, tiny_plan):

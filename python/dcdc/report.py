@@ -95,6 +95,7 @@ class Flight:
         # actual positions are those samples interpolated at the ticks, as the bridge's own
         # tracking summary measures them (NaN outside a vehicle's samples).
         self.source = "per-tick log (actual_enu)"
+        self.max_sample_error = None  # the bridge's definition, when the log has the telemetry
         keys = [f"telemetry_{i}" for i in self.agent_ids]
         if self.t.size and all(k in fields and np.asarray(fields[k]).ndim == 2 and len(fields[k]) >= 2
                                for k in keys):
@@ -108,6 +109,23 @@ class Flight:
                     actual[inside, n, axis] = np.interp(ticks[inside], tel[:, 0], tel[:, 1 + axis])
             self.actual = actual
             self.source = "time-stamped telemetry interpolated at the setpoint ticks"
+            # The bridge's own number (dcdc.mavlink.tracking): every sample against
+            # the plan at that sample's time, after the plan's first skip_s.
+            if math.isfinite(t_plan_start) and "t_plan_start" in fields:
+                from .mavlink import tracking
+
+                end = float(fields["t_plan_end"]) if "t_plan_end" in fields else float(ticks[-1])
+                skip = float(fields["skip_s"]) if "skip_s" in fields else 5.0
+                lo, hi = tracking.window(plan, t_plan_start, end if math.isfinite(end) else
+                                         float(ticks[-1]), skip)
+                grid, desired = tracking.desired_grid(plan, len(keys))
+                worst = 0.0
+                for n, key in enumerate(keys):
+                    _, err = tracking.sample_errors(np.asarray(fields[key], dtype=float), n,
+                                                    t_plan_start, plan.t0, grid, desired, lo, hi)
+                    if len(err):
+                        worst = max(worst, float(err.max()))
+                self.max_sample_error = worst
 
     def index_of(self, agent_id: int) -> int:
         hits = np.flatnonzero(self.agent_ids == agent_id)
@@ -496,6 +514,8 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
         if flight.t.size:
             err = flight.tracking_error()
             worst = float(np.nanmax(err)) if np.isfinite(err).any() else math.nan
+            if flight.max_sample_error is not None:  # the summary's definition
+                worst = flight.max_sample_error
             flight_info = {"samples (plan phase)": int(flight.t.size),
                            "plan time span_s": [round(float(flight.t[0]), 3), round(float(flight.t[-1]), 3)],
                            "max_tracking_error_m": worst,

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import px4 as ap
+from . import tracking
 from .clock import MissionClock
 from .frames import GeoReference, LocalFrame, enu_to_ned, ned_to_enu, yaw_enu_to_ned
 
@@ -362,24 +363,22 @@ class Bridge:
         """The summary's tracking error (docs/mavlink.md) on each vehicle's
         latest sample: its stamp on the mission clock, against the plan's
         desired position at that time; None before the plan's first skip_s."""
-        plan, o = self.plan, self.options
         t_plan0 = self.phase_times.get("plan")
         if t_plan0 is None:
             return None
-        lo = t_plan0 + min(o.skip_s, 0.5 * (plan.tf - plan.t0))
-        rows, times, points = [], [], []
+        if self._grid is None:
+            self._grid = tracking.desired_grid(self.plan, self.n)
+        lo, hi = tracking.window(self.plan, t_plan0, np.inf, self.options.skip_s)
+        worst = None
         for v in self.vehicles:
             if v.samples and not v.lost:
                 t_rx, t_vehicle, x, y, z = v.samples[-1]
-                t = self.clock.map_live(v.key, t_rx, t_vehicle)
-                if t >= lo:
-                    rows.append(v.index)
-                    times.append(min(plan.tf, plan.t0 + t - t_plan0))
-                    points.append((x, y, z))
-        if not rows:
-            return None
-        desired = plan.positions(np.array(times))[np.arange(len(rows)), rows]
-        return float(np.max(np.abs(np.array(points) - desired)))
+                sample = np.array([[self.clock.map_live(v.key, t_rx, t_vehicle), x, y, z]])
+                _, e = tracking.sample_errors(sample, v.index, t_plan0, self.plan.t0, *self._grid,
+                                              lo, hi)
+                if len(e):
+                    worst = max(worst or 0.0, float(e.max()))
+        return worst
 
     def _command_all(self, cmd: int, params, what: str, vehicles=None, accept=(ap.ACCEPTED,),
                      required: bool = True, retries: int | None = None) -> dict:
@@ -426,6 +425,7 @@ class Bridge:
         self.clock = MissionClock(lockstep=o.lockstep, grid_s=1.0 / o.rate_hz)
         self.wall_start = time.monotonic()
         self.timesync_requests: list = []
+        self._grid = None  # (plan times, desired positions) for the tracking error
         self.phase_detail = ""
         self.stream_refusals: dict = {}
         self.period = 1.0 / o.rate_hz
@@ -757,9 +757,8 @@ class Bridge:
         plan, o = self.plan, self.options
         t_plan0 = self.phase_times["plan"]
         end = self.phase_times.get("hold", self._now())
-        lo = t_plan0 + min(o.skip_s, 0.5 * (plan.tf - plan.t0))
-        grid = np.arange(plan.t0, plan.tf + 0.01, 0.01)
-        desired = plan.positions(np.minimum(grid, plan.tf))[:, : self.n]
+        lo, end = tracking.window(plan, t_plan0, end, o.skip_s)
+        grid, desired = self._grid = tracking.desired_grid(plan, self.n)
         axes = np.zeros(3)
         by_agent = []
         worst = (-1.0, None, None)  # error, agent, plan time
@@ -767,13 +766,11 @@ class Bridge:
         land_drift = 0.0
         for v in self.vehicles:
             s = self._aligned(v)
-            m = (s[:, 0] >= lo) & (s[:, 0] <= end)
+            tp, err = tracking.sample_errors(s, v.index, t_plan0, plan.t0, grid, desired, lo, end)
             e = np.zeros(3)
-            if m.any():
-                tp = plan.t0 + s[m, 0] - t_plan0
-                d = np.column_stack([np.interp(tp, grid, desired[:, v.index, k]) for k in range(3)])
-                dev = np.max(np.abs(s[m, 1:] - d), axis=1)
-                e = np.max(np.abs(s[m, 1:] - d), axis=0)
+            if len(tp):
+                dev = np.max(err, axis=1)
+                e = np.max(err, axis=0)
                 k = int(np.argmax(dev))
                 if dev[k] > worst[0]:
                     worst = (float(dev[k]), v.agent, float(tp[k]))
@@ -834,6 +831,7 @@ class Bridge:
             "phase": np.array(self.log_phase, dtype=int), "phases": np.array(PHASES),
             "agent_ids": np.array(self.ids),
             "t_plan_start": self.phase_times.get("plan", np.nan),
+            "t_plan_end": self.phase_times.get("hold", np.nan), "skip_s": self.options.skip_s,
         }
         for v in self.vehicles:
             arrays[f"telemetry_{v.agent}"] = self._aligned(v)

@@ -117,7 +117,9 @@ class _Vehicle:
         return not present & SYS_STATUS_PREARM or bool(healthy & SYS_STATUS_PREARM)
 
     def last_reason(self) -> str:
-        return self.texts[-1] if self.texts else "no message"
+        """Its last STATUSTEXT (ArduPilot's PreArm reasons, PX4's Preflight
+        Fail), or what SYS_STATUS says when it sent none (PX4 needs no text)."""
+        return self.texts[-1] if self.texts else "SYS_STATUS: pre-arm check not passed"
 
     @property
     def px4(self) -> bool:
@@ -351,7 +353,7 @@ class Bridge:
         if self.phase == "plan":
             err = self._current_tracking_error()
             line += (f" | tracking err {err:.3f} m (delta {self.plan.scenario.delta_m:g})"
-                     if err is not None else " | tracking err -")
+                     if err is not None else f" | tracking err - (first {self.options.skip_s:g} s)")
         if self.phase in ("climb", "lead-in", "plan", "hold"):
             dmin = _min_chebyshev(actual[np.all(np.isfinite(actual), axis=1)])[0]
             line += f" | min dist {dmin:.2f} m (2 eps {2 * self.plan.scenario.epsilon_m:g})"

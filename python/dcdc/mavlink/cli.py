@@ -137,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         print(text)
     else:
         err = summary["max_tracking_error_m"]
-        print(f"flew {summary['vehicles']} vehicles in {summary['seconds']:.1f} s: max tracking "
+        print(f"flew {summary['vehicles']} vehicles in {summary['seconds']:.1f} s of their clock "
+              f"({summary['wall_seconds']:.1f} s wall): max tracking "
               f"error {err if err is not None else 'n/a'} m (delta {summary['delta_m']:g}), min "
               f"distance {summary['min_distance_m']} m (2 eps {2 * summary['epsilon_m']:g}), lost "
               f"{summary['lost'] or 'none'}, {summary['setpoints_sent']} setpoints"

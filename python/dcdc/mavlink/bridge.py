@@ -240,11 +240,13 @@ class Bridge:
             self._read(min(end - now, max(0.0, self.next_tick - now)))
             now = self._now()
             if now >= self.next_tick - 1e-9:
-                # Ticks at their scheduled times (a late one at now): the
-                # setpoints are a function of the tick, not of the loop's delay.
-                t_tick = self.next_tick if now - self.next_tick < self.period else now
-                self.next_tick = t_tick + self.period
-                self._tick(t_tick, stream)
+                # Ticks keep a fixed cadence (a late one restarts it at now). In
+                # lockstep a tick's setpoints are for its scheduled time, which the
+                # simulator waits at; running free they are for now, when they
+                # leave: a vehicle applies a setpoint when it arrives.
+                scheduled = self.next_tick if now - self.next_tick < self.period else now
+                self.next_tick = scheduled + self.period
+                self._tick(scheduled if self.options.lockstep else now, stream)
 
     def _read(self, wait: float) -> None:
         """Handle what arrives within `wait` s. In lockstep, once the

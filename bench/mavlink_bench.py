@@ -5,7 +5,7 @@ reads their telemetry, on loopback.
     python bench/mavlink_bench.py --vehicles 250 --seconds 20
     python bench/mavlink_bench.py --vehicles 1000 --per-link 250 --seconds 20
 
-Prints one JSON object: the harness's real-time factor, physics overruns,
+Prints one JSON object: the harness's real-time factor, simulated time slipped behind the wall clock,
 setpoints received / sent, telemetry received / expected, the ground
 station's setpoint period p50/p99 and worst, and CPU seconds per wall second
 of each process.
@@ -71,7 +71,7 @@ def main() -> int:
         [exe, "--vehicles", str(n), "--udp", f"127.0.0.1:{args.port}", "--shared-port",
          "--per-link", str(args.per_link), "--telemetry-rate", str(args.telemetry_rate),
          "--rate", str(args.physics_rate), "--duration", str(total), "--stats",
-         "--processes", str(args.processes)],
+         "--processes", str(args.processes), "--settle", "0"],  # arms at once: capacity, not pre-arm
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if harness is not None:
         harness.stdout.readline()  # ready
@@ -141,7 +141,7 @@ def main() -> int:
             print("\n".join(problems[-20:]), file=sys.stderr)
         harness_cpu = harness_stream_cpu
     else:
-        stats = {"real_time_factor": None, "overrun_steps": None, "setpoints": 0}
+        stats = {"real_time_factor": None, "slipped_s": None, "setpoints": 0}
         harness_cpu = None
     dt = np.diff(ticks) * 1000
     telemetry = sum(local_counts.values())
@@ -151,7 +151,7 @@ def main() -> int:
         "telemetry_rate_hz": args.telemetry_rate, "physics_rate_hz": args.physics_rate,
         "connect_s": round(connect_s, 2), "heartbeats_from": len(seen),
         "harness_real_time_factor": stats["real_time_factor"],
-        "harness_overrun_steps": stats["overrun_steps"],
+        "harness_slipped_s": stats["slipped_s"],
         "setpoints_sent": sent, "setpoints_received": stats["setpoints"],
         "setpoint_delivery": round(stats["setpoints"] / sent, 4) if sent else None,
         "telemetry_received_per_vehicle_hz": round(telemetry / n / wall, 2),

@@ -5,7 +5,7 @@ telemetry.
 
     python bench/mavlink_flight_bench.py --vehicles 250
 
-Prints one JSON object: the harness's real-time factor and overruns, the
+Prints one JSON object: the harness's real-time factor and slip behind the wall clock, the
 bridge's setpoint period p50/p99 (during the plan), CPU seconds per wall
 second of each process, and the bridge's measured tracking error and
 minimum distance.
@@ -80,7 +80,7 @@ def main() -> int:
         "vehicles": n, "links": -(-n // args.per_link), "loss": args.loss,
         "flight_s": summary.get("seconds"), "bridge_exit_status": bridge.returncode,
         "harness_real_time_factor": stats["real_time_factor"],
-        "harness_overrun_steps": stats["overrun_steps"],
+        "harness_slipped_s": stats["slipped_s"],
         "diverged_vehicles": stats.get("diverged_vehicles"),
         "setpoint_delivery": round(stats["setpoints"] / max(1, summary.get("setpoints_sent", 1)), 4),
         "bridge_setpoint_period_ms_p50": summary.get("setpoint_period_ms_p50"),

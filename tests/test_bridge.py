@@ -133,6 +133,23 @@ def test_command_retries_under_loss(sitl, tiny_plan):
     assert summary["error"] is None
 
 
+def test_lossy_lockstep_flight_is_reproducible(sitl, tiny_plan):
+    """The same seed, the same lossy lockstep flight: each link draws its
+    faults from its own generators, in the order its datagrams arrive."""
+    n = 3
+    summaries = []
+    for _ in range(2):
+        running, port = team(sitl, tiny_plan, n, bank=FakeBank(n), loss=0.2, seed=11)
+        _, summary = fly(tiny_plan, port, n, hold_s=0.0, connect_timeout_s=15.0)
+        summaries.append(summary)
+        report = running.harness.report()
+        summary["dropped"] = (report["dropped_in"], report["dropped_out"])
+    for key in ("command_retries", "setpoints_sent", "telemetry_samples", "max_tracking_error_m",
+                "dropped"):
+        assert summaries[0][key] == summaries[1][key], key
+    assert summaries[0]["dropped"][0] > 0 and summaries[0]["ok"]
+
+
 def test_signed_flight(sitl, tiny_plan):
     from dcdc.mavlink.wire import key_from_passphrase
 

@@ -77,6 +77,11 @@ def test_lockstep_clock_is_the_vehicles_time_and_falls_back():
                                [12.0 + offset, 12.5 + offset])
     wall.t += 10.0                                # the simulator is gone: run on
     assert clock.stalled and clock.now() > 12.01 + offset + 4.0
+    stalled_at = clock.now()
+    clock.mark(12.02)                             # it is back: on from there, never frozen
+    wall.t += 0.1
+    clock.mark(12.03)
+    assert clock.now() == pytest.approx(stalled_at + 0.01, abs=0.021)
 
 
 def _fly(plan_path, n, sitl, lockstep, **harness):

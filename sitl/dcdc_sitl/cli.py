@@ -161,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="split the links over this many processes, each with its own vehicle "
                         "bank (default 1; at most one per core helps)")
     p.add_argument("--duration", type=float, default=None,
-                   help="stop after this many simulated seconds")
+                   help="stop after this many simulated seconds (wall seconds with --processes)")
     p.add_argument("--stats", action="store_true", help="print the counters as JSON on exit (stderr)")
     return p
 
@@ -279,7 +279,7 @@ def _run_processes(args, options: HarnessOptions) -> int:
     if args.stats and reports:
         merged = {"vehicles": sum(r["vehicles"] for r in reports), "processes": reports}
         for key in ("datagrams_in", "datagrams_out", "dropped_in", "dropped_out", "bad_datagrams",
-                    "setpoints", "setpoints_rejected", "physics_steps"):
+                    "setpoints", "setpoints_rejected", "physics_steps", "slipped_s"):
             merged[key] = sum(r[key] for r in reports)
         factors = [r["real_time_factor"] for r in reports if r["real_time_factor"] is not None]
         merged["real_time_factor"] = min(factors) if factors else None

@@ -27,9 +27,13 @@ handled what it received before the request. The harness waits for that
 answer, then takes every datagram that arrived (on loopback a datagram is
 in the receiver's buffer when ``sendto`` returns, so everything the ground
 station sent before its answer is there) and applies it at the round's end.
-Until a ground station first answers, and again after it stops answering
-for ``DETACH_S`` of wall time, the harness runs free at ``speed`` (1 when
-lockstep's speed is unlimited) so that a ground station can connect.
+Simulated time stays at 0 until a ground station first answers (the request
+and every vehicle's HEARTBEAT are sent again every ``RESEND_S`` meanwhile),
+so every lockstep flight starts from the same state; a ground station that
+never answers TIMESYNC sees the vehicles but never their time move. After
+an answered ground station stops answering for ``DETACH_S`` of wall time,
+the harness runs free at ``speed`` (1 when lockstep's speed is unlimited)
+until one answers again.
 """
 
 from __future__ import annotations

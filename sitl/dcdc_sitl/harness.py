@@ -148,7 +148,7 @@ class HarnessOptions:
 
 class _Link:
     __slots__ = ("index", "sock", "dest", "peer", "decoder", "signing", "vehicles", "by_sysid",
-                 "outbox")
+                 "outbox", "rng_in", "rng_out")
 
     def __init__(self, index, sock, dest, signing):
         self.index, self.sock, self.dest, self.peer = index, sock, dest, dest
@@ -157,6 +157,10 @@ class _Link:
         self.decoder = Decoder(Signing(signing.key) if signing is not None else None)
         self.vehicles: list[int] = []
         self.by_sysid: dict[int, int] = {}
+        # Faults draw from the link's own generators, one per direction: a
+        # link's datagrams arrive in order, so a lossy lockstep flight is the
+        # same whatever order the sockets are read in.
+        self.rng_in = self.rng_out = None
 
 
 def _int(value: float, bits: int) -> int:
@@ -284,6 +288,8 @@ class Harness:
             offset = o.first_link + k if o.shared_port else min(o.first_index + k, PX4_LAST_OWN_PORT)
             link = _Link(k, sock, (o.host, o.port + offset),
                          Signing(key, link_id=0) if key else None)
+            link.rng_in = np.random.default_rng([o.seed, o.first_link + k, 0])
+            link.rng_out = np.random.default_rng([o.seed, o.first_link + k, 1])
             self.links.append(link)
             self.selector.register(sock, selectors.EVENT_READ, link)
         self.packers = []
@@ -335,6 +341,7 @@ class Harness:
             # Simulated time stays at 0 until a ground station answers: every
             # lockstep flight starts from the same state at the same time.
             self._engaged = True
+            self._heartbeats()
             self._flush()
             self._mark(0.0)
 
@@ -402,10 +409,10 @@ class Harness:
             datagrams.append(b"".join(current))
             link.outbox.clear()
             for data in datagrams:
-                if o.loss and self.rng.random() < o.loss:
+                if o.loss and link.rng_out.random() < o.loss:
                     self.stats["dropped_out"] += 1
                     continue
-                delay = self._fault_delay()
+                delay = self._fault_delay(link.rng_out)
                 if delay > 0:
                     self._push(delay, "out", link, data, link.peer)
                 else:
@@ -420,13 +427,13 @@ class Harness:
         except OSError:
             self.stats["send_errors"] += 1
 
-    def _fault_delay(self) -> float:
+    def _fault_delay(self, rng) -> float:
         o = self.options
         delay = o.delay_s
         if o.jitter_s:
-            delay += self.rng.random() * o.jitter_s
-        if o.reorder and self.rng.random() < o.reorder:
-            delay += 0.005 + 0.02 * self.rng.random()
+            delay += rng.random() * o.jitter_s
+        if o.reorder and rng.random() < o.reorder:
+            delay += 0.005 + 0.02 * rng.random()
         return delay
 
     def _push(self, delay, kind, link, data, addr) -> None:
@@ -479,10 +486,10 @@ class Harness:
             if o.lockstep and _is_timesync_datagram(data):
                 self._receive(link, data, addr)  # the lockstep clock, not the vehicles' link
                 continue
-            if o.loss and self.rng.random() < o.loss:
+            if o.loss and link.rng_in.random() < o.loss:
                 self.stats["dropped_in"] += 1
                 continue
-            delay = self._fault_delay()
+            delay = self._fault_delay(link.rng_in)
             if delay > 0:
                 self._push(delay, "in", link, data, addr)
             else:
@@ -673,7 +680,9 @@ class Harness:
         """Send the round's TIMESYNC request, alone in its datagram and after
         the round's telemetry, from the first vehicle still answering."""
         i = next((i for i, v in enumerate(self.vehicles) if not v.silent), None)
-        if i is None:
+        if i is None:  # nobody answers any more: run on at the free speed
+            self._awaiting = None
+            time.sleep(self.options.tick_s / self.clock.free_speed)
             return
         ts = self.clock.vehicle_ns(now)
         link = self.links[self.vehicle_link[i]]
@@ -738,6 +747,8 @@ class Harness:
                 if not self._answered:  # nobody yet: keep asking, time stays where it is
                     if waited > RESEND_S * (1 + self._resends):
                         self._resends += 1
+                        self._heartbeats()
+                        self._flush()
                         self._resend_mark(self._awaiting)
                     return
                 if waited > DETACH_S:
@@ -763,6 +774,13 @@ class Harness:
         self.stats["lockstep_rounds"] += 1
         self._advance(now)
         self._mark(now)
+
+    def _heartbeats(self) -> None:
+        """Every answering vehicle's HEARTBEAT now (a lockstep harness waiting
+        for its first answer is still visible to any ground station)."""
+        for i, v in enumerate(self.vehicles):
+            if not v.silent:
+                self._send(i, v.heartbeat())
 
     def _resend_mark(self, ts: int) -> None:
         i = next((i for i, v in enumerate(self.vehicles) if not v.silent), None)

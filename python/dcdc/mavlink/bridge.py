@@ -82,6 +82,9 @@ class BridgeOptions:
             return "command retries must be >= 0"
         if not self.stream_timeout_s > 0 or not self.arm_timeout_s > 0:
             return "stream and arm timeouts must be positive"
+        if self.lockstep and self.rate_hz > 100:
+            return (f"rate {self.rate_hz:g} Hz: in lockstep the bridge ticks at most once per "
+                    f"simulator round (10 ms), so at most 100 Hz")
         return None
 
 
@@ -210,6 +213,9 @@ class Bridge:
         elif mid == 111:
             if msg.tc1 == 0:  # a request: answered after what arrived with it is handled
                 self.timesync_requests.append((key, msg.ts1))
+                if msg.ts1 > self.last_round_ts:
+                    self.last_round_ts = msg.ts1
+                    self.round_ended = True
         elif mid == 242:
             v.home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0,
                       msg.x, msg.y, msg.z)
@@ -258,19 +264,21 @@ class Bridge:
         when the bridge is about to wait, after everything it decided since."""
         if self.timesync_requests:
             self._answer_timesync()
+        if not self.options.lockstep:  # the wait is mission seconds: wall = mission / rate
+            for key, msg in self.link.poll(wait / max(self.clock.rate, 1e-3)):
+                self._handle(key, msg, self._now())
+            return
+        self.round_ended = False
         for key, msg in self.link.poll(wait):
             self._handle(key, msg, self._now())
-        if not self.options.lockstep:
-            return
-        while self.clock.attached and not self.timesync_requests and not self.clock.stalled:
-            for key, msg in self.link.poll(0.05):
+        while self.clock.attached and not self.round_ended and not self.clock.stalled:
+            for key, msg in self.link.poll(0.05):  # (a resent request does not end a round)
                 self._handle(key, msg, self._now())
-        if self.timesync_requests:
+        if self.round_ended:
             for key, msg in self.link.poll(0.0):
                 self._handle(key, msg, self._now())
-            for _, ts1 in self.timesync_requests:
-                if self.clock.mark(ts1 / 1e9):  # ticks on the vehicles' grid from now on
-                    self.next_tick = round(self._now() / self.period) * self.period
+            if self.clock.mark(self.last_round_ts / 1e9):  # ticks on the vehicles' grid from now on
+                self.next_tick = round(self._now() / self.period) * self.period
 
     def _answer_timesync(self) -> None:
         """TIMESYNC answers (tc1 = our clock, ns; ts1 echoed), each alone in
@@ -429,9 +437,12 @@ class Bridge:
         self.clock = MissionClock(lockstep=o.lockstep, grid_s=1.0 / o.rate_hz)
         self.wall_start = time.monotonic()
         self.timesync_requests: list = []
+        self.last_round_ts = -1       # lockstep: the newest simulator round's TIMESYNC (ns)
+        self.round_ended = False
         self._grid = None  # (plan times, desired positions) for the tracking error
         self.phase_detail = ""
         self.stream_refusals: dict = {}
+        self._refused: dict = {}
         self.period = 1.0 / o.rate_hz
         self.next_tick = 0.0
         self.next_heartbeat = 0.0
@@ -508,18 +519,11 @@ class Bridge:
                                         retries=2)
             refused[mid] = [v for v in self.vehicles if results.get(v.agent) != ap.ACCEPTED]
         self.stream_refusals = {STREAM_NAMES[m]: [v.agent for v in vs] for m, vs in refused.items() if vs}
-
-        def request_data_streams():
-            for mid, vs in refused.items():
-                for v in vs:
-                    if mid not in v.streams:
-                        self.link.send(v.key, self.link.mav.request_data_stream_encode(
-                            v.key[1], 1, DATA_STREAM_OF[mid], int(STREAMS_WANTED[mid]), 1))
-
+        self._refused = refused
         self.phase_detail = "waiting for position streams"
         deadline = self._now() + o.stream_timeout_s
         while True:
-            request_data_streams()
+            self._request_data_streams()
             if self._pump(1.0, stream=False, until=lambda: all(32 in v.streams for v in self.vehicles)):
                 break
             if self._now() > deadline:
@@ -531,15 +535,42 @@ class Bridge:
                                   f"{names}")
         self.phase_detail = ""
 
+    def _request_data_streams(self, ask_again: bool = False) -> None:
+        """REQUEST_DATA_STREAM, for the vehicles that refused SET_MESSAGE_INTERVAL,
+        for each group with a stream not yet arriving, at the group's highest
+        wanted rate (with ask_again, SET_MESSAGE_INTERVAL too, unacknowledged)."""
+        for v in self.vehicles:
+            if v.lost:
+                continue
+            groups: dict[int, float] = {}
+            for mid, vs in self._refused.items():
+                if v in vs and mid not in v.streams:
+                    group = DATA_STREAM_OF[mid]
+                    groups[group] = max(groups.get(group, 0.0), STREAMS_WANTED[mid])
+            for group, hz in groups.items():
+                self.link.send(v.key, self.link.mav.request_data_stream_encode(
+                    v.key[1], 1, group, int(math.ceil(hz)), 1))
+            if ask_again:
+                for mid, hz in STREAMS_WANTED.items():
+                    if mid not in v.streams:
+                        self.link.send(v.key, self.link.mav.command_long_encode(
+                            v.key[1], 1, ap.CMD_SET_MESSAGE_INTERVAL, 0, mid, 1e6 / hz,
+                            0, 0, 0, 0, 0))
+
     def _wait_ready_to_arm(self) -> None:
         """Until every vehicle's pre-arm checks pass (SYS_STATUS' pre-arm bit:
         ArduPilot's PreArm checks, PX4's health and arming checks); the live
         view says who waits and why; the timeout names them and their last
         message."""
         o = self.options
-        waiting = lambda: [v for v in self.vehicles if not v.ready_to_arm()]  # noqa: E731
+        waiting = lambda: [v for v in self.vehicles if not v.lost and not v.ready_to_arm()]  # noqa: E731
         self.phase_detail = "waiting for pre-arm checks"
-        if not self._pump(o.arm_timeout_s, until=lambda: not waiting()):
+        deadline = self._now() + o.arm_timeout_s
+        while not self._pump(min(1.0, max(0.0, deadline - self._now())), until=lambda: not waiting()):
+            if self._now() >= deadline:
+                break
+            self._request_data_streams(ask_again=True)  # SYS_STATUS may have been lost
+        if waiting():
             slow = waiting()
             names = ", ".join(f"agent {v.agent} ({self.link.describe(v.key)}): '{v.last_reason()}'"
                               if v.sensors is not None else
@@ -640,6 +671,7 @@ class Bridge:
         self.phase = "climb"
         self.phase_times["climb"] = t0
         self._pump(duration + o.settle_s)
+        self._grid = tracking.desired_grid(plan, self.n)  # for the live view, before the plan
         t_lead = self._now()
         self.desired_fn = lambda now: lead(now - t_lead)
         self.phase = "lead-in"
@@ -702,6 +734,8 @@ class Bridge:
                                    if self.log_desired else frozen)
                 zeros = np.zeros((self.n, 3))
                 self.desired_fn = lambda now: (current, zeros, zeros)
+                if self.phase == "plan":  # the tracking error counts the plan, not the hold
+                    self.phase_times.setdefault("hold", self._now())
                 self.phase = "hold"
                 self._pump(self.options.hold_s)
             self._land()

@@ -97,11 +97,13 @@ class MissionClock:
         """A lockstep simulator's TIMESYNC request at vehicle time t; returns
         True the first time (the clock is then the vehicles')."""
         first = self._offset is None
-        if first:
+        if first or (self.stalled and t_vehicle_s + self._offset < self.now()):
+            # First mark, or the first after a fallback ran the clock on: mission
+            # time continues from now (never backwards, never frozen).
             offset = self.now() - t_vehicle_s
             if self.grid_s > 0:  # ticks on multiples of grid_s fall on the vehicles' grid too
-                offset = math.ceil(offset / self.grid_s) * self.grid_s
-            self._offset = offset
+                offset = math.ceil(offset / self.grid_s - 1e-9) * self.grid_s
+            self._offset = offset if first else max(self._offset, offset)
         if self._mark_vehicle is None or t_vehicle_s > self._mark_vehicle:
             self._mark_vehicle = t_vehicle_s
         self._mark_wall = self.wall()

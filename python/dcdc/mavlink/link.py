@@ -2,10 +2,11 @@
 finds each vehicle by its system id on whichever of those ports its packets
 arrive, replying to the address it heard that vehicle from.
 
-Without shared ports it listens on ``HOST:PORT .. PORT + 9`` (fewer for a
-smaller team): PX4's start-up script sends instance i to PORT + i for i <= 9
-and every instance above 9 to PORT + 9, so the port says little and the
-system id says who it is (key ``(0, system id)``, 1..250). With shared
+Without shared ports it listens on ``HOST:PORT + i`` for every vehicle i
+(0-based): PX4's start-up script sends instance i to PORT + i for i <= 9 and
+every instance above 9 to PORT + 9, ArduPilot SITL instances are usually
+given PORT + i each; either way the port says little and the system id says
+who it is (key ``(0, system id)``, 1..250). With shared
 ports, link k of up to 250 vehicles is ``HOST:PORT + k`` (key ``(k, system
 id)``). Traffic from system ids not in the plan, from components other
 than the autopilot (1), ground-station heartbeats, and a second address
@@ -48,7 +49,7 @@ class UdpLinks:
         if not shared_port and vehicles > 250:
             raise ValueError(f"{vehicles} vehicles: system ids are 1..250 on one link; more "
                              "need shared ports (links of up to 250)")
-        self.count = -(-vehicles // per_link) if shared_port else min(vehicles, PX4_PORTS)
+        self.count = -(-vehicles // per_link) if shared_port else vehicles
         self.signing_key = signing_key
         self.wanted = None if wanted is None else set(wanted)
         self.signing = Signing(signing_key) if signing_key else None

@@ -588,6 +588,8 @@ class Harness:
             msg = v.sys_status(now)
         elif mid == 245:
             msg = mav.extended_sys_state_encode(0, v.landed_state(bool(self.state["on_ground"][i])))
+        elif mid in (32, 33) and not v.px4 and not v.settled(now):
+            return True  # ArduPilot: no local or global position before its EKF has an origin
         elif mid == 32:
             msg = mav.local_position_ned_encode(ms, *cache.local[i], *cache.vel[i])
         elif mid == 33:

@@ -64,8 +64,8 @@ class BridgeOptions:
     skip_s: float = 5.0                # tracking error counts after this much of the plan
     lead_accel_ms2: float = 2.0        # lead-in/out: reach the plan's start velocity at this rate
     lockstep: bool = False             # the vehicles' simulator waits for our TIMESYNC answers
-    stream_timeout_s: float = 15.0     # for every vehicle's requested streams to arrive
-    arm_timeout_s: float = 120.0       # for every vehicle to pass its pre-arm checks
+    stream_timeout_s: float = 15.0     # for every vehicle's SYS_STATUS stream to arrive
+    arm_timeout_s: float = 120.0       # for every vehicle to pass its pre-arm checks and stream its position
 
     def check(self) -> str | None:
         if not 1 <= self.rate_hz <= 200:
@@ -354,12 +354,13 @@ class Bridge:
             if self.phase_detail == "waiting for pre-arm checks":
                 reasons: dict[str, list[int]] = {}
                 for v in self.vehicles:
-                    if not v.ready_to_arm():
-                        why = v.last_reason() if v.sensors is not None else "no SYS_STATUS"
+                    if not v.lost and not (v.ready_to_arm() and 32 in v.streams):
+                        why = ("no SYS_STATUS" if v.sensors is None else v.last_reason()
+                               if not v.ready_to_arm() else "no LOCAL_POSITION_NED yet")
                         reasons.setdefault(why, []).append(v.agent)
                 line += ": " + "; ".join(f"agents {_ids(a)} '{why}'" for why, a in reasons.items())
-            elif self.phase_detail == "waiting for position streams":
-                line += ": agents " + _ids([v.agent for v in self.vehicles if 32 not in v.streams])
+            elif self.phase_detail == "waiting for streams":
+                line += ": agents " + _ids([v.agent for v in self.vehicles if 1 not in v.streams])
         if self.phase == "plan":
             err = self._current_tracking_error()
             line += (f" | tracking err {err:.3f} m (delta {self.plan.scenario.delta_m:g})"
@@ -490,6 +491,7 @@ class Bridge:
             raise BridgeError(f"no heartbeat within {o.connect_timeout_s:g} s from {len(missing)} of "
                               f"{self.n} vehicles: {names}{more}")
         self._request_streams()
+        self._wait_ready_to_arm()  # an autopilot sets its home once its estimator has settled
         # Homes: ask every 0.3 s until each has answered.
         deadline = self._now() + o.connect_timeout_s
         while not all(v.home for v in self.vehicles):
@@ -520,19 +522,21 @@ class Bridge:
             refused[mid] = [v for v in self.vehicles if results.get(v.agent) != ap.ACCEPTED]
         self.stream_refusals = {STREAM_NAMES[m]: [v.agent for v in vs] for m, vs in refused.items() if vs}
         self._refused = refused
-        self.phase_detail = "waiting for position streams"
+        # SYS_STATUS flows at once; LOCAL_POSITION_NED only once the estimator
+        # has an origin (a cold ArduPilot: tens of seconds), so the position
+        # stream is awaited with the pre-arm checks.
+        self.phase_detail = "waiting for streams"
         deadline = self._now() + o.stream_timeout_s
         while True:
             self._request_data_streams()
-            if self._pump(1.0, stream=False, until=lambda: all(32 in v.streams for v in self.vehicles)):
+            if self._pump(1.0, stream=False, until=lambda: all(1 in v.streams for v in self.vehicles)):
                 break
             if self._now() > deadline:
-                silent = [v for v in self.vehicles if 32 not in v.streams]
+                silent = [v for v in self.vehicles if 1 not in v.streams]
                 names = ", ".join(f"agent {v.agent} ({self.link.describe(v.key)})" for v in silent[:10])
-                asked = "SET_MESSAGE_INTERVAL" + (" and REQUEST_DATA_STREAM" if refused[32] else "")
-                raise BridgeError(f"no LOCAL_POSITION_NED stream within {o.stream_timeout_s:g} s "
-                                  f"from {len(silent)} of {self.n} vehicles, asked with {asked}: "
-                                  f"{names}")
+                asked = "SET_MESSAGE_INTERVAL" + (" and REQUEST_DATA_STREAM" if refused[1] else "")
+                raise BridgeError(f"no SYS_STATUS stream within {o.stream_timeout_s:g} s from "
+                                  f"{len(silent)} of {self.n} vehicles, asked with {asked}: {names}")
         self.phase_detail = ""
 
     def _request_data_streams(self, ask_again: bool = False) -> None:
@@ -563,7 +567,8 @@ class Bridge:
         view says who waits and why; the timeout names them and their last
         message."""
         o = self.options
-        waiting = lambda: [v for v in self.vehicles if not v.lost and not v.ready_to_arm()]  # noqa: E731
+        waiting = lambda: [v for v in self.vehicles  # noqa: E731
+                           if not v.lost and not (v.ready_to_arm() and 32 in v.streams)]
         self.phase_detail = "waiting for pre-arm checks"
         deadline = self._now() + o.arm_timeout_s
         while not self._pump(min(1.0, max(0.0, deadline - self._now())), until=lambda: not waiting()):
@@ -572,10 +577,9 @@ class Bridge:
             self._request_data_streams(ask_again=True)  # SYS_STATUS may have been lost
         if waiting():
             slow = waiting()
-            names = ", ".join(f"agent {v.agent} ({self.link.describe(v.key)}): '{v.last_reason()}'"
-                              if v.sensors is not None else
-                              f"agent {v.agent} ({self.link.describe(v.key)}): no SYS_STATUS"
-                              for v in slow[:10])
+            names = ", ".join(f"agent {v.agent} ({self.link.describe(v.key)}): " + (
+                "no SYS_STATUS" if v.sensors is None else f"'{v.last_reason()}'"
+                if not v.ready_to_arm() else "no LOCAL_POSITION_NED") for v in slow[:10])
             raise BridgeError(f"{len(slow)} of {self.n} vehicles not ready to arm after "
                               f"{o.arm_timeout_s:g} s: {names}")
         self.phase_detail = ""
@@ -627,7 +631,6 @@ class Bridge:
         if px4:  # out of whatever mode the last flight left (PX4 refuses to arm in AUTO.LAND)
             self._command_all(ap.CMD_DO_SET_MODE, [1, ap.PX4_AUTO, ap.PX4_AUTO_LOITER],
                               "Hold mode", px4)
-        self._wait_ready_to_arm()
         self._command_all(ap.CMD_ARM_DISARM, [1], "arming")
         climb_from = here.copy()
         if apm:

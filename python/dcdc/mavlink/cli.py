@@ -58,10 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "all, or continue")
     p.add_argument("--timeout", type=float, default=15.0, help="for heartbeats and homes, s (default 15)")
     p.add_argument("--stream-timeout", type=float, default=15.0,
-                   help="for every vehicle's requested position stream to arrive, s (default 15)")
+                   help="for every vehicle's requested SYS_STATUS stream to arrive, s (default 15)")
     p.add_argument("--arm-timeout", type=float, default=120.0,
-                   help="for every vehicle to pass its pre-arm checks, s (default 120: a cold "
-                        "ArduPilot SITL needs about 30)")
+                   help="for every vehicle to pass its pre-arm checks and stream its position, s "
+                        "(default 120: a cold ArduPilot SITL needs about 30)")
     p.add_argument("--origin", default="auto", metavar="auto|LAT,LON[,ALT]",
                    help="geodetic point of the plan's ENU origin (default: fitted to the homes)")
     p.add_argument("--placement-tolerance", type=float, default=3.0,

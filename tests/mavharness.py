@@ -126,3 +126,32 @@ def script(name: str) -> str:
     found = str(beside) if beside.exists() else shutil.which(name)
     assert found, f"the {name} console script is not installed (run scripts/setup.sh)"
     return found
+
+
+#: Bridge options that keep test flights short.
+FAST = dict(climb_speed_ms=4.0, hold_s=0.5, live_period_s=0.0, connect_timeout_s=5.0)
+
+
+def fly(plan_path, port, n, log=None, before=None, **options):
+    """Fly the plan's first n agents with the bridge on loopback ports from
+    `port` (in lockstep unless told), FAST options overridden by `options`;
+    `log` gets the bridge's lines, `before(bridge)` runs before the flight.
+    Returns (bridge, summary); the bridge's link is `bridge.link`."""
+    import dcdc
+    from dcdc.mavlink.bridge import Bridge, BridgeOptions
+    from dcdc.mavlink.link import UdpLinks
+
+    options.setdefault("lockstep", True)
+    plan = dcdc.load_plan(plan_path)
+    link = UdpLinks("127.0.0.1", port, n, shared_port=options.pop("shared_port", False),
+                    signing_key=options.pop("signing_key", None))
+    link.open()
+    try:
+        bridge = Bridge(link, plan, BridgeOptions(**{**FAST, **options}), vehicles=n,
+                        log=log or (lambda text: None))
+        if before is not None:
+            before(bridge)
+        summary = bridge.fly()
+    finally:
+        link.close()
+    return bridge, summary

@@ -13,14 +13,10 @@ import numpy as np
 import pytest
 
 import dcdc
-from dcdc.mavlink.bridge import Bridge, BridgeOptions, _quintic
-from dcdc.mavlink.link import UdpLinks
+from dcdc.mavlink.bridge import _quintic
 from dcdc_sitl.cli import load_spawns
 from fake_bank import FakeBank
-from mavharness import free_ports, script
-
-FAST = dict(climb_speed_ms=4.0, hold_s=0.5, live_period_s=0.0, connect_timeout_s=5.0)
-
+from mavharness import fly, free_ports, script
 
 def team(sitl, plan_path, n, **options):
     """A harness of n vehicles under the plan's start, in lockstep unless told."""
@@ -28,21 +24,6 @@ def team(sitl, plan_path, n, **options):
     options.setdefault("speed", math.inf if options["lockstep"] else 1.0)
     options.setdefault("settle_s", 2.0)  # the estimators settle fast here (real: 8 s PX4, 30 s ArduPilot)
     return sitl(vehicles=n, spawns=load_spawns(str(plan_path), 0.0)[:n], **options)
-
-
-def fly(plan_path, port, n, **options):
-    options.setdefault("lockstep", True)
-    plan = dcdc.load_plan(plan_path)
-    link = UdpLinks("127.0.0.1", port, n, shared_port=options.pop("shared_port", False),
-                    signing_key=options.pop("signing_key", None))
-    link.open()
-    try:
-        bridge = Bridge(link, plan, BridgeOptions(**{**FAST, **options}), vehicles=n,
-                        log=lambda text: None)
-        summary = bridge.fly()
-    finally:
-        link.close()
-    return bridge, summary
 
 
 def test_quintic_meets_its_ends():
@@ -306,29 +287,23 @@ def test_strangers_on_the_ports_are_counted_and_never_flown(sitl, tiny_plan):
                 sock.close()
 
     thread = threading.Thread(target=intruders, daemon=True)
-    plan = dcdc.load_plan(tiny_plan)
-    link = UdpLinks("127.0.0.1", port, n)
-    link.open()
-    try:
-        bridge = Bridge(link, plan, BridgeOptions(**{**FAST, "lockstep": True}), vehicles=n,
-                        log=lambda text: None)
+
+    def start_after_connecting(bridge):
         # The real vehicle 2 must be heard first for the impostor to be the duplicate.
-        thread_started = False
         original = bridge._connect
 
         def connect():
-            nonlocal thread_started
             original()
             thread.start()
-            thread_started = True
 
         bridge._connect = connect
-        summary = bridge.fly()
+
+    try:
+        bridge, summary = fly(tiny_plan, port, n, before=start_after_connecting)
     finally:
         stop.set()
-        link.close()
-    assert thread_started
-    traffic = link.traffic_stats()
+    assert thread.ident is not None  # it ran
+    traffic = bridge.link.traffic_stats()
     assert summary["ok"], summary
     for kind in ("unknown_system", "other_component", "duplicate_system"):
         assert traffic.get(kind, 0) > 10, traffic
@@ -341,14 +316,7 @@ def test_bridge_asks_for_streams_and_waits_for_prearm(sitl, tiny_plan):
     n = 3
     lines = []
     running, port = team(sitl, tiny_plan, n, bank=FakeBank(n), autopilot="ardupilot", settle_s=20.0)
-    plan = dcdc.load_plan(tiny_plan)
-    link = UdpLinks("127.0.0.1", port, n)
-    link.open()
-    try:
-        summary = Bridge(link, plan, BridgeOptions(**{**FAST, "lockstep": True, "live_period_s": 2.0}),
-                         vehicles=n, log=lines.append).fly()
-    finally:
-        link.close()
+    _, summary = fly(tiny_plan, port, n, log=lines.append, live_period_s=2.0)
     assert summary["ok"], summary
     waiting = [x for x in lines if "waiting for pre-arm checks" in x]
     assert waiting and "agents 1, 2, 3 'PreArm: Need Position Estimate'" in waiting[0], lines
@@ -372,14 +340,7 @@ def test_live_view_and_summary_measure_the_same_error(sitl, short_plan):
     n = 6
     lines = []
     running, port = team(sitl, short_plan, n, bank=dcdc.VehicleBank(n))
-    plan = dcdc.load_plan(short_plan)
-    link = UdpLinks("127.0.0.1", port, n)
-    link.open()
-    try:
-        summary = Bridge(link, plan, BridgeOptions(**{**FAST, "lockstep": True, "live_period_s": 0.25}),
-                         vehicles=n, log=lines.append).fly()
-    finally:
-        link.close()
+    _, summary = fly(short_plan, port, n, log=lines.append, live_period_s=0.25)
     assert summary["ok"], summary
     import re
     live = [float(m.group(1)) for x in lines for m in [re.search(r"tracking err ([0-9.]+) m", x)] if m]

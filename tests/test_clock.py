@@ -12,14 +12,10 @@ import numpy as np
 import pytest
 
 import dcdc
-from dcdc.mavlink.bridge import Bridge, BridgeOptions
 from dcdc.mavlink.clock import MissionClock, map_to_mission
-from dcdc.mavlink.link import UdpLinks
 from dcdc_sitl.cli import load_spawns
-from fake_bank import FakeBank
-from mavharness import fresh, gcs, wait_msg
+from mavharness import fly, fresh, gcs, wait_msg
 
-FAST = dict(climb_speed_ms=4.0, hold_s=0.5, live_period_s=0.0, connect_timeout_s=5.0)
 
 
 class FakeWall:
@@ -88,15 +84,7 @@ def _fly(plan_path, n, sitl, lockstep, **harness):
     running, port = sitl(vehicles=n, spawns=load_spawns(str(plan_path), 0.0)[:n],
                          lockstep=lockstep, speed=harness.pop("speed", math.inf if lockstep else 1.0),
                          settle_s=2.0, **harness)
-    plan = dcdc.load_plan(plan_path)
-    link = UdpLinks("127.0.0.1", port, n)
-    link.open()
-    try:
-        bridge = Bridge(link, plan, BridgeOptions(**FAST, lockstep=lockstep), vehicles=n,
-                        log=lambda text: None)
-        summary = bridge.fly()
-    finally:
-        link.close()
+    bridge, summary = fly(plan_path, port, n, lockstep=lockstep)
     return running, bridge, summary
 
 

@@ -134,6 +134,12 @@ AGENT_9 = ("id = 9", "leaders")
      ["core_leader lists agent 40"]),
 ])
 def test_bad_scenarios_name_file_line_key_and_value(write_scenario, edits, where, needles):
+    _assert_refused(write_scenario, edits, where, needles)
+
+
+def _assert_refused(write_scenario, edits, where, needles):
+    """The edited paper scenario is refused with a ScenarioError at the
+    line of `where` (its text, its key) that contains every needle."""
     path = write_scenario(*edits)
     with pytest.raises(dcdc.ScenarioError) as info:
         dcdc.load_scenario(path)
@@ -239,13 +245,7 @@ def _target(lines):
      ["team.layers[1] (layer 3).beta_min = 1e+308 must be in [0, 1]"]),
 ])
 def test_out_of_range_numbers_name_file_line_key_and_value(write_scenario, edits, where, needles):
-    path = write_scenario(*edits)
-    with pytest.raises(dcdc.ScenarioError) as info:
-        dcdc.load_scenario(path)
-    message = str(info.value)
-    assert message.startswith(f"{path}:{_line(path, *where)}: "), message
-    for needle in needles:
-        assert needle in message, f"{needle!r} not in {message!r}"
+    _assert_refused(write_scenario, edits, where, needles)
 
 
 def test_every_range_is_documented():

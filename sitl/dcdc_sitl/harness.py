@@ -681,15 +681,11 @@ class Harness:
     def _mark(self, now: float) -> None:
         """Send the round's TIMESYNC request, alone in its datagram and after
         the round's telemetry, from the first vehicle still answering."""
-        i = next((i for i, v in enumerate(self.vehicles) if not v.silent), None)
-        if i is None:  # nobody answers any more: run on at the free speed
+        ts = self.clock.vehicle_ns(now)
+        if not self._send_mark(ts):  # nobody answers any more: run on at the free speed
             self._awaiting = None
             time.sleep(self.options.tick_s / self.clock.free_speed)
             return
-        ts = self.clock.vehicle_ns(now)
-        link = self.links[self.vehicle_link[i]]
-        self._sendto(link, self.packers[i].pack(self.vehicles[i].mav.timesync_encode(0, ts)),
-                     link.peer)
         self._awaiting = ts if self._engaged else None
         self._awaiting_wall = time.monotonic()
         if not self._engaged:
@@ -751,7 +747,7 @@ class Harness:
                         self._resends += 1
                         self._heartbeats()
                         self._flush()
-                        self._resend_mark(self._awaiting)
+                        self._send_mark(self._awaiting)
                     return
                 if waited > DETACH_S:
                     self._engaged = False
@@ -762,7 +758,7 @@ class Harness:
                 elif waited > RESEND_S * (1 + self._resends):
                     self.stats["lockstep_resends"] += 1
                     self._resends += 1
-                    self._resend_mark(self._awaiting)
+                    self._send_mark(self._awaiting)
                 return
             # Everything the ground station sent before its answer is queued now.
             for link in self.links:
@@ -784,12 +780,16 @@ class Harness:
             if not v.silent:
                 self._send(i, v.heartbeat())
 
-    def _resend_mark(self, ts: int) -> None:
+    def _send_mark(self, ts: int) -> bool:
+        """TIMESYNC request ts (ns) from the first vehicle still answering,
+        straight to its link's peer (no outbox, no faults); False if none is."""
         i = next((i for i, v in enumerate(self.vehicles) if not v.silent), None)
-        if i is not None:
-            link = self.links[self.vehicle_link[i]]
-            self._sendto(link, self.packers[i].pack(self.vehicles[i].mav.timesync_encode(0, ts)),
-                         link.peer)
+        if i is None:
+            return False
+        link = self.links[self.vehicle_link[i]]
+        self._sendto(link, self.packers[i].pack(self.vehicles[i].mav.timesync_encode(0, ts)),
+                     link.peer)
+        return True
 
     def run(self, duration_s: float | None = None) -> None:
         if not self._started:

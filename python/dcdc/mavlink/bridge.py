@@ -119,10 +119,18 @@ class _Vehicle:
         present, _, healthy = self.sensors
         return not present & SYS_STATUS_PREARM or bool(healthy & SYS_STATUS_PREARM)
 
-    def last_reason(self) -> str:
-        """Its last STATUSTEXT (ArduPilot's PreArm reasons, PX4's Preflight
-        Fail), or what SYS_STATUS says when it sent none (PX4 needs no text)."""
-        return self.texts[-1] if self.texts else "SYS_STATUS: pre-arm check not passed"
+    def not_ready(self) -> str | None:
+        """Why it cannot arm yet (None: it can): no SYS_STATUS; its pre-arm
+        checks failing, in its last STATUSTEXT (ArduPilot's PreArm reasons,
+        PX4's Preflight Fail) or SYS_STATUS' word when it sent none; or no
+        position stream yet (an estimator without an origin sends none)."""
+        if self.sensors is None:
+            return "no SYS_STATUS"
+        if not self.ready_to_arm():
+            return f"'{self.texts[-1]}'" if self.texts else "'SYS_STATUS: pre-arm check not passed'"
+        if 32 not in self.streams:
+            return "no LOCAL_POSITION_NED yet"
+        return None
 
     @property
     def px4(self) -> bool:
@@ -354,11 +362,10 @@ class Bridge:
             if self.phase_detail == "waiting for pre-arm checks":
                 reasons: dict[str, list[int]] = {}
                 for v in self.vehicles:
-                    if not v.lost and not (v.ready_to_arm() and 32 in v.streams):
-                        why = ("no SYS_STATUS" if v.sensors is None else v.last_reason()
-                               if not v.ready_to_arm() else "no LOCAL_POSITION_NED yet")
+                    why = None if v.lost else v.not_ready()
+                    if why is not None:
                         reasons.setdefault(why, []).append(v.agent)
-                line += ": " + "; ".join(f"agents {_ids(a)} '{why}'" for why, a in reasons.items())
+                line += ": " + "; ".join(f"agents {_ids(a)} {why}" for why, a in reasons.items())
             elif self.phase_detail == "waiting for streams":
                 line += ": agents " + _ids([v.agent for v in self.vehicles if 1 not in v.streams])
         if self.phase == "plan":
@@ -379,19 +386,24 @@ class Bridge:
         t_plan0 = self.phase_times.get("plan")
         if t_plan0 is None:
             return None
-        if self._grid is None:
-            self._grid = tracking.desired_grid(self.plan, self.n)
         lo, hi = tracking.window(self.plan, t_plan0, np.inf, self.options.skip_s)
         worst = None
         for v in self.vehicles:
             if v.samples and not v.lost:
                 t_rx, t_vehicle, x, y, z = v.samples[-1]
                 sample = np.array([[self.clock.map_live(v.key, t_rx, t_vehicle), x, y, z]])
-                _, e = tracking.sample_errors(sample, v.index, t_plan0, self.plan.t0, *self._grid,
-                                              lo, hi)
+                _, e = tracking.sample_errors(sample, v.index, t_plan0, self.plan.t0,
+                                              *self._desired_grid(), lo, hi)
                 if len(e):
                     worst = max(worst or 0.0, float(e.max()))
         return worst
+
+    def _desired_grid(self):
+        """(plan times, desired positions) the tracking error interpolates
+        (dcdc.mavlink.tracking), built once per flight."""
+        if self._grid is None:
+            self._grid = tracking.desired_grid(self.plan, self.n)
+        return self._grid
 
     def _command_all(self, cmd: int, params, what: str, vehicles=None, accept=(ap.ACCEPTED,),
                      required: bool = True, retries: int | None = None) -> dict:
@@ -486,10 +498,8 @@ class Bridge:
                         until=lambda: all(v.last_heartbeat > -math.inf for v in self.vehicles))
         if not ok:
             missing = [v for v in self.vehicles if v.last_heartbeat == -math.inf]
-            names = ", ".join(f"agent {v.agent} ({self.link.describe(v.key)})" for v in missing[:10])
-            more = f" and {len(missing) - 10} more" if len(missing) > 10 else ""
             raise BridgeError(f"no heartbeat within {o.connect_timeout_s:g} s from {len(missing)} of "
-                              f"{self.n} vehicles: {names}{more}")
+                              f"{self.n} vehicles: {self._named(missing)}")
         self._request_streams()
         self._wait_ready_to_arm()  # an autopilot sets its home once its estimator has settled
         # Homes: ask every 0.3 s until each has answered.
@@ -506,11 +516,18 @@ class Bridge:
                                   f"{missing}")
         self._frames()
 
+    def _named(self, vehicles, why: bool = False, most: int = 10) -> str:
+        """'agent A (system id S on HOST:PORT)[: why it cannot arm], ...' for
+        an error message, the first `most` of them."""
+        names = ", ".join(f"agent {v.agent} ({self.link.describe(v.key)})"
+                          + (f": {v.not_ready()}" if why else "") for v in vehicles[:most])
+        return names + (f" and {len(vehicles) - most} more" if len(vehicles) > most else "")
+
     def _request_streams(self) -> None:
         """Ask every vehicle for each stream the bridge reads, at the rate it
         needs: SET_MESSAGE_INTERVAL, checking its COMMAND_ACK; where it is
         refused or never acknowledged, REQUEST_DATA_STREAM (ArduPilot's older
-        way). Then wait until every vehicle streams its position, asking again
+        way). Then wait until every vehicle streams SYS_STATUS, asking again
         every second; name those that never start."""
         o = self.options
         self.phase_detail = "asking for streams"
@@ -533,10 +550,10 @@ class Bridge:
                 break
             if self._now() > deadline:
                 silent = [v for v in self.vehicles if 1 not in v.streams]
-                names = ", ".join(f"agent {v.agent} ({self.link.describe(v.key)})" for v in silent[:10])
                 asked = "SET_MESSAGE_INTERVAL" + (" and REQUEST_DATA_STREAM" if refused[1] else "")
                 raise BridgeError(f"no SYS_STATUS stream within {o.stream_timeout_s:g} s from "
-                                  f"{len(silent)} of {self.n} vehicles, asked with {asked}: {names}")
+                                  f"{len(silent)} of {self.n} vehicles, asked with {asked}: "
+                                  f"{self._named(silent)}")
         self.phase_detail = ""
 
     def _request_data_streams(self, ask_again: bool = False) -> None:
@@ -567,8 +584,7 @@ class Bridge:
         view says who waits and why; the timeout names them and their last
         message."""
         o = self.options
-        waiting = lambda: [v for v in self.vehicles  # noqa: E731
-                           if not v.lost and not (v.ready_to_arm() and 32 in v.streams)]
+        waiting = lambda: [v for v in self.vehicles if not v.lost and v.not_ready()]  # noqa: E731
         self.phase_detail = "waiting for pre-arm checks"
         deadline = self._now() + o.arm_timeout_s
         while not self._pump(min(1.0, max(0.0, deadline - self._now())), until=lambda: not waiting()):
@@ -577,11 +593,8 @@ class Bridge:
             self._request_data_streams(ask_again=True)  # SYS_STATUS may have been lost
         if waiting():
             slow = waiting()
-            names = ", ".join(f"agent {v.agent} ({self.link.describe(v.key)}): " + (
-                "no SYS_STATUS" if v.sensors is None else f"'{v.last_reason()}'"
-                if not v.ready_to_arm() else "no LOCAL_POSITION_NED") for v in slow[:10])
             raise BridgeError(f"{len(slow)} of {self.n} vehicles not ready to arm after "
-                              f"{o.arm_timeout_s:g} s: {names}")
+                              f"{o.arm_timeout_s:g} s: {self._named(slow, why=True)}")
         self.phase_detail = ""
 
     def _frames(self) -> None:
@@ -674,7 +687,7 @@ class Bridge:
         self.phase = "climb"
         self.phase_times["climb"] = t0
         self._pump(duration + o.settle_s)
-        self._grid = tracking.desired_grid(plan, self.n)  # for the live view, before the plan
+        self._desired_grid()  # built before the plan: the live view needs it from its start
         t_lead = self._now()
         self.desired_fn = lambda now: lead(now - t_lead)
         self.phase = "lead-in"
@@ -799,7 +812,7 @@ class Bridge:
         t_plan0 = self.phase_times["plan"]
         end = self.phase_times.get("hold", self._now())
         lo, end = tracking.window(plan, t_plan0, end, o.skip_s)
-        grid, desired = self._grid = tracking.desired_grid(plan, self.n)
+        grid, desired = self._desired_grid()
         axes = np.zeros(3)
         by_agent = []
         worst = (-1.0, None, None)  # error, agent, plan time

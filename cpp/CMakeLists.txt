@@ -19,6 +19,7 @@ add_library(dcdc_core STATIC
   src/quadcopter.cpp
   src/se3.cpp
   src/iofl.cpp
+  src/autopilot.cpp
   src/simulate.cpp
   src/vehicle_bank.cpp
 )
@@ -47,6 +48,7 @@ if(DCDC_BUILD_TESTS)
   dcdc_test(safety_bounds)
   dcdc_test(quadcopter)
   dcdc_test(control)
+  dcdc_test(autopilot)
   dcdc_test(simulate)
 endif()
 
@@ -59,6 +61,7 @@ if(DCDC_BUILD_PYTHON)
     bindings/deformation.cpp
     bindings/fit.cpp
     bindings/safety.cpp
+    bindings/autopilot.cpp
     bindings/simulate.cpp
   )
   target_link_libraries(_core PRIVATE dcdc::core)

@@ -98,7 +98,7 @@ def test_disturbances_change_the_outcome(rigid_plan):
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    ({"controller": "pid"}, "controller must be 'iofl' or 'se3'"),
+    ({"controller": "pid"}, "controller must be 'iofl', 'se3', 'px4' or 'ardupilot'"),
     ({"duration_s": 100.0}, "longer than the plan"),
     ({"rate_hz": 1.0}, "rate_hz"),
     ({"rotor_failures": [(17, 1, 1.0)]}, "agent 17 is not in the team"),

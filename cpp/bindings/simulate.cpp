@@ -93,6 +93,8 @@ py::dict ResultDict(SimulationResult&& r) {
   d["near_singular_steps"] = r.near_singular_steps;
   d["non_finite_steps"] = r.non_finite_steps;
   d["max_tilt_rad"] = r.max_tilt_rad;
+  d["tilt_limited_steps"] = r.tilt_limited_steps;
+  d["max_tilt_setpoint_rad"] = r.max_tilt_setpoint_rad;
   d["max_rotor_speed"] = r.max_rotor_speed;
   d["tracking_within_delta"] = r.tracking_within_delta;
   d["distance_above_2epsilon"] = r.distance_above_2epsilon;
@@ -155,6 +157,9 @@ void BindSimulate(py::module_& m) {
       .def_readwrite("thrust_to_weight", &QuadParams::thrust_to_weight)
       .def_readwrite("motor_time_constant_s", &QuadParams::motor_time_constant_s)
       .def_readwrite("ground_z", &QuadParams::ground_z)
+      .def_readwrite("drag_linear", &QuadParams::drag_linear, "(3,) N s/m, body axes")
+      .def_readwrite("drag_quadratic", &QuadParams::drag_quadratic, "(3,) N s^2/m^2, body axes")
+      .def_readwrite("angular_drag", &QuadParams::angular_drag, "N m s/rad")
       .def_property_readonly("hover_rotor_speed", &QuadParams::HoverRotorSpeed,
                              "sqrt(m g / (4 b)), rad/s")
       .def_property_readonly("rotor_speed_limit", &QuadParams::MaxRotorSpeed, "rad/s")
@@ -164,7 +169,8 @@ void BindSimulate(py::module_& m) {
       .def("__repr__", [](const QuadParams& p) {
         return Repr(p, "QuadParams",
                     {"mass_kg", "arm_m", "ixx", "iyy", "izz", "thrust_factor", "drag_factor",
-                     "layout", "thrust_to_weight", "motor_time_constant_s", "ground_z"});
+                     "layout", "thrust_to_weight", "max_rotor_speed", "motor_time_constant_s",
+                     "drag_linear", "drag_quadratic", "angular_drag", "ground_z"});
       });
 
   py::class_<IoflGains>(m, "IoflGains",
@@ -241,6 +247,8 @@ void BindSimulate(py::module_& m) {
           "iofl_max_tilt_rad", [](const SimulationOptions& o) { return o.iofl.max_tilt_rad; },
           [](SimulationOptions& o, double v) { o.iofl.max_tilt_rad = v; })
       .def_readwrite("se3", &SimulationOptions::se3)
+      .def_readwrite("px4", &SimulationOptions::px4)
+      .def_readwrite("ardupilot", &SimulationOptions::ardupilot)
       .def_property(
           "wind_mean_mps", [](const SimulationOptions& o) { return o.wind.mean_mps; },
           [](SimulationOptions& o, const Eigen::Vector3d& v) { o.wind.mean_mps = v; })
@@ -339,20 +347,26 @@ void BindSimulate(py::module_& m) {
       "N quadcopters under the SE(3) controller for the MAVLink harness. All arrays ENU, SI "
       "units (m, m/s, m/s^2, rad, rad/s, N); vehicle index 0..N-1, rotors 1..4 "
       "(docs/simulator.md). Vehicles start at rest, disarmed, on the ground.")
-      .def(py::init([](int n, double rate_hz, const std::string& layout, std::optional<double> ground_z,
-                       std::optional<QuadParams> params) {
+      .def(py::init([](int n, double rate_hz, std::optional<std::string> layout, std::optional<double> ground_z,
+                       std::optional<QuadParams> params, const std::string& controller,
+                       std::optional<Px4Params> px4, std::optional<ArduPilotParams> ardupilot) {
              VehicleBankOptions options;
              if (params) options.quad = *params;
-             options.quad.layout = ParseRotorLayout(layout);
+             if (layout) options.quad.layout = ParseRotorLayout(*layout);
              options.quad.ground_z = ground_z ? *ground_z : std::numeric_limits<double>::quiet_NaN();
              options.rate_hz = rate_hz;
+             options.controller = ParseControllerKind(controller);
+             if (px4) options.px4 = *px4;
+             if (ardupilot) options.ardupilot = *ardupilot;
              return std::make_unique<VehicleBank>(n, options);
            }),
-           py::arg("n"), py::arg("rate_hz") = 500.0, py::arg("layout") = "plus",
-           py::arg("ground_z") = 0.0, py::arg("params") = py::none(),
-           "n vehicles; rate_hz physics and control rate; layout 'plus' or 'x'; ground_z the "
-           "ground height in m (None: no ground); params a QuadParams (Table I by default; its "
-           "layout and ground_z are replaced by the arguments).")
+           py::arg("n"), py::arg("rate_hz") = 500.0, py::arg("layout") = py::none(),
+           py::arg("ground_z") = 0.0, py::arg("params") = py::none(), py::arg("controller") = "se3",
+           py::arg("px4") = py::none(), py::arg("ardupilot") = py::none(),
+           "n vehicles; rate_hz physics and control rate; layout 'plus' or 'x' (None: the "
+           "params' own, 'plus' in Table I); ground_z the ground height in m (None: no ground); "
+           "params a QuadParams (Table I by default; its ground_z is replaced); controller 'se3', "
+           "'px4' or 'ardupilot' with their Px4Params / ArduPilotParams.")
       .def("__len__", &VehicleBank::size)
       .def_property_readonly("n", &VehicleBank::size)
       .def_property_readonly("time_s", &VehicleBank::time_s, "simulated time, s")
@@ -414,7 +428,7 @@ void BindSimulate(py::module_& m) {
         const py::ssize_t n = b.size();
         py::array_t<double> position({n, py::ssize_t(3)}), velocity({n, py::ssize_t(3)}),
             quaternion({n, py::ssize_t(4)}), rates({n, py::ssize_t(3)}), thrust(n),
-            rotor({n, py::ssize_t(4)});
+            rotor({n, py::ssize_t(4)}), tilt_setpoint(n);
         py::array_t<bool> armed(n), on_ground(n), saturated(n);
         auto p = position.mutable_unchecked<2>();
         auto v = velocity.mutable_unchecked<2>();
@@ -437,6 +451,7 @@ void BindSimulate(py::module_& m) {
           armed.mutable_at(i) = b.armed(static_cast<int>(i));
           on_ground.mutable_at(i) = s.on_ground;
           saturated.mutable_at(i) = b.saturated(static_cast<int>(i));
+          tilt_setpoint.mutable_at(i) = b.tilt_setpoint(static_cast<int>(i));
         }
         py::dict d;
         d["position"] = position;
@@ -448,10 +463,12 @@ void BindSimulate(py::module_& m) {
         d["armed"] = armed;
         d["on_ground"] = on_ground;
         d["saturated"] = saturated;
+        d["tilt_setpoint"] = tilt_setpoint;
         d["time_s"] = b.time_s();
         return d;
       },
       "Dict of arrays: position (N, 3) ENU m, velocity (N, 3) ENU m/s, quaternion (N, 4) "
       "w x y z body->ENU, angular_velocity (N, 3) body rad/s, thrust (N,) N, rotor_speed (N, 4) "
-      "rad/s, armed, on_ground, saturated (N,) bool, time_s float s.");
+      "rad/s, armed, on_ground, saturated (N,) bool, tilt_setpoint (N,) rad (autopilot "
+      "controllers; 0 under SE(3)), time_s float s.");
 }

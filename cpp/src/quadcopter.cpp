@@ -52,9 +52,25 @@ std::string QuadParams::IsValid() const {
         << HoverRotorSpeed() << " rad/s; ";
   }
   if (std::isinf(ground_z)) e << "ground_z must be finite or NaN (no ground); ";
+  for (int a = 0; a < 3; ++a) {
+    if (!(std::isfinite(drag_linear[a]) && drag_linear[a] >= 0))
+      e << "drag_linear[" << a << "] must be >= 0 N s/m, got " << drag_linear[a] << "; ";
+    if (!(std::isfinite(drag_quadratic[a]) && drag_quadratic[a] >= 0))
+      e << "drag_quadratic[" << a << "] must be >= 0 N s^2/m^2, got " << drag_quadratic[a] << "; ";
+  }
+  if (!(std::isfinite(angular_drag) && angular_drag >= 0))
+    e << "angular_drag must be >= 0 N m s/rad, got " << angular_drag << "; ";
   std::string s = e.str();
   if (s.size() >= 2) s.resize(s.size() - 2);
   return s;
+}
+
+Eigen::Vector3d QuadParams::DragForce(const Eigen::Matrix3d& R, const Eigen::Vector3d& v,
+                                      const Eigen::Vector3d& wind) const {
+  const Eigen::Vector3d vb = R.transpose() * (v - wind);
+  const Eigen::Vector3d fb =
+      -(drag_linear.cwiseProduct(vb) + drag_quadratic.cwiseProduct(vb.cwiseAbs().cwiseProduct(vb)));
+  return R * fb;
 }
 
 Mixer::Mixer(const QuadParams& p) {
@@ -110,6 +126,7 @@ QuadModel::QuadModel(const QuadParams& params) : params_(params), mixer_(params)
   if (!problem.empty()) throw std::invalid_argument("quadcopter parameters: " + problem);
   inertia_ = params.Inertia();
   inv_inertia_ = inertia_.cwiseInverse();
+  has_drag_ = params.has_drag();
 }
 
 Vector4 QuadModel::WrenchOf(const Vector4& w, const Vector4& efficiency) const {
@@ -133,7 +150,7 @@ struct QuadModel::Deriv {
 
 void QuadModel::Derivative(const QuadState& s, const Vector4& w, const Vector4& w_cmd,
                            const Eigen::Vector3d& force, const Vector4& eff, Deriv* d,
-                           const Vector4* held_wrench) const {
+                           const Vector4* held_wrench, const Eigen::Vector3d& wind) const {
   // Without motor lag the rotor speeds, hence the wrench, are constant over the step.
   const Vector4 u = held_wrench ? *held_wrench : WrenchOf(w, eff);
   const Eigen::Quaterniond& q = s.attitude;
@@ -145,13 +162,18 @@ void QuadModel::Derivative(const QuadState& s, const Vector4& w, const Vector4& 
   d->dv = (u[0] * inv_m) * z_b + force * inv_m;
   d->dv.z() -= params_.gravity;
   const Eigen::Vector3d& om = s.angular_velocity;
+  Eigen::Vector3d tau = u.tail<3>();
+  if (has_drag_) {
+    d->dv += inv_m * params_.DragForce(q.toRotationMatrix(), s.velocity, wind);
+    tau -= params_.angular_drag * om;
+  }
   d->dq = 0.5 * Eigen::Vector4d(-q.x() * om.x() - q.y() * om.y() - q.z() * om.z(),
                                 q.w() * om.x() + q.y() * om.z() - q.z() * om.y(),
                                 q.w() * om.y() + q.z() * om.x() - q.x() * om.z(),
                                 q.w() * om.z() + q.x() * om.y() - q.y() * om.x());
   Eigen::Vector3d h = inertia_.cwiseProduct(om);
   h.z() += params_.rotor_inertia * Mixer::NetRotorSpeed(w);
-  d->dw = inv_inertia_.cwiseProduct(u.tail<3>() - om.cross(h));
+  d->dw = inv_inertia_.cwiseProduct(tau - om.cross(h));
   if (params_.motor_time_constant_s > 0) {
     d->drotor = (w_cmd - w) / params_.motor_time_constant_s;
   } else {
@@ -160,7 +182,8 @@ void QuadModel::Derivative(const QuadState& s, const Vector4& w, const Vector4& 
 }
 
 void QuadModel::Step(QuadState* state, const Vector4& rotor_cmd, double dt,
-                     const Eigen::Vector3d& force_enu, const Vector4& rotor_efficiency) const {
+                     const Eigen::Vector3d& force_enu, const Vector4& rotor_efficiency,
+                     const Eigen::Vector3d& wind_enu) const {
   QuadState& s = *state;
   const bool lag = params_.motor_time_constant_s > 0;
   if (!lag) s.rotor_speed = rotor_cmd;
@@ -195,13 +218,13 @@ void QuadModel::Step(QuadState* state, const Vector4& rotor_cmd, double dt,
     held = WrenchOf(rotor_cmd, rotor_efficiency);
     u = &held;
   }
-  Derivative(s, s.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k1, u);
+  Derivative(s, s.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k1, u, wind_enu);
   add(s, k1, 0.5 * dt, &tmp);
-  Derivative(tmp, tmp.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k2, u);
+  Derivative(tmp, tmp.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k2, u, wind_enu);
   add(s, k2, 0.5 * dt, &tmp);
-  Derivative(tmp, tmp.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k3, u);
+  Derivative(tmp, tmp.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k3, u, wind_enu);
   add(s, k3, dt, &tmp);
-  Derivative(tmp, tmp.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k4, u);
+  Derivative(tmp, tmp.rotor_speed, rotor_cmd, force_enu, rotor_efficiency, &k4, u, wind_enu);
   const double w6 = dt / 6.0;
   s.position += w6 * (k1.dr + 2 * k2.dr + 2 * k3.dr + k4.dr);
   s.velocity += w6 * (k1.dv + 2 * k2.dv + 2 * k3.dv + k4.dv);

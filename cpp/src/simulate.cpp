@@ -14,11 +14,19 @@ namespace dcdc {
 ControllerKind ParseControllerKind(const std::string& name) {
   if (name == "iofl") return ControllerKind::kIofl;
   if (name == "se3") return ControllerKind::kSe3;
-  throw std::invalid_argument("controller must be 'iofl' or 'se3', got '" + name + "'");
+  if (name == "px4") return ControllerKind::kPx4;
+  if (name == "ardupilot") return ControllerKind::kArduPilot;
+  throw std::invalid_argument("controller must be 'iofl', 'se3', 'px4' or 'ardupilot', got '" + name + "'");
 }
 
 const char* ControllerKindName(ControllerKind kind) {
-  return kind == ControllerKind::kIofl ? "iofl" : "se3";
+  switch (kind) {
+    case ControllerKind::kIofl: return "iofl";
+    case ControllerKind::kSe3: return "se3";
+    case ControllerKind::kPx4: return "px4";
+    case ControllerKind::kArduPilot: return "ardupilot";
+  }
+  return "unknown";
 }
 
 StartMode ParseStartMode(const std::string& name) {
@@ -53,9 +61,15 @@ std::string SimulationOptions::IsValid(int num_agents, double plan_duration_s) c
   if (controller == ControllerKind::kIofl) {
     const std::string p = iofl.IsValid();
     if (!p.empty()) sep() << "iofl: " << p;
-  } else {
+  } else if (controller == ControllerKind::kSe3) {
     const std::string p = se3.IsValid();
     if (!p.empty()) sep() << "se3: " << p;
+  } else if (controller == ControllerKind::kPx4) {
+    const std::string p = px4.IsValid();
+    if (!p.empty()) sep() << "px4: " << p;
+  } else {
+    const std::string p = ardupilot.IsValid();
+    if (!p.empty()) sep() << "ardupilot: " << p;
   }
   if (!(wind.mean_mps.allFinite() && std::isfinite(wind.gust_mps) && wind.gust_mps >= 0 &&
         std::isfinite(wind.gust_period_s) && wind.gust_period_s > 0 &&
@@ -161,6 +175,8 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
   const double duration = opt.duration_s > 0 ? opt.duration_s : tf - t0;
   const long long K = std::max<long long>(1, std::llround(duration * opt.rate_hz));
   const bool use_iofl = opt.controller == ControllerKind::kIofl;
+  const bool use_autopilot =
+      opt.controller == ControllerKind::kPx4 || opt.controller == ControllerKind::kArduPilot;
   const int order = use_iofl ? 4 : 2;
   const bool lag = qp.motor_time_constant_s > 0;
 
@@ -175,6 +191,11 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
   std::vector<IoflController> iofl;
   const Se3Controller se3(qp, opt.se3);
   if (use_iofl) iofl.assign(n, IoflController(qp, opt.iofl));
+  std::vector<Autopilot> autopilot;
+  if (use_autopilot)
+    autopilot.assign(n, Autopilot(opt.controller == ControllerKind::kPx4 ? AutopilotKind::kPx4
+                                                                         : AutopilotKind::kArduPilot,
+                                  qp, opt.px4, opt.ardupilot));
   for (int i = 0; i < n; ++i) {
     Reference r;
     r.position = ref[0].col(i);
@@ -190,6 +211,7 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
       st[i] = model.Hover(r.position, opt.yaw_rad);
       if (use_iofl) iofl[i].Reset(qp.HoverThrust(), 0.0);
     }
+    if (use_autopilot) autopilot[i].Reset(st[i].velocity);
   }
 
   std::vector<Vector4> efficiency(n, Vector4::Ones()), rotor_cmd(n);
@@ -294,6 +316,13 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
         out.rotor_speed.setZero();
       } else if (use_iofl) {
         out = iofl[i].Step(meas, r, rotor_cmd[i], dt);
+      } else if (use_autopilot) {
+        const AutopilotOutput a = autopilot[i].Step(meas, r, dt);
+        out = a.control;
+        if (settled) {
+          if (a.tilt_limited) ++res.tilt_limited_steps;
+          res.max_tilt_setpoint_rad = std::max(res.max_tilt_setpoint_rad, a.tilt_setpoint_rad);
+        }
       } else {
         out = se3.Compute(meas, r, rotor_cmd[i]);
       }
@@ -356,16 +385,15 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
       break;
     }
     for (int i = 0; i < n; ++i) {
-      Eigen::Vector3d force = Eigen::Vector3d::Zero();
+      Eigen::Vector3d force = Eigen::Vector3d::Zero(), wind = Eigen::Vector3d::Zero();
       if (windy) {
         const double w = 2.0 * M_PI * t / opt.wind.gust_period_s;
         const Eigen::Vector3d& ph = gust_phase[i];
-        const Eigen::Vector3d wind =
-            opt.wind.mean_mps + opt.wind.gust_mps * Eigen::Vector3d(std::sin(w + ph.x()), std::sin(w + ph.y()),
-                                                                    0.25 * std::sin(w + ph.z()));
+        wind = opt.wind.mean_mps + opt.wind.gust_mps * Eigen::Vector3d(std::sin(w + ph.x()), std::sin(w + ph.y()),
+                                                                       0.25 * std::sin(w + ph.z()));
         force = opt.wind.drag_n_s_per_m * (wind - st[i].velocity);
       }
-      model.Step(&st[i], rotor_cmd[i], dt, force, efficiency[i]);
+      model.Step(&st[i], rotor_cmd[i], dt, force, efficiency[i], wind);
     }
     ++res.steps;
   }

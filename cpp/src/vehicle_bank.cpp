@@ -15,6 +15,12 @@ std::string VehicleBankOptions::IsValid() const {
   if (!q.empty()) e << (e.tellp() > 0 ? "; " : "") << "quadcopter: " << q;
   const std::string g = gains.IsValid();
   if (!g.empty()) e << (e.tellp() > 0 ? "; " : "") << "gains: " << g;
+  if (controller == ControllerKind::kIofl)
+    e << (e.tellp() > 0 ? "; " : "") << "controller must be se3, px4 or ardupilot (iofl needs a plan's snap)";
+  const std::string a = controller == ControllerKind::kPx4         ? px4.IsValid()
+                        : controller == ControllerKind::kArduPilot ? ardupilot.IsValid()
+                                                                   : std::string();
+  if (!a.empty()) e << (e.tellp() > 0 ? "; " : "") << ControllerKindName(controller) << ": " << a;
   return e.str();
 }
 
@@ -39,7 +45,13 @@ VehicleBank::VehicleBank(int n, const VehicleBankOptions& options)
       efficiency_(n, Vector4::Ones()),
       rotor_cmd_(n, Vector4::Zero()),
       armed_(n, 0),
-      saturated_(n, 0) {
+      saturated_(n, 0),
+      tilt_setpoint_(n, 0.0) {
+  if (options_.controller == ControllerKind::kPx4 || options_.controller == ControllerKind::kArduPilot) {
+    const AutopilotKind kind =
+        options_.controller == ControllerKind::kPx4 ? AutopilotKind::kPx4 : AutopilotKind::kArduPilot;
+    autopilot_.assign(n, Autopilot(kind, options_.quad, options_.px4, options_.ardupilot));
+  }
   for (int i = 0; i < n; ++i) SetSpawn(i, Eigen::Vector3d::Zero());
 }
 
@@ -68,10 +80,12 @@ void VehicleBank::SetSpawn(int i, const Eigen::Vector3d& position_enu) {
   setpoint_[i].position = s.position;
   setpoint_position_raw_[i] = s.position;
   setpoint_yaw_raw_[i] = 0.0;
+  if (!autopilot_.empty()) autopilot_[i].Reset(s.velocity);
 }
 
 void VehicleBank::SetArmed(int i, bool armed) {
   Check(i);
+  if (armed && !armed_[i] && !autopilot_.empty()) autopilot_[i].Reset(state_[i].velocity);
   armed_[i] = armed ? 1 : 0;
   if (!armed) {
     rotor_cmd_[i].setZero();
@@ -134,7 +148,14 @@ long long VehicleBank::Step(double duration_s) {
         }
         const double yaw = setpoint_yaw_raw_[i];
         r.yaw = std::isnan(yaw) ? EulerZYX(meas.rotation).z() : yaw;
-        const ControlOutput out = controller_.Compute(meas, r, rotor_cmd_[i]);
+        ControlOutput out;
+        if (autopilot_.empty()) {
+          out = controller_.Compute(meas, r, rotor_cmd_[i]);
+        } else {
+          const AutopilotOutput a = autopilot_[i].Step(meas, r, dt_);
+          out = a.control;
+          tilt_setpoint_[i] = a.tilt_setpoint_rad;
+        }
         rotor_cmd_[i] = out.rotor_speed;
         saturated_[i] = out.saturated ? 1 : 0;
       } else {

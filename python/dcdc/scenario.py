@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import _core
+from . import profiles as _profiles
 
 _BUILTIN_PACKAGE = "dcdc.scenarios"
 
@@ -91,7 +92,7 @@ _DISTANCE = dict(low=0.0, high=1e3, unit="m")
 # Schema: section -> {key: _Key}; take() checks kinds and ranges.
 _SCHEMA: dict[str, dict[str, _Key]] = {
     "": {"name": _STR, "description": _STR, "path": _TABLE, "time": _TABLE, "weights": _TABLE,
-         "safety": _TABLE, "team": _TABLE, "agents": _TABLES, "fit": _TABLE},
+         "safety": _TABLE, "team": _TABLE, "agents": _TABLES, "fit": _TABLE, "vehicle": _TABLE},
     "path": {"type": _STR,
              "a": _Key("float", 0.0, _MAX_COORDINATE_M, "m", low_open=True),
              "b": _Key("float", 0.0, _MAX_COORDINATE_M, "m", low_open=True),
@@ -119,6 +120,14 @@ _SCHEMA: dict[str, dict[str, _Key]] = {
             "reference": _Key("float", **_WEIGHT),
             "max_iterations": _Key("int", 1, _MAX_ITERATIONS),
             "linear_solver": _STR, "targets": _TABLES},
+    # [vehicle]: a profile and overrides of its body and autopilot
+    # (dcdc.profiles; the autopilot's own parameter names are checked by
+    # the profile, each against its own range).
+    "vehicle": {"profile": _STR, "layout": _STR,
+                **{k: _Key("vec3" if k in _profiles.VECTOR_KEYS else "float", low, high, unit)
+                   for k, (low, high, unit, _) in _profiles.BODY_KEYS.items()},
+                **{k: _Key("float", -1e6, 1e6)
+                   for name in ("px4", "ardupilot") for k in _profiles.autopilot_keys(name)}},
     "fit.targets": {"agents": _Key("agents", **_ID), "time": _Key("float", **_TIME),
                     "window": _Key("floats", **_TIME), "samples": _Key("int", 2, _MAX_SAMPLES),
                     "positions": _Key("vec3s", **_POSITION),
@@ -174,6 +183,12 @@ class Scenario:
     data: dict[str, Any] = field(repr=False)
     text: str | None = field(default=None, repr=False)
     fit: dict[str, Any] = field(default_factory=dict, repr=False)
+    vehicle: dict[str, Any] = field(default_factory=lambda: {"profile": "paper"}, repr=False)
+
+    def profile(self) -> _profiles.Profile:
+        """The [vehicle] table as a :class:`dcdc.profiles.Profile` (paper by default)."""
+        overrides = {k: v for k, v in self.vehicle.items() if k != "profile"}
+        return _profiles.profile(self.vehicle.get("profile", "paper"), overrides)
 
     @property
     def required_m(self) -> float:
@@ -454,6 +469,7 @@ class _Loader:
 
         team, team_data, agents_data = self._team(data)
         fit_data = self._fit(data, team, t0, tf, control_points)
+        vehicle_data = self._vehicle(data)
 
         normalised = {
             "name": name or default_name,
@@ -465,11 +481,35 @@ class _Loader:
             "team": team_data,
             "agents": agents_data,
             "fit": fit_data,
+            "vehicle": vehicle_data,
         }
         return Scenario(
             name=normalised["name"], description=description, team=team, path=path,
             t0=t0, tf=tf, degree=degree, control_points=control_points, delta_m=delta,
-            epsilon_m=epsilon, source=self.label, data=normalised, fit=fit_data)
+            epsilon_m=epsilon, source=self.label, data=normalised, fit=fit_data,
+            vehicle=vehicle_data)
+
+    def _vehicle(self, data: dict[str, Any]) -> dict[str, Any]:
+        table = self.take(data, "vehicle", "", "", default={})
+        self.check_keys(table, "vehicle", "vehicle")
+        name = self.take(table, "profile", "vehicle", "vehicle", default="paper")
+        if name not in _profiles.NAMES:
+            self.fail(f"vehicle.profile must be one of {', '.join(_profiles.NAMES)}, got {name!r}",
+                      "vehicle", "profile")
+        out: dict[str, Any] = {"profile": name}
+        allowed = set(_profiles.BODY_KEYS) | {"layout"} | set(_profiles.autopilot_keys(name))
+        for key in table:
+            if key == "profile":
+                continue
+            if key not in allowed:
+                self.fail(f"vehicle.{key} is not a parameter of the {name!r} profile", "vehicle", key)
+            out[key] = self.take(table, key, "vehicle", "vehicle")
+        try:
+            _profiles.profile(name, {k: v for k, v in out.items() if k != "profile"})
+        except ValueError as error:
+            bad = next((k for k in out if k in str(error)), None)
+            self.fail(str(error), "vehicle", bad)
+        return out
 
     def _path(self, table: dict[str, Any]):
         self.check_keys(table, "path", "path")
@@ -724,6 +764,11 @@ def dump_toml(data: dict[str, Any]) -> str:
     for agent in data["agents"]:
         out += ["", "[[agents]]"]
         for key, value in agent.items():
+            out.append(f"{key} = {_value(value)}")
+    vehicle = data.get("vehicle")
+    if vehicle and vehicle != {"profile": "paper"}:
+        out += ["", "[vehicle]"]
+        for key, value in vehicle.items():
             out.append(f"{key} = {_value(value)}")
     fit = data.get("fit")
     if fit:

@@ -19,6 +19,7 @@ from typing import Any, Callable, Iterable, Mapping
 import numpy as np
 
 from . import _core
+from . import profiles as _profiles
 from .plan import Plan, PlanError, load_plan, read_npz
 from .scenario import load_scenario_text
 
@@ -105,7 +106,8 @@ _SUMMARY_KEYS = (
     "min_actual_distance_m", "min_distance_pair", "min_distance_time_s",
     "delta_m", "epsilon_m", "tracking_within_delta", "distance_above_2epsilon", "certificate_held",
     "saturated", "saturated_steps", "saturated_vehicles", "near_singular_steps",
-    "non_finite_steps", "max_tilt_deg", "max_rotor_speed_rad_s",
+    "non_finite_steps", "max_tilt_deg", "max_tilt_setpoint_deg", "tilt_limited_steps",
+    "max_rotor_speed_rad_s",
     "steps", "vehicle_steps", "seconds", "vehicle_steps_per_second", "vehicle", "disturbances",
 )
 
@@ -145,7 +147,7 @@ def _set(options: Any, prefix: str, values: Mapping[str, Any] | None, allowed: I
         setattr(options, f"{prefix}_{key}", value)
 
 
-def simulate(plan: Plan, controller: str = "iofl", rate_hz: float = 1000.0,
+def simulate(plan: Plan, controller: str | None = None, rate_hz: float = 1000.0,
              duration_s: float | None = None, record_rate_hz: float = 50.0,
              start: str = "matched", settle_s: float = 5.0,
              delta_m: float | None = None, epsilon_m: float | None = None,
@@ -154,11 +156,17 @@ def simulate(plan: Plan, controller: str = "iofl", rate_hz: float = 1000.0,
              wind: Mapping[str, Any] | None = None, noise: Mapping[str, Any] | None = None,
              rotor_failures: Iterable[tuple] = (), lost_vehicles: Iterable[tuple] = (),
              distance_check_every: int = 1,
-             progress: Callable[[float, float], Any] | None = None) -> SimulationResult:
+             progress: Callable[[float, float], Any] | None = None,
+             profile: _profiles.Profile | str | None = None) -> SimulationResult:
     """Fly `plan` in closed loop; returns a :class:`SimulationResult`.
 
-    controller: "iofl" (feedback linearization, needs the plan's snap) or
-      "se3" (geometric, position/velocity/acceleration references).
+    profile: the vehicle profile flown (a :class:`dcdc.profiles.Profile` or
+      its name; None: the scenario's [vehicle] table, ``paper`` by default).
+      It gives the body (unless `quad` is given) and the controller.
+    controller: None (the profile's: "iofl" for paper, "px4", "ardupilot"),
+      "iofl" (feedback linearization, needs the plan's snap), "se3"
+      (geometric), "px4" or "ardupilot" (the autopilots' cascades,
+      position/velocity/acceleration references like a MAVLink setpoint).
     rate_hz: physics and control rate, Hz. record_rate_hz: recorded samples
       per second (<= 0: summary only). Memory: T x N x 33 values of 8 bytes.
     duration_s: simulated seconds from the plan's t0 (None: the whole plan).
@@ -175,8 +183,16 @@ def simulate(plan: Plan, controller: str = "iofl", rate_hz: float = 1000.0,
       False to stop early (summary["completed"] is then False).
     """
     scenario = plan.scenario
+    if profile is None:
+        profile = scenario.profile()
+    elif isinstance(profile, str):
+        profile = _profiles.profile(profile)
     options = _core.SimulationOptions()
-    options.controller = controller
+    options.controller = controller or profile.controller
+    if profile.px4 is not None:
+        options.px4 = profile.px4
+    if profile.ardupilot is not None:
+        options.ardupilot = profile.ardupilot
     options.rate_hz = rate_hz
     options.record_rate_hz = record_rate_hz
     options.duration_s = 0.0 if duration_s is None else float(duration_s)
@@ -188,8 +204,7 @@ def simulate(plan: Plan, controller: str = "iofl", rate_hz: float = 1000.0,
     options.epsilon_m = scenario.epsilon_m if epsilon_m is None else epsilon_m
     options.yaw_rad = yaw_rad
     options.distance_check_every = distance_check_every
-    if quad is not None:
-        options.quad = quad
+    options.quad = quad if quad is not None else profile.quad
     if iofl_gains is not None:
         options.iofl_gains = iofl_gains
     if se3_gains is not None:
@@ -213,6 +228,10 @@ def simulate(plan: Plan, controller: str = "iofl", rate_hz: float = 1000.0,
     ids = np.array(plan.agent_ids)
     arrays = {k: raw[k] for k in RECORDED}
     summary = _summary(raw, options, ids, wind, noise, failures, options.lost_vehicles)
+    summary["vehicle"]["profile"] = profile.name
+    summary["vehicle"]["drag_linear"] = [float(v) for v in options.quad.drag_linear]
+    summary["vehicle"]["drag_quadratic"] = [float(v) for v in options.quad.drag_quadratic]
+    summary["vehicle"]["tilt_max_deg"] = profile.tilt_max_deg
     return SimulationResult(t=raw["t"], agent_ids=ids, arrays=arrays, summary=summary,
                             scenario_toml=scenario.to_toml(), params=plan.params.copy())
 
@@ -248,6 +267,8 @@ def _summary(raw: dict, options: Any, ids: np.ndarray, wind, noise, failures, lo
         "near_singular_steps": int(raw["near_singular_steps"]),
         "non_finite_steps": int(raw["non_finite_steps"]),
         "max_tilt_deg": float(np.degrees(raw["max_tilt_rad"])),
+        "max_tilt_setpoint_deg": float(np.degrees(raw["max_tilt_setpoint_rad"])),
+        "tilt_limited_steps": int(raw["tilt_limited_steps"]),
         "max_rotor_speed_rad_s": raw["max_rotor_speed"],
         "steps": int(raw["steps"]),
         "vehicle_steps": int(raw["vehicle_steps"]),

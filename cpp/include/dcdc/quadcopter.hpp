@@ -30,9 +30,12 @@
 // Equations of motion (state r, v, q, omega, and with motor lag the rotor
 // speeds w):
 //   r_dot     = v
-//   m v_dot   = -m g e3 + T R e3 + F_ext                    (F_ext: wind drag)
+//   m v_dot   = -m g e3 + T R e3 + R F_d + F_ext              (F_ext: external force)
+//   F_d       = -D1 v_b - D2 |v_b| v_b,  v_b = R^T (v - w)     (body drag, per axis;
+//               w: the wind velocity; D1, D2 = 0 in Table I)
 //   q_dot     = 1/2 q (x) (0, omega)
-//   J w_dot   = tau - omega x (J omega + I_r Omega_r e3)     (Euler + gyroscopic)
+//   J w_dot   = tau - k_w omega - omega x (J omega + I_r Omega_r e3)
+//               (Euler + gyroscopic + angular damping k_w, 0 in Table I)
 //   w_i_dot   = (w_cmd_i - w_i) / tau_motor                 (optional lag)
 // Without motor lag the rotor speeds are held constant over a step (zero-order
 // hold). The rotor's own angular acceleration torque (I_r dOmega_r/dt) is
@@ -75,6 +78,14 @@ struct QuadParams {
   // First-order motor lag time constant, s; 0 = rotors reach the commanded
   // speed instantly.
   double motor_time_constant_s = 0.0;
+  // Aerodynamic drag on the body, per body axis (x, y, z): linear D1 in
+  // N s/m and quadratic D2 in N s^2/m^2 of the air-relative velocity, and
+  // an angular damping k_w in N m s/rad. Zero in Table I (the paper's model
+  // has none); PX4's SIH has D1 = 1 N s/m on every axis, ArduPilot's SITL
+  // quad a quadratic drag (docs/simulator.md, "Vehicle profiles").
+  Eigen::Vector3d drag_linear = Eigen::Vector3d::Zero();
+  Eigen::Vector3d drag_quadratic = Eigen::Vector3d::Zero();
+  double angular_drag = 0.0;
   // Ground plane height (ENU z, m): a vehicle cannot go below it. NaN = no
   // ground. Contact is a non-bouncing, high-friction floor: a vehicle that
   // touches it stops (v = 0, omega = 0), is set level (yaw kept) and stays
@@ -89,6 +100,12 @@ struct QuadParams {
   double HoverThrust() const { return mass_kg * gravity; }
   double MaxThrust() const { return 4.0 * thrust_factor * MaxRotorSpeed() * MaxRotorSpeed(); }
   bool has_ground() const { return std::isfinite(ground_z); }
+  bool has_drag() const {
+    return drag_linear.any() || drag_quadratic.any() || angular_drag != 0.0;
+  }
+  // The body drag force R F_d (ENU, N) at velocity v in wind w (ENU, m/s).
+  Eigen::Vector3d DragForce(const Eigen::Matrix3d& R, const Eigen::Vector3d& v,
+                            const Eigen::Vector3d& wind) const;
   Eigen::Vector3d Inertia() const { return {ixx, iyy, izz}; }
   // Empty when valid, else what is wrong (names the field and value).
   std::string IsValid() const;
@@ -143,11 +160,13 @@ class QuadModel {
   // Advances `state` by dt seconds with RK4 under commanded rotor speeds
   // `rotor_cmd` (rad/s, already within limits) and an external force
   // `force_enu` (N, held over the step). `rotor_efficiency` scales each
-  // rotor's thrust and torque (1 = healthy, 0 = failed). Applies the ground
+  // rotor's thrust and torque (1 = healthy, 0 = failed); `wind_enu` (m/s)
+  // is the air's velocity the body drag acts against. Applies the ground
   // plane when the model has one. Deterministic; no allocation.
   void Step(QuadState* state, const Vector4& rotor_cmd, double dt,
             const Eigen::Vector3d& force_enu = Eigen::Vector3d::Zero(),
-            const Vector4& rotor_efficiency = Vector4::Ones()) const;
+            const Vector4& rotor_efficiency = Vector4::Ones(),
+            const Eigen::Vector3d& wind_enu = Eigen::Vector3d::Zero()) const;
 
   // The wrench (T, tau) the rotors produce at speeds w.
   Vector4 WrenchOf(const Vector4& w, const Vector4& efficiency = Vector4::Ones()) const;
@@ -158,11 +177,12 @@ class QuadModel {
   struct Deriv;
   void Derivative(const QuadState& s, const Vector4& w, const Vector4& w_cmd,
                   const Eigen::Vector3d& force, const Vector4& eff, Deriv* d,
-                  const Vector4* held_wrench) const;
+                  const Vector4* held_wrench, const Eigen::Vector3d& wind) const;
 
   QuadParams params_;
   Mixer mixer_;
   Eigen::Vector3d inertia_, inv_inertia_;
+  bool has_drag_ = false;
 };
 
 }  // namespace dcdc

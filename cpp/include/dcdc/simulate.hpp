@@ -28,14 +28,18 @@
 #include <string>
 #include <vector>
 
+#include "dcdc/autopilot.hpp"
 #include "dcdc/control.hpp"
 #include "dcdc/deformation.hpp"
 #include "dcdc/quadcopter.hpp"
 
 namespace dcdc {
 
-enum class ControllerKind { kIofl, kSe3 };
-ControllerKind ParseControllerKind(const std::string& name);  // "iofl" | "se3"
+// The paper's controllers (control.hpp) and the autopilots of the vehicle
+// profiles px4 and ardupilot (autopilot.hpp: position, velocity and
+// acceleration references only, like a MAVLink setpoint).
+enum class ControllerKind { kIofl, kSe3, kPx4, kArduPilot };
+ControllerKind ParseControllerKind(const std::string& name);  // "iofl" | "se3" | "px4" | "ardupilot"
 const char* ControllerKindName(ControllerKind kind);
 
 enum class StartMode {
@@ -47,7 +51,8 @@ enum class StartMode {
 };
 StartMode ParseStartMode(const std::string& name);  // "matched" | "rest"
 
-// Wind: force F = drag (w(t) - v) on each vehicle, with
+// Wind: force F = drag (w(t) - v) on each vehicle (and the body drag of
+// QuadParams, if any, acts on v - w(t)), with
 // w(t) = mean + gust (sin(2 pi t / period + phi_x), sin(... + phi_y),
 //                     0.25 sin(... + phi_z)), phases random per vehicle
 // (from the noise seed). gust_mps = 0 and mean = 0: no wind.
@@ -99,6 +104,8 @@ struct SimulationOptions {
   QuadParams quad;
   IoflOptions iofl;
   Se3Gains se3;
+  Px4Params px4;              // controller kPx4
+  ArduPilotParams ardupilot;  // controller kArduPilot
   WindOptions wind;
   NoiseOptions noise;
   std::vector<RotorFailure> rotor_failures;
@@ -144,6 +151,11 @@ struct SimulationResult {
   long long near_singular_steps = 0; // IOFL fallback vehicle-steps
   long long non_finite_steps = 0;
   double max_tilt_rad = 0.0;         // after settle_s
+  // Autopilot controllers only: vehicle-steps whose tilt or thrust setpoint
+  // was cut by the autopilot's limits (after settle_s), and the largest
+  // tilt setpoint (rad).
+  long long tilt_limited_steps = 0;
+  double max_tilt_setpoint_rad = 0.0;
   double max_rotor_speed = 0.0;      // rad/s, over the run
   bool tracking_within_delta = false;     // max_tracking_error_m <= delta
   bool distance_above_2epsilon = false;   // min_actual_distance_m > 2 epsilon
@@ -168,7 +180,8 @@ double MinChebyshevDistance(const Eigen::Matrix3Xd& points, const std::vector<st
                             std::vector<int>* order, int* i, int* j);
 
 // ---------------------------------------------------------------------------
-// VehicleBank: N independent vehicles under the SE(3) controller, commanded
+// VehicleBank: N independent vehicles under the SE(3) controller or an
+// autopilot (controller kPx4 / kArduPilot), commanded
 // by position / velocity / acceleration / yaw setpoints (what MAVLink
 // SET_POSITION_TARGET_LOCAL_NED carries), for the SITL harness. Vehicles
 // start at rest, disarmed, on the ground (z = ground_z). Disarmed vehicles
@@ -182,6 +195,9 @@ struct VehicleBankOptions {
     return p;
   }();
   Se3Gains gains;
+  ControllerKind controller = ControllerKind::kSe3;  // se3 | px4 | ardupilot
+  Px4Params px4;
+  ArduPilotParams ardupilot;
   std::string IsValid() const;
 };
 
@@ -215,6 +231,8 @@ class VehicleBank {
   const QuadState& state(int i) const { return state_.at(i); }
   bool armed(int i) const { return armed_.at(i) != 0; }
   bool saturated(int i) const { return saturated_.at(i) != 0; }
+  // Tilt of the autopilot's attitude setpoint, rad (0 under SE(3)).
+  double tilt_setpoint(int i) const { return tilt_setpoint_.at(i); }
   // Thrust the rotors produce now, N.
   double thrust(int i) const;
 
@@ -224,6 +242,7 @@ class VehicleBank {
   VehicleBankOptions options_;
   QuadModel model_;
   Se3Controller controller_;
+  std::vector<Autopilot> autopilot_;  // one per vehicle with an autopilot controller
   double dt_;
   long long steps_ = 0;
   double remainder_s_ = 0.0;
@@ -234,6 +253,7 @@ class VehicleBank {
   std::vector<Vector4> efficiency_;
   std::vector<Vector4> rotor_cmd_;
   std::vector<std::uint8_t> armed_, saturated_;
+  std::vector<double> tilt_setpoint_;
 };
 
 }  // namespace dcdc

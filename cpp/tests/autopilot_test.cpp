@@ -1,0 +1,152 @@
+#include "dcdc/autopilot.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+namespace dcdc {
+namespace {
+
+constexpr double kDeg = M_PI / 180.0;
+
+// PX4 SIH's quadcopter (parameters.json of the reference flights): 1 kg,
+// 4 x 5 N, linear drag 1 N s/m, motor lag 50 ms.
+QuadParams SihQuad() {
+  QuadParams q;
+  q.mass_kg = 1.0;
+  q.ixx = q.iyy = 0.025;
+  q.izz = 0.03;
+  q.layout = RotorLayout::kX;
+  q.arm_m = 0.2 * std::sqrt(2.0);
+  q.thrust_factor = 5e-6;
+  q.max_rotor_speed = 1000.0;  // 5 N per rotor
+  q.drag_factor = 1e-7;
+  q.drag_linear = Eigen::Vector3d::Constant(1.0);
+  q.angular_drag = 0.025;
+  q.motor_time_constant_s = 0.05;
+  return q;
+}
+
+struct Flight {
+  double max_tilt_sp = 0, final_tilt_sp = 0, final_speed = 0, final_error = 0;
+  bool limited = false;
+};
+
+// Flies `kind` on `quad` for `seconds` at 1 kHz from hover at the origin
+// after `ref(t)`.
+template <class RefFn>
+Flight Fly(AutopilotKind kind, const QuadParams& quad, double seconds, RefFn ref,
+           const Px4Params& px4 = Px4Params(), const ArduPilotParams& ap = ArduPilotParams()) {
+  const QuadModel model(quad);
+  Autopilot pilot(kind, quad, px4, ap);
+  QuadState s = model.Hover(Eigen::Vector3d(0, 0, 10));
+  Vector4 cmd = s.rotor_speed;
+  Flight f;
+  const double dt = 1e-3;
+  for (int k = 0; k * dt < seconds; ++k) {
+    const Reference r = ref(k * dt);
+    const Measurement x{s.position, s.velocity, s.attitude.toRotationMatrix(), s.angular_velocity};
+    const AutopilotOutput out = pilot.Step(x, r, dt);
+    cmd = out.control.rotor_speed;
+    f.max_tilt_sp = std::max(f.max_tilt_sp, out.tilt_setpoint_rad);
+    f.final_tilt_sp = out.tilt_setpoint_rad;
+    f.limited = f.limited || out.tilt_limited;
+    model.Step(&s, cmd, dt);
+    f.final_error = (s.position - r.position).cwiseAbs().maxCoeff();
+  }
+  f.final_speed = s.velocity.head<2>().norm();
+  return f;
+}
+
+Reference Hold(double) {
+  Reference r;
+  r.position = {0, 0, 10};
+  return r;
+}
+
+// Straight line along x at `speed`, started from rest with a 1 s ramp of
+// constant acceleration, position/velocity/acceleration consistent.
+auto Line(double speed) {
+  return [speed](double t) {
+    Reference r;
+    const double ramp = 1.0, a = speed / ramp;
+    if (t < ramp) {
+      r.position = {0.5 * a * t * t, 0, 10};
+      r.velocity = {a * t, 0, 0};
+      r.acceleration = {a, 0, 0};
+    } else {
+      r.position = {0.5 * a * ramp * ramp + speed * (t - ramp), 0, 10};
+      r.velocity = {speed, 0, 0};
+    }
+    return r;
+  };
+}
+
+TEST(Autopilot, Px4HoldsHover) {
+  const Flight f = Fly(AutopilotKind::kPx4, SihQuad(), 5.0, Hold);
+  EXPECT_LT(f.final_error, 0.01);
+  EXPECT_FALSE(f.limited);
+}
+
+TEST(Autopilot, ArduPilotHoldsHover) {
+  const Flight f = Fly(AutopilotKind::kArduPilot, SihQuad(), 5.0, Hold);
+  EXPECT_LT(f.final_error, 0.02);
+}
+
+// At 5 m/s the drag (5 N) on 1 kg needs atan(5 / 9.81) = 27 degrees: PX4's
+// integrator finds it (the feed-forward is zero at constant speed) and the
+// lag decays.
+TEST(Autopilot, Px4IntegratorCarriesTheDrag) {
+  Px4Params px4;
+  px4.thr_hover = 0;  // the true hover thrust: no vertical offset to integrate away
+  const Flight f = Fly(AutopilotKind::kPx4, SihQuad(), 40.0, Line(5.0), px4);
+  EXPECT_NEAR(f.final_speed, 5.0, 0.05);
+  EXPECT_LT(f.final_error, 0.1);
+  EXPECT_NEAR(f.final_tilt_sp / kDeg, std::atan(5.0 / 9.81) / kDeg, 0.5);
+  EXPECT_FALSE(f.limited);
+}
+
+// At 12 m/s the drag needs 50.7 degrees, beyond MPC_TILTMAX_AIR = 45: the
+// setpoint stays at the limit and the vehicle cannot pass 9.81 m/s.
+TEST(Autopilot, Px4TiltLimitBinds) {
+  const Flight f = Fly(AutopilotKind::kPx4, SihQuad(), 20.0, Line(12.0));
+  EXPECT_TRUE(f.limited);
+  EXPECT_NEAR(f.max_tilt_sp / kDeg, 45.0, 0.01);
+  EXPECT_LT(f.final_speed, 9.9);
+  EXPECT_GT(f.final_speed, 9.0);
+  EXPECT_GT(f.final_error, 10.0);
+}
+
+TEST(Autopilot, ArduPilotAngleMaxBinds) {
+  const Flight f = Fly(AutopilotKind::kArduPilot, SihQuad(), 20.0, Line(12.0));
+  EXPECT_TRUE(f.limited);
+  EXPECT_NEAR(f.max_tilt_sp / kDeg, 30.0, 0.01);
+  EXPECT_LT(f.final_speed, 9.81 * std::tan(30 * kDeg) + 0.05);  // drag = m g tan(30 deg)
+}
+
+TEST(Autopilot, InvalidParametersNameThemselves) {
+  Px4Params p;
+  p.tilt_max_deg = 95;
+  try {
+    Autopilot a(AutopilotKind::kPx4, SihQuad(), p, ArduPilotParams());
+    FAIL() << "accepted MPC_TILTMAX_AIR = 95";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("MPC_TILTMAX_AIR"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("95"), std::string::npos) << e.what();
+  }
+}
+
+TEST(QuadModel, LinearDragTerminalVelocity) {
+  // A level vehicle pushed by a constant 3 N along x with 1 N s/m of drag
+  // coasts at 3 m/s.
+  QuadParams q = SihQuad();
+  q.motor_time_constant_s = 0;
+  const QuadModel model(q);
+  QuadState s = model.Hover(Eigen::Vector3d::Zero());
+  for (int k = 0; k < 20000; ++k) model.Step(&s, s.rotor_speed, 1e-3, Eigen::Vector3d(3, 0, 0));
+  EXPECT_NEAR(s.velocity.x(), 3.0, 1e-6);
+  EXPECT_NEAR(s.velocity.z(), 0.0, 1e-9);
+}
+
+}  // namespace
+}  // namespace dcdc

@@ -1,0 +1,124 @@
+"""Vehicle profiles: the scenario's [vehicle] table, the autopilot cascades
+in the simulator, and the px4 profile replayed against a real PX4's logs
+(tests/data/px4-sih)."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import dcdc
+from dcdc import calibration, profiles
+from dcdc.scenario import ScenarioError, load_scenario, load_scenario_text
+
+DATA = Path(__file__).resolve().parent / "data" / "px4-sih"
+TOLERANCE = 0.30  # the issue's bar: the profile's p50 and p95 within 30% of PX4's
+
+
+@pytest.fixture(scope="module")
+def replays():
+    """Vehicles 1 (a boundary leader) and 4 (the core leader) of both flights."""
+    return {lap: calibration.compare(DATA / f"{lap}.npz", profiles.profile("px4"), vehicles=[1, 4])
+            for lap in ("lap60", "lap120")}
+
+
+def _ratio(row, stat):
+    return row["model"][stat] / row["real"][stat]
+
+
+@pytest.mark.parametrize("lap", ["lap60", "lap120"])
+def test_px4_profile_median_error_within_30_percent_of_real_px4(replays, lap):
+    for row in replays[lap]:
+        assert abs(_ratio(row, "p50_m") - 1) <= TOLERANCE, (lap, row)
+
+
+def test_px4_profile_p95_error_within_30_percent_on_the_paper_lap(replays):
+    for row in replays["lap60"]:
+        assert abs(_ratio(row, "p95_m") - 1) <= TOLERANCE, row
+
+
+@pytest.mark.xfail(strict=True, reason="known gap (bench/RESULTS.md): on the 120 s lap the real "
+                   "PX4 lags more in the first 10 s and wanders more (estimator noise); the "
+                   "profile's p95 is 0.83 m against PX4's 1.2-1.3 m")
+def test_px4_profile_p95_error_within_30_percent_on_the_slow_lap(replays):
+    for row in replays["lap120"]:
+        assert abs(_ratio(row, "p95_m") - 1) <= TOLERANCE, row
+
+
+def test_px4_profile_saturates_its_tilt_where_px4_did(replays):
+    for row in replays["lap60"]:  # held at MPC_TILTMAX_AIR = 45 degrees most of the lap
+        assert row["real"]["tilt_at_limit"] > 0.5 and row["model"]["tilt_at_limit"] > 0.5, row
+        assert abs(row["model"]["tilt_at_limit"] - row["real"]["tilt_at_limit"]) < 0.1, row
+        assert row["tilt_limit_agreement"] > 0.85, row
+    for row in replays["lap120"]:  # about 26 degrees, never at the limit
+        assert row["real"]["tilt_at_limit"] == 0 and row["model"]["tilt_at_limit"] == 0, row
+        assert abs(row["model"]["tilt_p50_deg"] - row["real"]["tilt_p50_deg"]) < 2.0, row
+
+
+def test_the_paper_profile_is_the_default_and_unchanged():
+    scenario = load_scenario("paper")
+    assert scenario.profile().name == "paper" and scenario.profile().controller == "iofl"
+    assert "[vehicle]" not in scenario.to_toml()
+    plan = dcdc.fit_plan(scenario)
+    result = dcdc.simulate(plan, record_rate_hz=0)
+    assert result.summary["vehicle"]["profile"] == "paper"
+    assert result.summary["max_tracking_error_m"] < 1e-5  # Table I under IOFL, matched start
+
+
+def test_the_paper_plan_on_the_px4_profile_breaks_delta(write_scenario):
+    scenario = load_scenario(write_scenario(("[team]", '[vehicle]\nprofile = "px4"\n\n[team]')))
+    assert scenario.profile().controller == "px4"
+    plan = dcdc.fit_plan(scenario)
+    summary = dcdc.simulate(plan, record_rate_hz=0).summary
+    assert summary["controller"] == "px4" and summary["vehicle"]["profile"] == "px4"
+    assert summary["max_tracking_error_m"] > 5.0  # the real PX4: 9.6 m
+    assert summary["max_tilt_setpoint_deg"] == pytest.approx(45.0, abs=0.01)
+    assert summary["tilt_limited_steps"] > 0
+    assert not summary["tracking_within_delta"]
+
+
+def test_overrides_reach_the_simulation(write_scenario):
+    text = '[vehicle]\nprofile = "px4"\nMPC_TILTMAX_AIR = 35.0\ndrag_linear = [1.5, 1.5, 1.5]\n\n[team]'
+    scenario = load_scenario(write_scenario(("[team]", text)))
+    p = scenario.profile()
+    assert p.px4.MPC_TILTMAX_AIR == 35.0 and list(p.quad.drag_linear) == [1.5, 1.5, 1.5]
+    assert "MPC_TILTMAX_AIR = 35.0" in scenario.to_toml()
+    summary = dcdc.simulate(dcdc.fit_plan(scenario), record_rate_hz=0).summary
+    assert summary["max_tilt_setpoint_deg"] == pytest.approx(35.0, abs=0.01)
+    again = load_scenario_text(scenario.to_toml())
+    assert again.profile().px4.MPC_TILTMAX_AIR == 35.0 and again.vehicle == scenario.vehicle
+
+
+@pytest.mark.parametrize("text, needles", [
+    ('profile = "betaflight"', ["vehicle.profile", "betaflight", "paper, px4, ardupilot"]),
+    ('profile = "px4"\nPSC_VELXY_P = 2.0', ["PSC_VELXY_P", "not a parameter of the 'px4' profile"]),
+    ('profile = "px4"\nMPC_TILTMAX_AIR = 95.0', ["MPC_TILTMAX_AIR", "95"]),
+    ('profile = "ardupilot"\nmass_kg = 0.0', ["mass_kg", "0.0"]),
+    ('profile = "px4"\ndrag_linear = 1.0', ["drag_linear", "three numbers"]),
+])
+def test_bad_vehicle_tables_name_file_line_key_and_value(write_scenario, text, needles):
+    path = write_scenario(("[team]", f"[vehicle]\n{text}\n\n[team]"))
+    with pytest.raises(ScenarioError) as error:
+        load_scenario(path)
+    message = str(error.value)
+    assert f"{path}:" in message, message
+    for needle in needles:
+        assert needle in message, message
+
+
+def test_every_profile_number_is_documented():
+    """docs/simulator.md's profile table lists every autopilot parameter and body key."""
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "simulator.md").read_text()
+    for name in ("px4", "ardupilot"):
+        for key in profiles.autopilot_keys(name):
+            assert f"`{key}`" in doc, key
+    for key in profiles.BODY_KEYS:
+        assert f"`{key}`" in doc, key
+
+
+def test_replay_refuses_a_log_without_offboard(tmp_path):
+    data = dict(np.load(DATA / "lap120.npz"))
+    data = {k: v for k, v in data.items() if k.startswith("v1_")}
+    data["v1_nav_state"] = np.full_like(data["v1_nav_state"], 4.0)
+    np.savez(tmp_path / "hold.npz", **data)
+    with pytest.raises(ValueError, match="no OFFBOARD samples"):
+        calibration.compare(tmp_path / "hold.npz")

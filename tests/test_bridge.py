@@ -166,12 +166,15 @@ def _spawn(args, **kw):
 
 
 class _Sitl:
-    """dcdc-sitl as a process under the tiny plan's start, stopped on exit."""
+    """dcdc-sitl as a process under the tiny plan's start, flying the plan's
+    own vehicle profile (paper: the 3 s lap needs 9 m/s^2 that only Table I
+    under SE(3) tracks within delta), stopped on exit."""
 
     def __init__(self, plan, n, *flags):
         self.port = free_ports(n)
         self.proc = _spawn([script("dcdc-sitl"), "--vehicles", str(n), "--udp",
-                            f"127.0.0.1:{self.port}", "--spawn", str(plan), "--shared-port", *flags])
+                            f"127.0.0.1:{self.port}", "--spawn", str(plan), "--profile", str(plan),
+                            "--shared-port", *flags])
         self.ready = self.proc.stdout.readline()
 
     def __enter__(self):
@@ -193,7 +196,7 @@ def test_command_line_flight_on_the_wall_clock(tiny_plan, tmp_path):
     the default): the checks that are about real time, with generous margins."""
     n = 4
     with _Sitl(tiny_plan, n, "--settle", "1") as sitl:
-        assert sitl.ready.startswith("ready: 4 vehicles (px4), system ids 1..4, sending to shared "
+        assert sitl.ready.startswith("ready: 4 vehicles (px4, paper profile), system ids 1..4, sending to shared "
                                      f"port 127.0.0.1:{sitl.port}"), sitl.ready
         assert "clock 1x wall" in sitl.ready
         log = tmp_path / "flight.npz"

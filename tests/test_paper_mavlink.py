@@ -22,11 +22,13 @@ def test_paper_plan_over_lossy_mavlink(tmp_path):
     n = len(plan.agent_ids)
     port = free_ports(n)
     sitl = subprocess.Popen([script("dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{port}",
-                             "--spawn", str(tmp_path / "paper.npz"), "--loss", "0.2", "--seed", "7",
+                             "--spawn", str(tmp_path / "paper.npz"), "--profile", str(tmp_path / "paper.npz"),
+                             "--loss", "0.2", "--seed", "7",
                              "--stats", "--lockstep"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             stdin=subprocess.DEVNULL)
     try:
-        assert sitl.stdout.readline().startswith("ready: 16 vehicles")
+        # The scenario's own vehicle (paper: Table I), as `dcdc run` flies it.
+        assert sitl.stdout.readline().startswith("ready: 16 vehicles (px4, paper profile)")
         link = UdpLinks("127.0.0.1", port, n)
         link.open()
         try:

@@ -122,3 +122,12 @@ def test_replay_refuses_a_log_without_offboard(tmp_path):
     np.savez(tmp_path / "hold.npz", **data)
     with pytest.raises(ValueError, match="no OFFBOARD samples"):
         calibration.compare(tmp_path / "hold.npz")
+
+
+def test_dcdc_sitl_flies_its_autopilots_profile_by_default():
+    from dcdc_sitl.harness import Harness, HarnessOptions
+
+    assert Harness(HarnessOptions()).vehicle_profile().name == "px4"
+    assert Harness(HarnessOptions(autopilot="ardupilot")).vehicle_profile().name == "ardupilot"
+    assert Harness(HarnessOptions(profile="paper")).vehicle_profile().controller == "iofl"
+    assert "profile" in (HarnessOptions(profile="betaflight").check() or "")

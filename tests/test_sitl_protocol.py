@@ -319,7 +319,7 @@ def test_several_processes_share_the_team(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         ready = proc.stdout.readline()
-        assert ready.startswith("ready: 4 vehicles (px4), system ids 1..2") and "2 processes" in ready
+        assert ready.startswith("ready: 4 vehicles (px4, px4 profile), system ids 1..2") and "2 processes" in ready
         for link in range(2):
             conn = gcs(port + link)
             seen = set()

@@ -87,7 +87,7 @@ def fly(plan_path: str | FilePath, log_path: str | FilePath, summary_path: str |
     links = -(-n // 250) if shared else n
     port = free_port_block(links)
     sitl_cmd = [console_script("dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{port}",
-                "--spawn", str(plan_path), "--rate", f"{physics_hz:g}"]
+                "--spawn", str(plan_path), "--profile", str(plan_path), "--rate", f"{physics_hz:g}"]
     bridge_cmd = [console_script("dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan", str(plan_path),
                   "--rate", f"{rate_hz:g}", "--log", str(log_path), "--summary", str(summary_path)]
     if shared:

@@ -99,6 +99,19 @@ def _timed(spec: str, flag: str, n: int, with_rotor: bool = False):
     return (vehicle - 1, rotor, t) if with_rotor else (vehicle - 1, t)
 
 
+def _profile(value: str | None):
+    """--profile: a profile name, or the [vehicle] table of a plan or scenario."""
+    if value is None or value in ("paper", "px4", "ardupilot"):
+        return value
+    from dcdc.plan import load_plan
+    from dcdc.scenario import load_scenario
+    try:
+        scenario = load_plan(value).scenario if value.endswith(".npz") else load_scenario(value)
+        return scenario.profile()
+    except (OSError, ValueError) as error:
+        raise UsageError(f"--profile {value}: {error}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="dcdc-sitl",
@@ -122,6 +135,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4",
                    help="whose dialect: PX4 streams telemetry unasked; ArduPilot sends only "
                         "HEARTBEAT until asked (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM)")
+    p.add_argument("--profile", default=None, metavar="NAME|PLAN|SCENARIO",
+                   help="the vehicles' body and autopilot: paper (Table I under SE(3)), px4 (PX4 "
+                        "SIH's quad under PX4's position control) or ardupilot, or the [vehicle] "
+                        "table of a plan or scenario file (default: the --autopilot's own)")
     p.add_argument("--settle", type=float, default=None, metavar="SECONDS",
                    help="estimator settle time after boot, simulated s: arming is refused until "
                         "then (default as a cold-started SITL vehicle: PX4 8, ArduPilot 30)")
@@ -194,7 +211,8 @@ def options_from_args(args) -> HarnessOptions:
         delay_s=args.delay, jitter_s=args.jitter, reorder=args.reorder, seed=args.seed,
         silence=silence, rotor_failures=rotors, lockstep=args.lockstep,
         speed=args.speed if args.speed is not None else (math.inf if args.lockstep else 1.0),
-        vehicle_clock_rate=args.clock_rate, settle_s=args.settle)
+        vehicle_clock_rate=args.clock_rate, settle_s=args.settle,
+        profile=_profile(args.profile))
     if args.lockstep and args.processes > 1:
         raise UsageError("--lockstep needs one process (--processes 1): one simulated clock")
     problem = options.check()

@@ -89,7 +89,11 @@ class HarnessOptions:
     seed: int = 0                     # fault injection randomness
     silence: dict = field(default_factory=dict)   # index -> time s: stops answering from then
     rotor_failures: list = field(default_factory=list)  # (index, rotor, time s)
-    layout: str = "plus"              # rotor layout of the vehicle bank
+    layout: str | None = None         # rotor layout of the vehicle bank (None: the profile's)
+    # The vehicles' body and autopilot (dcdc.profiles): a profile name, or a
+    # dcdc.profiles.Profile (a scenario's [vehicle] table); None: the
+    # autopilot's own profile (px4 -> "px4", ardupilot -> "ardupilot").
+    profile: object = None
     first_index: int = 0              # team index of this process's first vehicle (--processes)
 
     def check(self) -> str | None:
@@ -110,6 +114,8 @@ class HarnessOptions:
             return f"ports {self.port}..{top} are outside 1..65535"
         if self.autopilot not in ("px4", "ardupilot"):
             return f"autopilot must be px4 or ardupilot, got {self.autopilot!r}"
+        if isinstance(self.profile, str) and self.profile not in ("paper", "px4", "ardupilot"):
+            return f"vehicle profile must be paper, px4 or ardupilot, got {self.profile!r}"
         if self.settle_s is not None and not 0 <= self.settle_s <= 600:
             return f"settle time must be in [0, 600] s, got {self.settle_s:g}"
         if not (0.01 <= self.speed <= 1000 or (self.lockstep and self.speed == math.inf)):
@@ -252,6 +258,14 @@ class Harness:
         self._started = False
 
     # --------------------------------------------------------------- set-up
+    def vehicle_profile(self):
+        """The dcdc.profiles.Profile the vehicles fly."""
+        from dcdc import profiles
+        p = self.options.profile
+        if p is None:
+            p = self.options.autopilot
+        return profiles.profile(p) if isinstance(p, str) else p
+
     def start(self) -> None:
         o = self.options
         n = o.vehicles
@@ -265,7 +279,8 @@ class Harness:
             except ImportError:
                 raise RuntimeError("dcdc.VehicleBank is missing: this dcdc build has no vehicle "
                                    "simulator (issue 5); rebuild from a tree that has it") from None
-            self._bank = VehicleBank(n, rate_hz=o.rate_hz, layout=o.layout, ground_z=o.ground_z)
+            self._bank = VehicleBank(n, rate_hz=o.rate_hz, layout=o.layout, ground_z=o.ground_z,
+                                     **self.vehicle_profile().bank_kwargs())
         self.bank = self._bank
         self.bank.set_positions(spawns)
         self.rng = np.random.default_rng(o.seed)
@@ -367,7 +382,8 @@ class Harness:
             if n > PX4_LAST_OWN_PORT + 1:
                 where += f" (vehicles {PX4_LAST_OWN_PORT + 1}..{n} all to {top}, as PX4)"
         sysids = f"1..{min(n, o.per_link if o.shared_port else 250)}"
-        return (f"ready: {n} vehicle{'s' if n > 1 else ''} ({o.autopilot}), system ids {sysids}, "
+        return (f"ready: {n} vehicle{'s' if n > 1 else ''} ({o.autopilot}, "
+                f"{self.vehicle_profile().name} profile), system ids {sysids}, "
                 f"sending to {where}, physics {o.rate_hz:g} Hz, telemetry {o.telemetry_hz:g} Hz"
                 f"{', signed' if o.signing_key else ''}, clock "
                 + ("lockstep" + (f" (at most {o.speed:g}x)" if math.isfinite(o.speed) else "")

@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dcdc.plan import load_plan
+
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 SUMMARY_KEYS = ("certified", "clearance_lower_bound_m", "required_m", "sim_max_tracking_error_m",
@@ -65,3 +67,45 @@ def test_short_paper_run_flies_over_mavlink(run_dcdc, write_scenario, tmp_path):
         assert list(flight["agent_ids"]) == list(range(1, 17))
     assert (out / "report.html").exists()
     assert set(summary["seconds_per_stage"]) >= {"bounds", "plan", "certify", "simulate", "fly", "report"}
+
+
+def _px4_short(write_scenario):
+    return write_scenario(("tf = 60.0", "tf = 12.0"), ("[team]", '[vehicle]\nprofile = "px4"\n\n[team]'))
+
+
+def test_run_does_not_fly_a_plan_predicted_above_delta(run_dcdc, write_scenario, tmp_path):
+    """The paper plan on the px4 profile: predicted metres off, not flown, a factor proposed."""
+    out = tmp_path / "out"
+    result = run_dcdc("run", str(_px4_short(write_scenario)), "-o", str(out), "--json", timeout=600)
+    assert result.returncode == 1, result.stderr[-2000:]
+    summary = json.loads(result.stdout)
+    assert summary["profile"] == "px4" and summary["certified"] and not summary["ok"]
+    assert summary["delta_predicted_m"] > 2.0 and not summary["predicted_within_delta"]
+    assert 2.0 < summary["retime_suggested"] < 8.0 and summary["retime_applied"] == 1.0
+    assert "above delta" in summary["flight_skipped"] and "--retime auto" in summary["flight_skipped"]
+    assert not (out / "flight.npz").exists()
+    assert f"needs {summary['retime_suggested']:g}x its duration" in result.stderr
+    prediction = json.loads((out / "prediction.json").read_text())
+    factors = [k for k, _ in prediction["search"]["tries"]]
+    errors = dict(prediction["search"]["tries"])
+    assert errors[summary["retime_suggested"]] <= 0.5  # the factor found is within delta ...
+    # ... and the smallest tried, to the two decimals it is rounded up to
+    assert all(errors[k] > 0.5 for k in factors if k < summary["retime_suggested"] - 0.01)
+
+
+def test_run_retime_auto_flies_the_retimed_plan_within_delta(run_dcdc, write_scenario, tmp_path):
+    out = tmp_path / "out"
+    result = run_dcdc("run", str(_px4_short(write_scenario)), "-o", str(out), "--retime", "auto",
+                      "--json", timeout=900)
+    summary = json.loads(result.stdout)
+    assert result.returncode == 0, (summary, result.stderr[-3000:])
+    assert summary["ok"] and summary["retime_applied"] == summary["retime_suggested"] > 1.0
+    assert summary["duration_s"] == pytest.approx(12.0 * summary["retime_applied"])
+    assert summary["delta_predicted_m"] <= summary["delta_m"]
+    assert summary["delta_flown_m"] <= summary["delta_m"]   # on dcdc-sitl's px4 profile
+    retimed, original = load_plan(out / "plan.npz"), load_plan(out / "plan-original.npz")
+    assert retimed.tf == pytest.approx(original.tf * summary["retime_applied"])
+    assert json.loads((out / "certificate.json").read_text())["clearance_lower_bound_m"] == \
+        pytest.approx(original.certify()["clearance_lower_bound_m"], abs=1e-9)
+    report = (out / "report.html").read_text()
+    assert "Tracking: delta assumed, predicted, flown" in report and "px4" in report

@@ -214,6 +214,10 @@ void Autopilot::Reset(const Eigen::Vector3d& velocity) {
   limited_ = false;
 }
 
+void Autopilot::PreloadIntegrator(const Eigen::Vector3d& acceleration) {
+  integral_.head<2>() = acceleration.head<2>();
+}
+
 void Autopilot::Px4Position(const Measurement& x, const Reference& ref, double dt) {
   const Px4Params& c = px4_;
   const double g = params_.gravity;

@@ -211,7 +211,14 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
       st[i] = model.Hover(r.position, opt.yaw_rad);
       if (use_iofl) iofl[i].Reset(qp.HoverThrust(), 0.0);
     }
-    if (use_autopilot) autopilot[i].Reset(st[i].velocity);
+    if (use_autopilot) {
+      autopilot[i].Reset(st[i].velocity);
+      // Matched: in steady flight, the velocity loop already carries the drag.
+      if (opt.start == StartMode::kMatched && qp.has_drag())
+        autopilot[i].PreloadIntegrator(
+            -qp.DragForce(st[i].attitude.toRotationMatrix(), st[i].velocity, Eigen::Vector3d::Zero()) /
+            qp.mass_kg);
+    }
   }
 
   std::vector<Vector4> efficiency(n, Vector4::Ones()), rotor_cmd(n);

@@ -208,16 +208,58 @@ def cmd_plan(args: argparse.Namespace) -> int:
     except PlanNotCertified as error:
         print(f"dcdc plan: {error}; no plan written", file=sys.stderr)
         return EXIT_NOT_CERTIFIED
+    if args.duration is not None:
+        from .retime import factor_for_duration, retime
+
+        try:
+            plan = retime(plan, factor_for_duration(plan, args.duration))
+        except ValueError as error:
+            raise UsageError(f"--duration {args.duration:g}: {error}") from None
     plan.save(args.output)
+    from .feasibility import feasibility, feasibility_lines
+
     report = {k: v for k, v in plan.report.items() if k != "params"}
+    report["feasibility"] = feasibility(plan)
     if args.json:
         json.dump(report, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        print("\n".join(_report_lines(report)))
+        print("\n".join(_report_lines(report) + feasibility_lines(report["feasibility"])))
         print(f"wrote {args.output}")
     return EXIT_OK
 
+
+
+def cmd_retime(args: argparse.Namespace) -> int:
+    from .plan import load_plan
+    from .retime import check_factor, factor_for_duration, retime
+
+    plan = load_plan(args.plan)
+    try:
+        factor = (factor_for_duration(plan, args.duration) if args.duration is not None
+                  else check_factor(args.factor))
+        out = retime(plan, factor)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    out.save(args.output)
+
+    def peak_speed(p):
+        t = np.linspace(p.t0, p.tf, 601)
+        return float(np.linalg.norm(p.derivative(t, 1), axis=2).max())
+
+    result = {"input": args.plan, "output": args.output, "factor": factor,
+              "duration_s": [plan.tf - plan.t0, out.tf - out.t0],
+              "peak_speed_mps": [peak_speed(plan), peak_speed(out)],
+              "total_factor": out.time_scale}
+    if args.json:
+        json.dump(result, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(f"{args.plan}: x{factor:g}: {plan.tf - plan.t0:g} s -> {out.tf - out.t0:g} s, peak speed "
+              f"{result['peak_speed_mps'][0]:.2f} -> {result['peak_speed_mps'][1]:.2f} m/s "
+              f"(same geometry, same certified clearance)")
+        print(f"wrote {args.output}")
+    return EXIT_OK
 
 
 def cmd_certify(args: argparse.Namespace) -> int:
@@ -225,6 +267,9 @@ def cmd_certify(args: argparse.Namespace) -> int:
 
     plan = load_plan(args.plan)
     cert = plan.certify(args.delta, args.epsilon, args.segment)
+    from .feasibility import feasibility, feasibility_lines
+
+    cert["feasibility"] = feasibility(plan)
     if args.json:
         json.dump(cert, sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -246,6 +291,7 @@ def cmd_certify(args: argparse.Namespace) -> int:
               f"{cert['max_constraint_violation']:.1e})")
         print(f"  {cert['segments']} segments of {cert['segment_s']:.3g} s, largest interpolation "
               f"error bound {cert['max_interpolation_error_m']:.2e} m, {cert['seconds']:.3f} s")
+        print("\n".join(feasibility_lines(cert["feasibility"])))
     return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
 
 
@@ -398,10 +444,21 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                  "seed": args.seed}
     failures = [_parse_event(s, "--fail-rotor", 3) for s in args.fail_rotor]
     losses = [_parse_event(s, "--lose", 2) for s in args.lose]
-    quad = _core.QuadParams(layout=args.layout, motor_time_constant_s=args.motor_lag)
-    print(f"simulating {len(plan.agent_ids)} vehicles of {args.plan} ({args.controller}, "
-          f"{args.rate:g} Hz)...", file=sys.stderr)
-    result = simulate(plan, controller=args.controller, rate_hz=args.rate, duration_s=args.duration,
+    from .profiles import profile as make_profile
+
+    try:
+        vehicle = make_profile(args.profile) if args.profile else plan.scenario.profile()
+    except ValueError as error:
+        raise UsageError(f"--profile: {error}") from None
+    quad = vehicle.quad
+    if args.layout is not None:
+        quad.layout = args.layout
+    if args.motor_lag is not None:
+        quad.motor_time_constant_s = args.motor_lag
+    controller = args.controller or vehicle.controller
+    print(f"simulating {len(plan.agent_ids)} vehicles of {args.plan} ({vehicle.name} profile, "
+          f"{controller}, {args.rate:g} Hz)...", file=sys.stderr)
+    result = simulate(plan, controller=controller, profile=vehicle, rate_hz=args.rate, duration_s=args.duration,
                       record_rate_hz=args.record_rate, start=args.start, settle_s=args.settle,
                       delta_m=args.delta, epsilon_m=args.epsilon, quad=quad, wind=wind, noise=noise,
                       rotor_failures=failures, lost_vehicles=losses, progress=_SimProgress())
@@ -461,7 +518,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     fit_progress = _FitProgress("ceres", None)
     summary = run(scenario, args.output, fly_plan=not args.no_fly, start=args.start, seed=args.seed,
                   certify_policy=args.certify, echo=echo, fit_progress=fit_progress,
-                  sim_progress=_SimProgress(), fly_speed=args.fly_speed)
+                  sim_progress=_SimProgress(), fly_speed=args.fly_speed, retime_policy=args.retime)
     if args.json:
         json.dump(summary, sys.stdout, indent=2, default=numpy_default)
         sys.stdout.write("\n")
@@ -553,8 +610,25 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the plan certificate after the fit: report it, reject an uncertified "
                         "plan (exit 1, nothing written), or repair it by refitting with alpha_min "
                         "raised to the bounds certificate's (default off)")
+    p.add_argument("--duration", type=float, default=None, metavar="SECONDS",
+                   help="retime the fitted plan to last this long (the same geometry, slower or "
+                        "faster; dcdc retime)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(run=cmd_plan)
+
+    p = sub.add_parser(
+        "retime", help="the same plan flown K times slower (or faster)",
+        description="Write the plan with its time scaled by K (t' = K t): the same geometry and "
+                    "the same pairs at the same distances, so the same certified clearance; "
+                    "velocities / K, accelerations / K^2. Prints the old and new duration and "
+                    "peak speed.")
+    p.add_argument("plan", metavar="PLAN.npz")
+    group = p.add_mutually_exclusive_group(required=True)
+    group.add_argument("--factor", type=float, metavar="K", help="K > 1 slower, K < 1 faster")
+    group.add_argument("--duration", type=float, metavar="SECONDS", help="the new plan's length")
+    p.add_argument("-o", "--output", metavar="OUT.npz", required=True)
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.set_defaults(run=cmd_retime)
 
     p = sub.add_parser(
         "certify", help="prove that no two agents of a plan can collide (or say where)",
@@ -567,8 +641,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-axis tracking error bound, m (default: the plan's scenario)")
     p.add_argument("--epsilon", type=float, default=None,
                    help="half-side of each vehicle's box, m (default: the plan's scenario)")
-    p.add_argument("--segment", type=float, default=0.05,
-                   help="segment length of the continuous-time bound, s (default 0.05)")
+    p.add_argument("--segment", type=float, default=None,
+                   help="segment length of the continuous-time bound, s (default 0.05, times the "
+                        "retiming factor of a retimed plan)")
     p.add_argument("--json", action="store_true", help="print the certificate as one JSON object")
     p.set_defaults(run=cmd_certify)
 
@@ -618,6 +693,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-fly", action="store_true", help="stop after the simulation (no MAVLink flight)")
     p.add_argument("--fly-speed", type=flight_speed, default=None, metavar="K|lockstep",
                    help="the flight's clock, as `dcdc fly --speed` (default lockstep)")
+    p.add_argument("--retime", choices=["off", "auto"], default="off",
+                   help="a plan whose predicted tracking error on the scenario's vehicle profile is "
+                        "above delta: off (default) does not fly it and proposes the smallest "
+                        "retiming factor; auto applies that factor and flies the retimed plan")
     p.add_argument("--start", choices=["reference", "random"], default="random",
                    help="initial weights of the fit (default random, as the paper trains)")
     p.add_argument("--seed", type=int, default=1, help="seed of --start random (default 1)")
@@ -656,7 +735,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "assumptions did not hold), 2 on bad input.")
     p.add_argument("plan", metavar="PLAN.npz")
     p.add_argument("-o", "--output", metavar="RESULT.npz", required=True)
-    p.add_argument("--controller", choices=["iofl", "se3"], default="iofl")
+    p.add_argument("--profile", choices=["paper", "px4", "ardupilot"], default=None,
+                   help="vehicle profile (default: the plan scenario's [vehicle], paper: Table I "
+                        "under IOFL)")
+    p.add_argument("--controller", choices=["iofl", "se3", "px4", "ardupilot"], default=None,
+                   help="default: the profile's (iofl for paper)")
     p.add_argument("--rate", type=float, default=1000.0, help="physics and control rate, Hz (default 1000)")
     p.add_argument("--record-rate", type=float, default=50.0,
                    help="recorded samples per second (default 50; 0: summary only)")
@@ -667,9 +750,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds before the tracking error counts (default 5)")
     p.add_argument("--delta", type=float, default=None, help="tracking bound, m (default: the scenario's)")
     p.add_argument("--epsilon", type=float, default=None, help="vehicle half-size, m (default: the scenario's)")
-    p.add_argument("--layout", choices=["plus", "x"], default="plus", help="rotor layout (default plus)")
-    p.add_argument("--motor-lag", type=float, default=0.0, metavar="TAU",
-                   help="first-order motor time constant, s (default 0: none)")
+    p.add_argument("--layout", choices=["plus", "x"], default=None,
+                   help="rotor layout (default: the profile's; plus in Table I)")
+    p.add_argument("--motor-lag", type=float, default=None, metavar="TAU",
+                   help="first-order motor time constant, s (default: the profile's; 0 in Table I)")
     p.add_argument("--wind-gust", type=float, default=0.0, metavar="MPS", help="gust amplitude, m/s")
     p.add_argument("--wind-mean", type=float, nargs=3, default=None, metavar=("E", "N", "U"),
                    help="mean wind, m/s ENU")

@@ -78,13 +78,22 @@ class Plan:
     def max_constraint_violation(self) -> float:
         return self.deformation.max_constraint_violation(self.params)
 
+    @property
+    def time_scale(self) -> float:
+        """How many times slower than the plan it was fitted as (dcdc.retime)."""
+        return float(self.report.get("retimed", {}).get("factor", 1.0))
+
     def certify(self, delta_m: float | None = None, epsilon_m: float | None = None,
-                segment_s: float = 0.05) -> dict[str, Any]:
+                segment_s: float | None = None) -> dict[str, Any]:
         """The plan certificate (cpp/include/dcdc/safety.hpp) as a dict:
         `safe`, `clearance_lower_bound_m` (guaranteed over continuous time),
         `sampled_min_m`, `required_m` = 2 (delta + epsilon), `worst_pair`,
         `worst_time_s`, `containment_ok`, ... delta and epsilon default to
-        the scenario's [safety]."""
+        the scenario's [safety]. segment_s: the certificate's time segments
+        (default 0.05 s, times the retiming factor of a retimed plan, so that
+        its segments map onto the original's)."""
+        if segment_s is None:
+            segment_s = 0.05 * self.time_scale
         options = _core.PlanCertificateOptions()
         options.delta_m = self.scenario.delta_m if delta_m is None else delta_m
         options.epsilon_m = self.scenario.epsilon_m if epsilon_m is None else epsilon_m

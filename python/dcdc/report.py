@@ -47,6 +47,29 @@ LAYER_COLORS = ["#e6550d", "#3182bd", "#31a354", "#756bb1", "#e7ba52", "#17becf"
 
 # ---------------------------------------------------------------- inputs
 
+def _tracking_section(delta: float, prediction: dict | None, sim: dict | None,
+                      flight: dict | None, plan) -> str:
+    """delta assumed by the certificate, predicted on the vehicle profile
+    before the flight, met by the simulation, and flown."""
+    def cell(value):
+        return "-" if value is None else f"{value:.3f} m" + (
+            " (within)" if value <= delta else " (ABOVE delta)")
+
+    p = (prediction or {}).get("prediction") or {}
+    rows = {"delta assumed (the certificate's)": f"{delta:g} m",
+            f"predicted on the '{p.get('profile', plan.scenario.profile().name)}' profile":
+                cell(p.get("max_tracking_error_m")),
+            "simulated (closed loop, matched start)": cell((sim or {}).get("max_tracking_error_m")),
+            "flown (dcdc-sitl over MAVLink)": cell((flight or {}).get("max_tracking_error_m"))}
+    if prediction:
+        suggested = prediction.get("suggested_factor")
+        rows["retiming factor needed"] = "none found up to x64" if suggested is None else f"x{suggested:g}"
+        rows["retiming factor applied"] = f"x{prediction.get('applied_factor', 1.0):g}"
+    rows["plan duration"] = f"{plan.tf - plan.t0:g} s"
+    return ("<section id=\"tracking\"><h2>Tracking: delta assumed, predicted, flown</h2>"
+            + _table(rows) + "</section>")
+
+
 def _read_json(path: FilePath) -> dict[str, Any] | None:
     if not path.exists():
         return None
@@ -553,6 +576,8 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
                     + (_table(_flatten(summary)) if summary else "<p>no run summary (summary.json)</p>")
                     + (f"<ul class=\"notes\">{''.join(f'<li>{html.escape(n)}</li>' for n in notes)}</ul>"
                        if notes else "") + "</section>")
+    sections.append(_tracking_section(delta, _read_json(out_dir / "prediction.json"), sim_summary,
+                                      flight_info, plan))
     sections.append(
         '<section id="view3d"><h2>The team along its path (desired positions)</h2>'
         '<div class="viewer"><canvas id="view" width="900" height="560"></canvas>'

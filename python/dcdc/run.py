@@ -167,15 +167,24 @@ class Stages:
 def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
         start: str = "random", seed: int = 1, certify_policy: str = "repair",
         echo: Callable[[str], Any] = print, fit_progress=None, sim_progress=None,
-        fly_speed: float | None = None) -> dict[str, Any]:
+        fly_speed: float | None = None, retime_policy: str = "off") -> dict[str, Any]:
     """The whole pipeline into `out_dir`; returns the summary (also written
     to ``summary.json``). ``summary["ok"]`` is False when the plan is not
-    certified or the simulation or the flight broke an assumption."""
+    certified, the predicted tracking error is above delta, or the
+    simulation or the flight broke an assumption.
+
+    `retime_policy`: "off" (a plan predicted above delta is not flown; the
+    smallest retiming factor that would bring it under is proposed) or
+    "auto" (that factor is applied, and the retimed plan certified,
+    simulated and flown)."""
+    if retime_policy not in ("off", "auto"):
+        raise ValueError(f"retime must be 'off' or 'auto', got {retime_policy!r}")
     out = FilePath(out_dir)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     stages = Stages(echo)
     team = scenario.team
-    summary: dict[str, Any] = {"scenario": scenario.name, "agents": team.size,
+    vehicle = scenario.profile()
+    summary: dict[str, Any] = {"scenario": scenario.name, "agents": team.size, "profile": vehicle.name,
                                "delta_m": scenario.delta_m, "epsilon_m": scenario.epsilon_m,
                                "required_m": scenario.required_m, "two_epsilon_m": 2 * scenario.epsilon_m}
 
@@ -238,25 +247,75 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     summary.update(certified=bool(cert["safe"]), clearance_lower_bound_m=cert["clearance_lower_bound_m"],
                    worst_pair=cert["worst_pair"])
 
+    def predict_stage():
+        nonlocal plan, cert
+        from .predict import predict_flight, retime_factor
+        from .retime import retime
+
+        prediction = predict_flight(plan, vehicle)
+        record: dict[str, Any] = {"prediction": prediction, "suggested_factor": 1.0, "applied_factor": 1.0}
+        predicted = prediction["max_tracking_error_m"]
+        echo(f"  on the '{vehicle.name}' profile the flight's tracking error will be {predicted:.3f} m "
+             f"(delta {scenario.delta_m:g} m; tilt setpoint up to {prediction['max_tilt_setpoint_deg']:.1f} "
+             f"deg, at the limit {100 * prediction['tilt_limited_fraction']:.0f}% of the time)")
+        if predicted > scenario.delta_m:
+            echo(f"  {predicted - scenario.delta_m:.3f} m above delta: searching the smallest retiming factor")
+            search = retime_factor(plan, vehicle=vehicle, echo=echo)
+            record["search"] = search
+            factor = search["factor"]
+            record["suggested_factor"] = factor
+            if factor is None:
+                echo(f"  even x64 is not enough on the '{vehicle.name}' profile")
+            else:
+                echo(f"  on the '{vehicle.name}' profile this plan needs {factor:g}x its duration "
+                     f"({(plan.tf - plan.t0) * factor:.1f} s) for delta = {scenario.delta_m:g} m")
+                if retime_policy == "auto":
+                    plan.save(out / "plan-original.npz")
+                    plan = retime(plan, factor)
+                    plan.save(out / "plan.npz")
+                    cert = plan.certify()
+                    write_json(out / "certificate.json", cert)
+                    prediction = predict_flight(plan, vehicle)
+                    record["prediction"] = prediction
+                    record["applied_factor"] = factor
+                    echo(f"  --retime auto: flying x{factor:g} ({plan.tf - plan.t0:.1f} s), predicted "
+                         f"{prediction['max_tracking_error_m']:.3f} m; certificate "
+                         f"{'SAFE' if cert['safe'] else 'NOT CERTIFIED'}, clearance >= "
+                         f"{cert['clearance_lower_bound_m']:.4f} m (unchanged by retiming)")
+                else:
+                    echo(f"  not flying it: `dcdc run --retime auto` applies the factor, "
+                         f"`dcdc retime PLAN --factor {factor:g}` writes the retimed plan")
+        write_json(out / "prediction.json", record)
+        return record
+
+    prediction = stages("predict", f"the flight's tracking error on the '{vehicle.name}' profile", predict_stage)
+    predicted = prediction["prediction"]["max_tracking_error_m"]
+    summary.update(delta_predicted_m=predicted, predicted_within_delta=bool(predicted <= scenario.delta_m),
+                   retime_suggested=prediction["suggested_factor"],
+                   retime_applied=prediction["applied_factor"], duration_s=plan.tf - plan.t0,
+                   certified=bool(cert["safe"]), clearance_lower_bound_m=cert["clearance_lower_bound_m"])
+
     def simulate_stage():
         from .simulate import simulate
 
-        result = simulate(plan, controller="iofl", progress=sim_progress)
+        result = simulate(plan, progress=sim_progress)
         result.save(out / "simulation.npz")
         s = result.summary
         write_json(out / "simulation.json", s)
-        echo(f"  IOFL: max tracking error {s['max_tracking_error_m']:.2e} m (delta {scenario.delta_m:g}), "
+        echo(f"  {s['controller']}: max tracking error {s['max_tracking_error_m']:.2e} m (delta {scenario.delta_m:g}), "
              f"min actual distance {s['min_actual_distance_m']:.3f} m (2 epsilon "
              f"{2 * scenario.epsilon_m:g}); {s['vehicle_steps']:,} vehicle-steps in {s['seconds']:.2f} s")
         return s
 
-    sim = stages("simulate", "every vehicle as a Table I quadcopter under IOFL, 1 kHz RK4", simulate_stage)
+    what = ("every vehicle as a Table I quadcopter under IOFL, 1 kHz RK4" if vehicle.name == "paper" else
+            f"every vehicle on the '{vehicle.name}' profile ({vehicle.controller}), 1 kHz RK4")
+    sim = stages("simulate", what, simulate_stage)
     summary.update(sim_max_tracking_error_m=sim["max_tracking_error_m"],
                    sim_min_actual_distance_m=sim["min_actual_distance_m"],
                    sim_assumptions_held=bool(sim["certificate_held"]))
 
     flight = None
-    if fly_plan and cert["safe"]:
+    if fly_plan and cert["safe"] and summary["predicted_within_delta"]:
         def fly_stage():
             try:
                 return fly(out / "plan.npz", out / "flight.npz", out / "flight.json", echo=echo,
@@ -273,10 +332,12 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
             summary["flight_error"] = flight["error"]
     else:
         summary.update(flight_max_tracking_error_m=None, flight_min_distance_m=None,
-                       flight_ok=None, flight_skipped="--no-fly" if not fly_plan else "plan not certified")
+                       flight_ok=None, flight_skipped=_why_not_flown(fly_plan, cert, summary, scenario))
 
     flight_ok = summary["flight_ok"] is not False
+    summary["delta_flown_m"] = summary["flight_max_tracking_error_m"]
     summary["ok"] = bool(summary["certified"] and summary["sim_assumptions_held"] and flight_ok
+                         and summary["predicted_within_delta"]
                          and (fly_plan is False or flight is not None))
     summary["seconds_per_stage"] = stages.seconds
 
@@ -293,6 +354,17 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     return summary
 
 
+def _why_not_flown(fly_plan: bool, cert: dict, summary: dict, scenario: Scenario) -> str:
+    if not fly_plan:
+        return "--no-fly"
+    if not cert["safe"]:
+        return "plan not certified"
+    factor = summary["retime_suggested"]
+    return (f"predicted tracking error {summary['delta_predicted_m']:.3f} m is above delta "
+            f"{scenario.delta_m:g} m; " + (f"retimed x{factor:g} it would fly within delta "
+                                           f"(--retime auto)" if factor else "even x64 is not enough"))
+
+
 def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]:
     """The one-screen summary at the end of ``dcdc run``."""
     def fmt(value, spec=".4f"):
@@ -307,6 +379,12 @@ def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]
         f"{'SAFE' if summary['certified'] else 'NOT CERTIFIED'}",
         f"  alpha_min (bounds)    {fmt(summary['alpha_min'])}   team bounds certified: "
         f"{'yes' if summary['bounds_safe'] else 'no'}",
+        f"  predicted tracking    {fmt(summary['delta_predicted_m'], '.3f')} m   vs delta "
+        f"{summary['delta_m']:g} m on the '{summary['profile']}' profile"
+        + (f", retimed x{summary['retime_applied']:g} ({summary['duration_s']:.1f} s)"
+           if summary["retime_applied"] != 1.0 else
+           f"; needs x{summary['retime_suggested']:g}" if summary["retime_suggested"] not in (None, 1.0)
+           else ""),
         f"  simulation tracking   {fmt(summary['sim_max_tracking_error_m'], '.2e')} m   vs delta "
         f"{summary['delta_m']:g} m;  min distance {fmt(summary['sim_min_actual_distance_m'], '.3f')} m vs "
         f"2 epsilon {summary['two_epsilon_m']:g} m",

@@ -145,6 +145,10 @@ class Autopilot {
   // Clears the integrators and filters (the thrust setpoint starts at
   // hover); `velocity` seeds the velocity-derivative filter.
   void Reset(const Eigen::Vector3d& velocity);
+  // Sets the horizontal velocity-loop integrators to `acceleration` (ENU
+  // m/s^2, z ignored): a vehicle already in steady flight, whose integrator
+  // carries its drag (-F_d / m at its velocity), as a matched start needs.
+  void PreloadIntegrator(const Eigen::Vector3d& acceleration);
   // One physics step of length dt: the position loop runs when its period
   // has elapsed, the attitude and rate loops every step.
   AutopilotOutput Step(const Measurement& x, const Reference& ref, double dt);

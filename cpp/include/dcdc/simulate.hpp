@@ -44,7 +44,8 @@ const char* ControllerKindName(ControllerKind kind);
 
 enum class StartMode {
   // On the plan at t0: position, velocity, attitude, body rates, thrust and
-  // thrust rate from the reference by differential flatness (FlatStateOf).
+  // thrust rate from the reference by differential flatness (FlatStateOf);
+  // an autopilot's velocity integrators already carry the body's drag.
   kMatched,
   // At rest, level, at the formation's start positions, thrust m g.
   kRest,

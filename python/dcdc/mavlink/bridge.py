@@ -148,28 +148,6 @@ def _smoothstep(s):
             60 * s - 180 * s**2 + 120 * s**3)
 
 
-def _quintic(p0, v0, a0, p1, v1, a1, duration):
-    """Per-row quintic from (p0, v0, a0) at 0 to (p1, v1, a1) at duration;
-    returns f(tau) -> (position, velocity, acceleration), tau clamped."""
-    T = duration
-    c0, c1, c2 = p0, v0, a0 / 2
-    d = p1 - (c0 + c1 * T + c2 * T**2)
-    dv = v1 - (c1 + 2 * c2 * T)
-    da = a1 - 2 * c2
-    c3 = (10 * d - 4 * dv * T + da * T**2 / 2) / T**3
-    c4 = (-15 * d + 7 * dv * T - da * T**2) / T**4
-    c5 = (6 * d - 3 * dv * T + da * T**2 / 2) / T**5
-
-    def at(tau):
-        t = min(max(tau, 0.0), T)
-        pos = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
-        vel = c1 + t * (2 * c2 + t * (3 * c3 + t * (4 * c4 + t * 5 * c5)))
-        acc = 2 * c2 + t * (6 * c3 + t * (12 * c4 + t * 20 * c5))
-        return pos, vel, acc
-
-    return at
-
-
 class Bridge:
     def __init__(self, link, plan, options: BridgeOptions | None = None, log=None,
                  vehicles: int | None = None):
@@ -666,11 +644,7 @@ class Bridge:
         # The plan starts (and ends) in motion: a lead-in from rest reaches its
         # start position with its start velocity and acceleration; a lead-out
         # brings every vehicle to rest after its end.
-        v_start = plan.derivative([plan.t0], 1)[0][:n]
-        a_start = plan.derivative([plan.t0], 2)[0][:n]
-        lead_in = max(1.0, 1.5 * float(np.max(np.linalg.norm(v_start, axis=1))) / o.lead_accel_ms2)
-        lead_from = self.start_enu - v_start * lead_in / 2
-        lead = _quintic(lead_from, zeros, zeros, self.start_enu, v_start, a_start, lead_in)
+        lead_in, lead_from, lead = tracking.lead_in(plan, self.start_enu, o.lead_accel_ms2)
         # Climb to the lead-in's first point along a quintic profile.
         dist = np.max(np.linalg.norm(lead_from - climb_from, axis=1))
         duration = max(1.0, 1.875 * dist / o.climb_speed_ms)  # peak speed of the quintic = 1.875 avg
@@ -710,7 +684,7 @@ class Bridge:
         v_end = plan.derivative([plan.tf], 1)[0][:n]
         a_end = plan.derivative([plan.tf], 2)[0][:n]
         lead_out = max(1.0, 1.5 * float(np.max(np.linalg.norm(v_end, axis=1))) / o.lead_accel_ms2)
-        stop = _quintic(p_end, v_end, a_end, p_end + v_end * lead_out / 2, zeros, zeros, lead_out)
+        stop = tracking.quintic(p_end, v_end, a_end, p_end + v_end * lead_out / 2, zeros, zeros, lead_out)
         t_out = self._now()
         self.desired_fn = lambda now: stop(now - t_out)
         self.phase = "hold"

@@ -1,0 +1,108 @@
+"""Dynamic feasibility of a plan on a vehicle profile.
+
+For every agent, over a fine time grid: its peak speed, acceleration and
+jerk, and what flying it needs from the profile's body with its drag: the
+specific force f = a + g e3 - F_d(v) / m (the thrust per unit mass, F_d the
+body drag at the desired velocity in still air, dcdc.profiles), hence the
+tilt angle(f, e3) and the collective thrust m |f|. Each is compared with the
+profile's limit: the tilt limit (MPC_TILTMAX_AIR, ANGLE_MAX), the maximum
+thrust (times MPC_THR_MAX), the autopilot's horizontal speed limit
+(MPC_XY_VEL_MAX, WPNAV_SPEED) and its acceleration limit where it applies
+(MPC_ACC_HOR_MAX: advisory, PX4 does not apply it to offboard setpoints).
+Drag is evaluated with the body level (exact for isotropic drag; for the
+ardupilot body, whose vertical drag differs, a slight underestimate at
+large tilt).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .plan import Plan
+from .profiles import Profile
+
+
+def _drag_acceleration(vehicle: Profile, v: np.ndarray) -> np.ndarray:
+    """F_d / m for velocities v (..., 3), body level."""
+    q = vehicle.quad
+    d1 = np.asarray(q.drag_linear, dtype=float)
+    d2 = np.asarray(q.drag_quadratic, dtype=float)
+    return -(d1 * v + d2 * np.abs(v) * v) / q.mass_kg
+
+
+def limits(vehicle: Profile) -> dict[str, float | None]:
+    """The profile's limits (None where it has none)."""
+    speed = acc = None
+    if vehicle.controller == "px4":
+        speed, acc = vehicle.px4.MPC_XY_VEL_MAX, vehicle.px4.MPC_ACC_HOR_MAX
+    elif vehicle.controller == "ardupilot":
+        speed = vehicle.ardupilot.WPNAV_SPEED
+    return {"tilt_deg": vehicle.tilt_max_deg if vehicle.tilt_max_deg < 90 else None,
+            "thrust_n": vehicle.max_thrust_n, "speed_mps": speed, "acceleration_mps2": acc}
+
+
+def feasibility(plan: Plan, vehicle: Profile | None = None, samples_per_s: float = 20.0,
+                max_samples: int = 4001, chunk_elements: int = 4_000_000) -> dict[str, Any]:
+    """Peaks per agent and overall against the profile's limits; `feasible`
+    is False when the tilt, thrust or speed limit is exceeded (the
+    acceleration limit only advises)."""
+    vehicle = vehicle or plan.scenario.profile()
+    ids = np.array(plan.agent_ids)
+    n = ids.size
+    count = int(min(max_samples, max(101, math.ceil((plan.tf - plan.t0) * samples_per_s) + 1)))
+    grid = np.linspace(plan.t0, plan.tf, count)
+    g = vehicle.quad.gravity
+    names = ("speed_mps", "acceleration_mps2", "jerk_mps3", "tilt_deg", "thrust_n")
+    peak = {k: np.zeros(n) for k in names}
+    when = {k: np.zeros(n) for k in names}
+    step = max(1, chunk_elements // max(1, 3 * n))
+    for c in range(0, count, step):
+        t = grid[c:c + step]
+        v, a, j = (plan.derivative(t, k) for k in (1, 2, 3))
+        f = a - _drag_acceleration(vehicle, v)
+        f[..., 2] += g
+        fn = np.linalg.norm(f, axis=2)
+        values = {"speed_mps": np.linalg.norm(v, axis=2),
+                  "acceleration_mps2": np.linalg.norm(a[..., :2], axis=2),
+                  "jerk_mps3": np.linalg.norm(j, axis=2),
+                  "tilt_deg": np.degrees(np.arccos(np.clip(f[..., 2] / np.maximum(fn, 1e-12), -1, 1))),
+                  "thrust_n": vehicle.quad.mass_kg * fn}
+        for k, x in values.items():
+            i = np.argmax(x, axis=0)
+            m = x[i, np.arange(n)]
+            better = m > peak[k]
+            peak[k][better] = m[better]
+            when[k][better] = t[i[better]]
+    lim = limits(vehicle)
+    overall = {}
+    for k in names:
+        i = int(np.argmax(peak[k]))
+        overall[k] = {"value": float(peak[k][i]), "agent": int(ids[i]), "time_s": float(when[k][i]),
+                      "limit": lim.get(k)}
+    violations = []
+    for k in ("tilt_deg", "thrust_n", "speed_mps", "acceleration_mps2"):
+        if lim.get(k) is not None and overall[k]["value"] > lim[k]:
+            over = [int(a) for a in ids[peak[k] > lim[k]]]
+            violations.append({"quantity": k, "value": overall[k]["value"], "limit": lim[k],
+                               "agent": overall[k]["agent"], "time_s": overall[k]["time_s"],
+                               "agents_over": len(over), "advisory": k == "acceleration_mps2"})
+    return {"profile": vehicle.name, "samples": count, "limits": lim, "peak": overall,
+            "feasible": not any(not v["advisory"] for v in violations), "violations": violations,
+            "agents": [{"id": int(ids[i]), **{k: float(peak[k][i]) for k in names}} for i in range(n)]}
+
+
+def feasibility_lines(report: dict[str, Any]) -> list[str]:
+    """The human-readable summary of :func:`feasibility`."""
+    units = {"speed_mps": "m/s", "acceleration_mps2": "m/s^2 (horizontal)", "jerk_mps3": "m/s^3",
+             "tilt_deg": "deg", "thrust_n": "N"}
+    lines = [f"  dynamic feasibility on the '{report['profile']}' profile: "
+             f"{'within its limits' if report['feasible'] else 'BEYOND ITS LIMITS'}"]
+    for k, unit in units.items():
+        p = report["peak"][k]
+        limit = f" (limit {p['limit']:g})" if p["limit"] is not None else ""
+        flag = " !" if p["limit"] is not None and p["value"] > p["limit"] else ""
+        lines.append(f"    peak {k.split('_')[0]:<12} {p['value']:8.2f} {unit}{limit}{flag}  "
+                     f"agent {p['agent']} at t = {p['time_s']:.1f} s")
+    return lines

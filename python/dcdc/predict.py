@@ -1,0 +1,134 @@
+"""The tracking error a flight will have, predicted before it, and the
+retiming that brings it under delta.
+
+The prediction flies the plan as the bridge will (docs/mavlink.md): every
+vehicle of the scenario's profile (dcdc.profiles) in a
+:class:`dcdc._core.VehicleBank`, at rest at the lead-in's first point, then
+the bridge's lead-in to the plan's start, then the plan itself, commanded by
+position / velocity / acceleration setpoints at the bridge's rate (50 Hz),
+held between them. The tracking error is the bridge's: the largest per-axis
+distance between position and desired position, over every vehicle and
+setpoint tick of the plan after its first ``skip_s`` seconds
+(dcdc.mavlink.tracking).
+
+:func:`retime_factor` searches the smallest retiming factor K (the plan
+flown K times slower, dcdc.retime) whose prediction is within delta: K
+doubles until it is, then bisects to ``resolution``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from . import _core
+from .mavlink import tracking
+from .plan import Plan
+from .profiles import Profile
+from .retime import retime
+
+SETTLE_S = 3.0   # hover before the lead-in (the autopilots' integrators settle)
+CHUNK = 500      # setpoint ticks evaluated at once
+
+
+def predict_flight(plan: Plan, vehicle: Profile | None = None, setpoint_hz: float = 50.0,
+                   physics_hz: float = 500.0, skip_s: float = 5.0, lead_accel_ms2: float = 2.0,
+                   progress: Callable[[float, float], Any] | None = None) -> dict[str, Any]:
+    """Fly `plan` on `vehicle` (default: its scenario's profile) as the
+    bridge will; returns the predicted tracking error and where it peaks."""
+    vehicle = vehicle or plan.scenario.profile()
+    ids = np.array(plan.agent_ids)
+    n = ids.size
+    started = time.monotonic()
+    bank = _core.VehicleBank(n, rate_hz=physics_hz, ground_z=None, **vehicle.bank_kwargs())
+    start = plan.positions([plan.t0])[0]
+    lead_s, first, lead = tracking.lead_in(plan, start, lead_accel_ms2)
+    bank.set_positions(first)
+    bank.set_armed(np.ones(n, dtype=bool))
+    dt = 1.0 / setpoint_hz
+    zeros = np.zeros((n, 3))
+    bank.set_setpoints(first, zeros, zeros, np.zeros(n))
+    bank.step(SETTLE_S)
+    for k in range(int(math.ceil(lead_s / dt))):
+        p, v, a = lead(k * dt)
+        bank.set_setpoints(p, v, a, np.zeros(n))
+        bank.step(dt)
+    # The plan, at the setpoint rate; the first tick is at t0 where the lead-in ends.
+    ticks = np.minimum(plan.t0 + np.arange(int(math.floor((plan.tf - plan.t0) / dt + 1e-9)) + 1) * dt,
+                       plan.tf)
+    count_from = plan.t0 + min(skip_s, 0.5 * (plan.tf - plan.t0))
+    agent_max = np.zeros(n)
+    worst, worst_time, worst_agent = 0.0, plan.t0, 0
+    tilt_max = 0.0
+    limited = 0
+    for c in range(0, ticks.size, CHUNK):
+        t = ticks[c:c + CHUNK]
+        pos, vel, acc = plan.positions(t), plan.derivative(t, 1), plan.derivative(t, 2)
+        for j, tj in enumerate(t):
+            state = bank.state()
+            if tj >= count_from - 1e-9:
+                err = np.abs(state["position"] - pos[j]).max(axis=1)
+                np.maximum(agent_max, err, out=agent_max)
+                i = int(np.argmax(err))
+                if not err[i] <= worst:  # NaN counts as worst
+                    worst, worst_time, worst_agent = float(err[i]), float(tj), i
+                tilt = state["tilt_setpoint"]
+                tilt_max = max(tilt_max, float(tilt.max()))
+                limited += int(np.count_nonzero(tilt >= math.radians(vehicle.tilt_max_deg) - 1e-6))
+            bank.set_setpoints(pos[j], vel[j], acc[j], np.zeros(n))
+            bank.step(dt)
+        if progress is not None:
+            progress(float(t[-1]), plan.tf)
+    counted = int(np.count_nonzero(ticks >= count_from - 1e-9))
+    return {"profile": vehicle.name, "controller": vehicle.controller,
+            "max_tracking_error_m": worst, "max_tracking_error_agent": int(ids[worst_agent]),
+            "max_tracking_error_time_s": worst_time, "skip_s": skip_s,
+            "agent_max_tracking_error_m": {int(i): float(e) for i, e in zip(ids, agent_max)},
+            "max_tilt_setpoint_deg": math.degrees(tilt_max),
+            "tilt_limited_fraction": limited / max(1, counted * n),
+            "duration_s": plan.tf - plan.t0, "time_scale": plan.time_scale,
+            "setpoint_hz": setpoint_hz, "physics_hz": physics_hz,
+            "seconds": time.monotonic() - started}
+
+
+def retime_factor(plan: Plan, delta_m: float | None = None, vehicle: Profile | None = None,
+                  max_factor: float = 64.0, resolution: float = 0.02,
+                  echo: Callable[[str], Any] | None = None, **predict_options) -> dict[str, Any]:
+    """The smallest factor K (to `resolution`, relative) whose retimed plan's
+    predicted tracking error is within delta (default: the scenario's).
+    Returns {"factor", "predicted_m", "tries": [(K, predicted m), ...]};
+    factor None when even `max_factor` is not enough."""
+    delta = plan.scenario.delta_m if delta_m is None else delta_m
+    vehicle = vehicle or plan.scenario.profile()
+    tries: list[tuple[float, float]] = []
+
+    def error_at(k: float) -> float:
+        e = predict_flight(retime(plan, k) if k != 1.0 else plan, vehicle, **predict_options)
+        tries.append((k, e["max_tracking_error_m"]))
+        if echo:
+            echo(f"  x{k:.3g} ({(plan.tf - plan.t0) * k:.1f} s): predicted "
+                 f"{e['max_tracking_error_m']:.3f} m")
+        return e["max_tracking_error_m"]
+
+    lo, hi = 1.0, 2.0
+    if error_at(1.0) <= delta:
+        return {"factor": 1.0, "predicted_m": tries[0][1], "tries": tries}
+    while error_at(hi) > delta:
+        lo = hi
+        hi *= 2.0
+        if hi > max_factor:
+            return {"factor": None, "predicted_m": None, "tries": tries}
+    best = tries[-1][1]
+    while hi / lo > 1.0 + resolution:
+        mid = math.sqrt(lo * hi)
+        e = error_at(mid)
+        if e <= delta:
+            hi, best = mid, e
+        else:
+            lo = mid
+    factor = math.ceil(hi * 100.0) / 100.0  # round up to two decimals
+    if factor != hi:
+        best = error_at(factor)
+    return {"factor": factor, "predicted_m": best, "tries": tries}

@@ -1,0 +1,72 @@
+"""Retiming: the same geometry at another speed, the same certificate."""
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+import dcdc
+from brute_force import brute_force_min
+from dcdc.plan import load_plan
+from dcdc.retime import retime
+
+
+@pytest.fixture(scope="module")
+def paper_plan():
+    return dcdc.fit_plan(dcdc.load_scenario("paper"))
+
+
+@pytest.mark.parametrize("factor", [0.5, 2.0, 3.7])
+def test_retimed_certificate_equals_the_original(paper_plan, factor):
+    retimed = retime(paper_plan, factor)
+    assert retimed.t0 == pytest.approx(paper_plan.t0 * factor)
+    assert retimed.tf == pytest.approx(paper_plan.tf * factor)
+    a, b = paper_plan.certify(), retimed.certify()
+    assert b["segment_s"] == pytest.approx(a["segment_s"] * factor)
+    assert b["safe"] == a["safe"]
+    assert b["clearance_lower_bound_m"] == pytest.approx(a["clearance_lower_bound_m"], abs=1e-9)
+    assert b["sampled_min_m"] == pytest.approx(a["sampled_min_m"], abs=1e-9)
+    assert b["worst_pair"] == a["worst_pair"]
+    assert b["containment_ok"] == a["containment_ok"]
+    # Brute force on the retimed plan, at the original's fine steps mapped: the same minimum,
+    # and never below the guaranteed bound.
+    brute = brute_force_min(retimed, dt=0.02 * factor)
+    assert brute == pytest.approx(brute_force_min(paper_plan, dt=0.02), abs=1e-9)
+    assert brute >= b["clearance_lower_bound_m"] - 1e-9
+
+
+def test_retimed_plan_is_the_same_geometry_slower(paper_plan):
+    k = 2.5
+    retimed = retime(paper_plan, k)
+    t = np.linspace(paper_plan.t0, paper_plan.tf, 37)
+    np.testing.assert_allclose(retimed.positions(t * k), paper_plan.positions(t), atol=1e-9)
+    for order in (1, 2, 3):
+        np.testing.assert_allclose(retimed.derivative(t * k, order) * k**order,
+                                   paper_plan.derivative(t, order), atol=1e-6)
+    assert retimed.time_scale == k and retime(retimed, 2.0).time_scale == pytest.approx(5.0)
+    assert retimed.scenario.profile().name == paper_plan.scenario.profile().name
+
+
+def test_retime_command_line(paper_plan, tmp_path, run_dcdc):
+    src = tmp_path / "paper.npz"
+    paper_plan.save(src)
+    result = run_dcdc("retime", str(src), "--factor", "2", "-o", str(tmp_path / "slow.npz"), "--json")
+    assert result.returncode == 0, result.stderr
+    out = json.loads(result.stdout)
+    assert out["duration_s"] == [60.0, 120.0]
+    assert out["peak_speed_mps"][1] == pytest.approx(out["peak_speed_mps"][0] / 2, rel=1e-6)
+    slow = load_plan(tmp_path / "slow.npz")
+    assert slow.tf == 120.0 and slow.time_scale == 2.0
+    assert slow.certify()["clearance_lower_bound_m"] == pytest.approx(
+        paper_plan.certify()["clearance_lower_bound_m"], abs=1e-9)
+    result = run_dcdc("retime", str(src), "--duration", "90", "-o", str(tmp_path / "d.npz"))
+    assert result.returncode == 0 and load_plan(tmp_path / "d.npz").tf == pytest.approx(90.0)
+    for bad, needle in (("0", "retiming factor must be in"), ("nan", "retiming factor must be in")):
+        result = run_dcdc("retime", str(src), "--factor", bad, "-o", str(tmp_path / "x.npz"))
+        assert result.returncode == 2 and needle in result.stderr, result.stderr
+
+
+def test_plan_duration_option(tmp_path, run_dcdc):
+    result = run_dcdc("plan", "paper", "-o", str(tmp_path / "p.npz"), "--duration", "150")
+    assert result.returncode == 0, result.stderr
+    assert load_plan(tmp_path / "p.npz").tf == pytest.approx(150.0)

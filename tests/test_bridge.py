@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import dcdc
-from dcdc.mavlink.bridge import _quintic
+from dcdc.mavlink.tracking import quintic as _quintic
 from dcdc_sitl.cli import load_spawns
 from fake_bank import FakeBank
 from mavharness import fly, free_ports, script
@@ -350,3 +350,79 @@ def test_live_view_and_summary_measure_the_same_error(sitl, short_plan):
     assert len(live) > 10, lines
     assert max(live) <= summary["max_tracking_error_m"] + 1e-3
     assert max(live) >= 0.3 * summary["max_tracking_error_m"]
+
+
+def test_link_rehomes_a_px4_first_heard_on_its_gcs_port():
+    """16 PX4 SITL instances: each also sends its GCS link to 14550, inside
+    the bridge's 14540..14555. A vehicle heard there first moves to its own
+    port (PX4's rule: PORT + min(i, 9)) at its first heartbeat there; a
+    second address on the same port stays a duplicate."""
+    import socket
+
+    from dcdc.mavlink import px4 as ap
+    from dcdc.mavlink.link import UdpLinks
+    from dcdc.mavlink.wire import Packer
+
+    port = free_ports(16)
+    link = UdpLinks("127.0.0.1", port, 16)
+    link.open()
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(3)]
+    try:
+        packer = Packer(12, 1)
+        hb = packer.pack(packer.mav.heartbeat_encode(2, ap.AUTOPILOT_PX4, 1, 0, 3, 3))
+        socks[0].sendto(hb, ("127.0.0.1", port + 10))  # its GCS link (14550), heard first
+        socks[1].sendto(hb, ("127.0.0.1", port + 9))   # its API link: PX4's rule for i > 9
+        socks[2].sendto(hb, ("127.0.0.1", port + 9))   # an impostor on the same port
+        got = []
+        end = time.monotonic() + 2
+        while len(got) < 2 and time.monotonic() < end:
+            got += link.poll(0.1)
+        assert link.peers[(0, 12)] == (9, ("127.0.0.1", socks[1].getsockname()[1]))
+        stats = link.traffic_stats()
+        assert stats["rehomed"] == 1 and stats["duplicate_system"] == 1, stats
+    finally:
+        for s in socks:
+            s.close()
+        link.close()
+
+
+def test_px4_statustext_longer_than_50_characters_is_reassembled(sitl, tiny_plan):
+    """dcdc-sitl sends PX4's long texts in 50-byte chunks, as PX4 does; the
+    bridge keeps the whole text (the not-ready reason), not its last chunk."""
+    from dcdc.mavlink.bridge import Bridge, _Vehicle
+    from dcdc.mavlink.wire import Decoder
+    from dcdc.plan import load_plan
+
+    running, port = team(sitl, tiny_plan, 1, bank=FakeBank(1))
+    vehicle = running.harness.vehicles[0]
+    sent = []
+    vehicle.send = lambda msg: sent.append(msg)  # what the vehicle would put on the wire
+    text = "Arming denied: Resolve system health failures first"  # 52 characters, PX4's own
+    vehicle.status(4, text)
+    vehicle.status(4, "y" * 100)  # a multiple of 50: an empty chunk ends it
+    assert [len(m.text) for m in sent] == [50, len(text) - 50, 50, 50, 0]
+    assert len({m.id for m in sent}) == 2 and [m.chunk_seq for m in sent] == [0, 1, 0, 1, 2]
+    decoder = Decoder()
+    from dcdc.mavlink.link import UdpLinks
+
+    bridge = Bridge(UdpLinks("127.0.0.1", port, 1), load_plan(tiny_plan), vehicles=1)
+    receiver = _Vehicle(1, (0, 1), 0)  # as Bridge.run() makes them
+    bridge.vehicles, bridge.by_key = [receiver], {receiver.key: receiver}
+    for msg in sent:
+        for got in decoder.decode(vehicle.mav.send_bytes(msg) if hasattr(vehicle.mav, "send_bytes")
+                                  else msg.pack(vehicle.mav)):
+            bridge._handle((0, 1), got, 0.0)
+    assert bridge.vehicles[0].texts[-2:] == [text, "y" * 100], bridge.vehicles[0].texts
+
+
+def test_bridge_waits_for_px4_health_before_arming(sitl, tiny_plan):
+    """A real PX4 sets SYS_STATUS' pre-arm bit in `health` only (never in
+    `present`), about 5 s after boot: the bridge waits for that bit and never
+    has an arming request refused (16 real PX4 SIH instances refused the
+    bridge that read the unset `present` bit as 'does not report')."""
+    n = 2
+    running, port = team(sitl, tiny_plan, n, bank=FakeBank(n), settle_s=4.0)
+    bridge, summary = fly(tiny_plan, port, n)
+    assert summary["ok"], summary
+    texts = [t for v in running.harness.vehicles for t in v.statustexts]
+    assert not [t for t in texts if t.startswith("Arming denied")], texts

@@ -366,13 +366,14 @@ def test_a_diverged_vehicle_does_not_stop_the_harness(sitl):
 def test_arming_refused_until_the_estimator_settles(sitl, autopilot):
     """Both autopilots refuse to arm, each in its own way, until the
     estimator has settled (settle_s of simulated time, here at 4x): SYS_STATUS
-    clears its pre-arm check bit meanwhile."""
+    clears its pre-arm check bit meanwhile (PX4 reports that bit in `health`
+    only, never in `present`, as a real PX4 does; ArduPilot in both)."""
     running, port = sitl(vehicles=1, autopilot=autopilot, settle_s=3.0, speed=4.0)
     conn = gcs(port)
     wait_msg(conn, "HEARTBEAT")
     assert command(conn, 1, ap.CMD_SET_MESSAGE_INTERVAL, 1, 200000).result == ap.ACCEPTED
     status = fresh(conn, "SYS_STATUS")
-    assert status.onboard_control_sensors_present & 0x10000000
+    assert bool(status.onboard_control_sensors_present & 0x10000000) == (autopilot == "ardupilot")
     assert not status.onboard_control_sensors_health & 0x10000000
     ack = command(conn, 1, ap.CMD_ARM_DISARM, 1)
     if autopilot == "px4":

@@ -106,6 +106,7 @@ class Vehicle:
         self.stats = {"setpoints": 0, "rejected": 0, "commands": 0, "unsupported": 0}
         self.rejected_reasons: dict[str, int] = {}
         self.statustexts: list[str] = []
+        self.text_id = 0  # id of the last chunked STATUSTEXT
         self.settle_s = settle_s   # estimator settle time after boot: arming refused until then
         self.next_prearm_text = 0.0
 
@@ -118,8 +119,17 @@ class Vehicle:
         return ap.mode_name(self.autopilot, self.custom_mode)
 
     def status(self, severity: int, text: str) -> None:
+        """STATUSTEXT; a text longer than 50 bytes goes out in chunks of 50
+        with one id and chunk_seq 0, 1, ... (MAVLink 2), as PX4 sends them."""
         self.statustexts.append(text)
-        self.send(self.mav.statustext_encode(severity, text.encode()[:50]))
+        data = text.encode()
+        if len(data) <= 50:
+            self.send(self.mav.statustext_encode(severity, data))
+            return
+        self.text_id = self.text_id % 65535 + 1
+        # A text that fills its last chunk ends with an empty one (MAVLink's rule).
+        for seq, start in enumerate(range(0, len(data) + (len(data) % 50 == 0), 50)):
+            self.send(self.mav.statustext_encode(severity, data[start:start + 50], self.text_id, seq))
 
     def stream_ok(self, now: float) -> bool:
         """Setpoints arriving above 2 Hz: the latest less than 0.5 s old and,
@@ -252,9 +262,12 @@ class Vehicle:
 
     def sys_status(self, now: float = math.inf):
         """Sensors present, enabled, healthy; the pre-arm check bit and the
-        GPS and AHRS health only once the estimator has settled."""
+        GPS and AHRS health only once the estimator has settled. PX4 sets the
+        pre-arm bit in `health` alone (never in present or enabled);
+        ArduPilot in all three."""
         health = SENSORS if self.settled(now) else SENSORS & ~(PREARM | GPS | AHRS)
-        return self.mav.sys_status_encode(SENSORS, SENSORS, health, 100, 16200, 500, 90,
+        present = SENSORS & ~PREARM if self.px4 else SENSORS
+        return self.mav.sys_status_encode(present, present, health, 100, 16200, 500, 90,
                                           0, 0, 0, 0, 0, 0)
 
     def autopilot_version(self):

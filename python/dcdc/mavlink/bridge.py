@@ -108,15 +108,21 @@ class _Vehicle:
         self.streaming = False
         self.acks: dict[int, int] = {}
         self.texts: list[str] = []
+        self.text_chunks: dict[int, dict[int, str]] = {}  # STATUSTEXT id -> chunk_seq -> text
         self.sensors = None        # SYS_STATUS (present, enabled, healthy) bits
         self.streams: set[int] = set()  # stream message ids received
 
     def ready_to_arm(self) -> bool:
         """Its pre-arm checks pass (SYS_STATUS' pre-arm bit), or it does not
-        report them (then arming itself is the check)."""
+        report them (then arming itself is the check). PX4 reports the bit in
+        `health` only, never in `present` or `enabled` (its SYS_STATUS stream
+        sets it while it could arm in its current mode), so for PX4 the health
+        bit alone decides."""
         if self.sensors is None:
             return False
         present, _, healthy = self.sensors
+        if self.autopilot == ap.AUTOPILOT_PX4:
+            return bool(healthy & SYS_STATUS_PREARM)
         return not present & SYS_STATUS_PREARM or bool(healthy & SYS_STATUS_PREARM)
 
     def not_ready(self) -> str | None:
@@ -215,7 +221,17 @@ class Bridge:
                          msg.onboard_control_sensors_health)
         elif mid == 253:
             text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
-            v.texts.append(text)
+            text = text.split("\0", 1)[0]
+            if getattr(msg, "id", 0):  # a text longer than 50 characters, in chunks (PX4)
+                chunks = v.text_chunks.setdefault(msg.id, {})
+                chunks[msg.chunk_seq] = text
+                if len(text) == 50:
+                    return  # more to come
+                text = "".join(chunks[k] for k in sorted(chunks))
+                del v.text_chunks[msg.id]
+                if len(v.text_chunks) > 8:  # chunks whose end was lost
+                    v.text_chunks.pop(next(iter(v.text_chunks)))
+            v.texts.append(text.rstrip())
 
     def _pump(self, duration_s: float = 0.0, until=None, stream: bool = True) -> bool:
         """Process the link for duration_s (or until `until()` is true),

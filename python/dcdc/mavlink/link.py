@@ -25,6 +25,7 @@ import selectors
 import socket
 from collections import Counter
 
+from .px4 import AUTOPILOT_PX4
 from .wire import Decoder, Packer, Signing, mavlink2
 
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
@@ -152,15 +153,34 @@ class UdpLinks:
                         continue
                     peer = self.peers.setdefault(key, (k, addr))
                     if peer != (k, addr):
-                        self.stats["duplicate_system"] += 1
-                        continue
+                        if (msg.get_msgId() == 0 and self._own_port(key, k, msg.autopilot)
+                                and not self._own_port(key, peer[0], msg.autopilot)):
+                            # Heard first elsewhere (PX4's GCS link sends every instance
+                            # to 14550 too, inside PORT .. PORT + N - 1 when N > 10):
+                            # its own port (PX4's rule, or one each) wins, once.
+                            self.peers[key] = (k, addr)
+                            self.stats["rehomed"] += 1
+                        else:
+                            self.stats["duplicate_system"] += 1
+                            continue
                     out.append((key, msg))
         return out
+
+    def _own_port(self, key, k: int, autopilot: int) -> bool:
+        """Socket k is where vehicle key sends: with shared ports its link's;
+        a PX4 by PX4's rule (PORT + min(i, 9)); others by that rule or one
+        port each (PORT + i)."""
+        if self.shared_port:
+            return k == key[0]
+        rule = min(key[1] - 1, PX4_PORTS - 1)
+        return k == rule if autopilot == AUTOPILOT_PX4 else k in (key[1] - 1, rule)
 
     def traffic_stats(self) -> dict:
         """Datagrams sent and dropped traffic: unknown_system (not in the
         plan), other_component, gcs_heartbeat, duplicate_system (a second
-        address for a system id), unaddressed (to a vehicle not yet heard)."""
+        address for a system id), rehomed (a vehicle first heard off its own port,
+        then on it: replies go there from then on), unaddressed (to a vehicle not
+        yet heard)."""
         return dict(self.stats)
 
     def decode_stats(self) -> dict:

@@ -5,7 +5,9 @@
 Each team flies its plan (paper: the Ceres fit from random weights, seed 1;
 generated teams: their reference weights, a rigid translation along the
 path) for --duration simulated seconds at 1 kHz with RK4, under IOFL and
-SE(3). The minimum-distance check runs every step; records are taken at
+SE(3), and on the vehicle profiles px4 and ardupilot (--controllers px4
+ardupilot: their bodies with drag and motor lag, under their autopilots'
+cascades). The minimum-distance check runs every step; records are taken at
 1 Hz (recording is memory traffic, not simulation). The loop's own
 wall-clock time (SimulationResult.summary["seconds"]) is reported as the
 median of --repeat runs, with vehicle-steps per second from that median.
@@ -42,8 +44,9 @@ def main() -> None:
         for controller in args.controllers:
             times, summary = [], None
             for _ in range(args.repeat):
+                profile = {"profile": controller} if controller in ("px4", "ardupilot") else {}
                 result = dcdc.simulate(plan, controller=controller, duration_s=args.duration,
-                                       record_rate_hz=1.0)
+                                       record_rate_hz=1.0, **profile)
                 summary = result.summary
                 times.append(summary["seconds"])
             median = statistics.median(times)

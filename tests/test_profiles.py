@@ -38,7 +38,7 @@ def test_px4_profile_p95_error_within_30_percent_on_the_paper_lap(replays):
 
 @pytest.mark.xfail(strict=True, reason="known gap (bench/RESULTS.md): on the 120 s lap the real "
                    "PX4 lags more in the first 10 s and wanders more (estimator noise); the "
-                   "profile's p95 is 0.83 m against PX4's 1.2-1.3 m")
+                   "profile's p95 is 0.88 m against PX4's 1.2-1.3 m (ratio 0.68-0.73)")
 def test_px4_profile_p95_error_within_30_percent_on_the_slow_lap(replays):
     for row in replays["lap120"]:
         assert abs(_ratio(row, "p95_m") - 1) <= TOLERANCE, row

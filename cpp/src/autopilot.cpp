@@ -273,8 +273,11 @@ void Autopilot::ArduPilotPosition(const Measurement& x, const Reference& ref, do
   const double g = params_.gravity;
   // Horizontal: sqrt-controlled position error, velocity PID.
   const Eigen::Vector3d dp = ref.position - x.position;
-  const Eigen::Vector2d v_t =
+  // The target velocity, feed-forward and correction together, within
+  // WPNAV_SPEED (GUIDED's shaping limit): a plan faster than it falls behind.
+  Eigen::Vector2d v_t =
       ref.velocity.head<2>() + SqrtController(Eigen::Vector2d(dp.head<2>()), c.posxy_p, c.wpnav_accel, dt);
+  const bool speed_limited = LimitNorm(&v_t, c.wpnav_speed);
   const double af = LowPassAlpha(c.velxy_filter_hz, dt);
   const Eigen::Vector2d e = v_t - x.velocity.head<2>();
   const Eigen::Vector2d e_prev = vel_error_f_.head<2>();
@@ -305,7 +308,7 @@ void Autopilot::ArduPilotPosition(const Measurement& x, const Reference& ref, do
 
   body_z_sp_ = Eigen::Vector3d(a_t.x(), a_t.y(), g).normalized();
   thrust_sp_ = throttle * max_thrust_;
-  limited_ = limited;
+  limited_ = limited || speed_limited;
   first_ = false;
 }
 

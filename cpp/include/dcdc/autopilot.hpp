@@ -33,7 +33,9 @@
 //
 // ArduPilot (AC_PosControl in GUIDED with position, velocity and
 // acceleration targets), per position update:
-//   v_t     = v_ff + sqrt_controller(p_t - p, PSC_POSXY_P, WPNAV_ACCEL)
+//   v_t     = v_ff + sqrt_controller(p_t - p, PSC_POSXY_P, WPNAV_ACCEL),
+//             |v_t| <= WPNAV_SPEED (GUIDED's shaping limit: a real Copter fell
+//             11.8 m behind the paper's 10.5 m/s lap at the default 10 m/s)
 //   a_t     = a_ff + PID(v_t - v; PSC_VELXY_P/I/D, error and derivative
 //             low-passed at 5 Hz), |a_t,xy| <= g tan(ANGLE_MAX) (integrator
 //             held while limited)
@@ -114,7 +116,7 @@ struct ArduPilotParams {
   double accz_p = 0.5;         // PSC_ACCZ_P, throttle per 1000 cm/s^2
   double accz_i = 1.0;         // PSC_ACCZ_I, throttle per 1000 cm/s^2 s
   double accz_filter_hz = 20.0;  // PSC_ACCZ_FLTE, Hz
-  double wpnav_speed = 10.0;   // WPNAV_SPEED, m/s (feasibility)
+  double wpnav_speed = 10.0;   // WPNAV_SPEED, m/s: limit of the horizontal velocity target
   double wpnav_speed_up = 2.5; // WPNAV_SPEED_UP, m/s
   double wpnav_speed_dn = 1.5; // WPNAV_SPEED_DN, m/s
   double wpnav_accel = 2.5;    // WPNAV_ACCEL, m/s^2 (the sqrt controller's limit)
@@ -132,7 +134,7 @@ enum class AutopilotKind { kPx4, kArduPilot };
 struct AutopilotOutput {
   ControlOutput control;
   double tilt_setpoint_rad = 0.0;  // tilt of the attitude setpoint
-  bool tilt_limited = false;       // the tilt or thrust limit cut the setpoint
+  bool tilt_limited = false;       // a limit cut the setpoint (tilt, thrust; ArduPilot: speed)
 };
 
 // One vehicle's autopilot, with its state (integrators, filters, the last

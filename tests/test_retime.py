@@ -70,3 +70,22 @@ def test_plan_duration_option(tmp_path, run_dcdc):
     result = run_dcdc("plan", "paper", "-o", str(tmp_path / "p.npz"), "--duration", "150")
     assert result.returncode == 0, result.stderr
     assert load_plan(tmp_path / "p.npz").tf == pytest.approx(150.0)
+
+
+def test_plan_feasible_retimes_to_the_profiles_limits(write_scenario, tmp_path, run_dcdc):
+    """The paper plan needs 47 degrees of tilt on the px4 profile (limit 45):
+    --feasible retimes it by the smallest factor that keeps it within."""
+    path = write_scenario(("[team]", '[vehicle]\nprofile = "px4"\n\n[team]'))
+    out = tmp_path / "p.npz"
+    result = run_dcdc("plan", str(path), "-o", str(out), "--json")
+    report = json.loads(result.stdout)["feasibility"]
+    assert not report["feasible"] and report["violations"][0]["quantity"] == "tilt_deg"
+    assert report["peak"]["tilt_deg"]["value"] > 45.0 and report["peak"]["tilt_deg"]["limit"] == 45.0
+    result = run_dcdc("plan", str(path), "-o", str(out), "--feasible", "--json")
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)["feasibility"]
+    plan = load_plan(out)
+    assert report["feasible"] and 1.0 < plan.time_scale < 1.3
+    assert 44.0 < report["peak"]["tilt_deg"]["value"] <= 45.0  # the smallest such factor
+    result = run_dcdc("plan", str(path), "-o", str(out), "--feasible", "--duration", "90")
+    assert result.returncode == 2 and "give one" in result.stderr

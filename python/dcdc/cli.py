@@ -191,6 +191,8 @@ def _report_lines(report: dict) -> list[str]:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
+    if args.duration is not None and args.feasible:
+        raise UsageError("--duration and --feasible both set the plan's duration: give one")
     scenario = _load(args.scenario)
     if args.epochs < 0:
         raise UsageError(f"--epochs {args.epochs} must be >= 0")
@@ -208,6 +210,20 @@ def cmd_plan(args: argparse.Namespace) -> int:
     except PlanNotCertified as error:
         print(f"dcdc plan: {error}; no plan written", file=sys.stderr)
         return EXIT_NOT_CERTIFIED
+    if args.feasible:
+        from .feasibility import feasible_factor
+        from .retime import retime
+
+        factor = feasible_factor(plan)
+        if factor is None:
+            print(f"dcdc plan: beyond the '{plan.scenario.profile().name}' profile's limits even "
+                  f"retimed x64; no plan written", file=sys.stderr)
+            return EXIT_NOT_CERTIFIED
+        if factor != 1.0:
+            print(f"retimed x{factor:g} ({plan.tf - plan.t0:g} s -> {(plan.tf - plan.t0) * factor:.1f} s) "
+                  f"to keep within the '{plan.scenario.profile().name}' profile's limits",
+                  file=sys.stderr)
+            plan = retime(plan, factor)
     if args.duration is not None:
         from .retime import factor_for_duration, retime
 
@@ -613,6 +629,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="SECONDS",
                    help="retime the fitted plan to last this long (the same geometry, slower or "
                         "faster; dcdc retime)")
+    p.add_argument("--feasible", action="store_true",
+                   help="keep within the vehicle profile's tilt, thrust and speed limits: retime "
+                        "the fitted plan by the smallest factor that does (exit 1 if none up to x64)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(run=cmd_plan)
 

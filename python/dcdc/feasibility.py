@@ -106,3 +106,30 @@ def feasibility_lines(report: dict[str, Any]) -> list[str]:
         lines.append(f"    peak {k.split('_')[0]:<12} {p['value']:8.2f} {unit}{limit}{flag}  "
                      f"agent {p['agent']} at t = {p['time_s']:.1f} s")
     return lines
+
+
+def feasible_factor(plan: Plan, vehicle: Profile | None = None, max_factor: float = 64.0,
+                    resolution: float = 0.01) -> float | None:
+    """The smallest retiming factor K >= 1 (to `resolution`, relative, rounded
+    up to two decimals) at which the plan is within the profile's tilt,
+    thrust and speed limits; None when even `max_factor` is not (e.g. a
+    hover that needs more thrust than the vehicle has)."""
+    from .retime import retime
+
+    vehicle = vehicle or plan.scenario.profile()
+
+    def ok(k: float) -> bool:
+        return feasibility(retime(plan, k) if k != 1.0 else plan, vehicle)["feasible"]
+
+    if ok(1.0):
+        return 1.0
+    lo, hi = 1.0, 2.0
+    while not ok(hi):
+        lo, hi = hi, hi * 2.0
+        if hi > max_factor:
+            return None
+    while hi / lo > 1.0 + resolution:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+    factor = math.ceil(hi * 100.0) / 100.0
+    return factor if ok(factor) else hi

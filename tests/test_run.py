@@ -16,7 +16,7 @@ SUMMARY_KEYS = ("certified", "clearance_lower_bound_m", "required_m", "sim_max_t
                 "flight_max_tracking_error_m", "delta_m", "seconds_per_stage", "ok")
 
 
-@pytest.mark.parametrize("example", ["gap.toml", "grid100.toml"])
+@pytest.mark.parametrize("example", ["gap.toml", "grid100.toml", "paper-px4.toml"])
 def test_examples_run_without_flight(run_dcdc, tmp_path, example):
     out = tmp_path / "out"
     result = run_dcdc("run", str(EXAMPLES / example), "-o", str(out), "--no-fly", "--json", check_rc=0)

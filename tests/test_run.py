@@ -70,7 +70,8 @@ def test_short_paper_run_flies_over_mavlink(run_dcdc, write_scenario, tmp_path):
 
 
 def _px4_short(write_scenario):
-    return write_scenario(("tf = 60.0", "tf = 12.0"), ("[team]", '[vehicle]\nprofile = "px4"\n\n[team]'))
+    """The first 8 s of the paper plan on the px4 profile (10 m/s: beyond its tilt limit)."""
+    return write_scenario(("tf = 60.0", "tf = 8.0"), ("[team]", '[vehicle]\nprofile = "px4"\n\n[team]'))
 
 
 def test_run_does_not_fly_a_plan_predicted_above_delta(run_dcdc, write_scenario, tmp_path):
@@ -100,7 +101,7 @@ def test_run_retime_auto_flies_the_retimed_plan_within_delta(run_dcdc, write_sce
     summary = json.loads(result.stdout)
     assert result.returncode == 0, (summary, result.stderr[-3000:])
     assert summary["ok"] and summary["retime_applied"] == summary["retime_suggested"] > 1.0
-    assert summary["duration_s"] == pytest.approx(12.0 * summary["retime_applied"])
+    assert summary["duration_s"] == pytest.approx(8.0 * summary["retime_applied"])
     assert summary["delta_predicted_m"] <= summary["delta_m"]
     assert summary["delta_flown_m"] <= summary["delta_m"]   # on dcdc-sitl's px4 profile
     retimed, original = load_plan(out / "plan.npz"), load_plan(out / "plan-original.npz")

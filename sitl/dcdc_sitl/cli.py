@@ -109,7 +109,8 @@ def _profile(value: str | None):
         scenario = load_plan(value).scenario if value.endswith(".npz") else load_scenario(value)
         return scenario.profile()
     except (OSError, ValueError) as error:
-        raise UsageError(f"--profile {value}: {error}") from None
+        raise UsageError(f"--profile {value}: not a profile (paper, px4, ardupilot) nor a plan or "
+                         f"scenario file: {error}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -124,6 +124,21 @@ TEST(Autopilot, ArduPilotAngleMaxBinds) {
   EXPECT_LT(f.final_speed, 9.81 * std::tan(30 * kDeg) + 0.05);  // drag = m g tan(30 deg)
 }
 
+// GUIDED's velocity target stays within WPNAV_SPEED: with the lean angle no
+// limit (60 degrees), a 12 m/s line is flown at 10 m/s and falls behind.
+TEST(Autopilot, ArduPilotWpnavSpeedBinds) {
+  ArduPilotParams ap;
+  ap.angle_max_deg = 60.0;
+  const Flight f = Fly(AutopilotKind::kArduPilot, SihQuad(), 20.0, Line(12.0), Px4Params(), ap);
+  EXPECT_TRUE(f.limited);
+  EXPECT_NEAR(f.final_speed, 10.0, 0.05);
+  EXPECT_GT(f.final_error, 20.0);
+  ap.wpnav_speed = 15.0;  // above the line's speed: it keeps up
+  const Flight g = Fly(AutopilotKind::kArduPilot, SihQuad(), 20.0, Line(12.0), Px4Params(), ap);
+  EXPECT_NEAR(g.final_speed, 12.0, 0.05);
+  EXPECT_LT(g.final_error, 0.1 * f.final_error);  // the integrator still carrying the 12 N of drag
+}
+
 TEST(Autopilot, InvalidParametersNameThemselves) {
   Px4Params p;
   p.tilt_max_deg = 95;

@@ -104,6 +104,7 @@ def test_run_retime_auto_flies_the_retimed_plan_within_delta(run_dcdc, write_sce
     assert summary["duration_s"] == pytest.approx(8.0 * summary["retime_applied"])
     assert summary["delta_predicted_m"] <= summary["delta_m"]
     assert summary["delta_flown_m"] <= summary["delta_m"]   # on dcdc-sitl's px4 profile
+    assert summary["delta_assumed_m"] == summary["delta_m"] == 0.5
     retimed, original = load_plan(out / "plan.npz"), load_plan(out / "plan-original.npz")
     assert retimed.tf == pytest.approx(original.tf * summary["retime_applied"])
     assert json.loads((out / "certificate.json").read_text())["clearance_lower_bound_m"] == \

@@ -185,7 +185,8 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     team = scenario.team
     vehicle = scenario.profile()
     summary: dict[str, Any] = {"scenario": scenario.name, "agents": team.size, "profile": vehicle.name,
-                               "delta_m": scenario.delta_m, "epsilon_m": scenario.epsilon_m,
+                               "delta_m": scenario.delta_m, "delta_assumed_m": scenario.delta_m,
+                               "epsilon_m": scenario.epsilon_m,
                                "required_m": scenario.required_m, "two_epsilon_m": 2 * scenario.epsilon_m}
 
     def validate():

@@ -65,12 +65,22 @@ import pathlib, dcdc
 print((pathlib.Path(dcdc.__file__).parent / ".source-stamp").read_text().strip())
 PY
 }
-if [ "$(installed_stamp)" = "$stamp" ]; then
+# With DCDC_SETUP_TESTS=1 the same build also compiles the GoogleTest suite
+# (ctest runs it from build-py/, scripts/test.sh), so the core is compiled
+# once; a build with tests serves a setup without them too.
+build_args=()
+want="$stamp"
+if [ "${DCDC_SETUP_TESTS:-0}" = 1 ]; then
+  build_args=(-C cmake.define.DCDC_BUILD_TESTS=ON)
+  want="$stamp+tests"
+fi
+have=$(installed_stamp || true)
+if [ "$have" = "$want" ] || [ "$have" = "$stamp+tests" ]; then
   echo "setup: dcdc is up to date"
 else
-  echo "setup: building and installing dcdc (C++ core + Python bindings)..."
-  "$PYTHON" -m pip install -q --root-user-action=ignore --no-build-isolation --no-deps .
-  "$PYTHON" - "$stamp" <<'PY'
+  echo "setup: building and installing dcdc (C++ core + Python bindings${build_args:+ + C++ tests})..."
+  "$PYTHON" -m pip install -q --root-user-action=ignore --no-build-isolation --no-deps "${build_args[@]}" .
+  "$PYTHON" - "$want" <<'PY'
 import pathlib, sys, dcdc
 (pathlib.Path(dcdc.__file__).parent / ".source-stamp").write_text(sys.argv[1] + "\n")
 PY

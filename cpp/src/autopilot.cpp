@@ -309,7 +309,6 @@ void Autopilot::ArduPilotPosition(const Measurement& x, const Reference& ref, do
   body_z_sp_ = Eigen::Vector3d(a_t.x(), a_t.y(), g).normalized();
   thrust_sp_ = throttle * max_thrust_;
   limited_ = limited || speed_limited;
-  first_ = false;
 }
 
 AutopilotOutput Autopilot::Step(const Measurement& x, const Reference& ref, double dt) {
@@ -331,10 +330,10 @@ AutopilotOutput Autopilot::Step(const Measurement& x, const Reference& ref, doub
     last_velocity_ = x.velocity;
     if (kind_ == AutopilotKind::kPx4) {
       Px4Position(x, ref, h);
-      first_ = false;
     } else {
       ArduPilotPosition(x, ref, h);
     }
+    first_ = false;
     tilt_sp_ = std::acos(std::clamp(body_z_sp_.z(), -1.0, 1.0));
     since_update_ = 0.0;
   }

@@ -114,22 +114,9 @@ def feasible_factor(plan: Plan, vehicle: Profile | None = None, max_factor: floa
     up to two decimals) at which the plan is within the profile's tilt,
     thrust and speed limits; None when even `max_factor` is not (e.g. a
     hover that needs more thrust than the vehicle has)."""
-    from .retime import retime
+    from .retime import retime, smallest_factor
 
     vehicle = vehicle or plan.scenario.profile()
-
-    def ok(k: float) -> bool:
-        return feasibility(retime(plan, k) if k != 1.0 else plan, vehicle)["feasible"]
-
-    if ok(1.0):
-        return 1.0
-    lo, hi = 1.0, 2.0
-    while not ok(hi):
-        lo, hi = hi, hi * 2.0
-        if hi > max_factor:
-            return None
-    while hi / lo > 1.0 + resolution:
-        mid = math.sqrt(lo * hi)
-        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
-    factor = math.ceil(hi * 100.0) / 100.0
-    return factor if ok(factor) else hi
+    return smallest_factor(
+        lambda k: feasibility(retime(plan, k) if k != 1.0 else plan, vehicle)["feasible"],
+        max_factor, resolution)

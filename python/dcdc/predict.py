@@ -12,8 +12,9 @@ setpoint tick of the plan after its first ``skip_s`` seconds
 (dcdc.mavlink.tracking).
 
 :func:`retime_factor` searches the smallest retiming factor K (the plan
-flown K times slower, dcdc.retime) whose prediction is within delta: K
-doubles until it is, then bisects to ``resolution``.
+flown K times slower, dcdc.retime) whose prediction is within delta
+(dcdc.retime.smallest_factor: K doubles until it is, then bisects to
+``resolution``).
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ from . import _core
 from .mavlink import tracking
 from .plan import Plan
 from .profiles import Profile
-from .retime import retime
+from .retime import retime, smallest_factor
 
 SETTLE_S = 3.0   # hover before the lead-in (the autopilots' integrators settle)
 CHUNK = 500      # setpoint ticks evaluated at once
@@ -103,32 +104,15 @@ def retime_factor(plan: Plan, delta_m: float | None = None, vehicle: Profile | N
     delta = plan.scenario.delta_m if delta_m is None else delta_m
     vehicle = vehicle or plan.scenario.profile()
     tries: list[tuple[float, float]] = []
+    errors: dict[float, float] = {}
 
-    def error_at(k: float) -> float:
+    def within(k: float) -> bool:
         e = predict_flight(retime(plan, k) if k != 1.0 else plan, vehicle, **predict_options)
-        tries.append((k, e["max_tracking_error_m"]))
+        errors[k] = e["max_tracking_error_m"]
+        tries.append((k, errors[k]))
         if echo:
-            echo(f"  x{k:.3g} ({(plan.tf - plan.t0) * k:.1f} s): predicted "
-                 f"{e['max_tracking_error_m']:.3f} m")
-        return e["max_tracking_error_m"]
+            echo(f"  x{k:.3g} ({(plan.tf - plan.t0) * k:.1f} s): predicted {errors[k]:.3f} m")
+        return errors[k] <= delta
 
-    lo, hi = 1.0, 2.0
-    if error_at(1.0) <= delta:
-        return {"factor": 1.0, "predicted_m": tries[0][1], "tries": tries}
-    while error_at(hi) > delta:
-        lo = hi
-        hi *= 2.0
-        if hi > max_factor:
-            return {"factor": None, "predicted_m": None, "tries": tries}
-    best = tries[-1][1]
-    while hi / lo > 1.0 + resolution:
-        mid = math.sqrt(lo * hi)
-        e = error_at(mid)
-        if e <= delta:
-            hi, best = mid, e
-        else:
-            lo = mid
-    factor = math.ceil(hi * 100.0) / 100.0  # round up to two decimals
-    if factor != hi:
-        best = error_at(factor)
-    return {"factor": factor, "predicted_m": best, "tries": tries}
+    factor = smallest_factor(within, max_factor, resolution)
+    return {"factor": factor, "predicted_m": None if factor is None else errors[factor], "tries": tries}

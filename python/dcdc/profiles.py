@@ -127,19 +127,6 @@ class Profile:
     ardupilot: Any = None
     overrides: dict[str, Any] = field(default_factory=dict)
 
-    @property
-    def autopilot(self):
-        return self.px4 if self.controller == "px4" else self.ardupilot if self.controller == "ardupilot" else None
-
-    def simulate_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`dcdc.simulate` that fly this profile."""
-        kw: dict[str, Any] = {"controller": self.controller, "quad": self.quad}
-        if self.px4 is not None:
-            kw["px4"] = self.px4
-        if self.ardupilot is not None:
-            kw["ardupilot"] = self.ardupilot
-        return kw
-
     def bank_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of dcdc._core.VehicleBank for this profile (the
         paper profile's body under SE(3): the bank has no plan snap for IOFL)."""
@@ -167,14 +154,6 @@ class Profile:
             thrust *= self.px4.MPC_THR_MAX
         return thrust
 
-    def summary(self) -> dict[str, Any]:
-        q = self.quad
-        return {"profile": self.name, "controller": self.controller, "mass_kg": q.mass_kg,
-                "max_thrust_n": q.max_thrust, "drag_linear": [float(v) for v in q.drag_linear],
-                "drag_quadratic": [float(v) for v in q.drag_quadratic],
-                "motor_time_constant_s": q.motor_time_constant_s, "tilt_max_deg": self.tilt_max_deg,
-                "overrides": dict(self.overrides)}
-
 
 def autopilot_keys(name: str) -> tuple[str, ...]:
     """The autopilot parameter names a profile accepts."""
@@ -183,6 +162,11 @@ def autopilot_keys(name: str) -> tuple[str, ...]:
     if name == "ardupilot":
         return tuple(_core.ArduPilotParams.names())
     return ()
+
+
+def keys(name: str) -> set[str]:
+    """Every key a profile's [vehicle] table may set: its body's and its autopilot's."""
+    return set(BODY_KEYS) | {"layout"} | set(autopilot_keys(name))
 
 
 def profile(name: str = "paper", overrides: Mapping[str, Any] | None = None) -> Profile:
@@ -198,7 +182,7 @@ def profile(name: str = "paper", overrides: Mapping[str, Any] | None = None) -> 
     else:
         quad, controller, px4, ardupilot = _ardupilot_body(), "ardupilot", None, _core.ArduPilotParams()
     autopilot = px4 if px4 is not None else ardupilot
-    allowed = set(BODY_KEYS) | {"layout"} | set(autopilot_keys(name))
+    allowed = keys(name)
     for key, value in overrides.items():
         if key not in allowed:
             raise ValueError(f"vehicle: unknown key {key!r} for profile {name!r} "
@@ -225,20 +209,3 @@ def profile(name: str = "paper", overrides: Mapping[str, Any] | None = None) -> 
             raise ValueError(f"vehicle (profile {name!r}): {problem}")
     return Profile(name=name, controller=controller, quad=quad, px4=px4, ardupilot=ardupilot,
                    overrides=overrides)
-
-
-def defaults_table() -> list[dict[str, Any]]:
-    """Every profile's numbers (for docs/simulator.md and `dcdc profiles`)."""
-    rows = []
-    for name in NAMES:
-        p = profile(name)
-        q = p.quad
-        body = {"mass_kg": q.mass_kg, "ixx": q.ixx, "iyy": q.iyy, "izz": q.izz, "arm_m": q.arm_m,
-                "layout": q.layout, "max_thrust_n": q.max_thrust,
-                "motor_time_constant_s": q.motor_time_constant_s,
-                "drag_linear": [round(float(v), 4) for v in q.drag_linear],
-                "drag_quadratic": [round(float(v), 4) for v in q.drag_quadratic],
-                "angular_drag": round(q.angular_drag, 4)}
-        rows.append({"profile": name, "controller": p.controller, "body": body,
-                     "autopilot": p.autopilot.as_dict() if p.autopilot is not None else {}})
-    return rows

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Any
+from typing import Any, Callable
 
 from .plan import Plan
 from .scenario import Scenario, dump_toml, load_scenario_text
@@ -64,3 +64,23 @@ def factor_for_duration(plan: Plan, duration_s: float) -> float:
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"duration must be a positive number of seconds, got {duration_s!r}")
     return check_factor(duration_s / (plan.tf - plan.t0))
+
+
+def smallest_factor(ok: Callable[[float], bool], max_factor: float = 64.0,
+                    resolution: float = 0.02) -> float | None:
+    """The smallest retiming factor K >= 1 with ok(K), assuming ok holds
+    from some K on: 1 if ok(1); else K doubles until ok, then a geometric
+    bisection to `resolution` (relative), rounded up to two decimals when
+    that rounded factor is ok too. None when even `max_factor` is not."""
+    if ok(1.0):
+        return 1.0
+    lo, hi = 1.0, 2.0
+    while not ok(hi):
+        lo, hi = hi, hi * 2.0
+        if hi > max_factor:
+            return None
+    while hi / lo > 1.0 + resolution:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+    rounded = math.ceil(hi * 100.0) / 100.0
+    return rounded if rounded == hi or ok(rounded) else hi

@@ -497,7 +497,7 @@ class _Loader:
             self.fail(f"vehicle.profile must be one of {', '.join(_profiles.NAMES)}, got {name!r}",
                       "vehicle", "profile")
         out: dict[str, Any] = {"profile": name}
-        allowed = set(_profiles.BODY_KEYS) | {"layout"} | set(_profiles.autopilot_keys(name))
+        allowed = _profiles.keys(name)
         for key in table:
             if key == "profile":
                 continue

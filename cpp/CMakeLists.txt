@@ -15,6 +15,8 @@ add_library(dcdc_core STATIC
   src/fit_baseline.cpp
   src/safety.cpp
   src/bounds_certificate.cpp
+  src/bounds_search.cpp
+  src/bounds_pair.cpp
   src/alpha_min.cpp
   src/quadcopter.cpp
   src/se3.cpp

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <limits>
+#include <memory>
 
 #include "dcdc/safety.hpp"
 
@@ -24,6 +25,8 @@ py::dict BoundsDict(const Team& team, const BoundsCertificate& c, double delta_m
   py::dict d;
   d["safe"] = c.safe;
   d["decided"] = c.decided;
+  d["verdict"] = c.safe ? "SAFE" : (c.decided ? "NOT CERTIFIED" : "UNDECIDED");
+  d["stopped"] = BoundsStopName(c.stop);
   d["mode"] = c.alpha_mode == AlphaMode::kUniform ? "uniform" : "independent";
   d["alpha_range"] = std::vector<double>{c.alpha_min, c.alpha_max};
   d["clearance_lower_bound_m"] = c.clearance_lower_bound_m;
@@ -32,6 +35,10 @@ py::dict BoundsDict(const Team& team, const BoundsCertificate& c, double delta_m
   d["delta_m"] = delta_m;
   d["epsilon_m"] = epsilon_m;
   d["worst_pair"] = std::vector<int>{c.worst_pair[0], c.worst_pair[1]};
+  py::list open;
+  for (const auto& [a, b] : c.open_pairs) open.append(std::vector<int>{a, b});
+  d["open_pair_count"] = c.open_pair_count;
+  d["open_pairs"] = open;
   py::dict alphas, betas;
   for (size_t s = 0; s < team.boundary().size(); ++s) {
     alphas[py::str(std::to_string(team.boundary()[s] + 1))] = c.witness_alphas[static_cast<int>(s)];
@@ -57,8 +64,43 @@ py::dict BoundsDict(const Team& team, const BoundsCertificate& c, double delta_m
   return d;
 }
 
+// The search's progress as a dict for `callback` (None: none), about every
+// `interval_s`; either way Ctrl-C (a pending KeyboardInterrupt) stops the
+// search, which then returns what it proved. Called without the GIL.
+// The callback is held by a shared pointer: the search copies the function
+// without the GIL, and the last copy goes with the options, under the GIL.
+BoundsProgressFn MakeProgress(py::object callback, bool* interrupted) {
+  auto held = std::make_shared<py::object>(std::move(callback));
+  return [held, interrupted](const BoundsProgress& p) {
+    const py::object& callback = *held;
+    py::gil_scoped_acquire acquire;
+    if (PyErr_CheckSignals() != 0) {
+      PyErr_Clear();
+      *interrupted = true;
+      return false;
+    }
+    if (callback.is_none()) return true;
+    py::dict d;
+    d["phase"] = p.phase;
+    d["pairs_done"] = p.pairs_done;
+    d["pairs_total"] = p.pairs_total;
+    d["open_pairs"] = p.open_pairs;
+    d["boxes"] = p.boxes;
+    d["lower_m"] = p.lower_m;
+    d["upper_m"] = p.upper_m;
+    d["required_m"] = p.required_m;
+    d["seconds"] = p.seconds;
+    d["budget_s"] = p.budget_s;
+    d["seconds_left"] = p.seconds_left;
+    py::object keep_going = callback(d);
+    return keep_going.is_none() || keep_going.cast<bool>();
+  };
+}
+
 BoundsCertificateOptions MakeBoundsOptions(const std::string& mode, double delta_m, double epsilon_m,
-                                           double alpha_min, double alpha_max, double tolerance_m) {
+                                           double alpha_min, double alpha_max, double tolerance_m,
+                                           double budget_s, long long max_boxes, long long refine_boxes,
+                                           double progress_interval_s) {
   BoundsCertificateOptions o;
   o.alpha_mode = ParseMode(mode);
   o.delta_m = delta_m;
@@ -66,6 +108,10 @@ BoundsCertificateOptions MakeBoundsOptions(const std::string& mode, double delta
   o.alpha_min = alpha_min;
   o.alpha_max = alpha_max;
   o.tolerance_m = tolerance_m;
+  o.budget_s = budget_s;
+  o.max_boxes = max_boxes;
+  o.refine_boxes = refine_boxes;
+  o.progress_interval_s = progress_interval_s;
   return o;
 }
 
@@ -114,12 +160,16 @@ void BindSafety(py::module_& m) {
       "The plan certificate (see dcdc/safety.hpp) as a dict. Releases the GIL.");
 
   constexpr double nan = std::numeric_limits<double>::quiet_NaN();
+  constexpr double inf = std::numeric_limits<double>::infinity();
   m.def(
       "certify_bounds",
       [](const Team& team, const std::string& mode, double delta_m, double epsilon_m, double alpha_min,
-         double alpha_max, double tolerance_m) {
-        const BoundsCertificateOptions o =
-            MakeBoundsOptions(mode, delta_m, epsilon_m, alpha_min, alpha_max, tolerance_m);
+         double alpha_max, double tolerance_m, double budget_s, long long max_boxes, long long refine_boxes,
+         py::object progress, double progress_interval_s) {
+        BoundsCertificateOptions o = MakeBoundsOptions(mode, delta_m, epsilon_m, alpha_min, alpha_max, tolerance_m,
+                                                       budget_s, max_boxes, refine_boxes, progress_interval_s);
+        bool interrupted = false;
+        o.progress = MakeProgress(progress, &interrupted);
         BoundsCertificate c;
         {
           py::gil_scoped_release release;
@@ -129,16 +179,24 @@ void BindSafety(py::module_& m) {
       },
       py::arg("team"), py::arg("mode") = "uniform", py::arg("delta_m") = 0.5, py::arg("epsilon_m") = 0.3,
       py::arg("alpha_min") = nan, py::arg("alpha_max") = nan, py::arg("tolerance_m") = 1e-4,
+      py::arg("budget_s") = inf, py::arg("max_boxes") = BoundsCertificateOptions().max_boxes,
+      py::arg("refine_boxes") = BoundsCertificateOptions().refine_boxes, py::arg("progress") = py::none(),
+      py::arg("progress_interval_s") = 0.5,
       "The bounds certificate (dcdc/safety.hpp) as a dict: every admissible weight keeps every "
       "pair more than 2 (delta + epsilon) apart, or the witness weights that break it. NaN alpha "
-      "bounds: the team's. Releases the GIL.");
+      "bounds: the team's. progress(dict) is called about every progress_interval_s and stops the "
+      "search when it returns False; Ctrl-C stops it too ('stopped': 'interrupted'). Releases the GIL.");
 
   m.def(
       "alpha_min",
       [](const Team& team, const std::string& mode, double delta_m, double epsilon_m, double alpha_max,
-         double step, double precision, double tolerance_m) {
+         double step, double precision, double tolerance_m, double budget_s, long long max_boxes,
+         long long refine_boxes, py::object progress, double progress_interval_s) {
         AlphaMinOptions o;
-        o.certificate = MakeBoundsOptions(mode, delta_m, epsilon_m, nan, alpha_max, tolerance_m);
+        o.certificate = MakeBoundsOptions(mode, delta_m, epsilon_m, nan, alpha_max, tolerance_m, budget_s, max_boxes,
+                                          refine_boxes, progress_interval_s);
+        bool interrupted = false;
+        o.certificate.progress = MakeProgress(progress, &interrupted);
         o.step = step;
         o.precision = precision;
         AlphaMinResult r;
@@ -153,7 +211,9 @@ void BindSafety(py::module_& m) {
         d["alpha_max"] = r.alpha_max;
         d["binding_pair"] = std::vector<int>{r.certificate.worst_pair[0], r.certificate.worst_pair[1]};
         if (mode == "uniform") d["clearance_at_unit_alpha_m"] = r.clearance_at_unit_alpha_m;
+        d["alpha_not_certified"] = r.alpha_not_certified;
         d["certificate"] = BoundsDict(team, r.certificate, delta_m, epsilon_m);
+        d["team_certificate"] = BoundsDict(team, r.team_certificate, delta_m, epsilon_m);
         d["evaluations"] = r.evaluations;
         d["seconds"] = r.seconds;
         if (step > 0) {
@@ -171,6 +231,9 @@ void BindSafety(py::module_& m) {
       },
       py::arg("team"), py::arg("mode") = "uniform", py::arg("delta_m") = 0.5, py::arg("epsilon_m") = 0.3,
       py::arg("alpha_max") = nan, py::arg("step") = 0.0, py::arg("precision") = 1e-4,
-      py::arg("tolerance_m") = 1e-4,
+      py::arg("tolerance_m") = 1e-4, py::arg("budget_s") = inf,
+      py::arg("max_boxes") = BoundsCertificateOptions().max_boxes,
+      py::arg("refine_boxes") = BoundsCertificateOptions().refine_boxes, py::arg("progress") = py::none(),
+      py::arg("progress_interval_s") = 0.5,
       "alpha_min (dcdc/safety.hpp) as a dict; step > 0 also runs the paper's scan. Releases the GIL.");
 }

@@ -20,11 +20,14 @@ BoundsCertificate MakeCertificate(const Team& team, const BoundsCertificateOptio
   cert.clearance_upper_bound_m = scale * search.upper;
   cert.safe = cert.clearance_lower_bound_m > cert.required_m;
   cert.decided = cert.safe || cert.clearance_upper_bound_m <= cert.required_m;
+  cert.stop = search.stop;
   cert.worst_pair[0] = search.pair[0] + 1;
   cert.worst_pair[1] = search.pair[1] + 1;
   cert.candidate_pairs = search.candidate_pairs;
   cert.boxes = search.boxes;
   cert.uncertifiable_pairs = team.uncertifiable_pairs();
+  cert.open_pair_count = search.open_pair_count;
+  for (const auto& [i, h] : search.open_pairs) cert.open_pairs.push_back({team.agent(i).id, team.agent(h).id});
 
   const std::vector<int>& boundary = team.boundary();
   cert.witness_alphas = Eigen::VectorXd::Constant(static_cast<int>(boundary.size()), vars.alpha_lo);
@@ -61,100 +64,124 @@ std::string AlphaMinOptions::IsValid() const {
 }
 
 AlphaMinResult ComputeAlphaMin(const Team& team, const AlphaMinOptions& options) {
+  using bounds_internal::Clock;
   const std::string invalid = options.IsValid();
   if (!invalid.empty()) throw std::invalid_argument("alpha_min options: " + invalid);
-  const auto start = std::chrono::steady_clock::now();
+  const auto start = Clock::now();
   const BoundsCertificateOptions& base = options.certificate;
   const double alpha_hi = std::isnan(base.alpha_max) ? team.alpha_max() : base.alpha_max;
+  const double team_lo = std::min(team.alpha_min(), alpha_hi);
   const double required = 2.0 * (base.delta_m + base.epsilon_m);
   const bool uniform = base.alpha_mode == AlphaMode::kUniform;
+  constexpr double kInf = std::numeric_limits<double>::infinity();
   AlphaMinResult result;
   result.alpha_max = alpha_hi;
 
+  // Probes of the bisection settle a verdict only.
+  BoundsCertificateOptions verdict = base;
+  verdict.refine_boxes = 0;
   auto certify = [&](double alpha_lo) {
-    BoundsCertificateOptions o = base;
-    o.alpha_min = alpha_lo;
-    o.alpha_max = alpha_hi;
-    return CertifyBounds(team, o);
+    return bounds_internal::Certify(team, verdict, alpha_lo, alpha_hi, start);
+  };
+  auto stopped_early = [](const BoundsCertificate& c) {
+    return c.stop == BoundsStop::kBudget || c.stop == BoundsStop::kInterrupted;
   };
 
   double unit_clearance = 0.0;  // uniform mode
   if (uniform) {
-    // One search at alpha = 1; every distance is alpha times it.
+    // One search at alpha = 1, its verdict that of the team's own range;
+    // every distance is alpha times its value at alpha = 1.
     const bounds_internal::Variables unit = bounds_internal::MakeVariables(team, false, 1.0, 1.0);
     const bounds_internal::Search search =
-        bounds_internal::Minimise(team, unit, bounds_internal::MakeLimits(base, 1.0));
+        bounds_internal::Minimise(team, unit, bounds_internal::MakeLimits(base, team_lo, start));
     result.evaluations = 1;
+    BoundsCertificateOptions at_team = base;
+    at_team.alpha_min = team_lo;
+    result.team_certificate = bounds_internal::MakeCertificate(
+        team, at_team, bounds_internal::MakeVariables(team, false, team_lo, alpha_hi), search, team_lo);
     unit_clearance = result.clearance_at_unit_alpha_m = search.lower;
-    double alpha = unit_clearance > 0 ? required / unit_clearance : std::numeric_limits<double>::infinity();
+    double alpha = unit_clearance > 0 ? required / unit_clearance : kInf;
     while (std::isfinite(alpha) && !(alpha * unit_clearance > required)) {
-      alpha = std::nextafter(alpha, std::numeric_limits<double>::infinity());
+      alpha = std::nextafter(alpha, kInf);
     }
     result.found = alpha <= alpha_hi;
+    // Below required / upper the witness (scaled) is at most required apart.
+    result.alpha_not_certified = search.upper > 0 ? std::min(required / search.upper, alpha_hi) : alpha_hi;
     const double at = result.found ? alpha : alpha_hi;
     BoundsCertificateOptions o = base;
     o.alpha_min = at;
     o.alpha_max = alpha_hi;
     result.certificate = bounds_internal::MakeCertificate(
         team, o, bounds_internal::MakeVariables(team, false, at, alpha_hi), search, at);
-    if (result.found && search.upper - search.lower > base.tolerance_m) {
-      // The search stopped at its budget before the bounds met: narrow
-      // alpha_min between the witness (alpha * upper <= required fails) and
-      // the closed form by bisection on the verdict.
-      double fail = required / search.upper;
-      while (alpha - fail > options.precision) {
-        const double mid = 0.5 * (fail + alpha);
-        BoundsCertificate c = certify(mid);
-        ++result.evaluations;
-        if (c.safe) {
-          alpha = mid;
-          result.certificate = std::move(c);
-        } else {
-          fail = mid;
-        }
-      }
-    }
     result.alpha_min = result.found ? alpha : 0.0;
   } else {
     // Every uniform choice is an independent one, so below the uniform
-    // witness (alpha * upper <= required) independent alphas fail too: search
-    // up from there, doubling the step until the certificate holds, then
-    // bisect (the certificate at alpha_lo holds for every larger alpha_lo).
+    // witness (alpha * upper <= required) independent alphas fail too.
     const bounds_internal::Variables unit = bounds_internal::MakeVariables(team, false, 1.0, 1.0);
     const bounds_internal::Search search =
-        bounds_internal::Minimise(team, unit, bounds_internal::MakeLimits(base, 1.0));
+        bounds_internal::Minimise(team, unit, bounds_internal::MakeLimits(verdict, team_lo, start));
     double fail = search.upper > 0 ? std::min(alpha_hi, required / search.upper) : alpha_hi;
-    BoundsCertificate best = certify(alpha_hi);
+    double pass = kInf;
+    // The team's own range, refined like a certificate of its own.
+    result.team_certificate = bounds_internal::Certify(team, base, team_lo, alpha_hi, start);
     result.evaluations = 2;
-    result.found = best.safe;
-    if (result.found) {
-      double pass = alpha_hi;
-      for (double step = options.precision; fail + step < pass; step *= 2.0) {
+    BoundsCertificate best;
+    bool stopped = stopped_early(result.team_certificate);
+    if (result.team_certificate.safe) {
+      pass = team_lo;
+      best = result.team_certificate;
+    } else if (team_lo > fail) {
+      fail = team_lo;
+    }
+    if (!(pass < kInf) && !stopped && fail < alpha_hi) {
+      BoundsCertificate c = certify(alpha_hi);
+      ++result.evaluations;
+      stopped = stopped_early(c);
+      if (c.safe) {
+        pass = alpha_hi;
+      } else {
+        fail = alpha_hi;
+      }
+      best = std::move(c);
+    }
+    if (!(pass < kInf) && !stopped && fail >= alpha_hi && best.witness_betas.empty()) {
+      best = result.team_certificate;
+    }
+    if (pass < kInf) {
+      // Up from the failure, doubling the step until the certificate holds,
+      // then bisect (the certificate at alpha_lo holds for every larger one).
+      for (double step = options.precision; !stopped && fail + step < pass; step *= 2.0) {
         BoundsCertificate c = certify(fail + step);
         ++result.evaluations;
+        stopped = stopped_early(c);
         if (c.safe) {
           pass = fail + step;
           best = std::move(c);
           break;
         }
-        fail += step;
+        if (!stopped) fail += step;
       }
-      while (pass - fail > options.precision) {
+      while (!stopped && pass - fail > options.precision) {
         const double mid = 0.5 * (fail + pass);
         BoundsCertificate c = certify(mid);
         ++result.evaluations;
+        stopped = stopped_early(c);
         if (c.safe) {
           pass = mid;
           best = std::move(c);
-        } else {
+        } else if (!stopped) {
           fail = mid;
         }
       }
+      result.found = true;
       result.alpha_min = pass;
     }
+    result.alpha_not_certified = std::min(fail, result.found ? result.alpha_min : alpha_hi);
+    if (best.witness_betas.empty()) best = result.team_certificate;
     result.certificate = std::move(best);
+    if (stopped) result.certificate.stop = BoundsStop::kBudget;
   }
-  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
 
   if (options.step > 0) {
     // The grid alpha_max - k step, k = 0..K, all > 0.
@@ -165,7 +192,7 @@ AlphaMinResult ComputeAlphaMin(const Team& team, const AlphaMinOptions& options)
       ++result.evaluations;
       return certify(grid(k)).safe;
     };
-    const auto search_start = std::chrono::steady_clock::now();
+    const auto search_start = Clock::now();
     if (last >= 0 && passes(0)) {
       int good = 0, bad = last + 1;  // passes(good), and bad is past the last pass
       while (bad - good > 1) {
@@ -175,10 +202,10 @@ AlphaMinResult ComputeAlphaMin(const Team& team, const AlphaMinOptions& options)
       result.grid_found = true;
       result.grid_alpha_min = grid(good);
     }
-    result.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - search_start).count();
+    result.seconds += std::chrono::duration<double>(Clock::now() - search_start).count();
 
     // The paper's scan, with its error fixed: keep the last value that passed.
-    const auto scan_start = std::chrono::steady_clock::now();
+    const auto scan_start = Clock::now();
     result.scan_first_failed = std::numeric_limits<double>::quiet_NaN();
     for (int k = 0; k <= last; ++k) {
       ++result.scan_evaluations;
@@ -189,7 +216,7 @@ AlphaMinResult ComputeAlphaMin(const Team& team, const AlphaMinOptions& options)
       result.scan_found = true;
       result.scan_alpha_min = grid(k);
     }
-    result.scan_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - scan_start).count();
+    result.scan_seconds = std::chrono::duration<double>(Clock::now() - scan_start).count();
   }
   return result;
 }

@@ -1,6 +1,7 @@
 // Internal: the branch and bound behind CertifyBounds and ComputeAlphaMin.
 #pragma once
 
+#include <chrono>
 #include <vector>
 
 #include "dcdc/safety.hpp"
@@ -25,23 +26,40 @@ Variables MakeVariables(const Team& team, bool independent, double alpha_lo, dou
 // with uniform alpha fixed at 1 (variables without alpha) or alphas free.
 struct Search {
   double lower = 0.0, upper = 0.0;  // proven bounds of the minimum
-  int pair[2] = {0, 0};             // indices of the pair achieving `upper`
+  int pair[2] = {-1, -1};           // indices of the pair achieving `upper` (-1: none yet)
   std::vector<double> point;        // its variables (NaN where not involved)
   long long candidate_pairs = 0, boxes = 0;
-  bool exhausted = false;           // some pair reached max_boxes
+  BoundsStop stop = BoundsStop::kConverged;
+  long long open_pair_count = 0;
+  std::vector<std::pair<int, int>> open_pairs;  // indices, by lower bound, at most 20
 };
 
-// How far to search. Per pair, boxes are split until the bounds agree within
-// `tolerance`; after `refine_boxes`, only while the verdict against
-// `required` is open; never beyond `max_boxes`.
+using Clock = std::chrono::steady_clock;
+
+// How far to search (distances in the search's units; the certificate's
+// metres are `scale` times them).
 struct Limits {
-  double tolerance = 1e-4, required = 0.0;
-  long long refine_boxes = 0, max_boxes = 0;
+  double tolerance = 1e-4;
+  double required = 0.0;          // the verdict's threshold
+  long long refine_boxes = 0;     // boxes after the verdict is settled
+  long long max_boxes = 0;
+  Clock::time_point deadline = Clock::time_point::max();
+  double budget_s = 0.0;          // for progress reports
+  Clock::time_point started;      // for progress reports
+  const BoundsProgressFn* progress = nullptr;
+  double progress_interval_s = 0.5;
+  double scale = 1.0;
 };
-// Distances of the search are multiplied by `scale` (uniform alpha_lo).
-Limits MakeLimits(const BoundsCertificateOptions& options, double scale);
+// Distances of the search are multiplied by `scale` (uniform alpha_lo);
+// the deadline is options.budget_s after `started`.
+Limits MakeLimits(const BoundsCertificateOptions& options, double scale, Clock::time_point started);
 
 Search Minimise(const Team& team, const Variables& vars, const Limits& limits);
+
+// The certificate of the range [alpha_lo, alpha_hi], its budget counted
+// from `started`.
+BoundsCertificate Certify(const Team& team, const BoundsCertificateOptions& options, double alpha_lo,
+                          double alpha_hi, Clock::time_point started);
 
 // The certificate from a search whose distances are to be multiplied by
 // `scale` (alpha_lo in uniform mode, 1 in independent mode).

@@ -43,44 +43,106 @@ def _assumptions(delta_m: float, epsilon_m: float, mode: str) -> list[str]:
     ]
 
 
+def _search_options(budget_s: float | None, progress, max_boxes: int | None) -> dict[str, Any]:
+    if budget_s is not None and not (budget_s > 0):
+        raise ValueError(f"budget = {budget_s!r} s must be > 0")
+    options: dict[str, Any] = {"budget_s": math.inf if budget_s is None else float(budget_s),
+                               "progress": progress}
+    if max_boxes is not None:
+        options["max_boxes"] = int(max_boxes)
+    return options
+
+
 def certify_bounds(scenario: Scenario, mode: str = "uniform", delta_m: float | None = None,
                    epsilon_m: float | None = None, alpha_min: float | None = None,
-                   alpha_max: float | None = None) -> dict[str, Any]:
-    """The bounds certificate of the scenario's team as a dict: ``safe``,
-    ``clearance_lower_bound_m`` (no admissible weights bring any pair
-    closer), ``clearance_upper_bound_m`` (the witness weights reach it),
-    ``worst_pair`` (ids), ``witness`` (``alpha`` by leader id, ``beta`` by
-    follower id then leader id), ``uncertifiable_pairs``, ``required_m``...
-    delta, epsilon and the alpha range default to the scenario's."""
+                   alpha_max: float | None = None, budget_s: float | None = None,
+                   progress=None, max_boxes: int | None = None) -> dict[str, Any]:
+    """The bounds certificate of the scenario's team as a dict: ``verdict``
+    (SAFE, NOT CERTIFIED with a witness, or UNDECIDED when the search
+    stopped first), ``safe``, ``clearance_lower_bound_m`` (no admissible
+    weights bring any pair closer), ``clearance_upper_bound_m`` (the witness
+    weights reach it), ``worst_pair`` (ids), ``witness`` (``alpha`` by
+    leader id, ``beta`` by follower id then leader id), ``stopped`` (why the
+    search ended), ``open_pair_count`` and ``open_pairs`` (pairs not yet
+    proven apart), ``uncertifiable_pairs``, ``required_m``...
+    delta, epsilon and the alpha range default to the scenario's.
+
+    `budget_s` (default none) bounds the search's wall time; `progress`
+    receives a dict (phase, pairs_done, pairs_total, open_pairs, boxes,
+    lower_m, upper_m, required_m, seconds, budget_s, seconds_left) about
+    every half second and stops the search by returning False. Ctrl-C stops
+    it too, with ``stopped == "interrupted"``: either way the answer is what
+    was proven."""
     _check_mode(mode)
     delta = scenario.delta_m if delta_m is None else delta_m
     epsilon = scenario.epsilon_m if epsilon_m is None else epsilon_m
     cert = _core.certify_bounds(scenario.team, mode, delta, epsilon,
                                 math.nan if alpha_min is None else alpha_min,
-                                math.nan if alpha_max is None else alpha_max)
+                                math.nan if alpha_max is None else alpha_max,
+                                **_search_options(budget_s, progress, max_boxes))
     cert["assumptions"] = _assumptions(delta, epsilon, mode)
     return cert
 
 
 def alpha_min(scenario: Scenario, mode: str = "uniform", step: float = 0.0,
               delta_m: float | None = None, epsilon_m: float | None = None,
-              alpha_max: float | None = None) -> dict[str, Any]:
+              alpha_max: float | None = None, budget_s: float | None = None,
+              progress=None, max_boxes: int | None = None) -> dict[str, Any]:
     """The smallest alpha_lo whose range [alpha_lo, alpha_max] the bounds
     certificate proves safe: ``alpha_min`` (None when none does),
-    ``binding_pair`` (ids), ``certificate`` (at alpha_min), and with
-    ``step`` > 0 a ``scan`` entry comparing the paper's scan (from alpha_max
-    down in steps, keeping the last value that passed) with the fast search."""
+    ``alpha_not_certified`` (alpha_min lies above it), ``binding_pair``
+    (ids), ``certificate`` (at alpha_min), ``team_certificate`` (the
+    certificate of the scenario's own alpha range, from the same search),
+    and with ``step`` > 0 a ``scan`` entry comparing the paper's scan (from
+    alpha_max down in steps, keeping the last value that passed) with the
+    fast search. `budget_s` and `progress` as for certify_bounds, over the
+    whole search."""
     _check_mode(mode)
     if not (math.isfinite(step) and step >= 0):
         raise ValueError(f"step = {step:g} must be >= 0")
     delta = scenario.delta_m if delta_m is None else delta_m
     epsilon = scenario.epsilon_m if epsilon_m is None else epsilon_m
     result = _core.alpha_min(scenario.team, mode, delta, epsilon,
-                             math.nan if alpha_max is None else alpha_max, step)
+                             math.nan if alpha_max is None else alpha_max, step,
+                             **_search_options(budget_s, progress, max_boxes))
     result["required_m"] = 2.0 * (delta + epsilon)
     result["table_ii_alpha_min"] = scenario.team.alpha_min
     result["assumptions"] = _assumptions(delta, epsilon, mode)
+    for key in ("certificate", "team_certificate"):
+        result[key]["assumptions"] = result["assumptions"]
     return result
+
+
+def progress_printer(echo, label: str = "bounds", every_s: float = 2.0):
+    """A `progress` callback for certify_bounds and alpha_min that prints a
+    line through `echo` at most every `every_s` seconds: pairs done and the
+    time they still need, or, while refining, the open pairs; boxes; the
+    proven clearance and the best witness against the requirement; the time
+    spent against the budget."""
+    last = [-math.inf]
+
+    def report(p: dict[str, Any]) -> bool:
+        if p["seconds"] - last[0] < every_s:
+            return True
+        last[0] = p["seconds"]
+        echo("  " + progress_line(p, label))
+        return True
+
+    return report
+
+
+def progress_line(p: dict[str, Any], label: str = "bounds") -> str:
+    """One line of a search's progress dict."""
+    if p["phase"] == "pairs":
+        left = p["seconds_left"]
+        work = (f"first bounds of {p['pairs_done']:,}/{p['pairs_total']:,} candidate pairs"
+                + ("" if math.isnan(left) else f" (about {left:.0f} s more)"))
+    else:
+        work = f"branch and bound, {p['open_pairs']:,} pairs open"
+    upper = "no witness yet" if math.isinf(p["upper_m"]) else f"{p['upper_m']:.3f} m"
+    budget = "" if math.isinf(p["budget_s"]) else f" of {p['budget_s']:.0f} s"
+    return (f"{label}: {work}, {p['boxes'] / 1e6:.2f} M boxes; clearance >= {p['lower_m']:.3f} m, "
+            f"witness {upper}, required {p['required_m']:g} m; {p['seconds']:.0f} s{budget}")
 
 
 def with_alpha_min(scenario: Scenario, value: float) -> Scenario:

@@ -28,6 +28,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <functional>
 #include <limits>
 #include <string>
 #include <utility>
@@ -103,13 +104,54 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
 // order with the two-axis bound of the implementation); each follower's
 // weights are optimised together under their sum, so the bound is that of
 // the linear programme over box and simplex. Any admissible point gives an
-// upper bound (and the witness; a coordinate descent finds it). Boxes are
-// split best first until the bounds agree within `tolerance_m`, or, after a
-// budget, until the verdict against 2 (delta + epsilon) is settled. The
-// broad phase encloses each agent's reachable set in a box (a greedy linear
-// programme over each capped simplex) and skips pairs whose boxes are
-// farther apart than the best upper bound.
+// upper bound (and the witness; a coordinate descent finds it).
+//
+// The search is one best-first branch and bound over the boxes of every
+// candidate pair at once, so the lower bound it has proven (the smallest
+// bound of any open box) only rises, and it stops as soon as it can:
+//   1. the verdict first: SAFE once that lower bound exceeds
+//      2 (delta + epsilon), NOT CERTIFIED once a witness comes that close;
+//   2. then the numbers: boxes are split until the two bounds agree within
+//      `tolerance_m`, for at most as many boxes again as the verdict took
+//      or `refine_boxes`, whichever is more;
+//   3. never beyond `budget_s` of wall time or `max_boxes` boxes, and never
+//      after `progress` returned false (an interrupt): then the answer is what
+//      was proven, UNDECIDED when the requirement lies between the bounds.
+// Candidate pairs come from a broad phase: each agent's reachable set is
+// enclosed in a box (a greedy linear programme over each capped simplex,
+// layer by layer), and a uniform grid of those boxes yields the pairs less
+// than a reach apart (doubled until it exceeds the best upper bound); every
+// candidate's first box (the whole admissible set, bounded by affine
+// arithmetic) decides most pairs in one step.
 enum class AlphaMode { kUniform, kIndependent };
+
+// Where a bounds certificate's search is, reported to
+// BoundsCertificateOptions::progress about every progress_interval_s.
+struct BoundsProgress {
+  const char* phase = "";        // "pairs": first boxes of the candidates; "refine": branch and bound
+  long long pairs_done = 0;      // candidates given their first box
+  long long pairs_total = 0;     // candidates known so far
+  long long open_pairs = 0;      // pairs with a box not yet decided
+  long long boxes = 0;           // boxes evaluated
+  double lower_m = 0.0;          // proven clearance so far (the certificate's metres)
+  double upper_m = 0.0;          // best witness so far (infinity: none yet)
+  double required_m = 0.0;       // 2 (delta + epsilon)
+  double seconds = 0.0;          // since the search started
+  double budget_s = 0.0;         // infinity: none
+  double seconds_left = 0.0;     // estimate for the "pairs" phase; NaN when unknown
+};
+// Returns false to stop the search (it then returns what it proved).
+using BoundsProgressFn = std::function<bool(const BoundsProgress&)>;
+
+// How a search ended.
+enum class BoundsStop {
+  kConverged,    // the bounds agree within tolerance_m
+  kRefineLimit,  // the verdict is settled; refine_boxes ran out before the tolerance
+  kBudget,       // budget_s ran out
+  kMaxBoxes,     // max_boxes ran out
+  kInterrupted,  // progress returned false (Ctrl-C)
+};
+const char* BoundsStopName(BoundsStop stop);
 
 struct BoundsCertificateOptions {
   double delta_m = 0.5;    // per-axis tracking error bound
@@ -118,27 +160,35 @@ struct BoundsCertificateOptions {
   // The alpha range covered; NaN: the team's [alpha_min, alpha_max].
   double alpha_min = std::numeric_limits<double>::quiet_NaN();
   double alpha_max = std::numeric_limits<double>::quiet_NaN();
-  // Per pair, boxes are split until the lower and upper bounds agree within
-  // tolerance_m (at alpha = 1 in kUniform); after refine_boxes boxes only
-  // while the verdict is open (the bound below the requirement and no
-  // witness yet); never beyond max_boxes (then `decided` may be false).
+  // Once the verdict is settled, boxes are split until the lower and upper
+  // bounds agree within tolerance_m (at alpha = 1 in kUniform), for at most
+  // max(refine_boxes, the boxes the verdict took) more boxes (refine_boxes
+  // = 0: stop at the verdict).
   double tolerance_m = 1e-4;
-  long long refine_boxes = 2'000;
-  long long max_boxes = 2'000'000;
+  long long refine_boxes = 20'000;
+  // Hard limits: boxes in all, and seconds of wall time (infinity: none).
+  long long max_boxes = 2'000'000'000;
+  double budget_s = std::numeric_limits<double>::infinity();
+  BoundsProgressFn progress;          // optional
+  double progress_interval_s = 0.5;
   std::string IsValid() const;      // "" when usable
 };
 
 struct BoundsCertificate {
   bool safe = false;       // clearance_lower_bound_m > required_m, proven
-  bool decided = true;     // false: max_boxes ran out with the requirement between the bounds
+  // The verdict is settled: safe, or a witness at most required_m apart.
+  // false: UNDECIDED (the search stopped with the requirement between the bounds).
+  bool decided = true;
+  BoundsStop stop = BoundsStop::kConverged;
   double required_m = 0.0; // 2 (delta + epsilon)
   double alpha_min = 0.0, alpha_max = 0.0;  // the alpha range covered
   AlphaMode alpha_mode = AlphaMode::kUniform;
   // No admissible weights bring any pair closer than this (Chebyshev, m).
   double clearance_lower_bound_m = 0.0;
-  // The witness weights bring worst_pair this close (an upper bound).
+  // The witness weights bring worst_pair this close (an upper bound;
+  // infinity when the search stopped before any candidate was examined).
   double clearance_upper_bound_m = 0.0;
-  int worst_pair[2] = {0, 0};  // ids
+  int worst_pair[2] = {0, 0};  // ids (0, 0: no witness)
   // The witness: alphas of the boundary leaders (Team::boundary() order) and
   // every follower's weights (Team::followers() order, leaders order);
   // weights not involved in worst_pair are the reference weights.
@@ -147,6 +197,10 @@ struct BoundsCertificate {
   // Followers with identical leader sets (Team::uncertifiable_pairs): no
   // bound-based certificate can separate them (DESIGN.md §2 item 3).
   std::vector<std::pair<int, int>> uncertifiable_pairs;
+  // Pairs not yet proven farther apart than min(required, upper bound -
+  // tolerance): how many, and the first ones (ids) by their lower bound.
+  long long open_pair_count = 0;
+  std::vector<std::pair<int, int>> open_pairs;
   long long candidate_pairs = 0;  // pairs given to the branch and bound
   long long boxes = 0;            // boxes evaluated
   double seconds = 0.0;
@@ -167,6 +221,8 @@ struct AlphaMinOptions {
   BoundsCertificateOptions certificate;  // mode, delta, epsilon, alpha_max (NaN: the team's)
   double step = 0.0;          // > 0: also run the paper's scan with this step
   double precision = 1e-4;    // bisection precision on alpha (kIndependent)
+  // certificate.budget_s bounds the whole search (every evaluation), and
+  // certificate.progress sees each evaluation's progress.
   std::string IsValid() const;
 };
 
@@ -177,6 +233,14 @@ struct AlphaMinResult {
   // kUniform: the proven clearance at alpha = 1 (all distances scale with alpha).
   double clearance_at_unit_alpha_m = 0.0;
   BoundsCertificate certificate;  // at alpha_min (its worst pair binds)
+  // The largest alpha_lo the search found not certified (a witness in
+  // kUniform, not proven safe in kIndependent): alpha_min lies in
+  // (alpha_not_certified, alpha_min], within `precision` unless the search
+  // stopped early (certificate.stop says why).
+  double alpha_not_certified = 0.0;
+  // The certificate of the team's own range [team alpha_min, alpha_max],
+  // from the same search in kUniform and one of the probes in kIndependent.
+  BoundsCertificate team_certificate;
   int evaluations = 0;            // certificates computed by the fast search
   double seconds = 0.0;
   // With step > 0: the same answer on the grid alpha_max - k step, by the

@@ -119,7 +119,7 @@ def progress_printer(echo, label: str = "bounds", every_s: float = 2.0):
     time they still need, or, while refining, the open pairs; boxes; the
     proven clearance and the best witness against the requirement; the time
     spent against the budget."""
-    last = [-math.inf]
+    last = [0.0]  # quiet for the first every_s seconds
 
     def report(p: dict[str, Any]) -> bool:
         if p["seconds"] - last[0] < every_s:
@@ -129,6 +129,25 @@ def progress_printer(echo, label: str = "bounds", every_s: float = 2.0):
         return True
 
     return report
+
+
+def bounds_verdict_line(cert: dict[str, Any]) -> str:
+    """The verdict of a bounds certificate in one line: SAFE with its proven
+    clearance, NOT CERTIFIED with the witness, or UNDECIDED with both
+    bounds, the open pairs and why the search stopped."""
+    lower, upper = cert["clearance_lower_bound_m"], cert["clearance_upper_bound_m"]
+    pair = cert["worst_pair"]
+    if cert["safe"]:
+        return f"SAFE, clearance >= {lower:.3f} m (closest pair {pair}, {upper:.3f} m)"
+    stopped = {"budget": "the budget ran out", "interrupted": "interrupted",
+               "box limit": "the box limit ran out"}.get(cert["stopped"], cert["stopped"])
+    if cert["decided"]:
+        return (f"NOT CERTIFIED: witness weights bring agents {pair[0]} and {pair[1]} within "
+                f"{upper:.3f} m (required {cert['required_m']:g} m; clearance >= {lower:.3f} m)")
+    first = ", ".join(f"{a}-{b}" for a, b in cert["open_pairs"][:5])
+    return (f"UNDECIDED ({stopped}): clearance in [{lower:.3f}, {upper:.3f}] m against the required "
+            f"{cert['required_m']:g} m; {cert['open_pair_count']:,} pairs still open"
+            + (f" ({first}{', ...' if cert['open_pair_count'] > 5 else ''})" if first else ""))
 
 
 def progress_line(p: dict[str, Any], label: str = "bounds") -> str:

@@ -10,6 +10,7 @@ import argparse
 import csv
 import io
 import json
+import math
 import sys
 import time
 from pathlib import Path as FilePath
@@ -17,12 +18,14 @@ from pathlib import Path as FilePath
 import numpy as np
 
 from . import _core
+from .run import BOUNDS_BUDGET_S
 from .plan import PlanError, fit_plan
 from .scenario import Scenario, ScenarioError, builtin_names, load_scenario
 
 EXIT_OK = 0
 EXIT_NOT_CERTIFIED = 1
 EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130  # Ctrl-C, after the partial answer
 
 
 class UsageError(ValueError):
@@ -316,16 +319,14 @@ def _fmt_alpha(value) -> str:
 
 
 def _print_bounds(cert: dict, label: str) -> None:
-    verdict = "SAFE for every admissible weight" if cert["safe"] else "NOT CERTIFIED"
+    from .bounds import bounds_verdict_line
+
     lo, hi = cert["alpha_range"]
-    print(f"{label}: {verdict} (alpha in [{lo:.4g}, {hi:.4g}], {cert['mode']} alphas)")
-    print(f"  guaranteed clearance over all admissible weights: >= {cert['clearance_lower_bound_m']:.4f} m "
-          f"(witness weights reach {cert['clearance_upper_bound_m']:.4f} m)")
+    print(f"{label}: {bounds_verdict_line(cert)}")
+    print(f"  covers every admissible weight with alpha in [{lo:.4g}, {hi:.4g}] ({cert['mode']} alphas)")
     print(f"  required 2 (delta + epsilon) = 2 ({cert['delta_m']:g} + {cert['epsilon_m']:g}) "
           f"= {cert['required_m']:g} m")
     a, b = cert["worst_pair"]
-    if a:
-        print(f"  closest pair: agents {a} and {b}")
     if not cert["safe"] and a:
         beta = cert["witness"]["beta"]
         parts = [f"{f}: " + ", ".join(f"{w:.3f}" for w in beta[str(f)].values())
@@ -335,21 +336,30 @@ def _print_bounds(cert: dict, label: str) -> None:
     for i, j in cert["uncertifiable_pairs"]:
         print(f"  followers {i} and {j} have the same leaders and bounds: no bound-based "
               f"certificate can separate them (DESIGN.md §2 item 3)")
-    if not cert["decided"]:
-        print("  the search budget ran out before the verdict was settled")
-    print(f"  {cert['candidate_pairs']} candidate pairs, {cert['boxes']} boxes, {cert['seconds']:.3f} s")
+    print(f"  {cert['candidate_pairs']:,} candidate pairs, {cert['boxes']:,} boxes, {cert['seconds']:.3f} s "
+          f"(search {cert['stopped']})")
+
+
+def _bounds_search_args(args: argparse.Namespace) -> dict:
+    from .bounds import progress_printer
+
+    return {"budget_s": args.budget,
+            "progress": progress_printer(lambda text: print(text, file=sys.stderr, flush=True))}
 
 
 def cmd_certify_bounds(args: argparse.Namespace) -> int:
     from .bounds import certify_bounds
 
     scenario = _load(args.scenario)
-    cert = certify_bounds(scenario, args.mode, args.delta, args.epsilon, args.alpha_min, args.alpha_max)
+    cert = certify_bounds(scenario, args.mode, args.delta, args.epsilon, args.alpha_min, args.alpha_max,
+                          **_bounds_search_args(args))
     if args.json:
         json.dump(cert, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
         _print_bounds(cert, scenario.source)
+    if cert["stopped"] == "interrupted":
+        return EXIT_INTERRUPTED
     return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
 
 
@@ -357,11 +367,12 @@ def cmd_alpha_min(args: argparse.Namespace) -> int:
     from .bounds import alpha_min
 
     scenario = _load(args.scenario)
-    result = alpha_min(scenario, args.mode, args.step, args.delta, args.epsilon)
+    result = alpha_min(scenario, args.mode, args.step, args.delta, args.epsilon, **_bounds_search_args(args))
+    interrupted = result["certificate"]["stopped"] == "interrupted"
     if args.json:
         json.dump(result, sys.stdout, indent=2)
         sys.stdout.write("\n")
-        return EXIT_OK if result["found"] else EXIT_NOT_CERTIFIED
+        return EXIT_INTERRUPTED if interrupted else EXIT_OK if result["found"] else EXIT_NOT_CERTIFIED
     a, b = result["binding_pair"]
     if result["found"]:
         print(f"{scenario.source}: alpha_min = {result['alpha_min']:.4f} ({args.mode} alphas, "
@@ -534,13 +545,25 @@ def cmd_run(args: argparse.Namespace) -> int:
     fit_progress = _FitProgress("ceres", None)
     summary = run(scenario, args.output, fly_plan=not args.no_fly, start=args.start, seed=args.seed,
                   certify_policy=args.certify, echo=echo, fit_progress=fit_progress,
-                  sim_progress=_SimProgress(), fly_speed=args.fly_speed, retime_policy=args.retime)
+                  sim_progress=_SimProgress(), fly_speed=args.fly_speed, retime_policy=args.retime,
+                  bounds_budget_s=args.budget)
     if args.json:
         json.dump(summary, sys.stdout, indent=2, default=numpy_default)
         sys.stdout.write("\n")
     else:
         print("\n".join(summary_lines(summary, args.output)))
     return EXIT_OK if summary["ok"] else EXIT_NOT_CERTIFIED
+
+
+def positive_seconds(text: str) -> float:
+    """--budget: a positive number of seconds."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"{text}: must be a positive number of seconds")
+    return value
 
 
 def flight_speed(text: str) -> float | None:
@@ -674,6 +697,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--delta", type=float, default=None, help="m (default: the scenario's)")
         p.add_argument("--epsilon", type=float, default=None, help="m (default: the scenario's)")
         p.add_argument("--json", action="store_true", help="print one JSON object")
+        p.add_argument("--budget", type=positive_seconds, default=None, metavar="SECONDS",
+                       help="stop the search after SECONDS of wall time and report what it proved "
+                            "(UNDECIDED when the requirement lies between its bounds); default none. "
+                            "Progress goes to stderr; Ctrl-C stops it the same way (exit status 130)")
 
     p = sub.add_parser(
         "certify-bounds", help="prove that no admissible weights of a team can collide (or say which)",
@@ -721,6 +748,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1, help="seed of --start random (default 1)")
     p.add_argument("--certify", choices=["report", "reject", "repair"], default="repair",
                    help="what to do with a plan that does not certify (default repair)")
+    p.add_argument("--budget", type=positive_seconds, default=BOUNDS_BUDGET_S, metavar="SECONDS",
+                   help="wall-time budget of the bounds stage; past it the stage reports what it "
+                        f"proved and the run goes on (default {BOUNDS_BUDGET_S:g})")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object "
                    "(progress goes to stderr)")
     p.set_defaults(run=cmd_run)
@@ -834,6 +864,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_NOT_CERTIFIED
     except BrokenPipeError:  # e.g. `dcdc positions paper | head`
         return EXIT_OK
+    except KeyboardInterrupt:  # after a stage wrote its partial answer
+        print(f"dcdc {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except OSError as error:
         print(f"dcdc {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT

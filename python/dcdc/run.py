@@ -24,13 +24,16 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .bounds import PlanNotCertified, alpha_min, certify_bounds
+from .bounds import PlanNotCertified, alpha_min, bounds_verdict_line, progress_printer
 from .plan import Plan, fit_plan, load_plan
 from .scenario import Scenario
 
-# Independent-alpha bounds certificates grow with the number of ancestors;
-# above this team size the run reports the uniform one only (docs/safety.md).
+# Independent-alpha alpha_min takes a dozen certificates; above this team
+# size the run reports the uniform one only (docs/safety.md).
 INDEPENDENT_BOUNDS_MAX_AGENTS = 64
+# The bounds stage's wall-time budget by default, s: past it the stage
+# reports what it proved (UNDECIDED when the requirement lies between).
+BOUNDS_BUDGET_S = 60.0
 
 
 class FlightError(RuntimeError):
@@ -167,7 +170,8 @@ class Stages:
 def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
         start: str = "random", seed: int = 1, certify_policy: str = "repair",
         echo: Callable[[str], Any] = print, fit_progress=None, sim_progress=None,
-        fly_speed: float | None = None, retime_policy: str = "off") -> dict[str, Any]:
+        fly_speed: float | None = None, retime_policy: str = "off",
+        bounds_budget_s: float = BOUNDS_BUDGET_S) -> dict[str, Any]:
     """The whole pipeline into `out_dir`; returns the summary (also written
     to ``summary.json``). ``summary["ok"]`` is False when the plan is not
     certified, the predicted tracking error is above delta, or the
@@ -176,7 +180,9 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     `retime_policy`: "off" (a plan predicted above delta is not flown; the
     smallest retiming factor that would bring it under is proposed) or
     "auto" (that factor is applied, and the retimed plan certified,
-    simulated and flown)."""
+    simulated and flown). `bounds_budget_s`: the bounds stage's budget of
+    wall time; Ctrl-C there writes its partial answer to bounds.json and
+    stops the run (KeyboardInterrupt)."""
     if retime_policy not in ("off", "auto"):
         raise ValueError(f"retime must be 'off' or 'auto', got {retime_policy!r}")
     out = FilePath(out_dir)
@@ -199,21 +205,29 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     stages("validate", f"team '{scenario.name}'", validate)
 
     def bounds():
-        cert = certify_bounds(scenario, "uniform")
-        a_min = alpha_min(scenario, "uniform")
+        started = time.monotonic()
+        printer = progress_printer(echo)
+        a_min = alpha_min(scenario, "uniform", budget_s=bounds_budget_s, progress=printer)
+        cert = a_min["team_certificate"]
         record = {"certificate": cert, "alpha_min": a_min}
-        if team.size <= INDEPENDENT_BOUNDS_MAX_AGENTS:
-            record["independent"] = certify_bounds(scenario, "independent")
-            record["alpha_min_independent"] = alpha_min(scenario, "independent")
+        interrupted = cert["stopped"] == "interrupted"
+        left = bounds_budget_s - (time.monotonic() - started)
+        if team.size <= INDEPENDENT_BOUNDS_MAX_AGENTS and not interrupted and left > 0:
+            independent = alpha_min(scenario, "independent", budget_s=left, progress=printer)
+            record["independent"] = independent["team_certificate"]
+            record["alpha_min_independent"] = independent
+            interrupted = independent["certificate"]["stopped"] == "interrupted"
         write_json(out / "bounds.json", record)
         echo(f"  every admissible weight (uniform alpha in [{team.alpha_min:g}, {team.alpha_max:g}]): "
-             f"{'SAFE' if cert['safe'] else 'NOT CERTIFIED'}, clearance >= "
-             f"{cert['clearance_lower_bound_m']:.3f} m (pair {cert['worst_pair']})")
+             + bounds_verdict_line(cert))
         found = a_min["alpha_min"]
         echo(f"  alpha_min = {'none' if found is None else f'{found:.4f}'} uniform"
              + (f", {record['alpha_min_independent']['alpha_min'] or float('nan'):.4f} independent"
                 if "alpha_min_independent" in record else "")
              + f" (scenario: {team.alpha_min:g})")
+        if interrupted:
+            echo(f"  interrupted: the partial answer is in {out / 'bounds.json'}")
+            raise KeyboardInterrupt
         return record
 
     record = stages("bounds", "bounds certificate and alpha_min", bounds)

@@ -303,9 +303,69 @@ TEST(BoundsCertificate, RejectsBadOptions) {
   o = BoundsCertificateOptions();
   o.alpha_min = std::numeric_limits<double>::infinity();
   EXPECT_THROW(CertifyBounds(team, o), std::invalid_argument);
+  o = BoundsCertificateOptions();
+  o.budget_s = 0.0;
+  EXPECT_THROW(CertifyBounds(team, o), std::invalid_argument);
   AlphaMinOptions a;
   a.step = -0.1;
   EXPECT_THROW(ComputeAlphaMin(team, a), std::invalid_argument);
+}
+
+// A search stopped early returns what it proved: weaker bounds, never
+// wrong ones, and the pairs it had not settled.
+TEST(BoundsCertificate, BoxLimitReturnsWhatWasProven) {
+  const Team team(PaperTeamSpec());
+  const BoundsCertificate full = CertifyBounds(team, Options(AlphaMode::kIndependent));
+  BoundsCertificateOptions o = Options(AlphaMode::kIndependent);
+  o.max_boxes = 5;
+  const BoundsCertificate cut = CertifyBounds(team, o);
+  EXPECT_EQ(cut.stop, BoundsStop::kMaxBoxes);
+  EXPECT_LE(cut.boxes, 5);
+  EXPECT_LE(cut.clearance_lower_bound_m, full.clearance_lower_bound_m + 1e-12);
+  EXPECT_GE(cut.clearance_upper_bound_m, full.clearance_upper_bound_m - 1e-12);
+  EXPECT_FALSE(cut.decided);  // 1.6 m lies between what five boxes prove
+  EXPECT_GT(cut.open_pair_count, 0);
+  EXPECT_FALSE(cut.open_pairs.empty());
+  EXPECT_TRUE(full.decided && full.safe);
+  EXPECT_EQ(full.open_pair_count, 0);
+}
+
+TEST(BoundsCertificate, ProgressSeesTheSearchAndCanStopIt) {
+  const Team team(PaperTeamSpec());
+  BoundsCertificateOptions o = Options(AlphaMode::kIndependent);
+  std::vector<BoundsProgress> seen;
+  o.progress_interval_s = 1e-9;  // every box
+  o.progress = [&](const BoundsProgress& p) {
+    seen.push_back(p);
+    return seen.size() < 40;
+  };
+  const BoundsCertificate cert = CertifyBounds(team, o);
+  EXPECT_EQ(cert.stop, BoundsStop::kInterrupted);
+  ASSERT_EQ(seen.size(), 40u);
+  for (size_t k = 1; k < seen.size(); ++k) {
+    EXPECT_GE(seen[k].boxes, seen[k - 1].boxes);
+    EXPECT_LE(seen[k].upper_m, seen[k - 1].upper_m);  // the witness only improves
+  }
+  EXPECT_DOUBLE_EQ(seen.back().required_m, 1.6);
+  EXPECT_LE(cert.clearance_lower_bound_m, cert.clearance_upper_bound_m);
+}
+
+// The verdict first: with no refinement the search stops once it is
+// settled, and the verdict is the refined search's.
+TEST(BoundsCertificate, VerdictComesBeforeTheNumbers) {
+  const Team team(PaperTeamSpec());
+  BoundsCertificateOptions o = Options(AlphaMode::kUniform);
+  const BoundsCertificate refined = CertifyBounds(team, o);
+  o.refine_boxes = 0;
+  const BoundsCertificate verdict = CertifyBounds(team, o);
+  EXPECT_TRUE(verdict.safe && refined.safe);
+  EXPECT_LE(verdict.boxes, refined.boxes);
+  EXPECT_LE(verdict.clearance_lower_bound_m, refined.clearance_lower_bound_m + 1e-12);
+  o.delta_m = 1.0;  // required 2.6 m: a witness settles it
+  const BoundsCertificate unsafe = CertifyBounds(team, o);
+  EXPECT_FALSE(unsafe.safe);
+  EXPECT_TRUE(unsafe.decided);
+  EXPECT_LE(unsafe.clearance_upper_bound_m, unsafe.required_m);
 }
 
 }  // namespace

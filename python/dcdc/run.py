@@ -31,6 +31,10 @@ from .scenario import Scenario
 # Independent-alpha alpha_min takes a dozen certificates; above this team
 # size the run reports the uniform one only (docs/safety.md).
 INDEPENDENT_BOUNDS_MAX_AGENTS = 64
+# Recorded simulation samples (agents x samples) at most: a 1,000-agent run
+# records at 25 Hz, a 10,000-agent one at 2.5 Hz (the metrics are taken at
+# every step either way), so simulation.npz stays near 1 GB at most.
+SIM_RECORD_SAMPLES = 1_500_000
 # The bounds stage's wall-time budget by default, s: past it the stage
 # reports what it proved (UNDECIDED when the requirement lies between).
 BOUNDS_BUDGET_S = 60.0
@@ -313,7 +317,9 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     def simulate_stage():
         from .simulate import simulate
 
-        result = simulate(plan, progress=sim_progress)
+        duration = plan.tf - plan.t0
+        rate = min(50.0, max(0.5, SIM_RECORD_SAMPLES / (team.size * max(duration, 1e-9))))
+        result = simulate(plan, progress=sim_progress, record_rate_hz=rate)
         result.save(out / "simulation.npz")
         s = result.summary
         write_json(out / "simulation.json", s)

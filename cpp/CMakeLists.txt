@@ -14,6 +14,7 @@ add_library(dcdc_core STATIC
   src/fit_lowrank.cpp
   src/fit_baseline.cpp
   src/safety.cpp
+  src/broad_phase.cpp
   src/bounds_certificate.cpp
   src/alpha_min.cpp
   src/quadcopter.cpp
@@ -45,6 +46,7 @@ if(DCDC_BUILD_TESTS)
   dcdc_test(simplex)
   dcdc_test(fit)
   dcdc_test(safety)
+  dcdc_test(broad_phase)
   dcdc_test(safety_bounds)
   dcdc_test(quadcopter)
   dcdc_test(control)

@@ -1,5 +1,7 @@
 #include "dcdc/safety.hpp"
 
+#include "broad_phase.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -79,6 +81,15 @@ std::pair<double, double> SegmentLowerBound(const Eigen::Vector3d& a, const Eige
   return {best, best_s};
 }
 
+// Is (value, when, a, b) before the best (value, when, pair) so far, in
+// lexicographic order? Deterministic ties, whatever the pair order.
+template <typename When>
+bool Before(double value, When when, int a, int b, double best, When best_when, const int* pair) {
+  if (value != best) return value < best;
+  if (when != best_when) return when < best_when;
+  return a != pair[0] ? a < pair[0] : b < pair[1];
+}
+
 }  // namespace
 
 std::string PlanCertificateOptions::IsValid() const {
@@ -137,6 +148,7 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
   const int segments = std::max(1, static_cast<int>(std::ceil((tf - t0) / options.segment_s - 1e-9)));
   const double h = (tf - t0) / segments;
 
+  internal::GridBroadPhase grid;
   // One pass with a broad-phase threshold.
   auto pass = [&](double threshold) {
     PlanCertificate cert;
@@ -155,7 +167,7 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
     Eigen::Matrix3Xd bound0(3, n_agents), bound1(3, n_agents), bound2(3, n_agents);  // |r|, |r'|, |r''|
     Eigen::Matrix3Xd lo(3, n_agents), hi(3, n_agents), err(3, n_agents);
     Eigen::MatrixXd local(1, deg + 1);
-    std::vector<int> order(n_agents);
+    int worst_segment = -1;
     cert.clearance_lower_bound_m = std::numeric_limits<double>::infinity();
     cert.sampled_min_m = std::numeric_limits<double>::infinity();
 
@@ -191,46 +203,47 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
       cert.max_interpolation_error_m = std::max(cert.max_interpolation_error_m, err.maxCoeff());
       lo = ra.cwiseMin(rb) - err;
       hi = ra.cwiseMax(rb) + err;
-      // Sweep and prune along x over the swept, inflated boxes.
-      std::iota(order.begin(), order.end(), 0);
-      std::sort(order.begin(), order.end(), [&](int x, int y) { return lo(0, x) < lo(0, y); });
-      for (int oi = 0; oi < n_agents; ++oi) {
-        const int i = order[oi];
-        for (int oj = oi + 1; oj < n_agents; ++oj) {
-          const int j = order[oj];
-          if (lo(0, j) - hi(0, i) >= threshold) break;
-          if (lo(1, j) - hi(1, i) >= threshold || lo(1, i) - hi(1, j) >= threshold) continue;
-          if (lo(2, j) - hi(2, i) >= threshold || lo(2, i) - hi(2, j) >= threshold) continue;
-          ++cert.candidate_pairs;
-          const Eigen::Vector3d da = ra.col(i) - ra.col(j), db = rb.col(i) - rb.col(j);
-          const Eigen::Vector3d e = err.col(i) + err.col(j);
-          const int a = std::min(i, j) + 1, b = std::max(i, j) + 1;
-          // A cheap bound first: an axis whose interpolation keeps one sign
-          // stays at least min(|start|, |end|) away. Only a pair that might beat
-          // the best so far gets the exact segment minimum.
-          double quick = -std::numeric_limits<double>::infinity();
-          for (int q = 0; q < 3; ++q) {
-            const double away = da[q] * db[q] > 0 ? std::min(std::abs(da[q]), std::abs(db[q])) : 0.0;
-            quick = std::max(quick, away - e[q]);
+      // The narrow phase of one pair i < j. Ties keep the earliest segment
+      // (time, for the samples) and then the smallest ids, whatever order the
+      // broad phase reports pairs in.
+      auto examine = [&](int i, int j) {
+        ++cert.candidate_pairs;
+        const Eigen::Vector3d da = ra.col(i) - ra.col(j), db = rb.col(i) - rb.col(j);
+        const Eigen::Vector3d e = err.col(i) + err.col(j);
+        const int a = i + 1, b = j + 1;
+        // A cheap bound first: an axis whose interpolation keeps one sign
+        // stays at least min(|start|, |end|) away. Only a pair that might beat
+        // (or tie) the best so far gets the exact segment minimum.
+        double quick = -std::numeric_limits<double>::infinity();
+        for (int q = 0; q < 3; ++q) {
+          const double away = da[q] * db[q] > 0 ? std::min(std::abs(da[q]), std::abs(db[q])) : 0.0;
+          quick = std::max(quick, away - e[q]);
+        }
+        if (quick <= cert.clearance_lower_bound_m) {
+          const auto [bound, s] = SegmentLowerBound(da, db - da, e);
+          if (Before(bound, k, a, b, cert.clearance_lower_bound_m, worst_segment, cert.worst_pair)) {
+            cert.clearance_lower_bound_m = bound;
+            worst_segment = k;
+            cert.worst_pair[0] = a;
+            cert.worst_pair[1] = b;
+            cert.worst_time_s = ta + s * (tb - ta);
           }
-          if (quick < cert.clearance_lower_bound_m) {
-            const auto [bound, s] = SegmentLowerBound(da, db - da, e);
-            if (bound < cert.clearance_lower_bound_m) {
-              cert.clearance_lower_bound_m = bound;
-              cert.worst_pair[0] = a;
-              cert.worst_pair[1] = b;
-              cert.worst_time_s = ta + s * (tb - ta);
-            }
+        }
+        for (const auto& [d, t] : {std::make_pair(da, ta), std::make_pair(db, tb)}) {
+          const double sampled = d.lpNorm<Eigen::Infinity>();
+          if (Before(sampled, t, a, b, cert.sampled_min_m, cert.sampled_time_s, cert.sampled_pair)) {
+            cert.sampled_min_m = sampled;
+            cert.sampled_pair[0] = a;
+            cert.sampled_pair[1] = b;
+            cert.sampled_time_s = t;
           }
-          for (const auto& [d, t] : {std::make_pair(da, ta), std::make_pair(db, tb)}) {
-            const double sampled = d.lpNorm<Eigen::Infinity>();
-            if (sampled < cert.sampled_min_m) {
-              cert.sampled_min_m = sampled;
-              cert.sampled_pair[0] = a;
-              cert.sampled_pair[1] = b;
-              cert.sampled_time_s = t;
-            }
-          }
+        }
+      };
+      if (std::isfinite(threshold)) {
+        grid.ForEach(lo, hi, threshold, examine);
+      } else {
+        for (int i = 0; i < n_agents; ++i) {
+          for (int j = i + 1; j < n_agents; ++j) examine(i, j);
         }
       }
       ra.swap(rb);
@@ -246,13 +259,39 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
     return cert;
   };
 
-  // A given threshold is used as it is. By default it starts at the
-  // requirement plus 1 m and doubles while no pair comes within it, so the
-  // reported bound is the real clearance, not just "above the threshold".
+  // A given threshold is used as it is. By default the threshold is one of
+  // required + 1 m times 2^k, k <= 12 (the smallest that some pair comes
+  // within, so the reported bound is the real clearance, not just "above the
+  // threshold"). Every threshold above the clearance gives the same bound,
+  // so k is chosen up front, above the nearest pair at a few segment ends (an
+  // upper bound on the clearance); if that failed, the threshold doubles.
   // Small teams skip the broad phase: all pairs cost less than the passes.
+  const double largest = (required + 1.0) * 4096.0;
   double threshold = options.broad_phase_m > 0 ? options.broad_phase_m
                      : n_agents <= 64         ? std::numeric_limits<double>::infinity()
                                               : required + 1.0;
+  if (options.broad_phase_m == 0 && n_agents > 64) {
+    double nearest = std::numeric_limits<double>::infinity();
+    const int stride = std::max(1, segments / 32);
+    std::vector<Eigen::Matrix3Xd> p;
+    for (int k = -1; k < segments; k += stride) {
+      const double t = k < 0 ? t0 : k + 1 == segments ? tf : t0 + (k + 1) * h;
+      deformation.Evaluate(params, t, 0, &p);
+      const Eigen::Matrix3Xd r = p[0].colwise() - deformation.path().Position(t);
+      // Every pair closer than `limit` is reported: the first limit that
+      // reports one holds this time's nearest pair.
+      for (double within = required + 1.0;; within *= 2.0) {
+        const double limit = std::min(within, nearest);
+        bool found = false;
+        grid.ForEach(r, r, limit, [&](int i, int j) {
+          found = true;
+          nearest = std::min(nearest, (r.col(i) - r.col(j)).lpNorm<Eigen::Infinity>());
+        });
+        if (found || limit == nearest || within >= largest) break;
+      }
+    }
+    while (threshold * 2.0 <= largest && !(nearest < threshold)) threshold *= 2.0;
+  }
   PlanCertificate cert = pass(threshold);
   for (int k = 0; options.broad_phase_m == 0 && cert.lower_bound_is_threshold && k < 12; ++k) {
     threshold *= 2.0;

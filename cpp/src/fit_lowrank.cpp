@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <stdexcept>
 
 namespace dcdc::internal {
 namespace {
@@ -18,70 +19,128 @@ struct Linearisation {
   Eigen::VectorXd gradient;   // J^T residuals
 };
 
-// Cost, and (if asked) residuals and Jacobian as CRS, of some residual
-// blocks; NaN when a residual or Jacobian entry is not finite (Ceres'
-// Evaluate then fails and leaves its outputs unset or partial).
-double EvaluatePart(ceres::Problem& problem, const std::vector<double*>& blocks,
-                    const std::vector<ceres::ResidualBlockId>& ids,
-                    std::vector<double>* residuals = nullptr,
-                    ceres::CRSMatrix* jacobian = nullptr) {
-  if (residuals != nullptr) residuals->clear();
-  if (jacobian != nullptr) *jacobian = ceres::CRSMatrix();
-  if (ids.empty()) return 0.0;
-  ceres::Problem::EvaluateOptions options;
-  options.parameter_blocks = blocks;
-  options.residual_blocks = ids;
+// The residual blocks of one part, with where their parameter blocks start
+// in u, read from the problem once.
+struct Part {
+  std::vector<const ceres::CostFunction*> costs;
+  std::vector<std::vector<double*>> parameters;
+  std::vector<std::vector<int>> starts;  // column of each parameter block
+  int rows = 0;                          // residuals of the whole part
+  Part(ceres::Problem& problem, const std::vector<ceres::ResidualBlockId>& ids, const double* u0) {
+    for (ceres::ResidualBlockId id : ids) {
+      costs.push_back(problem.GetCostFunctionForResidualBlock(id));
+      parameters.emplace_back();
+      problem.GetParameterBlocksForResidualBlock(id, &parameters.back());
+      starts.emplace_back();
+      for (double* block : parameters.back()) starts.back().push_back(static_cast<int>(block - u0));
+      rows += costs.back()->num_residuals();
+    }
+  }
+};
+
+// Scratch of the evaluations, kept across iterations: at 10^5 agents the
+// Jacobian of the paper's loss is about 1 GB, and allocating it afresh at
+// every evaluation (as Ceres' Problem::Evaluate does, twice over, to give a
+// CRS copy) cost more page faults than arithmetic.
+struct Scratch {
+  std::vector<double> residuals, jacobian;
+  std::vector<double*> jacobians;
+};
+
+// Half the sum of squares of a part's residuals at the current u, as Ceres
+// sums it (block by block, in order); the cost functions are called directly
+// (no loss functions, no manifolds in this problem). If `row` is given, it is
+// called with (row, residual, block starts, block sizes, Jacobian row-major
+// per block) for every row. NaN when a residual or Jacobian entry is not
+// finite or a cost function fails.
+template <typename Row>
+double EvaluatePart(const Part& part, Scratch* scratch, Row&& row, bool jacobians) {
   double cost = 0.0;
-  if (!problem.Evaluate(options, &cost, residuals, nullptr, jacobian) || !std::isfinite(cost)) {
-    return std::numeric_limits<double>::quiet_NaN();
+  int r0 = 0;
+  for (size_t k = 0; k < part.costs.size(); ++k) {
+    const ceres::CostFunction& f = *part.costs[k];
+    const int nr = f.num_residuals();
+    const std::vector<int32_t>& sizes = f.parameter_block_sizes();
+    scratch->residuals.resize(nr);
+    double** jac = nullptr;
+    if (jacobians) {
+      size_t total = 0;
+      for (int32_t size : sizes) total += static_cast<size_t>(size) * nr;
+      if (scratch->jacobian.size() < total) scratch->jacobian.resize(total);
+      scratch->jacobians.resize(sizes.size());
+      for (size_t b = 0, o = 0; b < sizes.size(); o += static_cast<size_t>(sizes[b]) * nr, ++b) {
+        scratch->jacobians[b] = scratch->jacobian.data() + o;
+      }
+      jac = scratch->jacobians.data();  // the cost functions write every entry
+    }
+    if (!f.Evaluate(part.parameters[k].data(), scratch->residuals.data(), jac)) {
+      return std::numeric_limits<double>::quiet_NaN();
+    }
+    const Eigen::Map<const Eigen::VectorXd> res(scratch->residuals.data(), nr);
+    if (!res.allFinite()) return std::numeric_limits<double>::quiet_NaN();
+    cost += 0.5 * res.squaredNorm();
+    if (jacobians) {
+      for (size_t b = 0, o = 0; b < sizes.size(); o += static_cast<size_t>(sizes[b]) * nr, ++b) {
+        if (!Eigen::Map<const Eigen::VectorXd>(scratch->jacobian.data() + o,
+                                               static_cast<Eigen::Index>(sizes[b]) * nr).allFinite()) {
+          return std::numeric_limits<double>::quiet_NaN();
+        }
+      }
+      for (int i = 0; i < nr; ++i) row(r0 + i, res[i], part.starts[k], sizes, scratch->jacobians, i);
+    }
+    r0 += nr;
   }
-  if (residuals != nullptr &&
-      !Eigen::Map<const Eigen::VectorXd>(residuals->data(), residuals->size()).allFinite()) {
-    return std::numeric_limits<double>::quiet_NaN();
-  }
-  if (jacobian != nullptr &&
-      !Eigen::Map<const Eigen::VectorXd>(jacobian->values.data(), jacobian->values.size()).allFinite()) {
-    return std::numeric_limits<double>::quiet_NaN();
-  }
-  return cost;
+  return std::isfinite(cost) ? cost : std::numeric_limits<double>::quiet_NaN();
 }
 
-Linearisation Linearise(ceres::Problem& problem, const std::vector<double*>& blocks,
-                        const std::vector<int>& block_of, const std::vector<int>& starts,
-                        const std::vector<int>& sizes,
-                        const std::vector<ceres::ResidualBlockId>& functional,
-                        const std::vector<ceres::ResidualBlockId>& separable, int p) {
-  Linearisation lin;
-  std::vector<double> rf, rs;
-  ceres::CRSMatrix jf, js;
-  lin.cost = EvaluatePart(problem, blocks, functional, &rf, &jf) +
-             EvaluatePart(problem, blocks, separable, &rs, &js);
-  lin.gradient = Eigen::VectorXd::Zero(p);
-  // Not finite: the residuals and Jacobians are not there to read (reading
-  // them anyway was the segmentation fault of smoothness = 1e308).
-  if (!std::isfinite(lin.cost)) return lin;
-  lin.jf = RowMatrix::Zero(static_cast<Eigen::Index>(rf.size()), p);
-  for (size_t row = 0; row < rf.size(); ++row) {
-    for (int k = jf.rows[row]; k < jf.rows[row + 1]; ++k) {
-      lin.jf(row, jf.cols[k]) = jf.values[k];
-      lin.gradient[jf.cols[k]] += jf.values[k] * rf[row];
-    }
+double CostOf(const Part& part, Scratch* scratch) {
+  return EvaluatePart(part, scratch, [](int, double, const std::vector<int>&, const std::vector<int32_t>&,
+                                        const std::vector<double*>&, int) {}, false);
+}
+
+// The linearisation at the current u, into `lin` (its buffers reused).
+void Linearise(const Part& functional, const Part& separable, const std::vector<int>& block_of,
+               const std::vector<int>& starts, const std::vector<int>& sizes, int p,
+               Scratch* scratch, Linearisation* lin) {
+  lin->gradient.setZero(p);
+  lin->jf.resize(functional.rows, p);
+  lin->jf.setZero();
+  lin->s.resize(sizes.size());
+  for (size_t b = 0; b < sizes.size(); ++b) lin->s[b].setZero(sizes[b], sizes[b]);
+  const double cost_f = EvaluatePart(
+      functional, scratch,
+      [&](int r, double residual, const std::vector<int>& col0, const std::vector<int32_t>& size,
+          const std::vector<double*>& jac, int i) {
+        for (size_t b = 0; b < col0.size(); ++b) {
+          const double* values = jac[b] + static_cast<size_t>(i) * size[b];
+          for (int c = 0; c < size[b]; ++c) {
+            lin->jf(r, col0[b] + c) = values[c];
+            lin->gradient[col0[b] + c] += values[c] * residual;
+          }
+        }
+      },
+      true);
+  // Not finite: the Jacobians are not there to read (reading them anyway
+  // was the segmentation fault of smoothness = 1e308).
+  if (!std::isfinite(cost_f)) {
+    lin->cost = cost_f;
+    return;
   }
-  lin.s.resize(sizes.size());
-  for (size_t b = 0; b < sizes.size(); ++b) lin.s[b] = Eigen::MatrixXd::Zero(sizes[b], sizes[b]);
-  for (size_t row = 0; row < rs.size(); ++row) {
-    const int begin = js.rows[row], end = js.rows[row + 1];
-    if (begin == end) continue;
-    const int b = block_of[js.cols[begin]];  // a separable row touches one block
-    for (int k = begin; k < end; ++k) {
-      lin.gradient[js.cols[k]] += js.values[k] * rs[row];
-      const int a = js.cols[k] - starts[b];
-      for (int l = begin; l < end; ++l) {
-        lin.s[b](a, js.cols[l] - starts[b]) += js.values[k] * js.values[l];
-      }
-    }
-  }
-  return lin;
+  const double cost_s = EvaluatePart(
+      separable, scratch,
+      [&](int, double residual, const std::vector<int>& col0, const std::vector<int32_t>& size,
+          const std::vector<double*>& jac, int i) {
+        // A separable row touches one block.
+        const double* values = jac[0] + static_cast<size_t>(i) * size[0];
+        const int b = block_of[col0[0]];
+        const int shift = col0[0] - starts[b];
+        for (int k = 0; k < size[0]; ++k) {
+          lin->gradient[col0[0] + k] += values[k] * residual;
+          for (int l = 0; l < size[0]; ++l) lin->s[b](shift + k, shift + l) += values[k] * values[l];
+        }
+      },
+      true);
+  lin->cost = cost_f + cost_s;
 }
 
 // delta solving (S + mu D + Jf^T Jf) delta = -g by Woodbury; false if a
@@ -144,11 +203,22 @@ LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>&
     starts[b] = static_cast<int>(s);
     for (int k = 0; k < sizes[b]; ++k) block_of[s + k] = static_cast<int>(b);
   }
-  std::vector<ceres::ResidualBlockId> all = functional;
-  all.insert(all.end(), separable.begin(), separable.end());
+  const Part functional_part(problem, functional, u.data());
+  const Part separable_part(problem, separable, u.data());
+  for (const Part* part : {&functional_part, &separable_part}) {
+    for (const auto& block_starts : part->starts) {
+      for (int start : block_starts) {
+        if (start < 0 || start >= p) throw std::logic_error("low-rank step: a parameter block outside u");
+      }
+    }
+  }
+  (void)blocks;
+  Scratch scratch;
+  auto cost_at = [&] { return CostOf(functional_part, &scratch) + CostOf(separable_part, &scratch); };
 
   LowRankSummary summary;
-  Linearisation lin = Linearise(problem, blocks, block_of, starts, sizes, functional, separable, p);
+  Linearisation lin;
+  Linearise(functional_part, separable_part, block_of, starts, sizes, p, &scratch, &lin);
   summary.final_cost = lin.cost;
   if (!std::isfinite(lin.cost)) {
     summary.termination = ceres::FAILURE;
@@ -201,15 +271,15 @@ LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>&
       u = (u + delta).cwiseMax(lower).cwiseMin(upper);
       const Eigen::VectorXd step = u - old;
       const double predicted = PredictedDecrease(lin, starts, sizes, step);
-      const double cost = EvaluatePart(problem, blocks, all);
+      const double cost = cost_at();
       const double rho = predicted > 0 ? (lin.cost - cost) / predicted : -1.0;
       if (std::isfinite(cost) && rho > 1e-3) {
         accepted = true;
         mu *= std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3));
         nu = 2.0;
         const double previous = lin.cost;
-        Linearisation next = Linearise(problem, blocks, block_of, starts, sizes, functional, separable, p);
-        if (!std::isfinite(next.cost)) {
+        Linearise(functional_part, separable_part, block_of, starts, sizes, p, &scratch, &lin);
+        if (!std::isfinite(lin.cost)) {
           // The cost was finite there but the Jacobian is not: stay at the
           // last good point and say so.
           u = old;
@@ -217,7 +287,6 @@ LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>&
           summary.message = "the Jacobian is not finite (NaN or infinity) after a step";
           return summary;
         }
-        lin = std::move(next);
         summary.final_cost = lin.cost;
         if (previous - lin.cost <= options.function_tolerance * previous) {
           summary.termination = ceres::CONVERGENCE;

@@ -144,13 +144,15 @@ void Linearise(const Part& functional, const Part& separable, const std::vector<
 }
 
 // delta solving (S + mu D + Jf^T Jf) delta = -g by Woodbury; false if a
-// factorisation fails.
+// factorisation fails. `y` (P x r, as large as Jf) is scratch kept by the
+// caller across steps.
 bool Step(const Linearisation& lin, const std::vector<int>& starts, const std::vector<int>& sizes,
-          const Eigen::VectorXd& diagonal, double mu, Eigen::VectorXd* delta) {
+          const Eigen::VectorXd& diagonal, double mu, RowMatrix* y_scratch, Eigen::VectorXd* delta) {
   const Eigen::Index r = lin.jf.rows();
   const Eigen::Index p = lin.gradient.size();
   Eigen::VectorXd z(p);
-  RowMatrix y(p, r);  // A^{-1} Jf^T
+  RowMatrix& y = *y_scratch;  // A^{-1} Jf^T
+  y.resize(p, r);
   Eigen::MatrixXd capacitance = Eigen::MatrixXd::Identity(r, r);
   for (size_t b = 0; b < sizes.size(); ++b) {
     const int s0 = starts[b], n = sizes[b];
@@ -218,6 +220,7 @@ LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>&
 
   LowRankSummary summary;
   Linearisation lin;
+  RowMatrix y;  // the step's scratch
   Linearise(functional_part, separable_part, block_of, starts, sizes, p, &scratch, &lin);
   summary.final_cost = lin.cost;
   if (!std::isfinite(lin.cost)) {
@@ -261,7 +264,7 @@ LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>&
     while (!accepted) {
       ++summary.iterations;
       Eigen::VectorXd delta;
-      if (!Step(lin, starts, sizes, diagonal, mu, &delta)) {
+      if (!Step(lin, starts, sizes, diagonal, mu, &y, &delta)) {
         mu *= nu;
         nu *= 2;
         if (mu > 1e32) break;

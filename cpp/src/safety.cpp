@@ -157,8 +157,8 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
     cert.containment_ok = violation <= 1e-9;
     cert.segments = segments;
 
+    std::vector<Eigen::Matrix3Xd> p;  // kept: no allocation per segment
     auto relative_positions = [&](double t, Eigen::Matrix3Xd* r) {
-      std::vector<Eigen::Matrix3Xd> p;
       deformation.Evaluate(params, t, 0, &p);
       *r = p[0].colwise() - deformation.path().Position(t);
     };
@@ -168,15 +168,13 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
     Eigen::Matrix3Xd lo(3, n_agents), hi(3, n_agents), err(3, n_agents);
     Eigen::MatrixXd local(1, deg + 1);
     int worst_segment = -1;
+    int span_a = -1, span_b = -1;  // active control points of the bounds below
     cert.clearance_lower_bound_m = std::numeric_limits<double>::infinity();
     cert.sampled_min_m = std::numeric_limits<double>::infinity();
 
-    for (int k = 0; k < segments; ++k) {
-      const double ta = t0 + k * h, tb = k + 1 == segments ? tf : t0 + (k + 1) * h;
-      relative_positions(tb, &rb);
-      const int first_a = basis.Evaluate(ta, 0, local);
-      const int first_b = basis.Evaluate(tb, 0, local);
-      // Interval bounds on r, r', r'' per agent and axis, layer by layer.
+    // Interval bounds on r, r', r'' per agent and axis, layer by layer, for a
+    // segment whose active control points start at first_a and first_b.
+    auto propagate = [&](int first_a, int first_b) {
       bound0.setZero();
       bound1.setZero();
       bound2.setZero();
@@ -201,6 +199,20 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
       }
       err = (h * h / 8.0) * bound2;
       cert.max_interpolation_error_m = std::max(cert.max_interpolation_error_m, err.maxCoeff());
+    };
+    for (int k = 0; k < segments; ++k) {
+      const double ta = t0 + k * h, tb = k + 1 == segments ? tf : t0 + (k + 1) * h;
+      relative_positions(tb, &rb);
+      const int first_a = basis.Evaluate(ta, 0, local);
+      const int first_b = basis.Evaluate(tb, 0, local);
+      // The bounds depend on the segment only through its active control
+      // points (h is fixed), so they are redone only when those change: about
+      // twice per knot span instead of once per segment.
+      if (first_a != span_a || first_b != span_b) {
+        propagate(first_a, first_b);
+        span_a = first_a;
+        span_b = first_b;
+      }
       lo = ra.cwiseMin(rb) - err;
       hi = ra.cwiseMax(rb) + err;
       // The narrow phase of one pair i < j. Ties keep the earliest segment

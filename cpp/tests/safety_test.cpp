@@ -7,6 +7,8 @@
 namespace dcdc {
 namespace {
 
+using testing::Follower;
+using testing::Leader;
 using testing::PaperTeamSpec;
 using testing::RandomFeasibleParameters;
 
@@ -144,6 +146,61 @@ TEST(PlanCertificate, RejectsBadInput) {
   EXPECT_THROW(CertifyPlan(d, Eigen::VectorXd::Zero(3), {}), std::invalid_argument);
   Deformation linear(team, path, BSplineBasis::Uniform(1, 16, 0, 60));
   EXPECT_THROW(CertifyPlan(linear, linear.ReferenceParameters(), {}), std::invalid_argument);
+}
+
+
+// A team of 85 (above the 64 where the default broad phase starts): 4
+// corners 800 m apart and a core, 10 followers of their pairs, 70 of pairs
+// of those 15; its clearance is far above the first threshold, 2.6 m.
+TEST(PlanCertificate, DefaultThresholdGivesTheAllPairsAnswerOnALargerTeam) {
+  TeamSpec spec;
+  spec.agents = {Leader(1, -400, -400), Leader(2, 400, -400), Leader(3, 400, 400), Leader(4, -400, 400),
+                 Leader(5, 0, 0)};
+  std::vector<int> layer2, layer3;
+  int id = 6;
+  for (int a = 1; a <= 5; ++a) {
+    for (int b = a + 1; b <= 5; ++b) {
+      spec.agents.push_back(Follower(id, {a, b}, {0.4, 0.6}));
+      layer2.push_back(id++);
+    }
+  }
+  for (int a = 1; a <= 15; ++a) {
+    for (int b = a + 1; b <= 15 && id <= 85; ++b) {
+      if (a <= 5 && b <= 5) continue;  // led by two leaders: a layer-2 agent's set
+      spec.agents.push_back(Follower(id, {a, b}, {0.45, 0.55}));
+      layer3.push_back(id++);
+    }
+  }
+  spec.boundary_leaders = {1, 2, 3, 4};
+  spec.core_leader = 5;
+  spec.follower_layers = {{layer2, 0.3, 0.7}, {layer3, 0.3, 0.7}};
+  spec.alpha_min = 0.5;
+  spec.alpha_max = 1.0;
+  auto team = std::make_shared<Team>(spec);
+  ASSERT_GT(team->size(), 64);
+  Deformation deformation(team, std::make_shared<EllipsePath>(100, 80, 60, Eigen::Vector3d(0, 0, 10), 0, 60),
+                          BSplineBasis::Uniform(5, 16, 0, 60));
+  for (unsigned seed : {0u, 1u}) {
+    // seed 0: the reference weights (the shape translated rigidly).
+    const Eigen::VectorXd params =
+        seed == 0 ? deformation.ReferenceParameters() : RandomFeasibleParameters(deformation, seed);
+    PlanCertificateOptions all;
+    all.broad_phase_m = 1e4;  // every pair
+    all.segment_s = 0.5;
+    PlanCertificateOptions automatic = all;
+    automatic.broad_phase_m = 0.0;
+    const PlanCertificate a = CertifyPlan(deformation, params, all);
+    const PlanCertificate b = CertifyPlan(deformation, params, automatic);
+    EXPECT_FALSE(b.lower_bound_is_threshold) << "seed " << seed;
+    EXPECT_EQ(a.clearance_lower_bound_m, b.clearance_lower_bound_m) << "seed " << seed;
+    EXPECT_EQ(a.worst_pair[0], b.worst_pair[0]) << "seed " << seed;
+    EXPECT_EQ(a.worst_pair[1], b.worst_pair[1]) << "seed " << seed;
+    EXPECT_EQ(a.worst_time_s, b.worst_time_s) << "seed " << seed;
+    EXPECT_EQ(a.sampled_min_m, b.sampled_min_m) << "seed " << seed;
+    EXPECT_EQ(a.sampled_pair[0], b.sampled_pair[0]) << "seed " << seed;
+    EXPECT_EQ(a.sampled_pair[1], b.sampled_pair[1]) << "seed " << seed;
+    EXPECT_LT(b.candidate_pairs, a.candidate_pairs) << "seed " << seed;
+  }
 }
 
 }  // namespace

@@ -22,9 +22,12 @@
 // propagates interval bounds through the layers. The Chebyshev distance is
 // then at least min_t max_q (|L_q(t)| - e_q) over the segment, L the linear
 // interpolation and e the error bounds: a convex piecewise-linear function of
-// t, minimised exactly at its breakpoints. A broad phase (sweep and prune
-// over each segment's swept, error-inflated boxes) skips pairs that cannot
-// come within the threshold.
+// t, minimised exactly at its breakpoints. A broad phase (a uniform grid over
+// each segment's swept, error-inflated boxes, cpp/src/broad_phase.hpp: linear
+// in the team's size at bounded density) skips pairs that cannot come within
+// the threshold; a skipped pair is at least the threshold apart, so any
+// threshold above the clearance gives the same bound. Of equal bounds the
+// earliest segment and then the smallest ids are reported.
 #pragma once
 
 #include <Eigen/Core>
@@ -42,7 +45,9 @@ struct PlanCertificateOptions {
   double epsilon_m = 0.3;    // half-side of each vehicle's box
   double segment_s = 0.05;   // segment length h (seconds); the error bound scales with h^2
   // Pairs whose swept boxes stay farther apart than this are not examined
-  // (their distance is at least this); 0: 2 (delta + epsilon) + 1 m.
+  // (their distance is at least this); 0: automatic, (2 (delta + epsilon) +
+  // 1 m) 2^k with k <= 12 the smallest above the nearest pair at about 33 segment
+  // ends (all pairs for teams of up to 64).
   double broad_phase_m = 0.0;
   std::string IsValid() const;  // "" when usable
 };

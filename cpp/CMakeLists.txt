@@ -14,6 +14,7 @@ add_library(dcdc_core STATIC
   src/fit_lowrank.cpp
   src/fit_baseline.cpp
   src/safety.cpp
+  src/broad_phase.cpp
   src/bounds_certificate.cpp
   src/bounds_search.cpp
   src/bounds_pair.cpp
@@ -47,6 +48,7 @@ if(DCDC_BUILD_TESTS)
   dcdc_test(simplex)
   dcdc_test(fit)
   dcdc_test(safety)
+  dcdc_test(broad_phase)
   dcdc_test(safety_bounds)
   dcdc_test(quadcopter)
   dcdc_test(control)

@@ -2,14 +2,16 @@
 generated teams, and the paper's scan against the fast search.
 
     python bench/bounds_bench.py [--sizes 16 100 1000] [--repeat 5]
+        [--independent-max 1000] [--wide] [--budget 600]
 
 16 is the paper team; other sizes are generated grid teams with the narrow
-bounds of examples/grid100.toml (8 m spacing, beta in [0.45, 0.55]), which
-certify. Independent alphas are run up to 64 agents only: their branch and
-bound grows with the number of ancestors (docs/safety.md).
-Each certificate runs `--repeat` times and the median is reported. The
-scan uses step 0.01 (uniform) and 0.05 (independent); the ratio compares
-the scan's time with the fast search's in the same run.
+bounds of examples/grid100.toml (8 m spacing, beta in [0.45, 0.55]), and
+with --wide also `dcdc.layered_team(n)` itself (4 m spacing, beta in
+[0.35, 0.65]: the issue's team, not certifiable). Independent alphas are run
+up to --independent-max agents. Each certificate runs `--repeat` times (with
+a budget of --budget s) and the median is reported. The scan uses step 0.01
+(uniform) and 0.05 (independent) on teams of at most 100 agents; the ratio
+compares the scan's time with the fast search's in the same run.
 """
 
 from __future__ import annotations
@@ -24,22 +26,36 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--sizes", type=int, nargs="*", default=[16, 100, 1000])
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--independent-max", type=int, default=1000)
+    parser.add_argument("--wide", action="store_true", help="also the wide-bounds generated teams")
+    parser.add_argument("--budget", type=float, default=600.0)
     args = parser.parse_args()
-    print("| team | agents | mode | certify (s, median) | lower / upper bound (m) | pairs | boxes | safe |")
+    print("| team | agents | mode | certify (s, median) | verdict (search) | lower / upper bound (m) | "
+          "pairs | boxes |")
     print("|---|---|---|---|---|---|---|---|")
     scenarios = {}
+    teams = []
     for n in args.sizes:
-        scenario = dcdc.load_scenario("paper") if n == 16 else \
-            dcdc.layered_team(n, spacing_m=8.0, beta=(0.45, 0.55))
-        scenarios[n] = scenario
-        for mode in ("uniform", "independent") if n <= 64 else ("uniform",):
+        if n == 16:
+            teams.append(("paper", n, dcdc.load_scenario("paper")))
+            continue
+        teams.append(("narrow", n, dcdc.layered_team(n, spacing_m=8.0, beta=(0.45, 0.55))))
+        if args.wide:
+            wide = dcdc.layered_team(n)
+            teams.append(("wide", n, wide))
+    for kind, n, scenario in teams:
+        if kind != "wide":
+            scenarios[n] = scenario
+        for mode in ("uniform", "independent") if n <= args.independent_max else ("uniform",):
             times, cert = [], None
             for _ in range(args.repeat):
-                cert = dcdc.certify_bounds(scenario, mode)
+                cert = dcdc.certify_bounds(scenario, mode, budget_s=args.budget)
                 times.append(cert["seconds"])
-            print(f"| {scenario.name} | {n} | {mode} | {statistics.median(times):.4g} | "
+            name = scenario.name if kind != "wide" else f"{scenario.name} (4 m, beta 0.35-0.65)"
+            print(f"| {name} | {n} | {mode} | {statistics.median(times):.4g} | {cert['verdict']} "
+                  f"({cert['stopped']}) | "
                   f"{cert['clearance_lower_bound_m']:.4f} / {cert['clearance_upper_bound_m']:.4f} | "
-                  f"{cert['candidate_pairs']} | {cert['boxes']} | {cert['safe']} |", flush=True)
+                  f"{cert['candidate_pairs']:,} | {cert['boxes']:,} |", flush=True)
     print()
     print("| team | mode | alpha_min | binding pair | fast: certificates, s | scan step | scan: "
           "smallest pass, first failure | scan: certificates, s | scan / fast |")

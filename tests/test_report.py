@@ -271,3 +271,26 @@ def test_broken_report_is_detected(folder, chromium, tmp_path, how):
     if how != "no-script":
         assert seen["status"] == "error" and any("Uncaught" in c for c in seen["console"]), seen
     assert seen["canvas"]["drawn"] == 0 or seen["canvas"]["background"] < 100_000, seen["canvas"]
+
+
+def test_show_scale_report_opens(chromium, tmp_path):
+    """A 10,000-agent report: the 3-D view draws a decimated team, the
+    closest-pairs tables stay tables, and the page stays under 50 MB and
+    loads without errors (its load time is in bench/RESULTS.md)."""
+    scenario = dcdc.layered_team(10_000, spacing_m=8.0, beta=(0.47, 0.53))
+    plan = dcdc.Plan(scenario, scenario.deformation().reference_parameters())
+    out = tmp_path / "run"
+    out.mkdir()
+    plan.save(out / "plan.npz")
+    (out / "certificate.json").write_text(json.dumps(plan.certify()))
+    dcdc.simulate(plan, duration_s=2, rate_hz=100, record_rate_hz=2).save(out / "simulation.npz")
+    report = write_report(out)
+    assert report.stat().st_size < 50e6, report.stat().st_size
+    data = embedded_data(report.read_text())
+    # At most 2,000 drawn, and always the five primary leaders.
+    assert len(data["animation"]["ids"]) <= 2_005 and data["animation"]["agents"] == 10_000
+    assert len(data["closest_pairs"]) <= 20
+    seen = load_in_browser(chromium, report, tmp_path / "browser")
+    assert seen["status"] == "ok", seen
+    assert seen["console"] == [], seen["console"]
+    assert seen["canvas"]["drawn"] > 500, seen["canvas"]

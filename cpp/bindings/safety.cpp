@@ -92,8 +92,14 @@ BoundsProgressFn MakeProgress(py::object callback, bool* interrupted) {
     d["seconds"] = p.seconds;
     d["budget_s"] = p.budget_s;
     d["seconds_left"] = p.seconds_left;
-    py::object keep_going = callback(d);
-    return keep_going.is_none() || keep_going.cast<bool>();
+    try {
+      py::object keep_going = callback(d);
+      return keep_going.is_none() || keep_going.cast<bool>();
+    } catch (py::error_already_set& error) {
+      if (!error.matches(PyExc_KeyboardInterrupt)) throw;  // the callback's own error
+      *interrupted = true;  // Ctrl-C while the callback ran
+      return false;
+    }
   };
 }
 

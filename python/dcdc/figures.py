@@ -86,7 +86,7 @@ def write_figures(result: SimulationResult, out_dir: str | FilePath, plan: Plan 
         top.plot(t, des[:, index, axis], "k--", lw=1.2, label="desired")
         top.plot(t, pos[:, index, axis], color="C0", lw=1, label="actual")
         top.set_ylabel(f"{name} (m)")
-        top.legend()
+        top.legend(loc="upper right")
         top.set_title(f"quadcopter {agent}: {name}")
         bottom.plot(t, pos[:, index, axis] - des[:, index, axis], color="C3", lw=1)
         bottom.set_ylabel("error (m)")
@@ -103,7 +103,7 @@ def write_figures(result: SimulationResult, out_dir: str | FilePath, plan: Plan 
     ax.set_xlabel("t (s)")
     ax.set_ylabel("T (N)")
     ax.set_title(f"quadcopter {agent}: thrust ({summary.get('controller', '')})")
-    ax.legend()
+    ax.legend(loc="upper right")
     save(fig, f"quad{agent}_thrust.png")
 
     # Rotor speeds (Fig. 7).
@@ -116,7 +116,7 @@ def write_figures(result: SimulationResult, out_dir: str | FilePath, plan: Plan 
     ax.set_xlabel("t (s)")
     ax.set_ylabel("rotor speed (rad/s)")
     ax.set_title(f"quadcopter {agent}: rotor speeds")
-    ax.legend(ncol=4, fontsize=8)
+    ax.legend(ncol=4, fontsize=8, loc="upper right")
     save(fig, f"quad{agent}_rotors.png")
 
     # Weights against their bounds, over the span the simulation flew.
@@ -135,7 +135,7 @@ def write_figures(result: SimulationResult, out_dir: str | FilePath, plan: Plan 
     ax.set_ylim(bottom=0)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("distance (m)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper right")
     save(fig, "min_distance.png")
 
     # Tracking error of every vehicle.
@@ -144,7 +144,7 @@ def write_figures(result: SimulationResult, out_dir: str | FilePath, plan: Plan 
     ax.semilogy(t, np.maximum(err, 1e-16), lw=0.6)
     if delta is not None:
         ax.axhline(delta, color="C3", ls="--", label=f"delta = {delta:g} m")
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper right")
     settle = summary.get("settle_s")
     if settle is not None:
         ax.axvline(t[0] + settle, color="0.5", ls=":")
@@ -171,7 +171,7 @@ def weights_figure(plan: Plan, t_end: float | None = None, samples: int = 400,
     for bound in (team.alpha_min, team.alpha_max):
         a_ax.axhline(bound, color="k", ls=":", lw=0.8)
     a_ax.set_ylabel("alpha")
-    a_ax.legend(fontsize=7, ncol=3)
+    a_ax.legend(fontsize=7, ncol=3, loc="upper right")
     a_ax.set_title("weights over time (dotted: bounds)")
     betas = [plan.betas(float(s)) for s in times]
     bounds_seen = set()

@@ -334,7 +334,7 @@ def flight_figures(flight: Flight, out_dir: FilePath, agent: int, epsilon_m: flo
         top.plot(t, flight.desired[:, index, axis], "k--", lw=1.2, label="desired")
         top.plot(t, flight.actual[:, index, axis], color="C0", lw=1, label="actual (flight)")
         top.set_ylabel(f"{name} (m)")
-        top.legend()
+        top.legend(loc="upper right")
         top.set_title(f"quadcopter {agent}: {name} (MAVLink flight)")
         bottom.plot(t, flight.actual[:, index, axis] - flight.desired[:, index, axis], color="C3", lw=1)
         bottom.set_ylabel("error (m)")
@@ -345,7 +345,7 @@ def flight_figures(flight: Flight, out_dir: FilePath, agent: int, epsilon_m: flo
     ax.semilogy(t, np.fmax(flight.tracking_error(), 1e-16), lw=0.6)
     if delta_m is not None:
         ax.axhline(delta_m, color="C3", ls="--", label=f"delta = {delta_m:g} m")
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper right")
     ax.set_xlabel("plan time t (s)")
     ax.set_ylabel("max-axis error (m)")
     ax.set_title("tracking error, every vehicle (MAVLink flight)")
@@ -365,7 +365,7 @@ def flight_figures(flight: Flight, out_dir: FilePath, agent: int, epsilon_m: flo
         ax.set_ylim(bottom=0)
         ax.set_xlabel("plan time t (s)")
         ax.set_ylabel("distance (m)")
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper right")
         save(fig, "flight_min_distance.png")
     return out
 

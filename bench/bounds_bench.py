@@ -22,6 +22,10 @@ import statistics
 import dcdc
 
 
+def _g(value) -> str:
+    return "none" if value is None else f"{value:.4g}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--sizes", type=int, nargs="*", default=[16, 100, 1000])
@@ -68,7 +72,7 @@ def main() -> None:
             scan = r["scan"]
             alpha = "none" if r["alpha_min"] is None else f"{r['alpha_min']:.4f}"
             print(f"| {scenario.name} | {mode} | {alpha} | {r['binding_pair']} | {r['evaluations']}, "
-                  f"{r['seconds']:.3f} | {step} | {scan['scan_alpha_min']}, {scan['first_failed']} | "
+                  f"{r['seconds']:.3f} | {step} | {_g(scan['scan_alpha_min'])}, {_g(scan['first_failed'])} | "
                   f"{scan['scan_evaluations']}, {scan['scan_seconds']:.3f} | "
                   f"{scan['scan_seconds'] / max(r['seconds'], 1e-9):.1f} |", flush=True)
 

@@ -18,6 +18,7 @@ add_library(dcdc_core STATIC
   src/bounds_certificate.cpp
   src/bounds_search.cpp
   src/bounds_pair.cpp
+  src/bounds_root.cpp
   src/alpha_min.cpp
   src/quadcopter.cpp
   src/se3.cpp

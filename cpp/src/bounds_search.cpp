@@ -9,6 +9,7 @@
 #include <queue>
 
 #include "bounds_pair.hpp"
+#include "bounds_root.hpp"
 #include "bounds_search.hpp"
 
 namespace dcdc {
@@ -149,7 +150,7 @@ struct Node {
 class BranchAndBound {
  public:
   BranchAndBound(const Team& team, const Variables& vars, const Limits& limits)
-      : team_(team), vars_(vars), limits_(limits) {
+      : team_(team), vars_(vars), limits_(limits), roots_(team, vars) {
     out_.point.assign(vars.lo.size(), kNaN);
     out_.upper = kInf;
   }
@@ -175,6 +176,13 @@ class BranchAndBound {
         pending_pairs_.insert(pending_pairs_.end(), candidates.begin() + static_cast<long>(c),
                               candidates.begin() + static_cast<long>(std::min(c + 20, candidates.size())));
         return false;
+      }
+      // The team-wide forms settle most pairs without a problem of their own.
+      const double cheap = roots_.LowerBound(cand.i, cand.h);
+      if (cheap >= out_.upper - limits_.tolerance) {
+        aside_ = std::min(aside_, cheap);
+        ++pairs_done_;
+        continue;
       }
       const int id = static_cast<int>(pairs_.size());
       pairs_.push_back({cand.i, cand.h});
@@ -362,6 +370,7 @@ class BranchAndBound {
   const Team& team_;
   const Variables& vars_;
   const Limits& limits_;
+  const RootForms roots_;
   Search out_;
   Scratch scratch_;
   std::vector<double> x_, toward_;

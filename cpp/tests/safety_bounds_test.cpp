@@ -6,6 +6,8 @@
 #include <cmath>
 #include <random>
 
+#include "../src/bounds_pair.hpp"
+#include "../src/bounds_root.hpp"
 #include "dcdc/safety.hpp"
 #include "test_teams.hpp"
 
@@ -309,6 +311,49 @@ TEST(BoundsCertificate, RejectsBadOptions) {
   AlphaMinOptions a;
   a.step = -0.1;
   EXPECT_THROW(ComputeAlphaMin(team, a), std::invalid_argument);
+}
+
+// The team-wide first bound of a pair is never above the pair problem's
+// own first bound (the same forms, without the simplex and the two-axis
+// bound) nor above any admissible distance of the pair.
+TEST(BoundsCertificate, TeamWideFirstBoundIsAValidCheapBound) {
+  for (unsigned seed = 0; seed < 6; ++seed) {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<double> jitter(-6.0, 6.0);
+    TeamSpec spec = PaperTeamSpec();
+    for (int b = 0; b < 3; ++b) spec.agents[b].reference += Eigen::Vector3d(jitter(rng), jitter(rng), jitter(rng));
+    spec.agents[13] = Follower(14, {1, 4, 5}, {1.0 / 3, 1.0 / 3, 1.0 / 3});
+    spec.follower_layers[1].beta_min = 0.25;
+    spec.follower_layers[1].beta_max = 0.6;
+    const Team team(spec);
+    for (bool independent : {false, true}) {
+      const bounds_internal::Variables vars = bounds_internal::MakeVariables(team, independent, 0.5, 1.0);
+      const bounds_internal::RootForms forms(team, vars);
+      std::vector<Weights> samples;
+      for (int k = 0; k < 300; ++k) samples.push_back(RandomWeights(team, !independent, independent ? 0.5 : 1.0, 1.0, rng));
+      bounds_internal::Scratch scratch;
+      int positive = 0;
+      for (int i = 0; i < team.size(); ++i) {
+        for (int h = i + 1; h < team.size(); ++h) {
+          const double cheap = forms.LowerBound(i, h);
+          bounds_internal::PairProblem problem(team, vars, i, h);
+          std::vector<double> box(problem.initial_lo());
+          box.insert(box.end(), problem.initial_hi().begin(), problem.initial_hi().end());
+          const int k = problem.num_vars();
+          std::vector<double> toward(k);
+          int split = 0;
+          const double full = problem.LowerBound(box.data(), box.data() + k, 0.0, &split, toward.data(), scratch);
+          EXPECT_LE(cheap, full + 1e-9) << "seed " << seed << " pair " << i << ", " << h;
+          for (const Weights& w : samples) {
+            const Eigen::Matrix3Xd r = Positions(team, w);
+            EXPECT_LE(cheap, (r.col(i) - r.col(h)).lpNorm<Eigen::Infinity>() + 1e-9);
+          }
+          positive += cheap > 0;
+        }
+      }
+      EXPECT_GT(positive, 0);  // it does prove something
+    }
+  }
 }
 
 // A search stopped early returns what it proved: weaker bounds, never

@@ -411,14 +411,22 @@ def _parse_event(spec: str, option: str, fields: int) -> tuple:
 
 
 class _SimProgress:
-    """Prints the simulated time to stderr about twice a second of wall time."""
+    """Prints the simulated time to stderr about twice a second of wall time,
+    with the wall time since this simulation began (a simulation that
+    starts over, or one of another length, begins anew)."""
 
     def __init__(self):
         self.start = time.monotonic()
         self.last = self.start
+        self.t = -math.inf
+        self.end = None
 
     def __call__(self, t: float, end: float) -> bool:
         now = time.monotonic()
+        if end != self.end or t < self.t:
+            self.start = self.last = now
+            self.end = end
+        self.t = t
         if now - self.last >= 0.5:
             self.last = now
             print(f"  t = {t:.1f} / {end:.1f} s ({now - self.start:.1f} s)", file=sys.stderr, flush=True)

@@ -271,7 +271,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
         from .predict import predict_flight, retime_factor
         from .retime import retime
 
-        prediction = predict_flight(plan, vehicle)
+        prediction = predict_flight(plan, vehicle, progress=sim_progress)
         record: dict[str, Any] = {"prediction": prediction, "suggested_factor": 1.0, "applied_factor": 1.0}
         predicted = prediction["max_tracking_error_m"]
         echo(f"  on the '{vehicle.name}' profile the flight's tracking error will be {predicted:.3f} m "
@@ -279,7 +279,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
              f"deg, at the limit {100 * prediction['tilt_limited_fraction']:.0f}% of the time)")
         if predicted > scenario.delta_m:
             echo(f"  {predicted - scenario.delta_m:.3f} m above delta: searching the smallest retiming factor")
-            search = retime_factor(plan, vehicle=vehicle, echo=echo)
+            search = retime_factor(plan, vehicle=vehicle, echo=echo, progress=sim_progress)
             record["search"] = search
             factor = search["factor"]
             record["suggested_factor"] = factor
@@ -294,7 +294,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
                     plan.save(out / "plan.npz")
                     cert = plan.certify()
                     write_json(out / "certificate.json", cert)
-                    prediction = predict_flight(plan, vehicle)
+                    prediction = predict_flight(plan, vehicle, progress=sim_progress)
                     record["prediction"] = prediction
                     record["applied_factor"] = factor
                     echo(f"  --retime auto: flying x{factor:g} ({plan.tf - plan.t0:.1f} s), predicted "

@@ -131,8 +131,11 @@ def test_progress_reports_and_can_stop_the_search():
 
 
 def test_ctrl_c_prints_the_partial_answer(tmp_path):
-    path = tmp_path / "team1000.toml"
-    path.write_text(dcdc.layered_team(1000).to_toml())
+    """Independent alphas on 10,000 agents whose witness is 1.63 m against
+    the required 1.6 m: minutes of search, interrupted after its first
+    progress line."""
+    path = tmp_path / "team10000.toml"
+    path.write_text(dcdc.layered_team(10_000, spacing_m=8.0, beta=(0.47, 0.53)).to_toml())
     process = subprocess.Popen([sys.executable, "-m", "dcdc.cli", "certify-bounds", str(path), "--mode",
                                 "independent"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                stdin=subprocess.DEVNULL)
@@ -146,4 +149,4 @@ def test_ctrl_c_prints_the_partial_answer(tmp_path):
             process.kill()
     assert process.returncode == 130, (out, err)
     assert "search interrupted" in out
-    assert "NOT CERTIFIED" in out or "UNDECIDED" in out
+    assert "UNDECIDED (interrupted)" in out, out

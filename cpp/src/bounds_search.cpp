@@ -168,9 +168,11 @@ class BranchAndBound {
         pairs_done_ += static_cast<long long>(candidates.size() - c);
         return true;
       }
-      // Every candidate gets its first box even after the verdict: that is
-      // what makes the reported lower bound mean something.
-      if (ShouldStop("pairs", cand.gap, candidates.size() - c, out_.candidate_pairs - examined_before)) {
+      // A witness settles the verdict; the first boxes of the remaining
+      // candidates then only refine the lower bound, within the refinement's
+      // boxes (a SAFE verdict needs every candidate anyway).
+      if (RefineSpent(Lower(cand.gap)) ||
+          ShouldStop("pairs", cand.gap, candidates.size() - c, out_.candidate_pairs - examined_before)) {
         pending_ = std::min(pending_, cand.gap);
         pending_open_ += static_cast<long long>(candidates.size() - c);
         pending_pairs_.insert(pending_pairs_.end(), candidates.begin() + static_cast<long>(c),

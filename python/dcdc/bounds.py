@@ -172,6 +172,9 @@ def with_alpha_min(scenario: Scenario, value: float) -> Scenario:
 
 
 CERTIFY_POLICIES = ("off", "report", "reject", "repair")
+# The repair's independent-alpha alpha_min may take a dozen certificates on a
+# large team: past this many seconds it keeps the best alpha it certified.
+REPAIR_BUDGET_S = 300.0
 
 
 class PlanNotCertified(RuntimeError):
@@ -220,7 +223,7 @@ def certify_fitted(plan, policy: str, fit):
         record["action"] = "rejected"
         plan.report["certification"] = record
         raise PlanNotCertified(problem, plan, cert)
-    bound = alpha_min(plan.scenario, "independent")
+    bound = alpha_min(plan.scenario, "independent", budget_s=REPAIR_BUDGET_S)
     record["first_certificate"] = record.pop("certificate")
     if not bound["found"]:
         record["action"] = "repair failed: no alpha range certifies these beta bounds"

@@ -127,7 +127,8 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
 // layer by layer), and a uniform grid of those boxes yields the pairs less
 // than a reach apart (doubled until it exceeds the best upper bound); every
 // candidate's first box (the whole admissible set, bounded by affine
-// arithmetic) decides most pairs in one step.
+// arithmetic over forms computed once for the whole team) decides most
+// pairs in one step, and only the rest get a problem of their own.
 enum class AlphaMode { kUniform, kIndependent };
 
 // Where a bounds certificate's search is, reported to

@@ -8,19 +8,33 @@ next) and records a stream's signing timestamp *before* checking the
 signature (one forged packet with a far-future timestamp then locks the
 genuine sender out). Here the signature is verified first, as the MAVLink C
 library does, and only a verified packet may advance a stream's timestamp.
+
+Frames are built and checked here too, byte for byte what pymavlink
+makes and accepts (tests/test_mavlink_frames.py compares them): pymavlink
+computes its CRC one byte at a time in Python and builds a message object
+and a header object per frame, which at show scale (a thousand vehicles,
+about 200,000 frames per simulated second) was most of a flight's time.
+:func:`x25crc` runs at C speed, :meth:`Packer.frame` frames a packed
+payload without a message object, :meth:`Packer.frames` frames many
+payloads of one message at once (numpy rows, e.g. one stream for every
+vehicle), and the :class:`Decoder` checks the CRC itself and unpacks
+array-free messages without pymavlink's generic path.
 """
 
 from __future__ import annotations
 
+import binascii
 import hashlib
 import hmac
 import os
+import struct
 import time
 from collections import Counter
 from pathlib import Path as FilePath
 
 os.environ.setdefault("MAVLINK20", "1")  # before anything imports mavutil
 
+import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 MAGIC_V1 = 0xFE
@@ -29,6 +43,31 @@ SIGNATURE_LEN = 13
 IFLAG_SIGNED = 0x01
 _SIGNING_EPOCH = 1420070400  # 2015-01-01 00:00:00 UTC
 _NEW_STREAM_WINDOW = 6_000_000  # 60 s in 10 us units, as the C library
+
+
+#: Each byte bit-reversed (bytes.translate table).
+_REVERSED = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_SIGN_TAIL = struct.Struct("<BQ")
+
+
+def x25crc(data: bytes, crc_extra: int | None = None) -> int:
+    """MAVLink's checksum (CRC-16/MCRF4XX, "X.25") of data, then crc_extra.
+
+    MCRF4XX is the bit-reflected form of CRC-16/CCITT with initial value
+    0xFFFF, so it is ``binascii.crc_hqx`` (CCITT, unreflected) of the
+    bit-reversed bytes, bit-reversed: one pass in C instead of pymavlink's
+    loop over the bytes in Python."""
+    if crc_extra is not None:
+        data = data + bytes((crc_extra,))
+    c = binascii.crc_hqx(data.translate(_REVERSED), 0xFFFF)
+    return _REVERSED[c >> 8] | _REVERSED[c & 0xFF] << 8
+
+
+def _payload_only(mav, crc_extra, payload, force_mavlink1=False):
+    """Stands in for a message's ``_pack`` so its ``pack`` returns the payload."""
+    return payload
 
 
 def signing_timestamp_now() -> int:
@@ -116,22 +155,134 @@ class Signing:
 
 class Packer:
     """Packs messages from one system/component (its own sequence number),
-    signed with ``signing`` when given."""
+    signed with ``signing`` when given. The frames are pymavlink's, byte for
+    byte (MAVLink 2, trailing zero bytes of the payload trimmed, the
+    signature as pymavlink signs)."""
 
     def __init__(self, sysid: int, compid: int, signing: Signing | None = None):
-        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)  # for *_encode
+        self.sysid, self.compid = sysid, compid
         self.signing = signing
-        if signing is not None:
-            self.mav.signing.secret_key = signing.key
-            self.mav.signing.link_id = signing.link_id
-            self.mav.signing.sign_outgoing = True
+        self.seq = 0
 
     def pack(self, msg) -> bytes:
-        if self.signing is not None:
-            self.mav.signing.timestamp = self.signing.next_timestamp()
-        data = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
-        return data
+        """A pymavlink message object, framed with this sender's next sequence number."""
+        msg._pack = _payload_only  # its pack() packs the payload only (see _payload_only)
+        try:
+            payload = msg.pack(self.mav)
+        finally:
+            del msg._pack
+        cls = type(msg)  # (not msg.id: STATUSTEXT has a field of that name)
+        return self.frame(cls.id, cls.crc_extra, payload)
+
+    def frame(self, msgid: int, crc_extra: int, payload: bytes) -> bytes:
+        """One frame of a packed payload (the message's full wire layout)."""
+        plen = len(payload.rstrip(b"\0")) or 1  # MAVLink 2 trims trailing zeros, keeps one byte
+        signing = self.signing
+        header = _HEADER_V2.pack(MAGIC_V2, plen, IFLAG_SIGNED if signing else 0, 0, self.seq,
+                                 self.sysid, self.compid, msgid & 0xFFFF, msgid >> 16)
+        self.seq = (self.seq + 1) & 0xFF
+        frame = header + payload[:plen]
+        frame += _CRC.pack(x25crc(frame[1:], crc_extra))
+        if signing is not None:
+            frame += _SIGN_TAIL.pack(signing.link_id, signing.next_timestamp())[:7]
+            frame += hashlib.sha256(signing.key + frame).digest()[:6]
+        return frame
+
+    def frames(self, msgid: int, crc_extra: int, payloads: np.ndarray) -> list[bytes]:
+        """Frames of (M, size) uint8 payload rows, in order, from this sender."""
+        return pack_frames(msgid, crc_extra, payloads, [self], np.zeros(len(payloads), dtype=int))
+
+
+def pack_frames(msgid: int, crc_extra: int, payloads: np.ndarray, packers, senders) -> list[bytes]:
+    """Frames of many payloads of one message at once: row r of the (M,
+    size) uint8 `payloads` from ``packers[senders[r]]``, each sender's
+    sequence numbers consecutive in row order (as if each row were packed
+    in turn with its sender's :meth:`Packer.frame`)."""
+    m, size = payloads.shape
+    if m == 0:
+        return []
+    senders = np.asarray(senders)
+    # Trailing zeros trimmed: the length is up to the last nonzero byte (at least 1).
+    nonzero = payloads != 0
+    lengths = np.where(nonzero.any(axis=1), size - np.argmax(nonzero[:, ::-1], axis=1), 1)
+    # Sequence numbers: each sender's next, counted on in row order.
+    order = np.argsort(senders, kind="stable")
+    sorted_senders = senders[order]
+    first = np.searchsorted(sorted_senders, sorted_senders, side="left")
+    rank = np.empty(m, dtype=np.int64)
+    rank[order] = np.arange(m) - first
+    unique, counts = np.unique(senders, return_counts=True)
+    base = np.array([packers[u].seq for u in unique.tolist()], dtype=np.int64)
+    seqs = (base[np.searchsorted(unique, senders)] + rank) & 0xFF
+    for u, c in zip(unique.tolist(), counts.tolist()):
+        packers[u].seq = (packers[u].seq + c) & 0xFF
+    signed = [packers[u].signing is not None for u in unique.tolist()]
+    buf = np.zeros((m, 10 + size), dtype=np.uint8)
+    buf[:, 0] = MAGIC_V2
+    buf[:, 1] = lengths
+    buf[:, 4] = seqs
+    sysids = np.array([p.sysid for p in packers], dtype=np.uint8)
+    compids = np.array([p.compid for p in packers], dtype=np.uint8)
+    buf[:, 5] = sysids[senders]
+    buf[:, 6] = compids[senders]
+    buf[:, 7], buf[:, 8], buf[:, 9] = msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16
+    buf[:, 10:] = payloads
+    if any(signed):
+        buf[:, 2] = [IFLAG_SIGNED if packers[s].signing is not None else 0
+                     for s in senders.tolist()]
+    raw = buf.tobytes()
+    width = 10 + size
+    extra = bytes((crc_extra,))
+    out = []
+    crc_pack, reverse, crc_hqx = _CRC.pack, _REVERSED, binascii.crc_hqx
+    for r, n in enumerate((lengths + 10).tolist()):
+        start = r * width
+        frame = raw[start:start + n]
+        c = crc_hqx((frame[1:] + extra).translate(reverse), 0xFFFF)
+        frame += crc_pack(reverse[c >> 8] | reverse[c & 0xFF] << 8)
+        out.append(frame)
+    if any(signed):
+        for r, s in enumerate(senders.tolist()):
+            signing = packers[s].signing
+            if signing is not None:
+                frame = out[r] + _SIGN_TAIL.pack(signing.link_id, signing.next_timestamp())[:7]
+                out[r] = frame + hashlib.sha256(signing.key + frame).digest()[:6]
+    return out
+
+
+def payload_dtype(msgtype) -> np.dtype:
+    """The numpy dtype of a message's payload as it is on the wire (fields
+    in wire order, little-endian, packed), for :func:`pack_frames` rows:
+    ``np.zeros(m, payload_dtype(T)).view(np.uint8).reshape(m, -1)``."""
+    fmt = msgtype.unpacker.format
+    fmt = fmt.decode() if isinstance(fmt, bytes) else fmt
+    fields, k = [], 0
+    for count, code in _struct_items(fmt.lstrip("<")):
+        name = msgtype.ordered_fieldnames[k]
+        k += 1
+        kind = {"d": "<f8", "f": "<f4", "Q": "<u8", "q": "<i8", "I": "<u4", "i": "<i4",
+                "H": "<u2", "h": "<i2", "B": "u1", "b": "i1", "s": "S", "c": "S1"}[code]
+        if code == "s":
+            fields.append((name, f"S{count}"))
+        elif count > 1:
+            fields.append((name, kind, (count,)))
+        else:
+            fields.append((name, kind))
+    dtype = np.dtype(fields)
+    if dtype.itemsize != msgtype.unpacker.size:
+        raise ValueError(f"{msgtype.msgname}: payload layout {dtype} is not {fmt}")
+    return dtype
+
+
+def _struct_items(fmt: str):
+    count = ""
+    for ch in fmt:
+        if ch.isdigit():
+            count += ch
+        else:
+            yield int(count or 1), ch
+            count = ""
 
 
 class Decoder:
@@ -205,7 +356,7 @@ class Decoder:
                 i += 1
                 continue
             try:
-                msg = self.mav.decode(bytearray(frame))
+                msg = self._decode(frame, msgtype, magic, mlen, total)
             except mavlink2.MAVError as error:
                 self.stats["bad_crc" if "CRC" in str(error) else "bad_frame"] += 1
                 bad = True
@@ -228,3 +379,39 @@ class Decoder:
         if bad:
             self.bad_datagrams += 1
         return out
+
+    def _decode(self, frame: bytes, msgtype, magic: int, mlen: int, total: int):
+        """pymavlink's decode of one whole frame: the same message object
+        (fields, header, CRC, buffer), with the CRC computed at C speed and,
+        for a message without arrays or strings, its fields unpacked here."""
+        fast = _FAST_DECODE.get(msgtype.id)
+        if magic != MAGIC_V2 or fast is None:
+            return self.mav.decode(bytearray(frame))
+        sig = SIGNATURE_LEN if frame[2] & IFLAG_SIGNED else 0
+        end = total - 2 - sig
+        crc = frame[end] | frame[end + 1] << 8
+        if crc != x25crc(frame[1:end], msgtype.crc_extra) and not mavlink2.MAVLINK_IGNORE_CRC:
+            raise mavlink2.MAVError(f"invalid MAVLink CRC in msgID {msgtype.id} 0x{crc:04x}")
+        size, orders = fast
+        payload = frame[10:end]
+        if mlen < size:
+            payload += bytes(size - mlen)
+        t = msgtype.unpacker.unpack(payload)
+        m = msgtype(*[t[k] for k in orders])
+        m._signed = False
+        m._msgbuf = bytearray(frame)
+        m._payload = frame[6:end]
+        m._crc = crc
+        m._header = mavlink2.MAVLink_header(msgtype.id, frame[2], frame[3], mlen, frame[4],
+                                            frame[5], frame[6])
+        return m
+
+
+def _fast_decodable(msgtype) -> bool:
+    return (sum(msgtype.lengths) == len(msgtype.lengths)
+            and not any(t.startswith("char") for t in msgtype.fieldtypes))
+
+
+#: message id -> (payload size, field order) for the messages decoded without pymavlink's path.
+_FAST_DECODE = {mid: (t.unpacker.size, list(t.orders)) for mid, t in mavlink2.mavlink_map.items()
+                if _fast_decodable(t)}

@@ -32,10 +32,10 @@ import numpy as np
 
 from dcdc.mavlink import px4 as ap
 from dcdc.mavlink.frames import DEFAULT_REFERENCE, GeoReference
-from dcdc.mavlink.wire import Decoder, Packer, Signing
+from dcdc.mavlink.wire import Decoder, Packer, Signing, mavlink2, pack_frames, payload_dtype
 
 from .clock import DETACH_S, RESEND_S, SimClock
-from .vehicle import Vehicle
+from .vehicle import SETPOINT, SETPOINT_DTYPE, Vehicle, check_setpoints
 
 #: PX4's start-up script: instance i's API link sends to PORT + i for i <= 9,
 #: every instance above 9 to PORT + 9.
@@ -53,6 +53,13 @@ SETTLE_S = {"px4": 8.0, "ardupilot": 30.0}
 STREAMS = {0: 1.0, 1: 1.0, 245: 1.0, 32: None, 33: 0.1, 31: None, 85: 0.1, 30: math.inf,
            242: math.inf}
 _STREAM_IDS = list(STREAMS)
+#: Streams framed for every due vehicle at once (numpy rows, wire.pack_frames)
+#: rather than one message object at a time: the three at the telemetry
+#: rate or 10 Hz that carry only the bank's state.
+_BATCHED = {32: mavlink2.MAVLink_local_position_ned_message,
+            33: mavlink2.MAVLink_global_position_int_message,
+            31: mavlink2.MAVLink_attitude_quaternion_message}
+_BATCH_DTYPES = {mid: payload_dtype(t) for mid, t in _BATCHED.items()}
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
 MAX_EXTRAPOLATION_S = 0.5  # a position + velocity target advances along its velocity this long
 
@@ -160,7 +167,9 @@ class _Link:
         self.index, self.sock, self.dest, self.peer = index, sock, dest, dest
         self.outbox: list[bytes] = []
         self.signing = signing
-        self.decoder = Decoder(Signing(signing.key) if signing is not None else None)
+        # Setpoints come as raw frames and are decoded and checked many at once.
+        self.decoder = Decoder(Signing(signing.key) if signing is not None else None,
+                               raw=frozenset({SETPOINT.id}))
         self.vehicles: list[int] = []
         self.by_sysid: dict[int, int] = {}
         # Faults draw from the link's own generators, one per direction: a
@@ -176,6 +185,13 @@ def _int(value: float, bits: int) -> int:
         return 0
     lo, hi = (0, (1 << bits) - 1) if bits == 16 else (-(1 << bits), (1 << bits) - 1)
     return min(hi, max(lo, int(round(value))))
+
+
+def _ints(values: np.ndarray, bits: int) -> np.ndarray:
+    """:func:`_int` of every element (int64)."""
+    lo, hi = (0, (1 << bits) - 1) if bits == 16 else (-(1 << bits), (1 << bits) - 1)
+    v = np.where(np.isfinite(values), values, 0.0)
+    return np.clip(np.rint(v), lo, hi).astype(np.int64)
 
 
 def _is_timesync_datagram(data: bytes) -> bool:
@@ -338,6 +354,8 @@ class Harness:
             np.isfinite(self.intervals), self.intervals, 0.0)
         self.next_due = np.where(np.isfinite(self.intervals), phase, math.inf)
         self.origins = np.array([v.origin_enu for v in self.vehicles])
+        self._px4 = np.array([v.px4 for v in self.vehicles], dtype=bool)
+        self._pending_setpoints: list = []  # (vehicle index, SET_POSITION_TARGET payload)
         self.homes_z = np.array([v.home_enu[2] for v in self.vehicles])
         self.yaw = np.zeros(n)
         self._diverged = np.zeros(n, dtype=bool)
@@ -464,8 +482,30 @@ class Harness:
             return
         link.peer = addr
         now = self.now()
+        pending = self._pending_setpoints
         for msg in msgs:
-            if msg.get_msgId() == 111:
+            mid = msg.get_msgId()
+            if mid == SETPOINT.id:  # a RawFrame: decoded with the others, in order (below)
+                payload = msg.payload
+                fields = payload if len(payload) >= 52 else payload.ljust(52, b"\0")
+                target, comp = fields[50], fields[51]
+                if comp not in (0, 1):
+                    continue
+                if target == 0:
+                    indices = link.vehicles
+                else:
+                    i = link.by_sysid.get(target)
+                    if i is None:
+                        self.stats["unknown_target"] += 1
+                        continue
+                    indices = (i,)
+                for i in indices:
+                    if not self.vehicles[i].silent:
+                        pending.append((i, payload))
+                continue
+            if pending:  # what came before this message is applied before it
+                self._apply_setpoints()
+            if mid == 111:
                 self._timesync(link, msg, now)
                 continue
             target = getattr(msg, "target_system", None)
@@ -488,7 +528,33 @@ class Harness:
                          bool(self.state["on_ground"][i]), self)
                 self._refresh(i, now, 0.0)
 
+    def _apply_setpoints(self) -> None:
+        """The setpoints received since the last call, in the order they
+        came, decoded and checked at once (as Vehicle.handle would one at a
+        time: vehicle.check_setpoints)."""
+        pending = self._pending_setpoints
+        if not pending:
+            return
+        self._pending_setpoints = []
+        size = SETPOINT_DTYPE.itemsize
+        rows = np.frombuffer(b"".join(p.ljust(size, b"\0") for _, p in pending), SETPOINT_DTYPE)
+        idx = np.fromiter((i for i, _ in pending), np.int64, len(pending))
+        pos = self.state["position"][idx]
+        checked = check_setpoints(rows, self._px4[idx], pos, self.yaw[idx], self.origins[idx])
+        now = self.now()
+        vehicles = self.vehicles
+        for r, i in enumerate(idx.tolist()):
+            vehicles[i].set_target(checked, r, now, pos[r])
+        for i in dict.fromkeys(idx.tolist()):
+            self._refresh(i, now, 0.0)
+
     def _drain(self, link: _Link) -> None:
+        try:
+            self._drain_datagrams(link)
+        finally:
+            self._apply_setpoints()
+
+    def _drain_datagrams(self, link: _Link) -> None:
         o = self.options
         for _ in range(512):
             try:
@@ -588,10 +654,58 @@ class Harness:
         late = self.next_due[rows, cols] + self.intervals[rows, cols] < now
         self.next_due[rows, cols] = np.where(late, now, self.next_due[rows, cols]) + \
             self.intervals[rows, cols]
+        silent = np.fromiter((v.silent for v in self.vehicles), bool, len(self.vehicles))
+        keep = ~silent[rows]
+        rows, cols = rows[keep], cols[keep]
+        mids = np.asarray(_STREAM_IDS)[cols]
+        batched = np.isin(mids, list(_BATCHED))
+        # One at a time: the rare streams and those that need a vehicle's own state.
         cache = _TelemetryCache(self)
-        for i, k in zip(rows.tolist(), cols.tolist()):
-            if not self.vehicles[i].silent:
-                self._send_stream(i, _STREAM_IDS[k], now, cache)
+        for i, mid in zip(rows[~batched].tolist(), mids[~batched].tolist()):
+            self._send_stream(i, mid, now, cache)
+        # Every due vehicle at once: LOCAL_POSITION_NED, GLOBAL_POSITION_INT,
+        # ATTITUDE_QUATERNION. Each vehicle's frames keep consecutive sequence
+        # numbers in the order they are queued.
+        for mid, msgtype in _BATCHED.items():
+            idx = rows[mids == mid]
+            if mid in (32, 33):  # ArduPilot: no position before its EKF has an origin
+                idx = idx[[self.vehicles[i].px4 or self.vehicles[i].settled(now)
+                           for i in idx.tolist()]] if len(idx) else idx
+            if len(idx):
+                self._send_batch(idx, msgtype, self._stream_rows(mid, idx, now))
+
+    def _stream_rows(self, mid: int, idx: np.ndarray, now: float) -> np.ndarray:
+        """Payload rows of stream `mid` for vehicles `idx` (as _send_stream's
+        messages, field for field)."""
+        st = self.state
+        rows = np.zeros(len(idx), _BATCH_DTYPES[mid])
+        rows["time_boot_ms"] = self.clock.vehicle_ms(now)
+        vel = st["velocity"][idx][:, [1, 0, 2]] * [1.0, 1.0, -1.0]
+        if mid == 32:
+            local = (st["position"][idx] - self.origins[idx])[:, [1, 0, 2]] * [1.0, 1.0, -1.0]
+            rows["x"], rows["y"], rows["z"] = local.T
+            rows["vx"], rows["vy"], rows["vz"] = vel.T
+        elif mid == 33:
+            lla = self.geo.enu_to_geodetic(st["position"][idx])
+            rel = st["position"][idx, 2] - self.homes_z[idx]
+            hdg = np.degrees(math.pi / 2 - self.yaw[idx]) % 360.0
+            rows["lat"], rows["lon"] = _ints(lla[:, 0] * 1e7, 31), _ints(lla[:, 1] * 1e7, 31)
+            rows["alt"], rows["relative_alt"] = _ints(lla[:, 2] * 1000, 31), _ints(rel * 1000, 31)
+            rows["vx"], rows["vy"], rows["vz"] = (_ints(vel[:, k] * 100, 15) for k in range(3))
+            rows["hdg"] = _ints(hdg * 100, 16) % 36000
+        else:
+            q = quaternion_enu_flu_to_ned_frd(st["quaternion"][idx])
+            rates = st["angular_velocity"][idx] * [1.0, -1.0, -1.0]
+            rows["q1"], rows["q2"], rows["q3"], rows["q4"] = q.T
+            rows["rollspeed"], rows["pitchspeed"], rows["yawspeed"] = rates.T
+        return rows.view(np.uint8).reshape(len(idx), -1)
+
+    def _send_batch(self, idx: np.ndarray, msgtype, payloads: np.ndarray) -> None:
+        """Frames of one message for vehicles idx (rows of payloads), queued on their links."""
+        frames = pack_frames(msgtype.id, msgtype.crc_extra, payloads, self.packers, idx)
+        links = self.links
+        for k, frame in zip(self.vehicle_link[idx].tolist(), frames):
+            links[k].outbox.append(frame)
 
     def _send_stream(self, i: int, mid: int, now: float, cache=None) -> bool:
         v = self.vehicles[i]
@@ -721,6 +835,7 @@ class Harness:
                 self._receive(link, data, addr)
             else:
                 self._sendto(link, data, addr)
+        self._apply_setpoints()
         self._physics(now)
         if now - self._last_logic >= 1.0 / o.logic_hz - 1e-9:
             self._logic(now)

@@ -16,7 +16,7 @@ import numpy as np
 
 from dcdc.mavlink import px4 as ap
 from dcdc.mavlink.frames import enu_to_ned
-from dcdc.mavlink.wire import mavlink2
+from dcdc.mavlink.wire import mavlink2, payload_dtype
 
 PARAM_REAL32, PARAM_INT32 = 9, 6
 
@@ -42,6 +42,71 @@ MAX_SPEED_MS = 50.0
 MAX_ACCEL_MS2 = 50.0
 
 _NAN3 = np.full(3, np.nan)
+
+#: SET_POSITION_TARGET_LOCAL_NED as payload rows (check_setpoints).
+SETPOINT = mavlink2.MAVLink_set_position_target_local_ned_message
+SETPOINT_DTYPE = payload_dtype(SETPOINT)
+#: Why a setpoint is rejected, in the order the checks run (check_setpoints' codes).
+#: The same fields in float64: a message handed over in Python, not off the wire.
+_SETPOINT_DTYPE_F64 = np.dtype([(n, np.float64 if SETPOINT_DTYPE[n].kind == "f" else SETPOINT_DTYPE[n])
+                               for n in SETPOINT_DTYPE.names])
+REJECT_REASONS = ("frame", "force", "partial_mask", "no_position_or_velocity", "nan", "range")
+_FRAMES_PX4 = (ap.FRAME_LOCAL_NED, ap.FRAME_BODY_NED)
+_FRAMES_APM = (ap.FRAME_LOCAL_NED, ap.FRAME_LOCAL_OFFSET_NED, ap.FRAME_BODY_NED,
+               ap.FRAME_BODY_OFFSET_NED)
+
+
+def check_setpoints(rows: np.ndarray, px4: np.ndarray, pos: np.ndarray, yaw: np.ndarray,
+                    origin: np.ndarray) -> dict:
+    """Validate M SET_POSITION_TARGET_LOCAL_NED targets at once and convert
+    the good ones to the shared ENU frame (docs/mavlink.md "Setpoints").
+
+    rows: (M,) SETPOINT_DTYPE; px4: (M,) bool, the receiving vehicle's
+    autopilot; pos: (M, 3) its ENU position, yaw: (M,) its heading (rad from
+    east), origin: (M, 3) its LOCAL_NED origin in ENU. Returns ``reason``
+    (M,) int: -1 accepted, else an index into REJECT_REASONS (the first
+    check that fails); ``p``, ``v``, ``a`` (M, 3) ENU and ``yaw`` (M,) rad
+    from east, NaN where unused; ``use_p``, ``use_v``, ``use_a``,
+    ``use_yaw`` (M,) bool."""
+    frame = rows["coordinate_frame"].astype(np.int64)
+    mask = rows["type_mask"].astype(np.int64)
+    g = [(mask >> shift) & 7 for shift in (0, 3, 6)]
+    use_p, use_v, use_a = (x == 0 for x in g)
+    use_yaw = (mask & 1024) == 0
+    f64 = lambda *names: np.column_stack([rows[n].astype(np.float64) for n in names])  # noqa: E731
+    p, v, a = f64("x", "y", "z"), f64("vx", "vy", "vz"), f64("afx", "afy", "afz")
+    yaw_ned = rows["yaw"].astype(np.float64)
+    frame_ok = np.where(px4, np.isin(frame, _FRAMES_PX4), np.isin(frame, _FRAMES_APM))
+    with np.errstate(invalid="ignore", over="ignore"):
+        finite = [~use | np.all(np.isfinite(x), axis=1) for use, x in ((use_p, p), (use_v, v),
+                                                                       (use_a, a))]
+        nan = ~(finite[0] & finite[1] & finite[2]) | (use_yaw & ~np.isfinite(yaw_ned))
+        out_of_range = ((use_p & (np.max(np.abs(p), axis=1) > MAX_POSITION_M))
+                        | (use_v & (np.sqrt(np.sum(v * v, axis=1)) > MAX_SPEED_MS))
+                        | (use_a & (np.sqrt(np.sum(a * a, axis=1)) > MAX_ACCEL_MS2))
+                        | (use_yaw & (np.abs(yaw_ned) > 4 * math.pi)))
+    checks = [~frame_ok, (mask & 512) != 0, ~((g[0] % 7 == 0) & (g[1] % 7 == 0) & (g[2] % 7 == 0)),
+              ~(use_p | use_v), nan, out_of_range]
+    reason = np.select(checks, np.arange(len(checks)), -1)
+    # Into the shared ENU frame: (north, east, down) -> (east, north, up); body
+    # frames rotated by the vehicle's heading, offsets from its position.
+    body = (frame == ap.FRAME_BODY_NED) | (frame == ap.FRAME_BODY_OFFSET_NED)
+    if body.any():
+        c, s = np.cos(math.pi / 2 - yaw[body]), np.sin(math.pi / 2 - yaw[body])
+        with np.errstate(invalid="ignore", over="ignore"):  # (NaN in unused fields)
+            for x in (p, v, a):
+                xb = x[body]
+                x[body] = np.column_stack([c * xb[:, 0] - s * xb[:, 1], s * xb[:, 0] + c * xb[:, 1],
+                                           xb[:, 2]])
+    base = np.where((frame == ap.FRAME_LOCAL_NED)[:, None], origin, pos)
+    nan3 = np.full_like(p, np.nan)
+    return {"reason": reason, "use_p": use_p, "use_v": use_v, "use_a": use_a, "use_yaw": use_yaw,
+            "p": np.where(use_p[:, None], np.column_stack(
+                [p[:, 1] + base[:, 0], p[:, 0] + base[:, 1], base[:, 2] - p[:, 2]]), nan3),
+            "v": np.where(use_v[:, None], np.column_stack([v[:, 1], v[:, 0], -v[:, 2]]), nan3),
+            "a": np.where(use_a[:, None], np.column_stack([a[:, 1], a[:, 0], -a[:, 2]]), nan3),
+            "yaw": np.where(use_yaw, math.pi / 2 - yaw_ned, np.nan),
+            "frame": frame.tolist(), "type_mask": mask.tolist()}
 
 GPS, AHRS, PREARM = 0x20, 0x200000, 0x10000000
 SENSORS = (0x1 | 0x2 | 0x4 | 0x8 | GPS | 0x8000 | AHRS | PREARM)  # gyro accel mag baro GPS motors AHRS prearm
@@ -358,52 +423,24 @@ class Vehicle:
         self.send(self.param_value(name, list(self.params).index(name)))
 
     def _set_position_target(self, msg, now, pos, yaw) -> None:
-        frames = (ap.FRAME_LOCAL_NED, ap.FRAME_BODY_NED) if self.px4 else (
-            ap.FRAME_LOCAL_NED, ap.FRAME_LOCAL_OFFSET_NED, ap.FRAME_BODY_NED, ap.FRAME_BODY_OFFSET_NED)
-        frame, mask = msg.coordinate_frame, msg.type_mask
-        if frame not in frames:
-            return self._reject("frame")
-        if mask & 512:
-            return self._reject("force")
-        groups = [(mask >> s) & 7 for s in (0, 3, 6)]
-        if any(g not in (0, 7) for g in groups):
-            return self._reject("partial_mask")
-        use_p, use_v, use_a = (g == 0 for g in groups)
-        use_yaw = not mask & 1024
-        if not (use_p or use_v):
-            return self._reject("no_position_or_velocity")
-        # Plain floats on this path (it runs for every setpoint of every vehicle).
-        p = (msg.x, msg.y, msg.z) if use_p else None
-        v = (msg.vx, msg.vy, msg.vz) if use_v else None
-        a = (msg.afx, msg.afy, msg.afz) if use_a else None
-        isfinite = math.isfinite
-        for group in (p, v, a):
-            if group is not None and not (isfinite(group[0]) and isfinite(group[1])
-                                          and isfinite(group[2])):
-                return self._reject("nan")
-        if use_yaw and not isfinite(msg.yaw):
-            return self._reject("nan")
-        if (p is not None and max(abs(p[0]), abs(p[1]), abs(p[2])) > MAX_POSITION_M
-                or v is not None and math.hypot(*v) > MAX_SPEED_MS
-                or a is not None and math.hypot(*a) > MAX_ACCEL_MS2
-                or use_yaw and abs(msg.yaw) > 4 * math.pi):
-            return self._reject("range")
-        # Into the shared ENU frame: (north, east, down) -> (east, north, up).
-        if frame in (ap.FRAME_BODY_NED, ap.FRAME_BODY_OFFSET_NED):
-            c, s = math.cos(math.pi / 2 - yaw), math.sin(math.pi / 2 - yaw)  # vehicle yaw in NED
+        row = np.zeros(1, _SETPOINT_DTYPE_F64)
+        for name in SETPOINT_DTYPE.names:
+            row[name] = getattr(msg, name)
+        checked = check_setpoints(row, np.array([self.px4]), np.asarray(pos, dtype=float)[None],
+                                  np.array([yaw]), self.origin_enu[None])
+        self.set_target(checked, 0, now, pos)
 
-            def rotate(u):
-                return None if u is None else (c * u[0] - s * u[1], s * u[0] + c * u[1], u[2])
-
-            p, v, a = rotate(p), rotate(v), rotate(a)
-        p_enu = None
-        if p is not None:
-            base = pos if frame != ap.FRAME_LOCAL_NED else self.origin_enu
-            p_enu = np.array((p[1] + base[0], p[0] + base[1], base[2] - p[2]))
-        target = Target(p_enu, None if v is None else np.array((v[1], v[0], -v[2])),
-                        None if a is None else np.array((a[1], a[0], -a[2])),
-                        (math.pi / 2 - msg.yaw) if use_yaw else None, now, frame, mask,
-                        np.array(pos, dtype=float))
+    def set_target(self, checked: dict, r: int, now: float, pos) -> None:
+        """Take row r of check_setpoints' result as the target (or count its
+        rejection); pos: the vehicle's ENU position now."""
+        reason = int(checked["reason"][r])
+        if reason >= 0:
+            return self._reject(REJECT_REASONS[reason])
+        target = Target(checked["p"][r] if checked["use_p"][r] else None,
+                        checked["v"][r] if checked["use_v"][r] else None,
+                        checked["a"][r] if checked["use_a"][r] else None,
+                        float(checked["yaw"][r]) if checked["use_yaw"][r] else None, now,
+                        checked["frame"][r], checked["type_mask"][r], np.array(pos, dtype=float))
         self.target = target
         self.setpoint_times.append(now)
         self.stats["setpoints"] += 1

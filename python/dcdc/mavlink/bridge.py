@@ -22,6 +22,7 @@ from . import px4 as ap
 from . import tracking
 from .clock import MissionClock
 from .frames import GeoReference, LocalFrame, enu_to_ned, ned_to_enu, yaw_enu_to_ned
+from .wire import mavlink2, payload_dtype
 
 PHASES = ["wait", "ground", "climb", "lead-in", "plan", "hold", "land", "done"]
 
@@ -33,6 +34,8 @@ STREAMS_WANTED = {32: 30.0, 1: 2.0, 245: 1.0}
 DATA_STREAM_OF = {32: 6, 1: 2, 245: 2}
 STREAM_NAMES = {32: "LOCAL_POSITION_NED", 1: "SYS_STATUS", 245: "EXTENDED_SYS_STATE"}
 SYS_STATUS_PREARM = 0x10000000
+_SETPOINT = mavlink2.MAVLink_set_position_target_local_ned_message
+_SETPOINT_DTYPE = payload_dtype(_SETPOINT)
 
 
 class BridgeError(RuntimeError):
@@ -98,6 +101,7 @@ class _Vehicle:
         self.last_heard = -math.inf
         self.home = None           # (lat, lon, alt, x, y, z)
         self.frame: LocalFrame | None = None
+        self.origin = None         # frame.origin_enu as floats
         self.local = None          # latest LOCAL_NED position
         self.samples: list[tuple[float, float, float, float, float]] = []  # t_rx, t_vehicle, x, y, z ENU
         self.landed_state = 0
@@ -197,11 +201,12 @@ class Bridge:
             v.autopilot, v.custom_mode = msg.autopilot, msg.custom_mode
             v.armed = bool(msg.base_mode & ap.BASE_ARMED)
         elif mid == 32:
-            v.local = (msg.x, msg.y, msg.z)
-            self.clock.observe(key, msg.time_boot_ms / 1000.0)
-            if v.frame is not None:
-                p = v.frame.position_to_shared(v.local)
-                v.samples.append((now, msg.time_boot_ms / 1000.0, p[0], p[1], p[2]))
+            x, y, z = v.local = (msg.x, msg.y, msg.z)
+            t_vehicle = msg.time_boot_ms / 1000.0
+            self.clock.observe(key, t_vehicle)
+            if v.frame is not None:  # frame.position_to_shared, in floats (every sample)
+                o = v.origin
+                v.samples.append((now, t_vehicle, y + o[0], x + o[1], o[2] - z))
         elif mid == 111:
             if msg.tc1 == 0:  # a request: answered after what arrived with it is handled
                 self.timesync_requests.append((key, msg.ts1))
@@ -321,16 +326,35 @@ class Bridge:
     def _stream(self, p, vel, acc, now) -> None:
         ms = int(now * 1000) & 0xFFFFFFFF
         yaw = float(yaw_enu_to_ned(self.options.yaw_enu))
-        for v in self.vehicles:
-            if v.lost or v.frame is None or not v.streaming:
-                continue
-            lp = v.frame.position_to_local(p[v.index])
-            lv, la = enu_to_ned(vel[v.index]), enu_to_ned(acc[v.index])
-            msg = self.link.mav.set_position_target_local_ned_encode(
-                ms, v.key[1], 1, ap.FRAME_LOCAL_NED, ap.MASK_POS_VEL_ACC_YAW, *map(float, lp),
-                *map(float, lv), *map(float, la), yaw, 0.0)
-            self.link.send(v.key, msg)
-            self.setpoints_sent += 1
+        to = [v for v in self.vehicles if not v.lost and v.frame is not None and v.streaming]
+        if not to:
+            return
+        send_payloads = getattr(self.link, "send_payloads", None)
+        if send_payloads is None:  # a link without it: one message at a time
+            for v in to:
+                lp = v.frame.position_to_local(p[v.index])
+                lv, la = enu_to_ned(vel[v.index]), enu_to_ned(acc[v.index])
+                msg = self.link.mav.set_position_target_local_ned_encode(
+                    ms, v.key[1], 1, ap.FRAME_LOCAL_NED, ap.MASK_POS_VEL_ACC_YAW, *map(float, lp),
+                    *map(float, lv), *map(float, la), yaw, 0.0)
+                self.link.send(v.key, msg)
+            self.setpoints_sent += len(to)
+            return
+        # Every vehicle's setpoint at once: the same fields as the messages above.
+        idx = np.array([v.index for v in to])
+        origins = np.array([v.frame.origin_enu for v in to])
+        rows = np.zeros(len(to), _SETPOINT_DTYPE)
+        rows["time_boot_ms"] = ms
+        rows["target_system"] = [v.key[1] for v in to]
+        rows["target_component"] = 1
+        rows["coordinate_frame"] = ap.FRAME_LOCAL_NED
+        rows["type_mask"] = ap.MASK_POS_VEL_ACC_YAW
+        rows["x"], rows["y"], rows["z"] = enu_to_ned(p[idx] - origins).T
+        rows["vx"], rows["vy"], rows["vz"] = enu_to_ned(vel[idx]).T
+        rows["afx"], rows["afy"], rows["afz"] = enu_to_ned(acc[idx]).T
+        rows["yaw"] = yaw
+        send_payloads([v.key for v in to], _SETPOINT, rows.view(np.uint8).reshape(len(to), -1))
+        self.setpoints_sent += len(to)
 
     def _check_lost(self, now: float) -> None:
         if self.phase in ("wait",):
@@ -605,6 +629,7 @@ class Bridge:
         self.homes_enu = homes - offset
         for v, h in zip(self.vehicles, self.homes_enu):
             v.frame = LocalFrame(h - ned_to_enu(v.home[3:6]))
+            v.origin = v.frame.origin_enu.tolist()
         misplaced = np.max(np.abs(self.homes_enu[:, :2] - ground[:, :2]), axis=1)
         bad = np.nonzero(misplaced > o.placement_tolerance_m)[0]
         if bad.size:

@@ -16,7 +16,9 @@ claiming a system id already heard elsewhere are counted
 Any object with ``open()``, ``send(key, msg)``, ``flush()`` (send what is
 queued), ``poll(timeout_s) -> [(key, msg)]`` (flushes, then reads),
 ``expected(n) -> [key]``, ``describe(key)`` and ``close()`` can be handed to
-:class:`dcdc.mavlink.bridge.Bridge` instead.
+:class:`dcdc.mavlink.bridge.Bridge` instead; one that also has
+``send_payloads(keys, msgtype, payloads)`` (one message to many vehicles,
+as numpy payload rows) gets the setpoints that way.
 """
 
 from __future__ import annotations
@@ -25,8 +27,10 @@ import selectors
 import socket
 from collections import Counter
 
+import numpy as np
+
 from .px4 import AUTOPILOT_PX4
-from .wire import Decoder, Packer, Signing, mavlink2
+from .wire import Decoder, Packer, Signing, mavlink2, pack_frames
 
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
 #: What the bridge reads: HEARTBEAT, SYS_STATUS, LOCAL_POSITION_NED, TIMESYNC, COMMAND_ACK,
@@ -110,6 +114,25 @@ class UdpLinks:
             self.stats["unaddressed"] += 1
             return
         self.outbox.setdefault(peer, []).append(self.packer.pack(msg))
+
+    def send_payloads(self, keys, msgtype, payloads) -> None:
+        """Queue one message of type `msgtype` per key, its payload a row of
+        the (len(keys), size) uint8 `payloads` (wire layout: see
+        wire.payload_dtype): the frames send() would queue, framed at once."""
+        peers = [self.peers.get(key) for key in keys]
+        known = [k for k, peer in enumerate(peers) if peer is not None]
+        if len(known) < len(keys):
+            self.stats["unaddressed"] += len(keys) - len(known)
+            payloads = payloads[known]
+            peers = [peers[k] for k in known]
+        frames = pack_frames(msgtype.id, msgtype.crc_extra, payloads, [self.packer],
+                             np.zeros(len(peers), dtype=int))
+        outbox = self.outbox
+        for peer, frame in zip(peers, frames):
+            box = outbox.get(peer)
+            if box is None:
+                box = outbox[peer] = []
+            box.append(frame)
 
     def flush(self) -> None:
         for (k, addr), frames in self.outbox.items():

@@ -31,6 +31,7 @@ import struct
 import time
 from collections import Counter
 from pathlib import Path as FilePath
+from typing import NamedTuple
 
 os.environ.setdefault("MAVLINK20", "1")  # before anything imports mavutil
 
@@ -207,30 +208,26 @@ def pack_frames(msgid: int, crc_extra: int, payloads: np.ndarray, packers, sende
     nonzero = payloads != 0
     lengths = np.where(nonzero.any(axis=1), size - np.argmax(nonzero[:, ::-1], axis=1), 1)
     # Sequence numbers: each sender's next, counted on in row order.
-    order = np.argsort(senders, kind="stable")
-    sorted_senders = senders[order]
-    first = np.searchsorted(sorted_senders, sorted_senders, side="left")
+    unique, inverse, counts = np.unique(senders, return_inverse=True, return_counts=True)
+    order = np.argsort(inverse, kind="stable")
     rank = np.empty(m, dtype=np.int64)
-    rank[order] = np.arange(m) - first
-    unique, counts = np.unique(senders, return_counts=True)
-    base = np.array([packers[u].seq for u in unique.tolist()], dtype=np.int64)
-    seqs = (base[np.searchsorted(unique, senders)] + rank) & 0xFF
-    for u, c in zip(unique.tolist(), counts.tolist()):
-        packers[u].seq = (packers[u].seq + c) & 0xFF
-    signed = [packers[u].signing is not None for u in unique.tolist()]
+    rank[order] = np.arange(m) - np.repeat(np.cumsum(counts) - counts, counts)
+    sending = [packers[u] for u in unique.tolist()]
+    base = np.array([p.seq for p in sending], dtype=np.int64)
+    seqs = (base[inverse] + rank) & 0xFF
+    for p, c in zip(sending, counts.tolist()):
+        p.seq = (p.seq + c) & 0xFF
+    signed = [p.signing is not None for p in sending]
     buf = np.zeros((m, 10 + size), dtype=np.uint8)
     buf[:, 0] = MAGIC_V2
     buf[:, 1] = lengths
     buf[:, 4] = seqs
-    sysids = np.array([p.sysid for p in packers], dtype=np.uint8)
-    compids = np.array([p.compid for p in packers], dtype=np.uint8)
-    buf[:, 5] = sysids[senders]
-    buf[:, 6] = compids[senders]
+    buf[:, 5] = np.array([p.sysid for p in sending], dtype=np.uint8)[inverse]
+    buf[:, 6] = np.array([p.compid for p in sending], dtype=np.uint8)[inverse]
     buf[:, 7], buf[:, 8], buf[:, 9] = msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16
     buf[:, 10:] = payloads
     if any(signed):
-        buf[:, 2] = [IFLAG_SIGNED if packers[s].signing is not None else 0
-                     for s in senders.tolist()]
+        buf[:, 2] = np.where(np.array(signed)[inverse], IFLAG_SIGNED, 0)
     raw = buf.tobytes()
     width = 10 + size
     extra = bytes((crc_extra,))
@@ -291,12 +288,17 @@ class Decoder:
     every problem; ``bad_datagrams`` counts datagrams with at least one
     problem (bytes outside a frame, a truncated, corrupt, unknown or
     rejected frame). With ``wanted``, frames of other message ids are
-    skipped without being checked (a ground station that reads few kinds)."""
+    skipped without being checked (a ground station that reads few kinds).
+    Frames of the ids in ``raw`` are checked the same way but handed out
+    as :class:`RawFrame` (the payload undecoded), for a reader that decodes
+    many of them at once."""
 
-    def __init__(self, signing: Signing | None = None, wanted: set[int] | None = None):
+    def __init__(self, signing: Signing | None = None, wanted: set[int] | None = None,
+                 raw: frozenset[int] = frozenset()):
         self.mav = mavlink2.MAVLink(None)  # no key: signatures are checked here, first
         self.signing = signing
         self.wanted = wanted  # message ids to decode; others are skipped unread (None: all)
+        self.raw = raw
         self.stats: Counter[str] = Counter()
         self.bad_datagrams = 0
         self.datagrams = 0
@@ -356,7 +358,10 @@ class Decoder:
                 i += 1
                 continue
             try:
-                msg = self._decode(frame, msgtype, magic, mlen, total)
+                if msgid in self.raw and magic == MAGIC_V2:
+                    msg = self._raw(frame, msgtype, sysid, compid, mlen, total)
+                else:
+                    msg = self._decode(frame, msgtype, magic, mlen, total)
             except mavlink2.MAVError as error:
                 self.stats["bad_crc" if "CRC" in str(error) else "bad_frame"] += 1
                 bad = True
@@ -379,6 +384,13 @@ class Decoder:
         if bad:
             self.bad_datagrams += 1
         return out
+
+    def _raw(self, frame: bytes, msgtype, sysid: int, compid: int, mlen: int, total: int):
+        end = total - 2 - (SIGNATURE_LEN if frame[2] & IFLAG_SIGNED else 0)
+        crc = frame[end] | frame[end + 1] << 8
+        if crc != x25crc(frame[1:end], msgtype.crc_extra) and not mavlink2.MAVLINK_IGNORE_CRC:
+            raise mavlink2.MAVError(f"invalid MAVLink CRC in msgID {msgtype.id} 0x{crc:04x}")
+        return RawFrame(msgtype.id, sysid, compid, frame[10:end])
 
     def _decode(self, frame: bytes, msgtype, magic: int, mlen: int, total: int):
         """pymavlink's decode of one whole frame: the same message object
@@ -405,6 +417,25 @@ class Decoder:
         m._header = mavlink2.MAVLink_header(msgtype.id, frame[2], frame[3], mlen, frame[4],
                                             frame[5], frame[6])
         return m
+
+
+class RawFrame(NamedTuple):
+    """A checked frame whose payload is left to its reader: ``payload`` as
+    received (MAVLink 2 trims trailing zero bytes: pad it to the message's
+    size before unpacking)."""
+    msgid: int
+    sysid: int
+    compid: int
+    payload: bytes
+
+    def get_msgId(self) -> int:
+        return self.msgid
+
+    def get_srcSystem(self) -> int:
+        return self.sysid
+
+    def get_srcComponent(self) -> int:
+        return self.compid
 
 
 def _fast_decodable(msgtype) -> bool:

@@ -4,6 +4,14 @@ and dcdc-mavlink flying it, both on loopback, 50 Hz setpoints, 30 Hz
 telemetry.
 
     python bench/mavlink_flight_bench.py --vehicles 250
+    python bench/mavlink_flight_bench.py --plan PLAN.npz --as-run [--summary OUT.json]
+
+With ``--as-run`` it flies PLAN.npz exactly as ``dcdc run``'s fly stage does
+(``dcdc.run.fly``: lockstep, the plan's own vehicle profile, 50 Hz
+setpoints, 500 Hz physics) and prints the flight's wall time, mission
+seconds and real-time factor. Both processes import dcdc from the same
+place this script does (PYTHONPATH), so a work tree can be timed without
+installing it.
 
 Prints one JSON object: the harness's real-time factor and slip behind the wall clock, the
 bridge's setpoint period p50/p99 (during the plan), CPU seconds per wall
@@ -34,7 +42,14 @@ def main() -> int:
     p.add_argument("--loss", type=float, default=0.0)
     p.add_argument("--log", help="keep the bridge's flight log here (NPZ)")
     p.add_argument("--summary", help="keep the bridge's summary here (JSON)")
+    p.add_argument("--plan", help="fly this plan (NPZ) instead of a generated team")
+    p.add_argument("--as-run", action="store_true",
+                   help="as `dcdc run` flies it: dcdc.run.fly, lockstep (needs --plan)")
     args = p.parse_args()
+    if args.as_run:
+        if not args.plan:
+            p.error("--as-run needs --plan")
+        return as_run(args)
     n = args.vehicles
     def script(name):
         beside = Path(sys.executable).parent / name
@@ -91,6 +106,30 @@ def main() -> int:
         "max_tracking_error_m": summary.get("max_tracking_error_m"),
         "min_distance_m": summary.get("min_distance_m"),
         "lost": summary.get("lost"), "error": summary.get("error"),
+    }
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def as_run(args) -> int:
+    from dcdc.run import fly
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.monotonic()
+        summary = fly(args.plan, Path(tmp) / "flight.npz", Path(tmp) / "flight.json", echo=None)
+        wall = time.monotonic() - t0
+        if args.summary:
+            shutil.copy(Path(tmp) / "flight.json", args.summary)
+    result = {
+        "vehicles": summary.get("vehicles"), "mode": "lockstep (dcdc.run.fly)",
+        "wall_s": round(wall, 1), "bridge_wall_s": summary.get("wall_seconds"),
+        "mission_s": summary.get("seconds"),
+        "real_time_factor": round(summary["seconds"] / summary["wall_seconds"], 3)
+        if summary.get("wall_seconds") else None,
+        "ok": summary.get("ok"), "error": summary.get("error"),
+        "setpoints_sent": summary.get("setpoints_sent"),
+        "max_tracking_error_m": summary.get("max_tracking_error_m"),
+        "min_distance_m": summary.get("min_distance_m"), "lost": summary.get("lost"),
     }
     print(json.dumps(result, indent=2))
     return 0

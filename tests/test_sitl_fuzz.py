@@ -115,3 +115,52 @@ def test_fuzz_counts_every_bad_datagram_and_keeps_flying(sitl):
     hb = fresh(conn, "HEARTBEAT", 3.0)
     assert hb is not None and hb.base_mode & 128
     assert command(conn, 1, ap.CMD_REQUEST_MESSAGE, 148).result == ap.ACCEPTED
+
+
+def test_setpoints_checked_many_at_once_as_one_at_a_time():
+    """vehicle.check_setpoints (the harness's path for many setpoints) gives
+    the same verdict, reason and target, bit for bit, as
+    Vehicle._set_position_target (one message), over random frames, masks
+    and values, both autopilots."""
+    import random
+
+    from dcdc.mavlink.frames import GeoReference
+    from dcdc_sitl.vehicle import SETPOINT_DTYPE, Vehicle, check_setpoints, rows_as_lists
+
+    rng = random.Random(3)
+    mav = mavlink2.MAVLink(None)
+    geo = GeoReference(47.4, 8.5, 488.0)
+    masks = [3576, 2552, 3520, 3072, 2048, 3527, 512 | 3072, 1 | 3072, 0, 4095, 3072 | 1024, 7 << 3]
+    values = [0.0, -0.0, 1.5, math.nan, math.inf, 2e4, 60.0, 13.0]
+    for autopilot in (ap.AUTOPILOT_PX4, ap.AUTOPILOT_ARDUPILOT):
+        msgs, states = [], []
+        for _ in range(400):
+            fields = [rng.choice(values) if rng.random() < 0.3 else rng.uniform(-20, 20)
+                      for _ in range(11)]
+            msg = mav.set_position_target_local_ned_encode(5, 1, 1, rng.choice([1, 2, 7, 8, 9]),
+                                                           rng.choice(masks), *fields)
+            msgs.append(mav.decode(bytearray(msg.pack(mav))))  # float32, as off the wire
+            states.append((np.array([rng.uniform(-9, 9), rng.uniform(-9, 9), rng.uniform(0, 9)]),
+                           rng.uniform(-3, 3)))
+        home = np.array([4.0, -7.0, 0.0])
+        one = [Vehicle(0, 1, autopilot, home, home / 2, 0.0, lambda m: None, geo) for _ in msgs]
+        many = [Vehicle(0, 1, autopilot, home, home / 2, 0.0, lambda m: None, geo) for _ in msgs]
+        rows = np.zeros(len(msgs), SETPOINT_DTYPE)
+        for name in SETPOINT_DTYPE.names:
+            rows[name] = [getattr(m, name) for m in msgs]
+        pos = np.array([p for p, _ in states])
+        yaw = np.array([y for _, y in states])
+        checked = rows_as_lists(check_setpoints(rows, np.full(len(msgs), autopilot == ap.AUTOPILOT_PX4),
+                                                pos, yaw, np.tile(home / 2, (len(msgs), 1))))
+        for r, (msg, (p, y)) in enumerate(zip(msgs, states)):
+            one[r]._set_position_target(msg, 1.0, p, y)
+            many[r].set_target(checked, r, 1.0, p)
+            a, b = one[r], many[r]
+            assert a.rejected_reasons == b.rejected_reasons, (msg, a.rejected_reasons)
+            assert (a.target is None) == (b.target is None)
+            if a.target is not None:
+                for name in ("position", "velocity", "acceleration", "raw"):
+                    x, z = getattr(a.target, name), getattr(b.target, name)
+                    assert (x is None and z is None) or np.array_equal(x, z), (name, msg)
+                assert (a.target.yaw, a.target.frame, a.target.type_mask) == \
+                    (b.target.yaw, b.target.frame, b.target.type_mask)

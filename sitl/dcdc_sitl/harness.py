@@ -32,10 +32,11 @@ import numpy as np
 
 from dcdc.mavlink import px4 as ap
 from dcdc.mavlink.frames import DEFAULT_REFERENCE, GeoReference
-from dcdc.mavlink.wire import Decoder, Packer, Signing, mavlink2, pack_frames, payload_dtype
+from dcdc.mavlink.wire import (Decoder, Packer, RawFrame, Signing, light_type, mavlink2, pack_frames,
+                               payload_dtype)
 
 from .clock import DETACH_S, RESEND_S, SimClock
-from .vehicle import SETPOINT, SETPOINT_DTYPE, Vehicle, check_setpoints
+from .vehicle import SETPOINT, SETPOINT_DTYPE, Vehicle, check_setpoints, rows_as_lists
 
 #: PX4's start-up script: instance i's API link sends to PORT + i for i <= 9,
 #: every instance above 9 to PORT + 9.
@@ -55,12 +56,17 @@ STREAMS = {0: 1.0, 1: 1.0, 245: 1.0, 32: None, 33: 0.1, 31: None, 85: 0.1, 30: m
 _STREAM_IDS = list(STREAMS)
 #: Streams framed for every due vehicle at once (numpy rows, wire.pack_frames)
 #: rather than one message object at a time: the three at the telemetry
-#: rate or 10 Hz that carry only the bank's state.
+#: rate or 10 Hz: the bank's state and the target echo.
 _BATCHED = {32: mavlink2.MAVLink_local_position_ned_message,
             33: mavlink2.MAVLink_global_position_int_message,
-            31: mavlink2.MAVLink_attitude_quaternion_message}
+            31: mavlink2.MAVLink_attitude_quaternion_message,
+            85: mavlink2.MAVLink_position_target_local_ned_message}
 _BATCH_DTYPES = {mid: payload_dtype(t) for mid, t in _BATCHED.items()}
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
+#: Below this many, streams and setpoints go one message at a time (numpy's
+#: fixed cost per batch is more than the per-message cost of a few).
+BATCH_MIN = 16
+_SETPOINT_RECORD = light_type(SETPOINT)
 MAX_EXTRAPOLATION_S = 0.5  # a position + velocity target advances along its velocity this long
 
 
@@ -501,7 +507,7 @@ class Harness:
                     indices = (i,)
                 for i in indices:
                     if not self.vehicles[i].silent:
-                        pending.append((i, payload))
+                        pending.append((i, payload, now))
                 continue
             if pending:  # what came before this message is applied before it
                 self._apply_setpoints()
@@ -527,34 +533,40 @@ class Harness:
                 v.handle(msg, now, self.state["position"][i], float(self.yaw[i]),
                          bool(self.state["on_ground"][i]), self)
                 self._refresh(i, now, 0.0)
+        self._apply_setpoints()  # (a datagram's are applied when it is read, as one at a time were)
 
     def _apply_setpoints(self) -> None:
-        """The setpoints received since the last call, in the order they
-        came, decoded and checked at once (as Vehicle.handle would one at a
-        time: vehicle.check_setpoints)."""
+        """The setpoints received since the last call, decoded and checked at
+        once (vehicle.check_setpoints), each at the time it arrived, in the
+        order they came: as Vehicle.handle takes them one at a time. A
+        datagram's setpoints are applied at the end of the datagram, or
+        before the first other message in it."""
         pending = self._pending_setpoints
         if not pending:
             return
         self._pending_setpoints = []
+        if len(pending) < BATCH_MIN:
+            for i, payload, now in pending:
+                v = self.vehicles[i]
+                v.handle(_SETPOINT_RECORD.from_raw(RawFrame(SETPOINT.id, 255, 0, payload)), now,
+                         self.state["position"][i], float(self.yaw[i]),
+                         bool(self.state["on_ground"][i]), self)
+                self._refresh(i, now, 0.0)
+            return
         size = SETPOINT_DTYPE.itemsize
-        rows = np.frombuffer(b"".join(p.ljust(size, b"\0") for _, p in pending), SETPOINT_DTYPE)
-        idx = np.fromiter((i for i, _ in pending), np.int64, len(pending))
+        rows = np.frombuffer(b"".join(p.ljust(size, b"\0") for _, p, _ in pending), SETPOINT_DTYPE)
+        idx = np.fromiter((i for i, _, _ in pending), np.int64, len(pending))
         pos = self.state["position"][idx]
-        checked = check_setpoints(rows, self._px4[idx], pos, self.yaw[idx], self.origins[idx])
-        now = self.now()
+        checked = rows_as_lists(check_setpoints(rows, self._px4[idx], pos, self.yaw[idx],
+                                                self.origins[idx]))
         vehicles = self.vehicles
-        for r, i in enumerate(idx.tolist()):
+        last = {}
+        for r, (i, _, now) in enumerate(pending):
             vehicles[i].set_target(checked, r, now, pos[r])
-        for i in dict.fromkeys(idx.tolist()):
-            self._refresh(i, now, 0.0)
+            last[i] = now
+        self._refresh_many(list(last), list(last.values()), 0.0)
 
     def _drain(self, link: _Link) -> None:
-        try:
-            self._drain_datagrams(link)
-        finally:
-            self._apply_setpoints()
-
-    def _drain_datagrams(self, link: _Link) -> None:
         o = self.options
         for _ in range(512):
             try:
@@ -579,32 +591,45 @@ class Harness:
 
     # ----------------------------------------------------- vehicles, physics
     def _refresh(self, i: int, now: float, dt: float) -> None:
-        v = self.vehicles[i]
-        p, vel, acc, y = v.setpoint(now, self.state["position"][i], float(self.yaw[i]), dt)
-        if self.state["on_ground"][i]:
-            # Yaw is locked on the ground, as PX4 does until take-off (the vehicle
-            # bank also does not lift off while asked to yaw on the ground).
-            y = math.nan
-        self.sp_pos[i], self.sp_vel[i], self.sp_acc[i], self.sp_yaw[i] = p, vel, acc, y
-        self.armed[i] = v.armed
-        t = v.target
-        # A position + velocity target is a trajectory sample: its position
-        # advances along the velocity (and acceleration) until the next one.
-        self.sp_traj[i] = (t is not None and t.position is not None and t.velocity is not None
-                           and (v.behaviour == "offboard" or v.behaviour == "guided" and v.airborne))
-        self.sp_time[i] = t.received_s if t is not None else now
+        self._refresh_many([i], [now], dt)
+
+    def _refresh_many(self, indices: list[int], nows: list[float], dt: float) -> None:
+        """What the bank's controller tracks, for vehicles `indices` (each at
+        its time in `nows`), written to the setpoint arrays at once."""
+        if not indices:
+            return
+        pos, on_ground, yaws = self.state["position"], self.state["on_ground"], self.yaw
+        rows = []
+        for i, now in zip(indices, nows):
+            v = self.vehicles[i]
+            p, vel, acc, y = v.setpoint(now, pos[i], float(yaws[i]), dt)
+            t = v.target
+            # A position + velocity target is a trajectory sample: its position
+            # advances along the velocity (and acceleration) until the next one.
+            traj = (t is not None and t.position is not None and t.velocity is not None
+                    and (v.behaviour == "offboard" or v.behaviour == "guided" and v.airborne))
+            rows.append((p, vel, acc, y, v.armed, traj, t.received_s if t is not None else now))
+        p, vel, acc, y, armed, traj, times = zip(*rows)
+        idx = np.asarray(indices)
+        self.sp_pos[idx], self.sp_vel[idx], self.sp_acc[idx] = p, vel, acc
+        # Yaw is locked on the ground, as PX4 does until take-off (the vehicle
+        # bank also does not lift off while asked to yaw on the ground).
+        self.sp_yaw[idx] = np.where(on_ground[idx], math.nan, y)
+        self.armed[idx], self.sp_traj[idx], self.sp_time[idx] = armed, traj, times
 
     def _logic(self, now: float) -> None:
         dt = now - self._last_logic
         self._last_logic = now
         st = self.state
         yaws = self.yaw
+        updated = []
         for i, v in enumerate(self.vehicles):
             if v.silent:
                 continue
             v.update(now, st["position"][i], st["velocity"][i], float(yaws[i]),
                      bool(st["on_ground"][i]))
-            self._refresh(i, now, dt)
+            updated.append(i)
+        self._refresh_many(updated, [now] * len(updated), dt)
         for i, t in list(self._silence.items()):
             if now >= t:
                 self.vehicles[i].silent = True
@@ -658,7 +683,7 @@ class Harness:
         keep = ~silent[rows]
         rows, cols = rows[keep], cols[keep]
         mids = np.asarray(_STREAM_IDS)[cols]
-        batched = np.isin(mids, list(_BATCHED))
+        batched = np.isin(mids, list(_BATCHED))  # (those of few vehicles go one at a time too)
         # One at a time: the rare streams and those that need a vehicle's own state.
         cache = _TelemetryCache(self)
         for i, mid in zip(rows[~batched].tolist(), mids[~batched].tolist()):
@@ -668,9 +693,15 @@ class Harness:
         # numbers in the order they are queued.
         for mid, msgtype in _BATCHED.items():
             idx = rows[mids == mid]
-            if mid in (32, 33):  # ArduPilot: no position before its EKF has an origin
+            if len(idx) < BATCH_MIN:
+                for i in idx.tolist():
+                    self._send_stream(i, mid, now, cache)
+                continue
+            if mid in (32, 33) and len(idx):  # ArduPilot: no position before its EKF has an origin
                 idx = idx[[self.vehicles[i].px4 or self.vehicles[i].settled(now)
-                           for i in idx.tolist()]] if len(idx) else idx
+                           for i in idx.tolist()]]
+            elif mid == 85 and len(idx):  # the echo of a target, once there is one
+                idx = idx[[self.vehicles[i].target is not None for i in idx.tolist()]]
             if len(idx):
                 self._send_batch(idx, msgtype, self._stream_rows(mid, idx, now))
 
@@ -693,6 +724,21 @@ class Harness:
             rows["alt"], rows["relative_alt"] = _ints(lla[:, 2] * 1000, 31), _ints(rel * 1000, 31)
             rows["vx"], rows["vy"], rows["vz"] = (_ints(vel[:, k] * 100, 15) for k in range(3))
             rows["hdg"] = _ints(hdg * 100, 16) % 36000
+        elif mid == 85:  # as Vehicle.position_target
+            targets = [self.vehicles[i].target for i in idx.tolist()]
+            zero = np.zeros(3)
+            rows["coordinate_frame"] = ap.FRAME_LOCAL_NED
+            rows["type_mask"] = [t.type_mask for t in targets]
+            for names, field, base in ((("x", "y", "z"), "position", self.origins[idx]),
+                                       (("vx", "vy", "vz"), "velocity", 0.0),
+                                       (("afx", "afy", "afz"), "acceleration", 0.0)):
+                values = [getattr(t, field) for t in targets]
+                used = np.array([x is not None for x in values])
+                enu = np.array([x if x is not None else zero for x in values]) - base
+                ned = np.where(used[:, None], np.column_stack([enu[:, 1], enu[:, 0], -enu[:, 2]]),
+                               0.0)  # (an unused field is +0, as in position_target)
+                rows[names[0]], rows[names[1]], rows[names[2]] = ned.T
+            rows["yaw"] = [math.pi / 2 - t.yaw if t.yaw is not None else 0.0 for t in targets]
         else:
             q = quaternion_enu_flu_to_ned_frd(st["quaternion"][idx])
             rates = st["angular_velocity"][idx] * [1.0, -1.0, -1.0]

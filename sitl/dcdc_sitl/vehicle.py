@@ -122,6 +122,15 @@ CAP_PARAM_ENCODE_BYTEWISE = 1 << 11
 CAP_PARAM_ENCODE_C_CAST = 1 << 17
 
 
+def rows_as_lists(checked: dict) -> dict:
+    """check_setpoints' result with its per-row flags and yaws as Python
+    lists (cheaper to index one row at a time)."""
+    out = dict(checked)
+    for name in ("reason", "use_p", "use_v", "use_a", "use_yaw", "yaw"):
+        out[name] = checked[name].tolist()
+    return out
+
+
 class Target:
     """A validated setpoint in the shared ENU frame (None = field unused)."""
     __slots__ = ("position", "velocity", "acceleration", "yaw", "received_s", "frame", "type_mask",
@@ -423,29 +432,81 @@ class Vehicle:
         self.send(self.param_value(name, list(self.params).index(name)))
 
     def _set_position_target(self, msg, now, pos, yaw) -> None:
-        row = np.zeros(1, _SETPOINT_DTYPE_F64)
-        for name in SETPOINT_DTYPE.names:
-            row[name] = getattr(msg, name)
-        checked = check_setpoints(row, np.array([self.px4]), np.asarray(pos, dtype=float)[None],
-                                  np.array([yaw]), self.origin_enu[None])
-        self.set_target(checked, 0, now, pos)
+        """One SET_POSITION_TARGET_LOCAL_NED (a pymavlink message or any object
+        with its fields): the same checks as check_setpoints, which takes
+        many at once (tests/test_sitl_fuzz.py holds the two to the same
+        results), in plain floats."""
+        frames = (ap.FRAME_LOCAL_NED, ap.FRAME_BODY_NED) if self.px4 else (
+            ap.FRAME_LOCAL_NED, ap.FRAME_LOCAL_OFFSET_NED, ap.FRAME_BODY_NED, ap.FRAME_BODY_OFFSET_NED)
+        frame, mask = msg.coordinate_frame, msg.type_mask
+        if frame not in frames:
+            return self._reject("frame")
+        if mask & 512:
+            return self._reject("force")
+        groups = [(mask >> s) & 7 for s in (0, 3, 6)]
+        if any(g not in (0, 7) for g in groups):
+            return self._reject("partial_mask")
+        use_p, use_v, use_a = (g == 0 for g in groups)
+        use_yaw = not mask & 1024
+        if not (use_p or use_v):
+            return self._reject("no_position_or_velocity")
+        # Plain floats on this path (it runs for every setpoint of every vehicle).
+        p = (msg.x, msg.y, msg.z) if use_p else None
+        v = (msg.vx, msg.vy, msg.vz) if use_v else None
+        a = (msg.afx, msg.afy, msg.afz) if use_a else None
+        isfinite = math.isfinite
+        for group in (p, v, a):
+            if group is not None and not (isfinite(group[0]) and isfinite(group[1])
+                                          and isfinite(group[2])):
+                return self._reject("nan")
+        if use_yaw and not isfinite(msg.yaw):
+            return self._reject("nan")
+        if (p is not None and max(abs(p[0]), abs(p[1]), abs(p[2])) > MAX_POSITION_M
+                or v is not None and math.hypot(*v) > MAX_SPEED_MS
+                or a is not None and math.hypot(*a) > MAX_ACCEL_MS2
+                or use_yaw and abs(msg.yaw) > 4 * math.pi):
+            return self._reject("range")
+        # Into the shared ENU frame: (north, east, down) -> (east, north, up).
+        if frame in (ap.FRAME_BODY_NED, ap.FRAME_BODY_OFFSET_NED):
+            c, s = math.cos(math.pi / 2 - yaw), math.sin(math.pi / 2 - yaw)  # vehicle yaw in NED
+
+            def rotate(u):
+                return None if u is None else (c * u[0] - s * u[1], s * u[0] + c * u[1], u[2])
+
+            p, v, a = rotate(p), rotate(v), rotate(a)
+        p_enu = None
+        if p is not None:
+            base = pos if frame != ap.FRAME_LOCAL_NED else self.origin_enu
+            p_enu = np.array((p[1] + base[0], p[0] + base[1], base[2] - p[2]))
+        target = Target(p_enu, None if v is None else np.array((v[1], v[0], -v[2])),
+                        None if a is None else np.array((a[1], a[0], -a[2])),
+                        (math.pi / 2 - msg.yaw) if use_yaw else None, now, frame, mask,
+                        np.array(pos, dtype=float))
+        self.target = target
+        self.setpoint_times.append(now)
+        self.stats["setpoints"] += 1
+        if self.behaviour == "offboard" and target.yaw is not None:
+            self.hold_yaw = target.yaw
 
     def set_target(self, checked: dict, r: int, now: float, pos) -> None:
         """Take row r of check_setpoints' result as the target (or count its
-        rejection); pos: the vehicle's ENU position now."""
-        reason = int(checked["reason"][r])
+        rejection); pos: the vehicle's ENU position now. (`checked` may hold
+        its per-row flags as lists: see rows_as_lists.)"""
+        reason = checked["reason"][r]
         if reason >= 0:
             return self._reject(REJECT_REASONS[reason])
+        yaw = checked["yaw"][r] if checked["use_yaw"][r] else None
         target = Target(checked["p"][r] if checked["use_p"][r] else None,
                         checked["v"][r] if checked["use_v"][r] else None,
                         checked["a"][r] if checked["use_a"][r] else None,
-                        float(checked["yaw"][r]) if checked["use_yaw"][r] else None, now,
+                        None if yaw is None else float(yaw), now,
                         checked["frame"][r], checked["type_mask"][r], np.array(pos, dtype=float))
         self.target = target
         self.setpoint_times.append(now)
         self.stats["setpoints"] += 1
         if self.behaviour == "offboard" and target.yaw is not None:
             self.hold_yaw = target.yaw
+
 
     def _command(self, msg, now, pos, yaw, on_ground, harness) -> None:
         self.stats["commands"] += 1

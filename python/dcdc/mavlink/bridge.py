@@ -185,7 +185,7 @@ class Bridge:
         """Mission seconds: the vehicles' clock (dcdc.mavlink.clock)."""
         return self.clock.now()
 
-    def _handle(self, key, msg, now: float) -> None:
+    def _handle(self, key, msg, now: float, wall: float | None = None) -> None:
         v = self.by_key.get(key)
         if v is None:
             return
@@ -203,7 +203,7 @@ class Bridge:
         elif mid == 32:
             x, y, z = v.local = (msg.x, msg.y, msg.z)
             t_vehicle = msg.time_boot_ms / 1000.0
-            self.clock.observe(key, t_vehicle)
+            self.clock.observe(key, t_vehicle, now, wall)
             if v.frame is not None:  # frame.position_to_shared, in floats (every sample)
                 o = v.origin
                 v.samples.append((now, t_vehicle, y + o[0], x + o[1], o[2] - z))
@@ -272,20 +272,24 @@ class Bridge:
         if self.timesync_requests:
             self._answer_timesync()
         if not self.options.lockstep:  # the wait is mission seconds: wall = mission / rate
-            for key, msg in self.link.poll(wait / max(self.clock.rate, 1e-3)):
-                self._handle(key, msg, self._now())
+            self._handle_all(self.link.poll(wait / max(self.clock.rate, 1e-3)))
             return
         self.round_ended = False
-        for key, msg in self.link.poll(wait):
-            self._handle(key, msg, self._now())
+        self._handle_all(self.link.poll(wait))
         while self.clock.attached and not self.round_ended and not self.clock.stalled:
-            for key, msg in self.link.poll(0.05):  # (a resent request does not end a round)
-                self._handle(key, msg, self._now())
+            self._handle_all(self.link.poll(0.05))  # (a resent request does not end a round)
         if self.round_ended:
-            for key, msg in self.link.poll(0.0):
-                self._handle(key, msg, self._now())
+            self._handle_all(self.link.poll(0.0))
             if self.clock.mark(self.last_round_ts / 1e9):  # ticks on the vehicles' grid from now on
                 self.next_tick = round(self._now() / self.period) * self.period
+
+    def _handle_all(self, received) -> None:
+        """What one poll returned, all stamped with the time the poll ended
+        (its messages arrived by then)."""
+        if received:
+            now, wall = self._now(), self.clock.wall()
+            for key, msg in received:
+                self._handle(key, msg, now, wall)
 
     def _answer_timesync(self) -> None:
         """TIMESYNC answers (tc1 = our clock, ns; ts1 echoed), each alone in

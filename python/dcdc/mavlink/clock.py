@@ -109,13 +109,16 @@ class MissionClock:
         self._mark_wall = self.wall()
         return first
 
-    def observe(self, key, t_vehicle_s: float) -> None:
-        """A sample stamped t_vehicle_s (the vehicle's clock) arrived now."""
-        w = self.wall()
+    def observe(self, key, t_vehicle_s: float, now: float | None = None,
+                wall: float | None = None) -> None:
+        """A sample stamped t_vehicle_s (the vehicle's clock) arrived now
+        (`now` and `wall`: this clock's and the wall clock's reading then, if
+        the caller has them)."""
+        w = self.wall() if wall is None else wall
         lag = self._live.get(key)
         if lag is None:
             lag = self._live[key] = deque()
-        lag.append((w, self.now() - t_vehicle_s))
+        lag.append((w, (self.now() if now is None else now) - t_vehicle_s))
         while w - lag[0][0] > WINDOW_S:
             lag.popleft()
         h = self._history.get(key)

@@ -36,6 +36,9 @@ MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
 #: What the bridge reads: HEARTBEAT, SYS_STATUS, LOCAL_POSITION_NED, TIMESYNC, COMMAND_ACK,
 #: HOME_POSITION, EXTENDED_SYS_STATE, STATUSTEXT. Other telemetry is skipped undecoded.
 BRIDGE_MESSAGES = frozenset({0, 1, 32, 77, 111, 242, 245, 253})
+#: Read as light records (wire.light_type: the fields as attributes, no pymavlink
+#: object): LOCAL_POSITION_NED, every vehicle's at 30 Hz.
+BRIDGE_LIGHT = frozenset({32})
 #: Datagrams read per socket per poll: sending on time comes before reading
 #: every telemetry packet (the kernel drops what a slow reader leaves).
 POLL_BUDGET = 256
@@ -46,7 +49,7 @@ PX4_PORTS = 10
 class UdpLinks:
     def __init__(self, host: str, port: int, vehicles: int, shared_port: bool = False,
                  per_link: int = 250, signing_key: bytes | None = None, sysid: int = 255,
-                 compid: int = 190, wanted=BRIDGE_MESSAGES):
+                 compid: int = 190, wanted=BRIDGE_MESSAGES, light=BRIDGE_LIGHT):
         if not 1 <= per_link <= 250:
             raise ValueError(f"per_link must be 1..250, got {per_link}")
         self.host, self.port, self.vehicles = host, port, vehicles
@@ -57,6 +60,7 @@ class UdpLinks:
         self.count = -(-vehicles // per_link) if shared_port else vehicles
         self.signing_key = signing_key
         self.wanted = None if wanted is None else set(wanted)
+        self.light = frozenset(light)
         self.signing = Signing(signing_key) if signing_key else None
         self.packer = Packer(sysid, compid, self.signing)
         self.mav = self.packer.mav  # for *_encode
@@ -84,7 +88,7 @@ class UdpLinks:
             sock.setblocking(False)
             self.socks.append(sock)
             self.decoders.append(Decoder(Signing(self.signing_key) if self.signing_key else None,
-                                         self.wanted))
+                                         self.wanted, light=self.light))
             self.selector.register(sock, selectors.EVENT_READ, k)
 
     def expected(self, n: int) -> list[tuple[int, int]]:

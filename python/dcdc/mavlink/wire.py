@@ -31,6 +31,7 @@ import struct
 import time
 from collections import Counter
 from pathlib import Path as FilePath
+from collections import namedtuple
 from typing import NamedTuple
 
 os.environ.setdefault("MAVLINK20", "1")  # before anything imports mavutil
@@ -291,14 +292,17 @@ class Decoder:
     skipped without being checked (a ground station that reads few kinds).
     Frames of the ids in ``raw`` are checked the same way but handed out
     as :class:`RawFrame` (the payload undecoded), for a reader that decodes
-    many of them at once."""
+    many of them at once; those in ``light`` as :func:`light_type` records
+    (the fields as attributes, no pymavlink object: for the frequent ones)."""
 
     def __init__(self, signing: Signing | None = None, wanted: set[int] | None = None,
-                 raw: frozenset[int] = frozenset()):
+                 raw: frozenset[int] = frozenset(), light: frozenset[int] = frozenset()):
         self.mav = mavlink2.MAVLink(None)  # no key: signatures are checked here, first
         self.signing = signing
         self.wanted = wanted  # message ids to decode; others are skipped unread (None: all)
         self.raw = raw
+        self.light = {mid: light_type(mavlink2.mavlink_map[mid]) for mid in light}
+        self.raw = frozenset(raw) | frozenset(light)
         self.stats: Counter[str] = Counter()
         self.bad_datagrams = 0
         self.datagrams = 0
@@ -360,6 +364,8 @@ class Decoder:
             try:
                 if msgid in self.raw and magic == MAGIC_V2:
                     msg = self._raw(frame, msgtype, sysid, compid, mlen, total)
+                    if msgid in self.light:
+                        msg = self.light[msgid].from_raw(msg)
                 else:
                     msg = self._decode(frame, msgtype, magic, mlen, total)
             except mavlink2.MAVError as error:
@@ -436,6 +442,53 @@ class RawFrame(NamedTuple):
 
     def get_srcComponent(self) -> int:
         return self.compid
+
+
+_LIGHT_TYPES: dict = {}
+
+
+def light_type(msgtype):
+    """A record type for one array-free message: a named tuple of its fields
+    (pymavlink's names, in its order) and the sender, with pymavlink's
+    ``get_msgId``, ``get_srcSystem``, ``get_srcComponent`` and ``get_type``;
+    ``from_raw(RawFrame)`` decodes one. About a fifth of the cost of a
+    pymavlink message object."""
+    if msgtype.id in _LIGHT_TYPES:
+        return _LIGHT_TYPES[msgtype.id]
+    if not _fast_decodable(msgtype):
+        raise ValueError(f"{msgtype.msgname} has arrays or strings: no light record")
+    base = namedtuple(f"Light_{msgtype.msgname}", list(msgtype.fieldnames)
+                      + ["mavlink_src_system", "mavlink_src_component"])
+    unpack = msgtype.unpacker.unpack
+    size = msgtype.unpacker.size
+    orders = list(msgtype.orders)
+
+    class Light(base):
+        __slots__ = ()
+        id = msgtype.id
+        msgname = msgtype.msgname
+
+        @classmethod
+        def from_raw(cls, raw):
+            p = raw.payload
+            t = unpack(p if len(p) == size else p.ljust(size, b"\0"))
+            return cls._make([t[k] for k in orders] + [raw.sysid, raw.compid])
+
+        def get_msgId(self) -> int:
+            return msgtype.id
+
+        def get_type(self) -> str:
+            return msgtype.msgname
+
+        def get_srcSystem(self) -> int:
+            return self.mavlink_src_system
+
+        def get_srcComponent(self) -> int:
+            return self.mavlink_src_component
+
+    Light.__name__ = Light.__qualname__ = base.__name__
+    _LIGHT_TYPES[msgtype.id] = Light
+    return Light
 
 
 def _fast_decodable(msgtype) -> bool:

@@ -43,6 +43,9 @@ def main() -> int:
     p.add_argument("--log", help="keep the bridge's flight log here (NPZ)")
     p.add_argument("--summary", help="keep the bridge's summary here (JSON)")
     p.add_argument("--plan", help="fly this plan (NPZ) instead of a generated team")
+    p.add_argument("--timeout", type=float, default=None,
+                   help="--as-run: stop the flight after this many wall seconds (default: "
+                        "dcdc run's, the plan's duration + 300 s)")
     p.add_argument("--as-run", action="store_true",
                    help="as `dcdc run` flies it: dcdc.run.fly, lockstep (needs --plan)")
     args = p.parse_args()
@@ -116,7 +119,8 @@ def as_run(args) -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.monotonic()
-        summary = fly(args.plan, Path(tmp) / "flight.npz", Path(tmp) / "flight.json", echo=None)
+        summary = fly(args.plan, Path(tmp) / "flight.npz", Path(tmp) / "flight.json", echo=None,
+                      timeout_s=args.timeout)
         wall = time.monotonic() - t0
         if args.summary:
             shutil.copy(Path(tmp) / "flight.json", args.summary)

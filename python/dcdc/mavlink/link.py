@@ -16,7 +16,9 @@ claiming a system id already heard elsewhere are counted
 Any object with ``open()``, ``send(key, msg)``, ``flush()`` (send what is
 queued), ``poll(timeout_s) -> [(key, msg)]`` (flushes, then reads),
 ``expected(n) -> [key]``, ``describe(key)`` and ``close()`` can be handed to
-:class:`dcdc.mavlink.bridge.Bridge` instead.
+:class:`dcdc.mavlink.bridge.Bridge` instead; one that also has
+``send_payloads(keys, msgtype, payloads)`` (one message to many vehicles,
+as numpy payload rows) gets the setpoints that way.
 """
 
 from __future__ import annotations
@@ -25,13 +27,18 @@ import selectors
 import socket
 from collections import Counter
 
+import numpy as np
+
 from .px4 import AUTOPILOT_PX4
-from .wire import Decoder, Packer, Signing, mavlink2
+from .wire import Decoder, Packer, Signing, mavlink2, pack_frames
 
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
 #: What the bridge reads: HEARTBEAT, SYS_STATUS, LOCAL_POSITION_NED, TIMESYNC, COMMAND_ACK,
 #: HOME_POSITION, EXTENDED_SYS_STATE, STATUSTEXT. Other telemetry is skipped undecoded.
 BRIDGE_MESSAGES = frozenset({0, 1, 32, 77, 111, 242, 245, 253})
+#: Read as light records (wire.light_type: the fields as attributes, no pymavlink
+#: object): LOCAL_POSITION_NED, every vehicle's at 30 Hz.
+BRIDGE_LIGHT = frozenset({32})
 #: Datagrams read per socket per poll: sending on time comes before reading
 #: every telemetry packet (the kernel drops what a slow reader leaves).
 POLL_BUDGET = 256
@@ -42,7 +49,7 @@ PX4_PORTS = 10
 class UdpLinks:
     def __init__(self, host: str, port: int, vehicles: int, shared_port: bool = False,
                  per_link: int = 250, signing_key: bytes | None = None, sysid: int = 255,
-                 compid: int = 190, wanted=BRIDGE_MESSAGES):
+                 compid: int = 190, wanted=BRIDGE_MESSAGES, light=BRIDGE_LIGHT):
         if not 1 <= per_link <= 250:
             raise ValueError(f"per_link must be 1..250, got {per_link}")
         self.host, self.port, self.vehicles = host, port, vehicles
@@ -53,6 +60,7 @@ class UdpLinks:
         self.count = -(-vehicles // per_link) if shared_port else vehicles
         self.signing_key = signing_key
         self.wanted = None if wanted is None else set(wanted)
+        self.light = frozenset(light)
         self.signing = Signing(signing_key) if signing_key else None
         self.packer = Packer(sysid, compid, self.signing)
         self.mav = self.packer.mav  # for *_encode
@@ -80,7 +88,7 @@ class UdpLinks:
             sock.setblocking(False)
             self.socks.append(sock)
             self.decoders.append(Decoder(Signing(self.signing_key) if self.signing_key else None,
-                                         self.wanted))
+                                         self.wanted, light=self.light))
             self.selector.register(sock, selectors.EVENT_READ, k)
 
     def expected(self, n: int) -> list[tuple[int, int]]:
@@ -110,6 +118,25 @@ class UdpLinks:
             self.stats["unaddressed"] += 1
             return
         self.outbox.setdefault(peer, []).append(self.packer.pack(msg))
+
+    def send_payloads(self, keys, msgtype, payloads) -> None:
+        """Queue one message of type `msgtype` per key, its payload a row of
+        the (len(keys), size) uint8 `payloads` (wire layout: see
+        wire.payload_dtype): the frames send() would queue, framed at once."""
+        peers = [self.peers.get(key) for key in keys]
+        known = [k for k, peer in enumerate(peers) if peer is not None]
+        if len(known) < len(keys):
+            self.stats["unaddressed"] += len(keys) - len(known)
+            payloads = payloads[known]
+            peers = [peers[k] for k in known]
+        frames = pack_frames(msgtype.id, msgtype.crc_extra, payloads, [self.packer],
+                             np.zeros(len(peers), dtype=int))
+        outbox = self.outbox
+        for peer, frame in zip(peers, frames):
+            box = outbox.get(peer)
+            if box is None:
+                box = outbox[peer] = []
+            box.append(frame)
 
     def flush(self) -> None:
         for (k, addr), frames in self.outbox.items():

@@ -106,7 +106,10 @@ def fly(plan_path: str | FilePath, log_path: str | FilePath, summary_path: str |
     else:
         sitl_cmd += ["--speed", f"{speed:g}"]
     bridge_cmd += extra_bridge_args or []
-    limit = timeout_s or (plan.tf - plan.t0) + 300.0
+    # The flight's wall time grows with the team: about 0.34x real time in
+    # lockstep at 1,000 vehicles here (bench/RESULTS.md), so a second per
+    # vehicle on top of the mission's own time.
+    limit = timeout_s or (plan.tf - plan.t0) + 300.0 + 1.0 * len(plan.agent_ids)
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
     sitl_log_path = FilePath(log_path).with_name("sitl.log")
     with open(sitl_log_path, "w", encoding="utf-8") as sitl_log:

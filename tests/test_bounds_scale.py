@@ -136,9 +136,12 @@ def test_ctrl_c_prints_the_partial_answer(tmp_path):
     progress line."""
     path = tmp_path / "team10000.toml"
     path.write_text(dcdc.layered_team(10_000, spacing_m=8.0, beta=(0.47, 0.53)).to_toml())
+    # Ctrl-C's default handling in the child even where the test runner
+    # ignores SIGINT (pytest-xdist's workers do, and a child inherits that).
     process = subprocess.Popen([sys.executable, "-m", "dcdc.cli", "certify-bounds", str(path), "--mode",
                                 "independent"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               stdin=subprocess.DEVNULL)
+                               stdin=subprocess.DEVNULL,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         line = process.stderr.readline()  # the first progress line comes after 2 s
         assert "bounds:" in line, line

@@ -83,8 +83,12 @@ AlphaMinResult ComputeAlphaMin(const Team& team, const AlphaMinOptions& options)
   auto certify = [&](double alpha_lo) {
     return bounds_internal::Certify(team, verdict, alpha_lo, alpha_hi, start);
   };
-  auto stopped_early = [](const BoundsCertificate& c) {
-    return c.stop == BoundsStop::kBudget || c.stop == BoundsStop::kInterrupted;
+  // The first probe that the budget or an interrupt stopped ends the search.
+  BoundsStop stop = BoundsStop::kConverged;
+  auto stopped_early = [&stop](const BoundsCertificate& c) {
+    const bool early = c.stop == BoundsStop::kBudget || c.stop == BoundsStop::kInterrupted;
+    if (early) stop = c.stop;
+    return early;
   };
 
   double unit_clearance = 0.0;  // uniform mode
@@ -144,9 +148,6 @@ AlphaMinResult ComputeAlphaMin(const Team& team, const AlphaMinOptions& options)
       }
       best = std::move(c);
     }
-    if (!(pass < kInf) && !stopped && fail >= alpha_hi && best.witness_betas.empty()) {
-      best = result.team_certificate;
-    }
     if (pass < kInf) {
       // Up from the failure, doubling the step until the certificate holds,
       // then bisect (the certificate at alpha_lo holds for every larger one).
@@ -179,7 +180,7 @@ AlphaMinResult ComputeAlphaMin(const Team& team, const AlphaMinOptions& options)
     result.alpha_not_certified = std::min(fail, result.found ? result.alpha_min : alpha_hi);
     if (best.witness_betas.empty()) best = result.team_certificate;
     result.certificate = std::move(best);
-    if (stopped) result.certificate.stop = BoundsStop::kBudget;
+    if (stopped) result.certificate.stop = stop;
   }
   result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
 

@@ -293,6 +293,22 @@ TEST(AlphaMin, UniformIsRequiredOverUnitClearance) {
   EXPECT_EQ(r.evaluations, 1);
 }
 
+// Stopped early, alpha_min keeps what it certified and says why it stopped.
+TEST(AlphaMin, InterruptedIndependentSearchSaysSo) {
+  const Team team(PaperTeamSpec());
+  AlphaMinOptions o;
+  o.certificate = Options(AlphaMode::kIndependent);
+  const AlphaMinResult full = ComputeAlphaMin(team, o);
+  int calls = 0;
+  o.certificate.progress_interval_s = 1e-9;
+  o.certificate.progress = [&](const BoundsProgress&) { return ++calls < 200; };
+  const AlphaMinResult cut = ComputeAlphaMin(team, o);
+  EXPECT_EQ(cut.certificate.stop, BoundsStop::kInterrupted);
+  EXPECT_LT(cut.evaluations, full.evaluations + 1);
+  if (cut.found) EXPECT_GE(cut.alpha_min, full.alpha_min - 1e-12);  // never a smaller, uncertified value
+  EXPECT_LE(cut.alpha_not_certified, full.alpha_min + 1e-12);
+}
+
 TEST(BoundsCertificate, RejectsBadOptions) {
   const Team team(PaperTeamSpec());
   BoundsCertificateOptions o;

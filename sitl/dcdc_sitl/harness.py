@@ -497,15 +497,7 @@ class Harness:
                 target, comp = fields[50], fields[51]
                 if comp not in (0, 1):
                     continue
-                if target == 0:
-                    indices = link.vehicles
-                else:
-                    i = link.by_sysid.get(target)
-                    if i is None:
-                        self.stats["unknown_target"] += 1
-                        continue
-                    indices = (i,)
-                for i in indices:
+                for i in self._targets(link, target):
                     if not self.vehicles[i].silent:
                         pending.append((i, payload, now))
                 continue
@@ -518,15 +510,7 @@ class Harness:
             comp = getattr(msg, "target_component", 0)
             if target is None or comp not in (0, 1):
                 continue
-            if target == 0:
-                indices = link.vehicles
-            else:
-                i = link.by_sysid.get(target)
-                if i is None:
-                    self.stats["unknown_target"] += 1
-                    continue
-                indices = (i,)
-            for i in indices:
+            for i in self._targets(link, target):
                 v = self.vehicles[i]
                 if v.silent:
                     continue
@@ -534,6 +518,18 @@ class Harness:
                          bool(self.state["on_ground"][i]), self)
                 self._refresh(i, now, 0.0)
         self._apply_setpoints()  # (a datagram's are applied when it is read, as one at a time were)
+
+    def _targets(self, link, target: int):
+        """The vehicles a message for system `target` on `link` is for:
+        every one of the link's for 0 (broadcast), none for an unknown id
+        (counted as unknown_target)."""
+        if target == 0:
+            return link.vehicles
+        i = link.by_sysid.get(target)
+        if i is None:
+            self.stats["unknown_target"] += 1
+            return ()
+        return (i,)
 
     def _apply_setpoints(self) -> None:
         """The setpoints received since the last call, decoded and checked at

@@ -14,6 +14,8 @@ add_library(dcdc_core STATIC
   src/fit_lowrank.cpp
   src/fit_baseline.cpp
   src/safety.cpp
+  src/obstacles.cpp
+  src/obstacle_sweep.cpp
   src/broad_phase.cpp
   src/bounds_certificate.cpp
   src/bounds_search.cpp
@@ -66,6 +68,7 @@ if(DCDC_BUILD_PYTHON)
     bindings/deformation.cpp
     bindings/fit.cpp
     bindings/safety.cpp
+    bindings/obstacles.cpp
     bindings/autopilot.cpp
     bindings/simulate.cpp
   )

@@ -104,6 +104,7 @@ void BindFit(py::module_& m) {
                      "fit grid of the paper loss; 0 = automatic (8 or 3 per knot span, see fit.hpp)")
       .def_readwrite("report_samples", &FitOptions::report_samples)
       .def_readwrite("targets", &FitOptions::targets)
+      .def_readwrite("clearance", &FitOptions::clearance, "obstacle and keep-in penalties (ClearanceTerm)")
       .def_readwrite("smoothness_weight", &FitOptions::smoothness_weight)
       .def_readwrite("smoothness_order", &FitOptions::smoothness_order)
       .def_readwrite("reference_weight", &FitOptions::reference_weight)

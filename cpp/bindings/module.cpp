@@ -7,6 +7,7 @@ void BindTeam(py::module_& m);
 void BindDeformation(py::module_& m);
 void BindFit(py::module_& m);
 void BindSafety(py::module_& m);
+void BindObstacles(py::module_& m);
 void BindAutopilot(py::module_& m);
 void BindSimulate(py::module_& m);
 
@@ -16,6 +17,7 @@ PYBIND11_MODULE(_core, m) {
   BindDeformation(m);
   BindFit(m);
   BindSafety(m);
+  BindObstacles(m);
   BindAutopilot(m);
   BindSimulate(m);
 }

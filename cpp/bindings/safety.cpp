@@ -130,6 +130,8 @@ void BindSafety(py::module_& m) {
       .def_readwrite("epsilon_m", &PlanCertificateOptions::epsilon_m)
       .def_readwrite("segment_s", &PlanCertificateOptions::segment_s)
       .def_readwrite("broad_phase_m", &PlanCertificateOptions::broad_phase_m)
+      .def_readwrite("obstacles", &PlanCertificateOptions::obstacles)
+      .def_readwrite("geofence", &PlanCertificateOptions::geofence)
       .def("is_valid", &PlanCertificateOptions::IsValid);
 
   m.def(
@@ -159,6 +161,23 @@ void BindSafety(py::module_& m) {
         d["segment_s"] = (deformation.tf() - deformation.t0()) / c.segments;
         d["candidate_pairs"] = c.candidate_pairs;
         d["max_interpolation_error_m"] = c.max_interpolation_error_m;
+        // No obstacle (geofence): None rather than infinity, which JSON lacks.
+        const auto finite_or_none = [](double v) -> py::object {
+          return std::isfinite(v) ? py::object(py::float_(v)) : py::object(py::none());
+        };
+        d["obstacles_ok"] = c.obstacles_ok;
+        d["obstacle_clearance_lower_bound_m"] = finite_or_none(c.obstacle_clearance_lower_bound_m);
+        d["obstacle_sampled_min_m"] = finite_or_none(c.obstacle_sampled_min_m);
+        const bool any = c.worst_obstacle >= 0;
+        d["worst_obstacle"] = any ? py::object(py::int_(c.worst_obstacle)) : py::object(py::none());
+        d["worst_obstacle_agent"] = any ? py::object(py::int_(c.worst_obstacle_agent)) : py::object(py::none());
+        d["worst_obstacle_time_s"] = any ? py::object(py::float_(c.worst_obstacle_time_s)) : py::object(py::none());
+        d["obstacle_candidates"] = c.obstacle_candidates;
+        d["geofence_ok"] = c.geofence_ok;
+        d["geofence_clearance_lower_bound_m"] = finite_or_none(c.geofence_clearance_lower_bound_m);
+        const bool fenced = options.geofence.enabled();
+        d["geofence_worst_agent"] = fenced ? py::object(py::int_(c.geofence_worst_agent)) : py::object(py::none());
+        d["geofence_worst_time_s"] = fenced ? py::object(py::float_(c.geofence_worst_time_s)) : py::object(py::none());
         d["seconds"] = c.seconds;
         return d;
       },

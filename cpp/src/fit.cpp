@@ -235,14 +235,12 @@ Eigen::VectorXd UniformTimes(double a, double b, int samples) {
 void AddFunctionalTerm(const Deformation& deformation, const Coordinates& coords,
                        Eigen::VectorXd& u, const internal::ActiveSet* active,
                        std::shared_ptr<const Support> support, double t,
-                       const Eigen::Vector3d& target_offset, bool relative,
-                       const std::array<bool, 3>& axes, double scale,
+                       std::shared_ptr<const internal::OutputMap> map, double scale,
                        std::vector<ceres::ResidualBlockId>* ids, ceres::Problem* problem) {
   const BSplineBasis& basis = deformation.basis();
   Eigen::MatrixXd local(1, basis.degree() + 1);
   const int first = basis.Evaluate(t, 0, local);
   const Eigen::Vector3d d = deformation.path().Position(t);
-  const Eigen::Vector3d target = relative ? Eigen::Vector3d(d + target_offset) : target_offset;
   std::vector<int> offsets;
   std::vector<double*> blocks;
   for (const auto& e : support->entries()) {
@@ -254,7 +252,7 @@ void AddFunctionalTerm(const Deformation& deformation, const Coordinates& coords
   }
   if (blocks.empty()) return;  // every weight it depends on is fixed
   auto* cost = new FunctionalCost(deformation.team(), support, coords.n, first,
-                                  local.row(0).transpose(), d, target, axes, scale,
+                                  local.row(0).transpose(), d, std::move(map), scale,
                                   std::move(offsets), active);
   ids->push_back(problem->AddResidualBlock(cost, nullptr, blocks));
 }
@@ -314,8 +312,8 @@ Assembled Assemble(const Deformation& deformation, const FitOptions& options,
     auto& ids = out.terms["paper_loss"];
     for (Eigen::Index k = 0; k < times.size() && (axes[0] || axes[1] || axes[2]); ++k) {
       // Target d(t): the residual is mean_{Lp} p - d.
-      AddFunctionalTerm(deformation, coords, u, active, support, times[k], Eigen::Vector3d::Zero(),
-                        true, axes, scale, &ids, &problem);
+      auto map = std::make_shared<const internal::AxesMap>(deformation.path().Position(times[k]), axes);
+      AddFunctionalTerm(deformation, coords, u, active, support, times[k], map, scale, &ids, &problem);
     }
   }
   for (const ShapeTarget& target : options.targets) {
@@ -327,9 +325,27 @@ Assembled Assemble(const Deformation& deformation, const FitOptions& options,
       auto support = std::make_shared<const Support>(
           team, std::vector<std::pair<int, double>>{{target.agents[g], 1.0}});
       for (Eigen::Index k = 0; k < times.size(); ++k) {
-        AddFunctionalTerm(deformation, coords, u, active, support, times[k], target.positions.col(g),
-                          target.relative, target.axes, scale, &ids, &problem);
+        const Eigen::Vector3d offset = target.positions.col(g);
+        const Eigen::Vector3d goal =
+            target.relative ? Eigen::Vector3d(deformation.path().Position(times[k]) + offset) : offset;
+        auto map = std::make_shared<const internal::AxesMap>(goal, target.axes);
+        AddFunctionalTerm(deformation, coords, u, active, support, times[k], map, scale, &ids, &problem);
       }
+    }
+  }
+  for (const ClearanceTerm& term : options.clearance) {
+    if (term.weight <= 0) continue;
+    const double scale = std::sqrt(term.weight * term.dt_s);
+    auto map = std::make_shared<const internal::ClearanceMap>(term);
+    auto& ids = out.terms["clearance"];
+    std::vector<std::shared_ptr<const Support>> supports(team.size());
+    for (size_t k = 0; k < term.agents.size(); ++k) {
+      auto& support = supports[term.agents[k]];
+      if (!support) {
+        support = std::make_shared<const Support>(
+            team, std::vector<std::pair<int, double>>{{term.agents[k], 1.0}});
+      }
+      AddFunctionalTerm(deformation, coords, u, active, support, term.times[k], map, scale, &ids, &problem);
     }
   }
   (void)per_weight;
@@ -461,6 +477,38 @@ std::string FitOptions::IsValid(const Deformation& deformation) const {
     }
     if (!t.axes[0] && !t.axes[1] && !t.axes[2]) s << name << ": no axes selected; ";
   }
+  for (size_t k = 0; k < clearance.size(); ++k) {
+    const ClearanceTerm& c = clearance[k];
+    const std::string name = "clearance term " + std::to_string(k + 1);
+    weight_ok((name + " weight").c_str(), c.weight);
+    if (c.pieces.empty()) s << name << ": no pieces; ";
+    for (size_t j = 0; j < c.pieces.size(); ++j) {
+      const std::string problem = c.pieces[j].IsValid();
+      if (!problem.empty()) s << name << ": piece " << j << ": " << problem << "; ";
+    }
+    if (c.agents.size() != c.times.size()) {
+      s << name << ": " << c.agents.size() << " agents for " << c.times.size() << " times; ";
+    }
+    for (int i : c.agents) {
+      if (i < 0 || i >= agents) {
+        s << name << ": agent " << i + 1 << " is not in the team; ";
+        break;
+      }
+    }
+    for (double t : c.times) {
+      if (!(t >= deformation.t0() && t <= deformation.tf())) {
+        s << name << ": time " << t << " s is outside [" << deformation.t0() << ", "
+          << deformation.tf() << "] s; ";
+        break;
+      }
+    }
+    if (!Finite(c.margin_m) || c.margin_m < 0) s << name << ": margin = " << c.margin_m << " m; ";
+    if (!Finite(c.dt_s) || c.dt_s <= 0) s << name << ": dt = " << c.dt_s << " s must be > 0; ";
+    if (!c.gate_normal.allFinite() || !Finite(c.gate_offset_m) || !Finite(c.gate_half_m) ||
+        !Finite(c.gate_ramp_m) || c.gate_ramp_m < 0) {
+      s << name << ": gate must be finite with ramp >= 0; ";
+    }
+  }
   if (!any) s << "every objective term has weight zero: nothing to fit; ";
   std::string out = s.str();
   if (out.size() >= 2) out.resize(out.size() - 2);
@@ -504,6 +552,7 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
   const std::vector<std::pair<std::string, double>> weights = {
       {"paper_loss", options.paper_loss_weight},
       {"targets", 1.0},
+      {"clearance", 1.0},
       {"smoothness", options.smoothness_weight},
       {"reference", options.reference_weight}};
   for (const auto& [name, weight] : weights) {
@@ -593,6 +642,7 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
     const auto& ids = assembled.terms[name];
     functional.insert(functional.end(), ids.begin(), ids.end());
   }
+  const std::vector<ceres::ResidualBlockId>& hinges = assembled.terms["clearance"];
   for (const char* name : {"smoothness", "reference"}) {
     const auto& ids = assembled.terms[name];
     separable.insert(separable.end(), ids.begin(), ids.end());
@@ -617,7 +667,7 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
         if (2.0 * cost <= cost_tolerance) return ceres::SOLVER_TERMINATE_SUCCESSFULLY;
         return ceres::SOLVER_CONTINUE;
       };
-      summary = internal::SolveLowRank(problem, assembled.blocks, block_sizes, functional, separable,
+      summary = internal::SolveLowRank(problem, assembled.blocks, block_sizes, functional, hinges, separable,
                                        u, active.lower, active.upper, inner, on_iteration);
     } else {
       std::string message;

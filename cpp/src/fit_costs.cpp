@@ -1,6 +1,7 @@
 #include "fit_costs.hpp"
 
 #include <algorithm>
+#include <cmath>
 
 #include "fit_coordinates.hpp"
 
@@ -29,15 +30,40 @@ void ZeroHeld(const ActiveSet* active, int offset, const double* values, int row
 
 }  // namespace
 
+AxesMap::AxesMap(Eigen::Vector3d target, std::array<bool, 3> axes) : target_(target) {
+  for (int a = 0; a < 3; ++a) if (axes[a]) axes_.push_back(a);
+}
+
+void AxesMap::Apply(const Eigen::Vector3d& o, double* residuals, double* gradient) const {
+  for (size_t q = 0; q < axes_.size(); ++q) {
+    residuals[q] = o[axes_[q]] - target_[axes_[q]];
+    for (int a = 0; a < 3; ++a) gradient[3 * q + a] = a == axes_[q] ? 1.0 : 0.0;
+  }
+}
+
+void ClearanceMap::Apply(const Eigen::Vector3d& o, double* residuals, double* gradient) const {
+  double gate = 1.0;
+  if (term_.gate_ramp_m > 0) {
+    const double across = std::abs(term_.gate_normal.dot(o) - term_.gate_offset_m);
+    gate = std::clamp((term_.gate_half_m + term_.gate_ramp_m - across) / term_.gate_ramp_m, 0.0, 1.0);
+  }
+  Eigen::Vector3d direction = Eigen::Vector3d::Zero();
+  const double clearance = gate > 0 ? (term_.inside ? InsideAnyClearance(term_.pieces, o, &direction)
+                                                    : OutsideClearance(term_.pieces, o, &direction))
+                                    : term_.margin_m;
+  const double short_by = term_.margin_m - clearance;
+  residuals[0] = short_by > 0 ? gate * short_by : 0.0;
+  for (int a = 0; a < 3; ++a) gradient[a] = short_by > 0 ? -gate * direction[a] : 0.0;
+}
+
 FunctionalCost::FunctionalCost(const Team& team, std::shared_ptr<const Support> support,
                                int num_control_points, int first, Eigen::VectorXd basis,
-                               Eigen::Vector3d d, Eigen::Vector3d target, std::array<bool, 3> axes,
+                               Eigen::Vector3d d, std::shared_ptr<const OutputMap> map,
                                double scale, std::vector<int> offsets, const ActiveSet* active)
     : team_(team), support_(std::move(support)), n_(num_control_points), first_(first),
-      basis_(std::move(basis)), d_(d), target_(target), scale_(scale),
+      basis_(std::move(basis)), d_(d), map_(std::move(map)), scale_(scale),
       offsets_(std::move(offsets)), active_(active) {
-  for (int a = 0; a < 3; ++a) if (axes[a]) axes_.push_back(a);
-  set_num_residuals(static_cast<int>(axes_.size()));
+  set_num_residuals(map_->rows());
   for (const SupportEntry& e : support_->entries()) {
     if (e.kind == SupportEntry::kCore || e.fixed) continue;
     mutable_parameter_block_sizes()->push_back(n_ * Shape(e).tangent());
@@ -113,11 +139,14 @@ bool FunctionalCost::Evaluate(double const* const* parameters, double* residuals
     }
   }
   Forward(*support_, team_, d_, &slice);
-  const Eigen::Vector3d error = slice.output - target_;
-  for (size_t q = 0; q < axes_.size(); ++q) residuals[q] = scale_ * error[axes_[q]];
+  const int rows = map_->rows();
+  thread_local std::vector<double> gradient;  // rows x 3: d residual / d output
+  gradient.resize(3 * rows);
+  map_->Apply(slice.output, residuals, gradient.data());
+  for (int q = 0; q < rows; ++q) residuals[q] *= scale_;
   if (jacobians == nullptr) return true;
   Backward(*support_, &slice);
-  const int rows = static_cast<int>(axes_.size());
+  thread_local std::vector<double> along;  // g . p of each leader of one follower
   for (size_t k = 0; k < entries.size(); ++k) {
     const SupportEntry& e = entries[k];
     if (e.kind == SupportEntry::kCore || e.fixed) continue;
@@ -134,15 +163,21 @@ bool FunctionalCost::Evaluate(double const* const* parameters, double* residuals
       if (e.kind == SupportEntry::kBoundary) {
         const double dalpha = map_jacobians[map_offsets[k] + r];
         const Eigen::Vector3d& a = team_.agent(e.agent).reference;
-        for (int q = 0; q < rows; ++q) jac[q * cols + col0] = factor * dalpha * a[axes_[q]];
+        for (int q = 0; q < rows; ++q) {
+          const Eigen::Map<const Eigen::Vector3d> g(gradient.data() + 3 * q);
+          jac[q * cols + col0] = factor * dalpha * g.dot(a);
+        }
       } else {
-        // d r / d s = factor * (leader positions) * dW/ds.
+        // d r / d s = factor * g . (leader positions) * dW/ds.
         const int m = static_cast<int>(e.leader_locals.size());
         const double* dw = map_jacobians.data() + map_offsets[k] + r * m * t;
+        if (static_cast<int>(along.size()) < m) along.resize(m);
         for (int q = 0; q < rows; ++q) {
+          const Eigen::Map<const Eigen::Vector3d> g(gradient.data() + 3 * q);
+          for (int j = 0; j < m; ++j) along[j] = g.dot(slice.p.col(e.leader_locals[j]));
           for (int c = 0; c < t; ++c) {
             double sum = 0.0;
-            for (int j = 0; j < m; ++j) sum += slice.p(axes_[q], e.leader_locals[j]) * dw[j * t + c];
+            for (int j = 0; j < m; ++j) sum += along[j] * dw[j * t + c];
             jac[q * cols + col0 + c] = factor * sum;
           }
         }

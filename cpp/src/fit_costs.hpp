@@ -10,6 +10,7 @@
 #include <memory>
 #include <vector>
 
+#include "dcdc/fit.hpp"
 #include "fit_internal.hpp"
 
 namespace dcdc::internal {
@@ -38,7 +39,41 @@ struct GroupShape {
   void Map(const double* u, double* w, double* jacobian) const;
 };
 
-// scale * (sum_i w_i p_i(t) - target) on the chosen axes, at one time t.
+// What a functional cost makes of its output o = sum_i w_i p_i(t) (metres):
+// its residuals and their gradients in o.
+class OutputMap {
+ public:
+  virtual ~OutputMap() = default;
+  virtual int rows() const = 0;
+  // residuals[rows] and gradient[rows x 3, row-major] at o.
+  virtual void Apply(const Eigen::Vector3d& o, double* residuals, double* gradient) const = 0;
+};
+
+// o - target on the chosen axes (the paper's loss, shape targets).
+class AxesMap final : public OutputMap {
+ public:
+  AxesMap(Eigen::Vector3d target, std::array<bool, 3> axes);
+  int rows() const override { return static_cast<int>(axes_.size()); }
+  void Apply(const Eigen::Vector3d& o, double* residuals, double* gradient) const override;
+
+ private:
+  Eigen::Vector3d target_;
+  std::vector<int> axes_;
+};
+
+// gate(o) max(0, margin - clearance(o)) for a ClearanceTerm (fit.hpp); the
+// gate is held constant in the gradient (it only says where the term counts).
+class ClearanceMap final : public OutputMap {
+ public:
+  explicit ClearanceMap(const ClearanceTerm& term) : term_(term) {}
+  int rows() const override { return 1; }
+  void Apply(const Eigen::Vector3d& o, double* residuals, double* gradient) const override;
+
+ private:
+  const ClearanceTerm& term_;  // owned by the FitOptions, which outlive the fit
+};
+
+// scale * map(sum_i w_i p_i(t)) at one time t.
 // Parameter blocks: one per non-fixed support entry, all n control points of
 // that weight (alpha: n coordinates; a follower with m leaders: n (m - 1),
 // control point c at c (m - 1)); only the degree + 1 active at t enter.
@@ -46,8 +81,8 @@ class FunctionalCost final : public ceres::CostFunction {
  public:
   // offsets: the first coordinate of each parameter block.
   FunctionalCost(const Team& team, std::shared_ptr<const Support> support, int num_control_points,
-                 int first, Eigen::VectorXd basis, Eigen::Vector3d d, Eigen::Vector3d target,
-                 std::array<bool, 3> axes, double scale, std::vector<int> offsets,
+                 int first, Eigen::VectorXd basis, Eigen::Vector3d d,
+                 std::shared_ptr<const OutputMap> map, double scale, std::vector<int> offsets,
                  const ActiveSet* active);
   bool Evaluate(double const* const* parameters, double* residuals,
                 double** jacobians) const override;
@@ -59,8 +94,8 @@ class FunctionalCost final : public ceres::CostFunction {
   std::shared_ptr<const Support> support_;
   int n_, first_;
   Eigen::VectorXd basis_;
-  Eigen::Vector3d d_, target_;
-  std::vector<int> axes_;
+  Eigen::Vector3d d_;
+  std::shared_ptr<const OutputMap> map_;
   double scale_;
   std::vector<int> offsets_;
   const ActiveSet* active_;

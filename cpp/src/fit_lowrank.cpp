@@ -14,7 +14,11 @@ using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::R
 
 struct Linearisation {
   double cost = 0.0;          // half the sum of squares, both parts
-  RowMatrix jf;               // r x P, dense
+  RowMatrix jf;               // r x P, dense: the functional rows, then the active hinges
+  // The hinge rows that are not zero, gathered before jf is sized: row k
+  // has entries [row_start[k], row_start[k + 1]) of (cols, values).
+  std::vector<int> hinge_row_start, hinge_cols;
+  std::vector<double> hinge_values;
   std::vector<Eigen::MatrixXd> s;  // per block: Js_b^T Js_b
   Eigen::VectorXd gradient;   // J^T residuals
 };
@@ -99,12 +103,41 @@ double CostOf(const Part& part, Scratch* scratch) {
 }
 
 // The linearisation at the current u, into `lin` (its buffers reused).
-void Linearise(const Part& functional, const Part& separable, const std::vector<int>& block_of,
-               const std::vector<int>& starts, const std::vector<int>& sizes, int p,
-               Scratch* scratch, Linearisation* lin) {
+// A hinge row that is zero (residual and Jacobian: a vehicle clear of its
+// obstacle) adds nothing to J^T J or the gradient and is left out of jf, so
+// jf has as many rows as there are active hinges, not as many as samples.
+void Linearise(const Part& functional, const Part& hinges, const Part& separable,
+               const std::vector<int>& block_of, const std::vector<int>& starts,
+               const std::vector<int>& sizes, int p, Scratch* scratch, Linearisation* lin) {
   lin->gradient.setZero(p);
-  lin->jf.resize(functional.rows, p);
+  lin->hinge_row_start.assign(1, 0);
+  lin->hinge_cols.clear();
+  lin->hinge_values.clear();
+  const double cost_h = EvaluatePart(
+      hinges, scratch,
+      [&](int, double residual, const std::vector<int>& col0, const std::vector<int32_t>& size,
+          const std::vector<double*>& jac, int i) {
+        if (residual == 0.0) return;  // the hinge is flat here: its Jacobian row is zero
+        for (size_t b = 0; b < col0.size(); ++b) {
+          const double* values = jac[b] + static_cast<size_t>(i) * size[b];
+          for (int c = 0; c < size[b]; ++c) {
+            if (values[c] == 0.0) continue;
+            lin->hinge_cols.push_back(col0[b] + c);
+            lin->hinge_values.push_back(values[c]);
+            lin->gradient[col0[b] + c] += values[c] * residual;
+          }
+        }
+        lin->hinge_row_start.push_back(static_cast<int>(lin->hinge_cols.size()));
+      },
+      true);
+  const int active = static_cast<int>(lin->hinge_row_start.size()) - 1;
+  lin->jf.resize(functional.rows + active, p);
   lin->jf.setZero();
+  for (int k = 0; k < active; ++k) {
+    for (int e = lin->hinge_row_start[k]; e < lin->hinge_row_start[k + 1]; ++e) {
+      lin->jf(functional.rows + k, lin->hinge_cols[e]) = lin->hinge_values[e];
+    }
+  }
   lin->s.resize(sizes.size());
   for (size_t b = 0; b < sizes.size(); ++b) lin->s[b].setZero(sizes[b], sizes[b]);
   const double cost_f = EvaluatePart(
@@ -122,8 +155,8 @@ void Linearise(const Part& functional, const Part& separable, const std::vector<
       true);
   // Not finite: the Jacobians are not there to read (reading them anyway
   // was the segmentation fault of smoothness = 1e308).
-  if (!std::isfinite(cost_f)) {
-    lin->cost = cost_f;
+  if (!std::isfinite(cost_f) || !std::isfinite(cost_h)) {
+    lin->cost = std::isfinite(cost_f) ? cost_h : cost_f;
     return;
   }
   const double cost_s = EvaluatePart(
@@ -140,7 +173,7 @@ void Linearise(const Part& functional, const Part& separable, const std::vector<
         }
       },
       true);
-  lin->cost = cost_f + cost_s;
+  lin->cost = cost_f + cost_h + cost_s;
 }
 
 // delta solving (S + mu D + Jf^T Jf) delta = -g by Woodbury; false if a
@@ -195,6 +228,7 @@ double PredictedDecrease(const Linearisation& lin, const std::vector<int>& start
 LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>& blocks,
                             const std::vector<int>& sizes,
                             const std::vector<ceres::ResidualBlockId>& functional,
+                            const std::vector<ceres::ResidualBlockId>& hinges,
                             const std::vector<ceres::ResidualBlockId>& separable,
                             Eigen::VectorXd& u, const Eigen::VectorXd& lower,
                             const Eigen::VectorXd& upper, const LowRankOptions& options,
@@ -206,8 +240,9 @@ LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>&
     for (int k = 0; k < sizes[b]; ++k) block_of[s + k] = static_cast<int>(b);
   }
   const Part functional_part(problem, functional, u.data());
+  const Part hinge_part(problem, hinges, u.data());
   const Part separable_part(problem, separable, u.data());
-  for (const Part* part : {&functional_part, &separable_part}) {
+  for (const Part* part : {&functional_part, &hinge_part, &separable_part}) {
     for (const auto& block_starts : part->starts) {
       for (int start : block_starts) {
         if (start < 0 || start >= p) throw std::logic_error("low-rank step: a parameter block outside u");
@@ -216,12 +251,15 @@ LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>&
   }
   (void)blocks;
   Scratch scratch;
-  auto cost_at = [&] { return CostOf(functional_part, &scratch) + CostOf(separable_part, &scratch); };
+  auto cost_at = [&] {
+    return CostOf(functional_part, &scratch) + CostOf(hinge_part, &scratch) +
+           CostOf(separable_part, &scratch);
+  };
 
   LowRankSummary summary;
   Linearisation lin;
   RowMatrix y;  // the step's scratch
-  Linearise(functional_part, separable_part, block_of, starts, sizes, p, &scratch, &lin);
+  Linearise(functional_part, hinge_part, separable_part, block_of, starts, sizes, p, &scratch, &lin);
   summary.final_cost = lin.cost;
   if (!std::isfinite(lin.cost)) {
     summary.termination = ceres::FAILURE;
@@ -281,7 +319,7 @@ LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>&
         mu *= std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3));
         nu = 2.0;
         const double previous = lin.cost;
-        Linearise(functional_part, separable_part, block_of, starts, sizes, p, &scratch, &lin);
+        Linearise(functional_part, hinge_part, separable_part, block_of, starts, sizes, p, &scratch, &lin);
         if (!std::isfinite(lin.cost)) {
           // The cost was finite there but the Jacobian is not: stay at the
           // last good point and say so.

@@ -10,7 +10,9 @@
 //   (S + mu D + Jf^T Jf) delta = -g
 // by the Woodbury identity: with A = S + mu D (factored block by block),
 //   delta = z - Y (I + Jf Y)^{-1} Jf z,  z = -A^{-1} g,  Y = A^{-1} Jf^T,
-// which costs O(P r^2) for P unknowns, linear in the team's size. Ceres
+// which costs O(P r^2) for P unknowns, linear in the team's size. Hinge
+// rows (the clearance penalties: zero while a vehicle keeps its margin)
+// join Jf only where they are active. Ceres
 // evaluates every residual and Jacobian; the steps, box bounds (a step is
 // clipped onto the box) and the trust-region update are here.
 #pragma once
@@ -44,6 +46,7 @@ struct LowRankSummary {
 LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>& blocks,
                             const std::vector<int>& sizes,
                             const std::vector<ceres::ResidualBlockId>& functional,
+                            const std::vector<ceres::ResidualBlockId>& hinges,
                             const std::vector<ceres::ResidualBlockId>& separable,
                             Eigen::VectorXd& u, const Eigen::VectorXd& lower,
                             const Eigen::VectorXd& upper, const LowRankOptions& options,

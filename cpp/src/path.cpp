@@ -2,6 +2,7 @@
 
 #include <Eigen/SparseCore>
 #include <Eigen/SparseLU>
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
@@ -63,6 +64,11 @@ void EllipsePath::Evaluate(double t, int max_order,
     wm *= w;
   }
   out.col(0) += center_;
+}
+
+Eigen::Vector3d EllipsePath::MaxAcceleration(double, double) const {
+  const double w = 2.0 * M_PI / period_;
+  return Eigen::Vector3d(a_ * w * w, b_ * w * w, 0.0);
 }
 
 std::string EllipsePath::Describe() const {
@@ -141,6 +147,30 @@ WaypointPath::WaypointPath(const Eigen::VectorXd& times_s,
   }
   const Eigen::MatrixXd solution = lu.solve(rhs);
   control_points_ = solution.transpose();
+  // Control points of the derivative splines: q_i = p (c_{i+1} - c_i) /
+  // (u_{i+p+1} - u_{i+1}), applied twice.
+  const auto& u = basis_.knots();
+  Eigen::Matrix3Xd velocity = Eigen::Matrix3Xd::Zero(3, n - 1);
+  for (int i = 0; i + 1 < n; ++i) {
+    const double span = u[i + p + 1] - u[i + 1];
+    if (span > 0) velocity.col(i) = p * (control_points_.col(i + 1) - control_points_.col(i)) / span;
+  }
+  acceleration_points_ = Eigen::Matrix3Xd::Zero(3, n - 2);
+  for (int i = 0; i + 2 < n; ++i) {
+    const double span = u[i + p + 1] - u[i + 2];
+    if (span > 0) acceleration_points_.col(i) = (p - 1) * (velocity.col(i + 1) - velocity.col(i)) / span;
+  }
+}
+
+Eigen::Vector3d WaypointPath::MaxAcceleration(double ta, double tb) const {
+  const int p = basis_.degree();
+  Eigen::MatrixXd local(1, p + 1);
+  const int first_a = basis_.Evaluate(std::clamp(ta, t0(), tf()), 0, local);
+  const int first_b = basis_.Evaluate(std::clamp(tb, t0(), tf()), 0, local);
+  const int hi = std::min(static_cast<int>(acceleration_points_.cols()) - 1, first_b + p - 2);
+  Eigen::Vector3d bound = Eigen::Vector3d::Zero();
+  for (int i = std::max(0, first_a); i <= hi; ++i) bound = bound.cwiseMax(acceleration_points_.col(i).cwiseAbs());
+  return bound;
 }
 
 void WaypointPath::Evaluate(double t, int max_order,

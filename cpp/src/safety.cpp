@@ -1,6 +1,7 @@
 #include "dcdc/safety.hpp"
 
 #include "broad_phase.hpp"
+#include "obstacle_sweep.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -100,6 +101,14 @@ std::string PlanCertificateOptions::IsValid() const {
   if (!std::isfinite(broad_phase_m) || broad_phase_m < 0) {
     s << "broad-phase threshold = " << broad_phase_m << " m must be >= 0; ";
   }
+  for (size_t k = 0; k < obstacles.size(); ++k) {
+    const std::string problem = obstacles[k].IsValid();
+    if (!problem.empty()) s << "obstacle " << k << ": " << problem << "; ";
+  }
+  if (geofence.enabled()) {
+    const std::string problem = geofence.region.IsValid();
+    if (!problem.empty()) s << "geofence: " << problem << "; ";
+  }
   std::string out = s.str();
   if (out.size() >= 2) out.resize(out.size() - 2);
   return out;
@@ -149,6 +158,10 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
   const double h = (tf - t0) / segments;
 
   internal::GridBroadPhase grid;
+  // Obstacles and the geofence do not depend on the threshold: swept in the
+  // first pass only.
+  internal::ObstacleSweep sweep(deformation, options);
+  bool sweeping = !sweep.empty();
   // One pass with a broad-phase threshold.
   auto pass = [&](double threshold) {
     PlanCertificate cert;
@@ -215,6 +228,7 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
       }
       lo = ra.cwiseMin(rb) - err;
       hi = ra.cwiseMax(rb) + err;
+      if (sweeping) sweep.Segment(ta, tb, ra, rb, err);
       // The narrow phase of one pair i < j. Ties keep the earliest segment
       // (time, for the samples) and then the smallest ids, whatever order the
       // broad phase reports pairs in.
@@ -267,7 +281,7 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
     }
     cert.clearance_lower_bound_m = std::max(0.0, cert.clearance_lower_bound_m);
     if (!(cert.sampled_min_m < threshold)) cert.sampled_min_m = threshold;
-    cert.safe = cert.containment_ok && cert.clearance_lower_bound_m > cert.required_m;
+    sweeping = false;
     return cert;
   };
 
@@ -311,6 +325,9 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
     cert = pass(threshold);
     cert.candidate_pairs += examined;
   }
+  sweep.Finish(&cert);
+  cert.safe = cert.containment_ok && cert.clearance_lower_bound_m > cert.required_m &&
+              cert.obstacles_ok && cert.geofence_ok;
   cert.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return cert;
 }

@@ -237,7 +237,7 @@ internal::LowRankSummary SolveOne(double limit, bool jacobian_only, Eigen::Vecto
   const ceres::ResidualBlockId id =
       problem.AddResidualBlock(new NanBeyond(limit, jacobian_only), nullptr, u->data());
   const auto go_on = [](int, double) { return ceres::SOLVER_CONTINUE; };
-  return internal::SolveLowRank(problem, {u->data()}, {1}, {}, {id}, *u, Eigen::VectorXd::Zero(1),
+  return internal::SolveLowRank(problem, {u->data()}, {1}, {}, {}, {id}, *u, Eigen::VectorXd::Zero(1),
                                 Eigen::VectorXd::Constant(1, 3.0), internal::LowRankOptions(), go_on);
 }
 
@@ -333,22 +333,46 @@ TEST_F(PaperFit, LowRankStepReachesTheDenseOptimum) {
 }
 
 TEST_F(PaperFit, FunctionalCostJacobianMatchesFiniteDifferences) {
-  // The paper-loss residual at t = 21.3 s, and a single-agent residual, in
-  // the fit's coordinates u.
+  // The paper-loss residual at t = 21.3 s, a single-agent residual and an
+  // obstacle's hinge on that agent, in the fit's coordinates u.
   const Eigen::VectorXd x = RandomFeasibleParameters(deformation_, 8);
   const BSplineBasis& basis = deformation_.basis();
   Eigen::MatrixXd local(1, 6);
   const double t = 21.3;
   const int first = basis.Evaluate(t, 0, local);
-  for (const auto& outputs : std::vector<std::vector<std::pair<int, double>>>{
-           {{7, 1 / 9.0}, {8, 1 / 9.0}, {9, 1 / 9.0}, {10, 1 / 9.0}, {11, 1 / 9.0},
-            {12, 1 / 9.0}, {13, 1 / 9.0}, {14, 1 / 9.0}, {15, 1 / 9.0}},
-           {{8, 1.0}}}) {
-    auto support = std::make_shared<const internal::Support>(*team_, outputs);
-    const Eigen::Vector3d d = path_->Position(t);
-    internal::FunctionalCost cost(*team_, support, 16, first, local.row(0).transpose(), d, d,
-                                  {true, true, true}, 0.7,
-                                  std::vector<int>(support->num_blocks(), 0), nullptr);
+  std::vector<Eigen::Matrix3Xd> p;
+  deformation_.Evaluate(x, t, 0, &p);
+  const Eigen::Vector3d agent = p[0].col(8);
+  // A box around agent 9 (index 8), off-centre so one face is nearest: the
+  // hinge is active (the agent is inside) and smooth there.
+  ClearanceTerm box;
+  box.pieces.resize(1);
+  box.pieces[0].directions.resize(3, 6);
+  box.pieces[0].support.resize(6);
+  const Eigen::Vector3d centre = agent + Eigen::Vector3d(0.4, -0.2, 0.1);
+  for (int a = 0; a < 3; ++a) {
+    box.pieces[0].directions.col(2 * a) = Eigen::Vector3d::Unit(a);
+    box.pieces[0].directions.col(2 * a + 1) = -Eigen::Vector3d::Unit(a);
+    box.pieces[0].support[2 * a] = centre[a] + 1.0;
+    box.pieces[0].support[2 * a + 1] = 1.0 - centre[a];
+  }
+  box.margin_m = 2.0;
+  struct Case {
+    std::vector<std::pair<int, double>> outputs;
+    std::shared_ptr<const internal::OutputMap> map;
+  };
+  const Eigen::Vector3d d = path_->Position(t);
+  const std::vector<Case> cases = {
+      {{{7, 1 / 9.0}, {8, 1 / 9.0}, {9, 1 / 9.0}, {10, 1 / 9.0}, {11, 1 / 9.0},
+        {12, 1 / 9.0}, {13, 1 / 9.0}, {14, 1 / 9.0}, {15, 1 / 9.0}},
+       std::make_shared<const internal::AxesMap>(d, std::array<bool, 3>{true, true, true})},
+      {{{8, 1.0}}, std::make_shared<const internal::AxesMap>(d, std::array<bool, 3>{true, true, true})},
+      {{{8, 1.0}}, std::make_shared<const internal::ClearanceMap>(box)}};
+  for (const Case& test : cases) {
+    auto support = std::make_shared<const internal::Support>(*team_, test.outputs);
+    internal::FunctionalCost cost(*team_, support, 16, first, local.row(0).transpose(), d, test.map,
+                                  0.7, std::vector<int>(support->num_blocks(), 0), nullptr);
+    const int rows = cost.num_residuals();
     std::vector<Eigen::VectorXd> blocks;  // coordinates of each weight's block
     for (const auto& e : support->entries()) {
       if (e.kind == internal::SupportEntry::kCore) continue;
@@ -368,23 +392,24 @@ TEST_F(PaperFit, FunctionalCostJacobianMatchesFiniteDifferences) {
     ASSERT_EQ(static_cast<int>(blocks.size()), support->num_blocks());
     std::vector<const double*> pointers;
     for (auto& b : blocks) pointers.push_back(b.data());
-    std::vector<Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> jac;
-    for (auto& b : blocks) jac.emplace_back(3, b.size());
+    std::vector<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> jac;
+    for (auto& b : blocks) jac.emplace_back(rows, b.size());
     std::vector<double*> jac_pointers;
     for (auto& j : jac) jac_pointers.push_back(j.data());
-    Eigen::Vector3d r0;
+    Eigen::VectorXd r0(rows);
     ASSERT_TRUE(cost.Evaluate(pointers.data(), r0.data(), jac_pointers.data()));
+    EXPECT_GT(r0.lpNorm<Eigen::Infinity>(), 0.0);  // the hinge is active
     const double h = 1e-6;
     double worst = 0, largest = 0;
     for (size_t b = 0; b < blocks.size(); ++b) {
       for (Eigen::Index j = 0; j < blocks[b].size(); ++j) {
-        Eigen::Vector3d plus, minus;
+        Eigen::VectorXd plus(rows), minus(rows);
         blocks[b][j] += h;
         cost.Evaluate(pointers.data(), plus.data(), nullptr);
         blocks[b][j] -= 2 * h;
         cost.Evaluate(pointers.data(), minus.data(), nullptr);
         blocks[b][j] += h;
-        const Eigen::Vector3d fd = (plus - minus) / (2 * h);
+        const Eigen::VectorXd fd = (plus - minus) / (2 * h);
         worst = std::max(worst, (fd - jac[b].col(j)).lpNorm<Eigen::Infinity>());
         largest = std::max(largest, jac[b].col(j).lpNorm<Eigen::Infinity>());
       }

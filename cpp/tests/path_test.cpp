@@ -118,3 +118,29 @@ TEST(WaypointPath, RejectsBadWaypoints) {
 
 }  // namespace
 }  // namespace dcdc
+
+TEST(PathBounds, MaxAccelerationBoundsTheSampledAccelerationOnEverySegment) {
+  Eigen::VectorXd times(4);
+  times << 0.0, 10.0, 25.0, 40.0;
+  Eigen::Matrix3Xd points(3, 4);
+  points << 0, 50, -20, 10,  //
+      0, 30, 60, -5,         //
+      10, 12, 30, 10;
+  const dcdc::WaypointPath waypoints(times, points);
+  const dcdc::EllipsePath ellipse(100, 80, 60, Eigen::Vector3d(0, 0, 10), 0, 60);
+  for (const dcdc::Path* path : std::vector<const dcdc::Path*>{&waypoints, &ellipse}) {
+    Eigen::Matrix3Xd out(3, 3);
+    double tightest = 0.0;  // the largest sampled / bound ratio: the bound is not vacuous
+    for (double ta = path->t0(); ta + 0.5 <= path->tf(); ta += 0.5) {
+      const Eigen::Vector3d bound = path->MaxAcceleration(ta, ta + 0.5);
+      for (int k = 0; k <= 50; ++k) {
+        path->Evaluate(ta + 0.01 * k, 2, out);
+        for (int a = 0; a < 3; ++a) {
+          EXPECT_LE(std::abs(out(a, 2)), bound[a] + 1e-9) << path->Describe() << " t=" << ta + 0.01 * k;
+          if (bound[a] > 0) tightest = std::max(tightest, std::abs(out(a, 2)) / bound[a]);
+        }
+      }
+    }
+    EXPECT_GT(tightest, 0.3) << path->Describe();  // the convex hull of d''s control points
+  }
+}

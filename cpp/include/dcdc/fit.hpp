@@ -42,6 +42,10 @@
 //   smoothness  w * sum over weights and control points of h (Delta^m W / h^m)^2,
 //               m = smoothness_order, h the knot spacing: approximately the
 //               integral of the squared m-th time derivative of every weight;
+//   clearance   w * sum over samples of dt (gate max(0, margin - c(p_i(t))))^2:
+//               obstacles (c the distance bound O1 of obstacles.hpp) and
+//               keep-in regions (c the depth O2) at sampled agents and times
+//               (a squared hinge: zero while the agent keeps its margin);
 //   reference   w * sum over all control points of (W - W_ref)^2, the pull
 //               toward the reference weights (alpha_ref = 1 clamped) that makes
 //               the otherwise under-determined problem well posed.
@@ -61,6 +65,7 @@
 #include <vector>
 
 #include "dcdc/deformation.hpp"
+#include "dcdc/obstacles.hpp"
 
 namespace dcdc {
 
@@ -73,6 +78,29 @@ struct ShapeTarget {
   int samples = 1;                      // uniform times on the window (>= 2 if a window)
   std::array<bool, 3> axes = {true, true, true};  // which of x, y, z count
   double weight = 1.0;
+};
+
+// A penalty that keeps agents' desired positions clear of an obstacle, or
+// inside a region (docs/safety.md, "Obstacles"). At each sample (agent
+// index agents[k], time times[k] s) the residual is
+//   sqrt(weight dt_s) gate(p) max(0, margin_m - c(p)),  p = p_agent(t),
+// c = OutsideClearance(pieces, p) (stay out of their union) or, with
+// `inside`, InsideAnyClearance(pieces, p) (stay inside one of them). The
+// gate, when gate_ramp_m > 0, is clamp((gate_half_m + gate_ramp_m -
+// |gate_normal . p - gate_offset_m|) / gate_ramp_m, 0, 1): a wall's slab,
+// inside which a vehicle must be in one of its windows. A hinge, not a
+// barrier: the fit starts from infeasible plans too; the certificate, not
+// the penalty, says whether the result is clear.
+struct ClearanceTerm {
+  bool inside = false;
+  std::vector<ConvexPiece> pieces;
+  Eigen::Vector3d gate_normal = Eigen::Vector3d::UnitX();
+  double gate_offset_m = 0.0, gate_half_m = 0.0, gate_ramp_m = 0.0;
+  double margin_m = 0.0;
+  std::vector<int> agents;      // agent index (id - 1) of each sample
+  std::vector<double> times;    // seconds, within the plan's interval
+  double weight = 1.0;
+  double dt_s = 1.0;            // the time each sample stands for
 };
 
 // The largest weight of any objective term. The objective is a sum of
@@ -89,6 +117,7 @@ struct FitOptions {
                                     // points) with a smoothness term, 8 without
   int report_samples = 601;         // grid of the reported paper loss (the paper's 601)
   std::vector<ShapeTarget> targets; // shape targets
+  std::vector<ClearanceTerm> clearance;  // obstacles and keep-in regions
   double smoothness_weight = 1e-3;  // weight of the derivative penalty
   int smoothness_order = 2;         // m, 1..4, below the number of control points
   double reference_weight = 1e-3;   // weight of the pull toward reference weights
@@ -111,7 +140,7 @@ struct FitOptions {
 };
 
 struct TermCost {
-  std::string name;     // "paper_loss", "targets", "smoothness", "reference"
+  std::string name;     // "paper_loss", "targets", "clearance", "smoothness", "reference"
   double weight = 0.0;
   double before = 0.0;  // weighted term value at the initial weights
   double after = 0.0;   // ... at the result

@@ -28,6 +28,11 @@ class Path {
   // A one-line human description, e.g. "ellipse a=100 m b=80 m T=60 s".
   virtual std::string Describe() const = 0;
 
+  // A guaranteed bound on |d''| per axis over [ta, tb] (m/s^2), within
+  // [t0, tf]: the obstacle certificate's interpolation error (the pair
+  // certificate does not need it: d cancels in p_i - p_j).
+  virtual Eigen::Vector3d MaxAcceleration(double ta, double tb) const = 0;
+
   Eigen::Vector3d Position(double t) const;
 
  protected:
@@ -50,6 +55,8 @@ class EllipsePath final : public Path {
   void Evaluate(double t, int max_order,
                 Eigen::Ref<Eigen::Matrix3Xd> out) const override;
   std::string Describe() const override;
+  // (a w^2, b w^2, 0), w = 2 pi / period, on any interval.
+  Eigen::Vector3d MaxAcceleration(double ta, double tb) const override;
 
  private:
   double a_, b_, period_, t0_, tf_, phase_;
@@ -71,6 +78,8 @@ class WaypointPath final : public Path {
   void Evaluate(double t, int max_order,
                 Eigen::Ref<Eigen::Matrix3Xd> out) const override;
   std::string Describe() const override;
+  // The largest |control point| of d'' active on [ta, tb] (convex hull).
+  Eigen::Vector3d MaxAcceleration(double ta, double tb) const override;
 
   const Eigen::VectorXd& times() const { return times_; }
   const Eigen::Matrix3Xd& points() const { return points_; }
@@ -82,6 +91,7 @@ class WaypointPath final : public Path {
   Eigen::Matrix3Xd points_;
   BSplineBasis basis_;
   Eigen::Matrix3Xd control_points_;
+  Eigen::Matrix3Xd acceleration_points_;  // of d'' (The NURBS Book, eq. 3.4, twice)
 };
 
 }  // namespace dcdc

@@ -38,6 +38,7 @@
 #include <vector>
 
 #include "dcdc/deformation.hpp"
+#include "dcdc/obstacles.hpp"
 
 namespace dcdc {
 
@@ -50,6 +51,17 @@ struct PlanCertificateOptions {
   // 1 m) 2^k with k <= 12 the smallest above the nearest pair at about 33 segment
   // ends (all pairs for teams of up to 64).
   double broad_phase_m = 0.0;
+  // Each vehicle's box grown by delta must also clear every obstacle while
+  // it is active, and stay inside the geofence (obstacles.hpp): the same
+  // segments, with the path's curvature added to the interpolation error
+  // (Path::MaxAcceleration), bound each agent's distance to each piece by
+  // min over the segment of max_k (y_k . L(t) - h_k - |y_k| . e), a convex
+  // piecewise-linear function of t, minimised exactly; and its depth in the
+  // geofence by min_k min(h_k - y_k . L(ends)) - |y_k| . e. An agent whose
+  // swept box is no nearer an obstacle's bounding box than the nearest
+  // bound so far is skipped (it cannot be nearer), so the worst one is exact.
+  std::vector<Obstacle> obstacles;
+  Geofence geofence;
   std::string IsValid() const;  // "" when usable
 };
 
@@ -68,6 +80,25 @@ struct PlanCertificate {
   int segments = 0;
   long long candidate_pairs = 0;      // pair-segments examined by the narrow phase
   double max_interpolation_error_m = 0.0;  // largest per-axis error bound used
+  // Obstacles (options.obstacles): the clearance is the guaranteed lower
+  // bound on the Chebyshev distance from any agent's desired position to
+  // any active obstacle, minus delta + epsilon (m): positive, every
+  // vehicle's box clears every obstacle. Infinite when there is none.
+  bool obstacles_ok = true;
+  double obstacle_clearance_lower_bound_m = std::numeric_limits<double>::infinity();
+  int worst_obstacle = -1;            // its index in options.obstacles
+  int worst_obstacle_agent = 0;       // agent id
+  double worst_obstacle_time_s = 0.0;
+  // The same at the segment ends of the agents examined (exact there: an
+  // upper bound on the true clearance).
+  double obstacle_sampled_min_m = std::numeric_limits<double>::infinity();
+  long long obstacle_candidates = 0;  // agent-obstacle-segments given a narrow phase
+  // Geofence: how far inside it every vehicle's box grown by delta stays
+  // (the smallest (O2) minus delta + epsilon, m); infinite without one.
+  bool geofence_ok = true;
+  double geofence_clearance_lower_bound_m = std::numeric_limits<double>::infinity();
+  int geofence_worst_agent = 0;       // agent id
+  double geofence_worst_time_s = 0.0;
   double seconds = 0.0;
 };
 

@@ -1,0 +1,165 @@
+#include "obstacle_sweep.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace dcdc::internal {
+
+double MinOfMaxLines(const Eigen::VectorXd& c, const Eigen::VectorXd& d, double* at) {
+  // The upper envelope f(s) = max_k (c_k + s d_k) is convex: bisect on the
+  // sign of its slope (the slopes of the lines that attain it).
+  auto slopes = [&](double s, double* value, double* low, double* high) {
+    *value = -std::numeric_limits<double>::infinity();
+    for (Eigen::Index k = 0; k < c.size(); ++k) *value = std::max(*value, c[k] + s * d[k]);
+    *low = std::numeric_limits<double>::infinity();
+    *high = -*low;
+    const double tie = 1e-12 * (1.0 + std::abs(*value));
+    for (Eigen::Index k = 0; k < c.size(); ++k) {
+      if (c[k] + s * d[k] >= *value - tie) {
+        *low = std::min(*low, d[k]);
+        *high = std::max(*high, d[k]);
+      }
+    }
+  };
+  double value, low, high;
+  slopes(0.0, &value, &low, &high);
+  if (high >= 0.0) {  // already rising at 0
+    *at = 0.0;
+    return value;
+  }
+  slopes(1.0, &value, &low, &high);
+  if (low <= 0.0) {   // still falling at 1
+    *at = 1.0;
+    return value;
+  }
+  double a = 0.0, b = 1.0;
+  for (int it = 0; it < 60 && b - a > 1e-15; ++it) {
+    const double s = 0.5 * (a + b);
+    slopes(s, &value, &low, &high);
+    if (low <= 0.0 && high >= 0.0) {
+      a = b = s;
+      break;
+    }
+    (high < 0.0 ? a : b) = s;
+  }
+  const double s = 0.5 * (a + b);
+  slopes(s, &value, &low, &high);
+  // The minimum lies in [a, b]; f can be below f(s) there by at most the
+  // steepest slope times the distance.
+  *at = s;
+  return value - d.cwiseAbs().maxCoeff() * (b - a);
+}
+
+ObstacleSweep::ObstacleSweep(const Deformation& deformation, const PlanCertificateOptions& options)
+    : deformation_(deformation), options_(options), margin_(options.delta_m + options.epsilon_m),
+      nearest_(std::numeric_limits<double>::infinity()),
+      sampled_(std::numeric_limits<double>::infinity()),
+      fence_(std::numeric_limits<double>::infinity()) {}
+
+void ObstacleSweep::Segment(double ta, double tb, const Eigen::Matrix3Xd& ra,
+                            const Eigen::Matrix3Xd& rb, const Eigen::Matrix3Xd& err) {
+  if (empty()) return;
+  const Path& path = deformation_.path();
+  const double h = tb - ta;
+  pa_ = ra.colwise() + path.Position(ta);
+  pb_ = rb.colwise() + path.Position(tb);
+  e_ = err.colwise() + (h * h / 8.0) * path.MaxAcceleration(ta, tb);
+  lo_ = pa_.cwiseMin(pb_) - e_;
+  hi_ = pa_.cwiseMax(pb_) + e_;
+  Obstacles(ta, tb);
+  Fence(ta, tb);
+}
+
+void ObstacleSweep::Obstacles(double ta, double tb) {
+  const int n = static_cast<int>(pa_.cols());
+  if (options_.obstacles.empty() || n == 0) return;
+  const Eigen::Vector3d team_lo = lo_.rowwise().minCoeff(), team_hi = hi_.rowwise().maxCoeff();
+  // Chebyshev gap between two boxes: a lower bound on the distance between
+  // any of their points.
+  auto gap = [](const Eigen::Vector3d& alo, const Eigen::Vector3d& ahi, const Eigen::Vector3d& blo,
+                const Eigen::Vector3d& bhi) {
+    return std::max(0.0, std::max((blo - ahi).maxCoeff(), (alo - bhi).maxCoeff()));
+  };
+  Eigen::VectorXd c, d;
+  for (size_t o = 0; o < options_.obstacles.size(); ++o) {
+    const Obstacle& obstacle = options_.obstacles[o];
+    if (!obstacle.ActiveDuring(ta, tb)) continue;
+    if (gap(team_lo, team_hi, obstacle.lower, obstacle.upper) >= nearest_) continue;
+    for (int i = 0; i < n; ++i) {
+      if (gap(lo_.col(i), hi_.col(i), obstacle.lower, obstacle.upper) >= nearest_) continue;
+      ++candidates_;
+      const Eigen::Vector3d a = pa_.col(i), b = pb_.col(i), e = e_.col(i);
+      double bound = std::numeric_limits<double>::infinity(), at = 0.0;
+      for (const ConvexPiece& piece : obstacle.pieces) {
+        const Eigen::Index k = piece.directions.cols();
+        c.resize(k);
+        d.resize(k);
+        double quick = -std::numeric_limits<double>::infinity();
+        for (Eigen::Index j = 0; j < k; ++j) {
+          const auto y = piece.directions.col(j);
+          c[j] = y.dot(a) - piece.support[j] - y.cwiseAbs().dot(e);
+          d[j] = y.dot(b - a);
+          quick = std::max(quick, std::min(c[j], c[j] + d[j]));
+        }
+        // max_j min over the segment is below the minimum of the max: only a
+        // piece that might beat the best so far gets the exact minimum.
+        if (quick >= bound || quick >= nearest_) continue;
+        double s = 0.0;
+        const double value = MinOfMaxLines(c, d, &s);
+        if (value < bound) {
+          bound = value;
+          at = s;
+        }
+      }
+      const double sampled = std::min(OutsideClearance(obstacle.pieces, a),
+                                      OutsideClearance(obstacle.pieces, b));
+      sampled_ = std::min(sampled_, sampled);
+      if (bound < nearest_) {
+        nearest_ = bound;
+        worst_obstacle_ = static_cast<int>(o);
+        worst_agent_ = i;
+        worst_time_ = ta + at * (tb - ta);
+      }
+    }
+  }
+}
+
+void ObstacleSweep::Fence(double ta, double tb) {
+  const ConvexPiece& region = options_.geofence.region;
+  if (!options_.geofence.enabled()) return;
+  for (int i = 0; i < pa_.cols(); ++i) {
+    for (Eigen::Index k = 0; k < region.directions.cols(); ++k) {
+      const auto y = region.directions.col(k);
+      const double slack = y.cwiseAbs().dot(e_.col(i));
+      const double at_a = region.support[k] - y.dot(pa_.col(i)) - slack;
+      const double at_b = region.support[k] - y.dot(pb_.col(i)) - slack;
+      const double inside = std::min(at_a, at_b);
+      if (inside < fence_) {
+        fence_ = inside;
+        fence_agent_ = i;
+        fence_time_ = at_a <= at_b ? ta : tb;
+      }
+    }
+  }
+}
+
+void ObstacleSweep::Finish(PlanCertificate* cert) const {
+  cert->obstacle_candidates = candidates_;
+  if (worst_obstacle_ >= 0) {
+    cert->obstacle_clearance_lower_bound_m = nearest_ - margin_;
+    cert->obstacle_sampled_min_m = sampled_ - margin_;
+    cert->worst_obstacle = worst_obstacle_;
+    cert->worst_obstacle_agent = deformation_.team().agent(worst_agent_).id;
+    cert->worst_obstacle_time_s = worst_time_;
+  }
+  cert->obstacles_ok = !(cert->obstacle_clearance_lower_bound_m <= 0.0);
+  if (fence_agent_ >= 0) {
+    cert->geofence_clearance_lower_bound_m = fence_ - margin_;
+    cert->geofence_worst_agent = deformation_.team().agent(fence_agent_).id;
+    cert->geofence_worst_time_s = fence_time_;
+  }
+  cert->geofence_ok = !(cert->geofence_clearance_lower_bound_m <= 0.0);
+}
+
+}  // namespace dcdc::internal

@@ -308,6 +308,10 @@ def cmd_certify(args: argparse.Namespace) -> int:
                   f"{cert['sampled_pair'][1]} at t = {cert['sampled_time_s']:.2f} s)")
         print(f"  containment: {'ok' if cert['containment_ok'] else 'VIOLATED'} (max violation "
               f"{cert['max_constraint_violation']:.1e})")
+        from .obstacles import certificate_lines
+
+        for line in certificate_lines(cert, plan.scenario.obstacles, plan.scenario.geofence is not None):
+            print(line)
         print(f"  {cert['segments']} segments of {cert['segment_s']:.3g} s, largest interpolation "
               f"error bound {cert['max_interpolation_error_m']:.2e} m, {cert['seconds']:.3f} s")
         print("\n".join(feasibility_lines(cert["feasibility"])))

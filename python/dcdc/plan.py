@@ -98,6 +98,9 @@ class Plan:
         options.delta_m = self.scenario.delta_m if delta_m is None else delta_m
         options.epsilon_m = self.scenario.epsilon_m if epsilon_m is None else epsilon_m
         options.segment_s = segment_s
+        options.obstacles = [o.core() for o in self.scenario.obstacles]
+        if self.scenario.geofence is not None:
+            options.geofence = self.scenario.geofence.core()
         problem = options.is_valid()
         if problem:
             raise ValueError(f"certificate: {problem}")
@@ -109,6 +112,14 @@ class Plan:
             "two vehicles are apart when their desired positions are more than "
             "2 (delta + epsilon) apart on at least one axis (Chebyshev distance)",
         ]
+        if self.scenario.obstacles:
+            cert["assumptions"].append(
+                "a vehicle clears an obstacle when its desired position is more than delta + epsilon "
+                "from it on at least one axis")
+        if self.scenario.geofence is not None:
+            cert["assumptions"].append(
+                "a vehicle is inside the geofence when its desired position is more than "
+                "delta + epsilon inside every face")
         return cert
 
     def save(self, path: str | FilePath) -> None:

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import _core
+from . import obstacles as _obstacles
 from . import profiles as _profiles
 
 _BUILTIN_PACKAGE = "dcdc.scenarios"
@@ -92,7 +93,8 @@ _DISTANCE = dict(low=0.0, high=1e3, unit="m")
 # Schema: section -> {key: _Key}; take() checks kinds and ranges.
 _SCHEMA: dict[str, dict[str, _Key]] = {
     "": {"name": _STR, "description": _STR, "path": _TABLE, "time": _TABLE, "weights": _TABLE,
-         "safety": _TABLE, "team": _TABLE, "agents": _TABLES, "fit": _TABLE, "vehicle": _TABLE},
+         "safety": _TABLE, "team": _TABLE, "agents": _TABLES, "fit": _TABLE, "vehicle": _TABLE,
+         "obstacles": _TABLES, "geofence": _TABLE},
     "path": {"type": _STR,
              "a": _Key("float", 0.0, _MAX_COORDINATE_M, "m", low_open=True),
              "b": _Key("float", 0.0, _MAX_COORDINATE_M, "m", low_open=True),
@@ -119,7 +121,26 @@ _SCHEMA: dict[str, dict[str, _Key]] = {
             "smoothness_order": _Key("int", 1, 4),
             "reference": _Key("float", **_WEIGHT),
             "max_iterations": _Key("int", 1, _MAX_ITERATIONS),
-            "linear_solver": _STR, "targets": _TABLES},
+            "linear_solver": _STR, "targets": _TABLES,
+            "obstacle_weight": _Key("float", **_WEIGHT),
+            "obstacle_buffer": _Key("float", **_DISTANCE),
+            "obstacle_dt": _Key("float", 0.0, 10.0, "s", low_open=True)},
+    # [[obstacles]] (dcdc.obstacles): boxes, convex polytopes, walls with windows.
+    "obstacles": {"type": _STR, "name": _STR, "min": _Key("vec3", **_POSITION),
+                  "max": _Key("vec3", **_POSITION), "vertices": _Key("vec3s", **_POSITION),
+                  "point": _Key("vec3", **_POSITION), "normal": _Key("vec3", -1e3, 1e3),
+                  "thickness": _Key("float", 0.0, 1e3, "m", low_open=True),
+                  "width": _Key("float", 0.0, _MAX_COORDINATE_M, "m", low_open=True),
+                  "height": _Key("float", 0.0, _MAX_COORDINATE_M, "m", low_open=True),
+                  "active": _Key("floats", **_TIME), "windows": _TABLES},
+    "obstacles.windows": {"center": _Key("vec3", **_POSITION),
+                          "width": _Key("float", 0.0, _MAX_COORDINATE_M, "m", low_open=True),
+                          "height": _Key("float", 0.0, _MAX_COORDINATE_M, "m", low_open=True),
+                          "polygon": _Key("vec3s", **_POSITION)},
+    # [geofence]: a keep-in box, or a convex polygon (x, y) with floor and ceiling.
+    "geofence": {"min": _Key("vec3", **_POSITION), "max": _Key("vec3", **_POSITION),
+                 "polygon": _Key("vec2s", **_POSITION), "floor": _Key("float", **_POSITION),
+                 "ceiling": _Key("float", **_POSITION)},
     # [vehicle]: a profile and overrides of its body and autopilot
     # (dcdc.profiles; the autopilot's own parameter names are checked by
     # the profile, each against its own range).
@@ -139,7 +160,13 @@ _SCHEMA: dict[str, dict[str, _Key]] = {
 FIT_DEFAULTS = {"paper_loss": 1.0, "samples": 0, "smoothness": 1e-3, "smoothness_order": 2,
                 "reference": 1e-3, "max_iterations": 200, "linear_solver": "auto"}
 
+# [fit] keys of the obstacle penalty, written only for scenarios with
+# obstacles or a geofence: its weight, the clearance it asks beyond delta +
+# epsilon (m), and its time step (s).
+OBSTACLE_FIT_DEFAULTS = {"obstacle_weight": 100.0, "obstacle_buffer": 0.25, "obstacle_dt": 0.1}
+
 _REQUIRED = {
+    "obstacles": ["type"],
     "fit.targets": ["agents"],
     "path": ["type"],
     "team": ["boundary_leaders", "core_leader"],
@@ -184,6 +211,8 @@ class Scenario:
     text: str | None = field(default=None, repr=False)
     fit: dict[str, Any] = field(default_factory=dict, repr=False)
     vehicle: dict[str, Any] = field(default_factory=lambda: {"profile": "paper"}, repr=False)
+    obstacles: list[_obstacles.Obstacle] = field(default_factory=list, repr=False)
+    geofence: _obstacles.Geofence | None = field(default=None, repr=False)
 
     def profile(self) -> _profiles.Profile:
         """The [vehicle] table as a :class:`dcdc.profiles.Profile` (paper by default)."""
@@ -238,7 +267,26 @@ class Scenario:
             target.weight = t["weight"]
             targets.append(target)
         options.targets = targets
+        if self.obstacles or self.geofence is not None:
+            options.clearance = self.clearance_terms()
         return options
+
+    def clearance_terms(self, start: np.ndarray | None = None) -> list:
+        """The fit's obstacle and geofence penalties, sampled every
+        [fit] obstacle_dt seconds where the plan starting at `start` (the
+        reference weights by default) comes within reach of needing them
+        (dcdc.obstacles.clearance_terms)."""
+        fit = {**OBSTACLE_FIT_DEFAULTS, **(self.fit or {})}
+        d = self.deformation()
+        params = d.reference_parameters() if start is None else start
+        times = np.append(np.arange(self.t0, self.tf, fit["obstacle_dt"]), self.tf)
+        positions = d.positions(params, times)
+        # How far the fit can move an agent: across the team's reach from the path.
+        offsets = positions - np.asarray(self.path.evaluate(times, 0)).reshape(len(times), 1, 3)
+        reach = 2.0 * float(np.abs(offsets).max()) + 1.0
+        return _obstacles.clearance_terms(self.obstacles, self.geofence, positions, times,
+                                          self.delta_m + self.epsilon_m + fit["obstacle_buffer"],
+                                          fit["obstacle_weight"], fit["obstacle_dt"], reach)
 
 
 # ---------------------------------------------------------------- loading
@@ -418,6 +466,10 @@ class _Loader:
             if not isinstance(value, list) or any(not isinstance(p, list) or len(p) != 3 for p in value):
                 bad("a list of [x, y, z] points in metres")
             return [[number(v) for v in p] for p in value]
+        if kind == "vec2s":
+            if not isinstance(value, list) or any(not isinstance(p, list) or len(p) != 2 for p in value):
+                bad("a list of [x, y] points in metres")
+            return [[number(v) for v in p] for p in value]
         if kind == "agents":
             if value == "all":
                 return "all"
@@ -470,6 +522,11 @@ class _Loader:
         team, team_data, agents_data = self._team(data)
         fit_data = self._fit(data, team, t0, tf, control_points)
         vehicle_data = self._vehicle(data)
+        obstacles, obstacles_data = self._obstacles(data, t0, tf)
+        geofence, geofence_data = self._geofence(data)
+        if not obstacles_data and geofence_data is None:
+            for key in OBSTACLE_FIT_DEFAULTS:
+                fit_data.pop(key, None)
 
         normalised = {
             "name": name or default_name,
@@ -483,11 +540,125 @@ class _Loader:
             "fit": fit_data,
             "vehicle": vehicle_data,
         }
+        if obstacles_data:
+            normalised["obstacles"] = obstacles_data
+        if geofence_data is not None:
+            normalised["geofence"] = geofence_data
         return Scenario(
             name=normalised["name"], description=description, team=team, path=path,
             t0=t0, tf=tf, degree=degree, control_points=control_points, delta_m=delta,
             epsilon_m=epsilon, source=self.label, data=normalised, fit=fit_data,
-            vehicle=vehicle_data)
+            vehicle=vehicle_data, obstacles=obstacles, geofence=geofence)
+
+    def _obstacles(self, data: dict[str, Any], t0: float, tf: float):
+        """[[obstacles]]: normalised tables and their geometry."""
+        out, built = [], []
+        window_index = 0
+        for k, table in enumerate(self.take(data, "obstacles", "", "", default=[])):
+            where = f"obstacles[{k}]"
+            self.check_keys(table, "obstacles", where, index=k)
+
+            def get(key: str, default: Any = None) -> Any:
+                return self.take(table, key, "obstacles", where, default=default, index=k)
+
+            kind = get("type")
+            needs = {"box": ("min", "max"), "polytope": ("vertices",),
+                     "wall": ("point", "normal", "thickness")}
+            if kind not in needs:
+                self.fail(f"{where}.type must be one of box, polytope, wall, got {kind!r}",
+                          "obstacles", "type", index=k)
+            allowed = {"type", "name", "active", *needs[kind]} | (
+                {"width", "height", "windows"} if kind == "wall" else set())
+            for key in table:
+                if key not in allowed:
+                    self.fail(f"{where}: '{key}' does not apply to a {kind} (its keys: "
+                              f"{', '.join(sorted(allowed))})", "obstacles", key, index=k)
+            spec: dict[str, Any] = {"type": kind}
+            if "name" in table:
+                spec["name"] = get("name")
+            for key in needs[kind]:
+                if key not in table:
+                    self.fail(f"{where}: a {kind} needs '{key}'", "obstacles", index=k)
+                spec[key] = get(key)
+            for key in ("width", "height"):
+                if key in table:
+                    spec[key] = get(key)
+            if kind == "box" and not all(a < b for a, b in zip(spec["min"], spec["max"])):
+                self.fail(f"{where}: min {spec['min']} must be below max {spec['max']} on every axis",
+                          "obstacles", "max", index=k)
+            if kind == "wall" and not any(spec["normal"]):
+                self.fail(f"{where}.normal must not be zero", "obstacles", "normal", index=k)
+            if "active" in table:
+                active = get("active")
+                if len(active) != 2 or not active[0] <= active[1]:
+                    self.fail(f"{where}.active must be [start, end] seconds with start <= end, "
+                              f"got {active}", "obstacles", "active", index=k)
+                spec["active"] = active
+            windows = self.take(table, "windows", "obstacles", where, default=[], index=k)
+            if windows:
+                spec["windows"] = []
+            for j, window in enumerate(windows):
+                wwhere = f"{where}.windows[{j}]"
+                self.check_keys(window, "obstacles.windows", wwhere, index=window_index)
+
+                def wget(key: str) -> Any:
+                    return self.take(window, key, "obstacles.windows", wwhere, index=window_index)
+
+                if ("polygon" in window) == ("center" in window):
+                    self.fail(f"{wwhere}: give a 'polygon' or a 'center' with 'width' and 'height'",
+                              "obstacles.windows", index=window_index)
+                if "polygon" in window:
+                    if "width" in window or "height" in window:
+                        self.fail(f"{wwhere}: a polygon window takes no width or height",
+                                  "obstacles.windows", index=window_index)
+                    spec["windows"].append({"polygon": wget("polygon")})
+                else:
+                    for key in ("width", "height"):
+                        if key not in window:
+                            self.fail(f"{wwhere}: a rectangular window needs '{key}'",
+                                      "obstacles.windows", index=window_index)
+                    spec["windows"].append({key: wget(key) for key in ("center", "width", "height")})
+                window_index += 1
+            try:
+                built.append(_obstacles.build_obstacle(k, spec))
+            except _obstacles.GeometryError as e:
+                self.fail(f"{where} ({kind}): {e}", "obstacles", index=k)
+            out.append(spec)
+        return built, out
+
+    def _geofence(self, data: dict[str, Any]):
+        if "geofence" not in data:
+            return None, None
+        table = self.take(data, "geofence", "", "")
+        self.check_keys(table, "geofence", "geofence")
+
+        def get(key: str) -> Any:
+            return self.take(table, key, "geofence", "geofence")
+
+        if "polygon" in table:
+            keys = ("polygon", "floor", "ceiling")
+        else:
+            keys = ("min", "max")
+        for key in table:
+            if key not in keys:
+                self.fail(f"geofence: '{key}' does not go with "
+                          f"{'a polygon' if 'polygon' in table else 'a box (min, max)'}; give "
+                          f"{', '.join(keys)}", "geofence", key)
+        for key in keys:
+            if key not in table:
+                self.fail(f"geofence: missing '{key}' (a box has min and max; a polygon has "
+                          "polygon, floor and ceiling)", "geofence")
+        spec = {key: get(key) for key in keys}
+        if "min" in spec and not all(a < b for a, b in zip(spec["min"], spec["max"])):
+            self.fail(f"geofence: min {spec['min']} must be below max {spec['max']} on every axis",
+                      "geofence", "max")
+        if "floor" in spec and not spec["floor"] < spec["ceiling"]:
+            self.fail(f"geofence: floor {spec['floor']} m must be below ceiling {spec['ceiling']} m",
+                      "geofence", "ceiling")
+        try:
+            return _obstacles.build_geofence(spec), spec
+        except _obstacles.GeometryError as e:
+            self.fail(f"geofence: {e}", "geofence")
 
     def _vehicle(self, data: dict[str, Any]) -> dict[str, Any]:
         table = self.take(data, "vehicle", "", "", default={})
@@ -613,7 +784,7 @@ class _Loader:
         table = self.take(data, "fit", "", "", default={})
         self.check_keys(table, "fit", "fit")
         out: dict[str, Any] = {}
-        for key, default in FIT_DEFAULTS.items():
+        for key, default in {**FIT_DEFAULTS, **OBSTACLE_FIT_DEFAULTS}.items():
             out[key] = self.take(table, key, "fit", "fit", default=default)
         if out["smoothness"] > 0 and out["smoothness_order"] >= control_points:
             self.fail(f"fit.smoothness_order = {out['smoothness_order']} needs more than that many "
@@ -773,8 +944,9 @@ def dump_toml(data: dict[str, Any]) -> str:
     fit = data.get("fit")
     if fit:
         out += ["", "[fit]"]
-        for key in FIT_DEFAULTS:
-            out.append(f"{key} = {_value(fit[key])}")
+        for key in [*FIT_DEFAULTS, *OBSTACLE_FIT_DEFAULTS]:
+            if key in fit:
+                out.append(f"{key} = {_value(fit[key])}")
         for target in fit["targets"]:
             out += ["", "[[fit.targets]]"]
             t = dict(target)
@@ -786,4 +958,17 @@ def dump_toml(data: dict[str, Any]) -> str:
             for key in ("agents", "positions", "scale", "frame", "axes", "weight"):
                 if key in t:
                     out.append(f"{key} = {_value(t[key])}")
+    for spec in data.get("obstacles", []):
+        out += ["", "[[obstacles]]"]
+        for key, value in spec.items():
+            if key != "windows":
+                out.append(f"{key} = {_value(value)}")
+        for window in spec.get("windows", []):
+            out += ["", "[[obstacles.windows]]"]
+            for key, value in window.items():
+                out.append(f"{key} = {_value(value)}")
+    if "geofence" in data:
+        out += ["", "[geofence]"]
+        for key, value in data["geofence"].items():
+            out.append(f"{key} = {_value(value)}")
     return "\n".join(out) + "\n"

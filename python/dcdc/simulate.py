@@ -232,6 +232,13 @@ def simulate(plan: Plan, controller: str | None = None, rate_hz: float = 1000.0,
     summary["vehicle"]["drag_linear"] = [float(v) for v in options.quad.drag_linear]
     summary["vehicle"]["drag_quadratic"] = [float(v) for v in options.quad.drag_quadratic]
     summary["vehicle"]["tilt_max_deg"] = profile.tilt_max_deg
+    if scenario.obstacles or scenario.geofence is not None:
+        from .obstacles import flown_clearance
+
+        summary.update(flown_clearance(scenario.obstacles, scenario.geofence, raw["t"], raw["position"],
+                                       ids, options.epsilon_m))
+        summary["certificate_held"] = bool(summary["certificate_held"] and summary.get("obstacles_clear", True)
+                                           and summary.get("inside_geofence", True))
     return SimulationResult(t=raw["t"], agent_ids=ids, arrays=arrays, summary=summary,
                             scenario_toml=scenario.to_toml(), params=plan.params.copy())
 

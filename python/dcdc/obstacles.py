@@ -341,18 +341,20 @@ def build_geofence(spec: dict[str, Any]) -> Geofence:
 # ------------------------------------------------------------------ the fit
 
 def clearance_terms(obstacles: Sequence[Obstacle], geofence: Geofence | None, positions, times,
-                    margin_m: float, weight: float, dt_s: float, reach_m: float,
+                    margin_m: float, weight: float, dt_s: float, reach_m,
                     ramp_m: float = 3.0) -> list[Any]:
     """The fit's ClearanceTerms (cpp/include/dcdc/fit.hpp) for a scenario's
     obstacles and geofence. positions (T, N, 3): the desired positions of the
     fit's start at `times` (T,), which pick the samples the penalty needs: an
-    agent within reach_m (how far the fit may move it) of needing its margin.
+    agent within reach_m (3,: how far the fit may move it on each axis) of
+    needing its margin.
     A wall with windows asks each agent inside its slab (grown by the margin
     and a ramp of ramp_m) to be inside one window, by its margin; other
     obstacles ask the agent to stay its margin away; the geofence, its margin
     inside."""
     positions = np.asarray(positions, float)
     times = np.asarray(times, float)
+    reach = np.broadcast_to(np.asarray(reach_m, float), (3,))
     terms = []
 
     def term(keep: np.ndarray, pieces, inside: bool, gate=None) -> None:
@@ -377,14 +379,16 @@ def clearance_terms(obstacles: Sequence[Obstacle], geofence: Geofence | None, po
             w = o.wall
             across = np.abs((positions - w["point"]) @ w["normal"])
             half = w["half_thickness"] + margin_m
-            keep = active & (across < half + ramp_m + reach_m)
+            keep = active & (across < half + ramp_m + np.abs(w["normal"]) @ reach)
             prisms = [_core.ConvexPiece(np.ascontiguousarray(a.T), b) for a, b in w["prisms"]]
             term(keep, prisms, True, (w["normal"], float(w["normal"] @ w["point"]), half, ramp_m))
         else:
-            keep = active & (o.distance(positions) < margin_m + reach_m)
+            keep = active & (o.distance(positions) < margin_m + reach.max())
             term(keep, [p.core() for p in o.pieces], False)
     if geofence is not None:
-        keep = geofence.depth(positions) < margin_m + reach_m
+        # Near some face, by what the fit can move along it.
+        slack = geofence.support - positions @ geofence.directions.T  # (T, N, faces)
+        keep = (slack < margin_m + np.abs(geofence.directions) @ reach).any(axis=-1)
         term(keep, [geofence.core().region], True)
     return terms
 

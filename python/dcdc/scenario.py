@@ -281,9 +281,11 @@ class Scenario:
         params = d.reference_parameters() if start is None else start
         times = np.append(np.arange(self.t0, self.tf, fit["obstacle_dt"]), self.tf)
         positions = d.positions(params, times)
-        # How far the fit can move an agent: across the team's reach from the path.
+        # How far the fit may move an agent: the team's extent times the
+        # alpha range, and a few metres for the followers' weights.
         offsets = positions - np.asarray(self.path.evaluate(times, 0)).reshape(len(times), 1, 3)
-        reach = 2.0 * float(np.abs(offsets).max()) + 1.0
+        spread = self.team.alpha_max - self.team.alpha_min
+        reach = np.abs(offsets).max(axis=(0, 1)) * spread + 2.0
         return _obstacles.clearance_terms(self.obstacles, self.geofence, positions, times,
                                           self.delta_m + self.epsilon_m + fit["obstacle_buffer"],
                                           fit["obstacle_weight"], fit["obstacle_dt"], reach)

@@ -124,7 +124,8 @@ def test_certificate_is_never_above_the_brute_force_and_close_to_it(boxes, seed)
         bound = cert["obstacle_clearance_lower_bound_m"] + margin
         assert bound <= distance + 1e-9
         assert distance - bound < 0.05
-        assert cert["obstacle_sampled_min_m"] + margin >= bound - 1e-9
+        if cert["obstacle_sampled_min_m"] is not None:
+            assert cert["obstacle_sampled_min_m"] + margin >= bound - 1e-9
     fence = cert["geofence_clearance_lower_bound_m"] + margin
     assert fence <= depth + 1e-9
     assert depth - fence < 0.05

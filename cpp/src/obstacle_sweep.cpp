@@ -86,10 +86,16 @@ void ObstacleSweep::Obstacles(double ta, double tb) {
     const Obstacle& obstacle = options_.obstacles[o];
     if (!obstacle.ActiveDuring(ta, tb)) continue;
     if (gap(team_lo, team_hi, obstacle.lower, obstacle.upper) >= nearest_) continue;
+    // The part of the segment where the obstacle stands: s in [s_lo, s_hi].
+    const double s_lo = std::max(0.0, (obstacle.t_begin - ta) / (tb - ta));
+    const double s_hi = std::min(1.0, (obstacle.t_end - ta) / (tb - ta));
     for (int i = 0; i < n; ++i) {
       if (gap(lo_.col(i), hi_.col(i), obstacle.lower, obstacle.upper) >= nearest_) continue;
       ++candidates_;
-      const Eigen::Vector3d a = pa_.col(i), b = pb_.col(i), e = e_.col(i);
+      // The interpolation restricted to [s_lo, s_hi], from a to b.
+      const Eigen::Vector3d ends = pb_.col(i) - pa_.col(i);
+      const Eigen::Vector3d a = pa_.col(i) + s_lo * ends, b = pa_.col(i) + s_hi * ends;
+      const Eigen::Vector3d e = e_.col(i);
       double bound = std::numeric_limits<double>::infinity(), at = 0.0;
       for (const ConvexPiece& piece : obstacle.pieces) {
         const Eigen::Index k = piece.directions.cols();
@@ -112,14 +118,14 @@ void ObstacleSweep::Obstacles(double ta, double tb) {
           at = s;
         }
       }
-      const double sampled = std::min(OutsideClearance(obstacle.pieces, a),
-                                      OutsideClearance(obstacle.pieces, b));
-      sampled_ = std::min(sampled_, sampled);
+      // Sampled: the segment's own ends, where the obstacle stands.
+      if (s_lo == 0.0) sampled_ = std::min(sampled_, OutsideClearance(obstacle.pieces, pa_.col(i)));
+      if (s_hi == 1.0) sampled_ = std::min(sampled_, OutsideClearance(obstacle.pieces, pb_.col(i)));
       if (bound < nearest_) {
         nearest_ = bound;
         worst_obstacle_ = static_cast<int>(o);
         worst_agent_ = i;
-        worst_time_ = ta + at * (tb - ta);
+        worst_time_ = ta + (s_lo + at * (s_hi - s_lo)) * (tb - ta);
       }
     }
   }

@@ -454,3 +454,43 @@ def flown_clearance(obstacles: Sequence[Obstacle], geofence: Geofence | None, t:
         out["min_geofence_depth_time_s"] = float(t[k[0]])
         out["inside_geofence"] = bool(depth[k] > 0)
     return out
+
+
+def drawing(obstacles: Sequence[Obstacle], geofence: Geofence | None, lower, upper) -> dict[str, Any]:
+    """Faces (corner loops, metres) of every obstacle and of the geofence,
+    clipped to the box [lower, upper] (walls are otherwise 200 km wide), for
+    the report's 3-D view; each obstacle with its active times and windows."""
+    box_a, box_b = _box_halfspaces(lower, upper)
+
+    def faces(piece: Piece) -> list[list[list[float]]]:
+        clipped = piece_from_halfspaces(np.vstack([piece.directions, box_a]),
+                                        np.concatenate([piece.support, box_b]))
+        if clipped is None:
+            return []
+        return [np.round(clipped.vertices[loop], 2).tolist() for loop in clipped.faces]
+
+    out = {"obstacles": [], "geofence": None}
+    for o in obstacles:
+        out["obstacles"].append({
+            "index": o.index, "label": o.describe(),
+            "active": list(o.active) if o.active else None,
+            "faces": [f for p in o.pieces for f in faces(p)],
+            "windows": [np.round(w, 2).tolist() for w in o.windows]})
+    if geofence is not None:
+        out["geofence"] = faces(geofence.piece)
+    return out
+
+
+def plan_clearance(plan, times: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Each agent's Chebyshev distance to the nearest active obstacle (T, N),
+    and its depth inside the geofence (T, N), of the plan's desired positions."""
+    s = plan.scenario
+    positions = plan.positions(times)
+    nearest = None
+    if s.obstacles:
+        nearest = np.full(positions.shape[:2], np.inf)
+        for o in s.obstacles:
+            active = o.active_at(times)
+            nearest[active] = np.minimum(nearest[active], o.distance(positions[active]))
+    depth = s.geofence.depth(positions) if s.geofence is not None else None
+    return nearest, depth

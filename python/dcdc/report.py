@@ -222,7 +222,14 @@ def animation_data(plan: Plan, required_m: float) -> dict[str, Any]:
     pos = plan.positions(times)
     close = [_close_pairs(p[drawn], CLOSE_FACTOR * required_m) for p in pos]
     path = plan.deformation.path.evaluate(np.linspace(plan.t0, plan.tf, 200), 0)
-    return {
+    extra = {}
+    if plan.scenario.obstacles or plan.scenario.geofence is not None:
+        from .obstacles import drawing
+
+        lo = np.minimum(pos.min(axis=(0, 1)), path.min(axis=0)) - 30.0
+        hi = np.maximum(pos.max(axis=(0, 1)), path.max(axis=0)) + 30.0
+        extra = drawing(plan.scenario.obstacles, plan.scenario.geofence, lo, hi)
+    return {**extra,
         "t": np.round(times, 4).tolist(),
         "ids": [ids[i] for i in drawn],
         "layers": [int(team.layer(ids[i])) for i in drawn],
@@ -370,6 +377,60 @@ def flight_figures(flight: Flight, out_dir: FilePath, agent: int, epsilon_m: flo
     return out
 
 
+def _clearance_figure(plan: Plan, result, figures_dir: FilePath, delta: float, epsilon: float) -> FilePath:
+    """obstacle_clearance.png: each agent's distance to the nearest active
+    obstacle (and its depth in the geofence) over time, desired and, where a
+    simulation was recorded, actual, against the margins."""
+    from .obstacles import plan_clearance
+
+    plt = _pyplot()
+    times = np.linspace(plan.t0, plan.tf, 1201)
+    nearest, depth = plan_clearance(plan, times)
+    panels = [(name, v) for name, v in (("obstacles", nearest), ("geofence", depth)) if v is not None]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 3.2 * len(panels)), squeeze=False)
+    for ax, (name, values) in zip(axes[:, 0], panels):
+        shown = np.where(np.isfinite(values), values, np.nan)
+        ax.plot(times, shown, color="#7a8aa0", lw=0.5, alpha=0.5)
+        worst = int(np.nanargmin(np.nanmin(shown, axis=0))) if np.isfinite(shown).any() else 0
+        ax.plot(times, shown[:, worst], color="#ff9500", lw=1.5,
+                label=f"desired, agent {plan.agent_ids[worst]} (nearest)")
+        ax.axhline(delta + epsilon, color="#d62728", ls="--", lw=1, label=f"delta + epsilon = {delta + epsilon:g} m")
+        if result is not None and result.t.size:
+            actual = plan_clearance_actual(plan, result)
+            if actual[name] is not None:
+                ax.plot(result.t, actual[name][:, worst], color="#1f77b4", lw=1,
+                        label=f"simulated, agent {plan.agent_ids[worst]}")
+                ax.axhline(epsilon, color="#1f77b4", ls=":", lw=1, label=f"epsilon = {epsilon:g} m")
+        top = np.nanpercentile(shown, 20) if np.isfinite(shown).any() else 10.0
+        ax.set_ylim(min(0.0, np.nanmin(shown) if np.isfinite(shown).any() else 0.0) - 0.5,
+                    max(4.0 * (delta + epsilon), min(top, 30.0)))
+        ax.set_ylabel("distance to nearest obstacle (m)" if name == "obstacles" else "depth inside geofence (m)")
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.tight_layout()
+    path = figures_dir / "obstacle_clearance.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plan_clearance_actual(plan: Plan, result) -> dict[str, np.ndarray | None]:
+    """The simulated vehicles' distance to the nearest active obstacle and
+    depth in the geofence (T, N), from the recorded positions."""
+    s = plan.scenario
+    out: dict[str, np.ndarray | None] = {"obstacles": None, "geofence": None}
+    if s.obstacles:
+        nearest = np.full(result.position.shape[:2], np.inf)
+        for o in s.obstacles:
+            active = o.active_at(result.t)
+            nearest[active] = np.minimum(nearest[active], o.distance(result.position[active]))
+        out["obstacles"] = np.where(np.isfinite(nearest), nearest, np.nan)
+    if s.geofence is not None:
+        out["geofence"] = s.geofence.depth(result.position)
+    return out
+
+
 def _img(path: FilePath | None, caption: str) -> str:
     if path is None or not path.exists():
         return f'<figure class="missing"><div>not available</div><figcaption>{html.escape(caption)}</figcaption></figure>'
@@ -423,7 +484,9 @@ def _verdict(ok: bool | None, yes: str, no: str) -> str:
 
 CERT_KEYS = ("safe", "clearance_lower_bound_m", "sampled_min_m", "required_m", "worst_pair",
              "worst_time_s", "containment_ok", "max_constraint_violation", "delta_m", "epsilon_m",
-             "segments", "segment_s", "candidate_pairs", "max_interpolation_error_m", "seconds")
+             "segments", "segment_s", "candidate_pairs", "max_interpolation_error_m",
+             "obstacles_ok", "obstacle_clearance_lower_bound_m", "worst_obstacle", "worst_obstacle_agent",
+             "worst_obstacle_time_s", "geofence_ok", "geofence_clearance_lower_bound_m", "seconds")
 BOUNDS_KEYS = ("safe", "mode", "clearance_lower_bound_m", "clearance_upper_bound_m", "required_m",
                "worst_pair", "uncertifiable_pairs", "seconds")
 ALPHA_KEYS = ("mode", "found", "alpha_min", "alpha_max", "binding_pair", "table_ii_alpha_min",
@@ -591,6 +654,14 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
         f"{CLOSE_FACTOR:g} &times; required = {CLOSE_FACTOR * required:.2f} m (Chebyshev). "
         f"{len(anim['ids'])} of {anim['agents']} agents drawn, {len(anim['t'])} frames. Rings: actual "
         "positions where the simulation or the flight recorded them (plan time).</p></div></section>")
+    if plan.scenario.obstacles or plan.scenario.geofence is not None:
+        figure = _clearance_figure(plan, result, figures_dir, delta, epsilon)
+        sections.append('<section id="obstacles"><h2>Obstacles and geofence</h2><p class="small">'
+                        + "<br>".join(html.escape(o.describe()) for o in plan.scenario.obstacles)
+                        + ("<br>geofence: keep-in region" if plan.scenario.geofence is not None else "")
+                        + "</p>" + _img(figure, "each vehicle's clearance over time against the margin it "
+                                        "needs (desired positions: delta + epsilon; actual: epsilon)")
+                        + "</section>")
     sections.append('<section id="team"><h2>Team: layers and graph</h2><div class="row">'
                     + team_svg(plan) + "<div>" + _layers_table(plan) + "</div></div></section>")
     sections.append('<section id="weights"><h2>Weights over time against their bounds</h2>'
@@ -661,7 +732,7 @@ _TEMPLATE = """<!DOCTYPE html>
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>%TITLE%</title><style>%CSS%</style></head>
 <body><header>%HEADER%<div id="status" data-status="pending">script not run</div></header>
-<nav><a href="#summary">summary</a> <a href="#view3d">3-D view</a> <a href="#team">team</a>
+<nav><a href="#summary">summary</a> <a href="#view3d">3-D view</a> <a href="#obstacles">obstacles</a> <a href="#team">team</a>
 <a href="#weights">weights</a> <a href="#certificate">certificates</a> <a href="#figures">figures</a></nav>
 <main>
 %SECTIONS%
@@ -768,6 +839,20 @@ _JS = r"""
     g.strokeStyle = '#8899aa'; g.lineWidth = 1.5; g.beginPath();
     A.path_cm.forEach(function (p, k) { var q = project(p); if (k) g.lineTo(q[0], q[1]); else g.moveTo(q[0], q[1]); });
     g.stroke();
+    // obstacles (solid while active, faint otherwise), windows, the geofence
+    function loop(face, fill, stroke) {
+      g.beginPath();
+      face.forEach(function (p, k) { var q = project([p[0] * 100, p[1] * 100, p[2] * 100]);
+        if (k) g.lineTo(q[0], q[1]); else g.moveTo(q[0], q[1]); });
+      g.closePath(); if (fill) { g.fillStyle = fill; g.fill(); } g.strokeStyle = stroke; g.stroke();
+    }
+    g.lineWidth = 1;
+    (A.obstacles || []).forEach(function (o) {
+      var t = A.t[frame], on = !o.active || (t >= o.active[0] && t <= o.active[1]);
+      o.faces.forEach(function (f) { loop(f, on ? 'rgba(255,149,0,0.16)' : null, on ? '#ff9500' : '#4a3a20'); });
+      o.windows.forEach(function (w) { loop(w, null, on ? '#30d158' : '#20402a'); });
+    });
+    if (A.geofence) { g.setLineDash([4, 4]); A.geofence.forEach(function (f) { loop(f, null, '#5ac8fa'); }); g.setLineDash([]); }
     var P = A.cm[frame], Q = new Array(N);
     for (var i = 0; i < N; i++) Q[i] = project(P[i]);
     // close pairs

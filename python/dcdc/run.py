@@ -263,6 +263,10 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
         echo(f"  {'SAFE' if cert['safe'] else 'NOT CERTIFIED'}: clearance >= "
              f"{cert['clearance_lower_bound_m']:.4f} m over all t (required {cert['required_m']:g} m), "
              f"closest pair {cert['worst_pair']} at t = {cert['worst_time_s']:.2f} s")
+        from .obstacles import certificate_lines
+
+        for line in certificate_lines(cert, scenario.obstacles, scenario.geofence is not None):
+            echo(line)
         return cert
 
     cert = stages("certify", "plan certificate over continuous time", certify)
@@ -315,7 +319,9 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     summary.update(delta_predicted_m=predicted, predicted_within_delta=bool(predicted <= scenario.delta_m),
                    retime_suggested=prediction["suggested_factor"],
                    retime_applied=prediction["applied_factor"], duration_s=plan.tf - plan.t0,
-                   certified=bool(cert["safe"]), clearance_lower_bound_m=cert["clearance_lower_bound_m"])
+                   certified=bool(cert["safe"]), clearance_lower_bound_m=cert["clearance_lower_bound_m"],
+                   obstacle_clearance_lower_bound_m=cert["obstacle_clearance_lower_bound_m"],
+                   geofence_clearance_lower_bound_m=cert["geofence_clearance_lower_bound_m"])
 
     def simulate_stage():
         from .simulate import simulate
@@ -329,6 +335,13 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
         echo(f"  {s['controller']}: max tracking error {s['max_tracking_error_m']:.2e} m (delta {scenario.delta_m:g}), "
              f"min actual distance {s['min_actual_distance_m']:.3f} m (2 epsilon "
              f"{2 * scenario.epsilon_m:g}); {s['vehicle_steps']:,} vehicle-steps in {s['seconds']:.2f} s")
+        if s.get("min_obstacle_clearance_m") is not None:
+            echo(f"  obstacles: every vehicle's box kept >= {s['min_obstacle_clearance_m']:.3f} m from them "
+                 f"(agent {s['min_obstacle_clearance_agent']}, obstacle {s['min_obstacle_clearance_obstacle']}, "
+                 f"t = {s['min_obstacle_clearance_time_s']:.2f} s){'' if s['obstacles_clear'] else ': HIT'}")
+        if "inside_geofence" in s:
+            echo(f"  geofence: every vehicle's box stayed >= {s['min_geofence_depth_m']:.3f} m inside"
+                 f"{'' if s['inside_geofence'] else ': BREACHED'}")
         return s
 
     what = ("every vehicle as a Table I quadcopter under IOFL, 1 kHz RK4" if vehicle.name == "paper" else
@@ -336,7 +349,9 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     sim = stages("simulate", what, simulate_stage)
     summary.update(sim_max_tracking_error_m=sim["max_tracking_error_m"],
                    sim_min_actual_distance_m=sim["min_actual_distance_m"],
-                   sim_assumptions_held=bool(sim["certificate_held"]))
+                   sim_assumptions_held=bool(sim["certificate_held"]),
+                   sim_min_obstacle_clearance_m=sim.get("min_obstacle_clearance_m"),
+                   sim_min_geofence_depth_m=sim.get("min_geofence_depth_m"))
 
     flight = None
     if fly_plan and cert["safe"] and summary["predicted_within_delta"]:
@@ -413,6 +428,13 @@ def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]
         f"{summary['delta_m']:g} m;  min distance {fmt(summary['sim_min_actual_distance_m'], '.3f')} m vs "
         f"2 epsilon {summary['two_epsilon_m']:g} m",
     ]
+    if summary.get("obstacle_clearance_lower_bound_m") is not None:
+        lines.append(f"  obstacle clearance    {fmt(summary['obstacle_clearance_lower_bound_m'])} m beyond "
+                     f"delta + epsilon (certified); simulated {fmt(summary['sim_min_obstacle_clearance_m'], '.3f')} m "
+                     "beyond epsilon")
+    if summary.get("geofence_clearance_lower_bound_m") is not None:
+        lines.append(f"  geofence depth        {fmt(summary['geofence_clearance_lower_bound_m'])} m beyond "
+                     f"delta + epsilon (certified); simulated {fmt(summary['sim_min_geofence_depth_m'], '.3f')} m")
     if summary.get("flight_skipped"):
         lines.append(f"  MAVLink flight        skipped ({summary['flight_skipped']})")
     else:

@@ -76,10 +76,12 @@ void ObstacleSweep::Obstacles(double ta, double tb) {
   if (options_.obstacles.empty() || n == 0) return;
   const Eigen::Vector3d team_lo = lo_.rowwise().minCoeff(), team_hi = hi_.rowwise().maxCoeff();
   // Chebyshev gap between two boxes: a lower bound on the distance between
-  // any of their points.
+  // any of their points; boxes that overlap bound nothing (a point may be
+  // deep inside the obstacle), so -infinity, never skipped.
   auto gap = [](const Eigen::Vector3d& alo, const Eigen::Vector3d& ahi, const Eigen::Vector3d& blo,
                 const Eigen::Vector3d& bhi) {
-    return std::max(0.0, std::max((blo - ahi).maxCoeff(), (alo - bhi).maxCoeff()));
+    const double g = std::max((blo - ahi).maxCoeff(), (alo - bhi).maxCoeff());
+    return g > 0 ? g : -std::numeric_limits<double>::infinity();
   };
   Eigen::VectorXd c, d;
   for (size_t o = 0; o < options_.obstacles.size(); ++o) {

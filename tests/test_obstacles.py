@@ -83,7 +83,7 @@ def _paper_with(obstacles_toml: str) -> dcdc.Scenario:
 def _brute(plan: Plan, step_s: float = 0.005):
     """Smallest distance of any desired position to any active obstacle, and
     smallest geofence depth, on a fine time grid."""
-    times = np.arange(plan.t0, plan.tf, step_s)
+    times = np.append(np.arange(plan.t0, plan.tf, step_s), plan.tf)
     positions = plan.deformation.positions(plan.params, times)
     s = plan.scenario
     distance = np.inf

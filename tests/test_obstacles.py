@@ -139,7 +139,7 @@ def test_a_planted_intersection_is_reported_with_its_agent_obstacle_and_time():
     t = 23.4
     p = plan.positions(np.array([t]))[0, 6]  # agent 7
     toml = (f"[[obstacles]]\ntype = \"box\"\nmin = [-300.0, -300.0, 200.0]\nmax = [-290.0, -290.0, 210.0]\n"
-            f"\n[[obstacles]]\ntype = \"box\"\nmin = {list(p - 0.1)}\nmax = {list(p + 0.1)}\n"
+            f"\n[[obstacles]]\ntype = \"box\"\nmin = {[float(v) for v in p - 0.1]}\nmax = {[float(v) for v in p + 0.1]}\n"
             f"active = [{t - 0.01}, {t + 0.01}]\n")
     planted = Plan(_paper_with(toml), plan.params)
     cert = planted.certify()

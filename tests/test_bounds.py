@@ -25,7 +25,7 @@ def paper():
 def squeeze(tmp_path):
     """The gap example squeezed to a fifth of its size with alpha_min 0.1:
     the fit contracts the team below what the bounds certificate allows."""
-    text = (EXAMPLES / "gap.toml").read_text()
+    text = (Path(__file__).resolve().parent / "data" / "gap-shape-target.toml").read_text()
     for old, new in [("alpha_min = 0.5", "alpha_min = 0.1"),
                      ('scale = [0.5, 1.0, 1.0]\naxes = "x"\nweight = 10.0',
                       'scale = [0.2, 0.2, 1.0]\naxes = "xy"\nweight = 1000.0')]:

@@ -86,7 +86,8 @@ def test_progress_callback_and_stop(paper):
 def test_gap_example_squeezes_through_the_gap():
     from pathlib import Path
 
-    scenario = dcdc.load_scenario(Path(__file__).resolve().parent.parent / "examples" / "gap.toml")
+    # A shape target (the gap example before it had a real wall).
+    scenario = dcdc.load_scenario(Path(__file__).resolve().parent / "data" / "gap-shape-target.toml")
     plan = dcdc.fit_plan(scenario)
     report = plan.report
     assert report["converged"], report["message"]
@@ -155,7 +156,7 @@ def test_error_in_the_second_target_points_at_it(write_scenario):
 def test_fit_table_round_trips():
     from pathlib import Path
 
-    s = dcdc.load_scenario(Path(__file__).resolve().parent.parent / "examples" / "gap.toml")
+    s = dcdc.load_scenario(Path(__file__).resolve().parent / "data" / "gap-shape-target.toml")
     again = dcdc.scenario.load_scenario_text(s.to_toml())
     assert again.fit == s.fit
     assert again.fit["targets"][0]["axes"] == "x"

@@ -36,7 +36,7 @@ def test_examples_run_without_flight(run_dcdc, tmp_path, example):
 
 
 def test_uncertified_plan_fails_the_run(run_dcdc, tmp_path):
-    text = (EXAMPLES / "gap.toml").read_text()
+    text = (Path(__file__).resolve().parent / "data" / "gap-shape-target.toml").read_text()
     for old, new in [("alpha_min = 0.5", "alpha_min = 0.1"),
                      ('scale = [0.5, 1.0, 1.0]\naxes = "x"\nweight = 10.0',
                       'scale = [0.2, 0.2, 1.0]\naxes = "xy"\nweight = 1000.0')]:

@@ -98,6 +98,13 @@ py::dict ResultDict(SimulationResult&& r) {
   d["max_rotor_speed"] = r.max_rotor_speed;
   d["tracking_within_delta"] = r.tracking_within_delta;
   d["distance_above_2epsilon"] = r.distance_above_2epsilon;
+  d["first_delta_exceeded_time_s"] = r.first_delta_exceeded_time_s;
+  d["first_delta_exceeded_agent_index"] = r.first_delta_exceeded_agent;
+  d["first_separation_broken_time_s"] = r.first_separation_broken_time_s;
+  d["first_separation_broken_pair_index"] =
+      std::vector<int>{r.first_separation_broken_pair[0], r.first_separation_broken_pair[1]};
+  d["setpoint_updates"] = r.setpoint_updates;
+  d["setpoint_updates_lost"] = r.setpoint_updates_lost;
   return d;
 }
 
@@ -213,7 +220,8 @@ void BindSimulate(py::module_& m) {
       "Options of dcdc._core.simulate (cpp/include/dcdc/simulate.hpp): controller 'iofl'|'se3', "
       "rate_hz, record_rate_hz (<= 0: no records), duration_s (<= 0: whole plan), start "
       "'matched'|'rest', settle_s, delta_m, epsilon_m, yaw_rad, quad (QuadParams), iofl_gains, "
-      "se3 (Se3Gains), wind_*, noise_*, rotor_failures [(index, rotor 1..4, time_s, efficiency)], "
+      "se3 (Se3Gains), wind_*, noise_*, link_rate_hz and link_loss_probability (the setpoint "
+      "stream and its losses), rotor_failures [(index, rotor 1..4, time_s, efficiency)], "
       "lost_vehicles [(index, time_s)].")
       .def(py::init([](const py::kwargs& kw) {
         SimulationOptions o;
@@ -277,6 +285,14 @@ void BindSimulate(py::module_& m) {
           "noise_seed", [](const SimulationOptions& o) { return o.noise.seed; },
           [](SimulationOptions& o, std::uint64_t v) { o.noise.seed = v; })
       .def_property(
+          "link_rate_hz", [](const SimulationOptions& o) { return o.link.rate_hz; },
+          [](SimulationOptions& o, double v) { o.link.rate_hz = v; },
+          "setpoint updates per second, Hz; 0: the plan on board (the reference every step)")
+      .def_property(
+          "link_loss_probability", [](const SimulationOptions& o) { return o.link.loss_probability; },
+          [](SimulationOptions& o, double v) { o.link.loss_probability = v; },
+          "probability that one vehicle misses one setpoint update (it holds the last), [0, 1)")
+      .def_property(
           "rotor_failures",
           [](const SimulationOptions& o) {
             py::list out;
@@ -303,7 +319,7 @@ void BindSimulate(py::module_& m) {
         return Repr(o, "SimulationOptions",
                     {"controller", "rate_hz", "record_rate_hz", "duration_s", "start", "settle_s",
                      "delta_m", "epsilon_m", "yaw_rad", "wind_gust_mps", "noise_position_std_m",
-                     "rotor_failures", "lost_vehicles"});
+                     "link_rate_hz", "link_loss_probability", "rotor_failures", "lost_vehicles"});
       });
 
   m.def(

@@ -82,6 +82,13 @@ std::string SimulationOptions::IsValid(int num_agents, double plan_duration_s) c
       sep() << "noise standard deviations must be >= 0, got " << s;
       break;
     }
+  if (!(std::isfinite(link.rate_hz) && link.rate_hz >= 0 && link.rate_hz <= rate_hz))
+    sep() << "link.rate_hz must be in [0, rate_hz = " << rate_hz << "], got " << link.rate_hz;
+  if (!(std::isfinite(link.loss_probability) && link.loss_probability >= 0 && link.loss_probability < 1))
+    sep() << "link.loss_probability must be in [0, 1), got " << link.loss_probability;
+  else if (link.loss_probability > 0 && !(link.rate_hz > 0))
+    sep() << "link.loss_probability " << link.loss_probability
+          << " needs a setpoint stream: link.rate_hz > 0 (0 puts the plan on board)";
   for (const RotorFailure& f : rotor_failures) {
     if (f.vehicle < 0 || f.vehicle >= num_agents)
       sep() << "rotor failure: vehicle index " << f.vehicle << " is not in 0.." << num_agents - 1;
@@ -184,6 +191,41 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
   res.num_agents = n;
   res.agent_max_tracking_error_m.assign(n, 0.0);
 
+  const NoiseOptions& nz = opt.noise;
+  const bool noisy = nz.position_std_m > 0 || nz.velocity_std_mps > 0 ||
+                     nz.attitude_std_rad > 0 || nz.rate_std_radps > 0;
+  // Wind acts through drag_n_s_per_m and through the body's own drag, so
+  // drag_n_s_per_m = 0 still blows a body that has drag.
+  const bool windy = (opt.wind.drag_n_s_per_m > 0 || qp.has_drag()) &&
+                     (opt.wind.gust_mps > 0 || opt.wind.mean_mps.squaredNorm() > 0);
+  std::vector<NoiseSource> noise;
+  std::vector<Eigen::Vector3d> gust_phase;
+  if (noisy || windy) {
+    noise.resize(n);
+    for (int i = 0; i < n; ++i) {
+      std::seed_seq seq{static_cast<std::uint64_t>(nz.seed), static_cast<std::uint64_t>(i)};
+      noise[i].engine.seed(seq);
+    }
+    if (windy) {
+      gust_phase.resize(n);
+      std::uniform_real_distribution<double> phase(0.0, 2.0 * M_PI);
+      for (int i = 0; i < n; ++i)
+        gust_phase[i] = {phase(noise[i].engine), phase(noise[i].engine), phase(noise[i].engine)};
+    }
+  }
+  // The wind at t for vehicle i (ENU m/s), and the external force it and
+  // the wind drag put on a vehicle at velocity v (the body drag apart).
+  auto wind_at = [&](int i, double t) -> Eigen::Vector3d {
+    if (!windy) return Eigen::Vector3d::Zero();
+    const double w = 2.0 * M_PI * t / opt.wind.gust_period_s;
+    const Eigen::Vector3d& ph = gust_phase[i];
+    return opt.wind.mean_mps + opt.wind.gust_mps * Eigen::Vector3d(std::sin(w + ph.x()), std::sin(w + ph.y()),
+                                                                   0.25 * std::sin(w + ph.z()));
+  };
+  auto wind_force = [&](const Eigen::Vector3d& wind, const Eigen::Vector3d& v) -> Eigen::Vector3d {
+    return windy ? Eigen::Vector3d(opt.wind.drag_n_s_per_m * (wind - v)) : Eigen::Vector3d::Zero();
+  };
+
   // Initial state from the reference at t0.
   std::vector<Eigen::Matrix3Xd> ref;
   deformation.Evaluate(params, t0, std::max(order, 3), &ref);
@@ -213,11 +255,15 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
     }
     if (use_autopilot) {
       autopilot[i].Reset(st[i].velocity);
-      // Matched: in steady flight, the velocity loop already carries the drag.
-      if (opt.start == StartMode::kMatched && qp.has_drag())
+      // Matched: in steady flight, the velocity loop already carries the
+      // drag and the wind of that instant.
+      if (opt.start == StartMode::kMatched && (qp.has_drag() || windy)) {
+        const Eigen::Vector3d wind = wind_at(i, t0);
         autopilot[i].PreloadIntegrator(
-            -qp.DragForce(st[i].attitude.toRotationMatrix(), st[i].velocity, Eigen::Vector3d::Zero()) /
+            -(qp.DragForce(st[i].attitude.toRotationMatrix(), st[i].velocity, wind) +
+              wind_force(wind, st[i].velocity)) /
             qp.mass_kg);
+      }
     }
   }
 
@@ -232,26 +278,6 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
             [](const LostVehicle& a, const LostVehicle& b) { return a.time_s < b.time_s; });
   size_t next_failure = 0, next_loss = 0;
 
-  const NoiseOptions& nz = opt.noise;
-  const bool noisy = nz.position_std_m > 0 || nz.velocity_std_mps > 0 ||
-                     nz.attitude_std_rad > 0 || nz.rate_std_radps > 0;
-  const bool windy = opt.wind.drag_n_s_per_m > 0 &&
-                     (opt.wind.gust_mps > 0 || opt.wind.mean_mps.squaredNorm() > 0);
-  std::vector<NoiseSource> noise;
-  std::vector<Eigen::Vector3d> gust_phase;
-  if (noisy || windy) {
-    noise.resize(n);
-    for (int i = 0; i < n; ++i) {
-      std::seed_seq seq{static_cast<std::uint64_t>(nz.seed), static_cast<std::uint64_t>(i)};
-      noise[i].engine.seed(seq);
-    }
-    if (windy) {
-      gust_phase.resize(n);
-      std::uniform_real_distribution<double> phase(0.0, 2.0 * M_PI);
-      for (int i = 0; i < n; ++i)
-        gust_phase[i] = {phase(noise[i].engine), phase(noise[i].engine), phase(noise[i].engine)};
-    }
-  }
 
   const long long rec_every =
       opt.record_rate_hz > 0 ? std::max<long long>(1, std::llround(opt.rate_hz / opt.record_rate_hz)) : 0;
@@ -270,6 +296,27 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
   reserve(res.saturated, n);
   reserve(res.status, n);
   reserve(res.min_distance, 1);
+
+  // The setpoint link: each vehicle's last received reference sample, and
+  // its own generator of losses (apart from the noise's, so that turning
+  // losses on leaves the noise and gusts as they were).
+  const SetpointLinkOptions& link = opt.link;
+  const long long link_every =
+      link.rate_hz > 0 ? std::max<long long>(1, std::llround(opt.rate_hz / link.rate_hz)) : 0;
+  std::vector<Reference> held;
+  std::vector<std::mt19937_64> link_rng;
+  if (link_every) {
+    held.resize(n);
+    if (link.loss_probability > 0) {
+      link_rng.resize(n);
+      for (int i = 0; i < n; ++i) {
+        std::seed_seq seq{static_cast<std::uint64_t>(nz.seed), static_cast<std::uint64_t>(i),
+                          std::uint64_t{0x6c696e6b}};  // "link"
+        link_rng[i].seed(seq);
+      }
+    }
+  }
+  std::uniform_real_distribution<double> uniform(0.0, 1.0);
 
   Eigen::Matrix3Xd points(3, n);
   std::vector<int> sweep_order;
@@ -294,6 +341,7 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
     deformation.Evaluate(params, t, order, &ref);
     const bool record = rec_every && k % rec_every == 0;
     const bool settled = t >= settle_time;
+    const bool link_update = link_every && k % link_every == 0;
     for (int i = 0; i < n; ++i) {
       QuadState& s = st[i];
       r.position = ref[0].col(i);
@@ -303,6 +351,19 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
         r.jerk = ref[3].col(i);
         r.snap = ref[4].col(i);
       }
+      if (link_update) {
+        bool received = true;
+        if (k > 0) {
+          ++res.setpoint_updates;
+          if (!link_rng.empty() && uniform(link_rng[i]) < link.loss_probability) {
+            received = false;
+            ++res.setpoint_updates_lost;
+          }
+        }
+        if (received) held[i] = r;
+      }
+      // What the controller is given; the error is measured against r.
+      const Reference& command = link_every ? held[i] : r;
       meas.position = s.position;
       meas.velocity = s.velocity;
       meas.rotation = s.attitude.toRotationMatrix();
@@ -322,16 +383,16 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
       if (!active[i]) {
         out.rotor_speed.setZero();
       } else if (use_iofl) {
-        out = iofl[i].Step(meas, r, rotor_cmd[i], dt);
+        out = iofl[i].Step(meas, command, rotor_cmd[i], dt);
       } else if (use_autopilot) {
-        const AutopilotOutput a = autopilot[i].Step(meas, r, dt);
+        const AutopilotOutput a = autopilot[i].Step(meas, command, dt);
         out = a.control;
         if (settled) {
           if (a.tilt_limited) ++res.tilt_limited_steps;
           res.max_tilt_setpoint_rad = std::max(res.max_tilt_setpoint_rad, a.tilt_setpoint_rad);
         }
       } else {
-        out = se3.Compute(meas, r, rotor_cmd[i]);
+        out = se3.Compute(meas, command, rotor_cmd[i]);
       }
       rotor_cmd[i] = out.rotor_speed;
       const Vector4& applied = lag ? s.rotor_speed : rotor_cmd[i];
@@ -346,6 +407,10 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
         if (settled) {
           const double err = (s.position - r.position).cwiseAbs().maxCoeff();
           if (err > res.agent_max_tracking_error_m[i]) res.agent_max_tracking_error_m[i] = err;
+          if (res.first_delta_exceeded_agent < 0 && !(err <= opt.delta_m)) {
+            res.first_delta_exceeded_agent = i;
+            res.first_delta_exceeded_time_s = t;
+          }
           if (err > res.max_tracking_error_m || !std::isfinite(err)) {
             res.max_tracking_error_m = std::isfinite(err) ? err : std::numeric_limits<double>::infinity();
             res.max_tracking_error_agent = i;
@@ -374,6 +439,11 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
     if (record || k % opt.distance_check_every == 0) {
       int a = -1, b = -1;
       const double dmin = MinChebyshevDistance(points, active, &sweep_order, &a, &b);
+      if (res.first_separation_broken_pair[0] < 0 && a >= 0 && dmin <= 2.0 * opt.epsilon_m) {
+        res.first_separation_broken_pair[0] = a;
+        res.first_separation_broken_pair[1] = b;
+        res.first_separation_broken_time_s = t;
+      }
       if (dmin < res.min_actual_distance_m) {
         res.min_actual_distance_m = dmin;
         res.min_distance_pair[0] = a;
@@ -392,15 +462,8 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
       break;
     }
     for (int i = 0; i < n; ++i) {
-      Eigen::Vector3d force = Eigen::Vector3d::Zero(), wind = Eigen::Vector3d::Zero();
-      if (windy) {
-        const double w = 2.0 * M_PI * t / opt.wind.gust_period_s;
-        const Eigen::Vector3d& ph = gust_phase[i];
-        wind = opt.wind.mean_mps + opt.wind.gust_mps * Eigen::Vector3d(std::sin(w + ph.x()), std::sin(w + ph.y()),
-                                                                       0.25 * std::sin(w + ph.z()));
-        force = opt.wind.drag_n_s_per_m * (wind - st[i].velocity);
-      }
-      model.Step(&st[i], rotor_cmd[i], dt, force, efficiency[i], wind);
+      const Eigen::Vector3d wind = wind_at(i, t);
+      model.Step(&st[i], rotor_cmd[i], dt, wind_force(wind, st[i].velocity), efficiency[i], wind);
     }
     ++res.steps;
   }

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <random>
 
 #include "test_teams.hpp"
@@ -91,6 +92,101 @@ TEST_F(PaperSim, DisturbancesAreDeterministicAndReported) {
   EXPECT_LT(lost.max_tracking_error_m, 1e-5);  // the lost vehicle leaves the metrics
   const size_t last = (lost.times.size() - 1) * 16 * 3 + 5 * 3 + 2;
   EXPECT_LT(lost.position[last], 10 - 0.5 * 9.81 * 3.0);  // it fell
+}
+
+TEST_F(PaperSim, SetpointLinkHoldsTheLastUpdateAndLosesUpdatesAtItsRate) {
+  SimulationOptions options;
+  options.duration_s = 4.0;
+  options.record_rate_hz = 0;
+  options.settle_s = 0.0;
+  const Eigen::VectorXd params = deformation_.ReferenceParameters();
+  const SimulationResult onboard = Simulate(deformation_, params, options);
+  EXPECT_EQ(onboard.setpoint_updates, 0);
+
+  options.link.rate_hz = 50.0;  // an update every 20 steps: 200 per vehicle after the first
+  const SimulationResult streamed = Simulate(deformation_, params, options);
+  EXPECT_EQ(streamed.setpoint_updates, 16 * 200);
+  EXPECT_EQ(streamed.setpoint_updates_lost, 0);
+  // Holding a 20 ms old sample at 8-10 m/s costs centimetres, not metres.
+  EXPECT_GT(streamed.max_tracking_error_m, 100 * onboard.max_tracking_error_m);
+  EXPECT_LT(streamed.max_tracking_error_m, 0.5);
+
+  options.link.loss_probability = 0.3;
+  options.noise.seed = 11;
+  const SimulationResult lossy = Simulate(deformation_, params, options);
+  const double n = 16 * 200, p = 0.3;
+  EXPECT_EQ(lossy.setpoint_updates, n);
+  EXPECT_NEAR(lossy.setpoint_updates_lost, n * p, 5 * std::sqrt(n * p * (1 - p)));
+  EXPECT_GT(lossy.max_tracking_error_m, streamed.max_tracking_error_m);
+  const SimulationResult again = Simulate(deformation_, params, options);
+  EXPECT_EQ(again.setpoint_updates_lost, lossy.setpoint_updates_lost);
+  EXPECT_EQ(again.max_tracking_error_m, lossy.max_tracking_error_m);
+  options.noise.seed = 12;
+  EXPECT_NE(Simulate(deformation_, params, options).setpoint_updates_lost, lossy.setpoint_updates_lost);
+
+  options.link.rate_hz = 0.0;
+  EXPECT_NE(options.IsValid(16, 60).find("needs a setpoint stream"), std::string::npos);
+  options.link.rate_hz = 50.0;
+  options.link.loss_probability = 1.0;
+  EXPECT_NE(options.IsValid(16, 60).find("link.loss_probability"), std::string::npos);
+  options.link.loss_probability = 0.0;
+  options.link.rate_hz = 5000.0;
+  EXPECT_NE(options.IsValid(16, 60).find("link.rate_hz"), std::string::npos);
+}
+
+TEST_F(PaperSim, ReportsWhenEachAssumptionFirstBroke) {
+  SimulationOptions options;
+  options.duration_s = 3.0;
+  options.record_rate_hz = 0;
+  options.settle_s = 0.0;
+  const Eigen::VectorXd params = deformation_.ReferenceParameters();
+  const SimulationResult clean = Simulate(deformation_, params, options);
+  EXPECT_TRUE(std::isnan(clean.first_delta_exceeded_time_s));
+  EXPECT_EQ(clean.first_delta_exceeded_agent, -1);
+  EXPECT_TRUE(std::isnan(clean.first_separation_broken_time_s));
+  EXPECT_EQ(clean.first_separation_broken_pair[0], -1);
+
+  options.rotor_failures.push_back({5, 2, 1.0, 0.0});  // agent 6 loses rotor 2 at 1 s
+  options.epsilon_m = 3.3;  // 2 epsilon = 6.6 m > the closest pair's 6.5 m from the start
+  const SimulationResult failed = Simulate(deformation_, params, options);
+  EXPECT_EQ(failed.first_delta_exceeded_agent, 5);
+  EXPECT_GT(failed.first_delta_exceeded_time_s, 1.0);
+  EXPECT_LT(failed.first_delta_exceeded_time_s, failed.max_tracking_error_time_s + 1e-9);
+  EXPECT_EQ(failed.first_separation_broken_time_s, 0.0);
+  EXPECT_GE(failed.first_separation_broken_pair[0], 0);
+  EXPECT_LT(failed.first_separation_broken_pair[0], failed.first_separation_broken_pair[1]);
+}
+
+TEST(SimulateWind, BlowsABodyWithDragThroughItsOwnDragAndStartsInSteadyFlight) {
+  // A slow lap (0.9 m/s) so that only the wind matters.
+  const Deformation slow(std::make_shared<Team>(testing::PaperTeamSpec()),
+                         std::make_shared<EllipsePath>(100, 80, 600, Eigen::Vector3d(0, 0, 10), 0, 600),
+                         BSplineBasis::Uniform(5, 16, 0, 600));
+  const Eigen::VectorXd params = slow.ReferenceParameters();
+  SimulationOptions options;
+  options.controller = ControllerKind::kPx4;
+  options.duration_s = 6.0;
+  options.record_rate_hz = 0;
+  // The matched start's attitude is the calm one: the attitude loop takes
+  // the first second or two to lean into the drag and the wind.
+  options.settle_s = 3.0;
+  options.quad.drag_linear = Eigen::Vector3d::Constant(0.5);  // N s/m
+  options.wind.drag_n_s_per_m = 0.0;
+  const SimulationResult calm = Simulate(slow, params, options);
+  options.wind.mean_mps = Eigen::Vector3d(3, 0, 0);
+  const SimulationResult steady = Simulate(slow, params, options);
+  // The velocity integrator starts carrying the 1.5 N of wind, as in steady
+  // flight; left to wind up (0.4 1/s^2) it would still be metres off here.
+  EXPECT_LT(steady.max_tracking_error_m, calm.max_tracking_error_m + 0.02);
+  options.wind.gust_mps = 3.0;
+  const SimulationResult gusty = Simulate(slow, params, options);
+  EXPECT_GT(gusty.max_tracking_error_m, calm.max_tracking_error_m + 0.05);
+  // A drag-free body and no wind drag: the wind cannot touch it.
+  options.quad.drag_linear = Eigen::Vector3d::Zero();
+  const SimulationResult untouched = Simulate(slow, params, options);
+  options.wind = WindOptions{};
+  options.wind.drag_n_s_per_m = 0.0;
+  EXPECT_EQ(untouched.max_tracking_error_m, Simulate(slow, params, options).max_tracking_error_m);
 }
 
 TEST_F(PaperSim, InvalidOptionsAreRejectedWithTheirNames) {

@@ -59,6 +59,8 @@ class SimulationResult:
     summary: dict[str, Any]
     scenario_toml: str = ""
     params: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # (N,) m: each agent's largest per-axis tracking error after settle_s.
+    agent_max_tracking_error_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __getattr__(self, name: str) -> np.ndarray:
         arrays = self.__dict__.get("arrays", {})
@@ -93,7 +95,8 @@ class SimulationResult:
         with open(path, "wb") as f:
             np.savez(f, format=RESULT_FORMAT, t=self.t, agent_ids=self.agent_ids,
                      summary=json.dumps(self.summary), scenario=self.scenario_toml,
-                     params=self.params, **self.arrays)
+                     params=self.params, agent_max_tracking_error_m=self.agent_max_tracking_error_m,
+                     **self.arrays)
 
     @staticmethod
     def summary_keys() -> list[str]:
@@ -105,6 +108,9 @@ _SUMMARY_KEYS = (
     "max_tracking_error_m", "max_tracking_error_agent", "max_tracking_error_time_s", "settle_s",
     "min_actual_distance_m", "min_distance_pair", "min_distance_time_s",
     "delta_m", "epsilon_m", "tracking_within_delta", "distance_above_2epsilon", "certificate_held",
+    "first_delta_exceeded_time_s", "first_delta_exceeded_agent",
+    "first_separation_broken_time_s", "first_separation_broken_pair",
+    "setpoint_updates", "setpoint_updates_lost",
     "saturated", "saturated_steps", "saturated_vehicles", "near_singular_steps",
     "non_finite_steps", "max_tilt_deg", "max_tilt_setpoint_deg", "tilt_limited_steps",
     "max_rotor_speed_rad_s",
@@ -123,7 +129,9 @@ def load_result(path: str | FilePath) -> SimulationResult:
     return SimulationResult(t=fields["t"], agent_ids=fields["agent_ids"], arrays=arrays,
                             summary=json.loads(str(fields["summary"])),
                             scenario_toml=str(fields.get("scenario", "")),
-                            params=fields.get("params", np.zeros(0)))
+                            params=fields.get("params", np.zeros(0)),
+                            agent_max_tracking_error_m=fields.get("agent_max_tracking_error_m",
+                                                                  np.zeros(0)))
 
 
 def _agent_index(plan: Plan, agent_id: Any, what: str) -> int:
@@ -155,7 +163,7 @@ def simulate(plan: Plan, controller: str | None = None, rate_hz: float = 1000.0,
              se3_gains: _core.Se3Gains | None = None, yaw_rad: float = 0.0,
              wind: Mapping[str, Any] | None = None, noise: Mapping[str, Any] | None = None,
              rotor_failures: Iterable[tuple] = (), lost_vehicles: Iterable[tuple] = (),
-             distance_check_every: int = 1,
+             link: Mapping[str, Any] | None = None, distance_check_every: int = 1,
              progress: Callable[[float, float], Any] | None = None,
              profile: _profiles.Profile | str | None = None) -> SimulationResult:
     """Fly `plan` in closed loop; returns a :class:`SimulationResult`.
@@ -179,6 +187,11 @@ def simulate(plan: Plan, controller: str | None = None, rate_hz: float = 1000.0,
       rate_std_radps, seed} on what the controllers measure.
     rotor_failures: (agent_id, rotor 1..4, time_s[, efficiency=0]) tuples.
     lost_vehicles: (agent_id, time_s): its rotors stop, it leaves the metrics.
+    link: {rate_hz, loss_probability}: the setpoint stream (None or rate 0:
+      the plan on board, the reference at every step). At rate_hz each
+      vehicle is sent the reference sample of that instant and misses it
+      with loss_probability (drawn from the noise seed), holding the last
+      one it received; the error is measured against the plan.
     progress(t, t_end): called about once per simulated second; return
       False to stop early (summary["completed"] is then False).
     """
@@ -212,6 +225,7 @@ def simulate(plan: Plan, controller: str | None = None, rate_hz: float = 1000.0,
     _set(options, "wind", wind, ("mean_mps", "gust_mps", "gust_period_s", "drag_n_s_per_m"))
     _set(options, "noise", noise, ("position_std_m", "velocity_std_mps", "attitude_std_rad",
                                    "rate_std_radps", "seed"))
+    _set(options, "link", link, ("rate_hz", "loss_probability"))
     failures = []
     for item in rotor_failures:
         agent, rotor, time_s, *rest = item
@@ -227,20 +241,25 @@ def simulate(plan: Plan, controller: str | None = None, rate_hz: float = 1000.0,
     raw = _core.simulate(plan.deformation, plan.params, options, progress)
     ids = np.array(plan.agent_ids)
     arrays = {k: raw[k] for k in RECORDED}
-    summary = _summary(raw, options, ids, wind, noise, failures, options.lost_vehicles)
+    summary = _summary(raw, options, ids, wind, noise, failures, options.lost_vehicles, link)
     summary["vehicle"]["profile"] = profile.name
     summary["vehicle"]["drag_linear"] = [float(v) for v in options.quad.drag_linear]
     summary["vehicle"]["drag_quadratic"] = [float(v) for v in options.quad.drag_quadratic]
     summary["vehicle"]["tilt_max_deg"] = profile.tilt_max_deg
     return SimulationResult(t=raw["t"], agent_ids=ids, arrays=arrays, summary=summary,
-                            scenario_toml=scenario.to_toml(), params=plan.params.copy())
+                            scenario_toml=scenario.to_toml(), params=plan.params.copy(),
+                            agent_max_tracking_error_m=raw["agent_max_tracking_error_m"])
 
 
-def _summary(raw: dict, options: Any, ids: np.ndarray, wind, noise, failures, losses) -> dict:
+def _summary(raw: dict, options: Any, ids: np.ndarray, wind, noise, failures, losses, link) -> dict:
     def agent(index: int) -> int | None:
         return int(ids[index]) if index >= 0 else None
 
+    def time_or_none(value: float) -> float | None:
+        return float(value) if np.isfinite(value) else None
+
     a, b = raw["min_distance_pair_index"]
+    fa, fb = raw["first_separation_broken_pair_index"]
     min_distance = raw["min_actual_distance_m"]
     seconds = raw["seconds"]
     summary = {
@@ -261,6 +280,12 @@ def _summary(raw: dict, options: Any, ids: np.ndarray, wind, noise, failures, lo
         "epsilon_m": options.epsilon_m,
         "tracking_within_delta": bool(raw["tracking_within_delta"]),
         "distance_above_2epsilon": bool(raw["distance_above_2epsilon"]),
+        "first_delta_exceeded_time_s": time_or_none(raw["first_delta_exceeded_time_s"]),
+        "first_delta_exceeded_agent": agent(raw["first_delta_exceeded_agent_index"]),
+        "first_separation_broken_time_s": time_or_none(raw["first_separation_broken_time_s"]),
+        "first_separation_broken_pair": [agent(fa), agent(fb)] if fa >= 0 else None,
+        "setpoint_updates": int(raw["setpoint_updates"]),
+        "setpoint_updates_lost": int(raw["setpoint_updates_lost"]),
         "saturated": bool(raw["saturated_steps"] > 0),
         "saturated_steps": int(raw["saturated_steps"]),
         "saturated_vehicles": int(raw["saturated_vehicles"]),
@@ -288,6 +313,7 @@ def _summary(raw: dict, options: Any, ids: np.ndarray, wind, noise, failures, lo
             "rotor_failures": [{"agent": int(ids[i]), "rotor": r, "time_s": t, "efficiency": e}
                                for i, r, t, e in failures],
             "lost_vehicles": [{"agent": int(ids[i]), "time_s": t} for i, t in losses],
+            "link": dict(link or {}),
         },
     }
     summary["certificate_held"] = summary["tracking_within_delta"] and summary["distance_above_2epsilon"]

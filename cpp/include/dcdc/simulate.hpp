@@ -56,12 +56,31 @@ StartMode ParseStartMode(const std::string& name);  // "matched" | "rest"
 // QuadParams, if any, acts on v - w(t)), with
 // w(t) = mean + gust (sin(2 pi t / period + phi_x), sin(... + phi_y),
 //                     0.25 sin(... + phi_z)), phases random per vehicle
-// (from the noise seed). gust_mps = 0 and mean = 0: no wind.
+// (from the noise seed). gust_mps = 0 and mean = 0: no wind. A body with
+// its own drag needs no extra term: drag_n_s_per_m = 0 lets the wind act
+// through the body drag alone (the drag is not counted twice). On a
+// drag-free body (Table I) the wind acts through drag_n_s_per_m only, and
+// that term also drags the vehicle's own motion through the air (w = 0 and
+// gust = 0 switch it off entirely).
 struct WindOptions {
   Eigen::Vector3d mean_mps = Eigen::Vector3d::Zero();  // ENU m/s
   double gust_mps = 0.0;                               // gust amplitude, m/s
   double gust_period_s = 4.0;
   double drag_n_s_per_m = 0.1;                         // linear drag, N s/m
+};
+
+// The setpoint link: how the plan reaches the vehicles. rate_hz = 0 (the
+// default) puts the plan on board: every physics step uses the reference
+// at that instant, as the paper's controllers do. rate_hz > 0 streams it
+// as a ground station does: at t0 + j / rate_hz each vehicle is sent the
+// reference sample of that instant (position to snap) and receives it with
+// probability 1 - loss_probability (independently per vehicle and update,
+// the first sample always); between received samples it holds the last one
+// (zero-order hold, like an autopilot holding its last setpoint). The
+// tracking error is always measured against the plan itself.
+struct SetpointLinkOptions {
+  double rate_hz = 0.0;           // setpoint updates per second; 0: plan on board
+  double loss_probability = 0.0;  // in [0, 1); > 0 needs rate_hz > 0
 };
 
 // Zero-mean Gaussian noise on what the controllers measure (truth is
@@ -109,6 +128,7 @@ struct SimulationOptions {
   ArduPilotParams ardupilot;  // controller kArduPilot
   WindOptions wind;
   NoiseOptions noise;
+  SetpointLinkOptions link;  // lost setpoints are drawn from the noise seed
   std::vector<RotorFailure> rotor_failures;
   std::vector<LostVehicle> lost_vehicles;
   // Empty when valid; `num_agents` checks the failure/loss indices and
@@ -160,6 +180,18 @@ struct SimulationResult {
   double max_rotor_speed = 0.0;      // rad/s, over the run
   bool tracking_within_delta = false;     // max_tracking_error_m <= delta
   bool distance_above_2epsilon = false;   // min_actual_distance_m > 2 epsilon
+  // When each assumption first broke (what failed first): the first time
+  // after settle_s a vehicle was more than delta off on an axis, and the
+  // first checked time two vehicles were within 2 epsilon (Chebyshev). NaN
+  // and -1 when it never broke.
+  double first_delta_exceeded_time_s = std::numeric_limits<double>::quiet_NaN();
+  int first_delta_exceeded_agent = -1;  // index
+  double first_separation_broken_time_s = std::numeric_limits<double>::quiet_NaN();
+  int first_separation_broken_pair[2] = {-1, -1};  // indices
+  // Setpoint link (link.rate_hz > 0): updates sent (vehicles x instants,
+  // the first excluded) and of those lost.
+  long long setpoint_updates = 0;
+  long long setpoint_updates_lost = 0;
 };
 
 // Called about every progress_interval_s of simulated time with (t, t_end);

@@ -16,6 +16,8 @@ Files read (only ``plan.npz`` is required):
   (strings), ``agent_ids`` (N,), ``t_plan_start`` s (plan time is
   ``t - t_plan_start + plan.t0``; only rows of phase "plan" are drawn)
 * ``summary.json``      the run summary (when no summary is passed)
+* ``campaign.json``     a robustness campaign's aggregates (``dcdc campaign``), with
+  its histograms ``figures/campaign_*.png``: the "Robustness campaign" section
 
 See docs/report.md for what each section shows and how it is tested.
 """
@@ -79,16 +81,16 @@ def _read_json(path: FilePath) -> dict[str, Any] | None:
         raise ValueError(f"{path}: not valid JSON: {error}") from None
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
     """numpy scalars/arrays and non-finite floats made JSON-safe (NaN/inf -> None)."""
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
+        return jsonable(value.tolist())
     if isinstance(value, np.generic):
-        return _jsonable(value.item())
+        return jsonable(value.item())
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
@@ -392,7 +394,7 @@ def _fmt(value: Any) -> str:
             isinstance(v, (int, float, str)) for v in value):
         return ", ".join(_fmt(v) for v in value)
     if isinstance(value, (dict, list, tuple)):
-        text = json.dumps(_jsonable(value))
+        text = json.dumps(jsonable(value))
         return text if len(text) < 200 else text[:197] + "..."
     return str(value)
 
@@ -467,6 +469,80 @@ def _pairs_table(pairs: list[dict], required_m: float) -> str:
             "<th>/ required</th><th>at t (s)</th></tr>" + rows + "</table>")
 
 
+def _campaign_section(campaign: dict[str, Any], figures_dir: FilePath) -> str:
+    """The campaign's probabilities with their intervals, quantiles, what
+    failed first, the worst runs (with the command that flies one again)
+    and the histograms."""
+    from .campaign.stats import describe_first_failure
+
+    def p(name: str) -> str:
+        value, (lo, hi) = campaign[f"p_{name}"], campaign[f"p_{name}_ci"]
+        return (f"{campaign[f'{name}_runs']} of {campaign['runs']} runs: "
+                + ("-" if value is None else f"{value:.4f}") + f" [{lo:.4f}, {hi:.4f}]")
+
+    spec = campaign["spec"]
+    rows = [("runs", f"{campaign['runs']} of {campaign['runs_requested']} requested"
+             + ("" if campaign["complete"] else " (incomplete: dcdc campaign ... --resume)")),
+            ("plan", f"{campaign['plan']['source']} ({campaign['plan']['agents']} agents, "
+                     f"digest {campaign['plan']['digest'][:12]})"),
+            ("profile, seed", f"{spec['profile']}, {spec['seed']}"),
+            (f"P(delta = {campaign['delta_m']:g} m exceeded), {100 * campaign['confidence']:g}% CI",
+             p("delta_exceeded")),
+            (f"P(separation 2 epsilon = {campaign['two_epsilon_m']:g} m broken), "
+             f"{100 * campaign['confidence']:g}% CI", p("separation_broken")),
+            ("P(a rotor saturated)", p("saturated"))]
+    if campaign.get("p_obstacle_hit") is not None:
+        rows.append(("P(an obstacle hit)", p("obstacle_hit")))
+    rows += [(f"disturbances.{k}", v) for k, v in spec["disturbances"].items()]
+    ff = campaign["first_failure"]
+    rows.append(("what failed first", f"delta {ff['delta']} (after a rotor failure of that agent "
+                                      f"{ff['after_rotor_failure']}), separation {ff['separation']}, "
+                                      f"nothing {ff['none']}"))
+    quantiles = [("max tracking error (m)", campaign["max_tracking_error_m"]),
+                 ("min distance (m)", campaign["min_distance_m"])]
+    if campaign.get("min_obstacle_clearance_m"):
+        quantiles.append(("min obstacle clearance (m)", campaign["min_obstacle_clearance_m"]))
+    keys = list((campaign["max_tracking_error_m"] or {}).get("quantiles", {}))
+    qtable = ('<table class="grid"><tr><th>quantile</th>' + "".join(f"<th>{html.escape(k)}</th>" for k in keys)
+              + "</tr>" + "".join(
+                  f"<tr><th>{html.escape(name)}</th>" + "".join(
+                      f"<td>{html.escape(_fmt(block['quantiles'].get(k)))}</td>" for k in keys) + "</tr>"
+                  for name, block in quantiles) + "</table>")
+    source = campaign["plan"]["source"]
+    worst = ""
+    for what, runs in (("largest tracking error", campaign["worst_runs"]["max_tracking_error"]),
+                       ("closest vehicles", campaign["worst_runs"]["min_distance"])):
+        body = "".join(
+            f"<tr><td>{r['run']}</td><td>{r['seed']}</td><td>{html.escape(_fmt(r['max_tracking_error_m']))}"
+            f" (agent {r['max_tracking_error_agent']})</td><td>{html.escape(_fmt(r['min_distance_m']))}"
+            f" ({html.escape(_fmt(r['min_distance_pair']))})</td>"
+            f"<td>{html.escape(describe_first_failure(r['first_failure']))}</td>"
+            f"<td>{r['drawn']['wind_heading_deg']:.0f}&deg;, {len(r['drawn']['rotor_failures'])} rotor "
+            f"failures</td></tr>" for r in runs)
+        worst += (f"<h3>Worst runs: {what}</h3><table class=\"grid\"><tr><th>run</th><th>seed</th>"
+                  "<th>max tracking error (m)</th><th>min distance (m)</th><th>first failure</th>"
+                  f"<th>wind heading, failures</th></tr>{body}</table>")
+    figures = ('<div class="pair">'
+               + _img(figures_dir / "campaign_tracking_error.png", "max tracking error of each run against delta")
+               + _img(figures_dir / "campaign_min_distance.png", "closest vehicles of each run against 2 epsilon")
+               + "</div>" + _img(figures_dir / "campaign_agents.png", "how often each agent left delta"))
+    return ('<section id="campaign"><h2>Robustness campaign</h2>'
+            f"<p class=\"small\">{campaign['runs']} closed-loop flights of the plan, each under disturbances "
+            "drawn from its own seed; the intervals are exact (Clopper-Pearson). Fly run K again alone: "
+            f"<code>dcdc campaign {html.escape(source)} -o DIR --seed {spec['seed']} ... --only K</code> "
+            "with this campaign's options.</p>"
+            + _table(rows) + "<h3>Quantiles over the runs</h3>" + qtable + worst + figures + "</section>")
+
+
+def campaign_headline(campaign: dict[str, Any]) -> dict[str, Any]:
+    """The summary of a folder that holds a campaign and no run summary."""
+    return {"campaign runs": campaign["runs"], "complete": campaign["complete"],
+            "profile": campaign["spec"]["profile"], "delta_m": campaign["delta_m"],
+            "p_delta_exceeded": campaign["p_delta_exceeded"], "p_delta_exceeded_ci": campaign["p_delta_exceeded_ci"],
+            "p_separation_broken": campaign["p_separation_broken"],
+            "p_separation_broken_ci": campaign["p_separation_broken_ci"]}
+
+
 # ---------------------------------------------------------------- the report
 
 def write_report(out_dir: str | FilePath, summary: dict | None = None,
@@ -486,8 +562,11 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
     ids = list(team.agent_ids)
     if agent is None:
         agent = 6 if 6 in ids else ids[-1]
+    campaign = _read_json(out_dir / "campaign.json")
     if summary is None:
         summary = _read_json(out_dir / "summary.json")
+    if summary is None and campaign is not None:
+        summary = campaign_headline(campaign)
     certificate = _read_json(out_dir / "certificate.json")
     bounds = _read_json(out_dir / "bounds.json") or {}
     figures_dir = out_dir / "figures"
@@ -559,8 +638,8 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
                          if flight is not None and flight.t.size else None)
     data = {"scenario": plan.scenario.name, "t0": plan.t0, "tf": plan.tf,
             "closest_pairs": pairs, "animation": anim,
-            "certificate": certificate, "bounds": bounds, "summary": summary}
-    data_json = json.dumps(_jsonable(data), separators=(",", ":"), allow_nan=False)
+            "certificate": certificate, "bounds": bounds, "summary": summary, "campaign": campaign}
+    data_json = json.dumps(jsonable(data), separators=(",", ":"), allow_nan=False)
     data_json = data_json.replace("</", "<\\/")
 
     verdicts = (
@@ -642,12 +721,15 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
         + _img(sim_figs.get(f"quad{agent}_rotors.png"), f"simulation: quadcopter {agent} rotor speeds (Fig. 7)")
         + "</div><p class=\"small\">The flight log has no thrust or rotor speeds.</p></section>")
 
+    if campaign is not None:
+        sections.append(_campaign_section(campaign, figures_dir))
     title = f"dcdc report: {plan.scenario.name}"
     page = (_TEMPLATE.replace("%TITLE%", html.escape(title))
             .replace("%CSS%", _CSS)
             .replace("%HEADER%", f"<h1>{html.escape(title)}</h1><p>{html.escape(plan.scenario.description)}"
                                  f" &mdash; {len(ids)} agents, t in [{plan.t0:g}, {plan.tf:g}] s</p>")
             .replace("%SECTIONS%", "\n".join(sections))
+            .replace("%NAV_EXTRA%", ' <a href="#campaign">campaign</a>' if campaign is not None else "")
             .replace("%DATA%", data_json)
             .replace("%JS%", _JS))
     target = FilePath(output) if output is not None else out_dir / "report.html"
@@ -662,7 +744,7 @@ _TEMPLATE = """<!DOCTYPE html>
 <title>%TITLE%</title><style>%CSS%</style></head>
 <body><header>%HEADER%<div id="status" data-status="pending">script not run</div></header>
 <nav><a href="#summary">summary</a> <a href="#view3d">3-D view</a> <a href="#team">team</a>
-<a href="#weights">weights</a> <a href="#certificate">certificates</a> <a href="#figures">figures</a></nav>
+<a href="#weights">weights</a> <a href="#certificate">certificates</a> <a href="#figures">figures</a>%NAV_EXTRA%</nav>
 <main>
 %SECTIONS%
 </main>

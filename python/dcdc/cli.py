@@ -473,10 +473,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     wind = {"gust_mps": args.wind_gust} if args.wind_gust else None
     if args.wind_mean:
         wind = dict(wind or {}, mean_mps=args.wind_mean)
-    noise = None
-    if args.noise_position or args.noise_velocity:
-        noise = {"position_std_m": args.noise_position, "velocity_std_mps": args.noise_velocity,
-                 "seed": args.seed}
+    # The seed also draws the gusts' phases: passed with or without noise.
+    noise = {"position_std_m": args.noise_position, "velocity_std_mps": args.noise_velocity,
+             "seed": args.seed}
     failures = [_parse_event(s, "--fail-rotor", 3) for s in args.fail_rotor]
     losses = [_parse_event(s, "--lose", 2) for s in args.lose]
     from .profiles import profile as make_profile
@@ -1044,7 +1043,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mean wind, m/s ENU")
     p.add_argument("--noise-position", type=float, default=0.0, metavar="M", help="position noise std, m")
     p.add_argument("--noise-velocity", type=float, default=0.0, metavar="MPS", help="velocity noise std, m/s")
-    p.add_argument("--seed", type=int, default=0, help="noise and gust seed")
+    p.add_argument("--seed", type=int, default=0, help="seed of the noise and the gusts' phases (default 0)")
     p.add_argument("--fail-rotor", action="append", default=[], metavar="ID:ROTOR:TIME[:EFF]",
                    help="agent ID's rotor 1..4 keeps EFF (default 0) of its thrust from TIME s; repeatable")
     p.add_argument("--lose", action="append", default=[], metavar="ID:TIME",

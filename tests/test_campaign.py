@@ -3,8 +3,9 @@ dask.distributed LocalCluster of two worker processes: a small campaign
 completes; the same seeds give the same aggregates; a worker killed in the
 middle has its runs retried and the campaign completes with the same
 records; --resume after an interruption (and a torn last line) computes
-only what was missing. Small team (the paper's 16 agents), an 8 s plan,
-a dozen runs."""
+only what was missing; `dcdc campaign` on its own LocalCluster writes a
+report whose campaign section opens in headless Chromium. Small team (the
+paper's 16 agents), an 8 s plan, a dozen runs."""
 
 import json
 import os
@@ -260,6 +261,11 @@ def test_cli_campaign_on_its_own_local_cluster(plan_path, tmp_path, run_dcdc):
     page = (out / "report.html").read_text()
     assert 'id="campaign"' in page and "Robustness campaign" in page
     assert page.count("data:image/png;base64") >= 3
+    from test_report import chromium_path, load_in_browser
+
+    if chromium_path():  # the page, campaign data embedded, opens and its script runs cleanly
+        seen = load_in_browser(chromium_path(), out / "report.html", tmp_path / "browser")
+        assert seen["status"] == "ok" and seen["console"] == [], seen
     worst = result["worst_runs"]["max_tracking_error"][0]["run"]
     r = run_dcdc("campaign", *common, "--only", str(worst), "--json")
     assert r.returncode == 0, r.stderr

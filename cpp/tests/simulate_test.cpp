@@ -19,6 +19,14 @@ class PaperSim : public ::testing::Test {
       : deformation_(std::make_shared<Team>(PaperTeamSpec()),
                      std::make_shared<EllipsePath>(100, 80, 60, Eigen::Vector3d(0, 0, 10), 0, 60),
                      BSplineBasis::Uniform(5, 16, 0, 60)) {}
+  // A short run that keeps the metrics only: no records, no settling.
+  static SimulationOptions MetricsOnly(double duration_s) {
+    SimulationOptions options;
+    options.duration_s = duration_s;
+    options.record_rate_hz = 0;
+    options.settle_s = 0.0;
+    return options;
+  }
   Deformation deformation_;
 };
 
@@ -95,10 +103,7 @@ TEST_F(PaperSim, DisturbancesAreDeterministicAndReported) {
 }
 
 TEST_F(PaperSim, SetpointLinkHoldsTheLastUpdateAndLosesUpdatesAtItsRate) {
-  SimulationOptions options;
-  options.duration_s = 4.0;
-  options.record_rate_hz = 0;
-  options.settle_s = 0.0;
+  SimulationOptions options = MetricsOnly(4.0);
   const Eigen::VectorXd params = deformation_.ReferenceParameters();
   const SimulationResult onboard = Simulate(deformation_, params, options);
   EXPECT_EQ(onboard.setpoint_updates, 0);
@@ -135,10 +140,7 @@ TEST_F(PaperSim, SetpointLinkHoldsTheLastUpdateAndLosesUpdatesAtItsRate) {
 }
 
 TEST_F(PaperSim, ReportsWhenEachAssumptionFirstBroke) {
-  SimulationOptions options;
-  options.duration_s = 3.0;
-  options.record_rate_hz = 0;
-  options.settle_s = 0.0;
+  SimulationOptions options = MetricsOnly(3.0);
   const Eigen::VectorXd params = deformation_.ReferenceParameters();
   const SimulationResult clean = Simulate(deformation_, params, options);
   EXPECT_TRUE(std::isnan(clean.first_delta_exceeded_time_s));

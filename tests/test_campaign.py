@@ -144,7 +144,7 @@ def test_the_same_seeds_give_the_same_aggregates(plan_path, cluster, reference, 
     first = records(out)
     assert {k: stable(r) for k, r in records(tmp_path / "b").items()} == {k: stable(r) for k, r in first.items()}
     # Run k alone (what --only k flies) is the campaign's run k.
-    plan, resolved, _ = c.prepare(str(plan_path), out, SPEC, write=False)
+    plan, resolved, *_ = c.prepare(str(plan_path), out, SPEC, write=False)
     alone, _ = c.run_record(plan, resolved, 5)
     assert stable(json.loads(json.dumps(alone))) == stable(first[5])
     # Another seed, other flights.
@@ -223,7 +223,8 @@ def test_resume_after_an_interruption_recomputes_nothing(plan_path, cluster, ref
     assert c.run_campaign(str(plan_path), out, RUNS, SPEC, resume=True)["timing"]["computed"] == 0
 
 
-def test_bad_input_is_named(plan_path, tmp_path, capsys):
+def test_bad_input_is_named(plan_path, tmp_path, capsys, monkeypatch):
+    from dcdc.campaign import cluster
     from dcdc.cli import main
 
     def run(*args):
@@ -246,7 +247,11 @@ def test_bad_input_is_named(plan_path, tmp_path, capsys):
     (tmp_path / "full" / "notes.txt").write_text("mine")
     code, err = run(plan, "--runs", "3", "-o", str(tmp_path / "full"))
     assert code == 2 and "not empty" in err
-    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()  # nothing written
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 1.0)
+    code, err = run(plan, "--runs", "3", "-o", str(tmp_path / "z"), "--scheduler", "tcp://127.0.0.1:9")
+    assert code == 2 and "--scheduler tcp://127.0.0.1:9: cannot connect" in err
+    for name in "xyz":  # nothing written
+        assert not (tmp_path / name).exists(), name
 
 
 def test_cli_campaign_on_its_own_local_cluster(plan_path, tmp_path, run_dcdc):

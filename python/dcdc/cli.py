@@ -748,7 +748,7 @@ def _campaign_only(args: argparse.Namespace, spec) -> int:
 
     if args.only < 0 or (args.runs is not None and args.only >= args.runs):
         raise UsageError(f"--only {args.only}: runs are numbered 0..{(args.runs or 1) - 1}")
-    plan, resolved, _ = c.prepare(args.source, args.output, spec, write=False)
+    plan, resolved, *_ = c.prepare(args.source, args.output, spec, write=False)
     duration = plan.tf - plan.t0
     rate = min(50.0, max(0.5, SIM_RECORD_SAMPLES / (len(plan.agent_ids) * max(duration, 1e-9))))
     print(f"flying run {args.only} of the campaign (seed {spec.seed}) alone...", file=sys.stderr)

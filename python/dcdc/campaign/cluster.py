@@ -21,13 +21,15 @@ from ..plan import Plan
 from ..report import jsonable
 from .spec import CampaignError, CampaignSpec, plan_digest, run_record
 from .stats import aggregate, write_figures
-from .store import AGGREGATE_FILE, FORMAT, RUNS_FILE, _append_runs, _write_json, prepare, read_runs
+from .store import (AGGREGATE_FILE, FORMAT, RUNS_FILE, SPEC_FILE, _append_runs, _write_json, begin, prepare,
+                    read_runs)
 
 # Batching: a task holds runs worth about this much wall time (at the rate
 # below), and there are at least this many tasks per worker.
 TASK_TARGET_S = 5.0
 TASKS_PER_WORKER = 4
 VEHICLE_STEPS_PER_S = 2.0e6  # one core, bench/RESULTS.md (sim_bench)
+CONNECT_TIMEOUT_S = 20.0  # --scheduler: how long to try to reach it
 
 
 class CampaignIncomplete(RuntimeError):
@@ -110,7 +112,7 @@ class _Cluster:
         self.cluster = None
         if scheduler:
             try:
-                self.client = Client(scheduler, timeout="20s")
+                self.client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
             except (OSError, TimeoutError, ValueError) as error:
                 raise CampaignError(f"--scheduler {scheduler}: cannot connect: {error}") from None
             self.label = scheduler
@@ -172,7 +174,7 @@ def run_campaign(source: str | os.PathLike | Plan, out_dir: str | os.PathLike, r
         raise CampaignError(f"--workers {workers!r}: must be a positive integer")
     say = echo or (lambda text: None)
     out = FilePath(out_dir)
-    plan, resolved, content = prepare(source, out, spec, resume=resume)
+    plan, resolved, content, started_before = prepare(source, out, spec, resume=resume)
     runs_path = out / RUNS_FILE
     records = {k: r for k, r in read_runs(runs_path).items() if k < runs}
     missing = [k for k in range(runs) if k not in records]
@@ -190,6 +192,8 @@ def run_campaign(source: str | os.PathLike | Plan, out_dir: str | os.PathLike, r
             else:
                 active, label = client, str(getattr(client.scheduler, "address", "the given client"))
             info["cluster_start_s"] = round(time.monotonic() - started, 3)
+            if not started_before:  # only now: an unreachable scheduler leaves DIR as it was
+                begin(out, plan, content)
             n_workers = max(1, len(active.scheduler_info()["workers"]))
             size = batch or batch_size(plan, resolved, len(missing), n_workers)
             info.update(scheduler=label, workers=n_workers, batch=size)
@@ -203,6 +207,8 @@ def run_campaign(source: str | os.PathLike | Plan, out_dir: str | os.PathLike, r
             if own is not None:
                 own.close()
     seconds = time.monotonic() - started
+    if interrupted and not (out / SPEC_FILE).exists():  # before the campaign began: nothing to sum up
+        raise KeyboardInterrupt
     result = _finish(out, plan, content, records, runs, info, seconds, complete=not interrupted and not failures)
     if interrupted:
         raise KeyboardInterrupt

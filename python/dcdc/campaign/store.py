@@ -93,12 +93,13 @@ def _spec_differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") ->
 
 
 def prepare(source: str | os.PathLike | Plan, out_dir: str | os.PathLike, spec: CampaignSpec,
-            resume: bool = False, write: bool = True) -> tuple[Plan, CampaignSpec, dict[str, Any]]:
-    """Check the spec, load the plan and make DIR ready: a new campaign needs
-    DIR new or empty; `resume` needs DIR's spec and plan to match (a
-    scenario is not refitted: DIR's plan of it is used). Returns (plan,
-    resolved spec, the spec file's content). `write` False (``--only``)
-    reads DIR but writes nothing."""
+            resume: bool = False, write: bool = True) -> tuple[Plan, CampaignSpec, dict[str, Any], bool]:
+    """Check the spec, load the plan and check DIR: a new campaign needs DIR
+    new or empty; `resume` needs DIR's spec and plan to match (a scenario is
+    not refitted: DIR's plan of it is used). Writes nothing (:func:`begin`
+    does). Returns (plan, resolved spec, the spec file's content, whether
+    DIR holds the campaign already). `write` False (``--only``) skips the
+    checks of a campaign to come."""
     spec.check()
     out = FilePath(out_dir)
     spec_path = out / SPEC_FILE
@@ -146,12 +147,15 @@ def prepare(source: str | os.PathLike | Plan, out_dir: str | os.PathLike, spec: 
             raise CampaignError(f"{spec_path}: this call's campaign differs from the one in {out}: "
                                 + "; ".join(differences))
         content = existing
-    elif write:
-        out.mkdir(parents=True, exist_ok=True)
-        plan.save(out / "plan.npz")
-        cert = plan.certify()
-        _write_json(out / "certificate.json", jsonable(cert))
-        _write_json(spec_path, content)
-    return plan, resolved, content
+    return plan, resolved, content, existing is not None
+
+
+def begin(out: FilePath, plan: Plan, content: dict[str, Any]) -> None:
+    """Write a new campaign's plan.npz, certificate.json (the plan
+    certificate) and campaign-spec.json into `out`."""
+    out.mkdir(parents=True, exist_ok=True)
+    plan.save(out / "plan.npz")
+    _write_json(out / "certificate.json", jsonable(plan.certify()))
+    _write_json(out / SPEC_FILE, content)
 
 

@@ -205,3 +205,33 @@ def test_examples_fit_around_their_obstacles_and_certify(name):
     distance, _, depth = _brute(plan, 0.01)
     margin = scenario.delta_m + scenario.epsilon_m
     assert distance - margin >= cert["obstacle_clearance_lower_bound_m"] - 1e-9
+
+
+def test_repair_refits_a_plan_that_hits_an_obstacle_until_it_clears():
+    # gap.toml with a penalty too weak to keep the margin: the first fit hits the
+    # wall's window edges, the repair's larger buffer and weight clear them.
+    text = (EXAMPLES / "gap.toml").read_text().replace("obstacle_weight = 100.0", "obstacle_weight = 0.001")
+    scenario = load_scenario_text(text, "weak.toml")
+    first = dcdc.fit_plan(scenario).certify()
+    assert first["clearance_lower_bound_m"] > first["required_m"] and not first["obstacles_ok"]
+    plan = dcdc.fit_plan(scenario, certify="repair")
+    record = plan.report["certification"]
+    assert record["action"].startswith("repaired: refitted"), record
+    assert plan.certify()["safe"]
+    with pytest.raises(dcdc.bounds.PlanNotCertified, match="obstacle clearance"):
+        dcdc.fit_plan(scenario, certify="reject")
+
+
+def test_flown_clearance_counts_a_hit_and_skips_missing_samples():
+    scenario = load_scenario(EXAMPLES / "gap.toml")
+    wall = scenario.obstacles[0]
+    t = np.array([0.0, 1.0, 2.0])
+    positions = np.array([[[-100.0, 30.0, 10.0], [np.nan, np.nan, np.nan]],
+                          [[-96.0, 0.0, 10.0], [-130.0, 0.0, 10.0]],   # in the window; in the wall
+                          [[-96.0, -30.0, 10.0], [np.nan, np.nan, np.nan]]])
+    out = ob.flown_clearance(scenario.obstacles, None, t, positions, [1, 2], 0.3)
+    assert not out["obstacles_clear"]
+    assert out["min_obstacle_clearance_agent"] == 2 and out["min_obstacle_clearance_time_s"] == 1.0
+    assert out["min_obstacle_clearance_m"] == pytest.approx(wall.distance(positions[1, 1]) - 0.3)
+    clear = ob.flown_clearance(scenario.obstacles, None, t, positions[:, :1], [1], 0.3)
+    assert clear["obstacles_clear"] and clear["min_obstacle_clearance_m"] == pytest.approx(5.0 - 0.3)

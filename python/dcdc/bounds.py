@@ -190,8 +190,48 @@ class PlanNotCertified(RuntimeError):
 
 def _summary(cert: dict[str, Any]) -> dict[str, Any]:
     keys = ("safe", "clearance_lower_bound_m", "required_m", "worst_pair", "worst_time_s",
-            "containment_ok")
-    return {k: cert[k] for k in keys}
+            "containment_ok", "obstacles_ok", "obstacle_clearance_lower_bound_m", "worst_obstacle",
+            "worst_obstacle_agent", "worst_obstacle_time_s", "geofence_ok", "geofence_clearance_lower_bound_m")
+    return {k: cert.get(k) for k in keys}
+
+
+# The obstacle repair: refits with the penalty's buffer grown by the
+# shortfall and its weight ten times, at most this many times.
+OBSTACLE_REPAIRS = 3
+
+
+def _repair_obstacles(plan, cert: dict[str, Any], record: dict[str, Any], fit):
+    """'repair' for a plan whose pairs certify but whose obstacle or
+    geofence clearance does not: refit from it with a larger margin and a
+    heavier penalty until it certifies (OBSTACLE_REPAIRS times at most)."""
+    from .scenario import OBSTACLE_FIT_DEFAULTS, scenario_from_data
+
+    record["first_certificate"] = record.pop("certificate")
+    current, scenario = plan, plan.scenario
+    for attempt in range(1, OBSTACLE_REPAIRS + 1):
+        short = -min(v for v in (cert["obstacle_clearance_lower_bound_m"],
+                                 cert["geofence_clearance_lower_bound_m"]) if v is not None)
+        data = copy.deepcopy(scenario.data)
+        fit_table = {**OBSTACLE_FIT_DEFAULTS, **data["fit"]}
+        fit_table["obstacle_buffer"] = fit_table["obstacle_buffer"] + max(short, 0.0) + 0.25
+        fit_table["obstacle_weight"] = min(fit_table["obstacle_weight"] * 10.0, 1e6)
+        data["fit"] = fit_table
+        scenario = scenario_from_data(data, f"{plan.scenario.source} (obstacle repair {attempt})")
+        current = fit(scenario, current.params)
+        cert = current.certify()
+        if cert["safe"]:
+            record["certificate"] = _summary(cert)
+            record["action"] = (f"repaired: refitted {attempt} time(s) with the obstacle buffer raised to "
+                                f"{fit_table['obstacle_buffer']:.3f} m and weight {fit_table['obstacle_weight']:g}")
+            current.report["certification"] = record
+            return current
+    record["certificate"] = _summary(cert)
+    record["action"] = "repair failed"
+    current.report["certification"] = record
+    raise PlanNotCertified(
+        f"plan of '{plan.scenario.name}' is not certified: obstacle clearance "
+        f"{cert['obstacle_clearance_lower_bound_m']} m, geofence {cert['geofence_clearance_lower_bound_m']} m "
+        f"beyond delta + epsilon after {OBSTACLE_REPAIRS} refits with a larger margin", current, cert)
 
 
 def certify_fitted(plan, policy: str, fit):
@@ -215,10 +255,18 @@ def certify_fitted(plan, policy: str, fit):
         record["action"] = "not certified (reported only)"
         plan.report["certification"] = record
         return plan
+    pairs_ok = cert["clearance_lower_bound_m"] > cert["required_m"] and cert["containment_ok"]
+    if pairs_ok and policy == "repair":
+        return _repair_obstacles(plan, cert, record, fit)
     a, b = cert["worst_pair"]
     problem = (f"plan of '{plan.scenario.name}' is not certified: guaranteed clearance "
                f"{cert['clearance_lower_bound_m']:.4f} m <= required {cert['required_m']:g} m "
                f"(agents {a} and {b} near t = {cert['worst_time_s']:.2f} s)")
+    if pairs_ok:
+        problem = (f"plan of '{plan.scenario.name}' is not certified: obstacle clearance "
+                   f"{cert['obstacle_clearance_lower_bound_m']} m (agent {cert['worst_obstacle_agent']}, "
+                   f"obstacle {cert['worst_obstacle']}), geofence {cert['geofence_clearance_lower_bound_m']} m "
+                   "beyond delta + epsilon")
     if policy == "reject":
         record["action"] = "rejected"
         plan.report["certification"] = record

@@ -437,6 +437,7 @@ def flown_clearance(obstacles: Sequence[Obstacle], geofence: Geofence | None, t:
             if not active.any():
                 continue
             gap = o.distance(positions[active]) - epsilon_m
+            gap = np.where(np.isnan(gap), np.inf, gap)  # a flight's missing samples
             k = np.unravel_index(int(np.argmin(gap)), gap.shape)
             if gap[k] < best:
                 best = float(gap[k])
@@ -448,6 +449,7 @@ def flown_clearance(obstacles: Sequence[Obstacle], geofence: Geofence | None, t:
         out["obstacles_clear"] = bool(where is None or best > 0)
     if geofence is not None:
         depth = geofence.depth(positions) - epsilon_m
+        depth = np.where(np.isnan(depth), np.inf, depth)
         k = np.unravel_index(int(np.argmin(depth)), depth.shape)
         out["min_geofence_depth_m"] = float(depth[k])
         out["min_geofence_depth_agent"] = int(agent_ids[k[1]])

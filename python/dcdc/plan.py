@@ -236,11 +236,12 @@ def fit_plan(scenario: Scenario, method: str = "ceres", start: str | np.ndarray 
     else:
         initial = np.asarray(start, dtype=float)
     if method == "ceres":
-        options = options or scenario.fit_options()
-        problem = options.is_valid(d)
+        # A refit (below) builds its own options from its scenario unless the caller gave some.
+        used = options or scenario.fit_options()
+        problem = used.is_valid(d)
         if problem:
             raise ScenarioError(f"{scenario.source}: [fit]: {problem}")
-        report = _core.fit(d, initial, options, progress)
+        report = _core.fit(d, initial, used, progress)
     elif method == "sgd":
         baseline = _core.BaselineOptions()
         baseline.epochs = epochs

@@ -357,15 +357,23 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     if fly_plan and cert["safe"] and summary["predicted_within_delta"]:
         def fly_stage():
             try:
-                return fly(out / "plan.npz", out / "flight.npz", out / "flight.json", echo=echo,
-                           speed=fly_speed)
+                flown = fly(out / "plan.npz", out / "flight.npz", out / "flight.json", echo=echo,
+                            speed=fly_speed)
             except FlightError as error:
                 echo(f"  flight failed: {error}")
                 return {"ok": False, "error": str(error)}
+            if (scenario.obstacles or scenario.geofence is not None) and (out / "flight.npz").exists():
+                flown.update(_flight_clearance(out / "flight.npz", load_plan(out / "plan.npz"), scenario, echo))
+                flown["ok"] = bool(flown.get("ok") and flown.get("obstacles_clear", True)
+                                   and flown.get("inside_geofence", True))
+                write_json(out / "flight.json", flown)
+            return flown
 
         flight = stages("fly", "dcdc-sitl harness + dcdc-mavlink bridge on loopback UDP", fly_stage)
         summary.update(flight_max_tracking_error_m=flight.get("max_tracking_error_m"),
                        flight_min_distance_m=flight.get("min_distance_m"),
+                       flight_min_obstacle_clearance_m=flight.get("min_obstacle_clearance_m"),
+                       flight_min_geofence_depth_m=flight.get("min_geofence_depth_m"),
                        flight_ok=bool(flight.get("ok")))
         if flight.get("error"):
             summary["flight_error"] = flight["error"]
@@ -391,6 +399,25 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     summary["seconds_per_stage"] = stages.seconds
     write_json(out / "summary.json", summary)
     return summary
+
+
+def _flight_clearance(log_path: FilePath, plan, scenario: Scenario, echo) -> dict[str, Any]:
+    """What the flown vehicles kept from the obstacles and the geofence, from
+    the flight log's plan phase (dcdc.obstacles.flown_clearance)."""
+    from .obstacles import flown_clearance
+    from .report import Flight
+
+    flight = Flight(FilePath(log_path), plan)
+    out = flown_clearance(scenario.obstacles, scenario.geofence, flight.t, flight.actual, flight.agent_ids,
+                          scenario.epsilon_m)
+    if out.get("min_obstacle_clearance_m") is not None:
+        echo(f"  obstacles: every flown vehicle's box kept >= {out['min_obstacle_clearance_m']:.3f} m from "
+             f"them (agent {out['min_obstacle_clearance_agent']}, t = {out['min_obstacle_clearance_time_s']:.2f} s)"
+             f"{'' if out['obstacles_clear'] else ': HIT'}")
+    if "inside_geofence" in out:
+        echo(f"  geofence: every flown vehicle's box stayed >= {out['min_geofence_depth_m']:.3f} m inside"
+             f"{'' if out['inside_geofence'] else ': BREACHED'}")
+    return out
 
 
 def _why_not_flown(fly_plan: bool, cert: dict, summary: dict, scenario: Scenario) -> str:
@@ -430,11 +457,12 @@ def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]
     ]
     if summary.get("obstacle_clearance_lower_bound_m") is not None:
         lines.append(f"  obstacle clearance    {fmt(summary['obstacle_clearance_lower_bound_m'])} m beyond "
-                     f"delta + epsilon (certified); simulated {fmt(summary['sim_min_obstacle_clearance_m'], '.3f')} m "
-                     "beyond epsilon")
+                     f"delta + epsilon (certified); simulated {fmt(summary['sim_min_obstacle_clearance_m'], '.3f')} m, "
+                     f"flown {fmt(summary.get('flight_min_obstacle_clearance_m'), '.3f')} m beyond epsilon")
     if summary.get("geofence_clearance_lower_bound_m") is not None:
         lines.append(f"  geofence depth        {fmt(summary['geofence_clearance_lower_bound_m'])} m beyond "
-                     f"delta + epsilon (certified); simulated {fmt(summary['sim_min_geofence_depth_m'], '.3f')} m")
+                     f"delta + epsilon (certified); simulated {fmt(summary['sim_min_geofence_depth_m'], '.3f')} m"
+                     f"; flown {fmt(summary.get('flight_min_geofence_depth_m'), '.3f')} m")
     if summary.get("flight_skipped"):
         lines.append(f"  MAVLink flight        skipped ({summary['flight_skipped']})")
     else:

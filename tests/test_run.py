@@ -27,6 +27,9 @@ def test_examples_run_without_flight(run_dcdc, tmp_path, example):
     assert summary["clearance_lower_bound_m"] > summary["required_m"]
     assert summary["sim_max_tracking_error_m"] <= summary["delta_m"]
     assert summary["flight_max_tracking_error_m"] is None
+    if example == "gap.toml":  # a wall with a window: certified clear and measured clear
+        assert summary["obstacle_clearance_lower_bound_m"] > 0
+        assert summary["sim_min_obstacle_clearance_m"] > summary["obstacle_clearance_lower_bound_m"]
     for name in ("plan.npz", "certificate.json", "bounds.json", "simulation.npz", "summary.json"):
         assert (out / name).exists(), name
     assert list((out / "figures").glob("*.png"))

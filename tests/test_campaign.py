@@ -277,3 +277,22 @@ def test_cli_campaign_on_its_own_local_cluster(plan_path, tmp_path, run_dcdc):
     alone = json.loads(r.stdout)
     assert alone["matches_campaign_record"] is True and alone["run"] == worst
     assert (out / f"run-{worst}.npz").exists()
+
+
+def test_a_run_measures_the_obstacle_clearance_of_a_scenario_with_obstacles():
+    # gap.toml's wall, on the plan fitted around it: each run records positions
+    # and reports the smallest clearance of a vehicle's box to the wall.
+    from pathlib import Path
+
+    import dcdc
+
+    scenario = dcdc.load_scenario(Path(__file__).resolve().parent.parent / "examples" / "gap.toml")
+    plan = dcdc.fit_plan(scenario)
+    resolved = c.CampaignSpec(c.Disturbances(wind_mean_mps=1.0, wind_gust_mps=0.5), seed=2,
+                              settle_s=1.0).resolved(plan)
+    record, result = c.run_record(plan, resolved, 0)
+    clearance = record["min_obstacle_clearance_m"]
+    assert clearance is not None and clearance == result.summary["min_obstacle_clearance_m"]
+    # In this light wind every vehicle keeps well within delta of a plan certified clear.
+    assert clearance > 0
+    assert c.obstacle_clearance(plan, {"min_obstacle_clearance_m": None}) is None

@@ -235,6 +235,9 @@ def _finite_or_none(value: Any) -> float | None:
     return float(value) if value is not None and math.isfinite(value) else None
 
 
+OBSTACLE_RECORD_HZ = 50.0
+
+
 def run_record(plan: Plan, spec: CampaignSpec, run: int, record_rate_hz: float = 0.0):
     """Fly run `run` of the campaign (spec resolved); returns (record, result).
     The record is what runs.jsonl keeps (see docs/guide.md); result the
@@ -242,6 +245,10 @@ def run_record(plan: Plan, spec: CampaignSpec, run: int, record_rate_hz: float =
     from ..simulate import simulate
 
     drawn = draw_run(plan, spec, run)
+    if plan.scenario.obstacles or plan.scenario.geofence is not None:
+        # The obstacle clearance is measured on recorded positions
+        # (dcdc.obstacles.flown_clearance): at least 50 Hz, 0.2 m apart at 10 m/s.
+        record_rate_hz = max(record_rate_hz, OBSTACLE_RECORD_HZ)
     result = simulate(plan, record_rate_hz=record_rate_hz, **drawn["simulate"])
     s = result.summary
     failures = drawn["drawn"]["rotor_failures"]

@@ -488,7 +488,6 @@ class Harness:
             return
         link.peer = addr
         now = self.now()
-        pending = self._pending_setpoints
         for msg in msgs:
             mid = msg.get_msgId()
             if mid == SETPOINT.id:  # a RawFrame: decoded with the others, in order (below)
@@ -499,9 +498,10 @@ class Harness:
                     continue
                 for i in self._targets(link, target):
                     if not self.vehicles[i].silent:
-                        pending.append((i, payload, now))
+                        # (self's list, not a local: applying replaces it)
+                        self._pending_setpoints.append((i, payload, now))
                 continue
-            if pending:  # what came before this message is applied before it
+            if self._pending_setpoints:  # what came before this message is applied before it
                 self._apply_setpoints()
             if mid == 111:
                 self._timesync(link, msg, now)
@@ -517,7 +517,6 @@ class Harness:
                 v.handle(msg, now, self.state["position"][i], float(self.yaw[i]),
                          bool(self.state["on_ground"][i]), self)
                 self._refresh(i, now, 0.0)
-        self._apply_setpoints()  # (a datagram's are applied when it is read, as one at a time were)
 
     def _targets(self, link, target: int):
         """The vehicles a message for system `target` on `link` is for:
@@ -534,9 +533,14 @@ class Harness:
     def _apply_setpoints(self) -> None:
         """The setpoints received since the last call, decoded and checked at
         once (vehicle.check_setpoints), each at the time it arrived, in the
-        order they came: as Vehicle.handle takes them one at a time. A
-        datagram's setpoints are applied at the end of the datagram, or
-        before the first other message in it."""
+        order they came: as Vehicle.handle takes them one at a time.
+
+        They wait here until something could see them: before the next other
+        message is handled (in a datagram or after it), and before the
+        physics (:meth:`_advance`). Nothing else reads a vehicle's target,
+        and the bank's state does not change while they wait, so applying a
+        lockstep round's thousand setpoints at once is applying each as it
+        came — in one call instead of one per datagram."""
         pending = self._pending_setpoints
         if not pending:
             return
@@ -986,6 +990,8 @@ class Harness:
     # ------------------------------------------------------------ reporting
     def report(self) -> dict:
         """Counters: datagrams, decode problems, rejected setpoints, physics."""
+        if self._started:
+            self._apply_setpoints()  # (received, not yet applied: counted all the same)
         decode: Counter[str] = Counter()
         bad = 0
         for link in self.links:

@@ -990,8 +990,6 @@ class Harness:
     # ------------------------------------------------------------ reporting
     def report(self) -> dict:
         """Counters: datagrams, decode problems, rejected setpoints, physics."""
-        if self._started:
-            self._apply_setpoints()  # (received, not yet applied: counted all the same)
         decode: Counter[str] = Counter()
         bad = 0
         for link in self.links:

@@ -106,3 +106,77 @@ def test_frames_are_pymavlinks_byte_for_byte():
     one = [Packer(s, 1) for s in range(1, 6)]
     assert batch == [one[s].pack(T(*(r[name].item() for name in T.fieldnames)))
                      for s, r in zip(senders.tolist(), rows)]
+
+
+def test_crc_of_many_rows_is_x25crc_of_each():
+    from dcdc.mavlink.wire import x25crc, x25crc_rows
+
+    rng = np.random.default_rng(5)
+    for width in (1, 7, 40, 63, 265):
+        rows = rng.integers(0, 256, (60, width), dtype=np.uint8)
+        lengths = rng.integers(0, width + 1, 60)
+        extra = int(rng.integers(256))
+        assert x25crc_rows(rows, lengths, extra).tolist() == \
+            [x25crc(bytes(r[:n]), extra) for r, n in zip(rows, lengths)]
+
+
+def test_frame_blocks_and_outbox_cut_datagrams_as_one_frame_at_a_time():
+    """pack_blocks: each destination's frames are pack_frames' in row order,
+    whatever the order of the destinations; an Outbox of single frames and
+    blocks cuts the datagrams a frame-by-frame packer would (greedy, a frame
+    too large alone), by its Python path and its numpy path."""
+    from dcdc.mavlink.wire import Outbox, Packer, Signing, mavlink2, pack_blocks, pack_frames, payload_dtype
+
+    rng = np.random.default_rng(9)
+    T = mavlink2.MAVLink_local_position_ned_message
+    rows = np.zeros(40, payload_dtype(T))
+    rows["x"] = rng.normal(size=40)
+    rows["vz"] = np.where(rng.random(40) < 0.5, 0.0, 1.0)  # some payloads trimmed
+    payloads = rows.view(np.uint8).reshape(40, -1)
+    senders = rng.integers(0, 3, 40)
+    groups = rng.integers(0, 4, 40)
+
+    def packers():
+        signing = Signing(bytes(range(32)))
+        signing.timestamp = 1 << 46  # ahead of the clock: the next ones are this + 1, + 2, ...
+        return [Packer(1, 1), Packer(2, 1, signing), Packer(3, 1)]
+
+    frames = pack_frames(T.id, T.crc_extra, payloads, packers(), senders)
+    assert len({len(f) for f in frames}) > 2  # signed, unsigned, trimmed
+    blocks = pack_blocks(T.id, T.crc_extra, payloads, packers(), senders, groups=groups)
+    assert [g for g, _, _ in blocks] == sorted(set(groups.tolist()))
+    for g, data, lengths in blocks:
+        mine = [frames[r] for r in np.flatnonzero(groups == g)]
+        assert data == b"".join(mine) and lengths.tolist() == [len(f) for f in mine]
+
+    def reference(frames, most):
+        out, current = [], b""
+        for f in frames:
+            if current and len(current) + len(f) > most:
+                out.append(current)
+                current = b""
+            current += f
+        return out + [current]
+
+    unsigned = pack_frames(T.id, T.crc_extra, payloads, [Packer(1, 1)], np.zeros(40, dtype=int))
+    for count in (5, Outbox.NUMPY_FROM + 30):
+        box, queued = Outbox(), []
+        while len(queued) < count:
+            if rng.random() < 0.5:
+                k = int(rng.integers(1, 12))
+                _, data, lengths = pack_blocks(T.id, T.crc_extra, payloads[:k], [Packer(1, 1)],
+                                               np.zeros(k, dtype=int))[0]
+                box.add_block(data, lengths)
+                queued += pack_frames(T.id, T.crc_extra, payloads[:k], [Packer(1, 1)],
+                                      np.zeros(k, dtype=int))
+            else:
+                frame = unsigned[int(rng.integers(40))] * int(rng.integers(1, 3))  # (one too large)
+                box.add(frame)
+                queued.append(frame)
+        assert len(box) == len(queued)
+        for most in (40, 200, 1400):
+            again = Outbox()
+            for f in queued:
+                again.add(f)
+            assert again.datagrams(most) == reference(queued, most)
+        assert box.datagrams(1400) == reference(queued, 1400) and len(box) == 0

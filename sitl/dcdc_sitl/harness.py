@@ -32,8 +32,8 @@ import numpy as np
 
 from dcdc.mavlink import px4 as ap
 from dcdc.mavlink.frames import DEFAULT_REFERENCE, GeoReference
-from dcdc.mavlink.wire import (Decoder, Packer, RawFrame, Signing, light_type, mavlink2, pack_frames,
-                               payload_dtype)
+from dcdc.mavlink.wire import (Decoder, Outbox, Packer, RawFrame, Signing, light_type, mavlink2,
+                               pack_blocks, payload_dtype)
 
 from .clock import DETACH_S, RESEND_S, SimClock
 from .vehicle import SETPOINT, SETPOINT_DTYPE, Vehicle, check_setpoints, rows_as_lists
@@ -171,7 +171,7 @@ class _Link:
 
     def __init__(self, index, sock, dest, signing):
         self.index, self.sock, self.dest, self.peer = index, sock, dest, dest
-        self.outbox: list[bytes] = []
+        self.outbox = Outbox()
         self.signing = signing
         # Setpoints come as raw frames and are decoded and checked many at once.
         self.decoder = Decoder(Signing(signing.key) if signing is not None else None,
@@ -429,7 +429,7 @@ class Harness:
         return self.vehicles[i].silent if self.vehicles else False
 
     def _emit(self, link: _Link, data: bytes) -> None:
-        link.outbox.append(data)
+        link.outbox.add(data)
 
     def _flush(self) -> None:
         """Send each link's queued frames, several per datagram (up to
@@ -437,18 +437,7 @@ class Harness:
         datagram."""
         o = self.options
         for link in self.links:
-            if not link.outbox:
-                continue
-            datagrams, current, size = [], [], 0
-            for frame in link.outbox:
-                if size + len(frame) > MAX_DATAGRAM and current:
-                    datagrams.append(b"".join(current))
-                    current, size = [], 0
-                current.append(frame)
-                size += len(frame)
-            datagrams.append(b"".join(current))
-            link.outbox.clear()
-            for data in datagrams:
+            for data in link.outbox.datagrams(MAX_DATAGRAM):
                 if o.loss and link.rng_out.random() < o.loss:
                     self.stats["dropped_out"] += 1
                     continue
@@ -748,10 +737,9 @@ class Harness:
 
     def _send_batch(self, idx: np.ndarray, msgtype, payloads: np.ndarray) -> None:
         """Frames of one message for vehicles idx (rows of payloads), queued on their links."""
-        frames = pack_frames(msgtype.id, msgtype.crc_extra, payloads, self.packers, idx)
-        links = self.links
-        for k, frame in zip(self.vehicle_link[idx].tolist(), frames):
-            links[k].outbox.append(frame)
+        for k, data, lengths in pack_blocks(msgtype.id, msgtype.crc_extra, payloads, self.packers,
+                                            idx, groups=self.vehicle_link[idx]):
+            self.links[k].outbox.add_block(data, lengths)
 
     def _send_stream(self, i: int, mid: int, now: float, cache=None) -> bool:
         v = self.vehicles[i]

@@ -30,7 +30,7 @@ from collections import Counter
 import numpy as np
 
 from .px4 import AUTOPILOT_PX4
-from .wire import Decoder, Packer, Signing, mavlink2, pack_frames
+from .wire import Decoder, Outbox, Packer, Signing, mavlink2, pack_blocks
 
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
 #: What the bridge reads: HEARTBEAT, SYS_STATUS, LOCAL_POSITION_NED, TIMESYNC, COMMAND_ACK,
@@ -68,7 +68,7 @@ class UdpLinks:
         self.decoders: list[Decoder] = []
         self.peers: dict[tuple[int, int], tuple] = {}   # key -> (socket index, address)
         self.known: set | None = None                    # keys of the plan's vehicles
-        self.outbox: dict[tuple[int, tuple], list[bytes]] = {}
+        self.outbox: dict[tuple[int, tuple], Outbox] = {}  # by peer: (socket index, address)
         self.stats: Counter[str] = Counter()
         self.selector = None
 
@@ -117,7 +117,10 @@ class UdpLinks:
         if peer is None:
             self.stats["unaddressed"] += 1
             return
-        self.outbox.setdefault(peer, []).append(self.packer.pack(msg))
+        box = self.outbox.get(peer)
+        if box is None:
+            box = self.outbox[peer] = Outbox()
+        box.add(self.packer.pack(msg))
 
     def send_payloads(self, keys, msgtype, payloads) -> None:
         """Queue one message of type `msgtype` per key, its payload a row of
@@ -129,29 +132,25 @@ class UdpLinks:
             self.stats["unaddressed"] += len(keys) - len(known)
             payloads = payloads[known]
             peers = [peers[k] for k in known]
-        frames = pack_frames(msgtype.id, msgtype.crc_extra, payloads, [self.packer],
-                             np.zeros(len(peers), dtype=int))
-        outbox = self.outbox
-        for peer, frame in zip(peers, frames):
-            box = outbox.get(peer)
+        number: dict = {}  # peer -> its group (first seen first)
+        groups = np.array([number.setdefault(peer, len(number)) for peer in peers], dtype=np.int64)
+        by_number = list(number)
+        for g, data, lengths in pack_blocks(msgtype.id, msgtype.crc_extra, payloads, [self.packer],
+                                            np.zeros(len(peers), dtype=int), groups=groups):
+            peer = by_number[g]
+            box = self.outbox.get(peer)
             if box is None:
-                box = outbox[peer] = []
-            box.append(frame)
+                box = self.outbox[peer] = Outbox()
+            box.add_block(data, lengths)
 
     def flush(self) -> None:
-        for (k, addr), frames in self.outbox.items():
-            datagram, size = [], 0
-            for frame in frames + [None]:
-                if frame is None or (size + len(frame) > MAX_DATAGRAM and datagram):
-                    try:
-                        self.socks[k].sendto(b"".join(datagram), addr)
-                        self.stats["sent"] += 1
-                    except (BlockingIOError, OSError):
-                        self.stats["send_errors"] += 1
-                    datagram, size = [], 0
-                if frame is not None:
-                    datagram.append(frame)
-                    size += len(frame)
+        for (k, addr), box in self.outbox.items():
+            for datagram in box.datagrams(MAX_DATAGRAM):
+                try:
+                    self.socks[k].sendto(datagram, addr)
+                    self.stats["sent"] += 1
+                except (BlockingIOError, OSError):
+                    self.stats["send_errors"] += 1
         self.outbox.clear()
 
     def poll(self, timeout_s: float) -> list:

@@ -17,8 +17,13 @@ about 200,000 frames per simulated second) was most of a flight's time.
 :func:`x25crc` runs at C speed, :meth:`Packer.frame` frames a packed
 payload without a message object, :meth:`Packer.frames` frames many
 payloads of one message at once (numpy rows, e.g. one stream for every
-vehicle), and the :class:`Decoder` checks the CRC itself and unpacks
-array-free messages without pymavlink's generic path.
+vehicle; their CRCs in one table gather, :func:`x25crc_rows`), and the
+:class:`Decoder` checks the CRC itself and unpacks array-free messages
+without pymavlink's generic path. :func:`pack_blocks` leaves such frames
+back to back, one block per destination, and an :class:`Outbox` cuts what
+is queued for one destination into datagrams (the harness and the bridge
+both send through one), so a thousand frames are never a thousand Python
+objects.
 """
 
 from __future__ import annotations
@@ -65,6 +70,50 @@ def x25crc(data: bytes, crc_extra: int | None = None) -> int:
         data = data + bytes((crc_extra,))
     c = binascii.crc_hqx(data.translate(_REVERSED), 0xFFFF)
     return _REVERSED[c >> 8] | _REVERSED[c & 0xFF] << 8
+
+
+def _crc_tables(most: int) -> tuple[np.ndarray, np.ndarray]:
+    """x25crc as a sum: the CRC is linear over GF(2) in its initial value and
+    in each byte, so the CRC of m bytes is ``INIT[m]`` XOR, for each byte b
+    followed by d more bytes, ``SHARE[d, b]``. Row ``most`` of SHARE is zero
+    (the share of a byte past a row's end)."""
+    table = np.zeros(256, dtype=np.uint16)  # one byte from 0: reflected CRC-CCITT, poly 0x8408
+    for b in range(256):
+        c = b
+        for _ in range(8):
+            c = (c >> 1) ^ 0x8408 if c & 1 else c >> 1
+        table[b] = c
+    share = np.zeros((most + 1, 256), dtype=np.uint16)
+    share[0] = table
+    init = np.zeros(most + 2, dtype=np.uint16)
+    init[0] = 0xFFFF
+    for d in range(1, most + 2):  # one more byte: c -> (c >> 8) ^ table[c & 0xFF]
+        init[d] = (init[d - 1] >> 8) ^ table[init[d - 1] & 0xFF]
+        if d < most:
+            share[d] = (share[d - 1] >> 8) ^ table[share[d - 1] & 0xFF]
+    return init, share
+
+
+_CRC_MOST = 10 + 255 + 1  # bytes of a MAVLink 2 header and payload, and one more
+_CRC_INIT, _CRC_SHARE = _crc_tables(_CRC_MOST)
+_CRC_SHARE_FLAT = _CRC_SHARE.ravel()
+
+
+def x25crc_rows(rows: np.ndarray, lengths: np.ndarray, crc_extra: int) -> np.ndarray:
+    """:func:`x25crc` of many byte strings at once: row r of the (M, W)
+    uint8 `rows`, its first ``lengths[r]`` bytes, then `crc_extra`; (M,)
+    uint16. One gather from a table instead of a call per row (``_crc_tables``)."""
+    m, w = rows.shape
+    lengths = np.asarray(lengths, dtype=np.int64)
+    if m == 0:
+        return np.zeros(0, dtype=np.uint16)
+    if w >= _CRC_MOST or lengths.max() > w:
+        raise ValueError(f"rows of {w} bytes (lengths up to {lengths.max()}): at most {_CRC_MOST - 1}")
+    after = lengths[:, None] - np.arange(w)  # bytes after column j, the extra byte included
+    after = np.where(after >= 1, after, _CRC_MOST)  # past the end: the zero row
+    shares = _CRC_SHARE_FLAT.take(after * 256 + rows)
+    return (np.bitwise_xor.reduce(shares, axis=1) ^ _CRC_INIT[lengths + 1]
+            ^ _CRC_SHARE[0, crc_extra])
 
 
 def _payload_only(mav, crc_extra, payload, force_mavlink1=False):
@@ -201,13 +250,48 @@ def pack_frames(msgid: int, crc_extra: int, payloads: np.ndarray, packers, sende
     size) uint8 `payloads` from ``packers[senders[r]]``, each sender's
     sequence numbers consecutive in row order (as if each row were packed
     in turn with its sender's :meth:`Packer.frame`)."""
-    m, size = payloads.shape
+    if len(payloads) == 0:
+        return []
+    ((_, data, lengths),) = pack_blocks(msgid, crc_extra, payloads, packers, senders)
+    ends = np.cumsum(lengths).tolist()
+    return [data[a:b] for a, b in zip([0] + ends[:-1], ends)]
+
+
+def pack_blocks(msgid: int, crc_extra: int, payloads: np.ndarray, packers, senders,
+                groups: np.ndarray | None = None) -> list[tuple[int, bytes, np.ndarray]]:
+    """:func:`pack_frames`' frames as blocks, one per destination: for each
+    distinct value g of `groups` (M,) int (default: all in one), ascending,
+    ``(g, data, lengths)``: the frames of g's rows in row order, back to
+    back in `data`, and their lengths (for an :class:`Outbox`). Sequence
+    numbers are counted in row order over all rows, as pack_frames."""
+    m = len(payloads)
     if m == 0:
         return []
-    senders = np.asarray(senders)
+    buf, lengths = _frame_rows(msgid, crc_extra, payloads, packers, np.asarray(senders))
+    inside = np.arange(buf.shape[1]) < lengths[:, None]
+    if groups is None:
+        return [(0, buf[inside].tobytes(), lengths)]
+    groups = np.asarray(groups)
+    if m == 1 or np.all(groups[1:] >= groups[:-1]):  # already in order (e.g. links of vehicles)
+        cuts = np.flatnonzero(np.diff(groups)) + 1
+        starts, stops = np.r_[0, cuts].tolist(), np.r_[cuts, m].tolist()
+        return [(g, buf[a:b][inside[a:b]].tobytes(), lengths[a:b])
+                for g, a, b in zip(groups[starts].tolist(), starts, stops)]
+    order = np.argsort(groups, kind="stable")
+    cuts = np.flatnonzero(np.diff(groups[order])) + 1
+    out = []
+    for rows in np.split(order, cuts):
+        out.append((int(groups[rows[0]]), buf[rows][inside[rows]].tobytes(), lengths[rows]))
+    return out
+
+
+def _frame_rows(msgid: int, crc_extra: int, payloads: np.ndarray, packers, senders):
+    """(buf, lengths): frame r of pack_frames in ``buf[r, :lengths[r]]``
+    (header, trimmed payload, CRC, the signature of a signing sender)."""
+    m, size = payloads.shape
     # Trailing zeros trimmed: the length is up to the last nonzero byte (at least 1).
     nonzero = payloads != 0
-    lengths = np.where(nonzero.any(axis=1), size - np.argmax(nonzero[:, ::-1], axis=1), 1)
+    plen = np.where(nonzero.any(axis=1), size - np.argmax(nonzero[:, ::-1], axis=1), 1)
     # Sequence numbers: each sender's next, counted on in row order.
     unique, inverse, counts = np.unique(senders, return_inverse=True, return_counts=True)
     order = np.argsort(inverse, kind="stable")
@@ -218,35 +302,102 @@ def pack_frames(msgid: int, crc_extra: int, payloads: np.ndarray, packers, sende
     seqs = (base[inverse] + rank) & 0xFF
     for p, c in zip(sending, counts.tolist()):
         p.seq = (p.seq + c) & 0xFF
-    signed = [p.signing is not None for p in sending]
-    buf = np.zeros((m, 10 + size), dtype=np.uint8)
+    signed = np.array([p.signing is not None for p in sending])
+    buf = np.zeros((m, 10 + size + 2 + (SIGNATURE_LEN if signed.any() else 0)), dtype=np.uint8)
     buf[:, 0] = MAGIC_V2
-    buf[:, 1] = lengths
+    buf[:, 1] = plen
     buf[:, 4] = seqs
     buf[:, 5] = np.array([p.sysid for p in sending], dtype=np.uint8)[inverse]
     buf[:, 6] = np.array([p.compid for p in sending], dtype=np.uint8)[inverse]
     buf[:, 7], buf[:, 8], buf[:, 9] = msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16
-    buf[:, 10:] = payloads
-    if any(signed):
-        buf[:, 2] = np.where(np.array(signed)[inverse], IFLAG_SIGNED, 0)
-    raw = buf.tobytes()
-    width = 10 + size
-    extra = bytes((crc_extra,))
-    out = []
-    crc_pack, reverse, crc_hqx = _CRC.pack, _REVERSED, binascii.crc_hqx
-    for r, n in enumerate((lengths + 10).tolist()):
-        start = r * width
-        frame = raw[start:start + n]
-        c = crc_hqx((frame[1:] + extra).translate(reverse), 0xFFFF)
-        frame += crc_pack(reverse[c >> 8] | reverse[c & 0xFF] << 8)
-        out.append(frame)
-    if any(signed):
-        for r, s in enumerate(senders.tolist()):
-            signing = packers[s].signing
-            if signing is not None:
-                frame = out[r] + _SIGN_TAIL.pack(signing.link_id, signing.next_timestamp())[:7]
-                out[r] = frame + hashlib.sha256(signing.key + frame).digest()[:6]
-    return out
+    buf[:, 10:10 + size] = payloads
+    if signed.any():
+        buf[:, 2] = np.where(signed[inverse], IFLAG_SIGNED, 0)
+    ends = 10 + plen
+    crc = x25crc_rows(buf[:, 1:10 + size], ends - 1, crc_extra)
+    r = np.arange(m)
+    buf[r, ends], buf[r, ends + 1] = crc & 0xFF, crc >> 8
+    lengths = ends + 2
+    if signed.any():
+        for k in np.flatnonzero(signed[inverse]).tolist():
+            signing = sending[inverse[k]].signing
+            n = int(lengths[k])
+            buf[k, n:n + 7] = np.frombuffer(
+                _SIGN_TAIL.pack(signing.link_id, signing.next_timestamp())[:7], np.uint8)
+            buf[k, n + 7:n + 13] = np.frombuffer(
+                hashlib.sha256(signing.key + buf[k, :n + 7].tobytes()).digest()[:6], np.uint8)
+            lengths[k] = n + SIGNATURE_LEN
+    return buf, lengths
+
+
+class Outbox:
+    """Frames queued for one destination, sent several per datagram: as
+    many whole frames as fit in `max_size` bytes (PX4 fills its UDP packets
+    so), one frame alone if it is larger. Frames come one at a time
+    (:meth:`add`) or as blocks of pack_blocks (:meth:`add_block`)."""
+
+    __slots__ = ("_data", "_lengths", "_count")
+
+    #: Below this many frames the datagrams are cut in Python, else with numpy (the same cuts).
+    NUMPY_FROM = 64
+
+    def __init__(self):
+        self._data: list[bytes] = []
+        self._lengths: list = []  # an int per frame added alone, an array per block
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    def add(self, frame: bytes) -> None:
+        self._data.append(frame)
+        self._lengths.append(len(frame))
+        self._count += 1
+
+    def add_block(self, data: bytes, lengths: np.ndarray) -> None:
+        self._data.append(data)
+        self._lengths.append(lengths)
+        self._count += len(lengths)
+
+    def datagrams(self, max_size: int) -> list[bytes]:
+        """What is queued, in order, cut into datagrams; the outbox is then empty."""
+        if not self._count:
+            return []
+        data = b"".join(self._data)
+        parts = self._lengths
+        count = self._count
+        self._data, self._lengths, self._count = [], [], 0
+        if count < self.NUMPY_FROM:
+            lengths = [n for part in parts for n in ((part,) if isinstance(part, int) else part.tolist())]
+            out, start, size = [], 0, 0
+            for n in lengths:
+                if size + n > max_size and size:
+                    out.append(data[start:start + size])
+                    start, size = start + size, 0
+                size += n
+            out.append(data[start:start + size])
+            return out
+        chunks, run = [], []  # the lengths as arrays: a run of single frames as one
+        for part in parts:
+            if isinstance(part, int):
+                run.append(part)
+            else:
+                if run:
+                    chunks.append(np.array(run))
+                    run = []
+                chunks.append(part)
+        if run:
+            chunks.append(np.array(run))
+        ends_arr = np.cumsum(np.concatenate(chunks))
+        ends = ends_arr.tolist()
+        out, first, start = [], 0, 0
+        while first < count:
+            # the frames first..last-1: as many as fit, at least one
+            last = max(first + 1, int(np.searchsorted(ends_arr, start + max_size, side="right")))
+            stop = ends[last - 1]
+            out.append(data[start:stop])
+            first, start = last, stop
+        return out
 
 
 def payload_dtype(msgtype) -> np.dtype:

@@ -36,7 +36,8 @@ from dcdc.mavlink.wire import (Decoder, Outbox, Packer, RawFrame, Signing, light
                                pack_blocks, payload_dtype)
 
 from .clock import DETACH_S, RESEND_S, SimClock
-from .vehicle import SETPOINT, SETPOINT_DTYPE, Vehicle, check_setpoints, rows_as_lists
+from .vehicle import (BEHAVIOURS, SETPOINT, SETPOINT_DTYPE, FleetState, Vehicle, check_setpoints,
+                      take_setpoints)
 
 #: PX4's start-up script: instance i's API link sends to PORT + i for i <= 9,
 #: every instance above 9 to PORT + 9.
@@ -331,6 +332,7 @@ class Harness:
             self.selector.register(sock, selectors.EVENT_READ, link)
         self.packers = []
         self.vehicle_link = np.zeros(n, dtype=int)
+        self.fleet = FleetState(n)  # the vehicles' modes and targets, a row each
         for i in range(n):
             k = i // o.per_link if o.shared_port else i
             g = o.first_index + i
@@ -342,7 +344,8 @@ class Harness:
             origin = np.zeros(3) if o.shared_origin else spawns[i]
             v = Vehicle(i, sysid, autopilot, spawns[i], origin, o.ground_z,
                         (lambda msg, i=i: self._send(i, msg)), self.geo,
-                        settle_s=SETTLE_S[o.autopilot] if o.settle_s is None else o.settle_s)
+                        settle_s=SETTLE_S[o.autopilot] if o.settle_s is None else o.settle_s,
+                        fleet=self.fleet, row=i)
             self.vehicles.append(v)
             self.packers.append(Packer(sysid, 1, link.signing))
         self.sp_pos = spawns.copy()
@@ -426,7 +429,7 @@ class Harness:
         self._emit(link, data)
 
     def _is_silent(self, i: int) -> bool:
-        return self.vehicles[i].silent if self.vehicles else False
+        return bool(self.fleet.silent[i]) if self.vehicles else False
 
     def _emit(self, link: _Link, data: bytes) -> None:
         link.outbox.add(data)
@@ -545,15 +548,12 @@ class Harness:
         size = SETPOINT_DTYPE.itemsize
         rows = np.frombuffer(b"".join(p.ljust(size, b"\0") for _, p, _ in pending), SETPOINT_DTYPE)
         idx = np.fromiter((i for i, _, _ in pending), np.int64, len(pending))
+        nows = np.fromiter((now for _, _, now in pending), float, len(pending))
         pos = self.state["position"][idx]
-        checked = rows_as_lists(check_setpoints(rows, self._px4[idx], pos, self.yaw[idx],
-                                                self.origins[idx]))
-        vehicles = self.vehicles
-        last = {}
-        for r, (i, _, now) in enumerate(pending):
-            vehicles[i].set_target(checked, r, now, pos[r])
-            last[i] = now
-        self._refresh_many(list(last), list(last.values()), 0.0)
+        checked = check_setpoints(rows, self._px4[idx], pos, self.yaw[idx], self.origins[idx])
+        take_setpoints(self.vehicles, idx, checked, nows, pos)
+        who, last = np.unique(idx[::-1], return_index=True)  # each vehicle at its last setpoint's time
+        self._refresh_many(who, nows[::-1][last], 0.0)
 
     def _drain(self, link: _Link) -> None:
         o = self.options
@@ -582,43 +582,46 @@ class Harness:
     def _refresh(self, i: int, now: float, dt: float) -> None:
         self._refresh_many([i], [now], dt)
 
-    def _refresh_many(self, indices: list[int], nows: list[float], dt: float) -> None:
+    def _refresh_many(self, indices, nows, dt: float) -> None:
         """What the bank's controller tracks, for vehicles `indices` (each at
-        its time in `nows`), written to the setpoint arrays at once."""
-        if not indices:
+        its time in `nows`), written to the setpoint arrays at once
+        (FleetState.tracked; a landing vehicle by its own Vehicle.setpoint,
+        which advances its descent by dt)."""
+        idx = np.asarray(indices, dtype=np.int64)
+        if not len(idx):
             return
-        pos, on_ground, yaws = self.state["position"], self.state["on_ground"], self.yaw
-        rows = []
-        for i, now in zip(indices, nows):
-            v = self.vehicles[i]
-            p, vel, acc, y = v.setpoint(now, pos[i], float(yaws[i]), dt)
-            t = v.target
-            # A position + velocity target is a trajectory sample: its position
-            # advances along the velocity (and acceleration) until the next one.
-            traj = (t is not None and t.position is not None and t.velocity is not None
-                    and (v.behaviour == "offboard" or v.behaviour == "guided" and v.airborne))
-            rows.append((p, vel, acc, y, v.armed, traj, t.received_s if t is not None else now))
-        p, vel, acc, y, armed, traj, times = zip(*rows)
-        idx = np.asarray(indices)
+        nows = np.broadcast_to(np.asarray(nows, dtype=float), idx.shape)
+        pos, on_ground = self.state["position"][idx], self.state["on_ground"]
+        p, vel, acc, y, unhandled = self.fleet.tracked(idx, nows, pos, self.yaw[idx])
+        for r in np.flatnonzero(unhandled).tolist():
+            i = int(idx[r])
+            p[r], vel[r], acc[r], y[r] = self.vehicles[i].setpoint(float(nows[r]), pos[r],
+                                                                   float(self.yaw[i]), dt)
+        f = self.fleet
+        # A position + velocity target is a trajectory sample: its position
+        # advances along the velocity (and acceleration) until the next one.
+        b = f.behaviour[idx]
+        traj = f.has_target[idx] & f.use_p[idx] & f.use_v[idx] & (
+            (b == BEHAVIOURS.index("offboard")) | ((b == BEHAVIOURS.index("guided")) & f.airborne[idx]))
         self.sp_pos[idx], self.sp_vel[idx], self.sp_acc[idx] = p, vel, acc
         # Yaw is locked on the ground, as PX4 does until take-off (the vehicle
         # bank also does not lift off while asked to yaw on the ground).
         self.sp_yaw[idx] = np.where(on_ground[idx], math.nan, y)
-        self.armed[idx], self.sp_traj[idx], self.sp_time[idx] = armed, traj, times
+        self.armed[idx], self.sp_traj[idx] = f.armed[idx], traj
+        self.sp_time[idx] = np.where(f.has_target[idx], f.target_s[idx], nows)
 
     def _logic(self, now: float) -> None:
         dt = now - self._last_logic
         self._last_logic = now
         st = self.state
         yaws = self.yaw
-        updated = []
-        for i, v in enumerate(self.vehicles):
-            if v.silent:
-                continue
-            v.update(now, st["position"][i], st["velocity"][i], float(yaws[i]),
-                     bool(st["on_ground"][i]))
-            updated.append(i)
-        self._refresh_many(updated, [now] * len(updated), dt)
+        updated = np.flatnonzero(~self.fleet.silent)
+        # Most vehicles have nothing to decide (FleetState.quiet); the others in turn.
+        busy = self.fleet.quiet(now, updated, st["position"][updated], st["on_ground"][updated])
+        for i in updated[busy].tolist():
+            self.vehicles[i].update(now, st["position"][i], st["velocity"][i], float(yaws[i]),
+                                    bool(st["on_ground"][i]))
+        self._refresh_many(updated, now, dt)
         for i, t in list(self._silence.items()):
             if now >= t:
                 self.vehicles[i].silent = True
@@ -668,8 +671,7 @@ class Harness:
         late = self.next_due[rows, cols] + self.intervals[rows, cols] < now
         self.next_due[rows, cols] = np.where(late, now, self.next_due[rows, cols]) + \
             self.intervals[rows, cols]
-        silent = np.fromiter((v.silent for v in self.vehicles), bool, len(self.vehicles))
-        keep = ~silent[rows]
+        keep = ~self.fleet.silent[rows]
         rows, cols = rows[keep], cols[keep]
         mids = np.asarray(_STREAM_IDS)[cols]
         batched = np.isin(mids, list(_BATCHED))  # (those of few vehicles go one at a time too)
@@ -690,7 +692,7 @@ class Harness:
                 idx = idx[[self.vehicles[i].px4 or self.vehicles[i].settled(now)
                            for i in idx.tolist()]]
             elif mid == 85 and len(idx):  # the echo of a target, once there is one
-                idx = idx[[self.vehicles[i].target is not None for i in idx.tolist()]]
+                idx = idx[self.fleet.has_target[idx]]
             if len(idx):
                 self._send_batch(idx, msgtype, self._stream_rows(mid, idx, now))
 
@@ -714,20 +716,18 @@ class Harness:
             rows["vx"], rows["vy"], rows["vz"] = (_ints(vel[:, k] * 100, 15) for k in range(3))
             rows["hdg"] = _ints(hdg * 100, 16) % 36000
         elif mid == 85:  # as Vehicle.position_target
-            targets = [self.vehicles[i].target for i in idx.tolist()]
-            zero = np.zeros(3)
+            f = self.fleet
             rows["coordinate_frame"] = ap.FRAME_LOCAL_NED
-            rows["type_mask"] = [t.type_mask for t in targets]
-            for names, field, base in ((("x", "y", "z"), "position", self.origins[idx]),
-                                       (("vx", "vy", "vz"), "velocity", 0.0),
-                                       (("afx", "afy", "afz"), "acceleration", 0.0)):
-                values = [getattr(t, field) for t in targets]
-                used = np.array([x is not None for x in values])
-                enu = np.array([x if x is not None else zero for x in values]) - base
+            rows["type_mask"] = f.target_mask[idx]
+            for names, used, values, base in (
+                    (("x", "y", "z"), f.use_p[idx], f.target_p[idx], self.origins[idx]),
+                    (("vx", "vy", "vz"), f.use_v[idx], f.target_v[idx], 0.0),
+                    (("afx", "afy", "afz"), f.use_a[idx], f.target_a[idx], 0.0)):
+                enu = np.where(used[:, None], values, 0.0) - base
                 ned = np.where(used[:, None], np.column_stack([enu[:, 1], enu[:, 0], -enu[:, 2]]),
                                0.0)  # (an unused field is +0, as in position_target)
                 rows[names[0]], rows[names[1]], rows[names[2]] = ned.T
-            rows["yaw"] = [math.pi / 2 - t.yaw if t.yaw is not None else 0.0 for t in targets]
+            rows["yaw"] = np.where(f.use_yaw[idx], math.pi / 2 - f.target_yaw[idx], 0.0)
         else:
             q = quaternion_enu_flu_to_ned_frd(st["quaternion"][idx])
             rates = st["angular_velocity"][idx] * [1.0, -1.0, -1.0]
@@ -988,7 +988,7 @@ class Harness:
             "datagrams_in": self.stats["datagrams_in"], "datagrams_out": self.stats["datagrams_out"],
             "dropped_in": self.stats["dropped_in"], "dropped_out": self.stats["dropped_out"],
             "bad_datagrams": bad, "decode": dict(decode),
-            "setpoints": sum(v.stats["setpoints"] for v in self.vehicles),
+            "setpoints": int(self.fleet.setpoints.sum()) if self._started else 0,
             "setpoints_rejected": sum(v.stats["rejected"] for v in self.vehicles),
             "physics_steps": self.steps_done, "physics_calls": self.stats["physics_calls"],
             "simulated_s": round(self.now(), 3), "slipped_s": round(self.clock.slipped_s, 3),

@@ -180,3 +180,36 @@ def test_frame_blocks_and_outbox_cut_datagrams_as_one_frame_at_a_time():
                 again.add(f)
             assert again.datagrams(most) == reference(queued, most)
         assert box.datagrams(1400) == reference(queued, 1400) and len(box) == 0
+
+
+def test_a_datagram_of_setpoints_read_as_rows_as_decode_reads_it():
+    """Decoder.rows: a datagram of whole unsigned frames of one message
+    gives decode()'s fields and the same counts; any other datagram (another
+    message in it, a trimmed payload, a bad CRC, signed) gives None and
+    counts nothing."""
+    from dcdc.mavlink.wire import Decoder, Packer, Signing, mavlink2
+
+    T = mavlink2.MAVLink_set_position_target_local_ned_message
+    p = Packer(255, 190)
+
+    def sp(k, frame=1):
+        return p.pack(p.mav.set_position_target_local_ned_encode(k, k % 7 + 1, 1, frame, 3072, k, -k,
+                                                                 2.5, 0, 0, 0, 0, 0, 0, 0.1 * k, 0))
+    data = b"".join(sp(k) for k in range(20))
+    decoder = Decoder()
+    rows = decoder.rows(data, T)
+    msgs = Decoder().decode(data)
+    assert len(rows) == 20 and decoder.stats == {"ok": 20} and decoder.datagrams == 1
+    for row, msg in zip(rows, msgs):
+        assert [row[name].item() for name in T.fieldnames] == [getattr(msg, name) for name in T.fieldnames]
+        assert (row["sysid"], row["compid"]) == (255, 190)
+    bad = bytearray(data)
+    bad[100] ^= 1
+    hb = p.pack(p.mav.heartbeat_encode(6, 8, 0, 0, 4, 3))
+    trimmed = sp(3, frame=0)  # coordinate_frame 0, the last byte: trimmed
+    signed = Packer(255, 190, Signing(bytes(32)))
+    signed_sp = signed.pack(signed.mav.set_position_target_local_ned_encode(1, 1, 1, 1, 3072, *[1.0] * 11))
+    for other in (data + hb, hb + data, data[:-1], bytes(bad), data + trimmed, signed_sp, b""):
+        fresh = Decoder()
+        assert fresh.rows(other, T) is None and not fresh.stats and fresh.datagrams == 0
+    assert Decoder(Signing(bytes(32))).rows(data, T) is None  # a signing decoder checks each

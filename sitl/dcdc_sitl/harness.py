@@ -27,6 +27,7 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -168,7 +169,7 @@ class HarnessOptions:
 
 class _Link:
     __slots__ = ("index", "sock", "dest", "peer", "decoder", "signing", "vehicles", "by_sysid",
-                 "outbox", "rng_in", "rng_out")
+                 "index_of", "outbox", "rng_in", "rng_out")
 
     def __init__(self, index, sock, dest, signing):
         self.index, self.sock, self.dest, self.peer = index, sock, dest, dest
@@ -179,6 +180,7 @@ class _Link:
                                raw=frozenset({SETPOINT.id}))
         self.vehicles: list[int] = []
         self.by_sysid: dict[int, int] = {}
+        self.index_of = np.full(256, -1, dtype=np.int64)  # by_sysid as a table (-1: none; 0 too)
         # Faults draw from the link's own generators, one per direction: a
         # link's datagrams arrive in order, so a lossy lockstep flight is the
         # same whatever order the sockets are read in.
@@ -199,6 +201,39 @@ def _ints(values: np.ndarray, bits: int) -> np.ndarray:
     lo, hi = (0, (1 << bits) - 1) if bits == 16 else (-(1 << bits), (1 << bits) - 1)
     v = np.where(np.isfinite(values), values, 0.0)
     return np.clip(np.rint(v), lo, hi).astype(np.int64)
+
+
+class _SetpointRows(NamedTuple):
+    """Setpoints of one datagram queued at once: vehicles (M,), Decoder.rows (M,), arrival time."""
+    idx: np.ndarray
+    rows: np.ndarray
+    now: float
+
+
+def _setpoint_arrays(pending: list):
+    """Queued setpoints — (vehicle, payload, time) one at a time and
+    _SetpointRows — as (rows (M,) SETPOINT_DTYPE, vehicles (M,), times (M,)), in order."""
+    size = SETPOINT_DTYPE.itemsize
+    rows, idx, nows, single = [], [], [], []
+
+    def flush():
+        if single:
+            rows.append(np.frombuffer(b"".join(p.ljust(size, b"\0") for _, p, _ in single),
+                                      SETPOINT_DTYPE))
+            idx.append(np.array([i for i, _, _ in single], dtype=np.int64))
+            nows.append(np.array([t for _, _, t in single]))
+            single.clear()
+
+    for item in pending:
+        if type(item) is _SetpointRows:
+            flush()
+            rows.append(item.rows[list(SETPOINT_DTYPE.names)].astype(SETPOINT_DTYPE))
+            idx.append(item.idx)
+            nows.append(np.full(len(item.idx), item.now))
+        else:
+            single.append(item)
+    flush()
+    return np.concatenate(rows), np.concatenate(idx), np.concatenate(nows)
 
 
 def _is_timesync_datagram(data: bytes) -> bool:
@@ -340,6 +375,7 @@ class Harness:
             link = self.links[k]
             link.vehicles.append(i)
             link.by_sysid[sysid] = i
+            link.index_of[sysid] = i
             self.vehicle_link[i] = k
             origin = np.zeros(3) if o.shared_origin else spawns[i]
             v = Vehicle(i, sysid, autopilot, spawns[i], origin, o.ground_z,
@@ -475,23 +511,20 @@ class Harness:
 
     # ------------------------------------------------------------ receiving
     def _receive(self, link: _Link, data: bytes, addr) -> None:
+        now = self.now()
+        rows = link.decoder.rows(data, SETPOINT)  # a datagram of setpoints and nothing else
+        if rows is not None:
+            link.peer = addr
+            self._setpoint_rows(link, rows, data, now)
+            return
         msgs = link.decoder.decode(data)
         if not msgs:
             return
         link.peer = addr
-        now = self.now()
         for msg in msgs:
             mid = msg.get_msgId()
             if mid == SETPOINT.id:  # a RawFrame: decoded with the others, in order (below)
-                payload = msg.payload
-                fields = payload if len(payload) >= 52 else payload.ljust(52, b"\0")
-                target, comp = fields[50], fields[51]
-                if comp not in (0, 1):
-                    continue
-                for i in self._targets(link, target):
-                    if not self.vehicles[i].silent:
-                        # (self's list, not a local: applying replaces it)
-                        self._pending_setpoints.append((i, payload, now))
+                self._setpoint(link, msg.payload, now)
                 continue
             if self._pending_setpoints:  # what came before this message is applied before it
                 self._apply_setpoints()
@@ -509,6 +542,30 @@ class Harness:
                 v.handle(msg, now, self.state["position"][i], float(self.yaw[i]),
                          bool(self.state["on_ground"][i]), self)
                 self._refresh(i, now, 0.0)
+
+    def _setpoint(self, link: _Link, payload: bytes, now: float) -> None:
+        """Queue one SET_POSITION_TARGET_LOCAL_NED payload (as received:
+        trailing zeros trimmed) for the vehicles it is for (_apply_setpoints)."""
+        fields = payload if len(payload) >= 52 else payload.ljust(52, b"\0")
+        target, comp = fields[50], fields[51]
+        if comp not in (0, 1):
+            return
+        for i in self._targets(link, target):
+            if not self.fleet.silent[i]:
+                self._pending_setpoints.append((i, payload, now))
+
+    def _setpoint_rows(self, link: _Link, rows: np.ndarray, data: bytes, now: float) -> None:
+        """Queue a datagram of setpoints (Decoder.rows of `data`) as _setpoint
+        queues each: in one piece when each is for one known vehicle, else
+        one at a time."""
+        idx = link.index_of[rows["target_system"]]
+        if np.any(idx < 0) or np.any(rows["target_component"] > 1):  # broadcast, unknown, other
+            size = rows.dtype.itemsize
+            for k in range(len(rows)):
+                self._setpoint(link, data[k * size + 10:(k + 1) * size - 2], now)
+            return
+        keep = ~self.fleet.silent[idx]
+        self._pending_setpoints.append(_SetpointRows(idx[keep], rows[keep], now))
 
     def _targets(self, link, target: int):
         """The vehicles a message for system `target` on `link` is for:
@@ -537,7 +594,7 @@ class Harness:
         if not pending:
             return
         self._pending_setpoints = []
-        if len(pending) < BATCH_MIN:
+        if len(pending) < BATCH_MIN and not any(type(p) is _SetpointRows for p in pending):
             for i, payload, now in pending:
                 v = self.vehicles[i]
                 v.handle(_SETPOINT_RECORD.from_raw(RawFrame(SETPOINT.id, 255, 0, payload)), now,
@@ -545,10 +602,7 @@ class Harness:
                          bool(self.state["on_ground"][i]), self)
                 self._refresh(i, now, 0.0)
             return
-        size = SETPOINT_DTYPE.itemsize
-        rows = np.frombuffer(b"".join(p.ljust(size, b"\0") for _, p, _ in pending), SETPOINT_DTYPE)
-        idx = np.fromiter((i for i, _, _ in pending), np.int64, len(pending))
-        nows = np.fromiter((now for _, _, now in pending), float, len(pending))
+        rows, idx, nows = _setpoint_arrays(pending)
         pos = self.state["position"][idx]
         checked = check_setpoints(rows, self._px4[idx], pos, self.yaw[idx], self.origins[idx])
         take_setpoints(self.vehicles, idx, checked, nows, pos)

@@ -400,10 +400,32 @@ class Outbox:
         return out
 
 
+_DTYPES: dict = {}
+
+
+def frame_dtype(msgtype) -> np.dtype:
+    """The numpy dtype of a whole unsigned MAVLink 2 frame of a message
+    whose payload is not trimmed: payload_dtype's fields where they are in
+    the frame, and the sender's ``sysid`` and ``compid`` (header bytes 5
+    and 6); Decoder.rows' records."""
+    key = ("frame", msgtype.id)
+    if key not in _DTYPES:
+        payload = payload_dtype(msgtype)
+        fields = {name: (payload.fields[name][0], 10 + payload.fields[name][1])
+                  for name in payload.names}
+        fields["sysid"], fields["compid"] = (np.dtype("u1"), 5), (np.dtype("u1"), 6)
+        _DTYPES[key] = np.dtype({"names": list(fields), "formats": [f for f, _ in fields.values()],
+                                 "offsets": [o for _, o in fields.values()],
+                                 "itemsize": 12 + payload.itemsize})
+    return _DTYPES[key]
+
+
 def payload_dtype(msgtype) -> np.dtype:
     """The numpy dtype of a message's payload as it is on the wire (fields
     in wire order, little-endian, packed), for :func:`pack_frames` rows:
     ``np.zeros(m, payload_dtype(T)).view(np.uint8).reshape(m, -1)``."""
+    if ("payload", msgtype.id) in _DTYPES:
+        return _DTYPES[("payload", msgtype.id)]
     fmt = msgtype.unpacker.format
     fmt = fmt.decode() if isinstance(fmt, bytes) else fmt
     fields, k = [], 0
@@ -421,6 +443,7 @@ def payload_dtype(msgtype) -> np.dtype:
     dtype = np.dtype(fields)
     if dtype.itemsize != msgtype.unpacker.size:
         raise ValueError(f"{msgtype.msgname}: payload layout {dtype} is not {fmt}")
+    _DTYPES[("payload", msgtype.id)] = dtype
     return dtype
 
 
@@ -457,6 +480,36 @@ class Decoder:
         self.stats: Counter[str] = Counter()
         self.bad_datagrams = 0
         self.datagrams = 0
+
+    def rows(self, data: bytes, msgtype) -> np.ndarray | None:
+        """A datagram that is nothing but unsigned MAVLink 2 frames of one
+        message, each with its whole payload (none trimmed): checked as
+        :meth:`decode` checks them and counted the same, its payloads as
+        (M,) rows of ``frame_dtype(msgtype)`` (the fields, and the senders'
+        ``sysid`` and ``compid``; a view of `data`) — at numpy speed, for the
+        datagrams a ground station sends a thousand vehicles. Any other
+        datagram (or a bad frame in it): None, untouched, for decode."""
+        size = msgtype.unpacker.size
+        width = 12 + size
+        n = len(data)
+        if (self.signing is not None or n == 0 or n % width
+                or (self.wanted is not None and msgtype.id not in self.wanted)):
+            return None
+        frames = np.frombuffer(data, np.uint8).reshape(-1, width)
+        head = frames[:, :10]
+        msgid = msgtype.id
+        if not (np.all(head[:, 0] == MAGIC_V2) and np.all(head[:, 1] == size)
+                and not head[:, 2].any() and np.all(head[:, 7] == msgid & 0xFF)
+                and np.all(head[:, 8] == (msgid >> 8) & 0xFF) and np.all(head[:, 9] == msgid >> 16)):
+            return None
+        crc = frames[:, -2].astype(np.uint16) | frames[:, -1].astype(np.uint16) << 8
+        if (np.any(x25crc_rows(frames[:, 1:-2], np.full(len(frames), width - 3), msgtype.crc_extra)
+                   != crc) and not mavlink2.MAVLINK_IGNORE_CRC):
+            return None
+        out = np.frombuffer(data, frame_dtype(msgtype))
+        self.datagrams += 1
+        self.stats["ok"] += len(out)
+        return out
 
     def decode(self, data: bytes) -> list:
         self.datagrams += 1

@@ -389,7 +389,7 @@ def test_link_rehomes_a_px4_first_heard_on_its_gcs_port():
 def test_px4_statustext_longer_than_50_characters_is_reassembled(sitl, tiny_plan):
     """dcdc-sitl sends PX4's long texts in 50-byte chunks, as PX4 does; the
     bridge keeps the whole text (the not-ready reason), not its last chunk."""
-    from dcdc.mavlink.bridge import Bridge, _Vehicle
+    from dcdc.mavlink.bridge import Bridge
     from dcdc.mavlink.wire import Decoder
     from dcdc.plan import load_plan
 
@@ -406,8 +406,7 @@ def test_px4_statustext_longer_than_50_characters_is_reassembled(sitl, tiny_plan
     from dcdc.mavlink.link import UdpLinks
 
     bridge = Bridge(UdpLinks("127.0.0.1", port, 1), load_plan(tiny_plan), vehicles=1)
-    receiver = _Vehicle(1, (0, 1), 0)  # as Bridge.run() makes them
-    bridge.vehicles, bridge.by_key = [receiver], {receiver.key: receiver}
+    bridge._meet([(0, 1)])  # as Bridge.fly() meets them
     for msg in sent:
         for got in decoder.decode(vehicle.mav.send_bytes(msg) if hasattr(vehicle.mav, "send_bytes")
                                   else msg.pack(vehicle.mav)):

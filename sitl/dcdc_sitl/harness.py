@@ -600,13 +600,16 @@ class Harness:
                 v.handle(_SETPOINT_RECORD.from_raw(RawFrame(SETPOINT.id, 255, 0, payload)), now,
                          self.state["position"][i], float(self.yaw[i]),
                          bool(self.state["on_ground"][i]), self)
-                self._refresh(i, now, 0.0)
-            return
-        rows, idx, nows = _setpoint_arrays(pending)
-        pos = self.state["position"][idx]
-        checked = check_setpoints(rows, self._px4[idx], pos, self.yaw[idx], self.origins[idx])
-        take_setpoints(self.vehicles, idx, checked, nows, pos)
-        who, last = np.unique(idx[::-1], return_index=True)  # each vehicle at its last setpoint's time
+            idx = np.array([i for i, _, _ in pending])
+            nows = np.array([now for _, _, now in pending])
+        else:
+            rows, idx, nows = _setpoint_arrays(pending)
+            pos = self.state["position"][idx]
+            checked = check_setpoints(rows, self._px4[idx], pos, self.yaw[idx], self.origins[idx])
+            take_setpoints(self.vehicles, idx, checked, nows, pos)
+        # What each vehicle tracks now, once (at its last setpoint's time: a refresh
+        # reads only its own vehicle, so the last is all that stays).
+        who, last = np.unique(idx[::-1], return_index=True)
         self._refresh_many(who, nows[::-1][last], 0.0)
 
     def _drain(self, link: _Link) -> None:

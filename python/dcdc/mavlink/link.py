@@ -18,7 +18,10 @@ queued), ``poll(timeout_s) -> [(key, msg)]`` (flushes, then reads),
 ``expected(n) -> [key]``, ``describe(key)`` and ``close()`` can be handed to
 :class:`dcdc.mavlink.bridge.Bridge` instead; one that also has
 ``send_payloads(keys, msgtype, payloads)`` (one message to many vehicles,
-as numpy payload rows) gets the setpoints that way.
+as numpy payload rows) gets the setpoints that way. A poll may also hand
+out ``(None, wire.Rows)``: many vehicles' messages of one kind at once,
+``Rows.index`` saying whose (the vehicle index: agent - 1; UdpLinks does so
+for LOCAL_POSITION_NED).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from collections import Counter
 import numpy as np
 
 from .px4 import AUTOPILOT_PX4
-from .wire import Decoder, Outbox, Packer, Signing, mavlink2, pack_blocks
+from .wire import Decoder, Outbox, Packer, Rows, Signing, mavlink2, pack_blocks
 
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
 #: What the bridge reads: HEARTBEAT, SYS_STATUS, LOCAL_POSITION_NED, TIMESYNC, COMMAND_ACK,
@@ -39,6 +42,9 @@ BRIDGE_MESSAGES = frozenset({0, 1, 32, 77, 111, 242, 245, 253})
 #: Read as light records (wire.light_type: the fields as attributes, no pymavlink
 #: object): LOCAL_POSITION_NED, every vehicle's at 30 Hz.
 BRIDGE_LIGHT = frozenset({32})
+#: Read as numpy rows for all vehicles at once (wire.Rows) where a datagram
+#: allows it (whole unsigned frames): LOCAL_POSITION_NED.
+BRIDGE_ROWS = frozenset({32})
 #: Datagrams read per socket per poll: sending on time comes before reading
 #: every telemetry packet (the kernel drops what a slow reader leaves).
 POLL_BUDGET = 256
@@ -49,7 +55,7 @@ PX4_PORTS = 10
 class UdpLinks:
     def __init__(self, host: str, port: int, vehicles: int, shared_port: bool = False,
                  per_link: int = 250, signing_key: bytes | None = None, sysid: int = 255,
-                 compid: int = 190, wanted=BRIDGE_MESSAGES, light=BRIDGE_LIGHT):
+                 compid: int = 190, wanted=BRIDGE_MESSAGES, light=BRIDGE_LIGHT, rows=BRIDGE_ROWS):
         if not 1 <= per_link <= 250:
             raise ValueError(f"per_link must be 1..250, got {per_link}")
         self.host, self.port, self.vehicles = host, port, vehicles
@@ -61,6 +67,10 @@ class UdpLinks:
         self.signing_key = signing_key
         self.wanted = None if wanted is None else set(wanted)
         self.light = frozenset(light)
+        self.rows = frozenset(rows)
+        # socket index and address -> (256,) bool: system ids heard there whose
+        # messages pass (known, their peer that address), for rows at once
+        self._passing: dict[tuple, np.ndarray] = {}
         self.signing = Signing(signing_key) if signing_key else None
         self.packer = Packer(sysid, compid, self.signing)
         self.mav = self.packer.mav  # for *_encode
@@ -88,7 +98,7 @@ class UdpLinks:
             sock.setblocking(False)
             self.socks.append(sock)
             self.decoders.append(Decoder(Signing(self.signing_key) if self.signing_key else None,
-                                         self.wanted, light=self.light))
+                                         self.wanted, light=self.light, batch=self.rows))
             self.selector.register(sock, selectors.EVENT_READ, k)
 
     def expected(self, n: int) -> list[tuple[int, int]]:
@@ -167,6 +177,11 @@ class UdpLinks:
                 except OSError:
                     continue
                 for msg in decoder.decode(data):
+                    if type(msg) is Rows:
+                        rows = self._rows(k, addr, msg)
+                        if len(rows.sysid):
+                            out.append((None, rows))
+                        continue
                     key = (k if self.shared_port else 0, msg.get_srcSystem())
                     if self.known is not None and key not in self.known:
                         self.stats["unknown_system"] += 1
@@ -186,11 +201,36 @@ class UdpLinks:
                             # its own port (PX4's rule, or one each) wins, once.
                             self.peers[key] = (k, addr)
                             self.stats["rehomed"] += 1
+                            self._passing.clear()
                         else:
                             self.stats["duplicate_system"] += 1
                             continue
                     out.append((key, msg))
         return out
+
+    def _rows(self, k: int, addr, rows: Rows) -> Rows:
+        """The rows that poll's checks of one message pass (a known system
+        id, component 1, heard from its peer), with their vehicle index;
+        the others counted as those checks count them."""
+        passing = self._passing.get((k, addr))
+        if passing is None:
+            passing = self._passing[(k, addr)] = np.zeros(256, dtype=bool)
+        ok = passing[rows.sysid] & (rows.compid == 1)
+        if not ok.all():  # a system id not seen here yet, or a row to count and drop
+            link = k if self.shared_port else 0
+            for r in np.flatnonzero(~ok).tolist():
+                key = (link, int(rows.sysid[r]))
+                if self.known is not None and key not in self.known:
+                    self.stats["unknown_system"] += 1
+                elif rows.compid[r] != 1:
+                    self.stats["other_component"] += 1
+                elif self.peers.setdefault(key, (k, addr)) != (k, addr):
+                    self.stats["duplicate_system"] += 1
+                else:
+                    passing[key[1]] = ok[r] = True
+        sysid = rows.sysid[ok].astype(np.int64)
+        index = (k * self.per_link if self.shared_port else 0) + sysid - 1
+        return Rows(rows.msgid, rows.sysid[ok], rows.compid[ok], rows.fields[ok], index)
 
     def _own_port(self, key, k: int, autopilot: int) -> bool:
         """Socket k is where vehicle key sends: with shared ports its link's;

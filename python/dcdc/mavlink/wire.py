@@ -467,16 +467,30 @@ class Decoder:
     Frames of the ids in ``raw`` are checked the same way but handed out
     as :class:`RawFrame` (the payload undecoded), for a reader that decodes
     many of them at once; those in ``light`` as :func:`light_type` records
-    (the fields as attributes, no pymavlink object: for the frequent ones)."""
+    (the fields as attributes, no pymavlink object: for the frequent ones);
+    those in ``batch`` (array-free messages), when the datagram is whole
+    unsigned MAVLink 2 frames, as one :class:`Rows` per message id per
+    datagram, at the place of its first frame, checked and counted the
+    same but at numpy speed (the telemetry of a thousand vehicles)."""
+
+    #: Fewer frames than this of a kind in a datagram go one at a time (numpy's
+    #: fixed cost is more than the per-frame cost of a few): rows, batch.
+    ROWS_FROM = 16
 
     def __init__(self, signing: Signing | None = None, wanted: set[int] | None = None,
-                 raw: frozenset[int] = frozenset(), light: frozenset[int] = frozenset()):
+                 raw: frozenset[int] = frozenset(), light: frozenset[int] = frozenset(),
+                 batch: frozenset[int] = frozenset()):
         self.mav = mavlink2.MAVLink(None)  # no key: signatures are checked here, first
         self.signing = signing
         self.wanted = wanted  # message ids to decode; others are skipped unread (None: all)
         self.raw = raw
         self.light = {mid: light_type(mavlink2.mavlink_map[mid]) for mid in light}
         self.raw = frozenset(raw) | frozenset(light)
+        for mid in batch:
+            if not _fast_decodable(mavlink2.mavlink_map[mid]):
+                raise ValueError(f"{mavlink2.mavlink_map[mid].msgname} has arrays or strings: no rows")
+        self.batch = frozenset(batch if wanted is None else set(batch) & set(wanted))
+        self._batch_ids = np.array(sorted(self.batch), dtype=np.int64)
         self.stats: Counter[str] = Counter()
         self.bad_datagrams = 0
         self.datagrams = 0
@@ -488,11 +502,12 @@ class Decoder:
         (M,) rows of ``frame_dtype(msgtype)`` (the fields, and the senders'
         ``sysid`` and ``compid``; a view of `data`) — at numpy speed, for the
         datagrams a ground station sends a thousand vehicles. Any other
-        datagram (or a bad frame in it): None, untouched, for decode."""
+        datagram (or a bad frame in it, or fewer than ROWS_FROM frames):
+        None, untouched, for decode."""
         size = msgtype.unpacker.size
         width = 12 + size
         n = len(data)
-        if (self.signing is not None or n == 0 or n % width
+        if (self.signing is not None or n < self.ROWS_FROM * width or n % width
                 or (self.wanted is not None and msgtype.id not in self.wanted)):
             return None
         frames = np.frombuffer(data, np.uint8).reshape(-1, width)
@@ -513,9 +528,58 @@ class Decoder:
 
     def decode(self, data: bytes) -> list:
         self.datagrams += 1
-        out = []
+        if self.batch and self.signing is None:
+            out = self._decode_batched(data)
+            if out is not None:
+                return out
+        out: list = []
+        if self._decode_frames(data, 0, len(data), out):
+            self.bad_datagrams += 1
+        return out
+
+    def _decode_batched(self, data: bytes) -> list | None:
+        """decode() of a datagram of whole, unsigned MAVLink 2 frames with
+        some of ``batch``: those as Rows, the others one at a time. None for
+        any other datagram, or one with a frame whose length or CRC is bad
+        (for the frame-at-a-time path, which says what is wrong)."""
+        n = len(data)
+        starts, i, count, batch = [], 0, 0, self.batch
+        while i < n:  # (a MAVLink 2 frame's length is in its second byte)
+            if data[i] != MAGIC_V2 or n - i < 12 or data[i + 2]:
+                return None
+            starts.append(i)
+            count += (data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16) in batch
+            i += 12 + data[i + 1]
+        if i != n or count < self.ROWS_FROM:
+            return None
+        raw = np.frombuffer(data, np.uint8)
+        at = np.array(starts)
+        msgid = raw[at + 7] | raw[at + 8].astype(np.int64) << 8 | raw[at + 9].astype(np.int64) << 16
+        batched = np.isin(msgid, self._batch_ids)
+        found = {}  # first frame -> the Rows of its message
+        for mid in np.unique(msgid[batched]).tolist():
+            rows = _rows_at(raw, at[msgid == mid], mavlink2.mavlink_map[mid])
+            if rows is None:
+                return None
+            found[int(np.argmax(msgid == mid))] = rows
+        self.stats["ok"] += int(batched.sum())
+        skipped = ~batched & (False if self.wanted is None else ~np.isin(msgid, list(self.wanted)))
+        self.stats["skipped"] += int(skipped.sum())
+        ends = np.r_[at[1:], n].tolist()
+        out: list = []
         bad = False
-        i, n = 0, len(data)
+        for k in sorted(set(np.flatnonzero(~batched & ~skipped).tolist()) | set(found)):
+            if k in found:
+                out.append(found[k])
+            else:
+                bad |= self._decode_frames(data, starts[k], ends[k], out)
+        if bad:
+            self.bad_datagrams += 1
+        return out
+
+    def _decode_frames(self, data: bytes, i: int, n: int, out: list) -> bool:
+        """Decode the frames of data[i:n] into out; True if any was bad."""
+        bad = False
         while i < n:
             magic = data[i]
             if magic == MAGIC_V2:
@@ -591,9 +655,7 @@ class Decoder:
                     continue
             self.stats["ok"] += 1
             out.append(msg)
-        if bad:
-            self.bad_datagrams += 1
-        return out
+        return bad
 
     def _raw(self, frame: bytes, msgtype, sysid: int, compid: int, mlen: int, total: int):
         end = total - 2 - (SIGNATURE_LEN if frame[2] & IFLAG_SIGNED else 0)
@@ -627,6 +689,46 @@ class Decoder:
         m._header = mavlink2.MAVLink_header(msgtype.id, frame[2], frame[3], mlen, frame[4],
                                             frame[5], frame[6])
         return m
+
+
+def _rows_at(raw: np.ndarray, at: np.ndarray, msgtype) -> Rows | None:
+    """The frames of msgtype starting at `at` in the datagram `raw` (uint8),
+    checked (length, CRC) and decoded at once; None if any is bad."""
+    size = msgtype.unpacker.size
+    mlen = raw[at + 1].astype(np.int64)
+    if np.any(mlen > size) or np.any(mlen == 0):
+        return None
+    last = len(raw) - 1
+    cols = np.arange(9 + size)  # what the CRC covers: the header after the magic byte, the payload
+    covered = np.where(cols < 9 + mlen[:, None], raw[np.minimum(at[:, None] + 1 + cols, last)], 0)
+    crc = raw[at + 10 + mlen].astype(np.uint16) | raw[at + 11 + mlen].astype(np.uint16) << 8
+    if (np.any(x25crc_rows(covered.astype(np.uint8), 9 + mlen, msgtype.crc_extra) != crc)
+            and not mavlink2.MAVLINK_IGNORE_CRC):
+        return None
+    payload = np.ascontiguousarray(covered[:, 9:], dtype=np.uint8)  # (trimmed zeros: zeros again)
+    return Rows(msgtype.id, raw[at + 5], raw[at + 6], payload.view(payload_dtype(msgtype)).ravel())
+
+
+class Rows(NamedTuple):
+    """Frames of one message from one datagram, decoded at once
+    (Decoder's ``batch``), in the order they came: the senders' system and
+    component ids (M,) uint8, the payloads' fields (M,) payload_dtype; and
+    ``index`` (M,), a reader's own numbering of the senders, where it has
+    one (UdpLinks: the vehicle's index)."""
+    msgid: int
+    sysid: np.ndarray
+    compid: np.ndarray
+    fields: np.ndarray
+    index: np.ndarray | None = None
+
+    def get_msgId(self) -> int:
+        return self.msgid
+
+
+def last_of_each(values: np.ndarray):
+    """(the distinct values, ascending; the position of each one's last occurrence)."""
+    u, first_from_end = np.unique(values[::-1], return_index=True)
+    return u, len(values) - 1 - first_from_end
 
 
 class RawFrame(NamedTuple):

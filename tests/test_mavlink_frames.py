@@ -182,12 +182,12 @@ def test_frame_blocks_and_outbox_cut_datagrams_as_one_frame_at_a_time():
         assert box.datagrams(1400) == reference(queued, 1400) and len(box) == 0
 
 
-def test_a_datagram_of_setpoints_read_as_rows_as_decode_reads_it():
-    """Decoder.rows: a datagram of whole unsigned frames of one message
-    gives decode()'s fields and the same counts; any other datagram (another
-    message in it, a trimmed payload, a bad CRC, signed) gives None and
-    counts nothing."""
-    from dcdc.mavlink.wire import Decoder, Packer, Signing, mavlink2
+def test_a_datagram_of_setpoints_read_whole_as_decode_reads_it():
+    """Decoder.whole and rows_of: a datagram of 16 or more whole unsigned
+    frames of one message gives decode()'s fields and the same counts; any
+    other datagram (another message in it, a trimmed payload, a bad CRC,
+    signed, too few) gives 0 and counts nothing."""
+    from dcdc.mavlink.wire import Decoder, Packer, Signing, mavlink2, rows_of
 
     T = mavlink2.MAVLink_set_position_target_local_ned_message
     p = Packer(255, 190)
@@ -196,11 +196,13 @@ def test_a_datagram_of_setpoints_read_as_rows_as_decode_reads_it():
         return p.pack(p.mav.set_position_target_local_ned_encode(k, k % 7 + 1, 1, frame, 3072, k, -k,
                                                                  2.5, 0, 0, 0, 0, 0, 0, 0.1 * k, 0))
     data = b"".join(sp(k) for k in range(20))
+    more = b"".join(sp(k) for k in range(20, 36))
     decoder = Decoder()
-    rows = decoder.rows(data, T)
-    msgs = Decoder().decode(data)
-    assert len(rows) == 20 and decoder.stats == {"ok": 20} and decoder.datagrams == 1
-    for row, msg in zip(rows, msgs):
+    assert decoder.whole(data, T) == 20 and decoder.whole(more, T) == 16
+    assert decoder.stats == {"ok": 36} and decoder.datagrams == 2
+    rows = rows_of([data, more], T)
+    msgs = Decoder().decode(data) + Decoder().decode(more)
+    for row, msg in zip(rows, msgs, strict=True):
         assert [row[name].item() for name in T.fieldnames] == [getattr(msg, name) for name in T.fieldnames]
         assert (row["sysid"], row["compid"]) == (255, 190)
     bad = bytearray(data)
@@ -209,7 +211,50 @@ def test_a_datagram_of_setpoints_read_as_rows_as_decode_reads_it():
     trimmed = sp(3, frame=0)  # coordinate_frame 0, the last byte: trimmed
     signed = Packer(255, 190, Signing(bytes(32)))
     signed_sp = signed.pack(signed.mav.set_position_target_local_ned_encode(1, 1, 1, 1, 3072, *[1.0] * 11))
-    for other in (data + hb, hb + data, data[:-1], bytes(bad), data + trimmed, signed_sp, b""):
+    for other in (data + hb, hb + data, data[:-1], bytes(bad), data + trimmed, signed_sp * 20,
+                  data[:63 * 15], b""):
         fresh = Decoder()
-        assert fresh.rows(other, T) is None and not fresh.stats and fresh.datagrams == 0
-    assert Decoder(Signing(bytes(32))).rows(data, T) is None  # a signing decoder checks each
+        assert fresh.whole(other, T) == 0 and not fresh.stats and fresh.datagrams == 0
+    assert Decoder(Signing(bytes(32))).whole(data, T) == 0  # a signing decoder checks each
+
+
+def test_telemetry_kept_and_read_at_once_as_decode_reads_it():
+    """A Decoder's batch (LOCAL_POSITION_NED for the bridge): in datagrams
+    of whole unsigned frames with 16 or more of them, they are checked,
+    counted and kept, the others decoded in order, and take_rows reads all
+    kept at once — the same fields, senders and counts as one at a time,
+    and the datagram each came in; any other datagram decodes one at a time
+    (a bad CRC among them counted as such)."""
+    from dcdc.mavlink.wire import Decoder, Packer, mavlink2
+
+    T = mavlink2.MAVLink_local_position_ned_message
+    wanted = {0, 32, 253}
+    senders = [Packer(s, 1) for s in (3, 4)]
+
+    def datagram(count, first):
+        frames = [senders[0].pack(senders[0].mav.heartbeat_encode(2, 12, 129, 393216, 4, 3))]
+        for k in range(first, first + count):
+            p = senders[k % 2]
+            frames.append(p.pack(p.mav.local_position_ned_encode(k, 1.5 * k, -2.0, 0.0, 0.0, 0.0,
+                                                                 0.0 if k % 3 else 1.0)))
+            frames.append(p.pack(p.mav.attitude_quaternion_encode(k, 1, 0, 0, 0, 0.1, 0.0, 0.0)))
+        frames.append(senders[1].pack(senders[1].mav.statustext_encode(4, b"hi")))
+        return b"".join(frames)
+
+    datagrams = [datagram(20, 0), datagram(5, 20), datagram(17, 25)]
+    bad = bytearray(datagram(16, 42))
+    bad[60] ^= 4  # in the second LOCAL_POSITION_NED
+    datagrams.append(bytes(bad))
+    mine, theirs = Decoder(wanted=wanted, batch=frozenset({32})), Decoder(wanted=wanted)
+    out = [mine.decode(d) for d in datagrams]
+    ref = [theirs.decode(d) for d in datagrams]
+    assert mine.stats == theirs.stats and mine.bad_datagrams == theirs.bad_datagrams == 1
+    assert [[m.get_msgId() for m in o] for o in out] == \
+        [[0, 253], [m.get_msgId() for m in ref[1]], [0, 253], [m.get_msgId() for m in ref[3]]]
+    rows = mine.take_rows()[32]
+    kept = [m for k in (0, 2) for m in ref[k] if m.get_msgId() == 32]
+    assert rows.datagram.tolist() == [0] * 20 + [2] * 17
+    assert rows.sysid.tolist() == [m.get_srcSystem() for m in kept]
+    for name in T.fieldnames:
+        assert rows.fields[name].tolist() == [getattr(m, name) for m in kept]
+    assert mine.take_rows() == {}

@@ -34,7 +34,7 @@ import numpy as np
 from dcdc.mavlink import px4 as ap
 from dcdc.mavlink.frames import DEFAULT_REFERENCE, GeoReference
 from dcdc.mavlink.wire import (Decoder, Outbox, Packer, RawFrame, Signing, light_type, mavlink2,
-                               pack_blocks, payload_dtype)
+                               pack_blocks, payload_dtype, rows_of)
 
 from .clock import DETACH_S, RESEND_S, SimClock
 from .vehicle import (BEHAVIOURS, SETPOINT, SETPOINT_DTYPE, FleetState, Vehicle, check_setpoints,
@@ -169,7 +169,7 @@ class HarnessOptions:
 
 class _Link:
     __slots__ = ("index", "sock", "dest", "peer", "decoder", "signing", "vehicles", "by_sysid",
-                 "index_of", "outbox", "rng_in", "rng_out")
+                 "outbox", "rng_in", "rng_out")
 
     def __init__(self, index, sock, dest, signing):
         self.index, self.sock, self.dest, self.peer = index, sock, dest, dest
@@ -180,7 +180,6 @@ class _Link:
                                raw=frozenset({SETPOINT.id}))
         self.vehicles: list[int] = []
         self.by_sysid: dict[int, int] = {}
-        self.index_of = np.full(256, -1, dtype=np.int64)  # by_sysid as a table (-1: none; 0 too)
         # Faults draw from the link's own generators, one per direction: a
         # link's datagrams arrive in order, so a lossy lockstep flight is the
         # same whatever order the sockets are read in.
@@ -203,37 +202,11 @@ def _ints(values: np.ndarray, bits: int) -> np.ndarray:
     return np.clip(np.rint(v), lo, hi).astype(np.int64)
 
 
-class _SetpointRows(NamedTuple):
-    """Setpoints of one datagram queued at once: vehicles (M,), Decoder.rows (M,), arrival time."""
-    idx: np.ndarray
-    rows: np.ndarray
+class _SetpointDatagram(NamedTuple):
+    """A datagram of setpoints alone (Decoder.whole), queued whole: read with the round's others."""
+    link: object
+    data: bytes
     now: float
-
-
-def _setpoint_arrays(pending: list):
-    """Queued setpoints — (vehicle, payload, time) one at a time and
-    _SetpointRows — as (rows (M,) SETPOINT_DTYPE, vehicles (M,), times (M,)), in order."""
-    size = SETPOINT_DTYPE.itemsize
-    rows, idx, nows, single = [], [], [], []
-
-    def flush():
-        if single:
-            rows.append(np.frombuffer(b"".join(p.ljust(size, b"\0") for _, p, _ in single),
-                                      SETPOINT_DTYPE))
-            idx.append(np.array([i for i, _, _ in single], dtype=np.int64))
-            nows.append(np.array([t for _, _, t in single]))
-            single.clear()
-
-    for item in pending:
-        if type(item) is _SetpointRows:
-            flush()
-            rows.append(item.rows[list(SETPOINT_DTYPE.names)].astype(SETPOINT_DTYPE))
-            idx.append(item.idx)
-            nows.append(np.full(len(item.idx), item.now))
-        else:
-            single.append(item)
-    flush()
-    return np.concatenate(rows), np.concatenate(idx), np.concatenate(nows)
 
 
 def _is_timesync_datagram(data: bytes) -> bool:
@@ -368,6 +341,7 @@ class Harness:
         self.packers = []
         self.vehicle_link = np.zeros(n, dtype=int)
         self.fleet = FleetState(n)  # the vehicles' modes and targets, a row each
+        self.index_of = np.full((o.num_links, 256), -1, dtype=np.int64)  # link, system id -> vehicle
         for i in range(n):
             k = i // o.per_link if o.shared_port else i
             g = o.first_index + i
@@ -375,7 +349,7 @@ class Harness:
             link = self.links[k]
             link.vehicles.append(i)
             link.by_sysid[sysid] = i
-            link.index_of[sysid] = i
+            self.index_of[k, sysid] = i
             self.vehicle_link[i] = k
             origin = np.zeros(3) if o.shared_origin else spawns[i]
             v = Vehicle(i, sysid, autopilot, spawns[i], origin, o.ground_z,
@@ -512,10 +486,9 @@ class Harness:
     # ------------------------------------------------------------ receiving
     def _receive(self, link: _Link, data: bytes, addr) -> None:
         now = self.now()
-        rows = link.decoder.rows(data, SETPOINT)  # a datagram of setpoints and nothing else
-        if rows is not None:
+        if link.decoder.whole(data, SETPOINT):  # a datagram of setpoints and nothing else
             link.peer = addr
-            self._setpoint_rows(link, rows, data, now)
+            self._pending_setpoints.append(_SetpointDatagram(link, data, now))
             return
         msgs = link.decoder.decode(data)
         if not msgs:
@@ -524,7 +497,7 @@ class Harness:
         for msg in msgs:
             mid = msg.get_msgId()
             if mid == SETPOINT.id:  # a RawFrame: decoded with the others, in order (below)
-                self._setpoint(link, msg.payload, now)
+                self._pending_setpoints += self._queued(link, msg.payload, now)
                 continue
             if self._pending_setpoints:  # what came before this message is applied before it
                 self._apply_setpoints()
@@ -543,29 +516,15 @@ class Harness:
                          bool(self.state["on_ground"][i]), self)
                 self._refresh(i, now, 0.0)
 
-    def _setpoint(self, link: _Link, payload: bytes, now: float) -> None:
-        """Queue one SET_POSITION_TARGET_LOCAL_NED payload (as received:
-        trailing zeros trimmed) for the vehicles it is for (_apply_setpoints)."""
+    def _queued(self, link: _Link, payload: bytes, now: float) -> list:
+        """What one SET_POSITION_TARGET_LOCAL_NED payload (as received:
+        trailing zeros trimmed) queues for _apply_setpoints: (vehicle,
+        payload, time) for each vehicle it is for."""
         fields = payload if len(payload) >= 52 else payload.ljust(52, b"\0")
         target, comp = fields[50], fields[51]
         if comp not in (0, 1):
-            return
-        for i in self._targets(link, target):
-            if not self.fleet.silent[i]:
-                self._pending_setpoints.append((i, payload, now))
-
-    def _setpoint_rows(self, link: _Link, rows: np.ndarray, data: bytes, now: float) -> None:
-        """Queue a datagram of setpoints (Decoder.rows of `data`) as _setpoint
-        queues each: in one piece when each is for one known vehicle, else
-        one at a time."""
-        idx = link.index_of[rows["target_system"]]
-        if np.any(idx < 0) or np.any(rows["target_component"] > 1):  # broadcast, unknown, other
-            size = rows.dtype.itemsize
-            for k in range(len(rows)):
-                self._setpoint(link, data[k * size + 10:(k + 1) * size - 2], now)
-            return
-        keep = ~self.fleet.silent[idx]
-        self._pending_setpoints.append(_SetpointRows(idx[keep], rows[keep], now))
+            return []
+        return [(i, payload, now) for i in self._targets(link, target) if not self.fleet.silent[i]]
 
     def _targets(self, link, target: int):
         """The vehicles a message for system `target` on `link` is for:
@@ -594,7 +553,7 @@ class Harness:
         if not pending:
             return
         self._pending_setpoints = []
-        if len(pending) < BATCH_MIN and not any(type(p) is _SetpointRows for p in pending):
+        if len(pending) < BATCH_MIN and not any(type(p) is _SetpointDatagram for p in pending):
             for i, payload, now in pending:
                 v = self.vehicles[i]
                 v.handle(_SETPOINT_RECORD.from_raw(RawFrame(SETPOINT.id, 255, 0, payload)), now,
@@ -603,7 +562,7 @@ class Harness:
             idx = np.array([i for i, _, _ in pending])
             nows = np.array([now for _, _, now in pending])
         else:
-            rows, idx, nows = _setpoint_arrays(pending)
+            rows, idx, nows = self._setpoint_arrays(pending)
             pos = self.state["position"][idx]
             checked = check_setpoints(rows, self._px4[idx], pos, self.yaw[idx], self.origins[idx])
             take_setpoints(self.vehicles, idx, checked, nows, pos)
@@ -611,6 +570,55 @@ class Harness:
         # reads only its own vehicle, so the last is all that stays).
         who, last = np.unique(idx[::-1], return_index=True)
         self._refresh_many(who, nows[::-1][last], 0.0)
+
+    def _setpoint_arrays(self, pending: list):
+        """Queued setpoints — (vehicle, payload, time) one at a time, and
+        _SetpointDatagram — as (rows (M,) SETPOINT_DTYPE, vehicles (M,),
+        times (M,)), in order. The datagrams next to each other are read at
+        once: each setpoint for one known vehicle of its link (else all of
+        them as _setpoint takes one: broadcast, unknown, other components)."""
+        size = SETPOINT_DTYPE.itemsize
+        rows, idx, nows, single, run = [], [], [], [], []
+
+        def flush_single():
+            if single:
+                rows.append(np.frombuffer(b"".join(p.ljust(size, b"\0") for _, p, _ in single),
+                                          SETPOINT_DTYPE))
+                idx.append(np.array([i for i, _, _ in single], dtype=np.int64))
+                nows.append(np.array([t for _, _, t in single]))
+                single.clear()
+
+        def flush_run():
+            if not run:
+                return
+            frames = rows_of([d.data for d in run], SETPOINT)
+            counts = [len(d.data) // frames.itemsize for d in run]
+            link = np.repeat([d.link.index for d in run], counts)
+            vehicle = self.index_of[link, frames["target_system"]]
+            if np.any(vehicle < 0) or np.any(frames["target_component"] > 1):
+                width = frames.itemsize
+                for d in run:
+                    for k in range(len(d.data) // width):
+                        single.extend(self._queued(d.link, d.data[k * width + 10:(k + 1) * width - 2],
+                                                   d.now))
+                flush_single()
+            else:
+                keep = ~self.fleet.silent[vehicle]
+                rows.append(frames[keep][list(SETPOINT_DTYPE.names)].astype(SETPOINT_DTYPE))
+                idx.append(vehicle[keep])
+                nows.append(np.repeat([d.now for d in run], counts)[keep])
+            run.clear()
+
+        for item in pending:
+            if type(item) is _SetpointDatagram:
+                flush_single()
+                run.append(item)
+            else:
+                flush_run()
+                single.append(item)
+        flush_run()
+        flush_single()
+        return np.concatenate(rows), np.concatenate(idx), np.concatenate(nows)
 
     def _drain(self, link: _Link) -> None:
         o = self.options

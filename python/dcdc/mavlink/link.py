@@ -166,9 +166,11 @@ class UdpLinks:
     def poll(self, timeout_s: float) -> list:
         self.flush()
         out = []
+        rows: dict[int, list] = {}  # message id -> Rows read at once (Decoder.take_rows), each socket's
         for skey, _ in self.selector.select(max(0.0, timeout_s)):
             k = skey.data
             sock, decoder = self.socks[k], self.decoders[k]
+            addrs = []  # of each datagram decoded
             for _ in range(POLL_BUDGET):
                 try:
                     data, addr = sock.recvfrom(4096)
@@ -176,12 +178,8 @@ class UdpLinks:
                     break
                 except OSError:
                     continue
+                addrs.append(addr)
                 for msg in decoder.decode(data):
-                    if type(msg) is Rows:
-                        rows = self._rows(k, addr, msg)
-                        if len(rows.sysid):
-                            out.append((None, rows))
-                        continue
                     key = (k if self.shared_port else 0, msg.get_srcSystem())
                     if self.known is not None and key not in self.known:
                         self.stats["unknown_system"] += 1
@@ -206,20 +204,28 @@ class UdpLinks:
                             self.stats["duplicate_system"] += 1
                             continue
                     out.append((key, msg))
+            for mid, batch in decoder.take_rows().items():
+                rows.setdefault(mid, []).append(self._rows(k, addrs, batch))
+        for mid, parts in rows.items():  # one for all sockets (a vehicle's are all on one)
+            out.append((None, Rows(mid, *(np.concatenate(x) for x in list(zip(*parts))[1:]))))
         return out
 
-    def _rows(self, k: int, addr, rows: Rows) -> Rows:
-        """The rows that poll's checks of one message pass (a known system
-        id, component 1, heard from its peer), with their vehicle index;
-        the others counted as those checks count them."""
-        passing = self._passing.get((k, addr))
-        if passing is None:
-            passing = self._passing[(k, addr)] = np.zeros(256, dtype=bool)
-        ok = passing[rows.sysid] & (rows.compid == 1)
+    def _rows(self, k: int, addrs: list, rows: Rows) -> Rows:
+        """The rows of socket k (from addrs[rows.datagram]) that poll's checks
+        of one message pass (a known system id, component 1, heard from its
+        peer), with their vehicle index; the others counted as those checks
+        count them."""
+        if all(a == addrs[0] for a in addrs):  # (one sender, as a rule)
+            passing = self._passing.get((k, addrs[0]))
+            if passing is None:
+                passing = self._passing[(k, addrs[0])] = np.zeros(256, dtype=bool)
+            ok = passing[rows.sysid] & (rows.compid == 1)
+        else:
+            ok = np.zeros(len(rows.sysid), dtype=bool)
         if not ok.all():  # a system id not seen here yet, or a row to count and drop
             link = k if self.shared_port else 0
             for r in np.flatnonzero(~ok).tolist():
-                key = (link, int(rows.sysid[r]))
+                key, addr = (link, int(rows.sysid[r])), addrs[rows.datagram[r]]
                 if self.known is not None and key not in self.known:
                     self.stats["unknown_system"] += 1
                 elif rows.compid[r] != 1:
@@ -227,10 +233,12 @@ class UdpLinks:
                 elif self.peers.setdefault(key, (k, addr)) != (k, addr):
                     self.stats["duplicate_system"] += 1
                 else:
-                    passing[key[1]] = ok[r] = True
+                    ok[r] = True
+                    self._passing.setdefault((k, addr), np.zeros(256, dtype=bool))[key[1]] = True
         sysid = rows.sysid[ok].astype(np.int64)
         index = (k * self.per_link if self.shared_port else 0) + sysid - 1
-        return Rows(rows.msgid, rows.sysid[ok], rows.compid[ok], rows.fields[ok], index)
+        return Rows(rows.msgid, rows.sysid[ok], rows.compid[ok], rows.fields[ok], index,
+                    rows.datagram[ok])
 
     def _own_port(self, key, k: int, autopilot: int) -> bool:
         """Socket k is where vehicle key sends: with shared ports its link's;

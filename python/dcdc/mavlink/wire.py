@@ -468,13 +468,15 @@ class Decoder:
     as :class:`RawFrame` (the payload undecoded), for a reader that decodes
     many of them at once; those in ``light`` as :func:`light_type` records
     (the fields as attributes, no pymavlink object: for the frequent ones);
-    those in ``batch`` (array-free messages), when the datagram is whole
-    unsigned MAVLink 2 frames, as one :class:`Rows` per message id per
-    datagram, at the place of its first frame, checked and counted the
-    same but at numpy speed (the telemetry of a thousand vehicles)."""
+    those in ``batch`` (array-free messages), in a datagram of whole
+    unsigned MAVLink 2 frames with at least ROWS_FROM of them, are checked
+    and counted the same but not handed out: they are kept, and
+    :meth:`take_rows` decodes all kept since its last call at once, as
+    :class:`Rows` (the telemetry of a thousand vehicles, a poll's datagrams
+    in one numpy pass)."""
 
-    #: Fewer frames than this of a kind in a datagram go one at a time (numpy's
-    #: fixed cost is more than the per-frame cost of a few): rows, batch.
+    #: Fewer frames than this in a datagram go one at a time (numpy's fixed
+    #: cost is more than the per-frame cost of a few): whole, batch.
     ROWS_FROM = 16
 
     def __init__(self, signing: Signing | None = None, wanted: set[int] | None = None,
@@ -490,44 +492,42 @@ class Decoder:
             if not _fast_decodable(mavlink2.mavlink_map[mid]):
                 raise ValueError(f"{mavlink2.mavlink_map[mid].msgname} has arrays or strings: no rows")
         self.batch = frozenset(batch if wanted is None else set(batch) & set(wanted))
-        self._batch_ids = np.array(sorted(self.batch), dtype=np.int64)
+        self._decoded = 0                   # datagrams decoded since take_rows
+        self._kept_data: list[bytes] = []   # those with frames kept for take_rows
+        self._kept_number: list[int] = []   # their number among the decoded
+        self._kept: dict[int, tuple[list[int], list[int]]] = {}  # id -> (which kept, frame start)
         self.stats: Counter[str] = Counter()
         self.bad_datagrams = 0
         self.datagrams = 0
 
-    def rows(self, data: bytes, msgtype) -> np.ndarray | None:
-        """A datagram that is nothing but unsigned MAVLink 2 frames of one
-        message, each with its whole payload (none trimmed): checked as
-        :meth:`decode` checks them and counted the same, its payloads as
-        (M,) rows of ``frame_dtype(msgtype)`` (the fields, and the senders'
-        ``sysid`` and ``compid``; a view of `data`) — at numpy speed, for the
-        datagrams a ground station sends a thousand vehicles. Any other
-        datagram (or a bad frame in it, or fewer than ROWS_FROM frames):
-        None, untouched, for decode."""
+    def whole(self, data: bytes, msgtype) -> int:
+        """How many frames of msgtype a datagram is, when it is nothing but
+        at least ROWS_FROM unsigned MAVLink 2 frames of that one message,
+        each with its whole payload (none trimmed): checked as decode()
+        checks them and counted the same; read them with :func:`rows_of`
+        (the datagrams a ground station sends a thousand vehicles). 0 for
+        any other datagram, or a bad frame in it: untouched, for decode."""
         size = msgtype.unpacker.size
         width = 12 + size
         n = len(data)
         if (self.signing is not None or n < self.ROWS_FROM * width or n % width
                 or (self.wanted is not None and msgtype.id not in self.wanted)):
-            return None
-        frames = np.frombuffer(data, np.uint8).reshape(-1, width)
-        head = frames[:, :10]
-        msgid = msgtype.id
-        if not (np.all(head[:, 0] == MAGIC_V2) and np.all(head[:, 1] == size)
-                and not head[:, 2].any() and np.all(head[:, 7] == msgid & 0xFF)
-                and np.all(head[:, 8] == (msgid >> 8) & 0xFF) and np.all(head[:, 9] == msgid >> 16)):
-            return None
-        crc = frames[:, -2].astype(np.uint16) | frames[:, -1].astype(np.uint16) << 8
-        if (np.any(x25crc_rows(frames[:, 1:-2], np.full(len(frames), width - 3), msgtype.crc_extra)
-                   != crc) and not mavlink2.MAVLINK_IGNORE_CRC):
-            return None
-        out = np.frombuffer(data, frame_dtype(msgtype))
+            return 0
+        k = n // width
+        mid = msgtype.id
+        for offset, value in ((0, MAGIC_V2), (1, size), (2, 0), (7, mid & 0xFF), (8, (mid >> 8) & 0xFF),
+                              (9, mid >> 16)):
+            if data[offset::width] != bytes((value,)) * k:  # (each frame's header byte, at C speed)
+                return 0
+        if not _crcs_ok(data, range(0, n, width), width - 2, msgtype.crc_extra):
+            return 0
         self.datagrams += 1
-        self.stats["ok"] += len(out)
-        return out
+        self.stats["ok"] += k
+        return k
 
     def decode(self, data: bytes) -> list:
         self.datagrams += 1
+        self._decoded += 1
         if self.batch and self.signing is None:
             out = self._decode_batched(data)
             if out is not None:
@@ -538,43 +538,70 @@ class Decoder:
         return out
 
     def _decode_batched(self, data: bytes) -> list | None:
-        """decode() of a datagram of whole, unsigned MAVLink 2 frames with
-        some of ``batch``: those as Rows, the others one at a time. None for
-        any other datagram, or one with a frame whose length or CRC is bad
-        (for the frame-at-a-time path, which says what is wrong)."""
+        """decode() of a datagram of whole, unsigned MAVLink 2 frames with at
+        least ROWS_FROM of ``batch``: those checked, counted and kept for
+        :meth:`take_rows`, the others decoded one at a time. None for any
+        other datagram, or one with a bad frame of batch (for the
+        frame-at-a-time path, which says what is wrong)."""
         n = len(data)
-        starts, i, count, batch = [], 0, 0, self.batch
+        i, batch, wanted = 0, self.batch, self.wanted
+        kept: dict[int, list[int]] = {}   # message id -> where its frames start
+        others, skipped = [], 0
         while i < n:  # (a MAVLink 2 frame's length is in its second byte)
             if data[i] != MAGIC_V2 or n - i < 12 or data[i + 2]:
                 return None
-            starts.append(i)
-            count += (data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16) in batch
-            i += 12 + data[i + 1]
-        if i != n or count < self.ROWS_FROM:
+            mid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+            end = i + 12 + data[i + 1]
+            if mid in batch:
+                kept.setdefault(mid, []).append(i)
+            elif wanted is not None and mid not in wanted:
+                skipped += 1
+            else:
+                others.append((i, end))
+            i = end
+        if i != n or sum(map(len, kept.values())) < self.ROWS_FROM:
             return None
-        raw = np.frombuffer(data, np.uint8)
-        at = np.array(starts)
-        msgid = raw[at + 7] | raw[at + 8].astype(np.int64) << 8 | raw[at + 9].astype(np.int64) << 16
-        batched = np.isin(msgid, self._batch_ids)
-        found = {}  # first frame -> the Rows of its message
-        for mid in np.unique(msgid[batched]).tolist():
-            rows = _rows_at(raw, at[msgid == mid], mavlink2.mavlink_map[mid])
-            if rows is None:
+        for mid, starts in kept.items():
+            size = mavlink2.mavlink_map[mid].unpacker.size
+            if any(not 0 < data[at + 1] <= size for at in starts):
                 return None
-            found[int(np.argmax(msgid == mid))] = rows
-        self.stats["ok"] += int(batched.sum())
-        skipped = ~batched & (False if self.wanted is None else ~np.isin(msgid, list(self.wanted)))
-        self.stats["skipped"] += int(skipped.sum())
-        ends = np.r_[at[1:], n].tolist()
+            if not _crcs_ok(data, starts, [10 + data[at + 1] for at in starts],
+                            mavlink2.mavlink_map[mid].crc_extra):
+                return None
+        number = len(self._kept_data)
+        self._kept_data.append(data)
+        self._kept_number.append(self._decoded - 1)
+        for mid, starts in kept.items():
+            self.stats["ok"] += len(starts)
+            where = self._kept.setdefault(mid, ([], []))
+            where[0].extend([number] * len(starts))
+            where[1].extend(starts)
+        self.stats["skipped"] += skipped
         out: list = []
         bad = False
-        for k in sorted(set(np.flatnonzero(~batched & ~skipped).tolist()) | set(found)):
-            if k in found:
-                out.append(found[k])
-            else:
-                bad |= self._decode_frames(data, starts[k], ends[k], out)
+        for start, end in others:
+            bad |= self._decode_frames(data, start, end, out)
         if bad:
             self.bad_datagrams += 1
+        return out
+
+    def take_rows(self) -> dict[int, Rows]:
+        """The frames of ``batch`` kept since the last call, decoded at once:
+        message id -> Rows, in the order they came, ``datagram`` saying which
+        of the datagrams decoded since the last call (0, 1, ...) each came in."""
+        self._decoded = 0
+        if not self._kept_data:
+            return {}
+        sizes = [len(d) for d in self._kept_data]
+        raw = np.frombuffer(b"".join(self._kept_data), np.uint8)
+        base = np.r_[0, np.cumsum(sizes)[:-1]]
+        number = np.array(self._kept_number, dtype=np.int64)
+        out = {}
+        for mid, (kept, starts) in self._kept.items():
+            kept = np.array(kept, dtype=np.int64)
+            out[mid] = _rows_at(raw, base[kept] + np.array(starts, dtype=np.int64),
+                                mavlink2.mavlink_map[mid])._replace(datagram=number[kept])
+        self._kept_data, self._kept_number, self._kept = [], [], {}
         return out
 
     def _decode_frames(self, data: bytes, i: int, n: int, out: list) -> bool:
@@ -691,27 +718,40 @@ class Decoder:
         return m
 
 
-def _rows_at(raw: np.ndarray, at: np.ndarray, msgtype) -> Rows | None:
-    """The frames of msgtype starting at `at` in the datagram `raw` (uint8),
-    checked (length, CRC) and decoded at once; None if any is bad."""
+def _crcs_ok(data: bytes, starts, ends, crc_extra: int) -> bool:
+    """Every frame's CRC right: the frames at `starts` of `data`, their CRC
+    at `ends` (one for all, from each start, or one each) — one CRC call
+    each on the datagram's bit-reversed bytes (x25crc without the reversals)."""
+    if mavlink2.MAVLINK_IGNORE_CRC:
+        return True
+    flipped = data.translate(_REVERSED)
+    extra = bytes((_REVERSED[crc_extra],))
+    crc = binascii.crc_hqx
+    if isinstance(ends, int):
+        return all(crc(flipped[at + 1:at + ends] + extra, 0xFFFF)
+                   == flipped[at + ends] << 8 | flipped[at + ends + 1] for at in starts)
+    return all(crc(flipped[at + 1:at + end] + extra, 0xFFFF)
+               == flipped[at + end] << 8 | flipped[at + end + 1] for at, end in zip(starts, ends))
+
+
+def _rows_at(raw: np.ndarray, at: np.ndarray, msgtype) -> Rows:
+    """The checked frames of msgtype starting at `at` in `raw` (uint8), decoded at once."""
     size = msgtype.unpacker.size
     mlen = raw[at + 1].astype(np.int64)
-    if np.any(mlen > size) or np.any(mlen == 0):
-        return None
-    last = len(raw) - 1
-    cols = np.arange(9 + size)  # what the CRC covers: the header after the magic byte, the payload
-    covered = np.where(cols < 9 + mlen[:, None], raw[np.minimum(at[:, None] + 1 + cols, last)], 0)
-    crc = raw[at + 10 + mlen].astype(np.uint16) | raw[at + 11 + mlen].astype(np.uint16) << 8
-    if (np.any(x25crc_rows(covered.astype(np.uint8), 9 + mlen, msgtype.crc_extra) != crc)
-            and not mavlink2.MAVLINK_IGNORE_CRC):
-        return None
-    payload = np.ascontiguousarray(covered[:, 9:], dtype=np.uint8)  # (trimmed zeros: zeros again)
+    cols = np.arange(size)
+    payload = np.where(cols < mlen[:, None], raw[np.minimum(at[:, None] + 10 + cols, len(raw) - 1)],
+                       0).astype(np.uint8)  # (trimmed zeros: zeros again)
     return Rows(msgtype.id, raw[at + 5], raw[at + 6], payload.view(payload_dtype(msgtype)).ravel())
 
 
+def rows_of(datagrams: list[bytes], msgtype) -> np.ndarray:
+    """The frames of datagrams Decoder.whole counted, as (M,) rows of frame_dtype(msgtype)."""
+    return np.frombuffer(b"".join(datagrams), frame_dtype(msgtype))
+
+
 class Rows(NamedTuple):
-    """Frames of one message from one datagram, decoded at once
-    (Decoder's ``batch``), in the order they came: the senders' system and
+    """Frames of one message decoded at once (Decoder.take_rows), in the
+    order they came: the senders' system and
     component ids (M,) uint8, the payloads' fields (M,) payload_dtype; and
     ``index`` (M,), a reader's own numbering of the senders, where it has
     one (UdpLinks: the vehicle's index)."""
@@ -720,6 +760,7 @@ class Rows(NamedTuple):
     compid: np.ndarray
     fields: np.ndarray
     index: np.ndarray | None = None
+    datagram: np.ndarray | None = None  # (M,) which datagram of a take_rows each came in
 
     def get_msgId(self) -> int:
         return self.msgid

@@ -125,7 +125,8 @@ def test_frame_blocks_and_outbox_cut_datagrams_as_one_frame_at_a_time():
     whatever the order of the destinations; an Outbox of single frames and
     blocks cuts the datagrams a frame-by-frame packer would (greedy, a frame
     too large alone), by its Python path and its numpy path."""
-    from dcdc.mavlink.wire import Outbox, Packer, Signing, mavlink2, pack_blocks, pack_frames, payload_dtype
+    from dcdc.mavlink.wire import (Outbox, Packer, Packers, Signing, mavlink2, pack_blocks, pack_frames,
+                                   payload_dtype)
 
     rng = np.random.default_rng(9)
     T = mavlink2.MAVLink_local_position_ned_message
@@ -143,6 +144,15 @@ def test_frame_blocks_and_outbox_cut_datagrams_as_one_frame_at_a_time():
 
     frames = pack_frames(T.id, T.crc_extra, payloads, packers(), senders)
     assert len({len(f) for f in frames}) > 2  # signed, unsigned, trimmed
+    # The same senders with their numbers in one array (Packers, the harness's).
+    listed, bank = packers(), Packers([(p.sysid, p.compid, p.signing) for p in packers()])
+    for p in (listed[2], bank[2]):
+        p.seq = 250  # (wraps)
+    for _ in range(2):
+        assert pack_frames(T.id, T.crc_extra, payloads, bank, senders) == \
+            pack_frames(T.id, T.crc_extra, payloads, listed, senders)
+    assert [p.seq for p in listed] == [bank[k].seq for k in range(3)] == bank.seqs.tolist()
+    assert bank[1].pack(T(*[1] * 7)) == listed[1].pack(T(*[1] * 7))
     blocks = pack_blocks(T.id, T.crc_extra, payloads, packers(), senders, groups=groups)
     assert [g for g, _, _ in blocks] == sorted(set(groups.tolist()))
     for g, data, lengths in blocks:

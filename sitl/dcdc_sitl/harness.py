@@ -33,7 +33,7 @@ import numpy as np
 
 from dcdc.mavlink import px4 as ap
 from dcdc.mavlink.frames import DEFAULT_REFERENCE, GeoReference
-from dcdc.mavlink.wire import (Decoder, Outbox, Packer, RawFrame, Signing, light_type, mavlink2,
+from dcdc.mavlink.wire import (Decoder, Outbox, Packers, RawFrame, Signing, light_type, mavlink2,
                                pack_blocks, payload_dtype, rows_of)
 
 from .clock import DETACH_S, RESEND_S, SimClock
@@ -338,7 +338,7 @@ class Harness:
             link.rng_out = np.random.default_rng([o.seed, o.first_link + k, 1])
             self.links.append(link)
             self.selector.register(sock, selectors.EVENT_READ, link)
-        self.packers = []
+        senders = []  # each vehicle's (system id, component, signing): self.packers
         self.vehicle_link = np.zeros(n, dtype=int)
         self.fleet = FleetState(n)  # the vehicles' modes and targets, a row each
         self.index_of = np.full((o.num_links, 256), -1, dtype=np.int64)  # link, system id -> vehicle
@@ -357,7 +357,8 @@ class Harness:
                         settle_s=SETTLE_S[o.autopilot] if o.settle_s is None else o.settle_s,
                         fleet=self.fleet, row=i)
             self.vehicles.append(v)
-            self.packers.append(Packer(sysid, 1, link.signing))
+            senders.append((sysid, 1, link.signing))
+        self.packers = Packers(senders)  # one sequence number each, all in one array
         self.sp_pos = spawns.copy()
         self.sp_vel = np.full((n, 3), np.nan)
         self.sp_acc = np.full((n, 3), np.nan)

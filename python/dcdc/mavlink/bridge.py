@@ -14,9 +14,11 @@ from __future__ import annotations
 import math
 import sys
 import time
+import zipfile
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from . import px4 as ap
 from . import tracking
@@ -384,7 +386,7 @@ class Bridge:
     def _stream(self, p, vel, acc, now) -> None:
         ms = int(now * 1000) & 0xFFFFFFFF
         yaw = float(yaw_enu_to_ned(self.options.yaw_enu))
-        to = [v for v in self.vehicles if not v.lost and v.frame is not None and v.streaming]
+        to, idx, origins, sysids, keys = self._recipients()
         if not to:
             return
         send_payloads = getattr(self.link, "send_payloads", None)
@@ -399,11 +401,9 @@ class Bridge:
             self.setpoints_sent += len(to)
             return
         # Every vehicle's setpoint at once: the same fields as the messages above.
-        idx = np.array([v.index for v in to])
-        origins = np.array([v.frame.origin_enu for v in to])
         rows = np.zeros(len(to), _SETPOINT_DTYPE)
         rows["time_boot_ms"] = ms
-        rows["target_system"] = [v.key[1] for v in to]
+        rows["target_system"] = sysids
         rows["target_component"] = 1
         rows["coordinate_frame"] = ap.FRAME_LOCAL_NED
         rows["type_mask"] = ap.MASK_POS_VEL_ACC_YAW
@@ -411,8 +411,25 @@ class Bridge:
         rows["vx"], rows["vy"], rows["vz"] = enu_to_ned(vel[idx]).T
         rows["afx"], rows["afy"], rows["afz"] = enu_to_ned(acc[idx]).T
         rows["yaw"] = yaw
-        send_payloads([v.key for v in to], _SETPOINT, rows.view(np.uint8).reshape(len(to), -1))
+        send_payloads(keys, _SETPOINT, rows.view(np.uint8).reshape(len(to), -1))
         self.setpoints_sent += len(to)
+
+    def _recipients(self):
+        """The vehicles that get setpoints (not lost, their frame known,
+        streaming) and, for all of them, their index, LOCAL_NED origin, system
+        id and link key: worked out again only when one of those changes."""
+        version = (len(self.lost_events), self._streaming, int(self.has_frame.sum()))
+        if self._to is None or self._to[0] != version:
+            to = [v for v in self.vehicles if not v.lost and v.frame is not None and v.streaming]
+            idx = np.array([v.index for v in to], dtype=np.int64)
+            self._to = (version, to, idx, self.origins[idx], [v.key[1] for v in to],
+                        [v.key for v in to])
+        return self._to[1:]
+
+    def _start_streaming(self, vehicles) -> None:
+        for v in vehicles:
+            v.streaming = True
+        self._streaming += 1
 
     def _check_lost(self, now: float) -> None:
         if self.phase in ("wait",):
@@ -578,6 +595,8 @@ class Bridge:
         self.samples = _Samples(n)
         self.origins = np.zeros((n, 3))              # each LOCAL_NED origin in ENU (_frames)
         self.has_frame = np.zeros(n, dtype=bool)
+        self._streaming = 0                          # times vehicles started streaming
+        self._to = None                              # _recipients, as last worked out
 
     def _connect(self) -> None:
         o = self.options
@@ -726,8 +745,7 @@ class Bridge:
         self.phase_times["ground"] = self._now()
         px4 = [v for v in self.vehicles if v.px4]
         apm = [v for v in self.vehicles if not v.px4]
-        for v in px4:
-            v.streaming = True
+        self._start_streaming(px4)
         if apm:
             self._command_all(ap.CMD_DO_SET_MODE, [1, ap.APM_GUIDED], "GUIDED mode", apm)
         if px4:  # out of whatever mode the last flight left (PX4 refuses to arm in AUTO.LAND)
@@ -748,7 +766,7 @@ class Bridge:
             now_pos = self._latest_actual()
             for v in apm:
                 climb_from[v.index] = now_pos[v.index]
-                v.streaming = True
+            self._start_streaming(apm)
             self.desired_fn = lambda now: (climb_from, zeros, zeros)
         if px4:
             self._pump(o.stream_before_offboard_s)
@@ -975,7 +993,13 @@ class Bridge:
         }
         for v in self.vehicles:
             arrays[f"telemetry_{v.agent}"] = self._aligned(v)
-        np.savez_compressed(path, **arrays)
+        # np.savez_compressed's zip, at deflate level 1: a 1,000-agent log (365 MB of
+        # float64) in 6 s instead of 13-20 s, 10% larger (floats hardly compress).
+        path = str(path) if str(path).endswith(".npz") else f"{path}.npz"  # (as np.savez names it)
+        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+            for name, value in arrays.items():
+                with z.open(f"{name}.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
 
 
 def _ids(agents: list[int], most: int = 8) -> str:
@@ -983,14 +1007,16 @@ def _ids(agents: list[int], most: int = 8) -> str:
 
 
 def _min_chebyshev(points: np.ndarray):
-    """Smallest Chebyshev distance between any two rows, and the pair."""
+    """Smallest Chebyshev distance between any two rows, and the pair: the
+    first (i, j), i < j, in row order that has it. Every row's nearest
+    neighbour (a k-d tree in the max norm) gives the smallest and the first
+    row i in such a pair; i's row of distances then gives j and the value,
+    as the scan of every pair would."""
     n = len(points)
     if n < 2:
         return math.inf, None
-    best, pair = math.inf, None
-    for i in range(n - 1):
-        d = np.max(np.abs(points[i + 1:] - points[i]), axis=1)
-        j = int(np.argmin(d))
-        if d[j] < best:
-            best, pair = float(d[j]), (i, i + 1 + j)
-    return best, pair
+    nearest = cKDTree(points).query(points, k=2, p=np.inf)[0][:, 1]
+    i = int(np.argmin(nearest))  # (its partners come after it: none before has a pair as close)
+    d = np.max(np.abs(points[i + 1:] - points[i]), axis=1)
+    j = int(np.argmin(d))
+    return float(d[j]), (i, i + 1 + j)

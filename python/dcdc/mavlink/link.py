@@ -71,6 +71,7 @@ class UdpLinks:
         # socket index and address -> (256,) bool: system ids heard there whose
         # messages pass (known, their peer that address), for rows at once
         self._passing: dict[tuple, np.ndarray] = {}
+        self._destinations: dict = {}  # send_payloads' keys -> where they go (while peers stay)
         self.signing = Signing(signing_key) if signing_key else None
         self.packer = Packer(sysid, compid, self.signing)
         self.mav = self.packer.mav  # for *_encode
@@ -136,17 +137,27 @@ class UdpLinks:
         """Queue one message of type `msgtype` per key, its payload a row of
         the (len(keys), size) uint8 `payloads` (wire layout: see
         wire.payload_dtype): the frames send() would queue, framed at once."""
-        peers = [self.peers.get(key) for key in keys]
-        known = [k for k, peer in enumerate(peers) if peer is not None]
+        keys = tuple(keys)
+        # Where each goes: the same every tick until a vehicle is heard at a new
+        # address (peers grows or is rehomed), so worked out once for those.
+        seen = (len(self.peers), self.stats["rehomed"])
+        cached = self._destinations.get(keys)
+        if cached is None or cached[0] != seen:
+            peers = [self.peers.get(key) for key in keys]
+            known = [k for k, peer in enumerate(peers) if peer is not None]
+            number: dict = {}  # peer -> its group (first seen first)
+            groups = np.array([number.setdefault(peers[k], len(number)) for k in known],
+                              dtype=np.int64)
+            cached = self._destinations[keys] = (seen, np.array(known, dtype=np.int64), groups,
+                                                 list(number))
+            if len(self._destinations) > 8:
+                self._destinations.pop(next(iter(self._destinations)))
+        _, known, groups, by_number = cached
         if len(known) < len(keys):
             self.stats["unaddressed"] += len(keys) - len(known)
             payloads = payloads[known]
-            peers = [peers[k] for k in known]
-        number: dict = {}  # peer -> its group (first seen first)
-        groups = np.array([number.setdefault(peer, len(number)) for peer in peers], dtype=np.int64)
-        by_number = list(number)
         for g, data, lengths in pack_blocks(msgtype.id, msgtype.crc_extra, payloads, [self.packer],
-                                            np.zeros(len(peers), dtype=int), groups=groups):
+                                            np.zeros(len(known), dtype=int), groups=groups):
             peer = by_number[g]
             box = self.outbox.get(peer)
             if box is None:

@@ -210,11 +210,21 @@ class Packer:
     byte (MAVLink 2, trailing zero bytes of the payload trimmed, the
     signature as pymavlink signs)."""
 
-    def __init__(self, sysid: int, compid: int, signing: Signing | None = None):
+    def __init__(self, sysid: int, compid: int, signing: Signing | None = None, _seqs=None,
+                 _row: int = 0):
         self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)  # for *_encode
         self.sysid, self.compid = sysid, compid
         self.signing = signing
-        self.seq = 0
+        # The sequence number: row _row of _seqs (a Packers' array), else its own.
+        self._seqs, self._row = (np.zeros(1, dtype=np.int64), 0) if _seqs is None else (_seqs, _row)
+
+    @property
+    def seq(self) -> int:
+        return int(self._seqs[self._row])
+
+    @seq.setter
+    def seq(self, value: int) -> None:
+        self._seqs[self._row] = value
 
     def pack(self, msg) -> bytes:
         """A pymavlink message object, framed with this sender's next sequence number."""
@@ -243,6 +253,27 @@ class Packer:
     def frames(self, msgid: int, crc_extra: int, payloads: np.ndarray) -> list[bytes]:
         """Frames of (M, size) uint8 payload rows, in order, from this sender."""
         return pack_frames(msgid, crc_extra, payloads, [self], np.zeros(len(payloads), dtype=int))
+
+
+class Packers:
+    """Many senders (system id, component id, signing each), their sequence
+    numbers in one array, so that pack_blocks frames for a thousand of them
+    without a Python step per sender; ``packers[i]`` is sender i's Packer
+    (which numbers its frames from the same array)."""
+
+    def __init__(self, senders):
+        senders = list(senders)  # (sysid, compid, signing or None) each
+        self.seqs = np.zeros(len(senders), dtype=np.int64)
+        self.sysids = np.array([s for s, _, _ in senders], dtype=np.uint8)
+        self.compids = np.array([c for _, c, _ in senders], dtype=np.uint8)
+        self.signed = np.array([g is not None for _, _, g in senders], dtype=bool)
+        self._packers = [Packer(s, c, g, self.seqs, i) for i, (s, c, g) in enumerate(senders)]
+
+    def __getitem__(self, i: int) -> Packer:
+        return self._packers[i]
+
+    def __len__(self) -> int:
+        return len(self._packers)
 
 
 def pack_frames(msgid: int, crc_extra: int, payloads: np.ndarray, packers, senders) -> list[bytes]:
@@ -287,7 +318,8 @@ def pack_blocks(msgid: int, crc_extra: int, payloads: np.ndarray, packers, sende
 
 def _frame_rows(msgid: int, crc_extra: int, payloads: np.ndarray, packers, senders):
     """(buf, lengths): frame r of pack_frames in ``buf[r, :lengths[r]]``
-    (header, trimmed payload, CRC, the signature of a signing sender)."""
+    (header, trimmed payload, CRC, the signature of a signing sender).
+    `packers`: a Packers, or a list of Packer."""
     m, size = payloads.shape
     # Trailing zeros trimmed: the length is up to the last nonzero byte (at least 1).
     nonzero = payloads != 0
@@ -297,18 +329,26 @@ def _frame_rows(msgid: int, crc_extra: int, payloads: np.ndarray, packers, sende
     order = np.argsort(inverse, kind="stable")
     rank = np.empty(m, dtype=np.int64)
     rank[order] = np.arange(m) - np.repeat(np.cumsum(counts) - counts, counts)
-    sending = [packers[u] for u in unique.tolist()]
-    base = np.array([p.seq for p in sending], dtype=np.int64)
+    if isinstance(packers, Packers):
+        base = packers.seqs[unique]
+        packers.seqs[unique] = (base + counts) & 0xFF
+        sysids, compids = packers.sysids[unique], packers.compids[unique]
+        signed = packers.signed[unique]
+    else:
+        sending = [packers[u] for u in unique.tolist()]
+        base = np.array([p.seq for p in sending], dtype=np.int64)
+        for p, c in zip(sending, counts.tolist()):
+            p.seq = (p.seq + c) & 0xFF
+        sysids = np.array([p.sysid for p in sending], dtype=np.uint8)
+        compids = np.array([p.compid for p in sending], dtype=np.uint8)
+        signed = np.array([p.signing is not None for p in sending])
     seqs = (base[inverse] + rank) & 0xFF
-    for p, c in zip(sending, counts.tolist()):
-        p.seq = (p.seq + c) & 0xFF
-    signed = np.array([p.signing is not None for p in sending])
     buf = np.zeros((m, 10 + size + 2 + (SIGNATURE_LEN if signed.any() else 0)), dtype=np.uint8)
     buf[:, 0] = MAGIC_V2
     buf[:, 1] = plen
     buf[:, 4] = seqs
-    buf[:, 5] = np.array([p.sysid for p in sending], dtype=np.uint8)[inverse]
-    buf[:, 6] = np.array([p.compid for p in sending], dtype=np.uint8)[inverse]
+    buf[:, 5] = sysids[inverse]
+    buf[:, 6] = compids[inverse]
     buf[:, 7], buf[:, 8], buf[:, 9] = msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16
     buf[:, 10:10 + size] = payloads
     if signed.any():
@@ -320,7 +360,7 @@ def _frame_rows(msgid: int, crc_extra: int, payloads: np.ndarray, packers, sende
     lengths = ends + 2
     if signed.any():
         for k in np.flatnonzero(signed[inverse]).tolist():
-            signing = sending[inverse[k]].signing
+            signing = packers[int(unique[inverse[k]])].signing
             n = int(lengths[k])
             buf[k, n:n + 7] = np.frombuffer(
                 _SIGN_TAIL.pack(signing.link_id, signing.next_timestamp())[:7], np.uint8)

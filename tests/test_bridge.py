@@ -389,7 +389,7 @@ def test_link_rehomes_a_px4_first_heard_on_its_gcs_port():
 def test_px4_statustext_longer_than_50_characters_is_reassembled(sitl, tiny_plan):
     """dcdc-sitl sends PX4's long texts in 50-byte chunks, as PX4 does; the
     bridge keeps the whole text (the not-ready reason), not its last chunk."""
-    from dcdc.mavlink.bridge import Bridge, _Vehicle
+    from dcdc.mavlink.bridge import Bridge
     from dcdc.mavlink.wire import Decoder
     from dcdc.plan import load_plan
 
@@ -406,8 +406,7 @@ def test_px4_statustext_longer_than_50_characters_is_reassembled(sitl, tiny_plan
     from dcdc.mavlink.link import UdpLinks
 
     bridge = Bridge(UdpLinks("127.0.0.1", port, 1), load_plan(tiny_plan), vehicles=1)
-    receiver = _Vehicle(1, (0, 1), 0)  # as Bridge.run() makes them
-    bridge.vehicles, bridge.by_key = [receiver], {receiver.key: receiver}
+    bridge._meet([(0, 1)])  # as Bridge.fly() meets them
     for msg in sent:
         for got in decoder.decode(vehicle.mav.send_bytes(msg) if hasattr(vehicle.mav, "send_bytes")
                                   else msg.pack(vehicle.mav)):
@@ -426,3 +425,22 @@ def test_bridge_waits_for_px4_health_before_arming(sitl, tiny_plan):
     assert summary["ok"], summary
     texts = [t for v in running.harness.vehicles for t in v.statustexts]
     assert not [t for t in texts if t.startswith("Arming denied")], texts
+
+
+def test_min_chebyshev_is_the_first_closest_pair_of_all():
+    """The minimum distance of the summary and the live view (a k-d tree,
+    then one row): the value and the first (i, j) in row order of the scan
+    of every pair, ties and coincident vehicles included."""
+    from dcdc.mavlink.bridge import _min_chebyshev
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n = int(rng.integers(2, 50))
+        points = np.round(rng.normal(size=(n, 3)) * 3, int(rng.integers(0, 3)))  # rounded: ties
+        if rng.random() < 0.2:
+            points[rng.integers(n)] = points[rng.integers(n)]
+        pairs = [(float(np.max(np.abs(points[j] - points[i]))), (i, j))
+                 for i in range(n) for j in range(i + 1, n)]
+        best = min(d for d, _ in pairs)
+        assert _min_chebyshev(points) == (best, next(p for d, p in pairs if d == best))
+    assert _min_chebyshev(np.zeros((1, 3)))[1] is None

@@ -57,6 +57,45 @@ def test_mission_clock_runs_at_the_vehicles_rate():
     assert clock.now() - before == pytest.approx(4.0, rel=1e-3)
 
 
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_many_samples_at_once_as_one_at_a_time(lockstep):
+    """MissionClock.observe_many (a poll's samples together) leaves the
+    clock as observe() of each in turn: its rate, time, every vehicle's
+    history and live delay, over batches of 1 to 300 samples at irregular
+    wall times, vehicles heard twice in a batch, clocks that go back (a
+    reboot), vehicles that fall silent."""
+    rng = np.random.default_rng(4)
+    walls = [FakeWall(), FakeWall()]
+    one, many = (MissionClock(lockstep=lockstep, grid_s=0.02, wall=w) for w in walls)
+    if lockstep:
+        for c in (one, many):
+            c.mark(0.0)
+    clock = 5.0 + rng.random(40)  # 40 vehicles' clocks, at 2x wall time
+    for batch in range(300):
+        dt = rng.choice([0.004, 0.03, 0.2, 0.6])
+        for w in walls:
+            w.t += dt
+        clock += 2.0 * dt
+        size = int(rng.choice([1, 3, 7, 8, 20, 300]))
+        keys = rng.integers(0, 40 if batch < 200 else 25, size)  # (then 15 fall silent)
+        stamps = clock[keys] + rng.normal(0, 0.001, size)
+        if rng.random() < 0.05:
+            clock[keys[0]] = 0.0  # rebooted
+        now = 3.0 * batch
+        for k, t in zip(keys.tolist(), stamps.tolist()):
+            one.observe(k, t, now, walls[0].t)
+        many.observe_many(keys, stamps, now, walls[1].t)
+        assert (one.rate, one.now()) == (many.rate, many.now())
+        np.testing.assert_array_equal(one._count, many._count)
+        np.testing.assert_array_equal(one._head, many._head)
+        for k in range(len(one._count)):
+            live = (one._head[k] - 1 - np.arange(one._count[k])) % 64
+            assert one._hist_wall[k, live].tolist() == many._hist_wall[k, live].tolist()
+            assert one._hist_vehicle[k, live].tolist() == many._hist_vehicle[k, live].tolist()
+            assert one.map_live(k, 1.0, 2.0) == many.map_live(k, 1.0, 2.0)
+    assert one.rate == pytest.approx(2.0, rel=0.01)
+
+
 def test_lockstep_clock_is_the_vehicles_time_and_falls_back():
     wall = FakeWall()
     clock = MissionClock(lockstep=True, grid_s=0.02, wall=wall)
@@ -102,7 +141,7 @@ def test_flight_on_a_clock_two_percent_off(sitl, short_plan, vehicle_rate):
     assert summary["max_tracking_error_m"] <= 0.5
     # The flight's timeline is the vehicles': a second of their clock is a
     # mission second (arrival on the mission clock against the stamps).
-    s = np.array(bridge.vehicles[0].samples)
+    s = bridge.samples.of(0)
     late = s[:, 1] > s[0, 1] + 5.0  # once the rate is known
     assert np.polyfit(s[late, 1], s[late, 0], 1)[0] == pytest.approx(1.0, abs=0.02)
 

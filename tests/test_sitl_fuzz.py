@@ -6,6 +6,7 @@ import socket
 import time
 
 import numpy as np
+import pytest
 
 import dcdc
 from dcdc.mavlink import px4 as ap
@@ -117,15 +118,18 @@ def test_fuzz_counts_every_bad_datagram_and_keeps_flying(sitl):
     assert command(conn, 1, ap.CMD_REQUEST_MESSAGE, 148).result == ap.ACCEPTED
 
 
-def test_setpoints_checked_many_at_once_as_one_at_a_time():
-    """vehicle.check_setpoints (the harness's path for many setpoints) gives
-    the same verdict, reason and target, bit for bit, as
-    Vehicle._set_position_target (one message), over random frames, masks
-    and values, both autopilots."""
+@pytest.mark.parametrize("vehicles", [400, 37])
+def test_setpoints_checked_many_at_once_as_one_at_a_time(vehicles):
+    """vehicle.check_setpoints and take_setpoints (the harness's path for
+    many setpoints) give the same verdict, reason and target, bit for bit,
+    as Vehicle._set_position_target one message at a time, over random
+    frames, masks and values, both autopilots; with several setpoints per
+    vehicle in one batch (37 vehicles) the same last target, stream times,
+    counts and held yaw."""
     import random
 
     from dcdc.mavlink.frames import GeoReference
-    from dcdc_sitl.vehicle import SETPOINT_DTYPE, Vehicle, check_setpoints, rows_as_lists
+    from dcdc_sitl.vehicle import SETPOINT_DTYPE, FleetState, Vehicle, check_setpoints, take_setpoints
 
     rng = random.Random(3)
     mav = mavlink2.MAVLink(None)
@@ -142,25 +146,37 @@ def test_setpoints_checked_many_at_once_as_one_at_a_time():
             msgs.append(mav.decode(bytearray(msg.pack(mav))))  # float32, as off the wire
             states.append((np.array([rng.uniform(-9, 9), rng.uniform(-9, 9), rng.uniform(0, 9)]),
                            rng.uniform(-3, 3)))
+        idx = np.arange(400) if vehicles == 400 else np.array([rng.randrange(vehicles) for _ in msgs])
+        nows = np.sort(np.array([rng.uniform(0, 2) for _ in msgs]))
         home = np.array([4.0, -7.0, 0.0])
-        one = [Vehicle(0, 1, autopilot, home, home / 2, 0.0, lambda m: None, geo) for _ in msgs]
-        many = [Vehicle(0, 1, autopilot, home, home / 2, 0.0, lambda m: None, geo) for _ in msgs]
+        one = [Vehicle(0, 1, autopilot, home, home / 2, 0.0, lambda m: None, geo)
+               for _ in range(vehicles)]
+        fleet = FleetState(vehicles)
+        many = [Vehicle(0, 1, autopilot, home, home / 2, 0.0, lambda m: None, geo, fleet=fleet, row=r)
+                for r in range(vehicles)]
+        for v, w in zip(one, many):  # some in offboard (a target's yaw becomes the held yaw)
+            if rng.random() < 0.5:
+                v.behaviour = w.behaviour = "offboard"
         rows = np.zeros(len(msgs), SETPOINT_DTYPE)
         for name in SETPOINT_DTYPE.names:
             rows[name] = [getattr(m, name) for m in msgs]
         pos = np.array([p for p, _ in states])
         yaw = np.array([y for _, y in states])
-        checked = rows_as_lists(check_setpoints(rows, np.full(len(msgs), autopilot == ap.AUTOPILOT_PX4),
-                                                pos, yaw, np.tile(home / 2, (len(msgs), 1))))
-        for r, (msg, (p, y)) in enumerate(zip(msgs, states)):
-            one[r]._set_position_target(msg, 1.0, p, y)
-            many[r].set_target(checked, r, 1.0, p)
-            a, b = one[r], many[r]
-            assert a.rejected_reasons == b.rejected_reasons, (msg, a.rejected_reasons)
+        checked = check_setpoints(rows, np.full(len(msgs), autopilot == ap.AUTOPILOT_PX4),
+                                  pos, yaw, np.tile(home / 2, (len(msgs), 1)))
+        take_setpoints(many, idx, checked, nows, pos)
+        for i, msg, now, (p, y) in zip(idx.tolist(), msgs, nows.tolist(), states):
+            one[i]._set_position_target(msg, now, p, y)
+        for a, b in zip(one, many):
+            assert a.rejected_reasons == b.rejected_reasons
+            assert a.stats == b.stats and a.hold_yaw == b.hold_yaw
+            assert [a.stream_ok(t) for t in (0.5, 1.0, 1.9)] == [b.stream_ok(t) for t in (0.5, 1.0, 1.9)]
+            assert (a.fleet.setpoint_last[a.row], a.fleet.setpoint_prev[a.row]) == \
+                (b.fleet.setpoint_last[b.row], b.fleet.setpoint_prev[b.row])
             assert (a.target is None) == (b.target is None)
             if a.target is not None:
                 for name in ("position", "velocity", "acceleration", "raw"):
                     x, z = getattr(a.target, name), getattr(b.target, name)
-                    assert (x is None and z is None) or np.array_equal(x, z), (name, msg)
-                assert (a.target.yaw, a.target.frame, a.target.type_mask) == \
-                    (b.target.yaw, b.target.frame, b.target.type_mask)
+                    assert (x is None and z is None) or np.array_equal(x, z), name
+                assert (a.target.yaw, a.target.frame, a.target.type_mask, a.target.received_s) == \
+                    (b.target.yaw, b.target.frame, b.target.type_mask, b.target.received_s)

@@ -156,6 +156,64 @@ def test_type_masks_frames_and_rejections(sitl):
     assert running.harness.report()["setpoints_rejected"] == 9
 
 
+def test_a_datagram_of_setpoints_for_several_unknown_or_all(sitl):
+    """A datagram of setpoints alone (read at once, Decoder.rows) that
+    holds one for system 2, one broadcast (every vehicle of the link) and
+    one for a system id no vehicle has (counted): taken as one at a time."""
+    import socket
+
+    from dcdc.mavlink.wire import Packer
+
+    running, port = sitl(vehicles=3, shared_port=True)
+    h = running.harness
+    p = Packer(255, 190)
+
+    def sp(target, x):
+        return p.pack(p.mav.set_position_target_local_ned_encode(0, target, 1, 1, ap.MASK_POSITION, x,
+                                                                 2.0, -3.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sender.sendto(sp(2, 1.0) + sp(0, 4.0) + sp(9, 8.0), h.links[0].sock.getsockname())
+        deadline = time.monotonic() + 3.0
+        while h.vehicles[1].stats["setpoints"] < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        sender.close()
+    time.sleep(0.1)
+    assert [v.stats["setpoints"] for v in h.vehicles] == [1, 2, 1]
+    assert all(v.target.position[1] - v.origin_enu[1] == 4.0 for v in h.vehicles)
+    assert h.stats["unknown_target"] == 1
+
+
+def test_every_setpoint_of_a_datagram_counts_around_other_messages(sitl):
+    """Setpoints, a heartbeat, setpoints again in one datagram (two ticks'
+    worth from a ground station that flushes late): every setpoint is
+    taken, in order, the last one is the target."""
+    import socket
+
+    from dcdc.mavlink.wire import Packer
+
+    running, port = sitl(vehicles=1)
+    h, vehicle = running.harness, running.harness.vehicles[0]
+    p = Packer(255, 190)
+
+    def sp(x):
+        return p.pack(p.mav.set_position_target_local_ned_encode(0, 1, 1, 1, ap.MASK_POSITION, x,
+                                                                 2.0, -3.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    datagram = sp(1.0) + p.pack(p.mav.heartbeat_encode(6, 8, 0, 0, 4, 3)) + sp(5.0) + sp(7.0)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sender.sendto(datagram, h.links[0].sock.getsockname())
+        deadline = time.monotonic() + 3.0
+        while vehicle.stats["setpoints"] < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        sender.close()
+    time.sleep(0.1)
+    assert vehicle.stats["setpoints"] == 3
+    np.testing.assert_allclose(vehicle.target.position - vehicle.origin_enu, [2.0, 7.0, 3.0])
+
+
 def test_offboard_loss_hold_then_land(sitl):
     running, port = sitl(vehicles=1)
     conn = gcs(port)

@@ -27,16 +27,18 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from dcdc.mavlink import px4 as ap
 from dcdc.mavlink.frames import DEFAULT_REFERENCE, GeoReference
-from dcdc.mavlink.wire import (Decoder, Packer, RawFrame, Signing, light_type, mavlink2, pack_frames,
-                               payload_dtype)
+from dcdc.mavlink.wire import (Decoder, Outbox, Packers, RawFrame, Signing, light_type, mavlink2,
+                               pack_blocks, payload_dtype, rows_of)
 
 from .clock import DETACH_S, RESEND_S, SimClock
-from .vehicle import SETPOINT, SETPOINT_DTYPE, Vehicle, check_setpoints, rows_as_lists
+from .vehicle import (BEHAVIOURS, SETPOINT, SETPOINT_DTYPE, FleetState, Vehicle, check_setpoints,
+                      take_setpoints)
 
 #: PX4's start-up script: instance i's API link sends to PORT + i for i <= 9,
 #: every instance above 9 to PORT + 9.
@@ -171,7 +173,7 @@ class _Link:
 
     def __init__(self, index, sock, dest, signing):
         self.index, self.sock, self.dest, self.peer = index, sock, dest, dest
-        self.outbox: list[bytes] = []
+        self.outbox = Outbox()
         self.signing = signing
         # Setpoints come as raw frames and are decoded and checked many at once.
         self.decoder = Decoder(Signing(signing.key) if signing is not None else None,
@@ -198,6 +200,13 @@ def _ints(values: np.ndarray, bits: int) -> np.ndarray:
     lo, hi = (0, (1 << bits) - 1) if bits == 16 else (-(1 << bits), (1 << bits) - 1)
     v = np.where(np.isfinite(values), values, 0.0)
     return np.clip(np.rint(v), lo, hi).astype(np.int64)
+
+
+class _SetpointDatagram(NamedTuple):
+    """A datagram of setpoints alone (Decoder.whole), queued whole: read with the round's others."""
+    link: object
+    data: bytes
+    now: float
 
 
 def _is_timesync_datagram(data: bytes) -> bool:
@@ -329,8 +338,10 @@ class Harness:
             link.rng_out = np.random.default_rng([o.seed, o.first_link + k, 1])
             self.links.append(link)
             self.selector.register(sock, selectors.EVENT_READ, link)
-        self.packers = []
+        senders = []  # each vehicle's (system id, component, signing): self.packers
         self.vehicle_link = np.zeros(n, dtype=int)
+        self.fleet = FleetState(n)  # the vehicles' modes and targets, a row each
+        self.index_of = np.full((o.num_links, 256), -1, dtype=np.int64)  # link, system id -> vehicle
         for i in range(n):
             k = i // o.per_link if o.shared_port else i
             g = o.first_index + i
@@ -338,13 +349,16 @@ class Harness:
             link = self.links[k]
             link.vehicles.append(i)
             link.by_sysid[sysid] = i
+            self.index_of[k, sysid] = i
             self.vehicle_link[i] = k
             origin = np.zeros(3) if o.shared_origin else spawns[i]
             v = Vehicle(i, sysid, autopilot, spawns[i], origin, o.ground_z,
                         (lambda msg, i=i: self._send(i, msg)), self.geo,
-                        settle_s=SETTLE_S[o.autopilot] if o.settle_s is None else o.settle_s)
+                        settle_s=SETTLE_S[o.autopilot] if o.settle_s is None else o.settle_s,
+                        fleet=self.fleet, row=i)
             self.vehicles.append(v)
-            self.packers.append(Packer(sysid, 1, link.signing))
+            senders.append((sysid, 1, link.signing))
+        self.packers = Packers(senders)  # one sequence number each, all in one array
         self.sp_pos = spawns.copy()
         self.sp_vel = np.full((n, 3), np.nan)
         self.sp_acc = np.full((n, 3), np.nan)
@@ -426,10 +440,10 @@ class Harness:
         self._emit(link, data)
 
     def _is_silent(self, i: int) -> bool:
-        return self.vehicles[i].silent if self.vehicles else False
+        return bool(self.fleet.silent[i]) if self.vehicles else False
 
     def _emit(self, link: _Link, data: bytes) -> None:
-        link.outbox.append(data)
+        link.outbox.add(data)
 
     def _flush(self) -> None:
         """Send each link's queued frames, several per datagram (up to
@@ -437,18 +451,7 @@ class Harness:
         datagram."""
         o = self.options
         for link in self.links:
-            if not link.outbox:
-                continue
-            datagrams, current, size = [], [], 0
-            for frame in link.outbox:
-                if size + len(frame) > MAX_DATAGRAM and current:
-                    datagrams.append(b"".join(current))
-                    current, size = [], 0
-                current.append(frame)
-                size += len(frame)
-            datagrams.append(b"".join(current))
-            link.outbox.clear()
-            for data in datagrams:
+            for data in link.outbox.datagrams(MAX_DATAGRAM):
                 if o.loss and link.rng_out.random() < o.loss:
                     self.stats["dropped_out"] += 1
                     continue
@@ -483,25 +486,21 @@ class Harness:
 
     # ------------------------------------------------------------ receiving
     def _receive(self, link: _Link, data: bytes, addr) -> None:
+        now = self.now()
+        if link.decoder.whole(data, SETPOINT):  # a datagram of setpoints and nothing else
+            link.peer = addr
+            self._pending_setpoints.append(_SetpointDatagram(link, data, now))
+            return
         msgs = link.decoder.decode(data)
         if not msgs:
             return
         link.peer = addr
-        now = self.now()
-        pending = self._pending_setpoints
         for msg in msgs:
             mid = msg.get_msgId()
             if mid == SETPOINT.id:  # a RawFrame: decoded with the others, in order (below)
-                payload = msg.payload
-                fields = payload if len(payload) >= 52 else payload.ljust(52, b"\0")
-                target, comp = fields[50], fields[51]
-                if comp not in (0, 1):
-                    continue
-                for i in self._targets(link, target):
-                    if not self.vehicles[i].silent:
-                        pending.append((i, payload, now))
+                self._pending_setpoints += self._queued(link, msg.payload, now)
                 continue
-            if pending:  # what came before this message is applied before it
+            if self._pending_setpoints:  # what came before this message is applied before it
                 self._apply_setpoints()
             if mid == 111:
                 self._timesync(link, msg, now)
@@ -517,7 +516,16 @@ class Harness:
                 v.handle(msg, now, self.state["position"][i], float(self.yaw[i]),
                          bool(self.state["on_ground"][i]), self)
                 self._refresh(i, now, 0.0)
-        self._apply_setpoints()  # (a datagram's are applied when it is read, as one at a time were)
+
+    def _queued(self, link: _Link, payload: bytes, now: float) -> list:
+        """What one SET_POSITION_TARGET_LOCAL_NED payload (as received:
+        trailing zeros trimmed) queues for _apply_setpoints: (vehicle,
+        payload, time) for each vehicle it is for."""
+        fields = payload if len(payload) >= 52 else payload.ljust(52, b"\0")
+        target, comp = fields[50], fields[51]
+        if comp not in (0, 1):
+            return []
+        return [(i, payload, now) for i in self._targets(link, target) if not self.fleet.silent[i]]
 
     def _targets(self, link, target: int):
         """The vehicles a message for system `target` on `link` is for:
@@ -534,33 +542,84 @@ class Harness:
     def _apply_setpoints(self) -> None:
         """The setpoints received since the last call, decoded and checked at
         once (vehicle.check_setpoints), each at the time it arrived, in the
-        order they came: as Vehicle.handle takes them one at a time. A
-        datagram's setpoints are applied at the end of the datagram, or
-        before the first other message in it."""
+        order they came: as Vehicle.handle takes them one at a time.
+
+        They wait here until something could see them: before the next other
+        message is handled (in a datagram or after it), and before the
+        physics (:meth:`_advance`). Nothing else reads a vehicle's target,
+        and the bank's state does not change while they wait, so applying a
+        lockstep round's thousand setpoints at once is applying each as it
+        came — in one call instead of one per datagram."""
         pending = self._pending_setpoints
         if not pending:
             return
         self._pending_setpoints = []
-        if len(pending) < BATCH_MIN:
+        if len(pending) < BATCH_MIN and not any(type(p) is _SetpointDatagram for p in pending):
             for i, payload, now in pending:
                 v = self.vehicles[i]
                 v.handle(_SETPOINT_RECORD.from_raw(RawFrame(SETPOINT.id, 255, 0, payload)), now,
                          self.state["position"][i], float(self.yaw[i]),
                          bool(self.state["on_ground"][i]), self)
-                self._refresh(i, now, 0.0)
-            return
+            idx = np.array([i for i, _, _ in pending])
+            nows = np.array([now for _, _, now in pending])
+        else:
+            rows, idx, nows = self._setpoint_arrays(pending)
+            pos = self.state["position"][idx]
+            checked = check_setpoints(rows, self._px4[idx], pos, self.yaw[idx], self.origins[idx])
+            take_setpoints(self.vehicles, idx, checked, nows, pos)
+        # What each vehicle tracks now, once (at its last setpoint's time: a refresh
+        # reads only its own vehicle, so the last is all that stays).
+        who, last = np.unique(idx[::-1], return_index=True)
+        self._refresh_many(who, nows[::-1][last], 0.0)
+
+    def _setpoint_arrays(self, pending: list):
+        """Queued setpoints — (vehicle, payload, time) one at a time, and
+        _SetpointDatagram — as (rows (M,) SETPOINT_DTYPE, vehicles (M,),
+        times (M,)), in order. The datagrams next to each other are read at
+        once: each setpoint for one known vehicle of its link (else all of
+        them as _setpoint takes one: broadcast, unknown, other components)."""
         size = SETPOINT_DTYPE.itemsize
-        rows = np.frombuffer(b"".join(p.ljust(size, b"\0") for _, p, _ in pending), SETPOINT_DTYPE)
-        idx = np.fromiter((i for i, _, _ in pending), np.int64, len(pending))
-        pos = self.state["position"][idx]
-        checked = rows_as_lists(check_setpoints(rows, self._px4[idx], pos, self.yaw[idx],
-                                                self.origins[idx]))
-        vehicles = self.vehicles
-        last = {}
-        for r, (i, _, now) in enumerate(pending):
-            vehicles[i].set_target(checked, r, now, pos[r])
-            last[i] = now
-        self._refresh_many(list(last), list(last.values()), 0.0)
+        rows, idx, nows, single, run = [], [], [], [], []
+
+        def flush_single():
+            if single:
+                rows.append(np.frombuffer(b"".join(p.ljust(size, b"\0") for _, p, _ in single),
+                                          SETPOINT_DTYPE))
+                idx.append(np.array([i for i, _, _ in single], dtype=np.int64))
+                nows.append(np.array([t for _, _, t in single]))
+                single.clear()
+
+        def flush_run():
+            if not run:
+                return
+            frames = rows_of([d.data for d in run], SETPOINT)
+            counts = [len(d.data) // frames.itemsize for d in run]
+            link = np.repeat([d.link.index for d in run], counts)
+            vehicle = self.index_of[link, frames["target_system"]]
+            if np.any(vehicle < 0) or np.any(frames["target_component"] > 1):
+                width = frames.itemsize
+                for d in run:
+                    for k in range(len(d.data) // width):
+                        single.extend(self._queued(d.link, d.data[k * width + 10:(k + 1) * width - 2],
+                                                   d.now))
+                flush_single()
+            else:
+                keep = ~self.fleet.silent[vehicle]
+                rows.append(frames[keep][list(SETPOINT_DTYPE.names)].astype(SETPOINT_DTYPE))
+                idx.append(vehicle[keep])
+                nows.append(np.repeat([d.now for d in run], counts)[keep])
+            run.clear()
+
+        for item in pending:
+            if type(item) is _SetpointDatagram:
+                flush_single()
+                run.append(item)
+            else:
+                flush_run()
+                single.append(item)
+        flush_run()
+        flush_single()
+        return np.concatenate(rows), np.concatenate(idx), np.concatenate(nows)
 
     def _drain(self, link: _Link) -> None:
         o = self.options
@@ -589,43 +648,46 @@ class Harness:
     def _refresh(self, i: int, now: float, dt: float) -> None:
         self._refresh_many([i], [now], dt)
 
-    def _refresh_many(self, indices: list[int], nows: list[float], dt: float) -> None:
+    def _refresh_many(self, indices, nows, dt: float) -> None:
         """What the bank's controller tracks, for vehicles `indices` (each at
-        its time in `nows`), written to the setpoint arrays at once."""
-        if not indices:
+        its time in `nows`), written to the setpoint arrays at once
+        (FleetState.tracked; a landing vehicle by its own Vehicle.setpoint,
+        which advances its descent by dt)."""
+        idx = np.asarray(indices, dtype=np.int64)
+        if not len(idx):
             return
-        pos, on_ground, yaws = self.state["position"], self.state["on_ground"], self.yaw
-        rows = []
-        for i, now in zip(indices, nows):
-            v = self.vehicles[i]
-            p, vel, acc, y = v.setpoint(now, pos[i], float(yaws[i]), dt)
-            t = v.target
-            # A position + velocity target is a trajectory sample: its position
-            # advances along the velocity (and acceleration) until the next one.
-            traj = (t is not None and t.position is not None and t.velocity is not None
-                    and (v.behaviour == "offboard" or v.behaviour == "guided" and v.airborne))
-            rows.append((p, vel, acc, y, v.armed, traj, t.received_s if t is not None else now))
-        p, vel, acc, y, armed, traj, times = zip(*rows)
-        idx = np.asarray(indices)
+        nows = np.broadcast_to(np.asarray(nows, dtype=float), idx.shape)
+        pos, on_ground = self.state["position"][idx], self.state["on_ground"]
+        p, vel, acc, y, unhandled = self.fleet.tracked(idx, nows, pos, self.yaw[idx])
+        for r in np.flatnonzero(unhandled).tolist():
+            i = int(idx[r])
+            p[r], vel[r], acc[r], y[r] = self.vehicles[i].setpoint(float(nows[r]), pos[r],
+                                                                   float(self.yaw[i]), dt)
+        f = self.fleet
+        # A position + velocity target is a trajectory sample: its position
+        # advances along the velocity (and acceleration) until the next one.
+        b = f.behaviour[idx]
+        traj = f.has_target[idx] & f.use_p[idx] & f.use_v[idx] & (
+            (b == BEHAVIOURS.index("offboard")) | ((b == BEHAVIOURS.index("guided")) & f.airborne[idx]))
         self.sp_pos[idx], self.sp_vel[idx], self.sp_acc[idx] = p, vel, acc
         # Yaw is locked on the ground, as PX4 does until take-off (the vehicle
         # bank also does not lift off while asked to yaw on the ground).
         self.sp_yaw[idx] = np.where(on_ground[idx], math.nan, y)
-        self.armed[idx], self.sp_traj[idx], self.sp_time[idx] = armed, traj, times
+        self.armed[idx], self.sp_traj[idx] = f.armed[idx], traj
+        self.sp_time[idx] = np.where(f.has_target[idx], f.target_s[idx], nows)
 
     def _logic(self, now: float) -> None:
         dt = now - self._last_logic
         self._last_logic = now
         st = self.state
         yaws = self.yaw
-        updated = []
-        for i, v in enumerate(self.vehicles):
-            if v.silent:
-                continue
-            v.update(now, st["position"][i], st["velocity"][i], float(yaws[i]),
-                     bool(st["on_ground"][i]))
-            updated.append(i)
-        self._refresh_many(updated, [now] * len(updated), dt)
+        updated = np.flatnonzero(~self.fleet.silent)
+        # Most vehicles have nothing to decide (FleetState.quiet); the others in turn.
+        busy = self.fleet.quiet(now, updated, st["position"][updated], st["on_ground"][updated])
+        for i in updated[busy].tolist():
+            self.vehicles[i].update(now, st["position"][i], st["velocity"][i], float(yaws[i]),
+                                    bool(st["on_ground"][i]))
+        self._refresh_many(updated, now, dt)
         for i, t in list(self._silence.items()):
             if now >= t:
                 self.vehicles[i].silent = True
@@ -675,8 +737,7 @@ class Harness:
         late = self.next_due[rows, cols] + self.intervals[rows, cols] < now
         self.next_due[rows, cols] = np.where(late, now, self.next_due[rows, cols]) + \
             self.intervals[rows, cols]
-        silent = np.fromiter((v.silent for v in self.vehicles), bool, len(self.vehicles))
-        keep = ~silent[rows]
+        keep = ~self.fleet.silent[rows]
         rows, cols = rows[keep], cols[keep]
         mids = np.asarray(_STREAM_IDS)[cols]
         batched = np.isin(mids, list(_BATCHED))  # (those of few vehicles go one at a time too)
@@ -697,7 +758,7 @@ class Harness:
                 idx = idx[[self.vehicles[i].px4 or self.vehicles[i].settled(now)
                            for i in idx.tolist()]]
             elif mid == 85 and len(idx):  # the echo of a target, once there is one
-                idx = idx[[self.vehicles[i].target is not None for i in idx.tolist()]]
+                idx = idx[self.fleet.has_target[idx]]
             if len(idx):
                 self._send_batch(idx, msgtype, self._stream_rows(mid, idx, now))
 
@@ -721,20 +782,18 @@ class Harness:
             rows["vx"], rows["vy"], rows["vz"] = (_ints(vel[:, k] * 100, 15) for k in range(3))
             rows["hdg"] = _ints(hdg * 100, 16) % 36000
         elif mid == 85:  # as Vehicle.position_target
-            targets = [self.vehicles[i].target for i in idx.tolist()]
-            zero = np.zeros(3)
+            f = self.fleet
             rows["coordinate_frame"] = ap.FRAME_LOCAL_NED
-            rows["type_mask"] = [t.type_mask for t in targets]
-            for names, field, base in ((("x", "y", "z"), "position", self.origins[idx]),
-                                       (("vx", "vy", "vz"), "velocity", 0.0),
-                                       (("afx", "afy", "afz"), "acceleration", 0.0)):
-                values = [getattr(t, field) for t in targets]
-                used = np.array([x is not None for x in values])
-                enu = np.array([x if x is not None else zero for x in values]) - base
+            rows["type_mask"] = f.target_mask[idx]
+            for names, used, values, base in (
+                    (("x", "y", "z"), f.use_p[idx], f.target_p[idx], self.origins[idx]),
+                    (("vx", "vy", "vz"), f.use_v[idx], f.target_v[idx], 0.0),
+                    (("afx", "afy", "afz"), f.use_a[idx], f.target_a[idx], 0.0)):
+                enu = np.where(used[:, None], values, 0.0) - base
                 ned = np.where(used[:, None], np.column_stack([enu[:, 1], enu[:, 0], -enu[:, 2]]),
                                0.0)  # (an unused field is +0, as in position_target)
                 rows[names[0]], rows[names[1]], rows[names[2]] = ned.T
-            rows["yaw"] = [math.pi / 2 - t.yaw if t.yaw is not None else 0.0 for t in targets]
+            rows["yaw"] = np.where(f.use_yaw[idx], math.pi / 2 - f.target_yaw[idx], 0.0)
         else:
             q = quaternion_enu_flu_to_ned_frd(st["quaternion"][idx])
             rates = st["angular_velocity"][idx] * [1.0, -1.0, -1.0]
@@ -744,10 +803,9 @@ class Harness:
 
     def _send_batch(self, idx: np.ndarray, msgtype, payloads: np.ndarray) -> None:
         """Frames of one message for vehicles idx (rows of payloads), queued on their links."""
-        frames = pack_frames(msgtype.id, msgtype.crc_extra, payloads, self.packers, idx)
-        links = self.links
-        for k, frame in zip(self.vehicle_link[idx].tolist(), frames):
-            links[k].outbox.append(frame)
+        for k, data, lengths in pack_blocks(msgtype.id, msgtype.crc_extra, payloads, self.packers,
+                                            idx, groups=self.vehicle_link[idx]):
+            self.links[k].outbox.add_block(data, lengths)
 
     def _send_stream(self, i: int, mid: int, now: float, cache=None) -> bool:
         v = self.vehicles[i]
@@ -996,7 +1054,7 @@ class Harness:
             "datagrams_in": self.stats["datagrams_in"], "datagrams_out": self.stats["datagrams_out"],
             "dropped_in": self.stats["dropped_in"], "dropped_out": self.stats["dropped_out"],
             "bad_datagrams": bad, "decode": dict(decode),
-            "setpoints": sum(v.stats["setpoints"] for v in self.vehicles),
+            "setpoints": int(self.fleet.setpoints.sum()) if self._started else 0,
             "setpoints_rejected": sum(v.stats["rejected"] for v in self.vehicles),
             "physics_steps": self.steps_done, "physics_calls": self.stats["physics_calls"],
             "simulated_s": round(self.now(), 3), "slipped_s": round(self.clock.slipped_s, 3),

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import struct
-from collections import deque
 
 import numpy as np
 
@@ -122,15 +121,6 @@ CAP_PARAM_ENCODE_BYTEWISE = 1 << 11
 CAP_PARAM_ENCODE_C_CAST = 1 << 17
 
 
-def rows_as_lists(checked: dict) -> dict:
-    """check_setpoints' result with its per-row flags and yaws as Python
-    lists (cheaper to index one row at a time)."""
-    out = dict(checked)
-    for name in ("reason", "use_p", "use_v", "use_a", "use_yaw", "yaw"):
-        out[name] = checked[name].tolist()
-    return out
-
-
 class Target:
     """A validated setpoint in the shared ENU frame (None = field unused)."""
     __slots__ = ("position", "velocity", "acceleration", "yaw", "received_s", "frame", "type_mask",
@@ -142,33 +132,239 @@ class Target:
             yaw, received_s, frame, type_mask, raw
 
 
+BEHAVIOURS = ("hold", "offboard", "takeoff", "land", "guided")
+FAILSAFES = (None, "hold", "land")
+
+
+class FleetState:
+    """The mode, target and setpoint-stream state of N vehicles, a row each,
+    in arrays: what the harness reads and writes for every vehicle at once
+    (setpoints taken, what the controllers track, the mode logic's quiet
+    case). A :class:`Vehicle`'s attributes of these names are its row (the
+    model apart from the workspace: the vehicles' rules in Python, their
+    state where numpy reaches all of it). None is NaN in the optional
+    floats; a target's unused fields are NaN with their ``use_*`` False.
+    """
+
+    def __init__(self, n: int):
+        self.n = n
+        self.px4 = np.ones(n, dtype=bool)            # autopilot (fixed)
+        self.ground_z = np.zeros(n)                  # ENU height of the ground (fixed)
+        self.armed = np.zeros(n, dtype=bool)
+        self.behaviour = np.zeros(n, dtype=np.int8)  # index into BEHAVIOURS
+        self.airborne = np.zeros(n, dtype=bool)      # took off (ArduPilot uses position targets only then)
+        self.silent = np.zeros(n, dtype=bool)        # stopped answering (fault injection)
+        self.failsafe = np.zeros(n, dtype=np.int8)   # index into FAILSAFES
+        self.failsafe_s = np.zeros(n)                # since when
+        self.hold_point = np.zeros((n, 3))           # ENU
+        self.hold_yaw = np.zeros(n)                  # rad from east
+        self.takeoff_alt = np.full(n, np.nan)        # ENU z of a take-off under way
+        self.land_z = np.full(n, np.nan)             # the descending position setpoint's z
+        self.landed_since = np.full(n, np.nan)
+        self.loss_s = np.full(n, np.inf)             # COM_OF_LOSS_T (PX4; inf: no such failsafe)
+        # The target (Target's fields) and the setpoint stream.
+        self.has_target = np.zeros(n, dtype=bool)
+        self.use_p, self.use_v, self.use_a, self.use_yaw = (np.zeros(n, dtype=bool) for _ in range(4))
+        self.target_p, self.target_v, self.target_a = (np.full((n, 3), np.nan) for _ in range(3))
+        self.target_yaw = np.full(n, np.nan)
+        self.target_s = np.zeros(n)                  # when it arrived
+        self.target_frame = np.zeros(n, dtype=np.int64)
+        self.target_mask = np.zeros(n, dtype=np.int64)
+        self.target_raw = np.zeros((n, 3))           # the vehicle's position then
+        self.setpoints = np.zeros(n, dtype=np.int64)  # accepted so far
+        self.setpoint_last = np.full(n, -np.inf)     # when the last two accepted ones arrived
+        self.setpoint_prev = np.full(n, -np.inf)
+
+    def target(self, r: int) -> Target | None:
+        if not self.has_target[r]:
+            return None
+
+        def field(use, values):
+            return values[r].copy() if use[r] else None
+
+        return Target(field(self.use_p, self.target_p), field(self.use_v, self.target_v),
+                      field(self.use_a, self.target_a),
+                      float(self.target_yaw[r]) if self.use_yaw[r] else None, float(self.target_s[r]),
+                      int(self.target_frame[r]), int(self.target_mask[r]), self.target_raw[r].copy())
+
+    def put_target(self, r: int, t: Target | None) -> None:
+        self.has_target[r] = t is not None
+        if t is None:
+            return
+        for use, values, x in ((self.use_p, self.target_p, t.position),
+                               (self.use_v, self.target_v, t.velocity),
+                               (self.use_a, self.target_a, t.acceleration)):
+            use[r] = x is not None
+            values[r] = x if x is not None else np.nan
+        self.use_yaw[r] = t.yaw is not None
+        self.target_yaw[r] = t.yaw if t.yaw is not None else np.nan
+        self.target_s[r], self.target_frame[r], self.target_mask[r] = t.received_s, t.frame, t.type_mask
+        self.target_raw[r] = t.raw
+
+
+    # ------------------------------------------- many vehicles at once (the harness)
+    def take(self, idx: np.ndarray, checked: dict, nows: np.ndarray, pos: np.ndarray) -> None:
+        """Accept rows of check_setpoints' result (those with reason -1) for
+        vehicles idx (M,), which arrived at nows (M,) while at ENU pos (M,
+        3), in row order: as Vehicle._set_position_target takes them one at
+        a time (tests/test_sitl_fuzz.py) — each vehicle's last one its
+        target, its last two the stream's times, a yaw the held yaw in
+        offboard. (Rejections are the caller's to count.)"""
+        acc = np.flatnonzero(checked["reason"] < 0)
+        if not len(acc):
+            return
+        who = idx[acc]
+        u, last = _last_of_each(who)           # each vehicle's last accepted row (in acc)
+        rows = acc[last]
+        self.has_target[u] = True
+        for use, values, key in ((self.use_p, self.target_p, "p"), (self.use_v, self.target_v, "v"),
+                                 (self.use_a, self.target_a, "a")):
+            use[u] = checked["use_" + key][rows]
+            values[u] = checked[key][rows]      # (NaN where unused)
+        self.use_yaw[u] = checked["use_yaw"][rows]
+        self.target_yaw[u] = checked["yaw"][rows]
+        self.target_s[u] = nows[rows]
+        self.target_frame[u] = np.asarray(checked["frame"])[rows]
+        self.target_mask[u] = np.asarray(checked["type_mask"])[rows]
+        self.target_raw[u] = pos[rows]
+        count = np.bincount(who, minlength=self.n)[u]
+        rest = np.ones(len(who), dtype=bool)
+        rest[last] = False
+        u2, last2 = _last_of_each(who[rest])    # the one before each vehicle's last
+        prev = self.setpoint_last[u].copy()
+        prev[np.searchsorted(u, u2)] = nows[acc[np.flatnonzero(rest)[last2]]]
+        self.setpoint_prev[u], self.setpoint_last[u] = prev, nows[rows]
+        self.setpoints[u] += count
+        yawed = np.flatnonzero(checked["use_yaw"][acc]
+                               & (self.behaviour[who] == BEHAVIOURS.index("offboard")))
+        u3, last3 = _last_of_each(who[yawed])
+        self.hold_yaw[u3] = checked["yaw"][acc[yawed[last3]]]
+
+    def tracked(self, idx: np.ndarray, nows: np.ndarray, pos: np.ndarray, yaw: np.ndarray):
+        """What the controllers of vehicles idx (M,) track at nows (M,),
+        given their ENU pos (M, 3) and yaw (M,): Vehicle.setpoint for many
+        at once — position (M, 3), velocity and acceleration (M, 3) or NaN,
+        yaw (M,) — except the rows of `unhandled` (M,) bool (landing, whose
+        descent Vehicle.setpoint advances: its own to compute)."""
+        b, armed = self.behaviour[idx], self.armed[idx]
+        guided = b == BEHAVIOURS.index("guided")
+        follow = armed & ((b == BEHAVIOURS.index("offboard"))
+                          | (guided & self.airborne[idx] & self.has_target[idx]))
+        targeted = follow & self.has_target[idx]
+        takeoff = armed & ~follow & ((b == BEHAVIOURS.index("takeoff"))
+                                     | (guided & ~np.isnan(self.takeoff_alt[idx])))
+        unhandled = armed & ~follow & ~takeoff & (b == BEHAVIOURS.index("land"))
+        p = self.hold_point[idx]
+        v = np.full((len(idx), 3), np.nan)
+        a = v.copy()
+        y = self.hold_yaw[idx]
+        rest = ~armed  # on the ground, disarmed: where it is, never below the ground
+        z = pos[rest, 2]
+        ground = self.ground_z[idx][rest]
+        p[rest] = np.column_stack([pos[rest, 0], pos[rest, 1], np.where(ground < z, ground, z)])
+        y[rest] = yaw[rest]
+        if targeted.any():
+            k = idx[targeted]
+            # A velocity-only target: the position setpoint moves along it.
+            p[targeted] = np.where(self.use_p[k, None], self.target_p[k], self.target_raw[k]
+                                   + self.target_v[k] * (nows[targeted] - self.target_s[k])[:, None])
+            v[targeted], a[targeted] = self.target_v[k], self.target_a[k]
+            y[targeted] = np.where(self.use_yaw[k], self.target_yaw[k], y[targeted])
+        p[takeoff, 2] = self.takeoff_alt[idx[takeoff]]
+        return p, v, a, y, unhandled
+
+    def quiet(self, now: float, idx: np.ndarray, pos: np.ndarray, on_ground: np.ndarray) -> np.ndarray:
+        """Vehicle.update for the vehicles idx (M,) with nothing to decide
+        at `now` — a PX4 holding or in offboard with its setpoints coming,
+        no failsafe, no take-off, not landed: it only notes that it is
+        airborne — done here for all of them; returns the rows whose
+        update must run (M,) bool."""
+        b = self.behaviour[idx]
+        offboard = b == BEHAVIOURS.index("offboard")
+        busy = (~self.px4[idx] | (self.failsafe[idx] != 0) | (b == BEHAVIOURS.index("takeoff"))
+                | (b == BEHAVIOURS.index("guided"))
+                | (offboard & (now - self.setpoint_last[idx] > self.loss_s[idx]))
+                | (self.armed[idx] & on_ground & (b == BEHAVIOURS.index("land"))))
+        k = idx[~busy]
+        lifted = ~on_ground[~busy] & (pos[~busy, 2] > self.ground_z[k] + 0.5)
+        self.airborne[k] |= lifted
+        self.landed_since[k] = np.nan
+        return busy
+
+
+def take_setpoints(vehicles: list, idx: np.ndarray, checked: dict, nows: np.ndarray,
+                   pos: np.ndarray) -> None:
+    """check_setpoints' result for vehicles[idx] (M,), which arrived at
+    nows (M,) while at ENU pos (M, 3), in row order: each rejection counted
+    by its vehicle, the rest taken (FleetState.take; the vehicles share one)."""
+    reasons = checked["reason"]
+    for r in np.flatnonzero(reasons >= 0).tolist():
+        vehicles[idx[r]]._reject(REJECT_REASONS[reasons[r]])
+    if len(idx):
+        vehicles[idx[0]].fleet.take(idx, checked, nows, pos)
+
+
+def _last_of_each(values: np.ndarray):
+    """(the distinct values, ascending; the position of each one's last occurrence)."""
+    u, first_from_end = np.unique(values[::-1], return_index=True)
+    return u, len(values) - 1 - first_from_end
+
+
+def _row(name: str, kind: str = "float"):
+    """A Vehicle attribute kept in its row of the FleetState column `name`:
+    kind bool, float, optional (None <-> NaN) or vector (a copy out)."""
+    get = {"bool": bool, "float": float, "vector": np.copy,
+           "optional": lambda x: None if x != x else float(x)}[kind]
+
+    def fget(self):
+        return get(getattr(self.fleet, name)[self.row])
+
+    def fset(self, value):
+        getattr(self.fleet, name)[self.row] = np.nan if value is None else value
+
+    return property(fget, fset, doc=f"(this vehicle's row of FleetState.{name})")
+
+
 class Vehicle:
     """Protocol state of vehicle ``index`` (system id ``sysid``, component 1).
 
     ``origin_enu`` is its LOCAL_NED origin in the shared ENU frame, ``home_enu``
     its home (spawn point). ``send(msg)`` queues a message to its ground
-    station; ``log(text)`` reports to the harness's stderr.
+    station; ``log(text)`` reports to the harness's stderr. Its mode and
+    target live in row ``row`` of ``fleet`` (a FleetState the harness shares
+    among its vehicles; a vehicle of its own by default).
     """
 
+    armed = _row("armed", "bool")
+    airborne = _row("airborne", "bool")
+    silent = _row("silent", "bool")
+    hold_point = _row("hold_point", "vector")
+    hold_yaw = _row("hold_yaw")
+    takeoff_alt_enu = _row("takeoff_alt", "optional")
+    land_z = _row("land_z", "optional")
+    landed_since = _row("landed_since", "optional")
+
     def __init__(self, index: int, sysid: int, autopilot: int, home_enu, origin_enu, ground_z: float,
-                 send, geo, settle_s: float = 0.0):
+                 send, geo, settle_s: float = 0.0, fleet: FleetState | None = None, row: int = 0):
         self.index, self.sysid, self.autopilot = index, sysid, autopilot
+        self.fleet, self.row = (fleet, row) if fleet is not None else (FleetState(1), 0)
         self.px4 = autopilot == ap.AUTOPILOT_PX4
         self.home_enu = np.asarray(home_enu, dtype=float)
         self.origin_enu = np.asarray(origin_enu, dtype=float)
         self.ground_z = ground_z
+        self.fleet.px4[self.row], self.fleet.ground_z[self.row] = self.px4, ground_z
         self.send = send
         self.geo = geo
         self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)  # encoder only
         table = PX4_PARAMS if self.px4 else APM_PARAMS
         self.param_spec = dict(table)
         self.params = {name: spec[1] for name, spec in table.items()}
+        self._params_changed()
         self.armed = False
         self.behaviour = "hold"   # hold | offboard | takeoff | land | guided
         self.custom_mode = (ap.px4_custom_mode(ap.PX4_AUTO, ap.PX4_AUTO_LOITER) if self.px4
                             else ap.APM_STABILIZE)
-        self.target: Target | None = None
-        self.setpoint_times: deque[float] = deque(maxlen=8)
+        self.target = None
         self.hold_point = self.home_enu.copy()
         self.hold_yaw = 0.0
         self.takeoff_alt_enu = None
@@ -177,12 +373,53 @@ class Vehicle:
         self.landed_since = None
         self.airborne = False      # ArduPilot: took off (position targets used only then)
         self.silent = False
-        self.stats = {"setpoints": 0, "rejected": 0, "commands": 0, "unsupported": 0}
+        self._counts = {"rejected": 0, "commands": 0, "unsupported": 0}
         self.rejected_reasons: dict[str, int] = {}
         self.statustexts: list[str] = []
         self.text_id = 0  # id of the last chunked STATUSTEXT
         self.settle_s = settle_s   # estimator settle time after boot: arming refused until then
         self.next_prearm_text = 0.0
+
+    # ------------------------------------------------- state in the fleet's row
+    @property
+    def behaviour(self) -> str:
+        return BEHAVIOURS[self.fleet.behaviour[self.row]]
+
+    @behaviour.setter
+    def behaviour(self, value: str) -> None:
+        self.fleet.behaviour[self.row] = BEHAVIOURS.index(value)
+
+    @property
+    def failsafe(self):
+        kind = FAILSAFES[self.fleet.failsafe[self.row]]
+        return None if kind is None else (kind, float(self.fleet.failsafe_s[self.row]))
+
+    @failsafe.setter
+    def failsafe(self, value) -> None:
+        self.fleet.failsafe[self.row] = FAILSAFES.index(None if value is None else value[0])
+        self.fleet.failsafe_s[self.row] = 0.0 if value is None else value[1]
+
+    @property
+    def target(self) -> Target | None:
+        return self.fleet.target(self.row)
+
+    @target.setter
+    def target(self, t: Target | None) -> None:
+        self.fleet.put_target(self.row, t)
+
+    @property
+    def stats(self) -> dict:
+        return {"setpoints": int(self.fleet.setpoints[self.row]), **self._counts}
+
+    def _params_changed(self) -> None:
+        """Parameters the harness reads for every vehicle at once, into the fleet's row."""
+        if self.px4:
+            self.fleet.loss_s[self.row] = float(self.params["COM_OF_LOSS_T"])
+
+    def _took_setpoint(self, now: float) -> None:
+        f, r = self.fleet, self.row
+        f.setpoints[r] += 1
+        f.setpoint_prev[r], f.setpoint_last[r] = f.setpoint_last[r], now
 
     # ----------------------------------------------------------------- helpers
     @property
@@ -210,10 +447,10 @@ class Vehicle:
         when there are two, less than 0.5 s apart. (PX4 takes the offboard
         signal as present from the first setpoint, which is what MAVSDK's
         set-then-start relies on.)"""
-        times = self.setpoint_times
-        if not times or now - times[-1] > 0.5:
+        last, prev = self.fleet.setpoint_last[self.row], self.fleet.setpoint_prev[self.row]
+        if now - last > 0.5:  # (also when there is none: -inf)
             return False
-        return len(times) < 2 or times[-1] - times[-2] < 0.5
+        return bool(prev == -math.inf or last - prev < 0.5)
 
     def _set_mode(self, behaviour: str, custom_mode: int, pos_enu, yaw: float | None = None) -> None:
         self.behaviour, self.custom_mode = behaviour, custom_mode
@@ -276,7 +513,7 @@ class Vehicle:
             self.next_prearm_text = now + PREARM_PERIOD_S
             self.status(3, PREARM_TEXT_APM)
         if self.behaviour == "offboard" and self.failsafe is None:
-            last = self.setpoint_times[-1] if self.setpoint_times else -math.inf
+            last = self.fleet.setpoint_last[self.row]
             if now - last > float(self.params["COM_OF_LOSS_T"]):
                 self.failsafe = ("hold", now)
                 self._set_mode("hold", self._hold_mode(), pos, yaw)
@@ -384,7 +621,7 @@ class Vehicle:
                                               msg.get_srcComponent()))
 
     def _reject(self, reason: str) -> None:
-        self.stats["rejected"] += 1
+        self._counts["rejected"] += 1
         self.rejected_reasons[reason] = self.rejected_reasons.get(reason, 0) + 1
 
     def handle(self, msg, now: float, pos, yaw: float, on_ground: bool, harness) -> None:
@@ -429,6 +666,7 @@ class Vehicle:
             self.status(4, f"param {name}: {value} out of range")
         else:
             self.params[name] = int(value) if ptype == PARAM_INT32 else float(value)
+            self._params_changed()
         self.send(self.param_value(name, list(self.params).index(name)))
 
     def _set_position_target(self, msg, now, pos, yaw) -> None:
@@ -483,33 +721,12 @@ class Vehicle:
                         (math.pi / 2 - msg.yaw) if use_yaw else None, now, frame, mask,
                         np.array(pos, dtype=float))
         self.target = target
-        self.setpoint_times.append(now)
-        self.stats["setpoints"] += 1
+        self._took_setpoint(now)
         if self.behaviour == "offboard" and target.yaw is not None:
             self.hold_yaw = target.yaw
-
-    def set_target(self, checked: dict, r: int, now: float, pos) -> None:
-        """Take row r of check_setpoints' result as the target (or count its
-        rejection); pos: the vehicle's ENU position now. (`checked` may hold
-        its per-row flags as lists: see rows_as_lists.)"""
-        reason = checked["reason"][r]
-        if reason >= 0:
-            return self._reject(REJECT_REASONS[reason])
-        yaw = checked["yaw"][r] if checked["use_yaw"][r] else None
-        target = Target(checked["p"][r] if checked["use_p"][r] else None,
-                        checked["v"][r] if checked["use_v"][r] else None,
-                        checked["a"][r] if checked["use_a"][r] else None,
-                        None if yaw is None else float(yaw), now,
-                        checked["frame"][r], checked["type_mask"][r], np.array(pos, dtype=float))
-        self.target = target
-        self.setpoint_times.append(now)
-        self.stats["setpoints"] += 1
-        if self.behaviour == "offboard" and target.yaw is not None:
-            self.hold_yaw = target.yaw
-
 
     def _command(self, msg, now, pos, yaw, on_ground, harness) -> None:
-        self.stats["commands"] += 1
+        self._counts["commands"] += 1
         cmd = msg.command
         p = [msg.param1, msg.param2, msg.param3, msg.param4]
         if msg.get_msgId() == 76:
@@ -550,7 +767,7 @@ class Vehicle:
             self._ack(msg, cmd, ap.ACCEPTED)
             self.send(self.home_position())
         else:
-            self.stats["unsupported"] += 1
+            self._counts["unsupported"] += 1
             self._ack(msg, cmd, ap.UNSUPPORTED)
 
     def _arm(self, arm: float, force: float, now, pos, on_ground) -> int:

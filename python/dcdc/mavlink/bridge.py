@@ -14,15 +14,17 @@ from __future__ import annotations
 import math
 import sys
 import time
+import zipfile
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from . import px4 as ap
 from . import tracking
 from .clock import MissionClock
 from .frames import GeoReference, LocalFrame, enu_to_ned, ned_to_enu, yaw_enu_to_ned
-from .wire import mavlink2, payload_dtype
+from .wire import last_of_each, mavlink2, payload_dtype
 
 PHASES = ["wait", "ground", "climb", "lead-in", "plan", "hold", "land", "done"]
 
@@ -98,12 +100,8 @@ class _Vehicle:
         self.custom_mode = 0
         self.armed = False
         self.last_heartbeat = -math.inf
-        self.last_heard = -math.inf
         self.home = None           # (lat, lon, alt, x, y, z)
         self.frame: LocalFrame | None = None
-        self.origin = None         # frame.origin_enu as floats
-        self.local = None          # latest LOCAL_NED position
-        self.samples: list[tuple[float, float, float, float, float]] = []  # t_rx, t_vehicle, x, y, z ENU
         self.landed_state = 0
         self.lost = False
         # Setpoints go to this vehicle: PX4 from the ground (OFFBOARD needs the
@@ -150,6 +148,43 @@ class _Vehicle:
         return ap.mode_name(self.autopilot or ap.AUTOPILOT_PX4, self.custom_mode)
 
 
+class _Samples:
+    """Every vehicle's LOCAL_POSITION_NED samples in the ENU frame, in the
+    order they came, as rows (t_rx mission s, t_vehicle s, x, y, z ENU m):
+    each vehicle's latest and their count at hand (``latest`` (N, 5), NaN
+    before the first; ``count`` (N,)), one vehicle's all on demand."""
+
+    def __init__(self, n: int):
+        self.latest = np.full((n, 5), np.nan)
+        self.count = np.zeros(n, dtype=np.int64)
+        self._index: list[np.ndarray] = []
+        self._rows: list[np.ndarray] = []
+        self._by_vehicle: list[np.ndarray] | None = None
+
+    def add(self, index: np.ndarray, t_rx: float, t_vehicle: np.ndarray, enu: np.ndarray) -> None:
+        """Samples of vehicles index (M,) that arrived at t_rx, stamped t_vehicle (M,), at enu (M, 3)."""
+        rows = np.column_stack([np.full(len(index), t_rx), t_vehicle, enu])
+        self._index.append(index)
+        self._rows.append(rows)
+        self._by_vehicle = None
+        u, last = last_of_each(index)
+        self.latest[u] = rows[last]
+        self.count += np.bincount(index, minlength=len(self.count))
+
+    def of(self, i: int) -> np.ndarray:
+        """(S, 5) vehicle i's samples, in the order they came."""
+        if self._by_vehicle is None:
+            index = np.concatenate(self._index) if self._index else np.zeros(0, dtype=np.int64)
+            rows = np.concatenate(self._rows) if self._rows else np.zeros((0, 5))
+            order = np.argsort(index, kind="stable")
+            self._by_vehicle = np.split(rows[order], np.cumsum(self.count)[:-1])
+        return self._by_vehicle[i]
+
+    @property
+    def total(self) -> int:
+        return int(self.count.sum())
+
+
 def _smoothstep(s):
     """Quintic 0 -> 1 with zero velocity and acceleration at both ends, and its
     first two derivatives (in s)."""
@@ -192,7 +227,7 @@ class Bridge:
         if msg.get_srcComponent() != 1:
             return
         mid = msg.get_msgId()
-        v.last_heard = now
+        self.last_heard[v.index] = now
         v.streams.add(mid)
         if mid == 0:
             if msg.type == ap.TYPE_GCS:
@@ -200,13 +235,6 @@ class Bridge:
             v.last_heartbeat = now
             v.autopilot, v.custom_mode = msg.autopilot, msg.custom_mode
             v.armed = bool(msg.base_mode & ap.BASE_ARMED)
-        elif mid == 32:
-            x, y, z = v.local = (msg.x, msg.y, msg.z)
-            t_vehicle = msg.time_boot_ms / 1000.0
-            self.clock.observe(key, t_vehicle, now, wall)
-            if v.frame is not None:  # frame.position_to_shared, in floats (every sample)
-                o = v.origin
-                v.samples.append((now, t_vehicle, y + o[0], x + o[1], o[2] - z))
         elif mid == 111:
             if msg.tc1 == 0:  # a request: answered after what arrived with it is handled
                 self.timesync_requests.append((key, msg.ts1))
@@ -237,6 +265,26 @@ class Bridge:
                 if len(v.text_chunks) > 8:  # chunks whose end was lost
                     v.text_chunks.pop(next(iter(v.text_chunks)))
             v.texts.append(text.rstrip())
+
+    def _positions(self, index, time_boot_ms, x, y, z, now: float, wall: float | None) -> None:
+        """LOCAL_POSITION_NED of vehicles index (M,), in the order they came
+        (fields (M,) each): heard, their clocks observed, and each a sample
+        in the plan's ENU frame once the vehicle's frame is known."""
+        self.last_heard[index] = now
+        first = index[~self.has_position[index]]
+        for i in first.tolist():
+            self.vehicles[i].streams.add(32)
+        self.has_position[index] = True
+        t_vehicle = np.asarray(time_boot_ms) / 1000.0
+        self.clock.observe_many(index, t_vehicle, now, wall)
+        framed = self.has_frame[index]
+        if framed.any():  # frame.position_to_shared: (north, east, down) -> (east, north, up)
+            i = index[framed]
+            o = self.origins[i]
+            enu = np.column_stack([np.asarray(y, dtype=float)[framed] + o[:, 0],
+                                   np.asarray(x, dtype=float)[framed] + o[:, 1],
+                                   o[:, 2] - np.asarray(z, dtype=float)[framed]])
+            self.samples.add(i, now, t_vehicle[framed], enu)
 
     def _pump(self, duration_s: float = 0.0, until=None, stream: bool = True) -> bool:
         """Process the link for duration_s (or until `until()` is true),
@@ -288,8 +336,20 @@ class Bridge:
         (its messages arrived by then)."""
         if received:
             now, wall = self._now(), self.clock.wall()
+            one = []  # LOCAL_POSITION_NED one message at a time: (index, time_boot_ms, x, y, z)
             for key, msg in received:
-                self._handle(key, msg, now, wall)
+                if key is None:  # many vehicles' at once (link.py)
+                    f = msg.fields
+                    self._positions(msg.index, f["time_boot_ms"], f["x"], f["y"], f["z"], now, wall)
+                elif msg.get_msgId() == 32:
+                    v = self.by_key.get(key)
+                    if v is not None and msg.get_srcComponent() == 1:
+                        one.append((v.index, msg.time_boot_ms, msg.x, msg.y, msg.z))
+                else:
+                    self._handle(key, msg, now, wall)
+            if one:
+                index, time_boot_ms, x, y, z = (np.array(c) for c in zip(*one))
+                self._positions(index, time_boot_ms, x, y, z, now, wall)
 
     def _answer_timesync(self) -> None:
         """TIMESYNC answers (tc1 = our clock, ns; ts1 echoed), each alone in
@@ -321,16 +381,12 @@ class Bridge:
             self._live(now)
 
     def _latest_actual(self) -> np.ndarray:
-        out = np.full((self.n, 3), np.nan)
-        for v in self.vehicles:
-            if v.samples:
-                out[v.index] = v.samples[-1][2:]
-        return out
+        return self.samples.latest[:, 2:].copy()
 
     def _stream(self, p, vel, acc, now) -> None:
         ms = int(now * 1000) & 0xFFFFFFFF
         yaw = float(yaw_enu_to_ned(self.options.yaw_enu))
-        to = [v for v in self.vehicles if not v.lost and v.frame is not None and v.streaming]
+        to, idx, origins, sysids, keys = self._recipients()
         if not to:
             return
         send_payloads = getattr(self.link, "send_payloads", None)
@@ -345,11 +401,9 @@ class Bridge:
             self.setpoints_sent += len(to)
             return
         # Every vehicle's setpoint at once: the same fields as the messages above.
-        idx = np.array([v.index for v in to])
-        origins = np.array([v.frame.origin_enu for v in to])
         rows = np.zeros(len(to), _SETPOINT_DTYPE)
         rows["time_boot_ms"] = ms
-        rows["target_system"] = [v.key[1] for v in to]
+        rows["target_system"] = sysids
         rows["target_component"] = 1
         rows["coordinate_frame"] = ap.FRAME_LOCAL_NED
         rows["type_mask"] = ap.MASK_POS_VEL_ACC_YAW
@@ -357,18 +411,37 @@ class Bridge:
         rows["vx"], rows["vy"], rows["vz"] = enu_to_ned(vel[idx]).T
         rows["afx"], rows["afy"], rows["afz"] = enu_to_ned(acc[idx]).T
         rows["yaw"] = yaw
-        send_payloads([v.key for v in to], _SETPOINT, rows.view(np.uint8).reshape(len(to), -1))
+        send_payloads(keys, _SETPOINT, rows.view(np.uint8).reshape(len(to), -1))
         self.setpoints_sent += len(to)
+
+    def _recipients(self):
+        """The vehicles that get setpoints (not lost, their frame known,
+        streaming) and, for all of them, their index, LOCAL_NED origin, system
+        id and link key: worked out again only when one of those changes."""
+        version = (len(self.lost_events), self._streaming, int(self.has_frame.sum()))
+        if self._to is None or self._to[0] != version:
+            to = [v for v in self.vehicles if not v.lost and v.frame is not None and v.streaming]
+            idx = np.array([v.index for v in to], dtype=np.int64)
+            self._to = (version, to, idx, self.origins[idx], [v.key[1] for v in to],
+                        [v.key for v in to])
+        return self._to[1:]
+
+    def _start_streaming(self, vehicles) -> None:
+        for v in vehicles:
+            v.streaming = True
+        self._streaming += 1
 
     def _check_lost(self, now: float) -> None:
         if self.phase in ("wait",):
             return
-        for v in self.vehicles:
-            if not v.lost and now - v.last_heard > self.options.lost_after_s:
+        for i in np.flatnonzero(now - self.last_heard > self.options.lost_after_s).tolist():
+            v = self.vehicles[i]
+            if not v.lost:
                 v.lost = True
                 self.lost_events.append((v.agent, now))
                 self.log(f"dcdc-mavlink: LOST agent {v.agent} ({self.link.describe(v.key)}): "
-                         f"nothing heard for {now - v.last_heard:.1f} s; policy {self.options.on_lost}")
+                         f"nothing heard for {now - self.last_heard[i]:.1f} s; "
+                         f"policy {self.options.on_lost}")
                 if self.options.on_lost != "continue" and self.phase in ("climb", "lead-in", "plan"):
                     self.abort_reason = f"agent {v.agent} lost"
 
@@ -411,9 +484,9 @@ class Bridge:
         lo, hi = tracking.window(self.plan, t_plan0, np.inf, self.options.skip_s)
         worst = None
         for v in self.vehicles:
-            if v.samples and not v.lost:
-                t_rx, t_vehicle, x, y, z = v.samples[-1]
-                sample = np.array([[self.clock.map_live(v.key, t_rx, t_vehicle), x, y, z]])
+            if self.samples.count[v.index] and not v.lost:
+                t_rx, t_vehicle, x, y, z = self.samples.latest[v.index].tolist()
+                sample = np.array([[self.clock.map_live(v.index, t_rx, t_vehicle), x, y, z]])
                 _, e = tracking.sample_errors(sample, v.index, t_plan0, self.plan.t0,
                                               *self._desired_grid(), lo, hi)
                 if len(e):
@@ -485,9 +558,7 @@ class Bridge:
         self.desired_fn = None
         self.log_t, self.log_desired, self.log_actual, self.log_phase = [], [], [], []
         self.log_wall: list[float] = []  # when each tick's setpoints left, wall clock
-        keys = self.link.expected(self.n)
-        self.vehicles = [_Vehicle(a, k, i) for i, (a, k) in enumerate(zip(self.ids, keys))]
-        self.by_key = {v.key: v for v in self.vehicles}
+        self._meet(self.link.expected(self.n))
         self.phase_times: dict[str, float] = {}
         error = None
         interrupted = None
@@ -512,6 +583,20 @@ class Bridge:
         summary["ok"] = bool(error is None and interrupted is None and not summary["lost"]
                              and summary["assumptions_held"])
         return summary
+
+    def _meet(self, keys) -> None:
+        """The team: a _Vehicle per agent (its link key from `keys`), and what
+        is kept of all of them in arrays."""
+        n = len(keys)
+        self.vehicles = [_Vehicle(a, k, i) for i, (a, k) in enumerate(zip(self.ids, keys))]
+        self.by_key = {v.key: v for v in self.vehicles}
+        self.last_heard = np.full(n, -math.inf)      # mission s, anything from the vehicle
+        self.has_position = np.zeros(n, dtype=bool)  # a LOCAL_POSITION_NED heard
+        self.samples = _Samples(n)
+        self.origins = np.zeros((n, 3))              # each LOCAL_NED origin in ENU (_frames)
+        self.has_frame = np.zeros(n, dtype=bool)
+        self._streaming = 0                          # times vehicles started streaming
+        self._to = None                              # _recipients, as last worked out
 
     def _connect(self) -> None:
         o = self.options
@@ -633,7 +718,8 @@ class Bridge:
         self.homes_enu = homes - offset
         for v, h in zip(self.vehicles, self.homes_enu):
             v.frame = LocalFrame(h - ned_to_enu(v.home[3:6]))
-            v.origin = v.frame.origin_enu.tolist()
+            self.origins[v.index] = v.frame.origin_enu
+        self.has_frame[:] = True
         misplaced = np.max(np.abs(self.homes_enu[:, :2] - ground[:, :2]), axis=1)
         bad = np.nonzero(misplaced > o.placement_tolerance_m)[0]
         if bad.size:
@@ -648,11 +734,10 @@ class Bridge:
         plan = self.plan
         n = self.n
         # Wait for a position from every vehicle (to start from where it is).
-        ok = self._pump(o.connect_timeout_s, stream=False,
-                        until=lambda: all(v.samples for v in self.vehicles))
+        ok = self._pump(o.connect_timeout_s, stream=False, until=lambda: self.samples.count.all())
         if not ok:
             raise BridgeError("no LOCAL_POSITION_NED from agents "
-                              f"{[v.agent for v in self.vehicles if not v.samples]}")
+                              f"{[v.agent for v in self.vehicles if not self.samples.count[v.index]]}")
         here = self._latest_actual()
         zeros = np.zeros((n, 3))
         self.desired_fn = lambda now: (here, zeros, zeros)
@@ -660,8 +745,7 @@ class Bridge:
         self.phase_times["ground"] = self._now()
         px4 = [v for v in self.vehicles if v.px4]
         apm = [v for v in self.vehicles if not v.px4]
-        for v in px4:
-            v.streaming = True
+        self._start_streaming(px4)
         if apm:
             self._command_all(ap.CMD_DO_SET_MODE, [1, ap.APM_GUIDED], "GUIDED mode", apm)
         if px4:  # out of whatever mode the last flight left (PX4 refuses to arm in AUTO.LAND)
@@ -675,13 +759,14 @@ class Bridge:
                                                               alt[v.agent]], "takeoff", apm,
                               accept=(ap.ACCEPTED,))
             ok = self._pump(60.0, stream=False, until=lambda: all(
-                v.samples and v.samples[-1][4] > self.start_enu[v.index, 2] - 0.5 for v in apm))
+                self.samples.count[v.index] and self.samples.latest[v.index, 4]
+                > self.start_enu[v.index, 2] - 0.5 for v in apm))
             if not ok:
                 raise BridgeError("ArduPilot takeoff did not reach the start altitude in 60 s")
             now_pos = self._latest_actual()
             for v in apm:
                 climb_from[v.index] = now_pos[v.index]
-                v.streaming = True
+            self._start_streaming(apm)
             self.desired_fn = lambda now: (climb_from, zeros, zeros)
         if px4:
             self._pump(o.stream_before_offboard_s)
@@ -799,7 +884,7 @@ class Bridge:
             "landing_max_drift_m": None, "min_distance_m": None, "min_distance_pair": None,
             "min_distance_time_s": None, "max_tracking_error_agent": None,
             "max_tracking_error_time_s": None,
-            "telemetry_samples": sum(len(v.samples) for v in self.vehicles),
+            "telemetry_samples": self.samples.total,
             "stream_refusals": self.stream_refusals,
         }
         if "plan" in self.phase_times:
@@ -821,7 +906,7 @@ class Bridge:
     def _aligned(self, v: _Vehicle) -> np.ndarray:
         """(S, 4) samples (t mission s, x, y, z ENU): each stamp on the
         vehicle's own clock mapped to the mission clock (clock.py)."""
-        s = np.array(v.samples) if v.samples else np.zeros((0, 5))
+        s = self.samples.of(v.index)
         if not len(s):
             return np.zeros((0, 4))
         return np.column_stack([self.clock.map_samples(s[:, 0], s[:, 1]), s[:, 2:5]])
@@ -908,7 +993,13 @@ class Bridge:
         }
         for v in self.vehicles:
             arrays[f"telemetry_{v.agent}"] = self._aligned(v)
-        np.savez_compressed(path, **arrays)
+        # np.savez_compressed's zip, at deflate level 1: a 1,000-agent log (365 MB of
+        # float64) in 6 s instead of 13-20 s, 10% larger (floats hardly compress).
+        path = str(path) if str(path).endswith(".npz") else f"{path}.npz"  # (as np.savez names it)
+        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+            for name, value in arrays.items():
+                with z.open(f"{name}.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
 
 
 def _ids(agents: list[int], most: int = 8) -> str:
@@ -916,14 +1007,16 @@ def _ids(agents: list[int], most: int = 8) -> str:
 
 
 def _min_chebyshev(points: np.ndarray):
-    """Smallest Chebyshev distance between any two rows, and the pair."""
+    """Smallest Chebyshev distance between any two rows, and the pair: the
+    first (i, j), i < j, in row order that has it. Every row's nearest
+    neighbour (a k-d tree in the max norm) gives the smallest and the first
+    row i in such a pair; i's row of distances then gives j and the value,
+    as the scan of every pair would."""
     n = len(points)
     if n < 2:
         return math.inf, None
-    best, pair = math.inf, None
-    for i in range(n - 1):
-        d = np.max(np.abs(points[i + 1:] - points[i]), axis=1)
-        j = int(np.argmin(d))
-        if d[j] < best:
-            best, pair = float(d[j]), (i, i + 1 + j)
-    return best, pair
+    nearest = cKDTree(points).query(points, k=2, p=np.inf)[0][:, 1]
+    i = int(np.argmin(nearest))  # (its partners come after it: none before has a pair as close)
+    d = np.max(np.abs(points[i + 1:] - points[i]), axis=1)
+    j = int(np.argmin(d))
+    return float(d[j]), (i, i + 1 + j)

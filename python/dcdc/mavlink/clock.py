@@ -45,12 +45,21 @@ FALLBACK_S = 5.0   # lockstep: wall seconds without the simulator before running
 BIN_S = 2.0        # vehicle seconds per lower-envelope knot in map_to_mission
 
 
+#: Entries of a vehicle's clock history at most: they are WINDOW_S long at
+#: most and at least 0.05 s apart (observe).
+_HISTORY = 64
+_FEW = 8  # observe_many: fewer samples than this go one at a time
+
+
 class MissionClock:
     """Mission seconds since :meth:`start`, at the vehicles' rate.
 
     ``rate`` is vehicle seconds per wall second (1 in real time, about K at
     ``--speedup K``). Call :meth:`observe` with every time-stamped sample
-    and, in lockstep, :meth:`mark` with every TIMESYNC request's time.
+    (or :meth:`observe_many` with many that arrived together) and, in
+    lockstep, :meth:`mark` with every TIMESYNC request's time. A vehicle is
+    a key: a small integer (the bridge's vehicle index), so that every
+    vehicle's clock history is a row of one array.
     """
 
     def __init__(self, lockstep: bool = False, grid_s: float = 0.0, wall=time.monotonic):
@@ -63,7 +72,12 @@ class MissionClock:
         self.rate = 1.0
         self._w0 = self.wall()
         self._m0 = 0.0
-        self._history: dict = {}
+        # Each vehicle's clock history, a ring of (wall, vehicle time) entries:
+        # row key, its `_count` newest ending at `_head` - 1.
+        self._hist_wall = np.zeros((0, _HISTORY))
+        self._hist_vehicle = np.zeros((0, _HISTORY))
+        self._head = np.zeros(0, dtype=np.int64)
+        self._count = np.zeros(0, dtype=np.int64)
         self._last_update = self._w0
         self._offset = None         # lockstep: mission = vehicle time + offset
         self._mark_vehicle = None
@@ -115,33 +129,115 @@ class MissionClock:
         (`now` and `wall`: this clock's and the wall clock's reading then, if
         the caller has them)."""
         w = self.wall() if wall is None else wall
-        lag = self._live.get(key)
-        if lag is None:
-            lag = self._live[key] = deque()
-        lag.append((w, (self.now() if now is None else now) - t_vehicle_s))
-        while w - lag[0][0] > WINDOW_S:
-            lag.popleft()
-        h = self._history.get(key)
-        if h is None:
-            h = self._history[key] = deque()
-        if h and t_vehicle_s < h[-1][1] - 1.0:  # the vehicle rebooted
-            h.clear()
-        if not h or w - h[-1][0] >= 0.05:
-            h.append((w, t_vehicle_s))
-        while w - h[0][0] > WINDOW_S:
-            h.popleft()
+        if self._keeps_lag:
+            self._lag(key, w, (self.now() if now is None else now) - t_vehicle_s)
+        self._record_one(key, t_vehicle_s, w)
         if w - self._last_update >= UPDATE_S:
             self._update(w)
 
+    @property
+    def _keeps_lag(self) -> bool:
+        """The delays map_live uses: not in lockstep once attached (it maps exactly, and
+        stays attached)."""
+        return not (self.lockstep and self._offset is not None)
+
+    def _lag(self, key, w: float, lag_s: float) -> None:
+        lag = self._live.get(key)
+        if lag is None:
+            lag = self._live[key] = deque()
+        lag.append((w, lag_s))
+        while w - lag[0][0] > WINDOW_S:
+            lag.popleft()
+
+    def observe_many(self, keys: np.ndarray, t_vehicle_s: np.ndarray, now: float | None = None,
+                     wall: float | None = None) -> None:
+        """observe() of samples that arrived together, in order (keys (M,)
+        int, t_vehicle_s (M,)): the same clock. At one wall time only the
+        first sample can find a rate update due, and vehicles do not share
+        history: so each vehicle's first sample goes all at once (the very
+        first alone when an update is due), its later ones after, in turn."""
+        if not len(keys):
+            return
+        w = self.wall() if wall is None else wall
+        now = self.now() if now is None else now
+        keys = np.asarray(keys, dtype=np.int64)
+        t = np.asarray(t_vehicle_s, dtype=float)
+        if w - self._last_update >= UPDATE_S:
+            self.observe(int(keys[0]), float(t[0]), now, w)
+            keys, t = keys[1:], t[1:]
+        if len(keys) < _FEW:  # (numpy's fixed cost is more than a few in turn)
+            for key, tv in zip(keys.tolist(), t.tolist()):
+                self.observe(key, tv, now, w)
+            return
+        once = np.zeros(len(keys), dtype=bool)  # each vehicle's first sample here
+        once[np.unique(keys, return_index=True)[1]] = True
+        if self._keeps_lag:
+            for key, lag_s in zip(keys[once].tolist(), (now - t[once]).tolist()):
+                self._lag(key, w, lag_s)
+        self._record(keys[once], t[once], w)
+        for r in np.flatnonzero(~once).tolist():
+            self.observe(int(keys[r]), float(t[r]), now, w)
+
+    def _grow(self, top: int) -> None:
+        """Room for keys below top."""
+        if top > len(self._head):
+            more = top - len(self._head)
+            self._hist_wall = np.vstack([self._hist_wall, np.zeros((more, _HISTORY))])
+            self._hist_vehicle = np.vstack([self._hist_vehicle, np.zeros((more, _HISTORY))])
+            self._head = np.r_[self._head, np.zeros(more, dtype=np.int64)]
+            self._count = np.r_[self._count, np.zeros(more, dtype=np.int64)]
+
+    def _record_one(self, key: int, t_vehicle_s: float, w: float) -> None:
+        """The history part of observe(): vehicle key's clock read t_vehicle_s at wall time w."""
+        self._grow(key + 1)
+        head, count = int(self._head[key]), int(self._count[key])
+        walls, stamps = self._hist_wall[key], self._hist_vehicle[key]
+        newest = (head - 1) % _HISTORY
+        if count and t_vehicle_s < stamps[newest] - 1.0:  # its clock went back: it rebooted
+            count = 0
+        if not count or w - walls[newest] >= 0.05:
+            walls[head], stamps[head] = w, t_vehicle_s
+            head, count = (head + 1) % _HISTORY, count + 1
+        while w - walls[(head - count) % _HISTORY] > WINDOW_S:  # (never the newest: w - w = 0)
+            count -= 1
+        self._head[key], self._count[key] = head, count
+
+    def _record(self, keys: np.ndarray, t_vehicle_s: np.ndarray, w: float) -> None:
+        """_record_one for many distinct keys at once."""
+        if not len(keys):
+            return
+        self._grow(int(keys.max()) + 1)
+        head, count = self._head[keys], self._count[keys]
+        newest = head - 1
+        # (a vehicle's clock gone back more than a second: it rebooted, its history goes)
+        count[(count > 0) & (t_vehicle_s < self._hist_vehicle[keys, newest] - 1.0)] = 0
+        add = (count == 0) | (w - self._hist_wall[keys, newest] >= 0.05)
+        k, at = keys[add], head[add]
+        self._hist_wall[k, at] = w
+        self._hist_vehicle[k, at] = t_vehicle_s[add]
+        self._head[k] = (at + 1) % _HISTORY
+        count[add] += 1
+        head[add] += 1
+        while True:  # entries older than the window go (the newest never: w - w = 0)
+            old = w - self._hist_wall[keys, (head - count) % _HISTORY] > WINDOW_S
+            if not old.any():
+                break
+            count[old] -= 1
+        self._count[keys] = count
+
     def _update(self, w: float) -> None:
         self._last_update = w
-        rates = []
-        for h in self._history.values():
-            if len(h) >= 2 and w - h[-1][0] < STALE_S and h[-1][0] - h[0][0] >= MIN_SPAN_S:
-                rates.append((h[-1][1] - h[0][1]) / (h[-1][0] - h[0][0]))
-        if not rates:
+        count = self._count
+        newest = (self._head - 1) % _HISTORY
+        oldest = (self._head - count) % _HISTORY
+        rows = np.arange(len(count))
+        w_new, w_old = self._hist_wall[rows, newest], self._hist_wall[rows, oldest]
+        use = (count >= 2) & (w - w_new < STALE_S) & (w_new - w_old >= MIN_SPAN_S)
+        if not use.any():
             return
-        rate = min(1000.0, max(0.001, statistics.median(rates)))
+        rates = ((self._hist_vehicle[rows, newest] - self._hist_vehicle[rows, oldest])[use]
+                 / (w_new - w_old)[use])
+        rate = min(1000.0, max(0.001, statistics.median(rates.tolist())))
         if not self.lockstep or self._offset is None:
             self._m0 = self._m0 + self.rate * (w - self._w0)
             self._w0 = w

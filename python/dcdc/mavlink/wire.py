@@ -17,8 +17,13 @@ about 200,000 frames per simulated second) was most of a flight's time.
 :func:`x25crc` runs at C speed, :meth:`Packer.frame` frames a packed
 payload without a message object, :meth:`Packer.frames` frames many
 payloads of one message at once (numpy rows, e.g. one stream for every
-vehicle), and the :class:`Decoder` checks the CRC itself and unpacks
-array-free messages without pymavlink's generic path.
+vehicle; their CRCs in one table gather, :func:`x25crc_rows`), and the
+:class:`Decoder` checks the CRC itself and unpacks array-free messages
+without pymavlink's generic path. :func:`pack_blocks` leaves such frames
+back to back, one block per destination, and an :class:`Outbox` cuts what
+is queued for one destination into datagrams (the harness and the bridge
+both send through one), so a thousand frames are never a thousand Python
+objects.
 """
 
 from __future__ import annotations
@@ -65,6 +70,50 @@ def x25crc(data: bytes, crc_extra: int | None = None) -> int:
         data = data + bytes((crc_extra,))
     c = binascii.crc_hqx(data.translate(_REVERSED), 0xFFFF)
     return _REVERSED[c >> 8] | _REVERSED[c & 0xFF] << 8
+
+
+def _crc_tables(most: int) -> tuple[np.ndarray, np.ndarray]:
+    """x25crc as a sum: the CRC is linear over GF(2) in its initial value and
+    in each byte, so the CRC of m bytes is ``INIT[m]`` XOR, for each byte b
+    followed by d more bytes, ``SHARE[d, b]``. Row ``most`` of SHARE is zero
+    (the share of a byte past a row's end)."""
+    table = np.zeros(256, dtype=np.uint16)  # one byte from 0: reflected CRC-CCITT, poly 0x8408
+    for b in range(256):
+        c = b
+        for _ in range(8):
+            c = (c >> 1) ^ 0x8408 if c & 1 else c >> 1
+        table[b] = c
+    share = np.zeros((most + 1, 256), dtype=np.uint16)
+    share[0] = table
+    init = np.zeros(most + 2, dtype=np.uint16)
+    init[0] = 0xFFFF
+    for d in range(1, most + 2):  # one more byte: c -> (c >> 8) ^ table[c & 0xFF]
+        init[d] = (init[d - 1] >> 8) ^ table[init[d - 1] & 0xFF]
+        if d < most:
+            share[d] = (share[d - 1] >> 8) ^ table[share[d - 1] & 0xFF]
+    return init, share
+
+
+_CRC_MOST = 10 + 255 + 1  # bytes of a MAVLink 2 header and payload, and one more
+_CRC_INIT, _CRC_SHARE = _crc_tables(_CRC_MOST)
+_CRC_SHARE_FLAT = _CRC_SHARE.ravel()
+
+
+def x25crc_rows(rows: np.ndarray, lengths: np.ndarray, crc_extra: int) -> np.ndarray:
+    """:func:`x25crc` of many byte strings at once: row r of the (M, W)
+    uint8 `rows`, its first ``lengths[r]`` bytes, then `crc_extra`; (M,)
+    uint16. One gather from a table instead of a call per row (``_crc_tables``)."""
+    m, w = rows.shape
+    lengths = np.asarray(lengths, dtype=np.int64)
+    if m == 0:
+        return np.zeros(0, dtype=np.uint16)
+    if w >= _CRC_MOST or lengths.max() > w:
+        raise ValueError(f"rows of {w} bytes (lengths up to {lengths.max()}): at most {_CRC_MOST - 1}")
+    after = lengths[:, None] - np.arange(w)  # bytes after column j, the extra byte included
+    after = np.where(after >= 1, after, _CRC_MOST)  # past the end: the zero row
+    shares = _CRC_SHARE_FLAT.take(after * 256 + rows)
+    return (np.bitwise_xor.reduce(shares, axis=1) ^ _CRC_INIT[lengths + 1]
+            ^ _CRC_SHARE[0, crc_extra])
 
 
 def _payload_only(mav, crc_extra, payload, force_mavlink1=False):
@@ -161,11 +210,21 @@ class Packer:
     byte (MAVLink 2, trailing zero bytes of the payload trimmed, the
     signature as pymavlink signs)."""
 
-    def __init__(self, sysid: int, compid: int, signing: Signing | None = None):
+    def __init__(self, sysid: int, compid: int, signing: Signing | None = None, _seqs=None,
+                 _row: int = 0):
         self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)  # for *_encode
         self.sysid, self.compid = sysid, compid
         self.signing = signing
-        self.seq = 0
+        # The sequence number: row _row of _seqs (a Packers' array), else its own.
+        self._seqs, self._row = (np.zeros(1, dtype=np.int64), 0) if _seqs is None else (_seqs, _row)
+
+    @property
+    def seq(self) -> int:
+        return int(self._seqs[self._row])
+
+    @seq.setter
+    def seq(self, value: int) -> None:
+        self._seqs[self._row] = value
 
     def pack(self, msg) -> bytes:
         """A pymavlink message object, framed with this sender's next sequence number."""
@@ -196,63 +255,217 @@ class Packer:
         return pack_frames(msgid, crc_extra, payloads, [self], np.zeros(len(payloads), dtype=int))
 
 
+class Packers:
+    """Many senders (system id, component id, signing each), their sequence
+    numbers in one array, so that pack_blocks frames for a thousand of them
+    without a Python step per sender; ``packers[i]`` is sender i's Packer
+    (which numbers its frames from the same array)."""
+
+    def __init__(self, senders):
+        senders = list(senders)  # (sysid, compid, signing or None) each
+        self.seqs = np.zeros(len(senders), dtype=np.int64)
+        self.sysids = np.array([s for s, _, _ in senders], dtype=np.uint8)
+        self.compids = np.array([c for _, c, _ in senders], dtype=np.uint8)
+        self.signed = np.array([g is not None for _, _, g in senders], dtype=bool)
+        self._packers = [Packer(s, c, g, self.seqs, i) for i, (s, c, g) in enumerate(senders)]
+
+    def __getitem__(self, i: int) -> Packer:
+        return self._packers[i]
+
+    def __len__(self) -> int:
+        return len(self._packers)
+
+
 def pack_frames(msgid: int, crc_extra: int, payloads: np.ndarray, packers, senders) -> list[bytes]:
     """Frames of many payloads of one message at once: row r of the (M,
     size) uint8 `payloads` from ``packers[senders[r]]``, each sender's
     sequence numbers consecutive in row order (as if each row were packed
     in turn with its sender's :meth:`Packer.frame`)."""
-    m, size = payloads.shape
+    if len(payloads) == 0:
+        return []
+    ((_, data, lengths),) = pack_blocks(msgid, crc_extra, payloads, packers, senders)
+    ends = np.cumsum(lengths).tolist()
+    return [data[a:b] for a, b in zip([0] + ends[:-1], ends)]
+
+
+def pack_blocks(msgid: int, crc_extra: int, payloads: np.ndarray, packers, senders,
+                groups: np.ndarray | None = None) -> list[tuple[int, bytes, np.ndarray]]:
+    """:func:`pack_frames`' frames as blocks, one per destination: for each
+    distinct value g of `groups` (M,) int (default: all in one), ascending,
+    ``(g, data, lengths)``: the frames of g's rows in row order, back to
+    back in `data`, and their lengths (for an :class:`Outbox`). Sequence
+    numbers are counted in row order over all rows, as pack_frames."""
+    m = len(payloads)
     if m == 0:
         return []
-    senders = np.asarray(senders)
+    buf, lengths = _frame_rows(msgid, crc_extra, payloads, packers, np.asarray(senders))
+    inside = np.arange(buf.shape[1]) < lengths[:, None]
+    if groups is None:
+        return [(0, buf[inside].tobytes(), lengths)]
+    groups = np.asarray(groups)
+    if m == 1 or np.all(groups[1:] >= groups[:-1]):  # already in order (e.g. links of vehicles)
+        cuts = np.flatnonzero(np.diff(groups)) + 1
+        starts, stops = np.r_[0, cuts].tolist(), np.r_[cuts, m].tolist()
+        return [(g, buf[a:b][inside[a:b]].tobytes(), lengths[a:b])
+                for g, a, b in zip(groups[starts].tolist(), starts, stops)]
+    order = np.argsort(groups, kind="stable")
+    cuts = np.flatnonzero(np.diff(groups[order])) + 1
+    out = []
+    for rows in np.split(order, cuts):
+        out.append((int(groups[rows[0]]), buf[rows][inside[rows]].tobytes(), lengths[rows]))
+    return out
+
+
+def _frame_rows(msgid: int, crc_extra: int, payloads: np.ndarray, packers, senders):
+    """(buf, lengths): frame r of pack_frames in ``buf[r, :lengths[r]]``
+    (header, trimmed payload, CRC, the signature of a signing sender).
+    `packers`: a Packers, or a list of Packer."""
+    m, size = payloads.shape
     # Trailing zeros trimmed: the length is up to the last nonzero byte (at least 1).
     nonzero = payloads != 0
-    lengths = np.where(nonzero.any(axis=1), size - np.argmax(nonzero[:, ::-1], axis=1), 1)
+    plen = np.where(nonzero.any(axis=1), size - np.argmax(nonzero[:, ::-1], axis=1), 1)
     # Sequence numbers: each sender's next, counted on in row order.
     unique, inverse, counts = np.unique(senders, return_inverse=True, return_counts=True)
     order = np.argsort(inverse, kind="stable")
     rank = np.empty(m, dtype=np.int64)
     rank[order] = np.arange(m) - np.repeat(np.cumsum(counts) - counts, counts)
-    sending = [packers[u] for u in unique.tolist()]
-    base = np.array([p.seq for p in sending], dtype=np.int64)
+    if isinstance(packers, Packers):
+        base = packers.seqs[unique]
+        packers.seqs[unique] = (base + counts) & 0xFF
+        sysids, compids = packers.sysids[unique], packers.compids[unique]
+        signed = packers.signed[unique]
+    else:
+        sending = [packers[u] for u in unique.tolist()]
+        base = np.array([p.seq for p in sending], dtype=np.int64)
+        for p, c in zip(sending, counts.tolist()):
+            p.seq = (p.seq + c) & 0xFF
+        sysids = np.array([p.sysid for p in sending], dtype=np.uint8)
+        compids = np.array([p.compid for p in sending], dtype=np.uint8)
+        signed = np.array([p.signing is not None for p in sending])
     seqs = (base[inverse] + rank) & 0xFF
-    for p, c in zip(sending, counts.tolist()):
-        p.seq = (p.seq + c) & 0xFF
-    signed = [p.signing is not None for p in sending]
-    buf = np.zeros((m, 10 + size), dtype=np.uint8)
+    buf = np.zeros((m, 10 + size + 2 + (SIGNATURE_LEN if signed.any() else 0)), dtype=np.uint8)
     buf[:, 0] = MAGIC_V2
-    buf[:, 1] = lengths
+    buf[:, 1] = plen
     buf[:, 4] = seqs
-    buf[:, 5] = np.array([p.sysid for p in sending], dtype=np.uint8)[inverse]
-    buf[:, 6] = np.array([p.compid for p in sending], dtype=np.uint8)[inverse]
+    buf[:, 5] = sysids[inverse]
+    buf[:, 6] = compids[inverse]
     buf[:, 7], buf[:, 8], buf[:, 9] = msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16
-    buf[:, 10:] = payloads
-    if any(signed):
-        buf[:, 2] = np.where(np.array(signed)[inverse], IFLAG_SIGNED, 0)
-    raw = buf.tobytes()
-    width = 10 + size
-    extra = bytes((crc_extra,))
-    out = []
-    crc_pack, reverse, crc_hqx = _CRC.pack, _REVERSED, binascii.crc_hqx
-    for r, n in enumerate((lengths + 10).tolist()):
-        start = r * width
-        frame = raw[start:start + n]
-        c = crc_hqx((frame[1:] + extra).translate(reverse), 0xFFFF)
-        frame += crc_pack(reverse[c >> 8] | reverse[c & 0xFF] << 8)
-        out.append(frame)
-    if any(signed):
-        for r, s in enumerate(senders.tolist()):
-            signing = packers[s].signing
-            if signing is not None:
-                frame = out[r] + _SIGN_TAIL.pack(signing.link_id, signing.next_timestamp())[:7]
-                out[r] = frame + hashlib.sha256(signing.key + frame).digest()[:6]
-    return out
+    buf[:, 10:10 + size] = payloads
+    if signed.any():
+        buf[:, 2] = np.where(signed[inverse], IFLAG_SIGNED, 0)
+    ends = 10 + plen
+    crc = x25crc_rows(buf[:, 1:10 + size], ends - 1, crc_extra)
+    r = np.arange(m)
+    buf[r, ends], buf[r, ends + 1] = crc & 0xFF, crc >> 8
+    lengths = ends + 2
+    if signed.any():
+        for k in np.flatnonzero(signed[inverse]).tolist():
+            signing = packers[int(unique[inverse[k]])].signing
+            n = int(lengths[k])
+            buf[k, n:n + 7] = np.frombuffer(
+                _SIGN_TAIL.pack(signing.link_id, signing.next_timestamp())[:7], np.uint8)
+            buf[k, n + 7:n + 13] = np.frombuffer(
+                hashlib.sha256(signing.key + buf[k, :n + 7].tobytes()).digest()[:6], np.uint8)
+            lengths[k] = n + SIGNATURE_LEN
+    return buf, lengths
+
+
+class Outbox:
+    """Frames queued for one destination, sent several per datagram: as
+    many whole frames as fit in `max_size` bytes (PX4 fills its UDP packets
+    so), one frame alone if it is larger. Frames come one at a time
+    (:meth:`add`) or as blocks of pack_blocks (:meth:`add_block`)."""
+
+    __slots__ = ("_data", "_lengths", "_count")
+
+    #: Below this many frames the datagrams are cut in Python, else with numpy (the same cuts).
+    NUMPY_FROM = 64
+
+    def __init__(self):
+        self._data: list[bytes] = []
+        self._lengths: list = []  # an int per frame added alone, an array per block
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    def add(self, frame: bytes) -> None:
+        self._data.append(frame)
+        self._lengths.append(len(frame))
+        self._count += 1
+
+    def add_block(self, data: bytes, lengths: np.ndarray) -> None:
+        self._data.append(data)
+        self._lengths.append(lengths)
+        self._count += len(lengths)
+
+    def datagrams(self, max_size: int) -> list[bytes]:
+        """What is queued, in order, cut into datagrams; the outbox is then empty."""
+        if not self._count:
+            return []
+        data = b"".join(self._data)
+        parts = self._lengths
+        count = self._count
+        self._data, self._lengths, self._count = [], [], 0
+        if count < self.NUMPY_FROM:
+            lengths = [n for part in parts for n in ((part,) if isinstance(part, int) else part.tolist())]
+            out, start, size = [], 0, 0
+            for n in lengths:
+                if size + n > max_size and size:
+                    out.append(data[start:start + size])
+                    start, size = start + size, 0
+                size += n
+            out.append(data[start:start + size])
+            return out
+        chunks, run = [], []  # the lengths as arrays: a run of single frames as one
+        for part in parts:
+            if isinstance(part, int):
+                run.append(part)
+            else:
+                if run:
+                    chunks.append(np.array(run))
+                    run = []
+                chunks.append(part)
+        if run:
+            chunks.append(np.array(run))
+        ends_arr = np.cumsum(np.concatenate(chunks))
+        ends = ends_arr.tolist()
+        out, first, start = [], 0, 0
+        while first < count:
+            # the frames first..last-1: as many as fit, at least one
+            last = max(first + 1, int(np.searchsorted(ends_arr, start + max_size, side="right")))
+            stop = ends[last - 1]
+            out.append(data[start:stop])
+            first, start = last, stop
+        return out
+
+
+_DTYPES: dict = {}
+
+
+def frame_dtype(msgtype) -> np.dtype:
+    """The numpy dtype of a whole unsigned MAVLink 2 frame of a message
+    whose payload is not trimmed: payload_dtype's fields where they are in
+    the frame, and the sender's ``sysid`` and ``compid`` (header bytes 5
+    and 6); Decoder.rows' records."""
+    key = ("frame", msgtype.id)
+    if key not in _DTYPES:
+        payload = payload_dtype(msgtype)
+        fields = {name: (payload.fields[name][0], 10 + payload.fields[name][1])
+                  for name in payload.names}
+        fields["sysid"], fields["compid"] = (np.dtype("u1"), 5), (np.dtype("u1"), 6)
+        _DTYPES[key] = np.dtype({"names": list(fields), "formats": [f for f, _ in fields.values()],
+                                 "offsets": [o for _, o in fields.values()],
+                                 "itemsize": 12 + payload.itemsize})
+    return _DTYPES[key]
 
 
 def payload_dtype(msgtype) -> np.dtype:
     """The numpy dtype of a message's payload as it is on the wire (fields
     in wire order, little-endian, packed), for :func:`pack_frames` rows:
     ``np.zeros(m, payload_dtype(T)).view(np.uint8).reshape(m, -1)``."""
+    if ("payload", msgtype.id) in _DTYPES:
+        return _DTYPES[("payload", msgtype.id)]
     fmt = msgtype.unpacker.format
     fmt = fmt.decode() if isinstance(fmt, bytes) else fmt
     fields, k = [], 0
@@ -270,6 +483,7 @@ def payload_dtype(msgtype) -> np.dtype:
     dtype = np.dtype(fields)
     if dtype.itemsize != msgtype.unpacker.size:
         raise ValueError(f"{msgtype.msgname}: payload layout {dtype} is not {fmt}")
+    _DTYPES[("payload", msgtype.id)] = dtype
     return dtype
 
 
@@ -293,25 +507,146 @@ class Decoder:
     Frames of the ids in ``raw`` are checked the same way but handed out
     as :class:`RawFrame` (the payload undecoded), for a reader that decodes
     many of them at once; those in ``light`` as :func:`light_type` records
-    (the fields as attributes, no pymavlink object: for the frequent ones)."""
+    (the fields as attributes, no pymavlink object: for the frequent ones);
+    those in ``batch`` (array-free messages), in a datagram of whole
+    unsigned MAVLink 2 frames with at least ROWS_FROM of them, are checked
+    and counted the same but not handed out: they are kept, and
+    :meth:`take_rows` decodes all kept since its last call at once, as
+    :class:`Rows` (the telemetry of a thousand vehicles, a poll's datagrams
+    in one numpy pass)."""
+
+    #: Fewer frames than this in a datagram go one at a time (numpy's fixed
+    #: cost is more than the per-frame cost of a few): whole, batch.
+    ROWS_FROM = 16
 
     def __init__(self, signing: Signing | None = None, wanted: set[int] | None = None,
-                 raw: frozenset[int] = frozenset(), light: frozenset[int] = frozenset()):
+                 raw: frozenset[int] = frozenset(), light: frozenset[int] = frozenset(),
+                 batch: frozenset[int] = frozenset()):
         self.mav = mavlink2.MAVLink(None)  # no key: signatures are checked here, first
         self.signing = signing
         self.wanted = wanted  # message ids to decode; others are skipped unread (None: all)
         self.raw = raw
         self.light = {mid: light_type(mavlink2.mavlink_map[mid]) for mid in light}
         self.raw = frozenset(raw) | frozenset(light)
+        for mid in batch:
+            if not _fast_decodable(mavlink2.mavlink_map[mid]):
+                raise ValueError(f"{mavlink2.mavlink_map[mid].msgname} has arrays or strings: no rows")
+        self.batch = frozenset(batch if wanted is None else set(batch) & set(wanted))
+        self._decoded = 0                   # datagrams decoded since take_rows
+        self._kept_data: list[bytes] = []   # those with frames kept for take_rows
+        self._kept_number: list[int] = []   # their number among the decoded
+        self._kept: dict[int, tuple[list[int], list[int]]] = {}  # id -> (which kept, frame start)
         self.stats: Counter[str] = Counter()
         self.bad_datagrams = 0
         self.datagrams = 0
 
+    def whole(self, data: bytes, msgtype) -> int:
+        """How many frames of msgtype a datagram is, when it is nothing but
+        at least ROWS_FROM unsigned MAVLink 2 frames of that one message,
+        each with its whole payload (none trimmed): checked as decode()
+        checks them and counted the same; read them with :func:`rows_of`
+        (the datagrams a ground station sends a thousand vehicles). 0 for
+        any other datagram, or a bad frame in it: untouched, for decode."""
+        size = msgtype.unpacker.size
+        width = 12 + size
+        n = len(data)
+        if (self.signing is not None or n < self.ROWS_FROM * width or n % width
+                or (self.wanted is not None and msgtype.id not in self.wanted)):
+            return 0
+        k = n // width
+        mid = msgtype.id
+        for offset, value in ((0, MAGIC_V2), (1, size), (2, 0), (7, mid & 0xFF), (8, (mid >> 8) & 0xFF),
+                              (9, mid >> 16)):
+            if data[offset::width] != bytes((value,)) * k:  # (each frame's header byte, at C speed)
+                return 0
+        if not _crcs_ok(data, range(0, n, width), width - 2, msgtype.crc_extra):
+            return 0
+        self.datagrams += 1
+        self.stats["ok"] += k
+        return k
+
     def decode(self, data: bytes) -> list:
         self.datagrams += 1
-        out = []
+        self._decoded += 1
+        if self.batch and self.signing is None:
+            out = self._decode_batched(data)
+            if out is not None:
+                return out
+        out: list = []
+        if self._decode_frames(data, 0, len(data), out):
+            self.bad_datagrams += 1
+        return out
+
+    def _decode_batched(self, data: bytes) -> list | None:
+        """decode() of a datagram of whole, unsigned MAVLink 2 frames with at
+        least ROWS_FROM of ``batch``: those checked, counted and kept for
+        :meth:`take_rows`, the others decoded one at a time. None for any
+        other datagram, or one with a bad frame of batch (for the
+        frame-at-a-time path, which says what is wrong)."""
+        n = len(data)
+        i, batch, wanted = 0, self.batch, self.wanted
+        kept: dict[int, list[int]] = {}   # message id -> where its frames start
+        others, skipped = [], 0
+        while i < n:  # (a MAVLink 2 frame's length is in its second byte)
+            if data[i] != MAGIC_V2 or n - i < 12 or data[i + 2]:
+                return None
+            mid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+            end = i + 12 + data[i + 1]
+            if mid in batch:
+                kept.setdefault(mid, []).append(i)
+            elif wanted is not None and mid not in wanted:
+                skipped += 1
+            else:
+                others.append((i, end))
+            i = end
+        if i != n or sum(map(len, kept.values())) < self.ROWS_FROM:
+            return None
+        for mid, starts in kept.items():
+            size = mavlink2.mavlink_map[mid].unpacker.size
+            if any(not 0 < data[at + 1] <= size for at in starts):
+                return None
+            if not _crcs_ok(data, starts, [10 + data[at + 1] for at in starts],
+                            mavlink2.mavlink_map[mid].crc_extra):
+                return None
+        number = len(self._kept_data)
+        self._kept_data.append(data)
+        self._kept_number.append(self._decoded - 1)
+        for mid, starts in kept.items():
+            self.stats["ok"] += len(starts)
+            where = self._kept.setdefault(mid, ([], []))
+            where[0].extend([number] * len(starts))
+            where[1].extend(starts)
+        self.stats["skipped"] += skipped
+        out: list = []
         bad = False
-        i, n = 0, len(data)
+        for start, end in others:
+            bad |= self._decode_frames(data, start, end, out)
+        if bad:
+            self.bad_datagrams += 1
+        return out
+
+    def take_rows(self) -> dict[int, Rows]:
+        """The frames of ``batch`` kept since the last call, decoded at once:
+        message id -> Rows, in the order they came, ``datagram`` saying which
+        of the datagrams decoded since the last call (0, 1, ...) each came in."""
+        self._decoded = 0
+        if not self._kept_data:
+            return {}
+        sizes = [len(d) for d in self._kept_data]
+        raw = np.frombuffer(b"".join(self._kept_data), np.uint8)
+        base = np.r_[0, np.cumsum(sizes)[:-1]]
+        number = np.array(self._kept_number, dtype=np.int64)
+        out = {}
+        for mid, (kept, starts) in self._kept.items():
+            kept = np.array(kept, dtype=np.int64)
+            out[mid] = _rows_at(raw, base[kept] + np.array(starts, dtype=np.int64),
+                                mavlink2.mavlink_map[mid])._replace(datagram=number[kept])
+        self._kept_data, self._kept_number, self._kept = [], [], {}
+        return out
+
+    def _decode_frames(self, data: bytes, i: int, n: int, out: list) -> bool:
+        """Decode the frames of data[i:n] into out; True if any was bad."""
+        bad = False
         while i < n:
             magic = data[i]
             if magic == MAGIC_V2:
@@ -387,9 +722,7 @@ class Decoder:
                     continue
             self.stats["ok"] += 1
             out.append(msg)
-        if bad:
-            self.bad_datagrams += 1
-        return out
+        return bad
 
     def _raw(self, frame: bytes, msgtype, sysid: int, compid: int, mlen: int, total: int):
         end = total - 2 - (SIGNATURE_LEN if frame[2] & IFLAG_SIGNED else 0)
@@ -423,6 +756,60 @@ class Decoder:
         m._header = mavlink2.MAVLink_header(msgtype.id, frame[2], frame[3], mlen, frame[4],
                                             frame[5], frame[6])
         return m
+
+
+def _crcs_ok(data: bytes, starts, ends, crc_extra: int) -> bool:
+    """Every frame's CRC right: the frames at `starts` of `data`, their CRC
+    at `ends` (one for all, from each start, or one each) — one CRC call
+    each on the datagram's bit-reversed bytes (x25crc without the reversals)."""
+    if mavlink2.MAVLINK_IGNORE_CRC:
+        return True
+    flipped = data.translate(_REVERSED)
+    extra = bytes((_REVERSED[crc_extra],))
+    crc = binascii.crc_hqx
+    if isinstance(ends, int):
+        return all(crc(flipped[at + 1:at + ends] + extra, 0xFFFF)
+                   == flipped[at + ends] << 8 | flipped[at + ends + 1] for at in starts)
+    return all(crc(flipped[at + 1:at + end] + extra, 0xFFFF)
+               == flipped[at + end] << 8 | flipped[at + end + 1] for at, end in zip(starts, ends))
+
+
+def _rows_at(raw: np.ndarray, at: np.ndarray, msgtype) -> Rows:
+    """The checked frames of msgtype starting at `at` in `raw` (uint8), decoded at once."""
+    size = msgtype.unpacker.size
+    mlen = raw[at + 1].astype(np.int64)
+    cols = np.arange(size)
+    payload = np.where(cols < mlen[:, None], raw[np.minimum(at[:, None] + 10 + cols, len(raw) - 1)],
+                       0).astype(np.uint8)  # (trimmed zeros: zeros again)
+    return Rows(msgtype.id, raw[at + 5], raw[at + 6], payload.view(payload_dtype(msgtype)).ravel())
+
+
+def rows_of(datagrams: list[bytes], msgtype) -> np.ndarray:
+    """The frames of datagrams Decoder.whole counted, as (M,) rows of frame_dtype(msgtype)."""
+    return np.frombuffer(b"".join(datagrams), frame_dtype(msgtype))
+
+
+class Rows(NamedTuple):
+    """Frames of one message decoded at once (Decoder.take_rows), in the
+    order they came: the senders' system and
+    component ids (M,) uint8, the payloads' fields (M,) payload_dtype; and
+    ``index`` (M,), a reader's own numbering of the senders, where it has
+    one (UdpLinks: the vehicle's index)."""
+    msgid: int
+    sysid: np.ndarray
+    compid: np.ndarray
+    fields: np.ndarray
+    index: np.ndarray | None = None
+    datagram: np.ndarray | None = None  # (M,) which datagram of a take_rows each came in
+
+    def get_msgId(self) -> int:
+        return self.msgid
+
+
+def last_of_each(values: np.ndarray):
+    """(the distinct values, ascending; the position of each one's last occurrence)."""
+    u, first_from_end = np.unique(values[::-1], return_index=True)
+    return u, len(values) - 1 - first_from_end
 
 
 class RawFrame(NamedTuple):

@@ -375,6 +375,7 @@ class Harness:
         self.next_due = np.where(np.isfinite(self.intervals), phase, math.inf)
         self.origins = np.array([v.origin_enu for v in self.vehicles])
         self._px4 = np.array([v.px4 for v in self.vehicles], dtype=bool)
+        self._settle_s = np.array([v.settle_s for v in self.vehicles])  # (Vehicle.settled)
         self._pending_setpoints: list = []  # (vehicle index, SET_POSITION_TARGET payload)
         self.homes_z = np.array([v.home_enu[2] for v in self.vehicles])
         self.yaw = np.zeros(n)
@@ -755,12 +756,15 @@ class Harness:
                     self._send_stream(i, mid, now, cache)
                 continue
             if mid in (32, 33) and len(idx):  # ArduPilot: no position before its EKF has an origin
-                idx = idx[[self.vehicles[i].px4 or self.vehicles[i].settled(now)
-                           for i in idx.tolist()]]
+                idx = idx[self._px4[idx] | (now >= self._settle_s[idx])]
             elif mid == 85 and len(idx):  # the echo of a target, once there is one
                 idx = idx[self.fleet.has_target[idx]]
             if len(idx):
                 self._send_batch(idx, msgtype, self._stream_rows(mid, idx, now))
+            if mid == 32 and self._engaged:
+                # In lockstep the ground station reads the positions while the
+                # rest is framed: the same frames, the round read whole all the same.
+                self._flush()
 
     def _stream_rows(self, mid: int, idx: np.ndarray, now: float) -> np.ndarray:
         """Payload rows of stream `mid` for vehicles `idx` (as _send_stream's

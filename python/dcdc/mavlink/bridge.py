@@ -371,6 +371,8 @@ class Bridge:
         if stream and self.desired_fn is not None and self.phase not in ("land", "done", "wait"):
             p, vel, acc = self.desired_fn(now)
             self._stream(p, vel, acc, now)
+            if self.options.lockstep:  # (the simulator reads them while this tick is logged)
+                self.link.flush()
             self.log_t.append(now)
             self.log_wall.append(time.monotonic())
             self.log_desired.append(p.copy())

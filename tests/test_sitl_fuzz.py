@@ -180,3 +180,78 @@ def test_setpoints_checked_many_at_once_as_one_at_a_time(vehicles):
                     assert (x is None and z is None) or np.array_equal(x, z), name
                 assert (a.target.yaw, a.target.frame, a.target.type_mask, a.target.received_s) == \
                     (b.target.yaw, b.target.frame, b.target.type_mask, b.target.received_s)
+
+
+def _one_setpoint(v, now, pos, yaw, dt):
+    """What one vehicle's controller tracks, the rules one vehicle at a time
+    (as dcdc_sitl's Vehicle.setpoint had them): the oracle of FleetState.tracked."""
+    nan3 = np.full(3, np.nan)
+    b = v.behaviour
+    if not v.armed:
+        return np.array([pos[0], pos[1], min(pos[2], v.ground_z)]), nan3, nan3, yaw
+    if b == "offboard" or (b == "guided" and v.airborne and v.target is not None):
+        t = v.target
+        if t is None:
+            return v.hold_point, nan3, nan3, v.hold_yaw
+        p = t.position if t.position is not None else t.raw + t.velocity * (now - t.received_s)
+        return (p, t.velocity if t.velocity is not None else nan3,
+                t.acceleration if t.acceleration is not None else nan3,
+                t.yaw if t.yaw is not None else v.hold_yaw)
+    if b == "takeoff" or (b == "guided" and v.takeoff_alt_enu is not None):
+        return np.array([v.hold_point[0], v.hold_point[1], v.takeoff_alt_enu]), nan3, nan3, v.hold_yaw
+    if b == "land":
+        speed = float(v.params["MPC_LAND_SPEED"]) if v.px4 else v.params["LAND_SPEED"] / 100.0
+        v.land_z = max(v.ground_z - 0.5, (v.land_z if v.land_z is not None else pos[2]) - speed * dt)
+        return (np.array([v.hold_point[0], v.hold_point[1], v.land_z]),
+                np.array([0.0, 0.0, -speed if v.land_z > v.ground_z - 0.5 else 0.0]), nan3, v.hold_yaw)
+    return v.hold_point, nan3, nan3, v.hold_yaw
+
+
+def test_what_the_controllers_track_for_all_at_once_as_one_at_a_time():
+    """FleetState.tracked (the harness's, every vehicle at once) gives what
+    the rules for one vehicle give, bit for bit, over random modes, arming,
+    targets (position, velocity-only, with or without yaw), take-offs and
+    landings (whose descent it advances), both autopilots."""
+    from dcdc.mavlink.frames import GeoReference
+    from dcdc_sitl.vehicle import BEHAVIOURS, FleetState, Target, Vehicle
+
+    rng = np.random.default_rng(8)
+    geo = GeoReference(47.4, 8.5, 488.0)
+    n = 600
+    fleet, alone = FleetState(n), []
+    for r in range(n):
+        autopilot = ap.AUTOPILOT_PX4 if rng.random() < 0.6 else ap.AUTOPILOT_ARDUPILOT
+        home, ground = rng.normal(size=3) * [5, 5, 0.1], float(rng.choice([0.0, 0.4]))
+        pair = [Vehicle(r, 1, autopilot, home, home, ground, lambda m: None, geo, fleet=f, row=k)
+                for f, k in ((fleet, r), (None, 0))]
+        behaviour = str(rng.choice(BEHAVIOURS))
+        armed, airborne = bool(rng.random() < 0.8), bool(rng.random() < 0.5)
+        hold = rng.normal(size=3) * 4
+        target = None if rng.random() < 0.2 else Target(
+            rng.normal(size=3) if rng.random() < 0.7 else None, rng.normal(size=3),
+            rng.normal(size=3) if rng.random() < 0.5 else None,
+            float(rng.normal()) if rng.random() < 0.5 else None, float(rng.uniform(0, 2)), 1, 3576,
+            rng.normal(size=3))
+        takeoff = float(rng.uniform(1, 5)) if rng.random() < 0.4 or behaviour == "takeoff" else None
+        land_z = None if rng.random() < 0.5 else float(rng.uniform(-1, 4))
+        slow = rng.random() < 0.3
+        for v in pair:
+            v.behaviour, v.armed, v.airborne = behaviour, armed, airborne
+            v.hold_point, v.hold_yaw, v.target = hold, 0.3, target
+            v.takeoff_alt_enu, v.land_z = takeoff, land_z
+            if slow:
+                v.params["MPC_LAND_SPEED" if v.px4 else "LAND_SPEED"] = 1.3 if v.px4 else 90
+                v._params_changed()
+        alone.append(pair[1])
+    idx = rng.permutation(n)[:500]
+    nows = rng.uniform(0, 3, 500)
+    pos = rng.normal(size=(500, 3)) * 3
+    yaw = rng.normal(size=500)
+    for dt in (0.0, 0.05):
+        p, vel, acc, y = fleet.tracked(idx, nows, pos, yaw, dt)
+        for r, i in enumerate(idx.tolist()):
+            want = _one_setpoint(alone[i], nows[r], pos[r], float(yaw[r]), dt)
+            for got, expected in zip((p[r], vel[r], acc[r], y[r]), want):
+                np.testing.assert_array_equal(got, expected)
+        np.testing.assert_array_equal(fleet.land_z[idx], [np.nan if alone[i].land_z is None
+                                                          else alone[i].land_z for i in idx])

@@ -651,19 +651,14 @@ class Harness:
 
     def _refresh_many(self, indices, nows, dt: float) -> None:
         """What the bank's controller tracks, for vehicles `indices` (each at
-        its time in `nows`), written to the setpoint arrays at once
-        (FleetState.tracked; a landing vehicle by its own Vehicle.setpoint,
-        which advances its descent by dt)."""
+        its time in `nows`; a landing one's descent advanced by dt), written
+        to the setpoint arrays at once (FleetState.tracked)."""
         idx = np.asarray(indices, dtype=np.int64)
         if not len(idx):
             return
         nows = np.broadcast_to(np.asarray(nows, dtype=float), idx.shape)
         pos, on_ground = self.state["position"][idx], self.state["on_ground"]
-        p, vel, acc, y, unhandled = self.fleet.tracked(idx, nows, pos, self.yaw[idx])
-        for r in np.flatnonzero(unhandled).tolist():
-            i = int(idx[r])
-            p[r], vel[r], acc[r], y[r] = self.vehicles[i].setpoint(float(nows[r]), pos[r],
-                                                                   float(self.yaw[i]), dt)
+        p, vel, acc, y = self.fleet.tracked(idx, nows, pos, self.yaw[idx], dt)
         f = self.fleet
         # A position + velocity target is a trajectory sample: its position
         # advances along the velocity (and acceleration) until the next one.

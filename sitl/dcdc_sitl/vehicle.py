@@ -40,7 +40,6 @@ MAX_POSITION_M = 10_000.0
 MAX_SPEED_MS = 50.0
 MAX_ACCEL_MS2 = 50.0
 
-_NAN3 = np.full(3, np.nan)
 
 #: SET_POSITION_TARGET_LOCAL_NED as payload rows (check_setpoints).
 SETPOINT = mavlink2.MAVLink_set_position_target_local_ned_message
@@ -162,6 +161,7 @@ class FleetState:
         self.land_z = np.full(n, np.nan)             # the descending position setpoint's z
         self.landed_since = np.full(n, np.nan)
         self.loss_s = np.full(n, np.inf)             # COM_OF_LOSS_T (PX4; inf: no such failsafe)
+        self.land_speed = np.zeros(n)                # m/s: MPC_LAND_SPEED (PX4), LAND_SPEED (ArduPilot)
         # The target (Target's fields) and the setpoint stream.
         self.has_target = np.zeros(n, dtype=bool)
         self.use_p, self.use_v, self.use_a, self.use_yaw = (np.zeros(n, dtype=bool) for _ in range(4))
@@ -240,12 +240,17 @@ class FleetState:
         u3, last3 = _last_of_each(who[yawed])
         self.hold_yaw[u3] = checked["yaw"][acc[yawed[last3]]]
 
-    def tracked(self, idx: np.ndarray, nows: np.ndarray, pos: np.ndarray, yaw: np.ndarray):
-        """What the controllers of vehicles idx (M,) track at nows (M,),
-        given their ENU pos (M, 3) and yaw (M,): Vehicle.setpoint for many
-        at once — position (M, 3), velocity and acceleration (M, 3) or NaN,
-        yaw (M,) — except the rows of `unhandled` (M,) bool (landing, whose
-        descent Vehicle.setpoint advances: its own to compute)."""
+    def tracked(self, idx: np.ndarray, nows: np.ndarray, pos: np.ndarray, yaw: np.ndarray,
+                dt: float):
+        """What the controllers of vehicles idx (M,, distinct) track at nows
+        (M,), given their ENU pos (M, 3) and yaw (M,), dt since the last
+        call: position (M, 3), velocity and acceleration (M, 3) or NaN, yaw
+        (M,). Disarmed: where it is (never below the ground), its yaw. In
+        offboard (ArduPilot: guided, airborne, with a target): the target
+        (a velocity-only one moves the position along it), else the held
+        point. Taking off: above the held point at the take-off height.
+        Landing: above it, descending at the land speed (the descent
+        advanced by dt) to half a metre below the ground. Else the held point."""
         b, armed = self.behaviour[idx], self.armed[idx]
         guided = b == BEHAVIOURS.index("guided")
         follow = armed & ((b == BEHAVIOURS.index("offboard"))
@@ -253,7 +258,7 @@ class FleetState:
         targeted = follow & self.has_target[idx]
         takeoff = armed & ~follow & ((b == BEHAVIOURS.index("takeoff"))
                                      | (guided & ~np.isnan(self.takeoff_alt[idx])))
-        unhandled = armed & ~follow & ~takeoff & (b == BEHAVIOURS.index("land"))
+        landing = armed & ~follow & ~takeoff & (b == BEHAVIOURS.index("land"))
         p = self.hold_point[idx]
         v = np.full((len(idx), 3), np.nan)
         a = v.copy()
@@ -271,7 +276,15 @@ class FleetState:
             v[targeted], a[targeted] = self.target_v[k], self.target_a[k]
             y[targeted] = np.where(self.use_yaw[k], self.target_yaw[k], y[targeted])
         p[takeoff, 2] = self.takeoff_alt[idx[takeoff]]
-        return p, v, a, y, unhandled
+        if landing.any():
+            k = idx[landing]
+            speed, floor = self.land_speed[k], self.ground_z[k] - 0.5
+            z = np.where(np.isnan(self.land_z[k]), pos[landing, 2], self.land_z[k]) - speed * dt
+            self.land_z[k] = z = np.where(z > floor, z, floor)
+            p[landing, 2] = z
+            v[landing] = 0.0
+            v[landing, 2] = np.where(z > floor, -speed, 0.0)
+        return p, v, a, y
 
     def quiet(self, now: float, idx: np.ndarray, pos: np.ndarray, on_ground: np.ndarray) -> np.ndarray:
         """Vehicle.update for the vehicles idx (M,) with nothing to decide
@@ -415,6 +428,8 @@ class Vehicle:
         """Parameters the harness reads for every vehicle at once, into the fleet's row."""
         if self.px4:
             self.fleet.loss_s[self.row] = float(self.params["COM_OF_LOSS_T"])
+        self.fleet.land_speed[self.row] = (float(self.params["MPC_LAND_SPEED"]) if self.px4
+                                           else self.params["LAND_SPEED"] / 100.0)
 
     def _took_setpoint(self, now: float) -> None:
         f, r = self.fleet, self.row
@@ -470,43 +485,7 @@ class Vehicle:
         self.land_z = float(pos[2])
         self.hold_point = np.array(pos, dtype=float)
 
-    # ------------------------------------------------------------ the physics
-    def setpoint(self, now: float, pos, yaw: float, dt: float):
-        """What the controller tracks now: (position (3,), velocity (3,) or
-        NaN, acceleration (3,) or NaN, yaw) in ENU, given the vehicle's
-        position ``pos`` and heading ``yaw``; ``dt`` since the last call."""
-        nan3 = _NAN3  # copied into the harness arrays, never written
-        b = self.behaviour
-        if not self.armed:
-            return np.array([pos[0], pos[1], min(pos[2], self.ground_z)]), nan3, nan3, yaw
-        if b == "offboard" or (b == "guided" and self.airborne and self.target is not None):
-            t = self.target
-            if t is None:
-                return self.hold_point, nan3, nan3, self.hold_yaw
-            if t.position is not None:
-                p = t.position
-            else:
-                # Velocity-only target: move the position setpoint along it.
-                p = t.raw + t.velocity * (now - t.received_s)
-            v = t.velocity if t.velocity is not None else nan3
-            a = t.acceleration if t.acceleration is not None else nan3
-            y = t.yaw if t.yaw is not None else self.hold_yaw
-            return p, v, a, y
-        if b == "takeoff" or (b == "guided" and self.takeoff_alt_enu is not None):
-            goal = np.array([self.hold_point[0], self.hold_point[1], self.takeoff_alt_enu])
-            return goal, nan3, nan3, self.hold_yaw
-        if b == "land":
-            speed = self._land_speed()
-            self.land_z = max(self.ground_z - 0.5, (self.land_z if self.land_z is not None
-                                                    else pos[2]) - speed * dt)
-            return (np.array([self.hold_point[0], self.hold_point[1], self.land_z]),
-                    np.array([0.0, 0.0, -speed if self.land_z > self.ground_z - 0.5 else 0.0]),
-                    nan3, self.hold_yaw)
-        return self.hold_point, nan3, nan3, self.hold_yaw
-
-    def _land_speed(self) -> float:
-        return float(self.params["MPC_LAND_SPEED"]) if self.px4 else self.params["LAND_SPEED"] / 100.0
-
+    # ------------------------------------------------------------ mode logic
     def update(self, now: float, pos, vel, yaw: float, on_ground: bool) -> bool:
         """Mode logic and failsafes; returns the armed flag the bank should use."""
         if not self.px4 and not self.armed and not self.settled(now) and now >= self.next_prearm_text:

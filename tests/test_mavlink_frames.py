@@ -97,15 +97,15 @@ def test_frames_are_pymavlinks_byte_for_byte():
         assert (mine.get_seq(), mine.get_crc(), bytes(mine.get_msgbuf())) == \
             (theirs.get_seq(), theirs.get_crc(), bytes(theirs.get_msgbuf()))
     T = mavlink2.MAVLink_local_position_ned_message
-    senders = np.array([0, 1, 1, 4, 0, 2, 2, 2, 3])
-    rows = np.zeros(len(senders), payload_dtype(T))
-    rows["time_boot_ms"] = np.arange(len(senders)) * 1000
-    rows["x"] = np.linspace(-1, 1, len(senders))
-    batch = pack_frames(T.id, T.crc_extra, rows.view(np.uint8).reshape(len(senders), -1),
-                        [Packer(s, 1) for s in range(1, 6)], senders)
-    one = [Packer(s, 1) for s in range(1, 6)]
-    assert batch == [one[s].pack(T(*(r[name].item() for name in T.fieldnames)))
-                     for s, r in zip(senders.tolist(), rows)]
+    for senders in (np.array([0, 1, 1, 4, 0, 2, 2, 2, 3]), np.array([0, 1, 1, 4, 0, 2, 2, 2, 3] * 5)):
+        rows = np.zeros(len(senders), payload_dtype(T))  # (a few framed one at a time, many at once)
+        rows["time_boot_ms"] = np.arange(len(senders)) * 1000
+        rows["x"] = np.linspace(-1, 1, len(senders))
+        batch = pack_frames(T.id, T.crc_extra, rows.view(np.uint8).reshape(len(senders), -1),
+                            [Packer(s, 1) for s in range(1, 6)], senders)
+        one = [Packer(s, 1) for s in range(1, 6)]
+        assert batch == [one[s].pack(T(*(r[name].item() for name in T.fieldnames)))
+                         for s, r in zip(senders.tolist(), rows)]
 
 
 def test_crc_of_many_rows_is_x25crc_of_each():
@@ -137,27 +137,8 @@ def test_frame_blocks_and_outbox_cut_datagrams_as_one_frame_at_a_time():
     senders = rng.integers(0, 3, 40)
     groups = rng.integers(0, 4, 40)
 
-    def packers():
-        signing = Signing(bytes(range(32)))
-        signing.timestamp = 1 << 46  # ahead of the clock: the next ones are this + 1, + 2, ...
-        return [Packer(1, 1), Packer(2, 1, signing), Packer(3, 1)]
-
-    frames = pack_frames(T.id, T.crc_extra, payloads, packers(), senders)
-    assert len({len(f) for f in frames}) > 2  # signed, unsigned, trimmed
-    # The same senders with their numbers in one array (Packers, the harness's).
-    listed, bank = packers(), Packers([(p.sysid, p.compid, p.signing) for p in packers()])
-    for p in (listed[2], bank[2]):
-        p.seq = 250  # (wraps)
-    for _ in range(2):
-        assert pack_frames(T.id, T.crc_extra, payloads, bank, senders) == \
-            pack_frames(T.id, T.crc_extra, payloads, listed, senders)
-    assert [p.seq for p in listed] == [bank[k].seq for k in range(3)] == bank.seqs.tolist()
-    assert bank[1].pack(T(*[1] * 7)) == listed[1].pack(T(*[1] * 7))
-    blocks = pack_blocks(T.id, T.crc_extra, payloads, packers(), senders, groups=groups)
-    assert [g for g, _, _ in blocks] == sorted(set(groups.tolist()))
-    for g, data, lengths in blocks:
-        mine = [frames[r] for r in np.flatnonzero(groups == g)]
-        assert data == b"".join(mine) and lengths.tolist() == [len(f) for f in mine]
+    for many in (40, 7):  # (many at once, a few one at a time)
+        _blocks_as_frames(T, payloads[:many], senders[:many], groups[:many])
 
     def reference(frames, most):
         out, current = [], b""
@@ -190,6 +171,37 @@ def test_frame_blocks_and_outbox_cut_datagrams_as_one_frame_at_a_time():
                 again.add(f)
             assert again.datagrams(most) == reference(queued, most)
         assert box.datagrams(1400) == reference(queued, 1400) and len(box) == 0
+
+
+def _blocks_as_frames(T, payloads, senders, groups):
+    """pack_frames' frames are each sender's Packer.frame in turn,
+    pack_blocks' blocks are those frames per destination, and Packers frame
+    as a list of Packer (signed senders, a number that wraps)."""
+    from dcdc.mavlink.wire import Packer, Packers, Signing, pack_blocks, pack_frames
+
+    def packers():
+        signing = Signing(bytes(range(32)))
+        signing.timestamp = 1 << 46  # ahead of the clock: the next ones are this + 1, + 2, ...
+        return [Packer(1, 1), Packer(2, 1, signing), Packer(3, 1)]
+
+    frames = pack_frames(T.id, T.crc_extra, payloads, packers(), senders)
+    assert len({len(f) for f in frames}) > 2  # signed, unsigned, trimmed
+    each = packers()  # one at a time, each by its sender
+    assert frames == [each[s].frame(T.id, T.crc_extra, row.tobytes()) for s, row in zip(senders, payloads)]
+    # The same senders with their numbers in one array (Packers, the harness's).
+    listed, bank = packers(), Packers([(p.sysid, p.compid, p.signing) for p in packers()])
+    for p in (listed[2], bank[2]):
+        p.seq = 250  # (wraps)
+    for _ in range(2):
+        assert pack_frames(T.id, T.crc_extra, payloads, bank, senders) == \
+            pack_frames(T.id, T.crc_extra, payloads, listed, senders)
+    assert [p.seq for p in listed] == [bank[k].seq for k in range(3)] == bank.seqs.tolist()
+    assert bank[1].pack(T(*[1] * 7)) == listed[1].pack(T(*[1] * 7))
+    blocks = pack_blocks(T.id, T.crc_extra, payloads, packers(), senders, groups=groups)
+    assert [g for g, _, _ in blocks] == sorted(set(groups.tolist()))
+    for g, data, lengths in blocks:
+        mine = [frames[r] for r in np.flatnonzero(groups == g)]
+        assert data == b"".join(mine) and lengths.tolist() == [len(f) for f in mine]
 
 
 def test_a_datagram_of_setpoints_read_whole_as_decode_reads_it():

@@ -67,7 +67,7 @@ _BATCH_DTYPES = {mid: payload_dtype(t) for mid, t in _BATCHED.items()}
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
 #: Below this many, streams and setpoints go one message at a time (numpy's
 #: fixed cost per batch is more than the per-message cost of a few).
-BATCH_MIN = 16
+BATCH_MIN = 32
 _SETPOINT_RECORD = light_type(SETPOINT)
 MAX_EXTRAPOLATION_S = 0.5  # a position + velocity target advances along its velocity this long
 
@@ -359,6 +359,7 @@ class Harness:
             self.vehicles.append(v)
             senders.append((sysid, 1, link.signing))
         self.packers = Packers(senders)  # one sequence number each, all in one array
+        self._packer = [self.packers[i] for i in range(n)]  # (each one's, as a list: one at a time)
         self.sp_pos = spawns.copy()
         self.sp_vel = np.full((n, 3), np.nan)
         self.sp_acc = np.full((n, 3), np.nan)
@@ -436,12 +437,12 @@ class Harness:
     def _send(self, i: int, msg) -> None:
         if self._is_silent(i):
             return
-        data = self.packers[i].pack(msg)
+        data = self._packer[i].pack(msg)
         link = self.links[self.vehicle_link[i]]
         self._emit(link, data)
 
     def _is_silent(self, i: int) -> bool:
-        return bool(self.fleet.silent[i]) if self.vehicles else False
+        return self.vehicles[i].silent if self.vehicles else False
 
     def _emit(self, link: _Link, data: bytes) -> None:
         link.outbox.add(data)
@@ -756,9 +757,10 @@ class Harness:
                 idx = idx[self.fleet.has_target[idx]]
             if len(idx):
                 self._send_batch(idx, msgtype, self._stream_rows(mid, idx, now))
-            if mid == 32 and self._engaged:
+            if mid == 32 and self._engaged and len(idx) >= BATCH_MIN * len(self.links):
                 # In lockstep the ground station reads the positions while the
-                # rest is framed: the same frames, the round read whole all the same.
+                # rest is framed: the same frames, the round read whole all the
+                # same (worth a datagram more per link when each link has many).
                 self._flush()
 
     def _stream_rows(self, mid: int, idx: np.ndarray, now: float) -> np.ndarray:

@@ -36,6 +36,10 @@ STREAMS_WANTED = {32: 30.0, 1: 2.0, 245: 1.0}
 DATA_STREAM_OF = {32: 6, 1: 2, 245: 2}
 STREAM_NAMES = {32: "LOCAL_POSITION_NED", 1: "SYS_STATUS", 245: "EXTENDED_SYS_STATE"}
 SYS_STATUS_PREARM = 0x10000000
+#: In lockstep a tick's setpoints leave before it is logged when there are at
+#: least this many (the simulator checks them meanwhile; for a few, the
+#: wake-up costs more than it saves).
+EARLY_FLUSH_FROM = 256
 _SETPOINT = mavlink2.MAVLink_set_position_target_local_ned_message
 _SETPOINT_DTYPE = payload_dtype(_SETPOINT)
 
@@ -163,10 +167,16 @@ class _Samples:
 
     def add(self, index: np.ndarray, t_rx: float, t_vehicle: np.ndarray, enu: np.ndarray) -> None:
         """Samples of vehicles index (M,) that arrived at t_rx, stamped t_vehicle (M,), at enu (M, 3)."""
-        rows = np.column_stack([np.full(len(index), t_rx), t_vehicle, enu])
+        rows = np.empty((len(index), 5))
+        rows[:, 0], rows[:, 1], rows[:, 2:] = t_rx, t_vehicle, enu
         self._index.append(index)
         self._rows.append(rows)
         self._by_vehicle = None
+        if len(index) < 8:  # (a few: in turn, cheaper than sorting them)
+            for r, i in enumerate(index.tolist()):
+                self.latest[i] = rows[r]
+                self.count[i] += 1
+            return
         u, last = last_of_each(index)
         self.latest[u] = rows[last]
         self.count += np.bincount(index, minlength=len(self.count))
@@ -271,20 +281,23 @@ class Bridge:
         (fields (M,) each): heard, their clocks observed, and each a sample
         in the plan's ENU frame once the vehicle's frame is known."""
         self.last_heard[index] = now
-        first = index[~self.has_position[index]]
-        for i in first.tolist():
-            self.vehicles[i].streams.add(32)
-        self.has_position[index] = True
+        first = ~self.has_position[index]
+        if first.any():
+            for i in index[first].tolist():
+                self.vehicles[i].streams.add(32)
+            self.has_position[index] = True
         t_vehicle = np.asarray(time_boot_ms) / 1000.0
         self.clock.observe_many(index, t_vehicle, now, wall)
         framed = self.has_frame[index]
-        if framed.any():  # frame.position_to_shared: (north, east, down) -> (east, north, up)
-            i = index[framed]
-            o = self.origins[i]
-            enu = np.column_stack([np.asarray(y, dtype=float)[framed] + o[:, 0],
-                                   np.asarray(x, dtype=float)[framed] + o[:, 1],
-                                   o[:, 2] - np.asarray(z, dtype=float)[framed]])
-            self.samples.add(i, now, t_vehicle[framed], enu)
+        if not framed.all():
+            if not framed.any():
+                return
+            index, t_vehicle, x, y, z = (np.asarray(a)[framed] for a in (index, t_vehicle, x, y, z))
+        # frame.position_to_shared: (north, east, down) -> (east, north, up)
+        o = self.origins[index]
+        enu = np.empty((len(index), 3))
+        enu[:, 0], enu[:, 1], enu[:, 2] = y + o[:, 0], x + o[:, 1], o[:, 2] - z
+        self.samples.add(index, now, t_vehicle, enu)
 
     def _pump(self, duration_s: float = 0.0, until=None, stream: bool = True) -> bool:
         """Process the link for duration_s (or until `until()` is true),
@@ -370,9 +383,9 @@ class Bridge:
         self._check_lost(now)
         if stream and self.desired_fn is not None and self.phase not in ("land", "done", "wait"):
             p, vel, acc = self.desired_fn(now)
-            self._stream(p, vel, acc, now)
-            if self.options.lockstep:  # (the simulator reads them while this tick is logged)
-                self.link.flush()
+            sent = self._stream(p, vel, acc, now)
+            if self.options.lockstep and sent >= EARLY_FLUSH_FROM:
+                self.link.flush()  # (the simulator checks them while this tick is logged)
             self.log_t.append(now)
             self.log_wall.append(time.monotonic())
             self.log_desired.append(p.copy())
@@ -385,12 +398,13 @@ class Bridge:
     def _latest_actual(self) -> np.ndarray:
         return self.samples.latest[:, 2:].copy()
 
-    def _stream(self, p, vel, acc, now) -> None:
+    def _stream(self, p, vel, acc, now) -> int:
+        """Every streaming vehicle's setpoint; returns how many were queued."""
         ms = int(now * 1000) & 0xFFFFFFFF
         yaw = float(yaw_enu_to_ned(self.options.yaw_enu))
         to, idx, origins, sysids, keys = self._recipients()
         if not to:
-            return
+            return 0
         send_payloads = getattr(self.link, "send_payloads", None)
         if send_payloads is None:  # a link without it: one message at a time
             for v in to:
@@ -401,7 +415,7 @@ class Bridge:
                     *map(float, lv), *map(float, la), yaw, 0.0)
                 self.link.send(v.key, msg)
             self.setpoints_sent += len(to)
-            return
+            return len(to)
         # Every vehicle's setpoint at once: the same fields as the messages above.
         rows = np.zeros(len(to), _SETPOINT_DTYPE)
         rows["time_boot_ms"] = ms
@@ -415,6 +429,7 @@ class Bridge:
         rows["yaw"] = yaw
         send_payloads(keys, _SETPOINT, rows.view(np.uint8).reshape(len(to), -1))
         self.setpoints_sent += len(to)
+        return len(to)
 
     def _recipients(self):
         """The vehicles that get setpoints (not lost, their frame known,

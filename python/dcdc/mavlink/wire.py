@@ -288,6 +288,11 @@ def pack_frames(msgid: int, crc_extra: int, payloads: np.ndarray, packers, sende
     return [data[a:b] for a, b in zip([0] + ends[:-1], ends)]
 
 
+#: pack_blocks frames fewer rows than this one at a time (Packer.frame: numpy's
+#: fixed cost is more than a few frames' own).
+FRAME_ROWS_FROM = 32
+
+
 def pack_blocks(msgid: int, crc_extra: int, payloads: np.ndarray, packers, senders,
                 groups: np.ndarray | None = None) -> list[tuple[int, bytes, np.ndarray]]:
     """:func:`pack_frames`' frames as blocks, one per destination: for each
@@ -298,22 +303,27 @@ def pack_blocks(msgid: int, crc_extra: int, payloads: np.ndarray, packers, sende
     m = len(payloads)
     if m == 0:
         return []
+    if m < FRAME_ROWS_FROM:  # a few: each by its Packer.frame (the same bytes, without numpy's cost)
+        frames = [packers[s].frame(msgid, crc_extra, row.tobytes())
+                  for s, row in zip(np.asarray(senders).tolist(), payloads)]
+        keys = [0] * m if groups is None else np.asarray(groups).tolist()
+        out = {}
+        for g, frame in zip(keys, frames):
+            out.setdefault(g, []).append(frame)
+        return [(g, b"".join(fs), np.array([len(f) for f in fs])) for g, fs in sorted(out.items())]
     buf, lengths = _frame_rows(msgid, crc_extra, payloads, packers, np.asarray(senders))
-    inside = np.arange(buf.shape[1]) < lengths[:, None]
     if groups is None:
-        return [(0, buf[inside].tobytes(), lengths)]
+        return [(0, buf[np.arange(buf.shape[1]) < lengths[:, None]].tobytes(), lengths)]
     groups = np.asarray(groups)
-    if m == 1 or np.all(groups[1:] >= groups[:-1]):  # already in order (e.g. links of vehicles)
-        cuts = np.flatnonzero(np.diff(groups)) + 1
-        starts, stops = np.r_[0, cuts].tolist(), np.r_[cuts, m].tolist()
-        return [(g, buf[a:b][inside[a:b]].tobytes(), lengths[a:b])
-                for g, a, b in zip(groups[starts].tolist(), starts, stops)]
-    order = np.argsort(groups, kind="stable")
-    cuts = np.flatnonzero(np.diff(groups[order])) + 1
-    out = []
-    for rows in np.split(order, cuts):
-        out.append((int(groups[rows[0]]), buf[rows][inside[rows]].tobytes(), lengths[rows]))
-    return out
+    if m > 1 and np.any(groups[1:] < groups[:-1]):  # each destination's rows together, in order
+        order = np.argsort(groups, kind="stable")
+        buf, lengths, groups = buf[order], lengths[order], groups[order]
+    data = buf[np.arange(buf.shape[1]) < lengths[:, None]].tobytes()  # every frame, back to back
+    cuts = np.flatnonzero(np.diff(groups)) + 1
+    starts, stops = np.r_[0, cuts].tolist(), np.r_[cuts, m].tolist()
+    ends = np.r_[0, np.cumsum(lengths)].tolist()
+    return [(g, data[ends[a]:ends[b]], lengths[a:b])
+            for g, a, b in zip(groups[starts].tolist(), starts, stops)]
 
 
 def _frame_rows(msgid: int, crc_extra: int, payloads: np.ndarray, packers, senders):
@@ -407,6 +417,8 @@ class Outbox:
         parts = self._lengths
         count = self._count
         self._data, self._lengths, self._count = [], [], 0
+        if len(data) <= max_size:  # (all in one)
+            return [data]
         if count < self.NUMPY_FROM:
             lengths = [n for part in parts for n in ((part,) if isinstance(part, int) else part.tolist())]
             out, start, size = [], 0, 0
@@ -584,6 +596,8 @@ class Decoder:
         other datagram, or one with a bad frame of batch (for the
         frame-at-a-time path, which says what is wrong)."""
         n = len(data)
+        if n < 13 * self.ROWS_FROM:  # (too short for that many frames)
+            return None
         i, batch, wanted = 0, self.batch, self.wanted
         kept: dict[int, list[int]] = {}   # message id -> where its frames start
         others, skipped = [], 0

@@ -67,7 +67,7 @@ _BATCH_DTYPES = {mid: payload_dtype(t) for mid, t in _BATCHED.items()}
 MAX_DATAGRAM = 1400  # bytes of MAVLink frames per UDP datagram
 #: Below this many, streams and setpoints go one message at a time (numpy's
 #: fixed cost per batch is more than the per-message cost of a few).
-BATCH_MIN = 16
+BATCH_MIN = 32
 _SETPOINT_RECORD = light_type(SETPOINT)
 MAX_EXTRAPOLATION_S = 0.5  # a position + velocity target advances along its velocity this long
 
@@ -359,6 +359,7 @@ class Harness:
             self.vehicles.append(v)
             senders.append((sysid, 1, link.signing))
         self.packers = Packers(senders)  # one sequence number each, all in one array
+        self._packer = [self.packers[i] for i in range(n)]  # (each one's, as a list: one at a time)
         self.sp_pos = spawns.copy()
         self.sp_vel = np.full((n, 3), np.nan)
         self.sp_acc = np.full((n, 3), np.nan)
@@ -375,6 +376,7 @@ class Harness:
         self.next_due = np.where(np.isfinite(self.intervals), phase, math.inf)
         self.origins = np.array([v.origin_enu for v in self.vehicles])
         self._px4 = np.array([v.px4 for v in self.vehicles], dtype=bool)
+        self._settle_s = np.array([v.settle_s for v in self.vehicles])  # (Vehicle.settled)
         self._pending_setpoints: list = []  # (vehicle index, SET_POSITION_TARGET payload)
         self.homes_z = np.array([v.home_enu[2] for v in self.vehicles])
         self.yaw = np.zeros(n)
@@ -435,12 +437,12 @@ class Harness:
     def _send(self, i: int, msg) -> None:
         if self._is_silent(i):
             return
-        data = self.packers[i].pack(msg)
+        data = self._packer[i].pack(msg)
         link = self.links[self.vehicle_link[i]]
         self._emit(link, data)
 
     def _is_silent(self, i: int) -> bool:
-        return bool(self.fleet.silent[i]) if self.vehicles else False
+        return self.vehicles[i].silent if self.vehicles else False
 
     def _emit(self, link: _Link, data: bytes) -> None:
         link.outbox.add(data)
@@ -650,19 +652,14 @@ class Harness:
 
     def _refresh_many(self, indices, nows, dt: float) -> None:
         """What the bank's controller tracks, for vehicles `indices` (each at
-        its time in `nows`), written to the setpoint arrays at once
-        (FleetState.tracked; a landing vehicle by its own Vehicle.setpoint,
-        which advances its descent by dt)."""
+        its time in `nows`; a landing one's descent advanced by dt), written
+        to the setpoint arrays at once (FleetState.tracked)."""
         idx = np.asarray(indices, dtype=np.int64)
         if not len(idx):
             return
         nows = np.broadcast_to(np.asarray(nows, dtype=float), idx.shape)
         pos, on_ground = self.state["position"][idx], self.state["on_ground"]
-        p, vel, acc, y, unhandled = self.fleet.tracked(idx, nows, pos, self.yaw[idx])
-        for r in np.flatnonzero(unhandled).tolist():
-            i = int(idx[r])
-            p[r], vel[r], acc[r], y[r] = self.vehicles[i].setpoint(float(nows[r]), pos[r],
-                                                                   float(self.yaw[i]), dt)
+        p, vel, acc, y = self.fleet.tracked(idx, nows, pos, self.yaw[idx], dt)
         f = self.fleet
         # A position + velocity target is a trajectory sample: its position
         # advances along the velocity (and acceleration) until the next one.
@@ -755,12 +752,16 @@ class Harness:
                     self._send_stream(i, mid, now, cache)
                 continue
             if mid in (32, 33) and len(idx):  # ArduPilot: no position before its EKF has an origin
-                idx = idx[[self.vehicles[i].px4 or self.vehicles[i].settled(now)
-                           for i in idx.tolist()]]
+                idx = idx[self._px4[idx] | (now >= self._settle_s[idx])]
             elif mid == 85 and len(idx):  # the echo of a target, once there is one
                 idx = idx[self.fleet.has_target[idx]]
             if len(idx):
                 self._send_batch(idx, msgtype, self._stream_rows(mid, idx, now))
+            if mid == 32 and self._engaged and len(idx) >= BATCH_MIN * len(self.links):
+                # In lockstep the ground station reads the positions while the
+                # rest is framed: the same frames, the round read whole all the
+                # same (worth a datagram more per link when each link has many).
+                self._flush()
 
     def _stream_rows(self, mid: int, idx: np.ndarray, now: float) -> np.ndarray:
         """Payload rows of stream `mid` for vehicles `idx` (as _send_stream's

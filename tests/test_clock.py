@@ -162,7 +162,13 @@ def test_lockstep_flight_does_not_depend_on_load(sitl, short_plan):
                 "min_distance_m", "min_distance_pair", "setpoints_sent", "telemetry_samples"):
         assert quiet[key] == busy[key], key
     assert quiet["ok"] and busy["ok"]
-    assert busy["seconds"] == pytest.approx(quiet["seconds"], abs=0.011)
+    # The timeline on the simulator's clock; before it, the bridge waited on
+    # the wall clock for the simulator to start, which the load does change.
+    assert busy["clock"]["simulated_s"] == pytest.approx(quiet["clock"]["simulated_s"], abs=0.011)
+    for phase in ("climb", "lead-in", "plan", "hold", "land"):
+        assert (busy["phase_times_s"][phase] - busy["clock"]["attached_at_s"]
+                == pytest.approx(quiet["phase_times_s"][phase] - quiet["clock"]["attached_at_s"],
+                                 abs=0.011)), phase
 
 
 def test_harness_speed_and_timesync(sitl):

@@ -343,6 +343,7 @@ class Bridge:
             self._handle_all(self.link.poll(0.0))
             if self.clock.mark(self.last_round_ts / 1e9):  # ticks on the vehicles' grid from now on
                 self.next_tick = round(self._now() / self.period) * self.period
+                self.attached_at = self._now()
 
     def _handle_all(self, received) -> None:
         """What one poll returned, all stamped with the time the poll ended
@@ -577,6 +578,7 @@ class Bridge:
         self.log_wall: list[float] = []  # when each tick's setpoints left, wall clock
         self._meet(self.link.expected(self.n))
         self.phase_times: dict[str, float] = {}
+        self.attached_at = None  # lockstep: mission s when the simulator's clock was first seen
         error = None
         interrupted = None
         try:
@@ -893,8 +895,8 @@ class Bridge:
             "setpoints_sent": self.setpoints_sent, "command_retries": self.retries,
             "rate_hz": o.rate_hz, "seconds": round(self._now(), 3),
             "wall_seconds": round(time.monotonic() - self.wall_start, 3),
-            "clock": {"mode": "lockstep" if o.lockstep else "free",
-                      "vehicle_rate": round(self.clock.rate, 4)},
+            "clock": self._clock_summary(),
+            "phase_times_s": {k: round(v, 3) for k, v in self.phase_times.items()},
             "delta_m": sc.delta_m, "epsilon_m": sc.epsilon_m,
             "max_tracking_error_m": None, "max_tracking_error_axes_m": None,
             "tracking_error_by_agent_m": None, "climb_max_error_m": None,
@@ -918,6 +920,19 @@ class Bridge:
         out["tracking_within_delta"] = out["within_delta"]
         out["distance_above_2epsilon"] = out["min_distance_ok"]
         out["certificate_held"] = out["assumptions_held"]
+        return out
+
+    def _clock_summary(self) -> dict:
+        """The clock the flight ran on. In lockstep, `attached_at_s` is the
+        wall-clock wait for the simulator (mission seconds before its clock
+        was first seen, which depends on how busy the machine is) and
+        `simulated_s` the flight on the simulator's clock from then on (which
+        does not)."""
+        out = {"mode": "lockstep" if self.options.lockstep else "free",
+               "vehicle_rate": round(self.clock.rate, 4)}
+        if self.options.lockstep and self.attached_at is not None:
+            out["attached_at_s"] = round(self.attached_at, 3)
+            out["simulated_s"] = round(self._now() - self.attached_at, 3)
         return out
 
     def _aligned(self, v: _Vehicle) -> np.ndarray:

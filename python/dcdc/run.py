@@ -106,7 +106,7 @@ def fly(plan_path: str | FilePath, log_path: str | FilePath, summary_path: str |
     else:
         sitl_cmd += ["--speed", f"{speed:g}"]
     bridge_cmd += extra_bridge_args or []
-    # The flight's wall time grows with the team: about 0.75x real time in
+    # The flight's wall time grows with the team: about real time in
     # lockstep at 1,000 vehicles here (bench/RESULTS.md), so a second per
     # vehicle on top of the mission's own time leaves room for a busy machine.
     limit = timeout_s or (plan.tf - plan.t0) + 300.0 + 1.0 * len(plan.agent_ids)

@@ -249,6 +249,29 @@ def test_report_in_browser(folder, chromium, tmp_path, query):
         assert seen["frame_label"] == "t = 30.05 s", seen
 
 
+def test_closest_pairs_match_a_brute_force_with_their_times():
+    """closest_pairs: the k pairs with the smallest minimum over the grid,
+    each with the first time of its minimum, as the scan of all pairs says."""
+    from dcdc.report import closest_pairs
+
+    rng = np.random.default_rng(7)
+    n, steps = 40, 30
+    pos = rng.uniform(0, 20, size=(steps, n, 3)).round(1)  # ties in distance happen
+    times = np.arange(steps) * 0.5
+    ids = list(range(101, 101 + n))
+    d = np.abs(pos[:, :, None] - pos[:, None]).max(-1)
+    iu = np.triu_indices(n, 1)
+    per_pair = d[:, iu[0], iu[1]]
+    minima, first = per_pair.min(axis=0), per_pair.argmin(axis=0)
+    got = closest_pairs(pos, times, ids, k=10)
+    np.testing.assert_allclose([p["min_distance_m"] for p in got], np.sort(minima)[:10])
+    for p in got:
+        a, b = ids.index(p["pair"][0]), ids.index(p["pair"][1])
+        k = np.flatnonzero((iu[0] == a) & (iu[1] == b))[0]
+        assert p["min_distance_m"] == pytest.approx(minima[k])
+        assert p["time_s"] == times[first[k]]
+
+
 def broken(text: str, how: str) -> str:
     if how == "script-error":  # a typo: data.animaton is undefined -> TypeError
         assert "var A = data.animation" in text

@@ -141,7 +141,8 @@ def write_figures(result: SimulationResult, out_dir: str | FilePath, plan: Plan 
     # Tracking error of every vehicle.
     fig, ax = plt.subplots(figsize=(7, 3.5))
     err = result.tracking_error()
-    ax.semilogy(t, np.maximum(err, 1e-16), lw=0.6)
+    ax.set_yscale("log")
+    _lines(ax, t, np.maximum(err, 1e-16).T, lw=0.6)
     if delta is not None:
         ax.axhline(delta, color="C3", ls="--", label=f"delta = {delta:g} m")
         ax.legend(fontsize=8, loc="upper right")
@@ -153,6 +154,25 @@ def write_figures(result: SimulationResult, out_dir: str | FilePath, plan: Plan 
     ax.set_title("tracking error, every vehicle")
     save(fig, "tracking_error.png")
     return written
+
+
+def _lines(ax, x: np.ndarray, ys: np.ndarray, lw: float, colors=None) -> None:
+    """Draw each row of `ys` (K, T) against `x` (T,) as one collection: what
+    K calls of ax.plot draw (in the colour cycle unless `colors`), at a
+    fraction of the cost when K is in the thousands. NaN leaves a gap."""
+    from matplotlib.collections import LineCollection
+
+    if ys.size == 0:
+        return
+    if colors is None:
+        colors = [f"C{k % 10}" for k in range(ys.shape[0])]
+    segments = np.stack(np.broadcast_arrays(x[None, :], ys), axis=-1)
+    ax.add_collection(LineCollection(segments, colors=colors, linewidths=lw))
+    finite = ys[np.isfinite(ys)]
+    if finite.size:
+        ax.update_datalim([(float(np.min(x)), float(finite.min())),
+                           (float(np.max(x)), float(finite.max()))])
+    ax.autoscale_view()
 
 
 def weights_figure(plan: Plan, t_end: float | None = None, samples: int = 400,
@@ -180,16 +200,17 @@ def weights_figure(plan: Plan, t_end: float | None = None, samples: int = 400,
         picks = np.unique(np.linspace(0, len(followers) - 1, max_followers).round().astype(int))
         b_ax.set_title(f"{picks.size} of {len(followers)} followers", fontsize=9)
         followers = [followers[k] for k in picks]
+    curves, colors = [], []
     for f, follower in followers:
         lo, hi = team.beta_bounds(follower)
         values = np.array([b[f] for b in betas])
-        color = plt.cm.tab20(f % 20)
-        for j in range(values.shape[1]):
-            b_ax.plot(times, values[:, j], lw=0.7, color=color)
+        curves += list(values.T)
+        colors += [plt.cm.tab20(f % 20)] * values.shape[1]
         for bound in (lo, hi):
             if bound not in bounds_seen:
                 bounds_seen.add(bound)
                 b_ax.axhline(bound, color="k", ls=":", lw=0.8)
+    _lines(b_ax, times, np.array(curves).reshape(-1, times.size), lw=0.7, colors=colors)
     b_ax.set_ylabel("beta")
     b_ax.set_xlabel("t (s)")
     fig.tight_layout()

@@ -88,6 +88,12 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
+        if value.dtype.kind in "iub":  # no NaN to replace: tolist makes plain ints
+            return value.tolist()
+        if value.dtype.kind == "f":
+            plain = value.astype(object)
+            plain[~np.isfinite(value)] = None
+            return plain.tolist()
         return jsonable(value.tolist())
     if isinstance(value, np.generic):
         return jsonable(value.item())
@@ -179,22 +185,29 @@ def closest_pairs(positions: np.ndarray, times: np.ndarray, agent_ids, k: int = 
     if n < 2:
         return []
     q = min(n, k + 1)
-    best: dict[tuple[int, int], tuple[float, float]] = {}
+    # Each pair's minimum so far, as arrays: pair key a * n + b (a < b), distance, time.
+    keys, dists, when = np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
     threshold = np.inf  # the k-th smallest pair minimum so far: nothing above it can rank
     for t, p in zip(times, positions):
         dist, idx = cKDTree(p).query(p, k=q, p=np.inf)
         rows, cols = np.nonzero(dist[:, 1:] <= threshold)
-        for i, c in zip(rows.tolist(), cols.tolist()):
-            j, d = int(idx[i, c + 1]), float(dist[i, c + 1])
-            key = (i, j) if i < j else (j, i)
-            if key not in best or d < best[key][0]:
-                best[key] = (d, float(t))
-        if len(best) >= k:
-            threshold = sorted(v[0] for v in best.values())[k - 1]
-            best = {key: v for key, v in best.items() if v[0] <= threshold}
-    ranked = sorted(best.items(), key=lambda item: item[1][0])[:k]
-    return [{"pair": [int(agent_ids[a]), int(agent_ids[b])], "min_distance_m": d, "time_s": t}
-            for (a, b), (d, t) in ranked]
+        other = idx[rows, cols + 1]
+        keys = np.concatenate([keys, np.minimum(rows, other) * n + np.maximum(rows, other)])
+        dists = np.concatenate([dists, dist[rows, cols + 1]])
+        when = np.concatenate([when, np.full(rows.size, float(t))])
+        # Keep each pair's first smallest distance (a stable sort keeps time order).
+        order = np.lexsort((dists, keys))
+        keys, dists, when = keys[order], dists[order], when[order]
+        first = np.ones(keys.size, dtype=bool)
+        first[1:] = keys[1:] != keys[:-1]
+        keys, dists, when = keys[first], dists[first], when[first]
+        if keys.size >= k:
+            threshold = np.partition(dists, k - 1)[k - 1]
+            keep = dists <= threshold
+            keys, dists, when = keys[keep], dists[keep], when[keep]
+    ranked = np.argsort(dists, kind="stable")[:k]
+    return [{"pair": [int(agent_ids[keys[r] // n]), int(agent_ids[keys[r] % n])],
+             "min_distance_m": float(dists[r]), "time_s": float(when[r])} for r in ranked]
 
 
 def _close_pairs(p: np.ndarray, radius: float) -> list[list[int]]:
@@ -289,9 +302,10 @@ def team_svg(plan: Plan, width: int = 640, height: int = 480) -> str:
              '<defs><marker id="arrow" viewBox="0 0 10 10" refX="10" refY="5" markerWidth="5" '
              'markerHeight="5" orient="auto"><path d="M0,0 L10,5 L0,10 z" fill="#999"/></marker></defs>']
     edges = []
+    index = {agent: k for k, agent in enumerate(ids)}
     for f in team.followers:
         for leader in team.leaders(f):
-            (x1, y1), (x2, y2) = xy(ids.index(leader)), xy(ids.index(f))
+            (x1, y1), (x2, y2) = xy(index[leader]), xy(index[f])
             edges.append(f'<line x1="{x1}" y1="{y1}" x2="{x2}" y2="{y2}"'
                          + ("" if many else ' marker-end="url(#arrow)"') + "/>")
     parts.append('<g stroke="#999" stroke-width="0.8">' + "".join(edges) + "</g>")

@@ -97,6 +97,29 @@ void BindFit(py::module_& m) {
       .def_readwrite("axes", &ShapeTarget::axes)
       .def_readwrite("weight", &ShapeTarget::weight);
 
+  py::class_<FeasibilityTerm>(m, "FeasibilityTerm",
+                              "A fit penalty on the tilt, thrust and speed each sampled agent needs "
+                              "beyond a vehicle's limits (see dcdc/fit.hpp).")
+      .def(py::init<>())
+      .def_readwrite("tilt_max_rad", &FeasibilityTerm::tilt_max_rad, "tilt limit, (0, pi/2]; pi/2: none")
+      .def_readwrite("thrust_max_n", &FeasibilityTerm::thrust_max_n, "collective thrust limit, N; 0: none")
+      .def_readwrite("speed_max_mps", &FeasibilityTerm::speed_max_mps, "speed limit, m/s; 0: none")
+      .def_readwrite("mass_kg", &FeasibilityTerm::mass_kg)
+      .def_readwrite("gravity_mps2", &FeasibilityTerm::gravity_mps2)
+      .def_readwrite("drag_linear", &FeasibilityTerm::drag_linear, "N s/m per axis")
+      .def_readwrite("drag_quadratic", &FeasibilityTerm::drag_quadratic, "N s^2/m^2 per axis")
+      .def_readwrite("agents", &FeasibilityTerm::agents, "agent index (id - 1) of each sample")
+      .def_readwrite("times", &FeasibilityTerm::times, "time of each sample, s")
+      .def_readwrite("weight", &FeasibilityTerm::weight, "0: off")
+      .def_readwrite("dt_s", &FeasibilityTerm::dt_s, "the time each sample stands for, s")
+      .def("__repr__", [](const FeasibilityTerm& f) {
+        std::ostringstream s;
+        s << "FeasibilityTerm(weight=" << f.weight << ", samples=" << f.agents.size()
+          << ", tilt_max_rad=" << f.tilt_max_rad << ", thrust_max_n=" << f.thrust_max_n
+          << ", speed_max_mps=" << f.speed_max_mps << ")";
+        return s.str();
+      });
+
   py::class_<FitOptions>(m, "FitOptions", "Options of the Ceres fit (see dcdc/fit.hpp).")
       .def(py::init<>())
       .def_readwrite("paper_loss_weight", &FitOptions::paper_loss_weight)
@@ -105,6 +128,8 @@ void BindFit(py::module_& m) {
       .def_readwrite("report_samples", &FitOptions::report_samples)
       .def_readwrite("targets", &FitOptions::targets)
       .def_readwrite("clearance", &FitOptions::clearance, "obstacle and keep-in penalties (ClearanceTerm)")
+      .def_readwrite("feasibility", &FitOptions::feasibility,
+                     "the vehicle-limit penalty (FeasibilityTerm; weight 0: off)")
       .def_readwrite("smoothness_weight", &FitOptions::smoothness_weight)
       .def_readwrite("smoothness_order", &FitOptions::smoothness_order)
       .def_readwrite("reference_weight", &FitOptions::reference_weight)

@@ -348,6 +348,37 @@ Assembled Assemble(const Deformation& deformation, const FitOptions& options,
       AddFunctionalTerm(deformation, coords, u, active, support, term.times[k], map, scale, &ids, &problem);
     }
   }
+  const FeasibilityTerm& feasibility = options.feasibility;
+  if (feasibility.weight > 0) {
+    const double scale = std::sqrt(feasibility.weight * feasibility.dt_s);
+    auto& ids = out.terms["feasibility"];
+    std::vector<std::shared_ptr<const Support>> supports(team.size());
+    Eigen::MatrixXd local(3, basis.degree() + 1);
+    Eigen::Matrix3d path;
+    for (size_t k = 0; k < feasibility.agents.size(); ++k) {
+      const int agent = feasibility.agents[k];
+      auto& support = supports[agent];
+      if (!support) {
+        support = std::make_shared<const Support>(team, std::vector<std::pair<int, double>>{{agent, 1.0}});
+      }
+      if (support->num_blocks() == 0) continue;  // the core leader: no weight can help
+      const double t = feasibility.times[k];
+      const int first = basis.Evaluate(t, 2, local);
+      deformation.path().Evaluate(t, 2, path);
+      std::vector<int> offsets;
+      std::vector<double*> blocks;
+      for (const auto& e : support->entries()) {
+        if (e.kind == internal::SupportEntry::kCore || e.fixed) continue;
+        const int start = e.kind == internal::SupportEntry::kBoundary ? coords.alpha[e.slot]
+                                                                      : coords.group[e.agent];
+        offsets.push_back(start);
+        blocks.push_back(&u[start]);
+      }
+      auto* cost = new internal::FeasibilityCost(team, support, coords.n, first, local, path,
+                                                 feasibility, scale, std::move(offsets), active);
+      ids.push_back(problem.AddResidualBlock(cost, nullptr, blocks));
+    }
+  }
   (void)per_weight;
   if (options.smoothness_weight > 0) {
     // Scaled m-th differences of consecutive control points.
@@ -509,6 +540,43 @@ std::string FitOptions::IsValid(const Deformation& deformation) const {
       s << name << ": gate must be finite with ramp >= 0; ";
     }
   }
+  {
+    const FeasibilityTerm& f = feasibility;
+    const std::string name = "feasibility term";
+    weight_ok((name + " weight").c_str(), f.weight);
+    if (f.weight > 0) {
+      if (!(f.tilt_max_rad > 0 && f.tilt_max_rad <= 1.5707963267948966)) {
+        s << name << ": tilt_max = " << f.tilt_max_rad << " rad must be in (0, pi/2]; ";
+      }
+      if (!(f.thrust_max_n >= 0)) s << name << ": thrust_max = " << f.thrust_max_n << " N must be >= 0; ";
+      if (!(f.speed_max_mps >= 0)) s << name << ": speed_max = " << f.speed_max_mps << " m/s must be >= 0; ";
+      if (!(Finite(f.mass_kg) && f.mass_kg > 0)) s << name << ": mass = " << f.mass_kg << " kg must be > 0; ";
+      if (!(Finite(f.gravity_mps2) && f.gravity_mps2 >= 0)) {
+        s << name << ": gravity = " << f.gravity_mps2 << " m/s^2 must be finite and >= 0; ";
+      }
+      if (!f.drag_linear.allFinite() || !f.drag_quadratic.allFinite() || f.drag_linear.minCoeff() < 0 ||
+          f.drag_quadratic.minCoeff() < 0) {
+        s << name << ": drag coefficients must be finite and >= 0; ";
+      }
+      if (!Finite(f.dt_s) || f.dt_s <= 0) s << name << ": dt = " << f.dt_s << " s must be > 0; ";
+      if (f.agents.size() != f.times.size()) {
+        s << name << ": " << f.agents.size() << " agents for " << f.times.size() << " times; ";
+      }
+      for (int i : f.agents) {
+        if (i < 0 || i >= agents) {
+          s << name << ": agent " << i + 1 << " is not in the team; ";
+          break;
+        }
+      }
+      for (double t : f.times) {
+        if (!(t >= deformation.t0() && t <= deformation.tf())) {
+          s << name << ": time " << t << " s is outside [" << deformation.t0() << ", "
+            << deformation.tf() << "] s; ";
+          break;
+        }
+      }
+    }
+  }
   if (!any) s << "every objective term has weight zero: nothing to fit; ";
   std::string out = s.str();
   if (out.size() >= 2) out.resize(out.size() - 2);
@@ -553,6 +621,7 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
       {"paper_loss", options.paper_loss_weight},
       {"targets", 1.0},
       {"clearance", 1.0},
+      {"feasibility", options.feasibility.weight},
       {"smoothness", options.smoothness_weight},
       {"reference", options.reference_weight}};
   for (const auto& [name, weight] : weights) {
@@ -642,7 +711,9 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
     const auto& ids = assembled.terms[name];
     functional.insert(functional.end(), ids.begin(), ids.end());
   }
-  const std::vector<ceres::ResidualBlockId>& hinges = assembled.terms["clearance"];
+  // The hinges: obstacle clearance and the vehicle's limits.
+  std::vector<ceres::ResidualBlockId> hinges = assembled.terms["clearance"];
+  for (ceres::ResidualBlockId id : assembled.terms["feasibility"]) hinges.push_back(id);
   for (const char* name : {"smoothness", "reference"}) {
     const auto& ids = assembled.terms[name];
     separable.insert(separable.end(), ids.begin(), ids.end());

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "binomial.hpp"
 #include "fit_coordinates.hpp"
 
 namespace dcdc::internal {
@@ -16,7 +17,24 @@ void GroupShape::Map(const double* u, double* w, double* jacobian) const {
   }
 }
 
+GroupShape ShapeOf(const Team& team, const SupportEntry& e) {
+  GroupShape shape;
+  if (e.kind == SupportEntry::kBoundary) {
+    shape.alpha = true;
+    shape.lo = team.alpha_min();
+    shape.hi = team.alpha_max();
+  } else {
+    const Agent& a = team.agent(e.agent);
+    shape.m = static_cast<int>(a.leaders.size());
+    shape.lo = a.beta_min;
+    shape.hi = a.beta_max;
+  }
+  return shape;
+}
+
 namespace {
+
+constexpr double kHalfPi = 1.5707963267948966;
 
 // Zeroes the Jacobian columns (rows x cols, row-major) of held coordinates.
 void ZeroHeld(const ActiveSet* active, int offset, const double* values, int rows, int cols,
@@ -66,24 +84,10 @@ FunctionalCost::FunctionalCost(const Team& team, std::shared_ptr<const Support> 
   set_num_residuals(map_->rows());
   for (const SupportEntry& e : support_->entries()) {
     if (e.kind == SupportEntry::kCore || e.fixed) continue;
-    mutable_parameter_block_sizes()->push_back(n_ * Shape(e).tangent());
+    mutable_parameter_block_sizes()->push_back(n_ * ShapeOf(team_, e).tangent());
   }
 }
 
-GroupShape FunctionalCost::Shape(const SupportEntry& e) const {
-  GroupShape shape;
-  if (e.kind == SupportEntry::kBoundary) {
-    shape.alpha = true;
-    shape.lo = team_.alpha_min();
-    shape.hi = team_.alpha_max();
-  } else {
-    const Agent& a = team_.agent(e.agent);
-    shape.m = static_cast<int>(a.leaders.size());
-    shape.lo = a.beta_min;
-    shape.hi = a.beta_max;
-  }
-  return shape;
-}
 
 bool FunctionalCost::Evaluate(double const* const* parameters, double* residuals,
                               double** jacobians) const {
@@ -100,7 +104,7 @@ bool FunctionalCost::Evaluate(double const* const* parameters, double* residuals
     map_offsets[k] = static_cast<int>(total);
     const SupportEntry& e = entries[k];
     if (e.kind != SupportEntry::kCore && !e.fixed) {
-      const GroupShape shape = Shape(e);
+      const GroupShape shape = ShapeOf(team_, e);
       total += per_weight * shape.m * shape.tangent();
     }
   }
@@ -109,7 +113,7 @@ bool FunctionalCost::Evaluate(double const* const* parameters, double* residuals
   for (size_t k = 0; k < entries.size(); ++k) {
     const SupportEntry& e = entries[k];
     if (e.kind == SupportEntry::kCore) continue;
-    const GroupShape shape = Shape(e);
+    const GroupShape shape = ShapeOf(team_, e);
     const int t = shape.tangent();
     if (e.kind == SupportEntry::kBoundary) {
       double alpha = 0.0;
@@ -152,7 +156,7 @@ bool FunctionalCost::Evaluate(double const* const* parameters, double* residuals
     if (e.kind == SupportEntry::kCore || e.fixed) continue;
     double* jac = jacobians[e.first_block];
     if (jac == nullptr) continue;
-    const GroupShape shape = Shape(e);
+    const GroupShape shape = ShapeOf(team_, e);
     const int t = shape.tangent();
     const int cols = n_ * t;
     std::fill(jac, jac + rows * cols, 0.0);
@@ -184,6 +188,170 @@ bool FunctionalCost::Evaluate(double const* const* parameters, double* residuals
       }
     }
     ZeroHeld(active_, offsets_[e.first_block], parameters[e.first_block], rows, cols, jac);
+  }
+  return true;
+}
+
+FeasibilityCost::FeasibilityCost(const Team& team, std::shared_ptr<const Support> support,
+                                 int num_control_points, int first, Eigen::MatrixXd basis,
+                                 Eigen::Matrix3d path, const FeasibilityTerm& term, double scale,
+                                 std::vector<int> offsets, const ActiveSet* active)
+    : team_(team), support_(std::move(support)), n_(num_control_points), first_(first),
+      basis_(std::move(basis)), path_(path), term_(term), scale_(scale),
+      offsets_(std::move(offsets)), active_(active) {
+  set_num_residuals(3);
+  for (const SupportEntry& e : support_->entries()) {
+    if (e.kind == SupportEntry::kCore || e.fixed) continue;
+    mutable_parameter_block_sizes()->push_back(n_ * ShapeOf(team_, e).tangent());
+  }
+}
+
+void FeasibilityCost::Hinges(const FeasibilityTerm& term, const Eigen::Vector3d& v,
+                             const Eigen::Vector3d& a, double* residuals, double* gradient) {
+  const Eigen::Vector3d speed_abs = v.cwiseAbs();
+  Eigen::Vector3d f = a + (term.drag_linear.cwiseProduct(v) +
+                           term.drag_quadratic.cwiseProduct(speed_abs).cwiseProduct(v)) / term.mass_kg;
+  f.z() += term.gravity_mps2;
+  // df/dv is diagonal: (D1 + 2 D2 |v|) / m per axis; df/da = I.
+  const Eigen::Vector3d df_dv = (term.drag_linear + 2.0 * term.drag_quadratic.cwiseProduct(speed_abs)) /
+                                term.mass_kg;
+  Eigen::Map<Eigen::Matrix<double, 3, 6, Eigen::RowMajor>> g(gradient);
+  g.setZero();
+  Eigen::Vector3d dr_df[2] = {Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
+  residuals[0] = residuals[1] = residuals[2] = 0.0;
+  if (term.tilt_max_rad < kHalfPi) {
+    const double tan_max = std::tan(term.tilt_max_rad);
+    const double horizontal = std::hypot(f.x(), f.y());
+    const double excess = horizontal - tan_max * f.z();
+    if (excess > 0) {
+      residuals[0] = excess;
+      if (horizontal > 0) dr_df[0].head<2>() = f.head<2>() / horizontal;
+      dr_df[0].z() = -tan_max;
+    }
+  }
+  if (term.thrust_max_n > 0 && std::isfinite(term.thrust_max_n)) {
+    const double norm = f.norm();
+    const double excess = norm - term.thrust_max_n / term.mass_kg;
+    if (excess > 0) {
+      residuals[1] = excess;
+      dr_df[1] = f / norm;
+    }
+  }
+  for (int q = 0; q < 2; ++q) {
+    g.block<1, 3>(q, 0) = dr_df[q].cwiseProduct(df_dv).transpose();
+    g.block<1, 3>(q, 3) = dr_df[q].transpose();
+  }
+  if (term.speed_max_mps > 0 && std::isfinite(term.speed_max_mps)) {
+    const double norm = v.norm();
+    const double excess = norm - term.speed_max_mps;
+    if (excess > 0) {
+      residuals[2] = excess;
+      g.block<1, 3>(2, 0) = (v / norm).transpose();
+    }
+  }
+}
+
+bool FeasibilityCost::Evaluate(double const* const* parameters, double* residuals,
+                               double** jacobians) const {
+  // Forward mode over the support: p[k] holds p^(m) of entry k in column m
+  // (m = 0..2), dp[3 k + m] its Jacobian (3 x L) in the local coordinates:
+  // block b's control point first + r, coordinate c at column col0[b] + r t + c.
+  const auto& entries = support_->entries();
+  const int deg1 = static_cast<int>(basis_.cols());
+  const bool want = jacobians != nullptr;
+  thread_local std::vector<int> col0;
+  thread_local std::vector<Eigen::Matrix3d> p;
+  thread_local std::vector<Eigen::Matrix<double, 3, Eigen::Dynamic>> dp;
+  thread_local std::vector<double> w, dw;  // one group: W_r (m) and dW_r/du (m x t), per r
+  col0.assign(entries.size(), -1);
+  int columns = 0;
+  for (size_t k = 0; k < entries.size(); ++k) {
+    const SupportEntry& e = entries[k];
+    if (e.kind == SupportEntry::kCore || e.fixed) continue;
+    col0[k] = columns;
+    columns += deg1 * ShapeOf(team_, e).tangent();
+  }
+  p.resize(entries.size());
+  if (want && dp.size() < 3 * entries.size()) dp.resize(3 * entries.size());
+  int out = -1;
+  for (size_t k = 0; k < entries.size(); ++k) {
+    const SupportEntry& e = entries[k];
+    if (e.output_weight != 0.0) out = static_cast<int>(k);
+    if (want) {
+      for (int m = 0; m < 3; ++m) dp[3 * k + m].setZero(3, columns);
+    }
+    if (e.kind == SupportEntry::kCore) {
+      p[k] = path_;
+      continue;
+    }
+    const GroupShape shape = ShapeOf(team_, e);
+    const int t = shape.tangent();
+    if (e.kind == SupportEntry::kBoundary) {
+      const Eigen::Vector3d& a = team_.agent(e.agent).reference;
+      Eigen::Vector3d alpha = Eigen::Vector3d::Zero();  // alpha^(m), m = 0..2
+      for (int r = 0; r < deg1; ++r) {
+        double value = shape.lo, slope = 0.0;
+        if (!e.fixed) shape.Map(parameters[e.first_block] + (first_ + r), &value, &slope);
+        alpha += basis_.col(r) * value;
+        if (want && !e.fixed) {
+          for (int m = 0; m < 3; ++m) dp[3 * k + m].col(col0[k] + r) = basis_(m, r) * slope * a;
+        }
+      }
+      for (int m = 0; m < 3; ++m) p[k].col(m) = alpha[m] * a + path_.col(m);
+      continue;
+    }
+    const int count = shape.m;
+    w.resize(static_cast<size_t>(deg1) * count);
+    dw.resize(static_cast<size_t>(deg1) * count * t);
+    for (int r = 0; r < deg1; ++r) {
+      if (e.fixed) {
+        std::fill(w.begin() + r * count, w.begin() + (r + 1) * count,
+                  FixedGroupValue(count, shape.lo, shape.hi));
+      } else {
+        shape.Map(parameters[e.first_block] + (first_ + r) * t, &w[r * count], &dw[r * count * t]);
+      }
+    }
+    p[k].setZero();
+    for (int j = 0; j < count; ++j) {
+      const int leader = e.leader_locals[j];
+      Eigen::Vector3d beta = Eigen::Vector3d::Zero();  // beta_j^(l), l = 0..2
+      for (int r = 0; r < deg1; ++r) beta += basis_.col(r) * w[r * count + j];
+      for (int m = 0; m < 3; ++m) {
+        for (int l = 0; l <= m; ++l) {
+          const double c = kBinomial[m][l];
+          p[k].col(m) += c * beta[l] * p[leader].col(m - l);
+          if (!want) continue;
+          dp[3 * k + m] += (c * beta[l]) * dp[3 * leader + m - l];
+          if (e.fixed) continue;
+          for (int r = 0; r < deg1; ++r) {
+            for (int q = 0; q < t; ++q) {
+              const double slope = c * basis_(l, r) * dw[(r * count + j) * t + q];
+              if (slope != 0.0) dp[3 * k + m].col(col0[k] + r * t + q) += slope * p[leader].col(m - l);
+            }
+          }
+        }
+      }
+    }
+  }
+  double gradient[18];
+  Hinges(term_, p[out].col(1), p[out].col(2), residuals, gradient);
+  for (int q = 0; q < 3; ++q) residuals[q] *= scale_;
+  if (!want) return true;
+  const Eigen::Map<const Eigen::Matrix<double, 3, 6, Eigen::RowMajor>> g(gradient);
+  const Eigen::Matrix<double, 3, Eigen::Dynamic> local =
+      scale_ * (g.leftCols<3>() * dp[3 * out + 1] + g.rightCols<3>() * dp[3 * out + 2]);
+  for (size_t k = 0; k < entries.size(); ++k) {
+    const SupportEntry& e = entries[k];
+    if (e.kind == SupportEntry::kCore || e.fixed) continue;
+    double* jac = jacobians[e.first_block];
+    if (jac == nullptr) continue;
+    const int t = ShapeOf(team_, e).tangent();
+    const int cols = n_ * t;
+    std::fill(jac, jac + 3 * cols, 0.0);
+    for (int q = 0; q < 3; ++q) {
+      for (int c = 0; c < deg1 * t; ++c) jac[q * cols + first_ * t + c] = local(q, col0[k] + c);
+    }
+    ZeroHeld(active_, offsets_[e.first_block], parameters[e.first_block], 3, cols, jac);
   }
   return true;
 }

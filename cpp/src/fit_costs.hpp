@@ -39,6 +39,9 @@ struct GroupShape {
   void Map(const double* u, double* w, double* jacobian) const;
 };
 
+// The shape of a support entry's weight (its alpha, or its group of betas).
+GroupShape ShapeOf(const Team& team, const SupportEntry& e);
+
 // What a functional cost makes of its output o = sum_i w_i p_i(t) (metres):
 // its residuals and their gradients in o.
 class OutputMap {
@@ -88,14 +91,45 @@ class FunctionalCost final : public ceres::CostFunction {
                 double** jacobians) const override;
 
  private:
-  GroupShape Shape(const SupportEntry& e) const;
-
   const Team& team_;
   std::shared_ptr<const Support> support_;
   int n_, first_;
   Eigen::VectorXd basis_;
   Eigen::Vector3d d_;
   std::shared_ptr<const OutputMap> map_;
+  double scale_;
+  std::vector<int> offsets_;
+  const ActiveSet* active_;
+};
+
+// The three hinges of a FeasibilityTerm (fit.hpp) on one agent at one time.
+// Parameter blocks as FunctionalCost's (one per non-fixed support entry of
+// the agent, all n control points). The agent's velocity and acceleration
+// and their Jacobians come by forward mode through its ancestors (Leibniz'
+// rule, deformation.hpp) on the degree + 1 control points active at t.
+class FeasibilityCost final : public ceres::CostFunction {
+ public:
+  // basis: (3, degree + 1), the active B-spline values and their first two
+  // derivatives at t; path: (3, 3), d, d', d'' at t.
+  FeasibilityCost(const Team& team, std::shared_ptr<const Support> support, int num_control_points,
+                  int first, Eigen::MatrixXd basis, Eigen::Matrix3d path,
+                  const FeasibilityTerm& term, double scale, std::vector<int> offsets,
+                  const ActiveSet* active);
+  bool Evaluate(double const* const* parameters, double* residuals,
+                double** jacobians) const override;
+
+  // The hinges (3) and their gradients (3 x 6, row-major: d/dv, then d/da)
+  // at an agent's velocity v and acceleration a.
+  static void Hinges(const FeasibilityTerm& term, const Eigen::Vector3d& v, const Eigen::Vector3d& a,
+                     double* residuals, double* gradient);
+
+ private:
+  const Team& team_;
+  std::shared_ptr<const Support> support_;
+  int n_, first_;
+  Eigen::MatrixXd basis_;
+  Eigen::Matrix3d path_;
+  const FeasibilityTerm& term_;  // owned by the FitOptions, which outlive the fit
   double scale_;
   std::vector<int> offsets_;
   const ActiveSet* active_;

@@ -419,6 +419,124 @@ TEST_F(PaperFit, FunctionalCostJacobianMatchesFiniteDifferences) {
   }
 }
 
+// The fit's coordinates u of every parameter block of `support`, from the
+// weights x.
+std::vector<Eigen::VectorXd> SupportBlocks(const Deformation& deformation,
+                                           const internal::Support& support,
+                                           const Eigen::VectorXd& x) {
+  const int n = deformation.basis().num_control_points();
+  std::vector<Eigen::VectorXd> blocks;
+  for (const auto& e : support.entries()) {
+    if (e.kind == internal::SupportEntry::kCore || e.fixed) continue;
+    if (e.kind == internal::SupportEntry::kBoundary) {
+      blocks.push_back(x.segment(deformation.alpha_offset(e.slot), n));
+    } else {
+      const Agent& a = deformation.team().agent(e.agent);
+      const int m = static_cast<int>(a.leaders.size());
+      Eigen::VectorXd u(n * (m - 1));
+      for (int c = 0; c < n; ++c) {
+        internal::SFromGroup(&x[deformation.beta_group(e.agent, c)], m, a.beta_min, a.beta_max,
+                             &u[c * (m - 1)]);
+      }
+      blocks.push_back(u);
+    }
+  }
+  return blocks;
+}
+
+TEST_F(PaperFit, FeasibilityCostJacobianMatchesFiniteDifferences) {
+  // Limits tight enough that all three hinges are active on the paper's
+  // 60 s lap (|v| up to 10.5 m/s, 2 degrees of tilt, thrust below weight),
+  // with linear and quadratic drag, for a boundary leader (index 1), a
+  // layer-2 follower of 2 leaders (4) and agent 9 (8, led by 5 and 2), at
+  // two times.
+  const Eigen::VectorXd x = RandomFeasibleParameters(deformation_, 8);
+  const BSplineBasis& basis = deformation_.basis();
+  FeasibilityTerm term;
+  term.tilt_max_rad = 2.0 * M_PI / 180.0;
+  term.thrust_max_n = 5.0;
+  term.speed_max_mps = 1.0;
+  term.mass_kg = 1.0;
+  term.drag_linear = Eigen::Vector3d(1.0, 0.8, 1.2);
+  term.drag_quadratic = Eigen::Vector3d(0.02, 0.03, 0.01);
+  for (const int agent : {1, 4, 8}) {
+    for (const double t : {21.3, 47.9}) {
+      Eigen::MatrixXd local(3, basis.degree() + 1);
+      const int first = basis.Evaluate(t, 2, local);
+      Eigen::Matrix3d path;
+      path_->Evaluate(t, 2, path);
+      auto support = std::make_shared<const internal::Support>(
+          *team_, std::vector<std::pair<int, double>>{{agent, 1.0}});
+      internal::FeasibilityCost cost(*team_, support, 16, first, local, path, term, 0.7,
+                                     std::vector<int>(support->num_blocks(), 0), nullptr);
+      std::vector<Eigen::VectorXd> blocks = SupportBlocks(deformation_, *support, x);
+      ASSERT_EQ(static_cast<int>(blocks.size()), support->num_blocks());
+      std::vector<const double*> pointers;
+      for (auto& b : blocks) pointers.push_back(b.data());
+      std::vector<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> jac;
+      for (auto& b : blocks) jac.emplace_back(3, b.size());
+      std::vector<double*> jac_pointers;
+      for (auto& j : jac) jac_pointers.push_back(j.data());
+      Eigen::Vector3d r0;
+      ASSERT_TRUE(cost.Evaluate(pointers.data(), r0.data(), jac_pointers.data()));
+      // The residuals are the hinges of the agent's own velocity and
+      // acceleration, as Deformation::Evaluate gives them.
+      std::vector<Eigen::Matrix3Xd> p;
+      deformation_.Evaluate(x, t, 2, &p);
+      Eigen::Vector3d want;
+      double gradient[18];
+      internal::FeasibilityCost::Hinges(term, p[1].col(agent), p[2].col(agent), want.data(), gradient);
+      EXPECT_LT((r0 - 0.7 * want).norm(), 1e-12 * want.norm());
+      EXPECT_GT(r0.minCoeff(), 0.0) << "agent " << agent + 1 << " t " << t;  // all three active
+      const double h = 1e-6;
+      double worst = 0, largest = 0;
+      for (size_t b = 0; b < blocks.size(); ++b) {
+        for (Eigen::Index j = 0; j < blocks[b].size(); ++j) {
+          Eigen::Vector3d plus, minus;
+          blocks[b][j] += h;
+          cost.Evaluate(pointers.data(), plus.data(), nullptr);
+          blocks[b][j] -= 2 * h;
+          cost.Evaluate(pointers.data(), minus.data(), nullptr);
+          blocks[b][j] += h;
+          const Eigen::Vector3d fd = (plus - minus) / (2 * h);
+          worst = std::max(worst, (fd - jac[b].col(j)).lpNorm<Eigen::Infinity>());
+          largest = std::max(largest, jac[b].col(j).lpNorm<Eigen::Infinity>());
+        }
+      }
+      EXPECT_GT(largest, 0.01) << "agent " << agent + 1;
+      EXPECT_LT(worst, 1e-6 * largest) << "agent " << agent + 1 << " t " << t;
+    }
+  }
+}
+
+TEST(FeasibilityHinges, TiltHingeIsPositiveExactlyBeyondTheTiltLimit) {
+  // No drag, v = 0: f = a + g e3; the hinge is positive iff the angle of f
+  // from e3 exceeds the limit. Thrust and speed hinges likewise.
+  FeasibilityTerm term;
+  term.tilt_max_rad = 0.6;
+  term.thrust_max_n = 15.0;
+  term.mass_kg = 1.2;
+  term.speed_max_mps = 3.0;
+  std::mt19937 rng(3);
+  std::normal_distribution<double> normal(0.0, 8.0);
+  int beyond = 0;
+  for (int k = 0; k < 2000; ++k) {
+    const Eigen::Vector3d a(normal(rng), normal(rng), normal(rng));
+    const Eigen::Vector3d v(normal(rng) / 4, normal(rng) / 4, normal(rng) / 4);
+    Eigen::Vector3d r;
+    double gradient[18];
+    internal::FeasibilityCost::Hinges(term, v, a, r.data(), gradient);
+    const Eigen::Vector3d f = a + Eigen::Vector3d(0, 0, term.gravity_mps2);
+    const double angle = std::acos(f.z() / f.norm());
+    ASSERT_EQ(r[0] > 0, angle > term.tilt_max_rad) << "angle " << angle;
+    ASSERT_NEAR(r[1], std::max(0.0, f.norm() - term.thrust_max_n / term.mass_kg), 1e-12);
+    ASSERT_NEAR(r[2], std::max(0.0, v.norm() - term.speed_max_mps), 1e-12);
+    beyond += r[0] > 0;
+  }
+  EXPECT_GT(beyond, 100);
+  EXPECT_LT(beyond, 1900);
+}
+
 TEST(FitCoordinates, EveryBoxPointGivesFeasibleWeightsAndTheMapInverts) {
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> unit(0.0, 1.0);

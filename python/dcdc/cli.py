@@ -206,6 +206,22 @@ def cmd_plan(args: argparse.Namespace) -> int:
           f"{args.start})...", file=sys.stderr)
     from .bounds import PlanNotCertified
 
+    if args.feasible == "penalty":
+        if args.method != "ceres":
+            raise UsageError("--feasible penalty is a term of the ceres fit; --method sgd has none")
+        from .feasibility import penalty_term, with_penalty
+
+        scenario = with_penalty(scenario)
+        fit = scenario.fit
+        print(f"  with the '{scenario.profile().name}' profile's limits as a penalty (weight "
+              f"{fit['feasibility_weight']:g}, margin {fit['feasibility_margin']:g}, every "
+              f"{fit['feasibility_dt']:g} s)", file=sys.stderr)
+        _, skipped = penalty_term(scenario, fit["feasibility_weight"], fit["feasibility_margin"],
+                                  fit["feasibility_dt"])
+        if skipped > 0:
+            print(f"  the path itself (the core leader's d(t)) is beyond the limits at {skipped:.0%} "
+                  f"of the times: no weights can help there, the penalty leaves them out, and "
+                  f"retiming (the fallback) takes care of them", file=sys.stderr)
     try:
         plan = fit_plan(scenario, method=args.method, start=args.start, seed=args.seed,
                         epochs=args.epochs, learning_rate=args.lr,
@@ -214,18 +230,24 @@ def cmd_plan(args: argparse.Namespace) -> int:
         print(f"dcdc plan: {error}; no plan written", file=sys.stderr)
         return EXIT_NOT_CERTIFIED
     if args.feasible:
-        from .feasibility import feasible_factor
+        from .feasibility import beyond_lines, feasibility, feasible_factor
         from .retime import retime
 
+        name = plan.scenario.profile().name
+        if args.feasible == "penalty":
+            report = feasibility(plan)
+            if report["feasible"]:
+                print(f"  the fitted plan is within the '{name}' profile's limits", file=sys.stderr)
+            else:
+                print("\n".join(beyond_lines(plan, report)), file=sys.stderr)
         factor = feasible_factor(plan)
         if factor is None:
-            print(f"dcdc plan: beyond the '{plan.scenario.profile().name}' profile's limits even "
-                  f"retimed x64; no plan written", file=sys.stderr)
+            print(f"dcdc plan: beyond the '{name}' profile's limits even retimed x64; no plan written",
+                  file=sys.stderr)
             return EXIT_NOT_CERTIFIED
         if factor != 1.0:
             print(f"retimed x{factor:g} ({plan.tf - plan.t0:g} s -> {(plan.tf - plan.t0) * factor:.1f} s) "
-                  f"to keep within the '{plan.scenario.profile().name}' profile's limits",
-                  file=sys.stderr)
+                  f"to keep within the '{name}' profile's limits", file=sys.stderr)
             plan = retime(plan, factor)
     if args.duration is not None:
         from .retime import factor_for_duration, retime
@@ -891,9 +913,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="SECONDS",
                    help="retime the fitted plan to last this long (the same geometry, slower or "
                         "faster; dcdc retime)")
-    p.add_argument("--feasible", action="store_true",
-                   help="keep within the vehicle profile's tilt, thrust and speed limits: retime "
-                        "the fitted plan by the smallest factor that does (exit 1 if none up to x64)")
+    p.add_argument("--feasible", nargs="?", const="retime", choices=["retime", "penalty"],
+                   default=None,
+                   help="keep within the vehicle profile's tilt, thrust and speed limits: 'retime' "
+                        "(the default) retimes the fitted plan by the smallest factor that does; "
+                        "'penalty' fits with the limits' penalty on the weights ([fit] "
+                        "feasibility_weight, 100 if unset), so followers keep within them where "
+                        "the leaders allow, and retimes what is still beyond (exit 1 if nothing "
+                        "up to x64 does)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(run=cmd_plan)
 

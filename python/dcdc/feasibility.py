@@ -32,6 +32,20 @@ def _drag_acceleration(vehicle: Profile, v: np.ndarray) -> np.ndarray:
     return -(d1 * v + d2 * np.abs(v) * v) / q.mass_kg
 
 
+# The limits that make a plan infeasible (the acceleration limit only advises).
+_HARD = ("tilt_deg", "thrust_n", "speed_mps")
+
+
+def _needs(vehicle: Profile, v: np.ndarray, a: np.ndarray) -> dict[str, np.ndarray]:
+    """Tilt (deg), thrust (N) and speed (m/s) that flying velocities v and
+    accelerations a (..., 3) need from the profile's body with its drag."""
+    f = a - _drag_acceleration(vehicle, v)
+    f[..., 2] += vehicle.quad.gravity
+    fn = np.linalg.norm(f, axis=-1)
+    return {"tilt_deg": np.degrees(np.arccos(np.clip(f[..., 2] / np.maximum(fn, 1e-12), -1, 1))),
+            "thrust_n": vehicle.quad.mass_kg * fn, "speed_mps": np.linalg.norm(v, axis=-1)}
+
+
 def limits(vehicle: Profile) -> dict[str, float | None]:
     """The profile's limits (None where it has none)."""
     speed = acc = None
@@ -53,7 +67,6 @@ def feasibility(plan: Plan, vehicle: Profile | None = None, samples_per_s: float
     n = ids.size
     count = int(min(max_samples, max(101, math.ceil((plan.tf - plan.t0) * samples_per_s) + 1)))
     grid = np.linspace(plan.t0, plan.tf, count)
-    g = vehicle.quad.gravity
     names = ("speed_mps", "acceleration_mps2", "jerk_mps3", "tilt_deg", "thrust_n")
     peak = {k: np.zeros(n) for k in names}
     when = {k: np.zeros(n) for k in names}
@@ -61,14 +74,8 @@ def feasibility(plan: Plan, vehicle: Profile | None = None, samples_per_s: float
     for c in range(0, count, step):
         t = grid[c:c + step]
         v, a, j = (plan.derivative(t, k) for k in (1, 2, 3))
-        f = a - _drag_acceleration(vehicle, v)
-        f[..., 2] += g
-        fn = np.linalg.norm(f, axis=2)
-        values = {"speed_mps": np.linalg.norm(v, axis=2),
-                  "acceleration_mps2": np.linalg.norm(a[..., :2], axis=2),
-                  "jerk_mps3": np.linalg.norm(j, axis=2),
-                  "tilt_deg": np.degrees(np.arccos(np.clip(f[..., 2] / np.maximum(fn, 1e-12), -1, 1))),
-                  "thrust_n": vehicle.quad.mass_kg * fn}
+        values = {**_needs(vehicle, v, a), "acceleration_mps2": np.linalg.norm(a[..., :2], axis=2),
+                  "jerk_mps3": np.linalg.norm(j, axis=2)}
         for k, x in values.items():
             i = np.argmax(x, axis=0)
             m = x[i, np.arange(n)]
@@ -91,6 +98,103 @@ def feasibility(plan: Plan, vehicle: Profile | None = None, samples_per_s: float
     return {"profile": vehicle.name, "samples": count, "limits": lim, "peak": overall,
             "feasible": not any(not v["advisory"] for v in violations), "violations": violations,
             "agents": [{"id": int(ids[i]), **{k: float(peak[k][i]) for k in names}} for i in range(n)]}
+
+
+def penalty_term(scenario, weight: float, margin: float = 0.02, dt_s: float = 0.25,
+                 vehicle: Profile | None = None):
+    """The fit's vehicle-limit penalty (dcdc._core.FeasibilityTerm, see
+    cpp/include/dcdc/fit.hpp) for the scenario's profile: the hinges of the
+    tilt, thrust and speed each agent needs beyond the profile's limits (the
+    ones :func:`feasibility` checks), each limit lowered by the fraction
+    `margin` so that the fitted plan is within it with room to spare,
+    sampled every `dt_s` seconds for every agent but the core leader (who
+    flies d(t) whatever the weights), at the times when the path d(t) itself
+    is within the lowered limits: where it is not, the core leader is beyond
+    whatever the weights, and the hinges of the agents around it would bend
+    the whole team for nothing (only retiming helps there). Returns the term
+    and the fraction of the samples left out for that reason."""
+    from . import _core
+
+    vehicle = vehicle or scenario.profile()
+    lim = limits(vehicle)
+    term = _core.FeasibilityTerm()
+    keep = 1.0 - margin
+    lowered = {k: (lim[k] * keep if lim[k] is not None else math.inf) for k in _HARD}
+    if lim["tilt_deg"] is not None:
+        term.tilt_max_rad = math.radians(lowered["tilt_deg"])
+    term.thrust_max_n = lowered["thrust_n"]
+    term.speed_max_mps = lowered["speed_mps"] if lim["speed_mps"] is not None else 0.0
+    q = vehicle.quad
+    term.mass_kg, term.gravity_mps2 = q.mass_kg, q.gravity
+    term.drag_linear = np.asarray(q.drag_linear, dtype=float)
+    term.drag_quadratic = np.asarray(q.drag_quadratic, dtype=float)
+    grid = np.append(np.arange(scenario.t0, scenario.tf, dt_s), scenario.tf)
+    path = [np.asarray(scenario.path.evaluate(grid, k)).reshape(len(grid), 3) for k in (1, 2)]
+    needs = _needs(vehicle, *path)
+    within = np.all([needs[k] <= lowered[k] for k in _HARD], axis=0)
+    times = grid[within]
+    core = scenario.team.core_leader - 1
+    agents = [i for i in range(scenario.team.size) if i != core]
+    term.agents = np.repeat(agents, times.size).tolist()
+    term.times = np.tile(times, len(agents)).tolist()
+    term.weight = weight
+    term.dt_s = dt_s
+    return term, 1.0 - times.size / grid.size
+
+
+# The penalty's weight when `dcdc plan --feasible penalty` is asked for
+# and the scenario sets none ([fit] feasibility_weight).
+DEFAULT_PENALTY_WEIGHT = 100.0
+
+
+def with_penalty(scenario, weight: float | None = None):
+    """The scenario with the vehicle-limit penalty on: [fit]
+    feasibility_weight = `weight`, or the scenario's own if set, else
+    DEFAULT_PENALTY_WEIGHT."""
+    import tomllib
+
+    from .scenario import scenario_from_data
+
+    data = tomllib.loads(scenario.to_toml())  # the file's form (targets as written)
+    fit = data.setdefault("fit", {})
+    if weight is not None:
+        fit["feasibility_weight"] = float(weight)
+    elif not fit.get("feasibility_weight"):
+        fit["feasibility_weight"] = DEFAULT_PENALTY_WEIGHT
+    return scenario_from_data(data, f"{scenario.source} (with the vehicle-limit penalty)")
+
+
+def beyond_lines(plan: Plan, report: dict[str, Any]) -> list[str]:
+    """What is still beyond the limits after a fit with the penalty, and
+    whose: the leaders' (which the penalty cannot or may not bend: the core
+    leader flies d(t) whatever the weights) or the followers'."""
+    team = plan.scenario.team
+    leaders = set(team.boundary_leaders) | {team.core_leader}
+    lim = report["limits"]
+    over = {}
+    for agent in report["agents"]:
+        quantities = [k for k in _HARD if lim.get(k) is not None and agent[k] > lim[k]]
+        if quantities:
+            over[agent["id"]] = quantities
+    lead = sorted(i for i in over if i in leaders)
+    rest = sorted(i for i in over if i not in leaders)
+    units = {"tilt_deg": "deg", "thrust_n": "N", "speed_mps": "m/s"}
+    lines = [f"  still beyond the '{report['profile']}' profile's limits after the penalty:"]
+    for k in _HARD:
+        p = report["peak"][k]
+        if lim.get(k) is not None and p["value"] > lim[k]:
+            lines.append(f"    {k.split('_')[0]} {p['value']:.2f} {units[k]} (limit {lim[k]:g}), agent "
+                         f"{p['agent']} at t = {p['time_s']:.1f} s")
+    if lead:
+        core = " (the core leader flies d(t) whatever the weights)" if team.core_leader in lead else ""
+        lines.append(f"    leaders beyond: {', '.join(map(str, lead))}{core}: the path itself is too "
+                     f"fast for the profile; retiming (the fallback)")
+    if rest and lead:
+        lines.append(f"    followers beyond with them: {', '.join(map(str, rest))}")
+    elif rest:
+        lines.append(f"    followers beyond: {', '.join(map(str, rest))}: the penalty's weight or "
+                     f"margin was not enough; retiming (the fallback)")
+    return lines
 
 
 def feasibility_lines(report: dict[str, Any]) -> list[str]:

@@ -124,7 +124,10 @@ _SCHEMA: dict[str, dict[str, _Key]] = {
             "linear_solver": _STR, "targets": _TABLES,
             "obstacle_weight": _Key("float", **_WEIGHT),
             "obstacle_buffer": _Key("float", **_DISTANCE),
-            "obstacle_dt": _Key("float", 0.0, 10.0, "s", low_open=True)},
+            "obstacle_dt": _Key("float", 0.0, 10.0, "s", low_open=True),
+            "feasibility_weight": _Key("float", **_WEIGHT),
+            "feasibility_margin": _Key("float", 0.0, 0.5),
+            "feasibility_dt": _Key("float", 0.0, 10.0, "s", low_open=True)},
     # [[obstacles]] (dcdc.obstacles): boxes, convex polytopes, walls with windows.
     "obstacles": {"type": _STR, "name": _STR, "min": _Key("vec3", **_POSITION),
                   "max": _Key("vec3", **_POSITION), "vertices": _Key("vec3s", **_POSITION),
@@ -164,6 +167,12 @@ FIT_DEFAULTS = {"paper_loss": 1.0, "samples": 0, "smoothness": 1e-3, "smoothness
 # obstacles or a geofence: its weight, the clearance it asks beyond delta +
 # epsilon (m), and its time step (s).
 OBSTACLE_FIT_DEFAULTS = {"obstacle_weight": 100.0, "obstacle_buffer": 0.25, "obstacle_dt": 0.1}
+
+# [fit] keys of the vehicle-limit penalty (dcdc.feasibility.penalty_term),
+# written only when its weight is set: the weight (0: off), the fraction of
+# each limit it keeps clear, and its time step (s).
+FEASIBILITY_FIT_DEFAULTS = {"feasibility_weight": 0.0, "feasibility_margin": 0.02,
+                            "feasibility_dt": 0.25}
 
 _REQUIRED = {
     "obstacles": ["type"],
@@ -269,6 +278,12 @@ class Scenario:
         options.targets = targets
         if self.obstacles or self.geofence is not None:
             options.clearance = self.clearance_terms()
+        limits = {**FEASIBILITY_FIT_DEFAULTS, **(self.fit or {})}
+        if limits["feasibility_weight"] > 0:
+            from .feasibility import penalty_term
+
+            options.feasibility, _ = penalty_term(self, limits["feasibility_weight"],
+                                                  limits["feasibility_margin"], limits["feasibility_dt"])
         return options
 
     def clearance_terms(self, start: np.ndarray | None = None) -> list:
@@ -529,6 +544,9 @@ class _Loader:
         if not obstacles_data and geofence_data is None:
             for key in OBSTACLE_FIT_DEFAULTS:
                 fit_data.pop(key, None)
+        if fit_data["feasibility_weight"] == 0:
+            for key in FEASIBILITY_FIT_DEFAULTS:
+                fit_data.pop(key, None)
 
         normalised = {
             "name": name or default_name,
@@ -786,7 +804,7 @@ class _Loader:
         table = self.take(data, "fit", "", "", default={})
         self.check_keys(table, "fit", "fit")
         out: dict[str, Any] = {}
-        for key, default in {**FIT_DEFAULTS, **OBSTACLE_FIT_DEFAULTS}.items():
+        for key, default in {**FIT_DEFAULTS, **OBSTACLE_FIT_DEFAULTS, **FEASIBILITY_FIT_DEFAULTS}.items():
             out[key] = self.take(table, key, "fit", "fit", default=default)
         if out["smoothness"] > 0 and out["smoothness_order"] >= control_points:
             self.fail(f"fit.smoothness_order = {out['smoothness_order']} needs more than that many "
@@ -946,7 +964,7 @@ def dump_toml(data: dict[str, Any]) -> str:
     fit = data.get("fit")
     if fit:
         out += ["", "[fit]"]
-        for key in [*FIT_DEFAULTS, *OBSTACLE_FIT_DEFAULTS]:
+        for key in [*FIT_DEFAULTS, *OBSTACLE_FIT_DEFAULTS, *FEASIBILITY_FIT_DEFAULTS]:
             if key in fit:
                 out.append(f"{key} = {_value(fit[key])}")
         for target in fit["targets"]:

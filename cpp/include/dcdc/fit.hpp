@@ -46,6 +46,10 @@
 //               obstacles (c the distance bound O1 of obstacles.hpp) and
 //               keep-in regions (c the depth O2) at sampled agents and times
 //               (a squared hinge: zero while the agent keeps its margin);
+//   feasibility w * sum over samples of dt |hinges of the vehicle's limits|^2
+//               at sampled agents and times: the tilt, thrust and speed each
+//               agent's desired motion needs beyond a vehicle profile's
+//               limits (FeasibilityTerm below; zero while within them);
 //   reference   w * sum over all control points of (W - W_ref)^2, the pull
 //               toward the reference weights (alpha_ref = 1 clamped) that makes
 //               the otherwise under-determined problem well posed.
@@ -103,6 +107,40 @@ struct ClearanceTerm {
   double dt_s = 1.0;            // the time each sample stands for
 };
 
+// A penalty that keeps agents' desired motion within a vehicle's limits
+// (docs/guide.md, "Keeping within the vehicle's limits"). At each sample
+// (agent index agents[k], time times[k] s), with v = p_i'(t) and a =
+// p_i''(t) of that agent's desired position, the specific force the vehicle
+// must produce (thrust per unit mass, with the body level and still air,
+// as dcdc.feasibility reports it):
+//   f = a + g e3 + (D1 v + D2 |v| v) / m        (m/s^2; |v| v per axis)
+// and three residuals, each sqrt(weight dt_s) times a hinge:
+//   tilt    max(0, |f_xy| - tan(tilt_max_rad) f_z)      m/s^2
+//   thrust  max(0, |f| - thrust_max_n / m)               m/s^2
+//   speed   max(0, |v| - speed_max_mps)                  m/s (1 m/s counts as 1 m/s^2)
+// The tilt hinge is positive exactly when angle(f, e3) > tilt_max (or f
+// points down), so its zero set is the tilt limit itself, not a surrogate;
+// it is convex in f (a second-order cone), and f is affine in (a, v) for
+// linear drag. A hinge, not a constraint: a finite weight trades the excess
+// against the other terms, and the limits given here should carry a margin
+// (dcdc.scenario uses [fit] feasibility_margin); dcdc.feasibility, not the
+// penalty, says whether the result is within the limits. The core leader,
+// which flies d(t) whatever the weights, cannot be helped: sample only
+// agents with weights upstream (Fit skips samples that depend on none).
+struct FeasibilityTerm {
+  double tilt_max_rad = 1.5707963267948966;  // in (0, pi/2]; pi/2: no tilt limit
+  double thrust_max_n = 0.0;        // collective thrust limit; 0 or infinity: none
+  double speed_max_mps = 0.0;       // speed limit on |v|; 0 or infinity: none
+  double mass_kg = 1.0;
+  double gravity_mps2 = 9.81;
+  Eigen::Vector3d drag_linear = Eigen::Vector3d::Zero();     // D1, N s/m per axis
+  Eigen::Vector3d drag_quadratic = Eigen::Vector3d::Zero();  // D2, N s^2/m^2 per axis
+  std::vector<int> agents;      // agent index (id - 1) of each sample
+  std::vector<double> times;    // seconds, within the plan's interval
+  double weight = 0.0;          // 0: off
+  double dt_s = 1.0;            // the time each sample stands for
+};
+
 // The largest weight of any objective term. The objective is a sum of
 // squared residuals, each scaled by sqrt(weight) (and the smoothness term by
 // h^-m as well): a weight near the double range overflows to infinity and
@@ -118,6 +156,7 @@ struct FitOptions {
   int report_samples = 601;         // grid of the reported paper loss (the paper's 601)
   std::vector<ShapeTarget> targets; // shape targets
   std::vector<ClearanceTerm> clearance;  // obstacles and keep-in regions
+  FeasibilityTerm feasibility;           // the vehicle's limits (weight 0: off)
   double smoothness_weight = 1e-3;  // weight of the derivative penalty
   int smoothness_order = 2;         // m, 1..4, below the number of control points
   double reference_weight = 1e-3;   // weight of the pull toward reference weights
@@ -140,7 +179,8 @@ struct FitOptions {
 };
 
 struct TermCost {
-  std::string name;     // "paper_loss", "targets", "clearance", "smoothness", "reference"
+  std::string name;     // "paper_loss", "targets", "clearance", "feasibility",
+                        // "smoothness", "reference"
   double weight = 0.0;
   double before = 0.0;  // weighted term value at the initial weights
   double after = 0.0;   // ... at the result

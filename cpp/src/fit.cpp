@@ -232,6 +232,19 @@ Eigen::VectorXd UniformTimes(double a, double b, int samples) {
   return Eigen::VectorXd::LinSpaced(samples, a, b);
 }
 
+// The parameter blocks a cost on `support` depends on (one per non-fixed
+// weight, in support order) and where each starts in u.
+void SupportBlocks(const Support& support, const Coordinates& coords, Eigen::VectorXd& u,
+                   std::vector<int>* offsets, std::vector<double*>* blocks) {
+  for (const auto& e : support.entries()) {
+    if (e.kind == internal::SupportEntry::kCore || e.fixed) continue;
+    const int k = e.kind == internal::SupportEntry::kBoundary ? coords.alpha[e.slot]
+                                                              : coords.group[e.agent];
+    offsets->push_back(k);
+    blocks->push_back(&u[k]);
+  }
+}
+
 void AddFunctionalTerm(const Deformation& deformation, const Coordinates& coords,
                        Eigen::VectorXd& u, const internal::ActiveSet* active,
                        std::shared_ptr<const Support> support, double t,
@@ -243,13 +256,7 @@ void AddFunctionalTerm(const Deformation& deformation, const Coordinates& coords
   const Eigen::Vector3d d = deformation.path().Position(t);
   std::vector<int> offsets;
   std::vector<double*> blocks;
-  for (const auto& e : support->entries()) {
-    if (e.kind == internal::SupportEntry::kCore || e.fixed) continue;
-    const int k = e.kind == internal::SupportEntry::kBoundary ? coords.alpha[e.slot]
-                                                              : coords.group[e.agent];
-    offsets.push_back(k);
-    blocks.push_back(&u[k]);
-  }
+  SupportBlocks(*support, coords, u, &offsets, &blocks);
   if (blocks.empty()) return;  // every weight it depends on is fixed
   auto* cost = new FunctionalCost(deformation.team(), support, coords.n, first,
                                   local.row(0).transpose(), d, std::move(map), scale,
@@ -367,13 +374,7 @@ Assembled Assemble(const Deformation& deformation, const FitOptions& options,
       deformation.path().Evaluate(t, 2, path);
       std::vector<int> offsets;
       std::vector<double*> blocks;
-      for (const auto& e : support->entries()) {
-        if (e.kind == internal::SupportEntry::kCore || e.fixed) continue;
-        const int start = e.kind == internal::SupportEntry::kBoundary ? coords.alpha[e.slot]
-                                                                      : coords.group[e.agent];
-        offsets.push_back(start);
-        blocks.push_back(&u[start]);
-      }
+      SupportBlocks(*support, coords, u, &offsets, &blocks);
       auto* cost = new internal::FeasibilityCost(team, support, coords.n, first, local, path,
                                                  feasibility, scale, std::move(offsets), active);
       ids.push_back(problem.AddResidualBlock(cost, nullptr, blocks));
@@ -508,6 +509,26 @@ std::string FitOptions::IsValid(const Deformation& deformation) const {
     }
     if (!t.axes[0] && !t.axes[1] && !t.axes[2]) s << name << ": no axes selected; ";
   }
+  // A penalty's samples: one agent and one time each, within the team and the plan.
+  const auto samples_ok = [&](const std::string& name, const std::vector<int>& sample_agents,
+                              const std::vector<double>& times) {
+    if (sample_agents.size() != times.size()) {
+      s << name << ": " << sample_agents.size() << " agents for " << times.size() << " times; ";
+    }
+    for (int i : sample_agents) {
+      if (i < 0 || i >= agents) {
+        s << name << ": agent " << i + 1 << " is not in the team; ";
+        break;
+      }
+    }
+    for (double t : times) {
+      if (!(t >= deformation.t0() && t <= deformation.tf())) {
+        s << name << ": time " << t << " s is outside [" << deformation.t0() << ", "
+          << deformation.tf() << "] s; ";
+        break;
+      }
+    }
+  };
   for (size_t k = 0; k < clearance.size(); ++k) {
     const ClearanceTerm& c = clearance[k];
     const std::string name = "clearance term " + std::to_string(k + 1);
@@ -517,22 +538,7 @@ std::string FitOptions::IsValid(const Deformation& deformation) const {
       const std::string problem = c.pieces[j].IsValid();
       if (!problem.empty()) s << name << ": piece " << j << ": " << problem << "; ";
     }
-    if (c.agents.size() != c.times.size()) {
-      s << name << ": " << c.agents.size() << " agents for " << c.times.size() << " times; ";
-    }
-    for (int i : c.agents) {
-      if (i < 0 || i >= agents) {
-        s << name << ": agent " << i + 1 << " is not in the team; ";
-        break;
-      }
-    }
-    for (double t : c.times) {
-      if (!(t >= deformation.t0() && t <= deformation.tf())) {
-        s << name << ": time " << t << " s is outside [" << deformation.t0() << ", "
-          << deformation.tf() << "] s; ";
-        break;
-      }
-    }
+    samples_ok(name, c.agents, c.times);
     if (!Finite(c.margin_m) || c.margin_m < 0) s << name << ": margin = " << c.margin_m << " m; ";
     if (!Finite(c.dt_s) || c.dt_s <= 0) s << name << ": dt = " << c.dt_s << " s must be > 0; ";
     if (!c.gate_normal.allFinite() || !Finite(c.gate_offset_m) || !Finite(c.gate_half_m) ||
@@ -559,22 +565,7 @@ std::string FitOptions::IsValid(const Deformation& deformation) const {
         s << name << ": drag coefficients must be finite and >= 0; ";
       }
       if (!Finite(f.dt_s) || f.dt_s <= 0) s << name << ": dt = " << f.dt_s << " s must be > 0; ";
-      if (f.agents.size() != f.times.size()) {
-        s << name << ": " << f.agents.size() << " agents for " << f.times.size() << " times; ";
-      }
-      for (int i : f.agents) {
-        if (i < 0 || i >= agents) {
-          s << name << ": agent " << i + 1 << " is not in the team; ";
-          break;
-        }
-      }
-      for (double t : f.times) {
-        if (!(t >= deformation.t0() && t <= deformation.tf())) {
-          s << name << ": time " << t << " s is outside [" << deformation.t0() << ", "
-            << deformation.tf() << "] s; ";
-          break;
-        }
-      }
+      samples_ok(name, f.agents, f.times);
     }
   }
   if (!any) s << "every objective term has weight zero: nothing to fit; ";

@@ -332,6 +332,66 @@ TEST_F(PaperFit, LowRankStepReachesTheDenseOptimum) {
   EXPECT_LE(lowrank.max_constraint_violation, 1e-12);
 }
 
+// The fit's coordinates u of every parameter block of `support`, from the
+// weights x.
+std::vector<Eigen::VectorXd> SupportBlocks(const Deformation& deformation,
+                                           const internal::Support& support,
+                                           const Eigen::VectorXd& x) {
+  const int n = deformation.basis().num_control_points();
+  std::vector<Eigen::VectorXd> blocks;
+  for (const auto& e : support.entries()) {
+    if (e.kind == internal::SupportEntry::kCore || e.fixed) continue;
+    if (e.kind == internal::SupportEntry::kBoundary) {
+      blocks.push_back(x.segment(deformation.alpha_offset(e.slot), n));
+    } else {
+      const Agent& a = deformation.team().agent(e.agent);
+      const int m = static_cast<int>(a.leaders.size());
+      Eigen::VectorXd u(n * (m - 1));
+      for (int c = 0; c < n; ++c) {
+        internal::SFromGroup(&x[deformation.beta_group(e.agent, c)], m, a.beta_min, a.beta_max,
+                             &u[c * (m - 1)]);
+      }
+      blocks.push_back(u);
+    }
+  }
+  return blocks;
+}
+
+// A cost function's residuals at `blocks` and its Jacobian against central
+// differences: the largest difference and the largest Jacobian entry.
+struct JacobianCheck {
+  Eigen::VectorXd residuals;
+  double worst = 0, largest = 0;
+};
+
+JacobianCheck CheckJacobian(const ceres::CostFunction& cost, std::vector<Eigen::VectorXd> blocks) {
+  const int rows = cost.num_residuals();
+  std::vector<const double*> pointers;
+  for (auto& b : blocks) pointers.push_back(b.data());
+  std::vector<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> jac;
+  for (auto& b : blocks) jac.emplace_back(rows, b.size());
+  std::vector<double*> jac_pointers;
+  for (auto& j : jac) jac_pointers.push_back(j.data());
+  JacobianCheck out;
+  out.residuals.resize(rows);
+  EXPECT_TRUE(cost.Evaluate(pointers.data(), out.residuals.data(), jac_pointers.data()));
+  const double h = 1e-6;
+  for (size_t b = 0; b < blocks.size(); ++b) {
+    for (Eigen::Index j = 0; j < blocks[b].size(); ++j) {
+      Eigen::VectorXd plus(rows), minus(rows);
+      blocks[b][j] += h;
+      cost.Evaluate(pointers.data(), plus.data(), nullptr);
+      blocks[b][j] -= 2 * h;
+      cost.Evaluate(pointers.data(), minus.data(), nullptr);
+      blocks[b][j] += h;
+      const Eigen::VectorXd fd = (plus - minus) / (2 * h);
+      out.worst = std::max(out.worst, (fd - jac[b].col(j)).lpNorm<Eigen::Infinity>());
+      out.largest = std::max(out.largest, jac[b].col(j).lpNorm<Eigen::Infinity>());
+    }
+  }
+  return out;
+}
+
 TEST_F(PaperFit, FunctionalCostJacobianMatchesFiniteDifferences) {
   // The paper-loss residual at t = 21.3 s, a single-agent residual and an
   // obstacle's hinge on that agent, in the fit's coordinates u.
@@ -372,76 +432,13 @@ TEST_F(PaperFit, FunctionalCostJacobianMatchesFiniteDifferences) {
     auto support = std::make_shared<const internal::Support>(*team_, test.outputs);
     internal::FunctionalCost cost(*team_, support, 16, first, local.row(0).transpose(), d, test.map,
                                   0.7, std::vector<int>(support->num_blocks(), 0), nullptr);
-    const int rows = cost.num_residuals();
-    std::vector<Eigen::VectorXd> blocks;  // coordinates of each weight's block
-    for (const auto& e : support->entries()) {
-      if (e.kind == internal::SupportEntry::kCore) continue;
-      if (e.kind == internal::SupportEntry::kBoundary) {
-        blocks.push_back(x.segment(deformation_.alpha_offset(e.slot), 16));
-      } else {
-        const Agent& a = team_->agent(e.agent);
-        const int m = static_cast<int>(a.leaders.size());
-        Eigen::VectorXd u(16 * (m - 1));
-        for (int c = 0; c < 16; ++c) {
-          internal::SFromGroup(&x[deformation_.beta_group(e.agent, c)], m, a.beta_min, a.beta_max,
-                               &u[c * (m - 1)]);
-        }
-        blocks.push_back(u);
-      }
-    }
+    const std::vector<Eigen::VectorXd> blocks = SupportBlocks(deformation_, *support, x);
     ASSERT_EQ(static_cast<int>(blocks.size()), support->num_blocks());
-    std::vector<const double*> pointers;
-    for (auto& b : blocks) pointers.push_back(b.data());
-    std::vector<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> jac;
-    for (auto& b : blocks) jac.emplace_back(rows, b.size());
-    std::vector<double*> jac_pointers;
-    for (auto& j : jac) jac_pointers.push_back(j.data());
-    Eigen::VectorXd r0(rows);
-    ASSERT_TRUE(cost.Evaluate(pointers.data(), r0.data(), jac_pointers.data()));
-    EXPECT_GT(r0.lpNorm<Eigen::Infinity>(), 0.0);  // the hinge is active
-    const double h = 1e-6;
-    double worst = 0, largest = 0;
-    for (size_t b = 0; b < blocks.size(); ++b) {
-      for (Eigen::Index j = 0; j < blocks[b].size(); ++j) {
-        Eigen::VectorXd plus(rows), minus(rows);
-        blocks[b][j] += h;
-        cost.Evaluate(pointers.data(), plus.data(), nullptr);
-        blocks[b][j] -= 2 * h;
-        cost.Evaluate(pointers.data(), minus.data(), nullptr);
-        blocks[b][j] += h;
-        const Eigen::VectorXd fd = (plus - minus) / (2 * h);
-        worst = std::max(worst, (fd - jac[b].col(j)).lpNorm<Eigen::Infinity>());
-        largest = std::max(largest, jac[b].col(j).lpNorm<Eigen::Infinity>());
-      }
-    }
-    EXPECT_GT(largest, 0.1);
-    EXPECT_LT(worst, 1e-7 * largest);
+    const JacobianCheck check = CheckJacobian(cost, blocks);
+    EXPECT_GT(check.residuals.lpNorm<Eigen::Infinity>(), 0.0);  // the hinge is active
+    EXPECT_GT(check.largest, 0.1);
+    EXPECT_LT(check.worst, 1e-7 * check.largest);
   }
-}
-
-// The fit's coordinates u of every parameter block of `support`, from the
-// weights x.
-std::vector<Eigen::VectorXd> SupportBlocks(const Deformation& deformation,
-                                           const internal::Support& support,
-                                           const Eigen::VectorXd& x) {
-  const int n = deformation.basis().num_control_points();
-  std::vector<Eigen::VectorXd> blocks;
-  for (const auto& e : support.entries()) {
-    if (e.kind == internal::SupportEntry::kCore || e.fixed) continue;
-    if (e.kind == internal::SupportEntry::kBoundary) {
-      blocks.push_back(x.segment(deformation.alpha_offset(e.slot), n));
-    } else {
-      const Agent& a = deformation.team().agent(e.agent);
-      const int m = static_cast<int>(a.leaders.size());
-      Eigen::VectorXd u(n * (m - 1));
-      for (int c = 0; c < n; ++c) {
-        internal::SFromGroup(&x[deformation.beta_group(e.agent, c)], m, a.beta_min, a.beta_max,
-                             &u[c * (m - 1)]);
-      }
-      blocks.push_back(u);
-    }
-  }
-  return blocks;
 }
 
 TEST_F(PaperFit, FeasibilityCostJacobianMatchesFiniteDifferences) {
@@ -469,16 +466,9 @@ TEST_F(PaperFit, FeasibilityCostJacobianMatchesFiniteDifferences) {
           *team_, std::vector<std::pair<int, double>>{{agent, 1.0}});
       internal::FeasibilityCost cost(*team_, support, 16, first, local, path, term, 0.7,
                                      std::vector<int>(support->num_blocks(), 0), nullptr);
-      std::vector<Eigen::VectorXd> blocks = SupportBlocks(deformation_, *support, x);
+      const std::vector<Eigen::VectorXd> blocks = SupportBlocks(deformation_, *support, x);
       ASSERT_EQ(static_cast<int>(blocks.size()), support->num_blocks());
-      std::vector<const double*> pointers;
-      for (auto& b : blocks) pointers.push_back(b.data());
-      std::vector<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> jac;
-      for (auto& b : blocks) jac.emplace_back(3, b.size());
-      std::vector<double*> jac_pointers;
-      for (auto& j : jac) jac_pointers.push_back(j.data());
-      Eigen::Vector3d r0;
-      ASSERT_TRUE(cost.Evaluate(pointers.data(), r0.data(), jac_pointers.data()));
+      const JacobianCheck check = CheckJacobian(cost, blocks);
       // The residuals are the hinges of the agent's own velocity and
       // acceleration, as Deformation::Evaluate gives them.
       std::vector<Eigen::Matrix3Xd> p;
@@ -486,25 +476,10 @@ TEST_F(PaperFit, FeasibilityCostJacobianMatchesFiniteDifferences) {
       Eigen::Vector3d want;
       double gradient[18];
       internal::FeasibilityCost::Hinges(term, p[1].col(agent), p[2].col(agent), want.data(), gradient);
-      EXPECT_LT((r0 - 0.7 * want).norm(), 1e-12 * want.norm());
-      EXPECT_GT(r0.minCoeff(), 0.0) << "agent " << agent + 1 << " t " << t;  // all three active
-      const double h = 1e-6;
-      double worst = 0, largest = 0;
-      for (size_t b = 0; b < blocks.size(); ++b) {
-        for (Eigen::Index j = 0; j < blocks[b].size(); ++j) {
-          Eigen::Vector3d plus, minus;
-          blocks[b][j] += h;
-          cost.Evaluate(pointers.data(), plus.data(), nullptr);
-          blocks[b][j] -= 2 * h;
-          cost.Evaluate(pointers.data(), minus.data(), nullptr);
-          blocks[b][j] += h;
-          const Eigen::Vector3d fd = (plus - minus) / (2 * h);
-          worst = std::max(worst, (fd - jac[b].col(j)).lpNorm<Eigen::Infinity>());
-          largest = std::max(largest, jac[b].col(j).lpNorm<Eigen::Infinity>());
-        }
-      }
-      EXPECT_GT(largest, 0.01) << "agent " << agent + 1;
-      EXPECT_LT(worst, 1e-6 * largest) << "agent " << agent + 1 << " t " << t;
+      EXPECT_LT((check.residuals - 0.7 * want).norm(), 1e-12 * want.norm());
+      EXPECT_GT(check.residuals.minCoeff(), 0.0) << "agent " << agent + 1 << " t " << t;  // all active
+      EXPECT_GT(check.largest, 0.01) << "agent " << agent + 1;
+      EXPECT_LT(check.worst, 1e-6 * check.largest) << "agent " << agent + 1 << " t " << t;
     }
   }
 }

@@ -21,13 +21,23 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--data", default=str(Path(__file__).resolve().parent.parent / "tests" / "data"
                                               / "px4-sih"))
+    parser.add_argument("--estimator-error", action="store_true",
+                        help="fly the px4 profile with the estimator error measured from the logs "
+                             "(dcdc.calibration.estimator_error; docs/simulator.md)")
+    parser.add_argument("--seed", type=int, default=0, help="EST_SEED with --estimator-error")
     args = parser.parse_args()
+    overrides = {}
+    if args.estimator_error:
+        overrides = calibration.estimator_error([Path(args.data) / f"{lap}.npz" for lap in ("lap60", "lap120")])
+        overrides["EST_SEED"] = args.seed
+        print("estimator error: " + ", ".join(f"{k} = {v:.3g}" for k, v in overrides.items()))
+    vehicle = profiles.profile("px4", overrides)
     print("| flight | vehicle | samples | PX4 p50 / p95 / max (m) | px4 profile p50 / p95 / max (m) | "
           "ratio p50, p95 | tilt sp p50 / max, at limit: PX4 | profile | limit agreement |")
     print("|---|---|---|---|---|---|---|---|---|")
     started = time.monotonic()
     for lap in ("lap60", "lap120"):
-        for row in calibration.compare(Path(args.data) / f"{lap}.npz", profiles.profile("px4")):
+        for row in calibration.compare(Path(args.data) / f"{lap}.npz", vehicle):
             r, m = row["real"], row["model"]
             print(f"| {lap} | {row['vehicle']} | {row['samples']} | {r['p50_m']:.2f} / {r['p95_m']:.2f} / "
                   f"{r['max_m']:.2f} | {m['p50_m']:.2f} / {m['p95_m']:.2f} / {m['max_m']:.2f} | "

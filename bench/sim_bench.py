@@ -21,6 +21,12 @@ import platform
 import statistics
 
 import dcdc
+import dcdc.profiles
+
+
+# The px4 profile's estimator error as measured from tests/data/px4-sih
+# (dcdc.calibration.estimator_error; docs/simulator.md, "Estimator error").
+ESTIMATOR_ERROR = {"EST_VEL_NOISE_XY": 0.184, "EST_VEL_NOISE_Z": 0.141, "EST_VEL_TAU": 3.25}
 
 
 def main() -> None:
@@ -29,6 +35,9 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=60.0)
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--controllers", nargs="*", default=["iofl", "se3"])
+    parser.add_argument("--estimator-error", action="store_true",
+                        help="px4: with the estimator error measured from the reference logs "
+                             "(EST_VEL_NOISE_XY 0.184, EST_VEL_NOISE_Z 0.141 m/s, EST_VEL_TAU 3.25 s)")
     args = parser.parse_args()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}")
@@ -45,6 +54,8 @@ def main() -> None:
             times, summary = [], None
             for _ in range(args.repeat):
                 profile = {"profile": controller} if controller in ("px4", "ardupilot") else {}
+                if controller == "px4" and args.estimator_error:
+                    profile = {"profile": dcdc.profiles.profile("px4", ESTIMATOR_ERROR)}
                 result = dcdc.simulate(plan, controller=controller, duration_s=args.duration,
                                        record_rate_hz=1.0, **profile)
                 summary = result.summary

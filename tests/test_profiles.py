@@ -37,11 +37,28 @@ def test_px4_profile_p95_error_within_30_percent_on_the_paper_lap(replays):
 
 
 @pytest.mark.xfail(strict=True, reason="known gap (bench/RESULTS.md): on the 120 s lap the real "
-                   "PX4 lags more in the first 10 s and wanders more (estimator noise); the "
-                   "profile's p95 is 0.88 m against PX4's 1.2-1.3 m (ratio 0.68-0.73)")
+                   "PX4 lags more in the first 20 s and its estimate wanders (EKF2's velocity "
+                   "estimate disagrees with its position by 0.18 m/s RMS); the default px4 "
+                   "profile has no estimator error: p95 0.88-0.89 m against PX4's 1.22-1.30 m "
+                   "(ratio 0.68-0.73). With the measured estimator error (off by default, "
+                   "docs/simulator.md) it passes: the next test")
 def test_px4_profile_p95_error_within_30_percent_on_the_slow_lap(replays):
     for row in replays["lap120"]:
         assert abs(_ratio(row, "p95_m") - 1) <= TOLERANCE, row
+
+
+def test_px4_profile_with_the_measured_estimator_error_is_within_30_percent_on_both_laps():
+    """EST_VEL_* measured from the logs' own estimate (its velocity against the
+    rate of its position), then the same replay: p50 and p95 within the bar
+    on both laps, the slow lap's p95 included."""
+    measured = calibration.estimator_error([DATA / "lap60.npz", DATA / "lap120.npz"])
+    assert 0.1 < measured["EST_VEL_NOISE_XY"] < 0.3 and 0.05 < measured["EST_VEL_NOISE_Z"] < 0.3
+    assert 1.0 < measured["EST_VEL_TAU"] < 10.0
+    vehicle = profiles.profile("px4", measured)
+    for lap in ("lap60", "lap120"):
+        for row in calibration.compare(DATA / f"{lap}.npz", vehicle, vehicles=[1, 4]):
+            for stat in ("p50_m", "p95_m"):
+                assert abs(_ratio(row, stat) - 1) <= TOLERANCE, (lap, stat, row)
 
 
 def test_px4_profile_saturates_its_tilt_where_px4_did(replays):
@@ -94,6 +111,8 @@ def test_overrides_reach_the_simulation(write_scenario):
     ('profile = "px4"\nMPC_TILTMAX_AIR = 95.0', ["MPC_TILTMAX_AIR", "95"]),
     ('profile = "ardupilot"\nmass_kg = 0.0', ["mass_kg", "0.0"]),
     ('profile = "px4"\ndrag_linear = 1.0', ["drag_linear", "three numbers"]),
+    ('profile = "px4"\nEST_VEL_NOISE_XY = -0.2', ["EST_VEL_NOISE_XY", "-0.2"]),
+    ('profile = "px4"\nEST_SEED = 1.5', ["EST_SEED", "integer"]),
 ])
 def test_bad_vehicle_tables_name_file_line_key_and_value(write_scenario, text, needles):
     path = write_scenario(("[team]", f"[vehicle]\n{text}\n\n[team]"))

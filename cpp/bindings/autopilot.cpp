@@ -80,7 +80,14 @@ void BindAutopilot(py::module_& m) {
                    {"MPC_THR_XY_MARG", &Px4Params::thr_xy_margin},
                    {"MPC_THR_HOVER", &Px4Params::thr_hover},
                    {"MPC_VELD_LP", &Px4Params::vel_deriv_lp_hz},
-                   {"rate_hz", &Px4Params::rate_hz}});
+                   {"rate_hz", &Px4Params::rate_hz},
+                   {"EST_VEL_NOISE_XY", &Px4Params::est_vel_noise_xy},
+                   {"EST_VEL_NOISE_Z", &Px4Params::est_vel_noise_z},
+                   {"EST_VEL_TAU", &Px4Params::est_vel_tau},
+                   {"EST_POS_NOISE_XY", &Px4Params::est_pos_noise_xy},
+                   {"EST_POS_NOISE_Z", &Px4Params::est_pos_noise_z},
+                   {"EST_POS_TAU", &Px4Params::est_pos_tau},
+                   {"EST_SEED", &Px4Params::est_seed}});
   px4.def_readwrite("attitude", &Px4Params::attitude);
 
   py::class_<ArduPilotParams> ap(m, "ArduPilotParams",

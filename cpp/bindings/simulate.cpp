@@ -397,6 +397,9 @@ void BindSimulate(py::module_& m) {
             for (int i = 0; i < b.size(); ++i) b.SetSpawn(i, positions.row(i).transpose());
           },
           py::arg("positions"), "set_spawn for every vehicle: positions (N, 3) ENU m.")
+      .def("seed_estimator", &VehicleBank::SeedEstimator, py::arg("i"), py::arg("stream"),
+           "Vehicle i's estimator error draws from stream `stream` of EST_SEED (default: i); "
+           "px4 profiles with EST_* noise only.")
       .def(
           "set_armed",
           [](VehicleBank& b, const py::array_t<bool, py::array::c_style | py::array::forcecast>& mask) {

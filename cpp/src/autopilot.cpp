@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 
@@ -148,6 +149,14 @@ std::string Px4Params::IsValid() const {
   p.Range("rate_hz", rate_hz, 1.0, 1e5);
   if (thr_min >= thr_max) p.Nested("MPC_THR_MIN", "must be below MPC_THR_MAX");
   p.Nested("attitude", attitude.IsValid());
+  p.NonNegative("EST_VEL_NOISE_XY", est_vel_noise_xy);
+  p.NonNegative("EST_VEL_NOISE_Z", est_vel_noise_z);
+  p.Positive("EST_VEL_TAU", est_vel_tau);
+  p.NonNegative("EST_POS_NOISE_XY", est_pos_noise_xy);
+  p.NonNegative("EST_POS_NOISE_Z", est_pos_noise_z);
+  p.Positive("EST_POS_TAU", est_pos_tau);
+  p.Range("EST_SEED", est_seed, 0.0, 4294967295.0);
+  if (std::isfinite(est_seed) && est_seed != std::floor(est_seed)) p.Nested("EST_SEED", "must be an integer");
   return p.str();
 }
 
@@ -197,7 +206,38 @@ Autopilot::Autopilot(AutopilotKind kind, const QuadParams& params, const Px4Para
   const double learned = params.HoverThrust() / max_thrust_;
   const double given = kind == AutopilotKind::kPx4 ? px4.thr_hover : ardupilot.throttle_hover;
   hover_fraction_ = given > 0 ? given : learned;
+  estimator_on_ = kind == AutopilotKind::kPx4 && px4.estimator_error();
   Reset(Eigen::Vector3d::Zero());
+  SeedEstimator(0);
+}
+
+namespace {
+
+// One exact step of a first-order Gauss-Markov process of std `sigma` and
+// correlation time `tau` over `h` (h = infinity: a draw from its law).
+double GaussMarkov(double e, double sigma, double tau, double h, std::mt19937_64& rng) {
+  if (!(sigma > 0)) return 0.0;
+  const double phi = std::exp(-h / tau);
+  return phi * e + sigma * std::sqrt(1.0 - phi * phi) * std::normal_distribution<double>()(rng);
+}
+
+}  // namespace
+
+void Autopilot::AdvanceEstimator(double h) {
+  const Px4Params& c = px4_;
+  for (int a = 0; a < 3; ++a) {
+    est_p_[a] = GaussMarkov(est_p_[a], a < 2 ? c.est_pos_noise_xy : c.est_pos_noise_z, c.est_pos_tau, h, rng_);
+    est_v_[a] = GaussMarkov(est_v_[a], a < 2 ? c.est_vel_noise_xy : c.est_vel_noise_z, c.est_vel_tau, h, rng_);
+  }
+}
+
+void Autopilot::SeedEstimator(std::uint64_t stream) {
+  if (!estimator_on_) return;
+  const auto seed = static_cast<std::uint64_t>(px4_.est_seed);
+  std::seed_seq sequence{static_cast<std::uint32_t>(seed), static_cast<std::uint32_t>(stream),
+                         static_cast<std::uint32_t>(stream >> 32)};
+  rng_.seed(sequence);
+  AdvanceEstimator(std::numeric_limits<double>::infinity());
 }
 
 void Autopilot::Reset(const Eigen::Vector3d& velocity) {
@@ -325,13 +365,22 @@ AutopilotOutput Autopilot::Step(const Measurement& x, const Reference& ref, doub
   since_update_ += dt;
   if (since_update_ >= period - 1e-12) {
     const double h = first_ ? period : since_update_;
+    // What the position loop measures: the truth, or PX4's estimate of it.
+    Measurement estimate = x;
+    if (estimator_on_) {
+      if (!first_) AdvanceEstimator(h);
+      estimate.position += est_p_;
+      estimate.velocity += est_v_;
+    }
     const double cutoff = kind_ == AutopilotKind::kPx4 ? px4_.vel_deriv_lp_hz : ap_.accz_filter_hz;
-    if (!first_) vel_dot_ += LowPassAlpha(cutoff, h) * ((x.velocity - last_velocity_) / h - vel_dot_);
-    last_velocity_ = x.velocity;
+    if (!first_) {
+      vel_dot_ += LowPassAlpha(cutoff, h) * ((estimate.velocity - last_velocity_) / h - vel_dot_);
+    }
+    last_velocity_ = estimate.velocity;
     if (kind_ == AutopilotKind::kPx4) {
-      Px4Position(x, ref, h);
+      Px4Position(estimate, ref, h);
     } else {
-      ArduPilotPosition(x, ref, h);
+      ArduPilotPosition(estimate, ref, h);
     }
     first_ = false;
     tilt_sp_ = std::acos(std::clamp(body_z_sp_.z(), -1.0, 1.0));

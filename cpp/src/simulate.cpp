@@ -255,6 +255,7 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
     }
     if (use_autopilot) {
       autopilot[i].Reset(st[i].velocity);
+      autopilot[i].SeedEstimator(i);  // one stream per vehicle
       // Matched: in steady flight, the velocity loop already carries the
       // drag and the wind of that instant.
       if (opt.start == StartMode::kMatched && (qp.has_drag() || windy)) {

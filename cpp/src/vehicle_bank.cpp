@@ -51,6 +51,7 @@ VehicleBank::VehicleBank(int n, const VehicleBankOptions& options)
     const AutopilotKind kind =
         options_.controller == ControllerKind::kPx4 ? AutopilotKind::kPx4 : AutopilotKind::kArduPilot;
     autopilot_.assign(n, Autopilot(kind, options_.quad, options_.px4, options_.ardupilot));
+    for (int i = 0; i < n; ++i) autopilot_[i].SeedEstimator(i);  // one stream per vehicle
   }
   for (int i = 0; i < n; ++i) SetSpawn(i, Eigen::Vector3d::Zero());
 }
@@ -81,6 +82,11 @@ void VehicleBank::SetSpawn(int i, const Eigen::Vector3d& position_enu) {
   setpoint_position_raw_[i] = s.position;
   setpoint_yaw_raw_[i] = 0.0;
   if (!autopilot_.empty()) autopilot_[i].Reset(s.velocity);
+}
+
+void VehicleBank::SeedEstimator(int i, std::uint64_t stream) {
+  Check(i);
+  if (!autopilot_.empty()) autopilot_[i].SeedEstimator(stream);
 }
 
 void VehicleBank::SetArmed(int i, bool armed) {

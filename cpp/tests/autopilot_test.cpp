@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <utility>
+#include <vector>
 
 namespace dcdc {
 namespace {
@@ -148,6 +150,90 @@ TEST(Autopilot, InvalidParametersNameThemselves) {
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("MPC_TILTMAX_AIR"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("95"), std::string::npos) << e.what();
+  }
+}
+
+// The estimator error's samples at each position update of a hovering
+// PX4 (the error does not depend on the flight).
+std::vector<Eigen::Vector3d> EstimatorErrors(const Px4Params& px4, std::uint64_t stream, int updates,
+                                             bool velocity = true) {
+  const QuadParams quad = SihQuad();
+  const QuadModel model(quad);
+  Autopilot pilot(AutopilotKind::kPx4, quad, px4, ArduPilotParams());
+  pilot.SeedEstimator(stream);
+  const QuadState s = model.Hover(Eigen::Vector3d(0, 0, 10));
+  const Measurement x{s.position, s.velocity, s.attitude.toRotationMatrix(), s.angular_velocity};
+  const Reference r = Hold(0.0);
+  std::vector<Eigen::Vector3d> out;
+  for (int k = 0; k < updates; ++k) {
+    pilot.Step(x, r, 1.0 / px4.rate_hz);  // one position update per step
+    out.push_back(velocity ? pilot.velocity_estimate_error() : pilot.position_estimate_error());
+  }
+  return out;
+}
+
+TEST(Autopilot, EstimatorErrorIsOffByDefault) {
+  for (const Eigen::Vector3d& e : EstimatorErrors(Px4Params(), 3, 100)) EXPECT_EQ(e.norm(), 0.0);
+}
+
+TEST(Autopilot, EstimatorErrorIsAGaussMarkovProcessOfItsStdAndCorrelationTime) {
+  // 3000 s of updates at 100 Hz: about 1000 correlation times of 3 s.
+  Px4Params px4;
+  px4.est_vel_noise_xy = 0.2;
+  px4.est_vel_noise_z = 0.1;
+  px4.est_vel_tau = 3.0;
+  const int updates = 300000, lag = 300;  // lag: tau at 100 Hz
+  const std::vector<Eigen::Vector3d> e = EstimatorErrors(px4, 0, updates);
+  for (int a = 0; a < 3; ++a) {
+    double mean = 0, var = 0, cov = 0;
+    for (const auto& v : e) mean += v[a] / updates;
+    for (int k = 0; k < updates; ++k) var += (e[k][a] - mean) * (e[k][a] - mean) / updates;
+    for (int k = 0; k + lag < updates; ++k) cov += (e[k][a] - mean) * (e[k + lag][a] - mean) / (updates - lag);
+    const double sigma = a < 2 ? 0.2 : 0.1;
+    EXPECT_NEAR(std::sqrt(var), sigma, 0.1 * sigma) << "axis " << a;
+    EXPECT_NEAR(cov / var, std::exp(-1.0), 0.08) << "axis " << a;  // correlation e^-1 at tau
+  }
+  // The position part stays off unless it is set.
+  for (const Eigen::Vector3d& p : EstimatorErrors(px4, 0, 100, false)) EXPECT_EQ(p.norm(), 0.0);
+}
+
+TEST(Autopilot, EstimatorErrorIsSeededPerVehicle) {
+  Px4Params px4;
+  px4.est_vel_noise_xy = 0.2;
+  px4.est_pos_noise_z = 0.3;
+  const auto a = EstimatorErrors(px4, 1, 50), b = EstimatorErrors(px4, 1, 50), c = EstimatorErrors(px4, 2, 50);
+  px4.est_seed = 7;
+  const auto d = EstimatorErrors(px4, 1, 50);
+  for (int k = 0; k < 50; ++k) {
+    EXPECT_EQ(a[k], b[k]);  // same seed, same vehicle: the same flight
+    EXPECT_NE(a[k], c[k]);  // another vehicle
+    EXPECT_NE(a[k], d[k]);  // another seed
+  }
+  const Eigen::Vector3d p = EstimatorErrors(px4, 1, 1, false)[0];
+  EXPECT_NE(p.z(), 0.0);                     // EST_POS_NOISE_Z on
+  EXPECT_EQ(p.head<2>().norm(), 0.0);        // EST_POS_NOISE_XY off
+}
+
+TEST(Autopilot, EstimatorErrorMovesThePositionLoop) {
+  // Holding hover, a PX4 flying on an estimate whose velocity is off by
+  // about 0.2 m/s wanders: the truth is no longer held at the setpoint.
+  Px4Params px4;
+  const Flight clean = Fly(AutopilotKind::kPx4, SihQuad(), 30.0, Hold, px4);
+  px4.est_vel_noise_xy = 0.2;
+  const Flight noisy = Fly(AutopilotKind::kPx4, SihQuad(), 30.0, Hold, px4);
+  EXPECT_LT(clean.final_error, 0.01);
+  EXPECT_GT(noisy.final_error, 0.02);
+  EXPECT_LT(noisy.final_error, 1.5);
+}
+
+TEST(Autopilot, InvalidEstimatorParametersNameThemselves) {
+  for (const auto& [name, set] : std::vector<std::pair<std::string, void (*)(Px4Params&)>>{
+           {"EST_VEL_NOISE_XY", [](Px4Params& p) { p.est_vel_noise_xy = -0.1; }},
+           {"EST_VEL_TAU", [](Px4Params& p) { p.est_vel_tau = 0.0; }},
+           {"EST_SEED", [](Px4Params& p) { p.est_seed = 1.5; }}}) {
+    Px4Params p;
+    set(p);
+    EXPECT_NE(p.IsValid().find(name), std::string::npos) << p.IsValid();
   }
 }
 

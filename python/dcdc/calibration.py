@@ -51,15 +51,19 @@ def load_px4_log(path: str | Path) -> dict[int, dict[str, np.ndarray]]:
     return vehicles
 
 
-def replay(log: dict[str, np.ndarray], vehicle: Profile, rate_hz: float = 1000.0) -> dict[str, np.ndarray]:
+def replay(log: dict[str, np.ndarray], vehicle: Profile, rate_hz: float = 1000.0,
+           stream: int = 0) -> dict[str, np.ndarray]:
     """Flies the OFFBOARD setpoints of one logged vehicle on `vehicle`;
-    returns t, position (T, 3) ENU and tilt_sp_deg over those samples."""
+    returns t, position (T, 3) ENU and tilt_sp_deg over those samples.
+    `stream`: the vehicle's estimator-error stream (EST_SEED), so that the
+    logged vehicles do not all draw the same noise."""
     index = np.flatnonzero(log["offboard"])
     if index.size < 2:
         raise ValueError("the log has no OFFBOARD samples to replay")
     index = np.arange(index[0], index[-1] + 1)
     t = log["t"][index]
     bank = _core.VehicleBank(1, rate_hz=rate_hz, ground_z=None, **vehicle.bank_kwargs())
+    bank.seed_estimator(0, stream)
     bank.set_spawn(0, log["position"][index[0]])
     bank.set_armed(np.array([True]))
     pos = np.empty((index.size, 3))
@@ -96,7 +100,7 @@ def compare(path: str | Path, vehicle: Profile | None = None, min_speed: float =
     rows = []
     for k in vehicles or sorted(logs):
         log = logs[k]
-        sim = replay(log, vehicle)
+        sim = replay(log, vehicle, stream=k - 1)
         i = sim["index"]
         speed = np.linalg.norm(log["sp_velocity"][i], axis=1)
         mask = np.isfinite(speed) & (speed > min_speed) & log["offboard"][i]
@@ -111,3 +115,36 @@ def compare(path: str | Path, vehicle: Profile | None = None, min_speed: float =
         rows.append({"vehicle": k, "samples": int(mask.sum()), "real": real, "model": model,
                      "tilt_limit_agreement": both})
     return rows
+
+
+def estimator_error(paths, window_s: float = 1.0) -> dict[str, float]:
+    """The px4 profile's EST_VEL_* measured from PX4 logs: how far PX4's
+    velocity estimate disagrees with the rate of its own position estimate,
+    b = (p_hat(t + w) - p_hat(t)) / w - mean of v_hat over [t, t + w), over
+    every OFFBOARD sample of every vehicle of every log in `paths`.
+    EST_VEL_NOISE_XY: the RMS of b over both horizontal axes (m/s);
+    EST_VEL_NOISE_Z: its vertical RMS; EST_VEL_TAU: the lag (s) at which
+    b's horizontal autocorrelation falls below 1/e, the median over the
+    vehicles. (A log holds the estimate only, so the position part, EST_POS_*,
+    cannot be measured from it.)"""
+    horizontal, vertical, taus = [], [], []
+    for path in paths:
+        for log in load_px4_log(path).values():
+            index = np.flatnonzero(log["offboard"])
+            index = np.arange(index[0], index[-1] + 1)
+            t, p, v = log["t"][index], log["position"][index], log["velocity"][index]
+            dt = float(np.median(np.diff(t)))
+            n = max(1, int(round(window_s / dt)))
+            rate = (p[n:] - p[:-n]) / (t[n:] - t[:-n])[:, None]
+            total = np.cumsum(np.vstack([np.zeros(3), v]), axis=0)
+            b = rate - (total[n:] - total[:-n])[:len(rate)] / n
+            b -= b.mean(axis=0)
+            horizontal.append(b[:, :2])
+            vertical.append(b[:, 2])
+            x = b[:, :2]
+            var = float(np.mean(x * x))
+            lag = next((k for k in range(1, len(x) // 2) if np.mean(x[:-k] * x[k:]) < var / np.e), len(x) // 2)
+            taus.append(lag * dt)
+    h, z = np.concatenate(horizontal), np.concatenate(vertical)
+    return {"EST_VEL_NOISE_XY": float(np.sqrt(np.mean(h * h))), "EST_VEL_NOISE_Z": float(np.sqrt(np.mean(z * z))),
+            "EST_VEL_TAU": float(np.median(taus))}

@@ -53,9 +53,26 @@
 // Both: attitude and rate loops as a reduced model of the stacks'
 //   omega_sp = K_att * rotation vector of (R^T R_sp), clamped to the rate
 //   limits; tau = J K_rate (omega_sp - omega) + omega x J omega.
+//
+// PX4's estimator error (Px4Params EST_*, off unless set): the
+// position loop flies on EKF2's estimate, not on the truth,
+//   p_hat = p + e_p,   v_hat = v + e_v,
+// each error a first-order Gauss-Markov process per axis with standard
+// deviation sigma and correlation time tau,
+//   de = -e / tau dt + sigma sqrt(2 / tau) dW,
+// sampled exactly at each position update h: e <- phi e + sigma sqrt(1 -
+// phi^2) n, phi = exp(-h / tau), n ~ N(0, 1), started from its stationary
+// law. e_v is not the derivative of e_p: an estimate whose velocity
+// disagrees with its position by b makes the position loop hold the
+// estimate b / MPC_*_P off its setpoint (v_sp = K_p (p_sp - p_hat) + v_ff,
+// d p_hat / dt = v_hat + b), which is the error a log of the estimate shows.
+// Seeded per vehicle (Autopilot::SeedEstimator): the same seed and vehicle
+// give the same flight.
 #pragma once
 
 #include <Eigen/Core>
+#include <cstdint>
+#include <random>
 #include <string>
 
 #include "dcdc/control.hpp"
@@ -100,6 +117,21 @@ struct Px4Params {
   double vel_deriv_lp_hz = 5.0;  // MPC_VELD_LP, Hz
   double rate_hz = 100.0;        // position-loop rate (EKF2 output), Hz
   AttitudeLoopParams attitude;
+  // The estimate error of EKF2 as the position loop sees it (see the top of
+  // this file), off by default. PX4 has no parameter for the realised error
+  // (EKF2_*_NOISE are the filter's assumed measurement noises); these are
+  // dcdc's, measured from the reference logs (docs/simulator.md,
+  // "Estimator error").
+  double est_vel_noise_xy = 0.0;  // EST_VEL_NOISE_XY, m/s: std of e_v per horizontal axis
+  double est_vel_noise_z = 0.0;   // EST_VEL_NOISE_Z, m/s
+  double est_vel_tau = 3.0;       // EST_VEL_TAU, s: correlation time of e_v
+  double est_pos_noise_xy = 0.0;  // EST_POS_NOISE_XY, m: std of e_p per horizontal axis
+  double est_pos_noise_z = 0.0;   // EST_POS_NOISE_Z, m
+  double est_pos_tau = 10.0;      // EST_POS_TAU, s
+  double est_seed = 0.0;          // EST_SEED: an integer; vehicle k draws from stream (seed, k)
+  bool estimator_error() const {
+    return est_vel_noise_xy > 0 || est_vel_noise_z > 0 || est_pos_noise_xy > 0 || est_pos_noise_z > 0;
+  }
   std::string IsValid() const;
 };
 
@@ -151,6 +183,12 @@ class Autopilot {
   // m/s^2, z ignored): a vehicle already in steady flight, whose integrator
   // carries its drag (-F_d / m at its velocity), as a matched start needs.
   void PreloadIntegrator(const Eigen::Vector3d& acceleration);
+  // Seeds the estimator error of vehicle `stream` (PX4 with its estimator
+  // error on; otherwise a no-op) and draws its start from the stationary law.
+  void SeedEstimator(std::uint64_t stream);
+  // The current estimate errors e_p (m) and e_v (m/s), ENU; zero when off.
+  const Eigen::Vector3d& position_estimate_error() const { return est_p_; }
+  const Eigen::Vector3d& velocity_estimate_error() const { return est_v_; }
   // One physics step of length dt: the position loop runs when its period
   // has elapsed, the attitude and rate loops every step.
   AutopilotOutput Step(const Measurement& x, const Reference& ref, double dt);
@@ -159,6 +197,8 @@ class Autopilot {
  private:
   void Px4Position(const Measurement& x, const Reference& ref, double dt);
   void ArduPilotPosition(const Measurement& x, const Reference& ref, double dt);
+  // The estimate errors h seconds on (h = infinity: fresh draws from their law).
+  void AdvanceEstimator(double h);
 
   AutopilotKind kind_;
   QuadParams params_;
@@ -175,6 +215,11 @@ class Autopilot {
   Eigen::Vector3d vel_error_f_ = Eigen::Vector3d::Zero();
   Eigen::Vector3d vel_error_d_ = Eigen::Vector3d::Zero();
   bool first_ = true;
+  // Estimator error (PX4 only): e_p, e_v and their generator.
+  bool estimator_on_ = false;
+  Eigen::Vector3d est_p_ = Eigen::Vector3d::Zero();
+  Eigen::Vector3d est_v_ = Eigen::Vector3d::Zero();
+  std::mt19937_64 rng_;
   // Held position-loop output: desired body z (ENU, unit) and collective
   // thrust (N), the tilt of the setpoint and whether a limit cut it.
   Eigen::Vector3d body_z_sp_ = Eigen::Vector3d::UnitZ();

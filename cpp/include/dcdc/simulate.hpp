@@ -249,6 +249,9 @@ class VehicleBank {
   void SetSpawn(int i, const Eigen::Vector3d& position_enu);
   // Arming starts the controller; disarming stops the rotors at once.
   void SetArmed(int i, bool armed);
+  // Vehicle i's estimator error draws from stream `stream` of the profile's
+  // EST_SEED (by default stream i; px4 with EST_* noise only, else a no-op).
+  void SeedEstimator(int i, std::uint64_t stream);
   // Setpoint of vehicle i. NaN components: position -> hold (no position
   // error on that axis); velocity, acceleration -> 0 feed-forward;
   // yaw -> keep the current yaw.

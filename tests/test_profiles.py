@@ -150,3 +150,22 @@ def test_dcdc_sitl_flies_its_autopilots_profile_by_default():
     assert Harness(HarnessOptions(autopilot="ardupilot")).vehicle_profile().name == "ardupilot"
     assert Harness(HarnessOptions(profile="paper")).vehicle_profile().controller == "iofl"
     assert "profile" in (HarnessOptions(profile="betaflight").check() or "")
+
+
+def test_the_bank_reports_the_position_estimate_error_its_autopilot_flies_on():
+    """EST_POS_* gives each vehicle its own seeded position-estimate error; the
+    calibration compares truth + that error with PX4's logged estimate."""
+    def errors(overrides, seed_stream=None):
+        bank = dcdc.VehicleBank(3, rate_hz=500.0, ground_z=None,
+                                **profiles.profile("px4", overrides).bank_kwargs())
+        if seed_stream is not None:
+            bank.seed_estimator(0, seed_stream)
+        return bank.position_estimate_errors()
+
+    assert not errors({}).any()
+    on = {"EST_POS_NOISE_XY": 0.3, "EST_POS_NOISE_Z": 0.1}
+    e = errors(on)
+    assert e.shape == (3, 3) and np.all(e != 0) and len({tuple(r) for r in e}) == 3
+    assert np.array_equal(errors(on), e)                      # seeded: the same again
+    assert np.array_equal(errors(on, seed_stream=2)[0], e[2])  # vehicle 0 on vehicle 2's stream
+    assert not np.array_equal(errors({**on, "EST_SEED": 5}), e)

@@ -397,6 +397,19 @@ void BindSimulate(py::module_& m) {
             for (int i = 0; i < b.size(); ++i) b.SetSpawn(i, positions.row(i).transpose());
           },
           py::arg("positions"), "set_spawn for every vehicle: positions (N, 3) ENU m.")
+      .def(
+          "position_estimate_errors",
+          [](const VehicleBank& b) {
+            py::array_t<double> out({static_cast<py::ssize_t>(b.size()), static_cast<py::ssize_t>(3)});
+            auto e = out.mutable_unchecked<2>();
+            for (int i = 0; i < b.size(); ++i) {
+              const Eigen::Vector3d v = b.position_estimate_error(i);
+              for (int a = 0; a < 3; ++a) e(i, a) = v[a];
+            }
+            return out;
+          },
+          "(N, 3) ENU m: each vehicle's position-estimate error e_p; its autopilot flies on "
+          "position + e_p (zero unless the px4 profile's EST_POS_* is set).")
       .def("seed_estimator", &VehicleBank::SeedEstimator, py::arg("i"), py::arg("stream"),
            "Vehicle i's estimator error draws from stream `stream` of EST_SEED (default: i); "
            "px4 profiles with EST_* noise only.")

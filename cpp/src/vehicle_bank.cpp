@@ -89,6 +89,11 @@ void VehicleBank::SeedEstimator(int i, std::uint64_t stream) {
   if (!autopilot_.empty()) autopilot_[i].SeedEstimator(stream);
 }
 
+Eigen::Vector3d VehicleBank::position_estimate_error(int i) const {
+  Check(i);
+  return autopilot_.empty() ? Eigen::Vector3d::Zero() : autopilot_[i].position_estimate_error();
+}
+
 void VehicleBank::SetArmed(int i, bool armed) {
   Check(i);
   if (armed && !armed_[i] && !autopilot_.empty()) autopilot_[i].Reset(state_[i].velocity);

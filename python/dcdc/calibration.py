@@ -5,7 +5,9 @@ A PX4 log resampled as in ``reference/px4-sih`` (per vehicle ``k``: ``vk_t_s``,
 ``vk_tilt_sp_deg``, ``vk_nav_state``; PX4's LOCAL_NED, metres) is replayed:
 the setpoints PX4 received during OFFBOARD are fed, at the log's own rate,
 to one vehicle of the profile in :class:`dcdc._core.VehicleBank`, started
-where PX4's estimate was when OFFBOARD began. Both flights are then measured
+where PX4's estimate was when OFFBOARD began. The profile's position is
+compared as PX4 logged its own: as the estimate (the truth plus the
+estimator model's position error, zero unless EST_POS_* is set). Both flights are then measured
 the same way: the Chebyshev distance between setpoint and position at each
 sample, over the OFFBOARD samples where the setpoint moves faster than
 ``min_speed`` (1 m/s), and the tilt of the attitude setpoint.
@@ -75,7 +77,8 @@ def replay(log: dict[str, np.ndarray], vehicle: Profile, rate_hz: float = 1000.0
         bank.set_setpoints(sp[0] if np.all(np.isfinite(sp[0])) else log["position"][i][None, :],
                            sp[1], sp[2], None)
         state = bank.state()
-        pos[n] = state["position"][0]
+        # What PX4 logs is its estimate: the truth plus the estimator's position error.
+        pos[n] = state["position"][0] + bank.position_estimate_errors()[0]
         tilt[n] = np.degrees(state["tilt_setpoint"][0])
         if n + 1 < index.size:
             bank.step(log["t"][index[n + 1]] - log["t"][i])

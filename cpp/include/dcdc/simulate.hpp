@@ -269,6 +269,9 @@ class VehicleBank {
   bool saturated(int i) const { return saturated_.at(i) != 0; }
   // Tilt of the autopilot's attitude setpoint, rad (0 under SE(3)).
   double tilt_setpoint(int i) const { return tilt_setpoint_.at(i); }
+  // e_p of vehicle i's estimator error (m, ENU): its autopilot flies on
+  // position + e_p (zero without the px4 estimator model, autopilot.hpp).
+  Eigen::Vector3d position_estimate_error(int i) const;
   // Thrust the rotors produce now, N.
   double thrust(int i) const;
 

@@ -232,6 +232,19 @@ Eigen::VectorXd UniformTimes(double a, double b, int samples) {
   return Eigen::VectorXd::LinSpaced(samples, a, b);
 }
 
+// The parameter blocks a cost on `support` depends on (one per non-fixed
+// weight, in support order) and where each starts in u.
+void SupportBlocks(const Support& support, const Coordinates& coords, Eigen::VectorXd& u,
+                   std::vector<int>* offsets, std::vector<double*>* blocks) {
+  for (const auto& e : support.entries()) {
+    if (e.kind == internal::SupportEntry::kCore || e.fixed) continue;
+    const int k = e.kind == internal::SupportEntry::kBoundary ? coords.alpha[e.slot]
+                                                              : coords.group[e.agent];
+    offsets->push_back(k);
+    blocks->push_back(&u[k]);
+  }
+}
+
 void AddFunctionalTerm(const Deformation& deformation, const Coordinates& coords,
                        Eigen::VectorXd& u, const internal::ActiveSet* active,
                        std::shared_ptr<const Support> support, double t,
@@ -243,13 +256,7 @@ void AddFunctionalTerm(const Deformation& deformation, const Coordinates& coords
   const Eigen::Vector3d d = deformation.path().Position(t);
   std::vector<int> offsets;
   std::vector<double*> blocks;
-  for (const auto& e : support->entries()) {
-    if (e.kind == internal::SupportEntry::kCore || e.fixed) continue;
-    const int k = e.kind == internal::SupportEntry::kBoundary ? coords.alpha[e.slot]
-                                                              : coords.group[e.agent];
-    offsets.push_back(k);
-    blocks.push_back(&u[k]);
-  }
+  SupportBlocks(*support, coords, u, &offsets, &blocks);
   if (blocks.empty()) return;  // every weight it depends on is fixed
   auto* cost = new FunctionalCost(deformation.team(), support, coords.n, first,
                                   local.row(0).transpose(), d, std::move(map), scale,
@@ -346,6 +353,31 @@ Assembled Assemble(const Deformation& deformation, const FitOptions& options,
             team, std::vector<std::pair<int, double>>{{term.agents[k], 1.0}});
       }
       AddFunctionalTerm(deformation, coords, u, active, support, term.times[k], map, scale, &ids, &problem);
+    }
+  }
+  const FeasibilityTerm& feasibility = options.feasibility;
+  if (feasibility.weight > 0) {
+    const double scale = std::sqrt(feasibility.weight * feasibility.dt_s);
+    auto& ids = out.terms["feasibility"];
+    std::vector<std::shared_ptr<const Support>> supports(team.size());
+    Eigen::MatrixXd local(3, basis.degree() + 1);
+    Eigen::Matrix3d path;
+    for (size_t k = 0; k < feasibility.agents.size(); ++k) {
+      const int agent = feasibility.agents[k];
+      auto& support = supports[agent];
+      if (!support) {
+        support = std::make_shared<const Support>(team, std::vector<std::pair<int, double>>{{agent, 1.0}});
+      }
+      if (support->num_blocks() == 0) continue;  // the core leader: no weight can help
+      const double t = feasibility.times[k];
+      const int first = basis.Evaluate(t, 2, local);
+      deformation.path().Evaluate(t, 2, path);
+      std::vector<int> offsets;
+      std::vector<double*> blocks;
+      SupportBlocks(*support, coords, u, &offsets, &blocks);
+      auto* cost = new internal::FeasibilityCost(team, support, coords.n, first, local, path,
+                                                 feasibility, scale, std::move(offsets), active);
+      ids.push_back(problem.AddResidualBlock(cost, nullptr, blocks));
     }
   }
   (void)per_weight;
@@ -477,6 +509,26 @@ std::string FitOptions::IsValid(const Deformation& deformation) const {
     }
     if (!t.axes[0] && !t.axes[1] && !t.axes[2]) s << name << ": no axes selected; ";
   }
+  // A penalty's samples: one agent and one time each, within the team and the plan.
+  const auto samples_ok = [&](const std::string& name, const std::vector<int>& sample_agents,
+                              const std::vector<double>& times) {
+    if (sample_agents.size() != times.size()) {
+      s << name << ": " << sample_agents.size() << " agents for " << times.size() << " times; ";
+    }
+    for (int i : sample_agents) {
+      if (i < 0 || i >= agents) {
+        s << name << ": agent " << i + 1 << " is not in the team; ";
+        break;
+      }
+    }
+    for (double t : times) {
+      if (!(t >= deformation.t0() && t <= deformation.tf())) {
+        s << name << ": time " << t << " s is outside [" << deformation.t0() << ", "
+          << deformation.tf() << "] s; ";
+        break;
+      }
+    }
+  };
   for (size_t k = 0; k < clearance.size(); ++k) {
     const ClearanceTerm& c = clearance[k];
     const std::string name = "clearance term " + std::to_string(k + 1);
@@ -486,27 +538,34 @@ std::string FitOptions::IsValid(const Deformation& deformation) const {
       const std::string problem = c.pieces[j].IsValid();
       if (!problem.empty()) s << name << ": piece " << j << ": " << problem << "; ";
     }
-    if (c.agents.size() != c.times.size()) {
-      s << name << ": " << c.agents.size() << " agents for " << c.times.size() << " times; ";
-    }
-    for (int i : c.agents) {
-      if (i < 0 || i >= agents) {
-        s << name << ": agent " << i + 1 << " is not in the team; ";
-        break;
-      }
-    }
-    for (double t : c.times) {
-      if (!(t >= deformation.t0() && t <= deformation.tf())) {
-        s << name << ": time " << t << " s is outside [" << deformation.t0() << ", "
-          << deformation.tf() << "] s; ";
-        break;
-      }
-    }
+    samples_ok(name, c.agents, c.times);
     if (!Finite(c.margin_m) || c.margin_m < 0) s << name << ": margin = " << c.margin_m << " m; ";
     if (!Finite(c.dt_s) || c.dt_s <= 0) s << name << ": dt = " << c.dt_s << " s must be > 0; ";
     if (!c.gate_normal.allFinite() || !Finite(c.gate_offset_m) || !Finite(c.gate_half_m) ||
         !Finite(c.gate_ramp_m) || c.gate_ramp_m < 0) {
       s << name << ": gate must be finite with ramp >= 0; ";
+    }
+  }
+  {
+    const FeasibilityTerm& f = feasibility;
+    const std::string name = "feasibility term";
+    weight_ok((name + " weight").c_str(), f.weight);
+    if (f.weight > 0) {
+      if (!(f.tilt_max_rad > 0 && f.tilt_max_rad <= 1.5707963267948966)) {
+        s << name << ": tilt_max = " << f.tilt_max_rad << " rad must be in (0, pi/2]; ";
+      }
+      if (!(f.thrust_max_n >= 0)) s << name << ": thrust_max = " << f.thrust_max_n << " N must be >= 0; ";
+      if (!(f.speed_max_mps >= 0)) s << name << ": speed_max = " << f.speed_max_mps << " m/s must be >= 0; ";
+      if (!(Finite(f.mass_kg) && f.mass_kg > 0)) s << name << ": mass = " << f.mass_kg << " kg must be > 0; ";
+      if (!(Finite(f.gravity_mps2) && f.gravity_mps2 >= 0)) {
+        s << name << ": gravity = " << f.gravity_mps2 << " m/s^2 must be finite and >= 0; ";
+      }
+      if (!f.drag_linear.allFinite() || !f.drag_quadratic.allFinite() || f.drag_linear.minCoeff() < 0 ||
+          f.drag_quadratic.minCoeff() < 0) {
+        s << name << ": drag coefficients must be finite and >= 0; ";
+      }
+      if (!Finite(f.dt_s) || f.dt_s <= 0) s << name << ": dt = " << f.dt_s << " s must be > 0; ";
+      samples_ok(name, f.agents, f.times);
     }
   }
   if (!any) s << "every objective term has weight zero: nothing to fit; ";
@@ -553,6 +612,7 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
       {"paper_loss", options.paper_loss_weight},
       {"targets", 1.0},
       {"clearance", 1.0},
+      {"feasibility", options.feasibility.weight},
       {"smoothness", options.smoothness_weight},
       {"reference", options.reference_weight}};
   for (const auto& [name, weight] : weights) {
@@ -642,7 +702,9 @@ FitReport Fit(const Deformation& deformation, const Eigen::VectorXd& initial,
     const auto& ids = assembled.terms[name];
     functional.insert(functional.end(), ids.begin(), ids.end());
   }
-  const std::vector<ceres::ResidualBlockId>& hinges = assembled.terms["clearance"];
+  // The hinges: obstacle clearance and the vehicle's limits.
+  std::vector<ceres::ResidualBlockId> hinges = assembled.terms["clearance"];
+  for (ceres::ResidualBlockId id : assembled.terms["feasibility"]) hinges.push_back(id);
   for (const char* name : {"smoothness", "reference"}) {
     const auto& ids = assembled.terms[name];
     separable.insert(separable.end(), ids.begin(), ids.end());

@@ -249,6 +249,9 @@ class VehicleBank {
   void SetSpawn(int i, const Eigen::Vector3d& position_enu);
   // Arming starts the controller; disarming stops the rotors at once.
   void SetArmed(int i, bool armed);
+  // Vehicle i's estimator error draws from stream `stream` of the profile's
+  // EST_SEED (by default stream i; px4 with EST_* noise only, else a no-op).
+  void SeedEstimator(int i, std::uint64_t stream);
   // Setpoint of vehicle i. NaN components: position -> hold (no position
   // error on that axis); velocity, acceleration -> 0 feed-forward;
   // yaw -> keep the current yaw.
@@ -266,6 +269,9 @@ class VehicleBank {
   bool saturated(int i) const { return saturated_.at(i) != 0; }
   // Tilt of the autopilot's attitude setpoint, rad (0 under SE(3)).
   double tilt_setpoint(int i) const { return tilt_setpoint_.at(i); }
+  // e_p of vehicle i's estimator error (m, ENU): its autopilot flies on
+  // position + e_p (zero without the px4 estimator model, autopilot.hpp).
+  Eigen::Vector3d position_estimate_error(int i) const;
   // Thrust the rotors produce now, N.
   double thrust(int i) const;
 

@@ -89,3 +89,39 @@ def test_plan_feasible_retimes_to_the_profiles_limits(write_scenario, tmp_path, 
     assert 44.0 < report["peak"]["tilt_deg"]["value"] <= 45.0  # the smallest such factor
     result = run_dcdc("plan", str(path), "-o", str(out), "--feasible", "--duration", "90")
     assert result.returncode == 2 and "give one" in result.stderr
+
+
+def test_smallest_factor_gives_up_when_told():
+    from dcdc.retime import smallest_factor
+
+    tried = []
+
+    def ok(k):
+        tried.append(k)
+        return k >= 5.0
+
+    assert 5.0 <= smallest_factor(ok) <= 5.0 * 1.02 + 0.01
+    tried.clear()
+    assert smallest_factor(ok, give_up=lambda: len(tried) >= 3) is None
+    assert tried == [1.0, 2.0, 4.0]
+
+
+def test_retime_search_stops_when_slowing_down_does_not_help(write_scenario):
+    """With the estimator's wander (EST_VEL_*), the px4 profile's error has a
+    floor that no speed removes: the search says so after a few tries rather
+    than flying x64, and names the floor."""
+    from dcdc.predict import no_factor_reason, retime_factor
+    from dcdc.scenario import load_scenario
+
+    path = write_scenario(("tf = 60.0", "tf = 8.0"),
+                          ("[team]", '[vehicle]\nprofile = "px4"\nEST_VEL_NOISE_XY = 0.184\n'
+                                     'EST_VEL_NOISE_Z = 0.141\nEST_VEL_TAU = 3.25\n\n[team]'))
+    scenario = load_scenario(path)
+    plan = dcdc.Plan(scenario, scenario.deformation().reference_parameters())
+    search = retime_factor(plan, delta_m=0.05)
+    assert search["factor"] is None
+    factors = [k for k, _ in search["tries"]]
+    assert factors[-1] < 64.0 and factors == [2.0 ** j for j in range(len(factors))]
+    errors = [e for _, e in search["tries"]]
+    assert errors[-1] > 0.95 * errors[-3] and search["floor_m"] == min(errors) > 0.05
+    assert "slowing down does not bring it under delta 0.05 m" in no_factor_reason(search, 0.05)

@@ -32,6 +32,7 @@ from .retime import retime, smallest_factor
 
 SETTLE_S = 3.0   # hover before the lead-in (the autopilots' integrators settle)
 CHUNK = 500      # setpoint ticks evaluated at once
+STALL_GAIN = 0.05  # retime_factor stops when two doublings take less than this off the error
 
 
 def predict_flight(plan: Plan, vehicle: Profile | None = None, setpoint_hz: float = 50.0,
@@ -114,5 +115,24 @@ def retime_factor(plan: Plan, delta_m: float | None = None, vehicle: Profile | N
             echo(f"  x{k:.3g} ({(plan.tf - plan.t0) * k:.1f} s): predicted {errors[k]:.3f} m")
         return errors[k] <= delta
 
-    factor = smallest_factor(within, max_factor, resolution)
-    return {"factor": factor, "predicted_m": None if factor is None else errors[factor], "tries": tries}
+    def not_falling() -> bool:
+        # Slowing down no longer helps: the last two doublings took less than
+        # STALL_GAIN off the error (its floor is not the speed: e.g. the
+        # estimator's wander, or a delta below what the vehicle holds hovering).
+        return len(tries) >= 3 and tries[-1][1] > (1.0 - STALL_GAIN) * tries[-3][1]
+
+    factor = smallest_factor(within, max_factor, resolution, give_up=not_falling)
+    floor = None
+    if factor is None and tries[-1][0] * 2.0 <= max_factor:
+        floor = min(e for _, e in tries)
+    return {"factor": factor, "predicted_m": None if factor is None else errors[factor], "tries": tries,
+            "max_factor": max_factor, "floor_m": floor}
+
+
+def no_factor_reason(search: dict[str, Any], delta_m: float) -> str:
+    """Why retime_factor found no factor, in words."""
+    if search.get("floor_m") is not None:
+        k, e = search["tries"][-1]
+        return (f"slowing down does not bring it under delta {delta_m:g} m: x{k:g} predicts "
+                f"{e:.3f} m, and the least of any factor tried is {search['floor_m']:.3f} m")
+    return f"even x{search.get('max_factor', 64.0):g} is not enough"

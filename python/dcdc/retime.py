@@ -67,17 +67,19 @@ def factor_for_duration(plan: Plan, duration_s: float) -> float:
 
 
 def smallest_factor(ok: Callable[[float], bool], max_factor: float = 64.0,
-                    resolution: float = 0.02) -> float | None:
+                    resolution: float = 0.02,
+                    give_up: Callable[[], bool] | None = None) -> float | None:
     """The smallest retiming factor K >= 1 with ok(K), assuming ok holds
     from some K on: 1 if ok(1); else K doubles until ok, then a geometric
     bisection to `resolution` (relative), rounded up to two decimals when
-    that rounded factor is ok too. None when even `max_factor` is not."""
+    that rounded factor is ok too. None when even `max_factor` is not, or
+    when `give_up()` says so after a doubling that was not ok."""
     if ok(1.0):
         return 1.0
     lo, hi = 1.0, 2.0
     while not ok(hi):
         lo, hi = hi, hi * 2.0
-        if hi > max_factor:
+        if hi > max_factor or (give_up is not None and give_up()):
             return None
     while hi / lo > 1.0 + resolution:
         mid = math.sqrt(lo * hi)

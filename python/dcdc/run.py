@@ -275,7 +275,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
 
     def predict_stage():
         nonlocal plan, cert
-        from .predict import predict_flight, retime_factor
+        from .predict import no_factor_reason, predict_flight, retime_factor
         from .retime import retime
 
         prediction = predict_flight(plan, vehicle, progress=sim_progress)
@@ -291,7 +291,8 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
             factor = search["factor"]
             record["suggested_factor"] = factor
             if factor is None:
-                echo(f"  even x64 is not enough on the '{vehicle.name}' profile")
+                record["no_factor"] = no_factor_reason(search, scenario.delta_m)
+                echo(f"  on the '{vehicle.name}' profile {record['no_factor']}")
             else:
                 echo(f"  on the '{vehicle.name}' profile this plan needs {factor:g}x its duration "
                      f"({(plan.tf - plan.t0) * factor:.1f} s) for delta = {scenario.delta_m:g} m")
@@ -319,6 +320,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     summary.update(delta_predicted_m=predicted, predicted_within_delta=bool(predicted <= scenario.delta_m),
                    retime_suggested=prediction["suggested_factor"],
                    retime_applied=prediction["applied_factor"], duration_s=plan.tf - plan.t0,
+                   retime_none_reason=prediction.get("no_factor"),
                    certified=bool(cert["safe"]), clearance_lower_bound_m=cert["clearance_lower_bound_m"],
                    obstacle_clearance_lower_bound_m=cert["obstacle_clearance_lower_bound_m"],
                    geofence_clearance_lower_bound_m=cert["geofence_clearance_lower_bound_m"])
@@ -428,7 +430,8 @@ def _why_not_flown(fly_plan: bool, cert: dict, summary: dict, scenario: Scenario
     factor = summary["retime_suggested"]
     return (f"predicted tracking error {summary['delta_predicted_m']:.3f} m is above delta "
             f"{scenario.delta_m:g} m; " + (f"retimed x{factor:g} it would fly within delta "
-                                           f"(--retime auto)" if factor else "even x64 is not enough"))
+                                           f"(--retime auto)" if factor
+                                           else summary.get("retime_none_reason") or "no retiming factor helps"))
 
 
 def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]:

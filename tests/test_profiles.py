@@ -36,29 +36,24 @@ def test_px4_profile_p95_error_within_30_percent_on_the_paper_lap(replays):
         assert abs(_ratio(row, "p95_m") - 1) <= TOLERANCE, row
 
 
-@pytest.mark.xfail(strict=True, reason="known gap (bench/RESULTS.md): on the 120 s lap the real "
-                   "PX4 lags more in the first 20 s and its estimate wanders (EKF2's velocity "
-                   "estimate disagrees with its position by 0.18 m/s RMS); the default px4 "
-                   "profile has no estimator error: p95 0.88-0.89 m against PX4's 1.22-1.30 m "
-                   "(ratio 0.68-0.73). With the measured estimator error (off by default, "
-                   "docs/simulator.md) it passes: the next test")
 def test_px4_profile_p95_error_within_30_percent_on_the_slow_lap(replays):
     for row in replays["lap120"]:
         assert abs(_ratio(row, "p95_m") - 1) <= TOLERANCE, row
 
 
-def test_px4_profile_with_the_measured_estimator_error_is_within_30_percent_on_both_laps():
-    """EST_VEL_* measured from the logs' own estimate (its velocity against the
-    rate of its position), then the same replay: p50 and p95 within the bar
-    on both laps, the slow lap's p95 included."""
+def test_px4_profiles_estimator_error_is_what_the_logs_measure():
+    """The px4 profile's EST_VEL_* are PX4's own estimator error, measured from
+    the logs' estimate (its velocity against the rate of its position), not
+    fitted to the tracking figures; with them off, the slow lap's p95 misses
+    the bar on a vehicle (the gap the model closes)."""
     measured = calibration.estimator_error([DATA / "lap60.npz", DATA / "lap120.npz"])
-    assert 0.1 < measured["EST_VEL_NOISE_XY"] < 0.3 and 0.05 < measured["EST_VEL_NOISE_Z"] < 0.3
-    assert 1.0 < measured["EST_VEL_TAU"] < 10.0
-    vehicle = profiles.profile("px4", measured)
-    for lap in ("lap60", "lap120"):
-        for row in calibration.compare(DATA / f"{lap}.npz", vehicle, vehicles=[1, 4]):
-            for stat in ("p50_m", "p95_m"):
-                assert abs(_ratio(row, stat) - 1) <= TOLERANCE, (lap, stat, row)
+    default = profiles.profile("px4").px4
+    for key, value in profiles.PX4_SIH_ESTIMATOR.items():
+        assert getattr(default, key) == value
+        assert measured[key] == pytest.approx(value, rel=0.02), key
+    off = profiles.profile("px4", {"EST_VEL_NOISE_XY": 0.0, "EST_VEL_NOISE_Z": 0.0})
+    rows = calibration.compare(DATA / "lap120.npz", off, vehicles=[1, 4])
+    assert any(_ratio(row, "p95_m") < 1 - TOLERANCE for row in rows), rows
 
 
 def test_px4_profile_saturates_its_tilt_where_px4_did(replays):

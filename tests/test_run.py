@@ -73,8 +73,10 @@ def test_short_paper_run_flies_over_mavlink(run_dcdc, write_scenario, tmp_path):
 
 
 def _px4_short(write_scenario):
-    """The first 8 s of the paper plan on the px4 profile (10 m/s: beyond its tilt limit)."""
-    return write_scenario(("tf = 60.0", "tf = 8.0"), ("[team]", '[vehicle]\nprofile = "px4"\n\n[team]'))
+    """The first 8 s of the paper plan on the px4 profile (10 m/s: beyond its tilt limit), with
+    delta = 1 m (its estimate's wander leaves about 0.7 m at any speed: examples/paper-px4.toml)."""
+    return write_scenario(("tf = 60.0", "tf = 8.0"), ("delta = 0.5", "delta = 1.0"),
+                          ("[team]", '[vehicle]\nprofile = "px4"\n\n[team]'))
 
 
 def test_run_does_not_fly_a_plan_predicted_above_delta(run_dcdc, write_scenario, tmp_path):
@@ -92,9 +94,9 @@ def test_run_does_not_fly_a_plan_predicted_above_delta(run_dcdc, write_scenario,
     prediction = json.loads((out / "prediction.json").read_text())
     factors = [k for k, _ in prediction["search"]["tries"]]
     errors = dict(prediction["search"]["tries"])
-    assert errors[summary["retime_suggested"]] <= 0.5  # the factor found is within delta ...
+    assert errors[summary["retime_suggested"]] <= 1.0  # the factor found is within delta ...
     # ... and the smallest tried, to the two decimals it is rounded up to
-    assert all(errors[k] > 0.5 for k in factors if k < summary["retime_suggested"] - 0.01)
+    assert all(errors[k] > 1.0 for k in factors if k < summary["retime_suggested"] - 0.01)
 
 
 def test_run_retime_auto_flies_the_retimed_plan_within_delta(run_dcdc, write_scenario, tmp_path):
@@ -107,7 +109,7 @@ def test_run_retime_auto_flies_the_retimed_plan_within_delta(run_dcdc, write_sce
     assert summary["duration_s"] == pytest.approx(8.0 * summary["retime_applied"])
     assert summary["delta_predicted_m"] <= summary["delta_m"]
     assert summary["delta_flown_m"] <= summary["delta_m"]   # on dcdc-sitl's px4 profile
-    assert summary["delta_assumed_m"] == summary["delta_m"] == 0.5
+    assert summary["delta_assumed_m"] == summary["delta_m"] == 1.0
     retimed, original = load_plan(out / "plan.npz"), load_plan(out / "plan-original.npz")
     assert retimed.tf == pytest.approx(original.tf * summary["retime_applied"])
     assert json.loads((out / "certificate.json").read_text())["clearance_lower_bound_m"] == \

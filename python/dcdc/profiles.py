@@ -47,6 +47,12 @@ BODY_KEYS: dict[str, tuple[float, float, str, str]] = {
 VECTOR_KEYS = ("drag_linear", "drag_quadratic")
 LAYOUTS = ("plus", "x")
 
+#: The px4 profile's estimator error: PX4 SIH's EKF2 velocity estimate
+#: against the rate of its own position estimate, measured from the reference
+#: logs (dcdc.calibration.estimator_error over lap60 and lap120, all four
+#: vehicles; docs/simulator.md, "Estimator error"). 0 turns it off.
+PX4_SIH_ESTIMATOR = {"EST_VEL_NOISE_XY": 0.184, "EST_VEL_NOISE_Z": 0.141, "EST_VEL_TAU": 3.25}
+
 # A nominal rotor speed at full thrust for bodies given by their thrust:
 # only b w^2 matters to the dynamics (no rotor inertia in these bodies).
 _NOMINAL_MAX_ROTOR_SPEED = 1000.0  # rad/s
@@ -179,6 +185,8 @@ def profile(name: str = "paper", overrides: Mapping[str, Any] | None = None) -> 
         quad, controller, px4, ardupilot = _core.QuadParams(), "iofl", None, None
     elif name == "px4":
         quad, controller, px4, ardupilot = _sih_body(), "px4", _core.Px4Params(), None
+        for key, value in PX4_SIH_ESTIMATOR.items():
+            setattr(px4, key, value)
     else:
         quad, controller, px4, ardupilot = _ardupilot_body(), "ardupilot", None, _core.ArduPilotParams()
     autopilot = px4 if px4 is not None else ardupilot

@@ -133,7 +133,7 @@ def penalty_term(scenario, weight: float, margin: float = 0.02, dt_s: float = 0.
     needs = _needs(vehicle, *path)
     within = np.all([needs[k] <= lowered[k] for k in _HARD], axis=0)
     times = grid[within]
-    core = scenario.team.core_leader - 1
+    core = list(scenario.team.agent_ids).index(scenario.team.core_leader)
     agents = [i for i in range(scenario.team.size) if i != core]
     term.agents = np.repeat(agents, times.size).tolist()
     term.times = np.tile(times, len(agents)).tolist()

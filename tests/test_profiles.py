@@ -164,3 +164,14 @@ def test_the_bank_reports_the_position_estimate_error_its_autopilot_flies_on():
     assert np.array_equal(errors(on), e)                      # seeded: the same again
     assert np.array_equal(errors(on, seed_stream=2)[0], e[2])  # vehicle 0 on vehicle 2's stream
     assert not np.array_equal(errors({**on, "EST_SEED": 5}), e)
+
+
+@pytest.mark.parametrize("cls", [dcdc._core.Px4Params, dcdc._core.ArduPilotParams])
+def test_every_bound_autopilot_parameter_is_validated_under_its_name(cls):
+    """The parameter names are written twice in C++ (the bindings' table and
+    IsValid): every name a scenario can set must be one IsValid checks."""
+    for name in cls.names():
+        params = cls()
+        assert params.is_valid() == "", params.is_valid()
+        setattr(params, name, float("nan"))
+        assert name in params.is_valid(), name

@@ -82,8 +82,11 @@ def _paper_with(obstacles_toml: str) -> dcdc.Scenario:
 
 def _brute(plan: Plan, step_s: float = 0.005):
     """Smallest distance of any desired position to any active obstacle, and
-    smallest geofence depth, on a fine time grid."""
+    smallest geofence depth, on a fine time grid with every obstacle's active
+    window's ends on it (a window may open just after a grid time)."""
     times = np.append(np.arange(plan.t0, plan.tf, step_s), plan.tf)
+    ends = [t for o in plan.scenario.obstacles if o.active is not None for t in o.active]
+    times = np.unique(np.clip(np.concatenate([times, ends]), plan.t0, plan.tf))
     positions = plan.deformation.positions(plan.params, times)
     s = plan.scenario
     distance = np.inf

@@ -337,13 +337,8 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
         echo(f"  {s['controller']}: max tracking error {s['max_tracking_error_m']:.2e} m (delta {scenario.delta_m:g}), "
              f"min actual distance {s['min_actual_distance_m']:.3f} m (2 epsilon "
              f"{2 * scenario.epsilon_m:g}); {s['vehicle_steps']:,} vehicle-steps in {s['seconds']:.2f} s")
-        if s.get("min_obstacle_clearance_m") is not None:
-            echo(f"  obstacles: every vehicle's box kept >= {s['min_obstacle_clearance_m']:.3f} m from them "
-                 f"(agent {s['min_obstacle_clearance_agent']}, obstacle {s['min_obstacle_clearance_obstacle']}, "
-                 f"t = {s['min_obstacle_clearance_time_s']:.2f} s){'' if s['obstacles_clear'] else ': HIT'}")
-        if "inside_geofence" in s:
-            echo(f"  geofence: every vehicle's box stayed >= {s['min_geofence_depth_m']:.3f} m inside"
-                 f"{'' if s['inside_geofence'] else ': BREACHED'}")
+        for line in _clearance_lines(s, "every vehicle's box", with_obstacle=True):
+            echo(line)
         return s
 
     what = ("every vehicle as a Table I quadcopter under IOFL, 1 kHz RK4" if vehicle.name == "paper" else
@@ -412,14 +407,24 @@ def _flight_clearance(log_path: FilePath, plan, scenario: Scenario, echo) -> dic
     flight = Flight(FilePath(log_path), plan)
     out = flown_clearance(scenario.obstacles, scenario.geofence, flight.t, flight.actual, flight.agent_ids,
                           scenario.epsilon_m)
-    if out.get("min_obstacle_clearance_m") is not None:
-        echo(f"  obstacles: every flown vehicle's box kept >= {out['min_obstacle_clearance_m']:.3f} m from "
-             f"them (agent {out['min_obstacle_clearance_agent']}, t = {out['min_obstacle_clearance_time_s']:.2f} s)"
-             f"{'' if out['obstacles_clear'] else ': HIT'}")
-    if "inside_geofence" in out:
-        echo(f"  geofence: every flown vehicle's box stayed >= {out['min_geofence_depth_m']:.3f} m inside"
-             f"{'' if out['inside_geofence'] else ': BREACHED'}")
+    for line in _clearance_lines(out, "every flown vehicle's box"):
+        echo(line)
     return out
+
+
+def _clearance_lines(s: dict[str, Any], boxes: str, with_obstacle: bool = False) -> list[str]:
+    """The obstacle and geofence lines of a measured clearance (dcdc.obstacles.flown_clearance's
+    keys, as the simulation summary has them too); `boxes` says whose boxes."""
+    lines = []
+    if s.get("min_obstacle_clearance_m") is not None:
+        which = f"obstacle {s['min_obstacle_clearance_obstacle']}, " if with_obstacle else ""
+        lines.append(f"  obstacles: {boxes} kept >= {s['min_obstacle_clearance_m']:.3f} m from them "
+                     f"(agent {s['min_obstacle_clearance_agent']}, {which}"
+                     f"t = {s['min_obstacle_clearance_time_s']:.2f} s){'' if s['obstacles_clear'] else ': HIT'}")
+    if "inside_geofence" in s:
+        lines.append(f"  geofence: {boxes} stayed >= {s['min_geofence_depth_m']:.3f} m inside"
+                     f"{'' if s['inside_geofence'] else ': BREACHED'}")
+    return lines
 
 
 def _why_not_flown(fly_plan: bool, cert: dict, summary: dict, scenario: Scenario) -> str:

@@ -7,6 +7,10 @@
 # the plan is not certified or an assumption broke.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
+# The interpreter setup.sh installed into runs the job (`python -m dcdc` is
+# the `dcdc` command), so it works whether or not its commands are on PATH.
+PYTHON=${PYTHON:-python3}
+export PYTHON
 scripts/setup.sh
 out=${1:-out/paper}
-dcdc run paper -o "$out"
+exec "$PYTHON" -m dcdc run paper -o "$out"

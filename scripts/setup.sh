@@ -86,3 +86,31 @@ import pathlib, sys, dcdc
 (pathlib.Path(dcdc.__file__).parent / ".source-stamp").write_text(sys.argv[1] + "\n")
 PY
 fi
+
+# The commands dcdc installs (dcdc, dcdc-sitl, dcdc-mavlink) sit beside the
+# interpreter that installed them. That folder is on PATH for an activated
+# venv or the system Python, but not for pyenv (whose shims must be rehashed)
+# nor for a venv or an interpreter called by its path. Make them reachable, or
+# say plainly where they are; `python3 -m dcdc` works whatever PATH is.
+scripts_dir=$("$PYTHON" -c 'import sysconfig; print(sysconfig.get_path("scripts"))')
+unreachable=()
+for cmd in dcdc dcdc-sitl dcdc-mavlink; do
+  [ -x "$scripts_dir/$cmd" ] || continue
+  found=$(command -v "$cmd" 2>/dev/null || true)
+  if [ -z "$found" ] && command -v pyenv >/dev/null && [ "${scripts_dir#"$(pyenv root)"/}" != "$scripts_dir" ]; then
+    pyenv rehash 2>/dev/null || true
+    hash -r
+    found=$(command -v "$cmd" 2>/dev/null || true)
+  fi
+  [ -n "$found" ] || unreachable+=("$cmd")
+done
+if [ ${#unreachable[@]} -gt 0 ]; then
+  if [ "$(id -u)" -eq 0 ] && [ -d /usr/local/bin ] && [[ ":$PATH:" == *":/usr/local/bin:"* ]]; then
+    for cmd in "${unreachable[@]}"; do ln -sf "$scripts_dir/$cmd" "/usr/local/bin/$cmd"; done
+    echo "setup: linked ${unreachable[*]} from $scripts_dir into /usr/local/bin"
+  else
+    echo "setup: ${unreachable[*]} are installed in $scripts_dir, which is not on PATH:" \
+         "add it (export PATH=\"$scripts_dir:\$PATH\") or run them as $PYTHON -m dcdc," \
+         "$PYTHON -m dcdc_sitl, $PYTHON -m dcdc.mavlink"
+  fi
+fi

@@ -114,73 +114,127 @@ bool LimitNorm(Eigen::Vector2d* v, double max) {
   return true;
 }
 
+// The table's checks, in its order, into `p`.
+template <class Params>
+void CheckFields(const Params& params, Problems* p) {
+  using Check = typename ParamField<Params>::Check;
+  for (const ParamField<Params>& f : Params::Fields()) {
+    const double v = params.*(f.member);
+    switch (f.check) {
+      case Check::kPositive: p->Positive(f.name, v); break;
+      case Check::kNonNegative: p->NonNegative(f.name, v); break;
+      case Check::kRange: p->Range(f.name, v, f.low, f.high); break;
+    }
+  }
+}
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+template <class Params>
+ParamField<Params> Positive(const char* name, double Params::*member, const char* unit) {
+  return {name, member, ParamField<Params>::Check::kPositive, 0.0, kInf, unit};
+}
+template <class Params>
+ParamField<Params> NonNegative(const char* name, double Params::*member, const char* unit) {
+  return {name, member, ParamField<Params>::Check::kNonNegative, 0.0, kInf, unit};
+}
+template <class Params>
+ParamField<Params> InRange(const char* name, double Params::*member, double low, double high,
+                           const char* unit) {
+  return {name, member, ParamField<Params>::Check::kRange, low, high, unit};
+}
+
 }  // namespace
+
+const std::vector<ParamField<AttitudeLoopParams>>& AttitudeLoopParams::Fields() {
+  using A = AttitudeLoopParams;
+  static const std::vector<ParamField<A>> fields = {
+      Positive("roll_pitch_p", &A::roll_pitch_p, "1/s"),
+      Positive("yaw_p", &A::yaw_p, "1/s"),
+      Positive("rate_gain", &A::rate_gain, "1/s"),
+      Positive("max_rate_roll_pitch", &A::max_rate_roll_pitch, "rad/s"),
+      Positive("max_rate_yaw", &A::max_rate_yaw, "rad/s"),
+  };
+  return fields;
+}
+
+const std::vector<ParamField<Px4Params>>& Px4Params::Fields() {
+  using P = Px4Params;
+  static const std::vector<ParamField<P>> fields = {
+      Positive("MPC_XY_P", &P::xy_p, "1/s"),
+      Positive("MPC_XY_VEL_P_ACC", &P::xy_vel_p, "1/s"),
+      NonNegative("MPC_XY_VEL_I_ACC", &P::xy_vel_i, "1/s^2"),
+      NonNegative("MPC_XY_VEL_D_ACC", &P::xy_vel_d, ""),
+      Positive("MPC_Z_P", &P::z_p, "1/s"),
+      Positive("MPC_Z_VEL_P_ACC", &P::z_vel_p, "1/s"),
+      NonNegative("MPC_Z_VEL_I_ACC", &P::z_vel_i, "1/s^2"),
+      NonNegative("MPC_Z_VEL_D_ACC", &P::z_vel_d, ""),
+      Positive("MPC_XY_VEL_MAX", &P::xy_vel_max, "m/s"),
+      Positive("MPC_Z_VEL_MAX_UP", &P::z_vel_max_up, "m/s"),
+      Positive("MPC_Z_VEL_MAX_DN", &P::z_vel_max_dn, "m/s"),
+      Positive("MPC_ACC_HOR_MAX", &P::acc_hor_max, "m/s^2"),
+      InRange("MPC_TILTMAX_AIR", &P::tilt_max_deg, 1.0, 89.0, "deg"),
+      InRange("MPC_THR_MIN", &P::thr_min, 0.0, 1.0, ""),
+      InRange("MPC_THR_MAX", &P::thr_max, 0.0, 1.0, ""),
+      InRange("MPC_THR_XY_MARG", &P::thr_xy_margin, 0.0, 1.0, ""),
+      InRange("MPC_THR_HOVER", &P::thr_hover, 0.0, 1.0, ""),
+      NonNegative("MPC_VELD_LP", &P::vel_deriv_lp_hz, "Hz"),
+      InRange("rate_hz", &P::rate_hz, 1.0, 1e5, "Hz"),
+      NonNegative("EST_VEL_NOISE_XY", &P::est_vel_noise_xy, "m/s"),
+      NonNegative("EST_VEL_NOISE_Z", &P::est_vel_noise_z, "m/s"),
+      Positive("EST_VEL_TAU", &P::est_vel_tau, "s"),
+      NonNegative("EST_POS_NOISE_XY", &P::est_pos_noise_xy, "m"),
+      NonNegative("EST_POS_NOISE_Z", &P::est_pos_noise_z, "m"),
+      Positive("EST_POS_TAU", &P::est_pos_tau, "s"),
+      InRange("EST_SEED", &P::est_seed, 0.0, 4294967295.0, ""),
+  };
+  return fields;
+}
+
+const std::vector<ParamField<ArduPilotParams>>& ArduPilotParams::Fields() {
+  using P = ArduPilotParams;
+  static const std::vector<ParamField<P>> fields = {
+      Positive("PSC_POSXY_P", &P::posxy_p, "1/s"),
+      Positive("PSC_VELXY_P", &P::velxy_p, "1/s"),
+      NonNegative("PSC_VELXY_I", &P::velxy_i, "1/s^2"),
+      NonNegative("PSC_VELXY_D", &P::velxy_d, ""),
+      NonNegative("PSC_VELXY_IMAX", &P::velxy_imax, "m/s^2"),
+      NonNegative("PSC_VELXY_FLTE", &P::velxy_filter_hz, "Hz"),
+      Positive("PSC_POSZ_P", &P::posz_p, "1/s"),
+      Positive("PSC_VELZ_P", &P::velz_p, "1/s"),
+      Positive("PSC_ACCZ_P", &P::accz_p, "throttle per 1000 cm/s^2"),
+      NonNegative("PSC_ACCZ_I", &P::accz_i, "throttle per 1000 cm/s^2 s"),
+      NonNegative("PSC_ACCZ_FLTE", &P::accz_filter_hz, "Hz"),
+      Positive("WPNAV_SPEED", &P::wpnav_speed, "m/s"),
+      Positive("WPNAV_SPEED_UP", &P::wpnav_speed_up, "m/s"),
+      Positive("WPNAV_SPEED_DN", &P::wpnav_speed_dn, "m/s"),
+      Positive("WPNAV_ACCEL", &P::wpnav_accel, "m/s^2"),
+      Positive("WPNAV_ACCEL_Z", &P::wpnav_accel_z, "m/s^2"),
+      InRange("ANGLE_MAX", &P::angle_max_deg, 1.0, 89.0, "deg"),
+      InRange("MOT_THST_HOVER", &P::throttle_hover, 0.0, 1.0, ""),
+      InRange("rate_hz", &P::rate_hz, 1.0, 1e5, "Hz"),
+  };
+  return fields;
+}
 
 std::string AttitudeLoopParams::IsValid() const {
   Problems p;
-  p.Positive("roll_pitch_p", roll_pitch_p);
-  p.Positive("yaw_p", yaw_p);
-  p.Positive("rate_gain", rate_gain);
-  p.Positive("max_rate_roll_pitch", max_rate_roll_pitch);
-  p.Positive("max_rate_yaw", max_rate_yaw);
+  CheckFields(*this, &p);
   return p.str();
 }
 
 std::string Px4Params::IsValid() const {
   Problems p;
-  p.Positive("MPC_XY_P", xy_p);
-  p.Positive("MPC_XY_VEL_P_ACC", xy_vel_p);
-  p.NonNegative("MPC_XY_VEL_I_ACC", xy_vel_i);
-  p.NonNegative("MPC_XY_VEL_D_ACC", xy_vel_d);
-  p.Positive("MPC_Z_P", z_p);
-  p.Positive("MPC_Z_VEL_P_ACC", z_vel_p);
-  p.NonNegative("MPC_Z_VEL_I_ACC", z_vel_i);
-  p.NonNegative("MPC_Z_VEL_D_ACC", z_vel_d);
-  p.Positive("MPC_XY_VEL_MAX", xy_vel_max);
-  p.Positive("MPC_Z_VEL_MAX_UP", z_vel_max_up);
-  p.Positive("MPC_Z_VEL_MAX_DN", z_vel_max_dn);
-  p.Positive("MPC_ACC_HOR_MAX", acc_hor_max);
-  p.Range("MPC_TILTMAX_AIR", tilt_max_deg, 1.0, 89.0);
-  p.Range("MPC_THR_MIN", thr_min, 0.0, 1.0);
-  p.Range("MPC_THR_MAX", thr_max, 0.0, 1.0);
-  p.Range("MPC_THR_XY_MARG", thr_xy_margin, 0.0, 1.0);
-  p.Range("MPC_THR_HOVER", thr_hover, 0.0, 1.0);
-  p.NonNegative("MPC_VELD_LP", vel_deriv_lp_hz);
-  p.Range("rate_hz", rate_hz, 1.0, 1e5);
+  CheckFields(*this, &p);
   if (thr_min >= thr_max) p.Nested("MPC_THR_MIN", "must be below MPC_THR_MAX");
   p.Nested("attitude", attitude.IsValid());
-  p.NonNegative("EST_VEL_NOISE_XY", est_vel_noise_xy);
-  p.NonNegative("EST_VEL_NOISE_Z", est_vel_noise_z);
-  p.Positive("EST_VEL_TAU", est_vel_tau);
-  p.NonNegative("EST_POS_NOISE_XY", est_pos_noise_xy);
-  p.NonNegative("EST_POS_NOISE_Z", est_pos_noise_z);
-  p.Positive("EST_POS_TAU", est_pos_tau);
-  p.Range("EST_SEED", est_seed, 0.0, 4294967295.0);
   if (std::isfinite(est_seed) && est_seed != std::floor(est_seed)) p.Nested("EST_SEED", "must be an integer");
   return p.str();
 }
 
 std::string ArduPilotParams::IsValid() const {
   Problems p;
-  p.Positive("PSC_POSXY_P", posxy_p);
-  p.Positive("PSC_VELXY_P", velxy_p);
-  p.NonNegative("PSC_VELXY_I", velxy_i);
-  p.NonNegative("PSC_VELXY_D", velxy_d);
-  p.NonNegative("PSC_VELXY_IMAX", velxy_imax);
-  p.NonNegative("PSC_VELXY_FLTE", velxy_filter_hz);
-  p.Positive("PSC_POSZ_P", posz_p);
-  p.Positive("PSC_VELZ_P", velz_p);
-  p.Positive("PSC_ACCZ_P", accz_p);
-  p.NonNegative("PSC_ACCZ_I", accz_i);
-  p.NonNegative("PSC_ACCZ_FLTE", accz_filter_hz);
-  p.Positive("WPNAV_SPEED", wpnav_speed);
-  p.Positive("WPNAV_SPEED_UP", wpnav_speed_up);
-  p.Positive("WPNAV_SPEED_DN", wpnav_speed_dn);
-  p.Positive("WPNAV_ACCEL", wpnav_accel);
-  p.Positive("WPNAV_ACCEL_Z", wpnav_accel_z);
-  p.Range("ANGLE_MAX", angle_max_deg, 1.0, 89.0);
-  p.Range("MOT_THST_HOVER", throttle_hover, 0.0, 1.0);
-  p.Range("rate_hz", rate_hz, 1.0, 1e5);
+  CheckFields(*this, &p);
   p.Nested("attitude", attitude.IsValid());
   return p.str();
 }

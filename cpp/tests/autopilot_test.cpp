@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <set>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -235,6 +237,32 @@ TEST(Autopilot, InvalidEstimatorParametersNameThemselves) {
     set(p);
     EXPECT_NE(p.IsValid().find(name), std::string::npos) << p.IsValid();
   }
+}
+
+// Every parameter of the field table (what a scenario can set, and the
+// Python names) is checked by IsValid under its own name, and only a bad
+// value of that parameter is reported.
+template <class Params>
+void ExpectEveryFieldChecked() {
+  std::set<std::string> names;
+  for (const ParamField<Params>& f : Params::Fields()) {
+    EXPECT_TRUE(names.insert(f.name).second) << "twice: " << f.name;
+    for (double bad : {std::nan(""), -1.0, f.high * 2 + 1}) {  // inf for the unbounded
+      Params p;
+      ASSERT_EQ(p.IsValid(), "");
+      p.*(f.member) = bad;
+      const std::string problem = p.IsValid();
+      EXPECT_EQ(problem.rfind(std::string(f.name) + " ", 0), 0u) << f.name << " = " << bad << ": " << problem;
+    }
+  }
+}
+
+TEST(Autopilot, EveryFieldOfTheTableIsValidatedUnderItsName) {
+  ExpectEveryFieldChecked<AttitudeLoopParams>();
+  ExpectEveryFieldChecked<Px4Params>();
+  ExpectEveryFieldChecked<ArduPilotParams>();
+  EXPECT_EQ(Px4Params::Fields().size(), 26u);
+  EXPECT_EQ(ArduPilotParams::Fields().size(), 19u);
 }
 
 TEST(QuadModel, LinearDragTerminalVelocity) {

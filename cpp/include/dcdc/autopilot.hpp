@@ -74,11 +74,32 @@
 #include <cstdint>
 #include <random>
 #include <string>
+#include <vector>
 
 #include "dcdc/control.hpp"
 #include "dcdc/quadcopter.hpp"
 
 namespace dcdc {
+
+// One parameter of an autopilot profile, as a scenario's [vehicle] table and
+// a ground station's parameter list name it: the one table per parameter
+// struct (its static Fields()) that both IsValid and the Python bindings
+// read, so a new parameter is one line there.
+//   kPositive:    finite and > 0            ("must be positive")
+//   kNonNegative: finite and >= 0           ("must be >= 0")
+//   kRange:       finite and in [low, high] ("must be in [low, high]")
+// Checks that tie two parameters together (MPC_THR_MIN below MPC_THR_MAX,
+// an integer EST_SEED) stay in IsValid, after the table's.
+template <class Params>
+struct ParamField {
+  enum class Check { kPositive, kNonNegative, kRange };
+  const char* name;        // the flight stack's name (MPC_XY_P, PSC_VELXY_P, ...)
+  double Params::*member;  // the field it sets
+  Check check;
+  double low;              // kRange only
+  double high;             // kRange only
+  const char* unit;        // SI, as the member's comment ("1/s", "m/s", "deg", "" when none)
+};
 
 // Attitude and body-rate loops shared by both stacks.
 struct AttitudeLoopParams {
@@ -87,6 +108,7 @@ struct AttitudeLoopParams {
   double rate_gain = 15.0;     // 1/s, angular acceleration per rad/s of rate error
   double max_rate_roll_pitch = 3.84;  // rad/s (MC_ROLLRATE_MAX 220 deg/s)
   double max_rate_yaw = 3.49;         // rad/s (MC_YAWRATE_MAX 200 deg/s)
+  static const std::vector<ParamField<AttitudeLoopParams>>& Fields();
   std::string IsValid() const;
 };
 
@@ -132,6 +154,8 @@ struct Px4Params {
   bool estimator_error() const {
     return est_vel_noise_xy > 0 || est_vel_noise_z > 0 || est_pos_noise_xy > 0 || est_pos_noise_z > 0;
   }
+  // MPC_*, rate_hz and EST_* in the order the bindings list them.
+  static const std::vector<ParamField<Px4Params>>& Fields();
   std::string IsValid() const;
 };
 
@@ -157,6 +181,8 @@ struct ArduPilotParams {
   double throttle_hover = 0.0; // MOT_THST_HOVER; <= 0: the true hover fraction (learned)
   double rate_hz = 400.0;      // main-loop rate, Hz
   AttitudeLoopParams attitude{4.5, 4.5, 15.0, 3.84, 3.49};  // ATC_ANG_*_P
+  // PSC_*, WPNAV_*, ANGLE_MAX, MOT_THST_HOVER and rate_hz.
+  static const std::vector<ParamField<ArduPilotParams>>& Fields();
   std::string IsValid() const;
 };
 

@@ -33,7 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from .plan import Plan, load_plan, read_npz
+from ..plan import Plan, load_plan, read_npz
+from .page import render_page
 
 # The animation keeps the file small: at most this many frames, and at most
 # about this many drawn points (frames x agents) in total.
@@ -143,7 +144,7 @@ class Flight:
             # The bridge's own number (dcdc.mavlink.tracking): every sample against
             # the plan at that sample's time, after the plan's first skip_s.
             if math.isfinite(t_plan_start) and "t_plan_start" in fields:
-                from .mavlink import tracking
+                from ..mavlink import tracking
 
                 end = float(fields["t_plan_end"]) if "t_plan_end" in fields else float(ticks[-1])
                 skip = float(fields["skip_s"]) if "skip_s" in fields else 5.0
@@ -239,7 +240,7 @@ def animation_data(plan: Plan, required_m: float) -> dict[str, Any]:
     path = plan.deformation.path.evaluate(np.linspace(plan.t0, plan.tf, 200), 0)
     extra = {}
     if plan.scenario.obstacles or plan.scenario.geofence is not None:
-        from .obstacles import drawing
+        from ..obstacles import drawing
 
         lo = np.minimum(pos.min(axis=(0, 1)), path.min(axis=0)) - 30.0
         hi = np.maximum(pos.max(axis=(0, 1)), path.max(axis=0)) + 30.0
@@ -325,7 +326,7 @@ def team_svg(plan: Plan, width: int = 640, height: int = 480) -> str:
 # ---------------------------------------------------------------- figures
 
 def _pyplot():
-    from .figures import _pyplot as pyplot
+    from ..figures import _pyplot as pyplot
 
     return pyplot()
 
@@ -397,7 +398,7 @@ def _clearance_figure(plan: Plan, result, figures_dir: FilePath, delta: float, e
     """obstacle_clearance.png: each agent's distance to the nearest active
     obstacle (and its depth in the geofence) over time, desired and, where a
     simulation was recorded, actual, against the margins."""
-    from .obstacles import plan_clearance
+    from ..obstacles import plan_clearance
 
     plt = _pyplot()
     times = np.linspace(plan.t0, plan.tf, 1201)
@@ -550,7 +551,7 @@ def _campaign_section(campaign: dict[str, Any], figures_dir: FilePath) -> str:
     """The campaign's probabilities with their intervals, quantiles, what
     failed first, the worst runs (with the command that flies one again)
     and the histograms."""
-    from .campaign.stats import describe_first_failure
+    from ..campaign.stats import describe_first_failure
 
     def p(name: str) -> str:
         value, (lo, hi) = campaign[f"p_{name}"], campaign[f"p_{name}_ci"]
@@ -659,7 +660,7 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
     required = assumed("required_m", 2.0 * (delta + epsilon))
 
     # Figures: the simulation's (figures.py), the whole plan's weights, the flight's.
-    from .figures import weights_figure
+    from ..figures import weights_figure
 
     plt = _pyplot()
     fig = weights_figure(plan)
@@ -670,8 +671,8 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
     result = flight = None
     sim_path = out_dir / "simulation.npz"
     if sim_path.exists():
-        from .figures import write_figures
-        from .simulate import load_result
+        from ..figures import write_figures
+        from ..simulate import load_result
 
         result = load_result(sim_path)
         sim_summary = result.summary
@@ -809,216 +810,12 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
     if campaign is not None:
         sections.append(_campaign_section(campaign, figures_dir))
     title = f"dcdc report: {plan.scenario.name}"
-    page = (_TEMPLATE.replace("%TITLE%", html.escape(title))
-            .replace("%CSS%", _CSS)
-            .replace("%HEADER%", f"<h1>{html.escape(title)}</h1><p>{html.escape(plan.scenario.description)}"
-                                 f" &mdash; {len(ids)} agents, t in [{plan.t0:g}, {plan.tf:g}] s</p>")
-            .replace("%SECTIONS%", "\n".join(sections))
-            .replace("%NAV_EXTRA%", ' <a href="#campaign">campaign</a>' if campaign is not None else "")
-            .replace("%DATA%", data_json)
-            .replace("%JS%", _JS))
+    page = render_page(title, f"<h1>{html.escape(title)}</h1><p>{html.escape(plan.scenario.description)}"
+                              f" &mdash; {len(ids)} agents, t in [{plan.t0:g}, {plan.tf:g}] s</p>",
+                       sections, ' <a href="#campaign">campaign</a>' if campaign is not None else "",
+                       data_json)
     target = FilePath(output) if output is not None else out_dir / "report.html"
     target.parent.mkdir(parents=True, exist_ok=True)
     target.write_text(page, encoding="utf-8")
     return target
 
-
-_TEMPLATE = """<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<title>%TITLE%</title><style>%CSS%</style></head>
-<body><header>%HEADER%<div id="status" data-status="pending">script not run</div></header>
-<nav><a href="#summary">summary</a> <a href="#view3d">3-D view</a> <a href="#obstacles">obstacles</a> <a href="#team">team</a>
-<a href="#weights">weights</a> <a href="#certificate">certificates</a> <a href="#figures">figures</a>%NAV_EXTRA%</nav>
-<main>
-%SECTIONS%
-</main>
-<script type="application/json" id="dcdc-data">%DATA%</script>
-<script>%JS%</script>
-</body></html>
-"""
-
-_CSS = """
-body{font:14px/1.45 system-ui,sans-serif;margin:0;color:#222;background:#fafafa}
-header{padding:12px 24px;background:#1f2a38;color:#eee}header h1{margin:0 0 4px;font-size:22px}
-header p{margin:0;color:#bbb}
-#status{font:12px monospace;margin-top:6px}#status[data-status=ok]{color:#7c7}
-#status[data-status=error]{color:#f77}
-nav{padding:6px 24px;background:#e8ebef}nav a{margin-right:12px;color:#246}
-main{padding:0 24px 40px}section{margin:18px 0;border-bottom:1px solid #ddd;padding-bottom:12px}
-h2{font-size:18px;margin:12px 0}h3{font-size:15px;margin:10px 0 6px}
-table{border-collapse:collapse;margin:4px 0}td,th{padding:2px 8px;border:1px solid #ddd;
-text-align:left;vertical-align:top;font-size:13px}table.kv th{background:#f0f2f5;font-weight:500}
-table.grid th{background:#f0f2f5}tr.near td{background:#fde0dd}
-.badge{padding:1px 8px;border-radius:8px;font-size:12px;color:#fff}.badge.ok{background:#2a8}
-.badge.bad{background:#c33}.badge.na{background:#999}
-.row{display:flex;flex-wrap:wrap;gap:24px;align-items:flex-start}
-.pair{display:flex;flex-wrap:wrap;gap:12px}figure{margin:6px 0;flex:1 1 420px;max-width:700px}
-figure img{width:100%;border:1px solid #ddd;background:#fff}figure.missing div{height:80px;
-display:flex;align-items:center;justify-content:center;background:#eee;color:#888}
-figcaption{font-size:12px;color:#555}.small{font-size:12px;color:#555}
-.dot{display:inline-block;width:10px;height:10px;border-radius:5px;margin-right:4px}
-svg.team{background:#fff;border:1px solid #ddd;max-width:100%;height:auto}
-.viewer canvas{border:1px solid #333;max-width:100%;cursor:grab;touch-action:none}
-.controls{display:flex;gap:10px;align-items:center;max-width:900px}
-.controls input[type=range]{flex:1}.controls label{font-size:12px;white-space:nowrap}
-.verdicts .badge{margin-right:14px}.controls span{font:13px monospace;min-width:110px}
-"""
-
-# Small and defensive: every failure lands in #status (data-status="error"),
-# which the browser test reads back with --dump-dom.
-_JS = r"""
-(function () {
-  var status = document.getElementById('status');
-  var errors = [];
-  function fail(msg) {
-    errors.push(String(msg));
-    status.setAttribute('data-status', 'error');
-    status.textContent = 'error: ' + errors.join(' | ');
-  }
-  window.onerror = function (msg, src, line) { fail(msg + ' (line ' + line + ')'); };
-  window.addEventListener('unhandledrejection', function (e) { fail('unhandled rejection: ' + e.reason); });
-  var consoleError = console.error;
-  console.error = function () {
-    fail('console.error: ' + Array.prototype.join.call(arguments, ' '));
-    consoleError.apply(console, arguments);
-  };
-
-  var data = JSON.parse(document.getElementById('dcdc-data').textContent);
-  var A = data.animation, F = A.cm.length, N = A.ids.length;
-  var canvas = document.getElementById('view'), g = canvas.getContext('2d');
-  var scrub = document.getElementById('scrub'), play = document.getElementById('play');
-  var label = document.getElementById('time');
-  scrub.max = String(F - 1);
-
-  // Bounds of everything drawn, in metres.
-  var lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
-  function grow(p) { for (var a = 0; a < 3; a++) { var v = p[a] / 100;
-    if (v < lo[a]) lo[a] = v; if (v > hi[a]) hi[a] = v; } }
-  for (var f = 0; f < F; f++) for (var i = 0; i < N; i++) grow(A.cm[f][i]);
-  A.path_cm.forEach(grow);
-  var c = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2];
-  var radius = Math.max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], 1) / 2;
-  var yaw = -0.6, pitch = 0.75, zoom = 1.0;
-
-  // Orbit camera: rotate about z (yaw), tilt about the view's x (pitch), perspective.
-  function project(p) {
-    var x = p[0] / 100 - c[0], y = p[1] / 100 - c[1], z = p[2] / 100 - c[2];
-    var cy = Math.cos(yaw), sy = Math.sin(yaw), cp = Math.cos(pitch), sp = Math.sin(pitch);
-    var x1 = cy * x - sy * y, y1 = sy * x + cy * y;
-    var depth = cp * y1 + sp * z, up = -sp * y1 + cp * z;
-    var dist = 3.2 * radius, s = zoom * Math.min(canvas.width, canvas.height) * 0.9 / (dist - depth);
-    return [canvas.width / 2 + x1 * s * 1.6, canvas.height / 2 - up * s * 1.6, depth];
-  }
-  function line(a, b) { g.beginPath(); g.moveTo(a[0], a[1]); g.lineTo(b[0], b[1]); g.stroke(); }
-
-  var frame = 0, follow = document.getElementById('follow');
-  var home = [c.slice(), radius];
-  function draw() {
-    if (follow && follow.checked) {  // centre on this frame's team, zoom to its extent
-      var m = [0, 0, 0], P0 = A.cm[frame], ext = 1;
-      for (var i = 0; i < N; i++) for (var a = 0; a < 3; a++) m[a] += P0[i][a] / 100 / N;
-      for (var i = 0; i < N; i++) for (var a = 0; a < 3; a++) ext = Math.max(ext, Math.abs(P0[i][a] / 100 - m[a]));
-      c = m; radius = 1.3 * ext;
-    } else { c = home[0]; radius = home[1]; }
-    g.fillStyle = '#10151d';
-    g.fillRect(0, 0, canvas.width, canvas.height);
-    // ground grid at the lowest z
-    g.strokeStyle = '#2a3340'; g.lineWidth = 1;
-    var step = Math.pow(10, Math.floor(Math.log(radius) / Math.LN10));
-    var z0 = lo[2] * 100;
-    for (var gx = Math.floor(lo[0] / step) * step; gx <= hi[0] + 1e-9; gx += step)
-      line(project([gx * 100, lo[1] * 100, z0]), project([gx * 100, hi[1] * 100, z0]));
-    for (var gy = Math.floor(lo[1] / step) * step; gy <= hi[1] + 1e-9; gy += step)
-      line(project([lo[0] * 100, gy * 100, z0]), project([hi[0] * 100, gy * 100, z0]));
-    // the path d(t)
-    g.strokeStyle = '#8899aa'; g.lineWidth = 1.5; g.beginPath();
-    A.path_cm.forEach(function (p, k) { var q = project(p); if (k) g.lineTo(q[0], q[1]); else g.moveTo(q[0], q[1]); });
-    g.stroke();
-    // obstacles (solid while active, faint otherwise), windows, the geofence
-    function loop(face, fill, stroke) {
-      g.beginPath();
-      face.forEach(function (p, k) { var q = project([p[0] * 100, p[1] * 100, p[2] * 100]);
-        if (k) g.lineTo(q[0], q[1]); else g.moveTo(q[0], q[1]); });
-      g.closePath(); if (fill) { g.fillStyle = fill; g.fill(); } g.strokeStyle = stroke; g.stroke();
-    }
-    g.lineWidth = 1;
-    (A.obstacles || []).forEach(function (o) {
-      var t = A.t[frame], on = !o.active || (t >= o.active[0] && t <= o.active[1]);
-      o.faces.forEach(function (f) { loop(f, on ? 'rgba(255,149,0,0.16)' : null, on ? '#ff9500' : '#4a3a20'); });
-      o.windows.forEach(function (w) { loop(w, null, on ? '#30d158' : '#20402a'); });
-    });
-    if (A.geofence) { g.setLineDash([4, 4]); A.geofence.forEach(function (f) { loop(f, null, '#5ac8fa'); }); g.setLineDash([]); }
-    var P = A.cm[frame], Q = new Array(N);
-    for (var i = 0; i < N; i++) Q[i] = project(P[i]);
-    // close pairs
-    g.strokeStyle = '#ff3b30'; g.lineWidth = 2;
-    A.close[frame].forEach(function (pr) { line(Q[pr[0]], Q[pr[1]]); });
-    // actual positions (simulation, flight) as rings where recorded
-    [['sim_cm', 'show-sim', '#ffffff', 9], ['flight_cm', 'show-flight', '#ffd60a', 6.5]].forEach(function (o) {
-      var box = document.getElementById(o[1]);
-      var R = A[o[0]] && A[o[0]][frame];
-      if (box) box.disabled = !A[o[0]];
-      if (!R || !box || !box.checked) return;
-      g.strokeStyle = o[2]; g.lineWidth = 1;
-      for (var i = 0; i < N; i++) { if (!R[i]) continue; var q = project(R[i]);
-        g.beginPath(); g.arc(q[0], q[1], N > 500 ? o[3] / 2.5 : o[3], 0, 2 * Math.PI); g.stroke(); }
-    });
-    // agents, far first
-    var order = []; for (var k = 0; k < N; k++) order.push(k);
-    order.sort(function (a, b) { return Q[a][2] - Q[b][2]; });
-    var r = N > 500 ? 1.5 : 4;
-    order.forEach(function (k) {
-      g.fillStyle = A.colors[(A.layers[k] - 1) % A.colors.length];
-      g.beginPath(); g.arc(Q[k][0], Q[k][1], r, 0, 2 * Math.PI); g.fill();
-    });
-    g.fillStyle = '#ccd'; g.font = '13px monospace';
-    g.fillText('t = ' + A.t[frame].toFixed(2) + ' s   close pairs: ' + A.close[frame].length, 10, 20);
-    label.textContent = 't = ' + A.t[frame].toFixed(2) + ' s';
-    scrub.value = String(frame);
-  }
-
-  var playing = true, last = null, fps = Math.max(10, Math.min(60, F / 20));
-  function tick(now) {
-    if (playing) {
-      if (last === null || now - last >= 1000 / fps) {
-        frame = (frame + 1) % F; last = now; draw();
-      }
-    }
-    window.requestAnimationFrame(tick);
-  }
-  play.addEventListener('click', function () {
-    playing = !playing; last = null; play.textContent = playing ? 'pause' : 'play';
-  });
-  scrub.addEventListener('input', function () { frame = parseInt(scrub.value, 10) || 0; draw(); });
-  ['show-sim', 'show-flight', 'follow'].forEach(function (id) {
-    var box = document.getElementById(id); if (box) box.addEventListener('change', draw);
-  });
-  var drag = null;
-  canvas.addEventListener('pointerdown', function (e) { drag = [e.clientX, e.clientY]; });
-  window.addEventListener('pointerup', function () { drag = null; });
-  canvas.addEventListener('pointermove', function (e) {
-    if (!drag) return;
-    yaw += (e.clientX - drag[0]) * 0.01;
-    pitch = Math.max(0.05, Math.min(1.55, pitch + (e.clientY - drag[1]) * 0.01));
-    drag = [e.clientX, e.clientY]; draw();
-  });
-  canvas.addEventListener('wheel', function (e) {
-    e.preventDefault(); zoom *= e.deltaY < 0 ? 1.1 : 1 / 1.1; draw();
-  }, {passive: false});
-
-  // A moment can be linked: report.html?frame=120&follow=1&paused
-  var query = window.location.search || '';
-  var fm = /[?&]frame=(\d+)/.exec(query);
-  if (fm) frame = Math.min(F - 1, parseInt(fm[1], 10));
-  if (follow && /[?&]follow=1/.test(query)) follow.checked = true;
-  if (/[?&]paused/.test(query)) { playing = false; play.textContent = 'play'; }
-
-  draw();
-  if (!errors.length) {
-    status.setAttribute('data-status', 'ok');
-    status.textContent = 'ok: ' + F + ' frames, ' + N + ' agents drawn';
-  }
-  window.requestAnimationFrame(tick);
-})();
-"""

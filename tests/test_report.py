@@ -172,6 +172,57 @@ def test_cli_report(folder, run_dcdc, tmp_path):
     assert "no plan.npz" in result.stderr
 
 
+
+# ---------------------------------------------------------------- the page's own code
+
+def packaged(name: str) -> str:
+    from importlib import resources
+
+    path = resources.files("dcdc.report") / name
+    assert path.is_file(), f"{name} is not package data of dcdc.report"
+    return path.read_text(encoding="utf-8")
+
+
+def test_page_code_is_package_data_inlined(folder):
+    """report.html (the skeleton), report.css and report.js are package data,
+    found through importlib.resources; the written page is the skeleton with
+    the CSS and the script inlined as they are, and nothing fetched."""
+    _, _, report = folder
+    text = report.read_text()
+    skeleton, css, js = packaged("report.html"), packaged("report.css"), packaged("report.js")
+    assert "var A = data.animation" in js and "#status" in css  # the real files, not stubs
+    assert f"<style>\n{css}</style>" in text and f"<script>\n{js}</script>" in text
+    # Every marker of the skeleton filled, its fixed text kept, in order.
+    markers = re.findall(r"\$\{(\w+)\}", skeleton)
+    assert sorted(markers) == ["css", "data", "header", "js", "nav_extra", "sections", "title"]
+    at = 0
+    for piece in re.split(r"\$\{\w+\}", skeleton):
+        found = text.find(piece, at)
+        assert found >= at, piece[:80]
+        at = found + len(piece)
+    assert text.endswith(skeleton.rsplit("}", 1)[1])
+    assert "${" not in text  # no marker left unfilled
+    # No reference out of the file: no script or stylesheet by address, no import or fetch.
+    assert not re.search(r"<script[^>]*\ssrc\s*=", text, re.I)
+    assert "@import" not in css and "url(" not in css
+    assert not re.search(r"\bfetch\s*\(|XMLHttpRequest|\bimport\s*\(", js)
+
+
+def test_report_js_is_valid_javascript(tmp_path):
+    """node --check parses report.js; a copy with a stray brace must not parse."""
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed")
+    js = packaged("report.js")
+    good, bad = tmp_path / "report.js", tmp_path / "broken.js"
+    good.write_text(js)
+    bad.write_text(js.replace("function draw() {", "function draw() {{", 1))
+    ok = subprocess.run([node, "--check", str(good)], capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0, ok.stderr
+    broken = subprocess.run([node, "--check", str(bad)], capture_output=True, text=True, timeout=60)
+    assert broken.returncode != 0 and "SyntaxError" in broken.stderr, broken.stderr
+
+
 # ---------------------------------------------------------------- the browser
 
 def chromium_path() -> str | None:

@@ -24,9 +24,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .bounds import PlanNotCertified, alpha_min, bounds_verdict_line, progress_printer
-from .plan import Plan, fit_plan, load_plan
-from .scenario import Scenario
+from ..bounds import PlanNotCertified, alpha_min, bounds_verdict_line, progress_printer
+from ..plan import Plan, fit_plan, load_plan
+from ..scenario import Scenario
 
 # Independent-alpha alpha_min takes a dozen certificates; above this team
 # size the run reports the uniform one only (docs/safety.md).
@@ -263,7 +263,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
         echo(f"  {'SAFE' if cert['safe'] else 'NOT CERTIFIED'}: clearance >= "
              f"{cert['clearance_lower_bound_m']:.4f} m over all t (required {cert['required_m']:g} m), "
              f"closest pair {cert['worst_pair']} at t = {cert['worst_time_s']:.2f} s")
-        from .obstacles import certificate_lines
+        from ..obstacles import certificate_lines
 
         for line in certificate_lines(cert, scenario.obstacles, scenario.geofence is not None):
             echo(line)
@@ -275,8 +275,8 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
 
     def predict_stage():
         nonlocal plan, cert
-        from .predict import no_factor_reason, predict_flight, retime_factor
-        from .retime import retime
+        from ..predict import no_factor_reason, predict_flight, retime_factor
+        from ..retime import retime
 
         prediction = predict_flight(plan, vehicle, progress=sim_progress)
         record: dict[str, Any] = {"prediction": prediction, "suggested_factor": 1.0, "applied_factor": 1.0}
@@ -326,7 +326,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
                    geofence_clearance_lower_bound_m=cert["geofence_clearance_lower_bound_m"])
 
     def simulate_stage():
-        from .simulate import simulate
+        from ..simulate import simulate
 
         duration = plan.tf - plan.t0
         rate = min(50.0, max(0.5, SIM_RECORD_SAMPLES / (team.size * max(duration, 1e-9))))
@@ -386,7 +386,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     summary["seconds_per_stage"] = stages.seconds
 
     def report():
-        from .report import write_report
+        from ..report import write_report
 
         path = write_report(out, summary)
         echo(f"  wrote {path} and {out / 'figures'}/*.png")
@@ -401,8 +401,8 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
 def _flight_clearance(log_path: FilePath, plan, scenario: Scenario, echo) -> dict[str, Any]:
     """What the flown vehicles kept from the obstacles and the geofence, from
     the flight log's plan phase (dcdc.obstacles.flown_clearance)."""
-    from .obstacles import flown_clearance
-    from .report import Flight
+    from ..obstacles import flown_clearance
+    from ..report import Flight
 
     flight = Flight(FilePath(log_path), plan)
     out = flown_clearance(scenario.obstacles, scenario.geofence, flight.t, flight.actual, flight.agent_ids,

@@ -6,18 +6,12 @@ Every stage writes the file the next one reads, so each can also be run
 alone (``dcdc plan``, ``dcdc certify``, ``dcdc simulate``, ``dcdc fly``,
 ``dcdc report``). The flight is real: ``dcdc-sitl`` (N simulated PX4-like
 vehicles on loopback UDP) and ``dcdc-mavlink`` (the bridge) run as their own
-processes and exchange MAVLink 2 datagrams.
+processes and exchange MAVLink 2 datagrams (dcdc.run.flight).
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import signal
-import socket
-import subprocess
-import sys
 import time
 from pathlib import Path as FilePath
 from typing import Any, Callable
@@ -27,6 +21,7 @@ import numpy as np
 from ..bounds import PlanNotCertified, alpha_min, bounds_verdict_line, progress_printer
 from ..plan import Plan, fit_plan, load_plan
 from ..scenario import Scenario
+from .flight import FlightError, console_script, fly, free_port_block
 
 # Independent-alpha alpha_min takes a dozen certificates; above this team
 # size the run reports the uniform one only (docs/safety.md).
@@ -38,120 +33,6 @@ SIM_RECORD_SAMPLES = 1_500_000
 # The bounds stage's wall-time budget by default, s: past it the stage
 # reports what it proved (UNDECIDED when the requirement lies between).
 BOUNDS_BUDGET_S = 60.0
-
-
-class FlightError(RuntimeError):
-    """The harness or the bridge could not be started or did not finish."""
-
-
-def console_script(name: str) -> str:
-    """The path of an installed console script: beside the running
-    interpreter first (a venv), then on PATH."""
-    beside = FilePath(sys.executable).parent / name
-    if beside.exists():
-        return str(beside)
-    found = shutil.which(name)
-    if not found:
-        raise FlightError(f"the '{name}' command is not installed (run scripts/setup.sh)")
-    return found
-
-
-def free_port_block(count: int, start: int = 14540, host: str = "127.0.0.1") -> int:
-    """The first port p >= start with p .. p + count - 1 free for UDP."""
-    for base in range(start, 60000 - count, max(count, 10)):
-        sockets = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                sockets.append(s)
-                s.bind((host, base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in sockets:
-                s.close()
-    raise FlightError(f"no block of {count} free UDP ports found from {start}")
-
-
-def fly(plan_path: str | FilePath, log_path: str | FilePath, summary_path: str | FilePath,
-        rate_hz: float = 50.0, physics_hz: float = 500.0, echo: Callable[[str], Any] | None = print,
-        timeout_s: float | None = None, extra_bridge_args: list[str] | None = None,
-        speed: float | None = None) -> dict[str, Any]:
-    """Fly a plan through MAVLink: start ``dcdc-sitl`` with one vehicle per
-    agent spawned on the ground under the formation's start, run
-    ``dcdc-mavlink`` against it (arm, climb, offboard, the plan with
-    position/velocity/acceleration feed-forward, hold, land, disarm), and
-    return the bridge's summary (also written to `summary_path`; the log to
-    `log_path`). The bridge's live status lines go to `echo`.
-
-    `speed`: the harness runs K simulated seconds per wall second; None
-    (the default) runs harness and bridge in lockstep, as fast as they go,
-    with a result that does not depend on the machine's load."""
-    plan = load_plan(plan_path)
-    n = len(plan.agent_ids)
-    shared = n > 64
-    links = -(-n // 250) if shared else n
-    port = free_port_block(links)
-    sitl_cmd = [console_script("dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{port}",
-                "--spawn", str(plan_path), "--profile", str(plan_path), "--rate", f"{physics_hz:g}"]
-    bridge_cmd = [console_script("dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan", str(plan_path),
-                  "--rate", f"{rate_hz:g}", "--log", str(log_path), "--summary", str(summary_path)]
-    if shared:
-        sitl_cmd.append("--shared-port")
-        bridge_cmd.append("--shared-port")
-    if speed is None:
-        sitl_cmd.append("--lockstep")
-        bridge_cmd.append("--lockstep")
-    else:
-        sitl_cmd += ["--speed", f"{speed:g}"]
-    bridge_cmd += extra_bridge_args or []
-    # The flight's wall time grows with the team: about real time in
-    # lockstep at 1,000 vehicles here (bench/RESULTS.md), so a second per
-    # vehicle on top of the mission's own time leaves room for a busy machine.
-    limit = timeout_s or (plan.tf - plan.t0) + 300.0 + 1.0 * len(plan.agent_ids)
-    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
-    sitl_log_path = FilePath(log_path).with_name("sitl.log")
-    with open(sitl_log_path, "w", encoding="utf-8") as sitl_log:
-        # The harness's output goes to a file, never to an unread pipe.
-        sitl = subprocess.Popen(sitl_cmd, stdin=subprocess.DEVNULL, stdout=sitl_log,
-                                stderr=subprocess.STDOUT, text=True, env=env)
-    try:
-        deadline = time.monotonic() + 60.0
-        ready = ""
-        while "ready:" not in ready:
-            if sitl.poll() is not None:
-                raise FlightError(f"dcdc-sitl exited at start (status {sitl.returncode}): "
-                                  f"{sitl_log_path.read_text().strip()}")
-            if time.monotonic() > deadline:
-                raise FlightError(f"dcdc-sitl was not ready after 60 s (see {sitl_log_path})")
-            time.sleep(0.05)
-            ready = sitl_log_path.read_text()
-        if echo:
-            echo(f"  harness: {ready.strip().splitlines()[0]}")
-        bridge = subprocess.Popen(bridge_cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                  stderr=subprocess.STDOUT, text=True, env=env)
-        start = time.monotonic()
-        assert bridge.stdout is not None
-        for line in bridge.stdout:
-            if echo:
-                echo(f"  {line.rstrip()}")
-            if time.monotonic() - start > limit:
-                bridge.kill()
-                raise FlightError(f"the flight took longer than {limit:.0f} s; stopped")
-        code = bridge.wait(timeout=30)
-    finally:
-        if sitl.poll() is None:
-            sitl.send_signal(signal.SIGINT)
-            try:
-                sitl.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                sitl.kill()
-    if not FilePath(summary_path).exists():
-        raise FlightError(f"dcdc-mavlink exited with status {code} without a summary")
-    summary = json.loads(FilePath(summary_path).read_text())
-    summary["exit_status"] = code
-    return summary
 
 
 def write_json(path: FilePath, value: Any) -> None:

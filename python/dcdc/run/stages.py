@@ -1,0 +1,325 @@
+"""The stages of the main job, in the order of ``dcdc.run.STAGES``. Each is
+a function of the run's context (dcdc.run.context.RunContext): it reads the
+earlier stages' outputs from the context, writes its file into the folder,
+prints its own lines, adds its figures to the summary and returns its output
+(kept as ``ctx.results[its name]``)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path as FilePath
+from typing import Any
+
+from ..bounds import PlanNotCertified, alpha_min, bounds_verdict_line, progress_printer
+from ..plan import Plan, fit_plan, load_plan
+from . import flight
+from .context import RunContext, stage, write_json
+
+# Independent-alpha alpha_min takes a dozen certificates; above this team
+# size the run reports the uniform one only (docs/safety.md).
+INDEPENDENT_BOUNDS_MAX_AGENTS = 64
+# Recorded simulation samples (agents x samples) at most: a 1,000-agent run
+# records at 25 Hz, a 10,000-agent one at 2.5 Hz (the metrics are taken at
+# every step either way), so simulation.npz stays near 1 GB at most.
+SIM_RECORD_SAMPLES = 1_500_000
+
+
+@stage(lambda ctx: f"team '{ctx.scenario.name}'")
+def validate(ctx: RunContext) -> None:
+    """scenario.toml: the scenario as it runs; the team's warnings."""
+    scenario, team = ctx.scenario, ctx.scenario.team
+    (ctx.out / "scenario.toml").write_text(scenario.to_toml(), encoding="utf-8")
+    for warning in team.warnings:
+        ctx.echo(f"  warning: {warning}")
+    ctx.echo(f"  {team.size} agents in {team.num_layers} layers; delta {scenario.delta_m:g} m, "
+             f"epsilon {scenario.epsilon_m:g} m: required distance {scenario.required_m:g} m")
+
+
+@stage("bounds certificate and alpha_min")
+def bounds(ctx: RunContext) -> dict[str, Any]:
+    """bounds.json: the team's bounds certificate over every admissible
+    weight and alpha_min, uniform (and independent for small teams), within
+    the budget. Interrupted, it writes its partial answer and stops the run
+    (KeyboardInterrupt)."""
+    team = ctx.scenario.team
+    record, interrupted = _alpha_min_record(ctx)
+    write_json(ctx.out / "bounds.json", record)
+    cert = record["certificate"]
+    ctx.echo(f"  every admissible weight (uniform alpha in [{team.alpha_min:g}, {team.alpha_max:g}]): "
+             + bounds_verdict_line(cert))
+    found = record["alpha_min"]["alpha_min"]
+    ctx.echo(f"  alpha_min = {'none' if found is None else f'{found:.4f}'} uniform"
+             + (f", {record['alpha_min_independent']['alpha_min'] or float('nan'):.4f} independent"
+                if "alpha_min_independent" in record else "")
+             + f" (scenario: {team.alpha_min:g})")
+    if interrupted:
+        ctx.echo(f"  interrupted: the partial answer is in {ctx.out / 'bounds.json'}")
+        raise KeyboardInterrupt
+    ctx.summary.update(bounds_safe=cert["safe"], alpha_min=found)
+    return record
+
+
+def _alpha_min_record(ctx: RunContext) -> tuple[dict[str, Any], bool]:
+    """bounds.json's record, and whether Ctrl-C stopped it."""
+    started = time.monotonic()
+    budget_s = ctx.options.bounds_budget_s
+    printer = progress_printer(ctx.echo)
+    a_min = alpha_min(ctx.scenario, "uniform", budget_s=budget_s, progress=printer)
+    cert = a_min["team_certificate"]
+    record = {"certificate": cert, "alpha_min": a_min}
+    interrupted = cert["stopped"] == "interrupted"
+    left = budget_s - (time.monotonic() - started)
+    if ctx.scenario.team.size <= INDEPENDENT_BOUNDS_MAX_AGENTS and not interrupted and left > 0:
+        independent = alpha_min(ctx.scenario, "independent", budget_s=left, progress=printer)
+        record["independent"] = independent["team_certificate"]
+        record["alpha_min_independent"] = independent
+        interrupted = independent["certificate"]["stopped"] == "interrupted"
+    return record, interrupted
+
+
+@stage(lambda ctx: f"fit the weights (start {ctx.options.start}, certify {ctx.options.certify_policy})")
+def plan(ctx: RunContext) -> Plan:
+    """plan.npz: the fitted weights (kept when the fit's certification
+    fails: the certify stage says so)."""
+    options = ctx.options
+    try:
+        fitted = fit_plan(ctx.scenario, start=options.start, seed=options.seed,
+                          progress=options.fit_progress, certify=options.certify_policy)
+    except PlanNotCertified as error:
+        ctx.echo(f"  {error}")
+        fitted = error.plan
+    fitted.save(ctx.out / "plan.npz")
+    r = fitted.report
+    ctx.echo(f"  {r['termination']} after {r['iterations']} iterations in {r['seconds']:.2f} s; "
+             f"paper loss {r['paper_loss']:.2e} m^2; "
+             f"{r.get('certification', {}).get('action', 'not certified during the fit')}")
+    return fitted
+
+
+@stage("plan certificate over continuous time")
+def certify(ctx: RunContext) -> dict[str, Any]:
+    """certificate.json: the plan's clearance over continuous time, between
+    the pairs and from the obstacles and the geofence."""
+    from ..obstacles import certificate_lines
+
+    cert = ctx.plan.certify()
+    write_json(ctx.out / "certificate.json", cert)
+    ctx.echo(f"  {_verdict_word(cert)}: clearance >= "
+             f"{cert['clearance_lower_bound_m']:.4f} m over all t (required {cert['required_m']:g} m), "
+             f"closest pair {cert['worst_pair']} at t = {cert['worst_time_s']:.2f} s")
+    for line in certificate_lines(cert, ctx.scenario.obstacles, ctx.scenario.geofence is not None):
+        ctx.echo(line)
+    ctx.summary.update(certified=bool(cert["safe"]), clearance_lower_bound_m=cert["clearance_lower_bound_m"],
+                       worst_pair=cert["worst_pair"])
+    return cert
+
+
+@stage(lambda ctx: f"the flight's tracking error on the '{ctx.vehicle.name}' profile")
+def predict(ctx: RunContext) -> dict[str, Any]:
+    """prediction.json: the tracking error the flight will have on the
+    scenario's vehicle profile; above delta, the smallest retiming factor
+    that brings it under, applied with ``--retime auto``."""
+    from ..predict import predict_flight
+
+    delta_m, vehicle = ctx.scenario.delta_m, ctx.vehicle
+    prediction = predict_flight(ctx.plan, vehicle, progress=ctx.options.sim_progress)
+    record: dict[str, Any] = {"prediction": prediction, "suggested_factor": 1.0, "applied_factor": 1.0}
+    predicted = prediction["max_tracking_error_m"]
+    ctx.echo(f"  on the '{vehicle.name}' profile the flight's tracking error will be {predicted:.3f} m "
+             f"(delta {delta_m:g} m; tilt setpoint up to {prediction['max_tilt_setpoint_deg']:.1f} "
+             f"deg, at the limit {100 * prediction['tilt_limited_fraction']:.0f}% of the time)")
+    if predicted > delta_m:
+        ctx.echo(f"  {predicted - delta_m:.3f} m above delta: searching the smallest retiming factor")
+        _search_retiming(ctx, record)
+    write_json(ctx.out / "prediction.json", record)
+    predicted, cert = record["prediction"]["max_tracking_error_m"], ctx.certificate
+    ctx.summary.update(delta_predicted_m=predicted, predicted_within_delta=bool(predicted <= delta_m),
+                       retime_suggested=record["suggested_factor"],
+                       retime_applied=record["applied_factor"], duration_s=ctx.plan.tf - ctx.plan.t0,
+                       retime_none_reason=record.get("no_factor"),
+                       certified=bool(cert["safe"]), clearance_lower_bound_m=cert["clearance_lower_bound_m"],
+                       obstacle_clearance_lower_bound_m=cert["obstacle_clearance_lower_bound_m"],
+                       geofence_clearance_lower_bound_m=cert["geofence_clearance_lower_bound_m"])
+    return record
+
+
+def _search_retiming(ctx: RunContext, record: dict[str, Any]) -> None:
+    """The smallest retiming factor within delta, into `record`; applied
+    with ``--retime auto``, proposed otherwise."""
+    from ..predict import no_factor_reason, retime_factor
+
+    delta_m, vehicle = ctx.scenario.delta_m, ctx.vehicle
+    search = retime_factor(ctx.plan, vehicle=vehicle, echo=ctx.echo, progress=ctx.options.sim_progress)
+    record["search"] = search
+    factor = search["factor"]
+    record["suggested_factor"] = factor
+    if factor is None:
+        record["no_factor"] = no_factor_reason(search, delta_m)
+        ctx.echo(f"  on the '{vehicle.name}' profile {record['no_factor']}")
+        return
+    ctx.echo(f"  on the '{vehicle.name}' profile this plan needs {factor:g}x its duration "
+             f"({(ctx.plan.tf - ctx.plan.t0) * factor:.1f} s) for delta = {delta_m:g} m")
+    if ctx.options.retime_policy == "auto":
+        _apply_retiming(ctx, record, factor)
+    else:
+        ctx.echo(f"  not flying it: `dcdc run --retime auto` applies the factor, "
+                 f"`dcdc retime PLAN --factor {factor:g}` writes the retimed plan")
+
+
+def _apply_retiming(ctx: RunContext, record: dict[str, Any], factor: float) -> None:
+    """``--retime auto``: the retimed plan becomes the run's plan (the fit's
+    is kept as plan-original.npz), certified again and predicted again."""
+    from ..predict import predict_flight
+    from ..retime import retime
+
+    ctx.plan.save(ctx.out / "plan-original.npz")
+    retimed = retime(ctx.plan, factor)
+    retimed.save(ctx.out / "plan.npz")
+    cert = retimed.certify()
+    write_json(ctx.out / "certificate.json", cert)
+    ctx.results.update(plan=retimed, certify=cert)
+    prediction = predict_flight(retimed, ctx.vehicle, progress=ctx.options.sim_progress)
+    record["prediction"] = prediction
+    record["applied_factor"] = factor
+    ctx.echo(f"  --retime auto: flying x{factor:g} ({retimed.tf - retimed.t0:.1f} s), predicted "
+             f"{prediction['max_tracking_error_m']:.3f} m; certificate "
+             f"{_verdict_word(cert)}, clearance >= "
+             f"{cert['clearance_lower_bound_m']:.4f} m (unchanged by retiming)")
+
+
+def _simulate_what(ctx: RunContext) -> str:
+    if ctx.vehicle.name == "paper":
+        return "every vehicle as a Table I quadcopter under IOFL, 1 kHz RK4"
+    return f"every vehicle on the '{ctx.vehicle.name}' profile ({ctx.vehicle.controller}), 1 kHz RK4"
+
+
+@stage(_simulate_what)
+def simulate(ctx: RunContext) -> dict[str, Any]:
+    """simulation.npz and simulation.json: every vehicle flown in closed
+    loop on the plan, with the tracking error and the distances measured."""
+    from ..simulate import simulate as simulate_plan
+
+    scenario, duration = ctx.scenario, ctx.plan.tf - ctx.plan.t0
+    rate = min(50.0, max(0.5, SIM_RECORD_SAMPLES / (scenario.team.size * max(duration, 1e-9))))
+    result = simulate_plan(ctx.plan, progress=ctx.options.sim_progress, record_rate_hz=rate)
+    result.save(ctx.out / "simulation.npz")
+    s = result.summary
+    write_json(ctx.out / "simulation.json", s)
+    ctx.echo(f"  {s['controller']}: max tracking error {s['max_tracking_error_m']:.2e} m "
+             f"(delta {scenario.delta_m:g}), min actual distance {s['min_actual_distance_m']:.3f} m (2 epsilon "
+             f"{2 * scenario.epsilon_m:g}); {s['vehicle_steps']:,} vehicle-steps in {s['seconds']:.2f} s")
+    for line in _clearance_lines(s, "every vehicle's box", with_obstacle=True):
+        ctx.echo(line)
+    ctx.summary.update(sim_max_tracking_error_m=s["max_tracking_error_m"],
+                       sim_min_actual_distance_m=s["min_actual_distance_m"],
+                       sim_assumptions_held=bool(s["certificate_held"]),
+                       sim_min_obstacle_clearance_m=s.get("min_obstacle_clearance_m"),
+                       sim_min_geofence_depth_m=s.get("min_geofence_depth_m"))
+    return s
+
+
+def why_not_flown(ctx: RunContext) -> str | None:
+    """Why the run does not fly its plan, or None when it does: it flies a
+    certified plan predicted within delta, unless --no-fly."""
+    if not ctx.options.fly:
+        return "--no-fly"
+    if not ctx.certificate["safe"]:
+        return "plan not certified"
+    summary = ctx.summary
+    if summary["predicted_within_delta"]:
+        return None
+    factor = summary["retime_suggested"]
+    return (f"predicted tracking error {summary['delta_predicted_m']:.3f} m is above delta "
+            f"{ctx.scenario.delta_m:g} m; " + (f"retimed x{factor:g} it would fly within delta "
+                                               f"(--retime auto)" if factor
+                                               else summary.get("retime_none_reason") or "no retiming factor helps"))
+
+
+@stage("dcdc-sitl harness + dcdc-mavlink bridge on loopback UDP", unless=why_not_flown)
+def fly(ctx: RunContext) -> dict[str, Any]:
+    """flight.npz and flight.json: the plan flown over MAVLink on the
+    loopback harness (dcdc.run.flight.fly), with its clearance from the
+    obstacles and the geofence measured on the log."""
+    out, scenario = ctx.out, ctx.scenario
+    try:
+        flown = flight.fly(out / "plan.npz", out / "flight.npz", out / "flight.json", echo=ctx.echo,
+                           speed=ctx.options.fly_speed)
+    except flight.FlightError as error:
+        ctx.echo(f"  flight failed: {error}")
+        flown = {"ok": False, "error": str(error)}
+    else:
+        if (scenario.obstacles or scenario.geofence is not None) and (out / "flight.npz").exists():
+            flown.update(_flight_clearance(out / "flight.npz", load_plan(out / "plan.npz"), ctx))
+            flown["ok"] = bool(flown.get("ok") and flown.get("obstacles_clear", True)
+                               and flown.get("inside_geofence", True))
+            write_json(out / "flight.json", flown)
+    ctx.summary.update(flight_max_tracking_error_m=flown.get("max_tracking_error_m"),
+                       flight_min_distance_m=flown.get("min_distance_m"),
+                       flight_min_obstacle_clearance_m=flown.get("min_obstacle_clearance_m"),
+                       flight_min_geofence_depth_m=flown.get("min_geofence_depth_m"),
+                       flight_ok=bool(flown.get("ok")))
+    if flown.get("error"):
+        ctx.summary["flight_error"] = flown["error"]
+    return flown
+
+
+@stage("report.html and figures")
+def report(ctx: RunContext) -> FilePath:
+    """report.html and figures/: the run's verdict and what each stage
+    found."""
+    from ..report import write_report
+
+    _settle_verdict(ctx)
+    path = write_report(ctx.out, ctx.summary)
+    ctx.echo(f"  wrote {path} and {ctx.out / 'figures'}/*.png")
+    return path
+
+
+def _settle_verdict(ctx: RunContext) -> None:
+    """The summary's verdict: ``ok`` when the plan is certified, predicted
+    within delta, its simulation held the assumptions and its flight (if it
+    was to fly) flew."""
+    summary = ctx.summary
+    if "fly" in ctx.skipped:
+        summary.update(flight_max_tracking_error_m=None, flight_min_distance_m=None,
+                       flight_ok=None, flight_skipped=ctx.skipped["fly"])
+    flight_ok = summary["flight_ok"] is not False
+    summary["delta_flown_m"] = summary["flight_max_tracking_error_m"]
+    summary["ok"] = bool(summary["certified"] and summary["sim_assumptions_held"] and flight_ok
+                         and summary["predicted_within_delta"]
+                         and (ctx.options.fly is False or ctx.results.get("fly") is not None))
+    summary["seconds_per_stage"] = ctx.seconds
+
+
+def _verdict_word(cert: dict[str, Any]) -> str:
+    return "SAFE" if cert["safe"] else "NOT CERTIFIED"
+
+
+def _flight_clearance(log_path: FilePath, plan: Plan, ctx: RunContext) -> dict[str, Any]:
+    """What the flown vehicles kept from the obstacles and the geofence, from
+    the flight log's plan phase (dcdc.obstacles.flown_clearance)."""
+    from ..obstacles import flown_clearance
+    from ..report import Flight
+
+    scenario = ctx.scenario
+    flown = Flight(FilePath(log_path), plan)
+    out = flown_clearance(scenario.obstacles, scenario.geofence, flown.t, flown.actual, flown.agent_ids,
+                          scenario.epsilon_m)
+    for line in _clearance_lines(out, "every flown vehicle's box"):
+        ctx.echo(line)
+    return out
+
+
+def _clearance_lines(s: dict[str, Any], boxes: str, with_obstacle: bool = False) -> list[str]:
+    """The obstacle and geofence lines of a measured clearance (dcdc.obstacles.flown_clearance's
+    keys, as the simulation summary has them too); `boxes` says whose boxes."""
+    lines = []
+    if s.get("min_obstacle_clearance_m") is not None:
+        which = f"obstacle {s['min_obstacle_clearance_obstacle']}, " if with_obstacle else ""
+        lines.append(f"  obstacles: {boxes} kept >= {s['min_obstacle_clearance_m']:.3f} m from them "
+                     f"(agent {s['min_obstacle_clearance_agent']}, {which}"
+                     f"t = {s['min_obstacle_clearance_time_s']:.2f} s){'' if s['obstacles_clear'] else ': HIT'}")
+    if "inside_geofence" in s:
+        lines.append(f"  geofence: {boxes} stayed >= {s['min_geofence_depth_m']:.3f} m inside"
+                     f"{'' if s['inside_geofence'] else ': BREACHED'}")
+    return lines

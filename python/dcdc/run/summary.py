@@ -1,0 +1,51 @@
+"""The one-screen summary at the end of ``dcdc run`` (without --json)."""
+
+from __future__ import annotations
+
+from pathlib import Path as FilePath
+from typing import Any
+
+
+def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]:
+    """The one-screen summary at the end of ``dcdc run``."""
+    def fmt(value, spec=".4f"):
+        return "-" if value is None else format(value, spec)
+
+    verdict = "OK" if summary["ok"] else "NOT OK"
+    lines = [
+        "",
+        f"dcdc run '{summary['scenario']}' ({summary['agents']} agents): {verdict}",
+        f"  certified clearance   {fmt(summary['clearance_lower_bound_m'])} m   vs required "
+        f"2 (delta + epsilon) = {summary['required_m']:g} m   "
+        f"{'SAFE' if summary['certified'] else 'NOT CERTIFIED'}",
+        f"  alpha_min (bounds)    {fmt(summary['alpha_min'])}   team bounds certified: "
+        f"{'yes' if summary['bounds_safe'] else 'no'}",
+        f"  predicted tracking    {fmt(summary['delta_predicted_m'], '.3f')} m   vs delta "
+        f"{summary['delta_m']:g} m on the '{summary['profile']}' profile"
+        + (f", retimed x{summary['retime_applied']:g} ({summary['duration_s']:.1f} s)"
+           if summary["retime_applied"] != 1.0 else
+           f"; needs x{summary['retime_suggested']:g}" if summary["retime_suggested"] not in (None, 1.0)
+           else ""),
+        f"  simulation tracking   {fmt(summary['sim_max_tracking_error_m'], '.2e')} m   vs delta "
+        f"{summary['delta_m']:g} m;  min distance {fmt(summary['sim_min_actual_distance_m'], '.3f')} m vs "
+        f"2 epsilon {summary['two_epsilon_m']:g} m",
+    ]
+    if summary.get("obstacle_clearance_lower_bound_m") is not None:
+        lines.append(f"  obstacle clearance    {fmt(summary['obstacle_clearance_lower_bound_m'])} m beyond "
+                     f"delta + epsilon (certified); simulated {fmt(summary['sim_min_obstacle_clearance_m'], '.3f')} m, "
+                     f"flown {fmt(summary.get('flight_min_obstacle_clearance_m'), '.3f')} m beyond epsilon")
+    if summary.get("geofence_clearance_lower_bound_m") is not None:
+        lines.append(f"  geofence depth        {fmt(summary['geofence_clearance_lower_bound_m'])} m beyond "
+                     f"delta + epsilon (certified); simulated {fmt(summary['sim_min_geofence_depth_m'], '.3f')} m"
+                     f"; flown {fmt(summary.get('flight_min_geofence_depth_m'), '.3f')} m")
+    if summary.get("flight_skipped"):
+        lines.append(f"  MAVLink flight        skipped ({summary['flight_skipped']})")
+    else:
+        lines.append(f"  MAVLink flight        {fmt(summary['flight_max_tracking_error_m'], '.3f')} m   vs delta "
+                     f"{summary['delta_m']:g} m;  min distance {fmt(summary['flight_min_distance_m'], '.3f')} m "
+                     f"vs 2 epsilon {summary['two_epsilon_m']:g} m")
+    stages = ", ".join(f"{k} {v:.1f} s" for k, v in summary["seconds_per_stage"].items())
+    lines.append(f"  time per stage        {stages}")
+    lines.append(f"  outputs in {out_dir}/: plan.npz, certificate.json, bounds.json, simulation.npz, "
+                 f"{'flight.npz, ' if not summary.get('flight_skipped') else ''}report.html, figures/")
+    return lines

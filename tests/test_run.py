@@ -116,3 +116,37 @@ def test_run_retime_auto_flies_the_retimed_plan_within_delta(run_dcdc, write_sce
         pytest.approx(original.certify()["clearance_lower_bound_m"], abs=1e-9)
     report = (out / "report.html").read_text()
     assert "Tracking: delta assumed, predicted, flown" in report and "px4" in report
+
+
+def test_a_stage_is_one_function_with_its_header_time_and_output(tmp_path):
+    """The room the next stage (the mission) goes into: a function under
+    dcdc.run.stage, numbered after the stages before it, its output kept
+    under its name, and skipped silently, with its reason, by `unless`."""
+    from dcdc.run import RunContext, RunOptions, stage
+
+    lines = []
+    ctx = RunContext(out=tmp_path, scenario=None, options=RunOptions(fly=False), echo=lines.append,
+                     vehicle=None, summary={}, seconds={"validate": 0.0})
+
+    @stage(lambda c: f"{len(c.results)} results so far")
+    def mission(c):
+        c.echo("  its own line")
+        return {"phases": 5}
+
+    @stage("a flight", unless=lambda c: None if c.options.fly else "--no-fly")
+    def fly(c):
+        raise AssertionError("a skipped stage does not run")
+
+    assert mission(ctx) == {"phases": 5} and fly(ctx) is None
+    assert lines == ["[2] mission: 0 results so far", "  its own line"]
+    assert ctx.results == {"mission": {"phases": 5}, "fly": None} and ctx.skipped == {"fly": "--no-fly"}
+    assert list(ctx.seconds) == ["validate", "mission"] and ctx.seconds["mission"] >= 0.0
+
+
+def test_run_is_its_list_of_stages():
+    import dcdc.run
+
+    assert [s.__name__ for s in dcdc.run.STAGES] == ["validate", "bounds", "plan", "certify", "predict",
+                                                     "simulate", "fly", "report"]
+    with pytest.raises(ValueError, match="retime must be 'off' or 'auto'"):
+        dcdc.run.run(None, "/nonexistent/never-made", retime_policy="sometimes")

@@ -100,3 +100,19 @@ def test_positions_bad_arguments_exit_2(run_dcdc, args, needle):
     result = run_dcdc("positions", "paper", *args, check_rc=2)
     assert needle in result.stderr
     assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("module", ["dcdc", "dcdc.cli"])
+@pytest.mark.parametrize("args", [["--help"], ["plan", "--help"], ["validate", "paper"],
+                                  ["positions", "paper", "--times", "abc"]])
+def test_python_m_dcdc_is_the_dcdc_command(run_dcdc, module, args):
+    """`python -m dcdc` for a Python whose console scripts are not on PATH."""
+    import subprocess
+    import sys
+
+    script = run_dcdc(*args)
+    as_module = subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True,
+                               timeout=120, stdin=subprocess.DEVNULL)
+    assert (as_module.returncode, as_module.stdout, as_module.stderr) == \
+        (script.returncode, script.stdout, script.stderr)
+    assert script.stdout or script.stderr

@@ -1,7 +1,32 @@
 """What the commands share: the exit statuses, the errors that end a command,
 the argument groups several commands declare (scenario input, ``-o``,
 ``--json``, ``--budget``, a flight's clock), the progress printers, and the
-writer of every command's ``--json`` result.
+one writer of every command's ``--json`` output, its result or its error.
+
+``--json`` prints exactly one JSON object on stdout, whatever happens. On
+success it is the command's result, as documented with the command. When the
+command ends without one (bad input, a refusal, Ctrl-C) it is the error object
+written by ``write_error``::
+
+    {"ok": false, "command": "plan", "exit_status": 1, "kind": "not_certified",
+     "error": "plan of 'gap' is not certified: ...; no plan written"}
+
+* ``ok``: always false (a result that is itself a verdict, such as a
+  certificate that does not hold, is a result, not an error object).
+* ``command``: the subcommand, as typed.
+* ``exit_status``: the process's exit status, the same as without --json.
+* ``kind``: ``bad_input`` (exit status 2: an argument, a scenario or a file
+  that cannot be used, argparse's own errors included), ``not_certified``
+  (1: the plan's certificate does not hold and nothing was written),
+  ``not_feasible`` (1: beyond the vehicle profile's limits even retimed),
+  ``failed`` (1: the job could not run, e.g. the flight harness did not
+  start), ``interrupted`` (130: Ctrl-C).
+* ``error``: the reason, the message stderr gets after ``dcdc COMMAND:``
+  (without its ``error:`` label).
+* Some kinds add their own fields: an interrupted campaign has
+  ``runs_written``.
+
+The human message still goes to stderr, as without --json.
 """
 
 from __future__ import annotations
@@ -28,12 +53,32 @@ class UsageError(ValueError):
 class Refused(Exception):
     """A command that ends without its result (a plan that does not certify,
     an interrupted campaign): ``dcdc COMMAND: REASON`` goes to stderr (after
-    ``lead``) and the process exits with ``exit_status``."""
+    ``lead``), the error object of ``kind`` to stdout under --json, and the
+    process exits with ``exit_status``. ``details`` are extra fields of the
+    error object."""
 
     def __init__(self, reason: str, kind: str = "not_certified", exit_status: int = EXIT_NOT_CERTIFIED,
                  lead: str = "", **details: Any):
         super().__init__(reason)
         self.kind, self.exit_status, self.lead, self.details = kind, exit_status, lead, details
+
+
+class BadArguments(Exception):
+    """argparse's error, raised instead of exiting so that main can also
+    write the --json error object (see Parser)."""
+
+    def __init__(self, parser: argparse.ArgumentParser, message: str):
+        super().__init__(message)
+        self.parser = parser
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse.ArgumentParser whose usage errors raise BadArguments; main
+    prints them as argparse does (usage, then 'PROG: error: MESSAGE', exit
+    status 2). The subcommands' parsers are of this class too."""
+
+    def error(self, message: str):
+        raise BadArguments(self, message)
 
 
 # ------------------------------------------------------------ output
@@ -44,11 +89,20 @@ def write_json(value: Any, default: Callable[[Any], Any] | None = None) -> None:
     sys.stdout.write("\n")
 
 
+def error_object(command: str, exit_status: int, kind: str, reason: str, **details: Any) -> dict:
+    """The --json error object (module docstring)."""
+    return {"ok": False, "command": command, "exit_status": exit_status, "kind": kind, "error": reason,
+            **details}
+
+
 def write_error(command: str, exit_status: int, kind: str, reason: str, wants_json: bool,
                 label: str = "", lead: str = "", **details: Any) -> int:
     """A command that ends without its result: 'LEAD dcdc COMMAND: LABEL REASON'
-    on stderr. Returns the exit status."""
+    on stderr and, when --json was asked for, the error object on stdout.
+    Returns the exit status."""
     print(f"{lead}dcdc {command}: {label}{reason}", file=sys.stderr)
+    if wants_json:
+        write_json(error_object(command, exit_status, kind, reason, **details))
     return exit_status
 
 
@@ -76,8 +130,14 @@ def add_output(p: argparse.ArgumentParser, metavar: str, required: bool = True,
 
 
 def add_json(p: argparse.ArgumentParser, help: str) -> None:
-    """--json: the result as one JSON object on stdout."""
+    """--json: the result (or the error, module docstring) as one JSON object on stdout."""
     p.add_argument("--json", action="store_true", help=help)
+
+
+def is_json_flag(token: str) -> bool:
+    """--json or an abbreviation argparse accepts for it (no other option of
+    any command begins with --j)."""
+    return token.startswith("--j") and "--json".startswith(token)
 
 
 def positive_seconds(text: str) -> float:

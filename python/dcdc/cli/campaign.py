@@ -33,60 +33,6 @@ def _rotor_failure(text: str) -> list[float]:
     return _numbers(text, (1, 2), "P or P,EFFICIENCY (e.g. 0.001 or 0.001,0.5)")
 
 
-def register(sub) -> None:
-    """campaign."""
-    p = sub.add_parser(
-        "campaign", help="N disturbed closed-loop flights of a plan on Dask: how often delta and the "
-                         "separation hold",
-        description="Fly the plan (a PLAN.npz, or a SCENARIO fitted as dcdc run fits it) N times in closed "
-                    "loop, each run under disturbances drawn from its own seed (--seed S and its number "
-                    "k: --only k flies it again alone), on a dask.distributed cluster (a LocalCluster of "
-                    "one worker process per core, or --scheduler). Writes DIR/runs.jsonl as runs come "
-                    "back (--resume continues an interrupted campaign), DIR/campaign.json (probabilities "
-                    "with exact Clopper-Pearson 95% intervals, quantiles, worst runs with their seeds), "
-                    "DIR/figures/campaign_*.png and DIR/report.html. See docs/guide.md. Exit status 0, "
-                    "1 when tasks failed for good, 2 on bad input, 130 when interrupted.")
-    p.add_argument("source", metavar="PLAN|SCENARIO")
-    p.add_argument("--runs", type=int, default=None, metavar="N", help="number of runs (0..N-1)")
-    add_output(p, "DIR")
-    p.add_argument("--profile", choices=["paper", "px4", "ardupilot"], default=None,
-                   help="vehicle profile (default: the scenario's [vehicle])")
-    p.add_argument("--wind", type=_wind, default=None, metavar="MEAN_MS,GUST_MS",
-                   help="mean wind speed from a heading drawn per run, and gust amplitude, m/s "
-                        "(default 3,1.5)")
-    p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA_M",
-                   help="std of the position measurement noise, m (default 0)")
-    p.add_argument("--motor-lag", type=float, default=None, metavar="S",
-                   help="motor time constant, s (default: the profile's; 0 for paper)")
-    p.add_argument("--rotor-failure", type=_rotor_failure, default=None, metavar="P[,EFFICIENCY]",
-                   help="probability per vehicle and run that a rotor fails at a random time, keeping "
-                        "EFFICIENCY of its thrust (default 0, and 0: dead)")
-    p.add_argument("--loss", type=float, default=0.0, metavar="P",
-                   help="probability that a vehicle misses a setpoint update and holds the last one "
-                        "(default 0)")
-    p.add_argument("--setpoint-rate", type=float, default=None, metavar="HZ",
-                   help="setpoint updates per second (default: 50 with --loss, else the plan on board)")
-    p.add_argument("--settle", type=float, default=5.0, metavar="S",
-                   help="seconds before the tracking error counts (default 5, as dcdc simulate)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="campaign seed (default 0)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="an existing Dask scheduler, e.g. tcp://HOST:8786 (default: a LocalCluster)")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="LocalCluster worker processes (default: one per core)")
-    p.add_argument("--batch", type=int, default=None, metavar="K",
-                   help="runs per task (default: about 5 s of simulation per task)")
-    p.add_argument("--only", type=int, default=None, metavar="K",
-                   help="fly run K alone in this process, recorded into DIR/run-K.npz (compared with "
-                        "the campaign's record of it when DIR has one)")
-    p.add_argument("--resume", action="store_true",
-                   help="continue the campaign in DIR: computes only the runs not yet written")
-    p.add_argument("--no-report", action="store_true", help="do not write DIR/report.html")
-    add_json(p, "print campaign.json (or the run's record) on stdout")
-    p.set_defaults(run=cmd_campaign)
-
-
-
-
 class _CampaignProgress:
     """A progress bar on stderr: rewritten in place on a terminal, a line
     every few seconds otherwise."""
@@ -162,6 +108,60 @@ def _campaign_lines(result: dict, out_dir: str) -> list[str]:
     lines.append(f"  wrote {out_dir}/campaign.json, runs.jsonl, "
                  + ", ".join(result["histograms"]))
     return lines
+
+
+def register(sub) -> None:
+    """campaign."""
+    p = sub.add_parser(
+        "campaign", help="N disturbed closed-loop flights of a plan on Dask: how often delta and the "
+                         "separation hold",
+        description="Fly the plan (a PLAN.npz, or a SCENARIO fitted as dcdc run fits it) N times in closed "
+                    "loop, each run under disturbances drawn from its own seed (--seed S and its number "
+                    "k: --only k flies it again alone), on a dask.distributed cluster (a LocalCluster of "
+                    "one worker process per core, or --scheduler). Writes DIR/runs.jsonl as runs come "
+                    "back (--resume continues an interrupted campaign), DIR/campaign.json (probabilities "
+                    "with exact Clopper-Pearson 95% intervals, quantiles, worst runs with their seeds), "
+                    "DIR/figures/campaign_*.png and DIR/report.html. See docs/guide.md. Exit status 0, "
+                    "1 when tasks failed for good, 2 on bad input, 130 when interrupted.")
+    p.add_argument("source", metavar="PLAN|SCENARIO")
+    p.add_argument("--runs", type=int, default=None, metavar="N", help="number of runs (0..N-1)")
+    add_output(p, "DIR")
+    p.add_argument("--profile", choices=["paper", "px4", "ardupilot"], default=None,
+                   help="vehicle profile (default: the scenario's [vehicle])")
+    p.add_argument("--wind", type=_wind, default=None, metavar="MEAN_MS,GUST_MS",
+                   help="mean wind speed from a heading drawn per run, and gust amplitude, m/s "
+                        "(default 3,1.5)")
+    p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA_M",
+                   help="std of the position measurement noise, m (default 0)")
+    p.add_argument("--motor-lag", type=float, default=None, metavar="S",
+                   help="motor time constant, s (default: the profile's; 0 for paper)")
+    p.add_argument("--rotor-failure", type=_rotor_failure, default=None, metavar="P[,EFFICIENCY]",
+                   help="probability per vehicle and run that a rotor fails at a random time, keeping "
+                        "EFFICIENCY of its thrust (default 0, and 0: dead)")
+    p.add_argument("--loss", type=float, default=0.0, metavar="P",
+                   help="probability that a vehicle misses a setpoint update and holds the last one "
+                        "(default 0)")
+    p.add_argument("--setpoint-rate", type=float, default=None, metavar="HZ",
+                   help="setpoint updates per second (default: 50 with --loss, else the plan on board)")
+    p.add_argument("--settle", type=float, default=5.0, metavar="S",
+                   help="seconds before the tracking error counts (default 5, as dcdc simulate)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="campaign seed (default 0)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler, e.g. tcp://HOST:8786 (default: a LocalCluster)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="LocalCluster worker processes (default: one per core)")
+    p.add_argument("--batch", type=int, default=None, metavar="K",
+                   help="runs per task (default: about 5 s of simulation per task)")
+    p.add_argument("--only", type=int, default=None, metavar="K",
+                   help="fly run K alone in this process, recorded into DIR/run-K.npz (compared with "
+                        "the campaign's record of it when DIR has one)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the campaign in DIR: computes only the runs not yet written")
+    p.add_argument("--no-report", action="store_true", help="do not write DIR/report.html")
+    add_json(p, "print campaign.json (or the run's record) on stdout")
+    p.set_defaults(run=cmd_campaign)
+
+
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:

@@ -85,20 +85,6 @@ def _bounds_search_args(args: argparse.Namespace) -> dict:
     return {"budget_s": args.budget, "progress": progress_printer(to_stderr)}
 
 
-def _add_certify_bounds(sub) -> None:
-    p = sub.add_parser(
-        "certify-bounds", help="prove that no admissible weights of a team can collide (or say which)",
-        description="The bounds certificate: for every choice of weights inside the team's bounds "
-                    "(betas in their capped simplices, alpha in its range), every pair of desired "
-                    "positions stays more than 2 (delta + epsilon) apart (Chebyshev), or the pair "
-                    "and weights that break it. Exit status 0 when safe, 1 when not, 2 on bad input.")
-    _bounds_options(p)
-    p.add_argument("--alpha-min", type=float, default=None, help="lower end of the alpha range "
-                   "(default: the team's)")
-    p.add_argument("--alpha-max", type=float, default=None, help="upper end (default: the team's)")
-    p.set_defaults(run=cmd_certify_bounds)
-
-
 def _print_bounds(cert: dict, label: str) -> None:
     from ..bounds import bounds_verdict_line
 
@@ -121,6 +107,20 @@ def _print_bounds(cert: dict, label: str) -> None:
           f"(search {cert['stopped']})")
 
 
+def _add_certify_bounds(sub) -> None:
+    p = sub.add_parser(
+        "certify-bounds", help="prove that no admissible weights of a team can collide (or say which)",
+        description="The bounds certificate: for every choice of weights inside the team's bounds "
+                    "(betas in their capped simplices, alpha in its range), every pair of desired "
+                    "positions stays more than 2 (delta + epsilon) apart (Chebyshev), or the pair "
+                    "and weights that break it. Exit status 0 when safe, 1 when not, 2 on bad input.")
+    _bounds_options(p)
+    p.add_argument("--alpha-min", type=float, default=None, help="lower end of the alpha range "
+                   "(default: the team's)")
+    p.add_argument("--alpha-max", type=float, default=None, help="upper end (default: the team's)")
+    p.set_defaults(run=cmd_certify_bounds)
+
+
 def cmd_certify_bounds(args: argparse.Namespace) -> int:
     from ..bounds import certify_bounds
 
@@ -136,6 +136,10 @@ def cmd_certify_bounds(args: argparse.Namespace) -> int:
     return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
 
 
+def _fmt_alpha(value) -> str:
+    return "none" if value is None else f"{value:.4f}"
+
+
 def _add_alpha_min(sub) -> None:
     p = sub.add_parser(
         "alpha-min", help="the smallest contraction alpha the bounds certificate proves safe",
@@ -148,10 +152,6 @@ def _add_alpha_min(sub) -> None:
     p.add_argument("--step", type=float, default=0.0,
                    help="also run the paper's scan from alpha_max down in steps of STEP")
     p.set_defaults(run=cmd_alpha_min)
-
-
-def _fmt_alpha(value) -> str:
-    return "none" if value is None else f"{value:.4f}"
 
 
 def cmd_alpha_min(args: argparse.Namespace) -> int:

@@ -14,42 +14,6 @@ from .common import (EXIT_OK, FitProgress, Refused, UsageError, add_json, add_ou
                      add_scenario, write_json)
 
 
-def _add_plan(sub) -> None:
-    p = sub.add_parser(
-        "plan", help="fit the deformation weights and write a plan file",
-        description="Fit the weights of every alpha and beta (B-spline control points) with "
-                    "Ceres on the scenario's [fit] objective, or with the paper's projected SGD "
-                    "(--method sgd) on its loss alone, and write PLAN.npz (parameters, scenario, "
-                    "report). Prints the fit report.")
-    add_scenario(p)
-    add_output(p, "PLAN.npz")
-    p.add_argument("--method", choices=["ceres", "sgd"], default="ceres")
-    p.add_argument("--epochs", type=int, default=6000, help="sgd: epochs (default 6000, the paper's)")
-    p.add_argument("--lr", type=float, default=0.01, help="sgd: learning rate (default 0.01)")
-    p.add_argument("--clamp", action="store_true",
-                   help="sgd: clamp each weight into its bounds instead of projecting (loses sum = 1)")
-    p.add_argument("--start", choices=["reference", "random"], default="reference",
-                   help="initial weights (default: the team's reference weights)")
-    p.add_argument("--seed", type=int, default=0, help="seed of --start random")
-    p.add_argument("--certify", choices=["off", "report", "reject", "repair"], default="off",
-                   help="run the plan certificate after the fit: report it, reject an uncertified "
-                        "plan (exit 1, nothing written), or repair it by refitting with alpha_min "
-                        "raised to the bounds certificate's (default off)")
-    p.add_argument("--duration", type=float, default=None, metavar="SECONDS",
-                   help="retime the fitted plan to last this long (the same geometry, slower or "
-                        "faster; dcdc retime)")
-    p.add_argument("--feasible", nargs="?", const="retime", choices=["retime", "penalty"],
-                   default=None,
-                   help="keep within the vehicle profile's tilt, thrust and speed limits: 'retime' "
-                        "(the default) retimes the fitted plan by the smallest factor that does; "
-                        "'penalty' fits with the limits' penalty on the weights ([fit] "
-                        "feasibility_weight, 100 if unset), so followers keep within them where "
-                        "the leaders allow, and retimes what is still beyond (exit 1 if nothing "
-                        "up to x64 does)")
-    add_json(p, "print the report as one JSON object")
-    p.set_defaults(run=cmd_plan)
-
-
 def _report_lines(report: dict) -> list[str]:
     lines = [
         f"fit: {report['method']} ({report['linear_solver']}), {report['termination']}"
@@ -114,6 +78,42 @@ def _within_limits(plan, penalty: bool):
               f"to keep within the '{name}' profile's limits", file=sys.stderr)
         plan = retime(plan, factor)
     return plan
+
+
+def _add_plan(sub) -> None:
+    p = sub.add_parser(
+        "plan", help="fit the deformation weights and write a plan file",
+        description="Fit the weights of every alpha and beta (B-spline control points) with "
+                    "Ceres on the scenario's [fit] objective, or with the paper's projected SGD "
+                    "(--method sgd) on its loss alone, and write PLAN.npz (parameters, scenario, "
+                    "report). Prints the fit report.")
+    add_scenario(p)
+    add_output(p, "PLAN.npz")
+    p.add_argument("--method", choices=["ceres", "sgd"], default="ceres")
+    p.add_argument("--epochs", type=int, default=6000, help="sgd: epochs (default 6000, the paper's)")
+    p.add_argument("--lr", type=float, default=0.01, help="sgd: learning rate (default 0.01)")
+    p.add_argument("--clamp", action="store_true",
+                   help="sgd: clamp each weight into its bounds instead of projecting (loses sum = 1)")
+    p.add_argument("--start", choices=["reference", "random"], default="reference",
+                   help="initial weights (default: the team's reference weights)")
+    p.add_argument("--seed", type=int, default=0, help="seed of --start random")
+    p.add_argument("--certify", choices=["off", "report", "reject", "repair"], default="off",
+                   help="run the plan certificate after the fit: report it, reject an uncertified "
+                        "plan (exit 1, nothing written), or repair it by refitting with alpha_min "
+                        "raised to the bounds certificate's (default off)")
+    p.add_argument("--duration", type=float, default=None, metavar="SECONDS",
+                   help="retime the fitted plan to last this long (the same geometry, slower or "
+                        "faster; dcdc retime)")
+    p.add_argument("--feasible", nargs="?", const="retime", choices=["retime", "penalty"],
+                   default=None,
+                   help="keep within the vehicle profile's tilt, thrust and speed limits: 'retime' "
+                        "(the default) retimes the fitted plan by the smallest factor that does; "
+                        "'penalty' fits with the limits' penalty on the weights ([fit] "
+                        "feasibility_weight, 100 if unset), so followers keep within them where "
+                        "the leaders allow, and retimes what is still beyond (exit 1 if nothing "
+                        "up to x64 does)")
+    add_json(p, "print the report as one JSON object")
+    p.set_defaults(run=cmd_plan)
 
 
 def cmd_plan(args: argparse.Namespace) -> int:

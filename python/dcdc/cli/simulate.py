@@ -15,6 +15,44 @@ def _add_agent(p: argparse.ArgumentParser) -> None:
     p.add_argument("--agent", type=int, default=6, help="agent of the per-vehicle figures (default 6)")
 
 
+def _parse_event(spec: str, option: str, fields: int) -> tuple:
+    """'ID:ROTOR:TIME[:EFF]' or 'ID:TIME' into numbers."""
+    parts = spec.split(":")
+    if len(parts) not in ((3, 4) if fields == 3 else (2,)):
+        raise UsageError(f"{option} {spec!r}: expected "
+                         f"{'ID:ROTOR:TIME[:EFFICIENCY]' if fields == 3 else 'ID:TIME'}")
+    try:
+        if fields == 3:
+            values = (int(parts[0]), int(parts[1]), float(parts[2]))
+            return values + ((float(parts[3]),) if len(parts) == 4 else ())
+        return int(parts[0]), float(parts[1])
+    except ValueError:
+        raise UsageError(f"{option} {spec!r}: not numbers") from None
+
+
+def _simulation_lines(path: str, s: dict) -> list[str]:
+    held = "HELD" if s["certificate_held"] else "DID NOT HOLD"
+    dist = s["min_actual_distance_m"]
+    lines = [
+        f"{path}: {s['agents']} vehicles, {s['controller']} at {s['rate_hz']:g} Hz, "
+        f"{s['duration_s']:g} s from a {s['start']} start{'' if s['completed'] else ' (STOPPED EARLY)'}",
+        f"  tracking error (per axis, after {s['settle_s']:g} s): max {s['max_tracking_error_m']:.3e} m "
+        f"(agent {s['max_tracking_error_agent']} at t = {s['max_tracking_error_time_s']:.2f} s) "
+        f"{'<=' if s['tracking_within_delta'] else '>'} delta = {s['delta_m']:g} m",
+        f"  closest vehicles (Chebyshev, actual): "
+        + (f"{dist:.3f} m (agents {s['min_distance_pair'][0]} and {s['min_distance_pair'][1]} at "
+           f"t = {s['min_distance_time_s']:.2f} s) {'>' if s['distance_above_2epsilon'] else '<='} "
+           f"2 epsilon = {2 * s['epsilon_m']:g} m" if dist is not None else "fewer than two vehicles"),
+        f"  certificate assumptions in closed loop: {held}",
+        f"  saturated: {'yes' if s['saturated'] else 'no'} ({s['saturated_steps']} vehicle-steps, "
+        f"{s['saturated_vehicles']} vehicles); near-singular IOFL steps: {s['near_singular_steps']}; "
+        f"max tilt {s['max_tilt_deg']:.1f} deg; max rotor speed {s['max_rotor_speed_rad_s']:.1f} rad/s",
+        f"  {s['vehicle_steps']} vehicle-steps in {s['seconds']:.3f} s"
+        + (f" ({s['vehicle_steps_per_second'] / 1e6:.2f} M/s)" if s["vehicle_steps_per_second"] else ""),
+    ]
+    return lines
+
+
 def _add_simulate(sub) -> None:
     p = sub.add_parser(
         "simulate", help="fly a plan's team in closed loop (6-DOF quadcopters, IOFL or SE(3))",
@@ -63,44 +101,6 @@ def _add_simulate(sub) -> None:
                    help="exit 1 when the certificate's assumptions did not hold in closed loop")
     add_json(p, "print the summary as one JSON object")
     p.set_defaults(run=cmd_simulate)
-
-
-def _parse_event(spec: str, option: str, fields: int) -> tuple:
-    """'ID:ROTOR:TIME[:EFF]' or 'ID:TIME' into numbers."""
-    parts = spec.split(":")
-    if len(parts) not in ((3, 4) if fields == 3 else (2,)):
-        raise UsageError(f"{option} {spec!r}: expected "
-                         f"{'ID:ROTOR:TIME[:EFFICIENCY]' if fields == 3 else 'ID:TIME'}")
-    try:
-        if fields == 3:
-            values = (int(parts[0]), int(parts[1]), float(parts[2]))
-            return values + ((float(parts[3]),) if len(parts) == 4 else ())
-        return int(parts[0]), float(parts[1])
-    except ValueError:
-        raise UsageError(f"{option} {spec!r}: not numbers") from None
-
-
-def _simulation_lines(path: str, s: dict) -> list[str]:
-    held = "HELD" if s["certificate_held"] else "DID NOT HOLD"
-    dist = s["min_actual_distance_m"]
-    lines = [
-        f"{path}: {s['agents']} vehicles, {s['controller']} at {s['rate_hz']:g} Hz, "
-        f"{s['duration_s']:g} s from a {s['start']} start{'' if s['completed'] else ' (STOPPED EARLY)'}",
-        f"  tracking error (per axis, after {s['settle_s']:g} s): max {s['max_tracking_error_m']:.3e} m "
-        f"(agent {s['max_tracking_error_agent']} at t = {s['max_tracking_error_time_s']:.2f} s) "
-        f"{'<=' if s['tracking_within_delta'] else '>'} delta = {s['delta_m']:g} m",
-        f"  closest vehicles (Chebyshev, actual): "
-        + (f"{dist:.3f} m (agents {s['min_distance_pair'][0]} and {s['min_distance_pair'][1]} at "
-           f"t = {s['min_distance_time_s']:.2f} s) {'>' if s['distance_above_2epsilon'] else '<='} "
-           f"2 epsilon = {2 * s['epsilon_m']:g} m" if dist is not None else "fewer than two vehicles"),
-        f"  certificate assumptions in closed loop: {held}",
-        f"  saturated: {'yes' if s['saturated'] else 'no'} ({s['saturated_steps']} vehicle-steps, "
-        f"{s['saturated_vehicles']} vehicles); near-singular IOFL steps: {s['near_singular_steps']}; "
-        f"max tilt {s['max_tilt_deg']:.1f} deg; max rotor speed {s['max_rotor_speed_rad_s']:.1f} rad/s",
-        f"  {s['vehicle_steps']} vehicle-steps in {s['seconds']:.3f} s"
-        + (f" ({s['vehicle_steps_per_second'] / 1e6:.2f} M/s)" if s["vehicle_steps_per_second"] else ""),
-    ]
-    return lines
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:

@@ -31,7 +31,9 @@ def run_case(case: str, n: int, seed: int, epochs: int) -> dict:
     if case == "ceres":
         plan = dcdc.fit_plan(scenario, start=start, seed=seed)
     elif case == "ceres-paper-only":
-        options = scenario.fit_options()
+        from dcdc.plan import fit_options
+
+        options = fit_options(scenario)
         options.smoothness_weight = 0.0
         options.reference_weight = 0.0
         plan = dcdc.fit_plan(scenario, start=start, seed=seed, options=options)

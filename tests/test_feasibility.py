@@ -9,7 +9,7 @@ import pytest
 
 import dcdc
 from dcdc.feasibility import feasibility, with_penalty
-from dcdc.plan import load_plan
+from dcdc.plan import fit_options, load_plan
 from dcdc.scenario import load_scenario_text
 
 RESHAPE = Path(__file__).resolve().parent.parent / "examples" / "reshape-px4.toml"
@@ -27,7 +27,7 @@ def test_followers_beyond_the_limits_are_brought_within_by_the_penalty(run_dcdc,
     profile's 45, but the slide asked of layer 2 needs over 50 from the
     followers: the penalty keeps them within 45 without retiming."""
     scenario = dcdc.load_scenario(RESHAPE)
-    options = scenario.fit_options()
+    options = fit_options(scenario)
     options.max_iterations = 30  # the targets are met within a few iterations
     free = dcdc.fit_plan(scenario, options=options)
     report = feasibility(free)
@@ -73,7 +73,7 @@ def test_feasibility_keys_round_trip_and_bad_values_name_the_key(write_scenario)
     scenario = with_penalty(dcdc.load_scenario(RESHAPE), weight=30.0)
     again = load_scenario_text(scenario.to_toml())
     assert again.fit["feasibility_weight"] == 30.0 and again.fit["feasibility_dt"] == 0.25
-    term = again.fit_options().feasibility
+    term = fit_options(again).feasibility
     assert term.weight == 30.0 and len(term.agents) == 15 * 321  # all but the core, 0.25 s over 80 s
     assert 4 not in {i + 1 for i in term.agents}
     # Off unless asked: the paper scenario writes no feasibility keys.

@@ -287,9 +287,10 @@ def test_core_fit_refuses_an_overflowing_weight_in_a_subprocess():
     script = (
         "import dcdc\n"
         "from dcdc import _core\n"
+        "from dcdc.plan import fit_options\n"
         "s = dcdc.load_scenario('paper')\n"
         "d = s.deformation()\n"
-        "o = s.fit_options()\n"
+        "o = fit_options(s)\n"
         "o.smoothness_weight = 1e308\n"
         "try:\n"
         "    _core.fit(d, d.reference_parameters(), o, None)\n"

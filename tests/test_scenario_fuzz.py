@@ -41,8 +41,8 @@ try:
 except ScenarioError as error:
     print(error)
     sys.exit(3)
-from dcdc.plan import fit_plan
-options = scenario.fit_options()
+from dcdc.plan import fit_options, fit_plan
+options = fit_options(scenario)
 options.max_iterations = min(options.max_iterations, 5)
 try:
     plan = fit_plan(scenario, options=options)

@@ -5,6 +5,10 @@ writes scenario files and offers the ``dcdc`` command. Agents carry ids
 ``1..N`` and every array is ordered by id; positions are ENU metres.
 """
 
+import importlib
+import sys
+import types
+
 try:
     from . import _core
 except ImportError as error:  # pragma: no cover - only without a build
@@ -38,13 +42,57 @@ from ._core import (
     paper_loss,
 )
 from ._core import IoflGains, QuadParams, Se3Gains, SimulationOptions, VehicleBank
-from .plan import Plan, PlanError, fit_plan, load_plan, random_start
-from .bounds import PlanNotCertified, alpha_min, certify_bounds
-from .simulate import SimulationResult, load_result, simulate
-from .generate import layered_team
-from .scenario import Scenario, ScenarioError, builtin_names, load_scenario, scenario_from_data
 
 __version__ = "0.1.0"
+
+# The Python layers' names, each loaded from its module on first use (PEP 562):
+# importing a subpackage runs this file, so `import dcdc.mavlink.bridge` (the
+# bridge process) loads the core and the wire, not the scenario, the fit and
+# the simulator. Nothing inside the house imports these names from here (each
+# imports them from their module; tests/test_layers.py).
+_LAZY = {
+    **dict.fromkeys(("Plan", "PlanError", "fit_plan", "load_plan", "random_start"), "plan"),
+    **dict.fromkeys(("PlanNotCertified", "alpha_min", "certify_bounds"), "bounds"),
+    **dict.fromkeys(("SimulationResult", "load_result", "simulate"), "simulate"),
+    **dict.fromkeys(("layered_team",), "generate"),
+    **dict.fromkeys(("Scenario", "ScenarioError", "builtin_names", "load_scenario",
+                     "scenario_from_data"), "scenario"),
+}
+
+
+def __getattr__(name: str):
+    """A lazy name of _LAZY, or a submodule (``dcdc.profiles``) not yet imported."""
+    home = _LAZY.get(name)
+    if home is None and name.startswith("_"):
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    try:
+        module = importlib.import_module(f"{__name__}.{home or name}")
+    except ModuleNotFoundError as error:
+        if home is None and error.name == f"{__name__}.{name}":
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+        raise
+    value = module if home is None else getattr(module, name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})
+
+
+class _Package(types.ModuleType):
+    """This package's module. `simulate` names both a submodule and the
+    function re-exported here; the import system binds a submodule on its
+    package once it has loaded it, and that must not replace the function
+    (as it did not when this file imported it eagerly)."""
+
+    def __setattr__(self, name: str, value) -> None:
+        if _LAZY.get(name) == name and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 __all__ = [
     "PlanNotCertified",

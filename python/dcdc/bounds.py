@@ -1,6 +1,11 @@
 """The bounds certificate and alpha_min (cpp/include/dcdc/safety.hpp), the
 paper's Algorithm 1 done right, and the fit's certify-or-repair policy.
 
+Below the plan: the certificate needs only the scenario's team, and the
+policy takes the fitted plan and a refit function from dcdc.plan.fit_plan
+(it uses only the plan's certify(), params and report), so this module
+imports nothing above the scenario.
+
 Both certificates assume what the paper assumes (docs/safety.md): every
 vehicle tracks its desired position within ``delta`` per axis and fits in a
 box of half-side ``epsilon``, so two vehicles cannot touch while their
@@ -16,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from . import _core
-from .scenario import Scenario, scenario_from_data
+from .scenario import OBSTACLE_FIT_DEFAULTS, Scenario, scenario_from_data
 
 MODES = ("uniform", "independent")
 
@@ -204,8 +209,6 @@ def _repair_obstacles(plan, cert: dict[str, Any], record: dict[str, Any], fit):
     """'repair' for a plan whose pairs certify but whose obstacle or
     geofence clearance does not: refit from it with a larger margin and a
     heavier penalty until it certifies (OBSTACLE_REPAIRS times at most)."""
-    from .scenario import OBSTACLE_FIT_DEFAULTS, scenario_from_data
-
     record["first_certificate"] = record.pop("certificate")
     current, scenario = plan, plan.scenario
     for attempt in range(1, OBSTACLE_REPAIRS + 1):

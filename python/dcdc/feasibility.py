@@ -16,45 +16,18 @@ large tilt).
 from __future__ import annotations
 
 import math
+import tomllib
 from typing import Any
 
 import numpy as np
 
-from .plan import Plan
-from .profiles import Profile
-
-
-def _drag_acceleration(vehicle: Profile, v: np.ndarray) -> np.ndarray:
-    """F_d / m for velocities v (..., 3), body level."""
-    q = vehicle.quad
-    d1 = np.asarray(q.drag_linear, dtype=float)
-    d2 = np.asarray(q.drag_quadratic, dtype=float)
-    return -(d1 * v + d2 * np.abs(v) * v) / q.mass_kg
-
-
-# The limits that make a plan infeasible (the acceleration limit only advises).
-_HARD = ("tilt_deg", "thrust_n", "speed_mps")
-
-
-def _needs(vehicle: Profile, v: np.ndarray, a: np.ndarray) -> dict[str, np.ndarray]:
-    """Tilt (deg), thrust (N) and speed (m/s) that flying velocities v and
-    accelerations a (..., 3) need from the profile's body with its drag."""
-    f = a - _drag_acceleration(vehicle, v)
-    f[..., 2] += vehicle.quad.gravity
-    fn = np.linalg.norm(f, axis=-1)
-    return {"tilt_deg": np.degrees(np.arccos(np.clip(f[..., 2] / np.maximum(fn, 1e-12), -1, 1))),
-            "thrust_n": vehicle.quad.mass_kg * fn, "speed_mps": np.linalg.norm(v, axis=-1)}
-
-
-def limits(vehicle: Profile) -> dict[str, float | None]:
-    """The profile's limits (None where it has none)."""
-    speed = acc = None
-    if vehicle.controller == "px4":
-        speed, acc = vehicle.px4.MPC_XY_VEL_MAX, vehicle.px4.MPC_ACC_HOR_MAX
-    elif vehicle.controller == "ardupilot":
-        speed = vehicle.ardupilot.WPNAV_SPEED
-    return {"tilt_deg": vehicle.tilt_max_deg if vehicle.tilt_max_deg < 90 else None,
-            "thrust_n": vehicle.max_thrust_n, "speed_mps": speed, "acceleration_mps2": acc}
+# The profile's limits and what flying needs of them live with the profiles;
+# the fit's penalty on them (penalty_term) with the fit, in dcdc.plan: both
+# are below this module, which checks plans. Their names stay importable here.
+from .plan import Plan, penalty_term  # noqa: F401  (penalty_term: re-exported)
+from .profiles import HARD_LIMITS as _HARD, Profile, limits, needs as _needs
+from .retime import retime, smallest_factor
+from .scenario import scenario_from_data
 
 
 def feasibility(plan: Plan, vehicle: Profile | None = None, samples_per_s: float = 20.0,
@@ -100,48 +73,6 @@ def feasibility(plan: Plan, vehicle: Profile | None = None, samples_per_s: float
             "agents": [{"id": int(ids[i]), **{k: float(peak[k][i]) for k in names}} for i in range(n)]}
 
 
-def penalty_term(scenario, weight: float, margin: float = 0.02, dt_s: float = 0.25,
-                 vehicle: Profile | None = None):
-    """The fit's vehicle-limit penalty (dcdc._core.FeasibilityTerm, see
-    cpp/include/dcdc/fit.hpp) for the scenario's profile: the hinges of the
-    tilt, thrust and speed each agent needs beyond the profile's limits (the
-    ones :func:`feasibility` checks), each limit lowered by the fraction
-    `margin` so that the fitted plan is within it with room to spare,
-    sampled every `dt_s` seconds for every agent but the core leader (who
-    flies d(t) whatever the weights), at the times when the path d(t) itself
-    is within the lowered limits: where it is not, the core leader is beyond
-    whatever the weights, and the hinges of the agents around it would bend
-    the whole team for nothing (only retiming helps there). Returns the term
-    and the fraction of the samples left out for that reason."""
-    from . import _core
-
-    vehicle = vehicle or scenario.profile()
-    lim = limits(vehicle)
-    term = _core.FeasibilityTerm()
-    keep = 1.0 - margin
-    lowered = {k: (lim[k] * keep if lim[k] is not None else math.inf) for k in _HARD}
-    if lim["tilt_deg"] is not None:
-        term.tilt_max_rad = math.radians(lowered["tilt_deg"])
-    term.thrust_max_n = lowered["thrust_n"]
-    term.speed_max_mps = lowered["speed_mps"] if lim["speed_mps"] is not None else 0.0
-    q = vehicle.quad
-    term.mass_kg, term.gravity_mps2 = q.mass_kg, q.gravity
-    term.drag_linear = np.asarray(q.drag_linear, dtype=float)
-    term.drag_quadratic = np.asarray(q.drag_quadratic, dtype=float)
-    grid = np.append(np.arange(scenario.t0, scenario.tf, dt_s), scenario.tf)
-    path = [np.asarray(scenario.path.evaluate(grid, k)).reshape(len(grid), 3) for k in (1, 2)]
-    needs = _needs(vehicle, *path)
-    within = np.all([needs[k] <= lowered[k] for k in _HARD], axis=0)
-    times = grid[within]
-    core = list(scenario.team.agent_ids).index(scenario.team.core_leader)
-    agents = [i for i in range(scenario.team.size) if i != core]
-    term.agents = np.repeat(agents, times.size).tolist()
-    term.times = np.tile(times, len(agents)).tolist()
-    term.weight = weight
-    term.dt_s = dt_s
-    return term, 1.0 - times.size / grid.size
-
-
 # The penalty's weight when `dcdc plan --feasible penalty` is asked for
 # and the scenario sets none ([fit] feasibility_weight).
 DEFAULT_PENALTY_WEIGHT = 100.0
@@ -151,10 +82,6 @@ def with_penalty(scenario, weight: float | None = None):
     """The scenario with the vehicle-limit penalty on: [fit]
     feasibility_weight = `weight`, or the scenario's own if set, else
     DEFAULT_PENALTY_WEIGHT."""
-    import tomllib
-
-    from .scenario import scenario_from_data
-
     data = tomllib.loads(scenario.to_toml())  # the file's form (targets as written)
     fit = data.setdefault("fit", {})
     if weight is not None:
@@ -218,8 +145,6 @@ def feasible_factor(plan: Plan, vehicle: Profile | None = None, max_factor: floa
     up to two decimals) at which the plan is within the profile's tilt,
     thrust and speed limits; None when even `max_factor` is not (e.g. a
     hover that needs more thrust than the vehicle has)."""
-    from .retime import retime, smallest_factor
-
     vehicle = vehicle or plan.scenario.profile()
     return smallest_factor(
         lambda k: feasibility(retime(plan, k) if k != 1.0 else plan, vehicle)["feasible"],

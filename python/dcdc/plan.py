@@ -3,19 +3,25 @@
 A :class:`Plan` evaluates every agent's desired position and its time
 derivatives at any time; it is saved to and loaded from an NPZ file that
 embeds the scenario (TOML) and the fit report (JSON), so a plan file is
-self-contained.
+self-contained. :func:`fit_plan` makes one: the fit's objective is assembled
+from the scenario here (:func:`fit_options`, with the vehicle-limit penalty
+:func:`penalty_term`), and the certify-after-fit policy is dcdc.bounds'.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path as FilePath
 from typing import Any, Callable
 
 import numpy as np
 
 from . import _core
-from .scenario import Scenario, ScenarioError, load_scenario_text
+from .bounds import CERTIFY_POLICIES, certify_fitted
+from .profiles import HARD_LIMITS, Profile, limits, needs
+from .scenario import (FEASIBILITY_FIT_DEFAULTS, FIT_DEFAULTS, Scenario, ScenarioError,
+                       load_scenario_text)
 
 PLAN_FORMAT = "dcdc-plan-1"
 
@@ -204,6 +210,91 @@ def _stick_breaking(s: np.ndarray, m: int, lo: float, hi: float) -> np.ndarray:
     return out
 
 
+# ------------------------------------------------------- the fit's objective
+
+def fit_options(scenario: Scenario) -> _core.FitOptions:
+    """The scenario's [fit] table as the core's FitOptions: the objective's
+    weights, the shape targets (resolved), the obstacle and geofence
+    penalties (Scenario.clearance_terms) and the vehicle-limit penalty
+    (:func:`penalty_term`, when [fit] feasibility_weight > 0)."""
+    fit = scenario.fit or FIT_DEFAULTS
+    options = _core.FitOptions()
+    options.paper_loss_weight = fit.get("paper_loss", 1.0)
+    options.paper_loss_samples = fit.get("samples", 0)
+    options.smoothness_weight = fit.get("smoothness", 1e-3)
+    options.smoothness_order = fit.get("smoothness_order", 2)
+    options.reference_weight = fit.get("reference", 1e-3)
+    options.max_iterations = fit.get("max_iterations", 200)
+    options.linear_solver = fit.get("linear_solver", "auto")
+    refs = scenario.team.references
+    targets = []
+    for t in fit.get("targets", []):
+        ids = scenario.team.agent_ids if t["agents"] == "all" else t["agents"]
+        target = _core.ShapeTarget()
+        target.agents = [i - 1 for i in ids]
+        if "positions" in t:
+            pos = np.array(t["positions"], dtype=float).reshape(-1, 3)
+            if len(pos) == 1:
+                pos = np.repeat(pos, len(ids), axis=0)
+        else:
+            pos = refs[:, [i - 1 for i in ids]].T * np.array(t["scale"])
+        target.positions = pos.T
+        target.relative = t["frame"] == "relative"
+        target.t_begin, target.t_end = t["window"]
+        target.samples = t["samples"]
+        target.axes = [a in t["axes"] for a in "xyz"]
+        target.weight = t["weight"]
+        targets.append(target)
+    options.targets = targets
+    if scenario.obstacles or scenario.geofence is not None:
+        options.clearance = scenario.clearance_terms()
+    lim = {**FEASIBILITY_FIT_DEFAULTS, **(scenario.fit or {})}
+    if lim["feasibility_weight"] > 0:
+        options.feasibility, _ = penalty_term(scenario, lim["feasibility_weight"],
+                                              lim["feasibility_margin"], lim["feasibility_dt"])
+    return options
+
+
+def penalty_term(scenario, weight: float, margin: float = 0.02, dt_s: float = 0.25,
+                 vehicle: Profile | None = None):
+    """The fit's vehicle-limit penalty (dcdc._core.FeasibilityTerm, see
+    cpp/include/dcdc/fit.hpp) for the scenario's profile: the hinges of the
+    tilt, thrust and speed each agent needs beyond the profile's limits (the
+    ones :func:`dcdc.feasibility.feasibility` checks), each limit lowered by the fraction
+    `margin` so that the fitted plan is within it with room to spare,
+    sampled every `dt_s` seconds for every agent but the core leader (who
+    flies d(t) whatever the weights), at the times when the path d(t) itself
+    is within the lowered limits: where it is not, the core leader is beyond
+    whatever the weights, and the hinges of the agents around it would bend
+    the whole team for nothing (only retiming helps there). Returns the term
+    and the fraction of the samples left out for that reason."""
+    vehicle = vehicle or scenario.profile()
+    lim = limits(vehicle)
+    term = _core.FeasibilityTerm()
+    keep = 1.0 - margin
+    lowered = {k: (lim[k] * keep if lim[k] is not None else math.inf) for k in HARD_LIMITS}
+    if lim["tilt_deg"] is not None:
+        term.tilt_max_rad = math.radians(lowered["tilt_deg"])
+    term.thrust_max_n = lowered["thrust_n"]
+    term.speed_max_mps = lowered["speed_mps"] if lim["speed_mps"] is not None else 0.0
+    q = vehicle.quad
+    term.mass_kg, term.gravity_mps2 = q.mass_kg, q.gravity
+    term.drag_linear = np.asarray(q.drag_linear, dtype=float)
+    term.drag_quadratic = np.asarray(q.drag_quadratic, dtype=float)
+    grid = np.append(np.arange(scenario.t0, scenario.tf, dt_s), scenario.tf)
+    path = [np.asarray(scenario.path.evaluate(grid, k)).reshape(len(grid), 3) for k in (1, 2)]
+    needed = needs(vehicle, *path)
+    within = np.all([needed[k] <= lowered[k] for k in HARD_LIMITS], axis=0)
+    times = grid[within]
+    core = list(scenario.team.agent_ids).index(scenario.team.core_leader)
+    agents = [i for i in range(scenario.team.size) if i != core]
+    term.agents = np.repeat(agents, times.size).tolist()
+    term.times = np.tile(times, len(agents)).tolist()
+    term.weight = weight
+    term.dt_s = dt_s
+    return term, 1.0 - times.size / grid.size
+
+
 def fit_plan(scenario: Scenario, method: str = "ceres", start: str | np.ndarray = "reference",
              seed: int = 0, epochs: int = 6000, learning_rate: float = 0.01,
              exact_projection: bool = True,
@@ -221,8 +312,6 @@ def fit_plan(scenario: Scenario, method: str = "ceres", start: str | np.ndarray 
     independent-alpha bounds certificate's, which is safe by construction).
     The report's "certification" entry says what happened.
     """
-    from .bounds import CERTIFY_POLICIES, certify_fitted
-
     if certify not in CERTIFY_POLICIES:
         raise ValueError(f"certify must be one of {', '.join(CERTIFY_POLICIES)}, got {certify!r}")
     d = scenario.deformation()
@@ -237,7 +326,7 @@ def fit_plan(scenario: Scenario, method: str = "ceres", start: str | np.ndarray 
         initial = np.asarray(start, dtype=float)
     if method == "ceres":
         # A refit (below) builds its own options from its scenario unless the caller gave some.
-        used = options or scenario.fit_options()
+        used = options or fit_options(scenario)
         problem = used.is_valid(d)
         if problem:
             raise ScenarioError(f"{scenario.source}: [fit]: {problem}")

@@ -144,7 +144,7 @@ class Profile:
             kw["ardupilot"] = self.ardupilot
         return kw
 
-    # -- limits, for feasibility
+    # -- limits, for feasibility (see limits() below)
     @property
     def tilt_max_deg(self) -> float:
         if self.controller == "px4":
@@ -159,6 +159,42 @@ class Profile:
         if self.controller == "px4":
             thrust *= self.px4.MPC_THR_MAX
         return thrust
+
+
+# The limits that make a plan infeasible (the acceleration limit only advises).
+HARD_LIMITS = ("tilt_deg", "thrust_n", "speed_mps")
+
+
+def limits(vehicle: Profile) -> dict[str, float | None]:
+    """The profile's limits (None where it has none): tilt (deg), thrust
+    (N), horizontal speed (m/s) and horizontal acceleration (m/s^2), as
+    dcdc.feasibility checks them and the fit's penalty keeps within them."""
+    speed = acc = None
+    if vehicle.controller == "px4":
+        speed, acc = vehicle.px4.MPC_XY_VEL_MAX, vehicle.px4.MPC_ACC_HOR_MAX
+    elif vehicle.controller == "ardupilot":
+        speed = vehicle.ardupilot.WPNAV_SPEED
+    return {"tilt_deg": vehicle.tilt_max_deg if vehicle.tilt_max_deg < 90 else None,
+            "thrust_n": vehicle.max_thrust_n, "speed_mps": speed, "acceleration_mps2": acc}
+
+
+def _drag_acceleration(vehicle: Profile, v: np.ndarray) -> np.ndarray:
+    """F_d / m for velocities v (..., 3), body level."""
+    q = vehicle.quad
+    d1 = np.asarray(q.drag_linear, dtype=float)
+    d2 = np.asarray(q.drag_quadratic, dtype=float)
+    return -(d1 * v + d2 * np.abs(v) * v) / q.mass_kg
+
+
+def needs(vehicle: Profile, v: np.ndarray, a: np.ndarray) -> dict[str, np.ndarray]:
+    """Tilt (deg), thrust (N) and speed (m/s) that flying velocities v and
+    accelerations a (..., 3), ENU, need from the profile's body with its
+    drag (evaluated with the body level; see dcdc.feasibility)."""
+    f = a - _drag_acceleration(vehicle, v)
+    f[..., 2] += vehicle.quad.gravity
+    fn = np.linalg.norm(f, axis=-1)
+    return {"tilt_deg": np.degrees(np.arccos(np.clip(f[..., 2] / np.maximum(fn, 1e-12), -1, 1))),
+            "thrust_n": vehicle.quad.mass_kg * fn, "speed_mps": np.linalg.norm(v, axis=-1)}
 
 
 def autopilot_keys(name: str) -> tuple[str, ...]:

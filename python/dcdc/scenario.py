@@ -168,7 +168,7 @@ FIT_DEFAULTS = {"paper_loss": 1.0, "samples": 0, "smoothness": 1e-3, "smoothness
 # epsilon (m), and its time step (s).
 OBSTACLE_FIT_DEFAULTS = {"obstacle_weight": 100.0, "obstacle_buffer": 0.25, "obstacle_dt": 0.1}
 
-# [fit] keys of the vehicle-limit penalty (dcdc.feasibility.penalty_term),
+# [fit] keys of the vehicle-limit penalty (dcdc.plan.penalty_term),
 # written only when its weight is set: the weight (0: off), the fraction of
 # each limit it keeps clear, and its time step (s).
 FEASIBILITY_FIT_DEFAULTS = {"feasibility_weight": 0.0, "feasibility_margin": 0.02,
@@ -245,49 +245,9 @@ class Scenario:
         (normalised: every key written out with its default)."""
         return dump_toml(self.data)
 
-    def fit_options(self) -> _core.FitOptions:
-        """The [fit] table as the core's FitOptions (targets resolved)."""
-        fit = self.fit or FIT_DEFAULTS
-        options = _core.FitOptions()
-        options.paper_loss_weight = fit.get("paper_loss", 1.0)
-        options.paper_loss_samples = fit.get("samples", 0)
-        options.smoothness_weight = fit.get("smoothness", 1e-3)
-        options.smoothness_order = fit.get("smoothness_order", 2)
-        options.reference_weight = fit.get("reference", 1e-3)
-        options.max_iterations = fit.get("max_iterations", 200)
-        options.linear_solver = fit.get("linear_solver", "auto")
-        refs = self.team.references
-        targets = []
-        for t in fit.get("targets", []):
-            ids = self.team.agent_ids if t["agents"] == "all" else t["agents"]
-            target = _core.ShapeTarget()
-            target.agents = [i - 1 for i in ids]
-            if "positions" in t:
-                pos = np.array(t["positions"], dtype=float).reshape(-1, 3)
-                if len(pos) == 1:
-                    pos = np.repeat(pos, len(ids), axis=0)
-            else:
-                pos = refs[:, [i - 1 for i in ids]].T * np.array(t["scale"])
-            target.positions = pos.T
-            target.relative = t["frame"] == "relative"
-            target.t_begin, target.t_end = t["window"]
-            target.samples = t["samples"]
-            target.axes = [a in t["axes"] for a in "xyz"]
-            target.weight = t["weight"]
-            targets.append(target)
-        options.targets = targets
-        if self.obstacles or self.geofence is not None:
-            options.clearance = self.clearance_terms()
-        limits = {**FEASIBILITY_FIT_DEFAULTS, **(self.fit or {})}
-        if limits["feasibility_weight"] > 0:
-            from .feasibility import penalty_term
-
-            options.feasibility, _ = penalty_term(self, limits["feasibility_weight"],
-                                                  limits["feasibility_margin"], limits["feasibility_dt"])
-        return options
-
     def clearance_terms(self, start: np.ndarray | None = None) -> list:
-        """The fit's obstacle and geofence penalties, sampled every
+        """The fit's obstacle and geofence penalties (for dcdc.plan.fit_options,
+        which assembles the fit's objective), sampled every
         [fit] obstacle_dt seconds where the plan starting at `start` (the
         reference weights by default) comes within reach of needing them
         (dcdc.obstacles.clearance_terms)."""

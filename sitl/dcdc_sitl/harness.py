@@ -306,7 +306,7 @@ class Harness:
         self.spawns = spawns
         if self._bank is None:
             try:
-                from dcdc import VehicleBank
+                from dcdc._core import VehicleBank
             except ImportError:
                 raise RuntimeError("dcdc.VehicleBank is missing: this dcdc build has no vehicle "
                                    "simulator (issue 5); rebuild from a tree that has it") from None

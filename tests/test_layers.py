@@ -46,10 +46,11 @@ COMPILED = {"dcdc._core"}
 # Bottom first. Derived from the code: each entry imports only entries above
 # it in this list (and its own files).
 LAYERS: list[tuple[str, ...]] = [
-    # What a scenario is made of (vehicle profiles and their limits, obstacles)
-    # and the wire (frames, MAVLink framing, the autopilots' protocol).
+    # What a scenario is made of (vehicle profiles and their limits, obstacles),
+    # the wire (frames, MAVLink framing, the autopilots' protocol), JSON-safe values.
     ("dcdc.profiles", "dcdc.obstacles", "dcdc.mavlink.frames", "dcdc.mavlink.wire",
-     "dcdc.mavlink.px4", "dcdc.mavlink.clock", "dcdc.mavlink.tracking", "dcdc_sitl.clock"),
+     "dcdc.mavlink.px4", "dcdc.mavlink.clock", "dcdc.mavlink.tracking", "dcdc_sitl.clock",
+     "dcdc.jsonsafe"),
     # The scenario; beside it, what needs only the bottom: calibration of
     # profiles from logs, the bridge and its links, the harness's vehicles.
     ("dcdc.scenario", "dcdc.calibration", "dcdc.mavlink", "dcdc.mavlink.link",

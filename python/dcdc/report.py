@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from .jsonsafe import jsonable
 from .plan import Plan, load_plan, read_npz
 
 # The animation keeps the file small: at most this many frames, and at most
@@ -79,27 +80,6 @@ def _read_json(path: FilePath) -> dict[str, Any] | None:
         return json.loads(path.read_text())
     except ValueError as error:
         raise ValueError(f"{path}: not valid JSON: {error}") from None
-
-
-def jsonable(value: Any) -> Any:
-    """numpy scalars/arrays and non-finite floats made JSON-safe (NaN/inf -> None)."""
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        if value.dtype.kind in "iub":  # no NaN to replace: tolist makes plain ints
-            return value.tolist()
-        if value.dtype.kind == "f":
-            plain = value.astype(object)
-            plain[~np.isfinite(value)] = None
-            return plain.tolist()
-        return jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return jsonable(value.item())
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 class Flight:

@@ -18,7 +18,7 @@ except ImportError as error:  # pragma: no cover - a dependency (pyproject.toml,
                       "pip install 'dask[distributed]'") from error
 
 from ..plan import Plan
-from ..report import jsonable
+from ..jsonsafe import jsonable
 from .spec import CampaignError, CampaignSpec, plan_digest, run_record
 from .stats import aggregate, write_figures
 from .store import (AGGREGATE_FILE, FORMAT, RUNS_FILE, SPEC_FILE, _append_runs, _write_json, begin, prepare,

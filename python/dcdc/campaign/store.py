@@ -10,7 +10,7 @@ from typing import Any
 
 
 from ..plan import Plan, load_plan
-from ..report import jsonable
+from ..jsonsafe import jsonable
 from .spec import CampaignError, CampaignSpec, draw_run, plan_digest
 
 FORMAT = "dcdc-campaign-1"

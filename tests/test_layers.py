@@ -327,7 +327,8 @@ HEAVY = ("dcdc.scenario", "dcdc.plan", "dcdc.bounds", "dcdc.simulate", "dcdc.fea
 def test_the_bridge_and_the_wire_load_only_what_they_need(statement):
     loaded = _loaded_by(statement)
     assert statement.split()[-1] in loaded  # the statement did run
-    assert not loaded & set(HEAVY), sorted(loaded & set(HEAVY))
+    heavy = sorted(loaded & set(HEAVY))
+    assert not heavy, f"{statement} loads {heavy}"
 
 
 def test_the_root_still_offers_every_name():

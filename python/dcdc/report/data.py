@@ -1,15 +1,15 @@
-"""What the page embeds as JSON: the animation's frames, the plan's closest
-pairs, and the helpers that make them JSON-safe."""
+"""What the page embeds as JSON: the animation's frames and the plan's closest
+pairs (made JSON-safe by dcdc.jsonsafe)."""
 
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path as FilePath
 from typing import Any
 
 import numpy as np
 
+from ..jsonsafe import jsonable  # noqa: F401  (dcdc.report.jsonable, as before)
 from ..plan import Plan
 
 # about this many drawn points (frames x agents) in total.
@@ -30,27 +30,6 @@ def read_json(path: FilePath) -> dict[str, Any] | None:
         return json.loads(path.read_text())
     except ValueError as error:
         raise ValueError(f"{path}: not valid JSON: {error}") from None
-
-
-def jsonable(value: Any) -> Any:
-    """numpy scalars/arrays and non-finite floats made JSON-safe (NaN/inf -> None)."""
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        if value.dtype.kind in "iub":  # no NaN to replace: tolist makes plain ints
-            return value.tolist()
-        if value.dtype.kind == "f":
-            plain = value.astype(object)
-            plain[~np.isfinite(value)] = None
-            return plain.tolist()
-        return jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return jsonable(value.item())
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def closest_pairs(positions: np.ndarray, times: np.ndarray, agent_ids, k: int = 10) -> list[dict]:

@@ -260,9 +260,9 @@ def penalty_term(scenario, weight: float, margin: float = 0.02, dt_s: float = 0.
     """The fit's vehicle-limit penalty (dcdc._core.FeasibilityTerm, see
     cpp/include/dcdc/fit.hpp) for the scenario's profile: the hinges of the
     tilt, thrust and speed each agent needs beyond the profile's limits (the
-    ones :func:`dcdc.feasibility.feasibility` checks), each limit lowered by the fraction
-    `margin` so that the fitted plan is within it with room to spare,
-    sampled every `dt_s` seconds for every agent but the core leader (who
+    ones :func:`dcdc.feasibility.feasibility` checks), each limit lowered by
+    the fraction `margin` so that the fitted plan is within it with room to
+    spare, sampled every `dt_s` seconds for every agent but the core leader (who
     flies d(t) whatever the weights), at the times when the path d(t) itself
     is within the lowered limits: where it is not, the core leader is beyond
     whatever the weights, and the hinges of the agents around it would bend

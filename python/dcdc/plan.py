@@ -122,16 +122,21 @@ class Plan:
                 "delta + epsilon inside every face")
         return cert
 
+    def npz_fields(self) -> dict[str, Any]:
+        """The arrays of a plan file (format, parameters, scenario, report,
+        ids, interval): what :meth:`save` writes and a mission file embeds."""
+        report = {k: v for k, v in self.report.items() if k != "params"}
+        return dict(format=PLAN_FORMAT, params=self.params, scenario=self.scenario.to_toml(),
+                    report=json.dumps(report), agent_ids=np.array(self.agent_ids),
+                    t0=self.t0, tf=self.tf)
+
     def save(self, path: str | FilePath) -> None:
         """Write the plan (parameters, scenario, report) to an NPZ file."""
-        report = {k: v for k, v in self.report.items() if k != "params"}
         path = FilePath(path)
         if path.parent and not path.parent.exists():
             path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "wb") as f:
-            np.savez(f, format=PLAN_FORMAT, params=self.params, scenario=self.scenario.to_toml(),
-                     report=json.dumps(report), agent_ids=np.array(self.agent_ids),
-                     t0=self.t0, tf=self.tf)
+            np.savez(f, **self.npz_fields())
 
 
 def read_npz(path: str | FilePath, what: str, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
@@ -158,6 +163,12 @@ def load_plan(path: str | FilePath) -> Plan:
     fields = read_npz(path, "plan", ("format", "params", "scenario"))
     if str(fields["format"]) != PLAN_FORMAT:
         raise PlanError(f"{path}: plan format {str(fields['format'])!r}, expected {PLAN_FORMAT!r}")
+    return plan_from_fields(fields, path)
+
+
+def plan_from_fields(fields: dict[str, np.ndarray], path: str | FilePath) -> Plan:
+    """The Plan in the arrays of :meth:`Plan.npz_fields` (read from `path`,
+    which errors name): a plan file's, or the plan a mission file embeds."""
     try:
         scenario = load_scenario_text(str(fields["scenario"]), f"{path} (embedded scenario)")
     except ScenarioError as error:

@@ -256,7 +256,7 @@ def segment_lower_bound(a: np.ndarray, b: np.ndarray, e: np.ndarray) -> tuple[np
                         candidates.append((sr * a[:, r] - e[:, r] - sq * a[:, q] + e[:, q])
                                           / (sq * b[:, q] - sr * b[:, r]))
     s = np.stack(candidates, axis=1)
-    s = np.where(np.isfinite(s) & (s > 0.0) & (s < 1.0), s, 0.0)
+    s = np.where(np.isfinite(s) & (s >= 0.0) & (s <= 1.0), s, 0.0)
     values = (np.abs(a[:, None, :] + s[..., None] * b[:, None, :]) - e[:, None, :]).max(axis=2)
     k = np.argmin(values, axis=1)
     rows = np.arange(len(a))

@@ -171,10 +171,13 @@ def grid(count: int, spacing_m: float, centre_xy, what: str = "home") -> Spots:
 def from_array(positions_enu, ids=None, source: str = "array", what: str = "home") -> Spots:
     """Spots from an (H, 2) or (H, 3) array, ENU metres (e.g. the vehicles'
     HOME_POSITIONs); ids default to 1..H."""
-    a = np.asarray(positions_enu, dtype=float)
+    try:
+        a = np.asarray(positions_enu, dtype=float)
+    except (TypeError, ValueError):
+        a = np.empty(0)
     if a.ndim != 2 or a.shape[1] not in (2, 3):
-        raise MissionError(f"{what}s: expected an (H, 2) or (H, 3) array of ENU metres, got shape "
-                           f"{a.shape}")
+        raise MissionError(f"{what}s: expected an (H, 2) or (H, 3) array of ENU metres, got "
+                           f"{np.shape(a) if a.size else positions_enu!r}")
     if a.shape[1] == 2:
         a = np.column_stack([a, np.zeros(len(a))])
     bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
@@ -225,7 +228,7 @@ def check(spots: Spots, count: int, required_m: float, what: str = "home",
     xy = spots.positions_enu[:, :2]
     distance, index = cKDTree(xy).query(xy, k=2, p=np.inf)
     i = int(np.argmin(distance[:, 1]))
-    j = int(index[i, 1])
+    j = int(index[i, 1] if index[i, 1] != i else index[i, 0])  # a duplicate may come first
     d = float(distance[i, 1])
     a, b = sorted((int(spots.ids[i]), int(spots.ids[j])))
     if d == 0.0:

@@ -1,0 +1,229 @@
+"""``dcdc mission``: the whole flight of a plan, from the homes to the
+landing spots, built and certified (docs/mission.md); and
+:func:`certify_mission_main`, which ``dcdc certify`` calls when its input is
+a mission file.
+
+Written as a command module of the ``dcdc.cli`` package (issue 23):
+``register(subparsers)`` adds the command and its arguments, ``run(args)``
+handles it. Bad input raises (dcdc.mission.MissionError, dcdc.PlanError:
+ValueErrors), which the dispatcher reports with exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+# The dcdc command's exit statuses (as dcdc.cli's EXIT_*).
+EXIT_OK = 0
+EXIT_NOT_CERTIFIED = 1
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    from .mission import ASSIGNMENTS
+
+    p = subparsers.add_parser(
+        "mission", help="the whole flight of a plan, from the homes to the landing, certified",
+        description="Build every vehicle's whole timeline: on the ground at its home, a vertical "
+                    "take-off, a straight transit to the plan's lead-in (staggered in altitude "
+                    "where straight lines would come too close), the lead-in, the plan, the "
+                    "lead-out, a transit to its landing spot and a vertical landing; assign the "
+                    "homes and the landing spots to the agents; certify the whole mission in "
+                    "continuous time (every pair more than 2 (delta + epsilon) apart, the ground, "
+                    "the obstacles and the geofence) and write MISSION.npz. Prints each phase "
+                    "with its duration and its certified clearance. Exit status 0 when "
+                    "certified, 1 when not (nothing written unless --force), 2 on bad input.")
+    p.add_argument("plan", metavar="PLAN.npz")
+    p.add_argument("--homes", required=True, metavar="HOMES",
+                   help="grid:SPACING (a near-square grid dcdc lays out for the team, SPACING m "
+                        "apart, centred under the formation's start) or a CSV file of x,y[,z] or "
+                        "id,x,y[,z] rows (ENU metres)")
+    p.add_argument("-o", "--output", metavar="MISSION.npz", required=True)
+    p.add_argument("--landing", default="homes", metavar="homes|PADS.csv",
+                   help="land on the homes (default, assigned again from where the plan ends) or "
+                        "on the pads of a CSV file (at least one per agent)")
+    p.add_argument("--assign", choices=ASSIGNMENTS, default="squares",
+                   help="which home serves which agent: least sum of squared distances "
+                        "(default), least longest distance (bottleneck), or the home whose id is "
+                        "the agent's (by-id); the landing is assigned the same way")
+    p.add_argument("--transit-speed", type=float, default=None, metavar="M/S",
+                   help="peak horizontal speed of the transits (default 5 m/s, within the "
+                        "vehicle profile's limit)")
+    p.add_argument("--climb-speed", type=float, default=None, metavar="M/S",
+                   help="peak vertical speed of the take-off (default 2 m/s, within the "
+                        "profile's limit)")
+    p.add_argument("--segment", type=float, default=None, metavar="SECONDS",
+                   help="certificate segment length off the plan (default automatic: an "
+                        "interpolation error of at most 5 mm per vehicle)")
+    p.add_argument("--force", action="store_true",
+                   help="write the mission even when it does not certify (exit status 1)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.set_defaults(run=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from .mission import MissionOptions, build_mission
+    from .mission.timeline import _jsonable
+    from .plan import load_plan
+
+    plan = load_plan(args.plan)
+    options = MissionOptions(assignment=args.assign, transit_speed_ms=args.transit_speed,
+                             climb_speed_ms=args.climb_speed, segment_s=args.segment)
+    mission = build_mission(plan, args.homes, args.landing, options)
+    cert = mission.certificate
+    written = bool(cert["safe"] or args.force)
+    if written:
+        mission.save(args.output)
+    if args.json:
+        out = {"plan": args.plan, "output": args.output, "written": written,
+               "agents": mission.n, "duration_s": mission.duration_s,
+               "homes": _spots(mission.homes, mission.home_of, mission.agent_ids),
+               "landing": _spots(mission.pads, mission.pad_of, mission.agent_ids),
+               "takeoff_layers": mission.takeoff_layers, "landing_layers": mission.landing_layers,
+               "options": mission.options, "notes": mission.notes,
+               "phases": [{"phase": n, "t_start_s": a, "t_end_s": b} for n, a, b in mission.phases],
+               "certificate": cert}
+        json.dump(_jsonable(out), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        o = mission.options
+        print(f"mission of {args.plan}: {mission.n} agents of '{plan.scenario.name}', "
+              f"{mission.duration_s:.2f} s from the first take-off to the last landing")
+        print(f"  homes: {mission.homes.describe()}, assigned by {_method(o['assignment'])}")
+        pads = "the homes" if args.landing == "homes" else mission.pads.describe()
+        print(f"  landing: on {pads}, assigned by {_method(o['landing_assignment'])}")
+        print(f"  speeds: climb {o['climb_speed_ms']:g} m/s, descent {o['descent_speed_ms']:g} m/s, "
+              f"transit {o['transit_speed_ms']:g} m/s at {o['accel_ms2']:g} m/s^2 (peaks, profile "
+              f"'{o['profile']}')")
+        for note in mission.notes:
+            print(f"  {note}")
+        for line in certificate_lines(cert, mission):
+            print(line)
+        if written:
+            print(f"wrote {args.output}")
+        else:
+            print(f"not written: the mission does not certify (--force writes it anyway)")
+    return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
+
+
+def certify_mission_main(args: argparse.Namespace) -> int:
+    """``dcdc certify MISSION.npz``: the certificate of the whole mission.
+    Reads args.plan (the file), args.delta, args.epsilon, args.segment
+    (both the plan's segments and the other phases'), args.json."""
+    from .mission import certify_mission, load_mission
+    from .mission.timeline import _jsonable
+
+    mission = load_mission(args.plan)
+    cert = certify_mission(mission, args.delta, args.epsilon, segment_s=args.segment,
+                           plan_segment_s=args.segment)
+    if args.json:
+        json.dump(_jsonable(cert), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(f"{args.plan}: {'SAFE' if cert['safe'] else 'NOT CERTIFIED'}")
+        for line in certificate_lines(cert, mission):
+            print(line)
+    return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
+
+
+def is_mission_file(path: str) -> bool:
+    """Whether `path` is a mission file (for ``dcdc certify`` to choose)."""
+    from .mission import MISSION_FORMAT
+    import numpy as np
+
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return "format" in data.files and str(data["format"]) == MISSION_FORMAT
+    except (OSError, ValueError):
+        return False
+
+
+def _method(name: str) -> str:
+    return {"squares": "least sum of squared distances", "bottleneck":
+            "least longest distance (bottleneck)", "by-id": "id"}[name]
+
+
+def _spots(spots, of, agent_ids) -> dict[str, Any]:
+    return {"source": spots.source, "layout": spots.layout,
+            "positions_enu": spots.positions_enu, "ids": spots.ids,
+            "of_agent": {int(a): int(spots.ids[k]) for a, k in zip(agent_ids, of)}}
+
+
+def _m(value) -> str:
+    return "inf" if value is None or value == float("inf") else f"{value:.4f}"
+
+
+def certificate_lines(cert: dict[str, Any], mission) -> list[str]:
+    """The mission certificate in words: the phase table, the verdict with
+    the worst pair, phase and time, and the ground, obstacle and geofence
+    lines."""
+    lines = [f"  {'phase':<12} {'start s':>8} {'end s':>8} {'duration s':>10}  {'clearance >= m':>14}"
+             f"  {'closest pair':>13}  {'lowest z >= m':>13}  verdict"]
+    for p in cert["phases"]:
+        pair = f"{p['worst_pair'][0]} and {p['worst_pair'][1]}" if p["worst_pair"] else "-"
+        lines.append(f"  {p['phase']:<12} {p['t_start_s']:8.2f} {p['t_end_s']:8.2f} "
+                     f"{p['duration_s']:10.2f}  {_m(p['clearance_lower_bound_m']):>14}  {pair:>13}  "
+                     f"{round(p['ground']['min_height_lower_bound_m'], 3) + 0.0:13.3f}  "
+                     f"{'safe' if p['safe'] else 'NOT CERTIFIED'}")
+    required = cert["required_m"]
+    verdict = "SAFE" if cert["safe"] else "NOT CERTIFIED"
+    lines.append(f"  whole mission: {verdict}: guaranteed clearance (Chebyshev, desired positions, "
+                 f"all t in [0, {mission.duration_s:.2f}] s) >= {_m(cert['clearance_lower_bound_m'])} m, "
+                 f"required 2 (delta + epsilon) = 2 ({cert['delta_m']:g} + {cert['epsilon_m']:g}) = "
+                 f"{required:g} m")
+    if cert.get("worst_pair"):
+        a, b = cert["worst_pair"]
+        sa, sb = cert["sampled_pair"]
+        lines.append(f"  closest pair: agents {a} and {b} in {cert['worst_phase']} near t = "
+                     f"{cert['worst_time_s']:.2f} s; sampled minimum {_m(cert['sampled_min_m'])} m "
+                     f"(agents {sa} and {sb} in {cert['sampled_phase']} at t = "
+                     f"{cert['sampled_time_s']:.2f} s)")
+    for p in cert["phases"]:
+        if not p["pairs_ok"] and p["worst_pair"]:
+            a, b = p["worst_pair"]
+            lines.append(f"  NOT CERTIFIED in {p['phase']}: agents {a} and {b} near t = "
+                         f"{p['worst_time_s']:.2f} s, clearance >= {_m(p['clearance_lower_bound_m'])} m"
+                         f" <= {required:g} m")
+    bad = [p for p in cert["phases"] if not p["ground"]["ok"]]
+    if bad:
+        for p in bad:
+            g = p["ground"]
+            where = (f"agent {g['off_spot_agent']} leaves its spot" if "off_spot_agent" in g else
+                     f"agent {g['agent']} near t = {g['time_s']:.2f} s: z >= "
+                     f"{g['min_height_lower_bound_m']:.3f} m")
+            lines.append(f"  ground: NOT CLEAR in {p['phase']} ({g['rule']}): {where}")
+    else:
+        lines.append("  ground: clear (desired z >= 0 over each agent's own home and pad, z > 0 "
+                     "everywhere else)")
+    if cert["obstacles"]:
+        worst = min(cert["phases"], key=lambda p: p["obstacles"]["clearance_lower_bound_m"])
+        o = worst["obstacles"]
+        lines.append(f"  obstacles: {'clear' if cert['obstacles_ok'] else 'NOT CLEAR'}: every "
+                     f"vehicle's box stays >= {_m(o['clearance_lower_bound_m'])} m beyond delta + "
+                     f"epsilon from {cert['obstacles']} obstacle(s); nearest: agent {o['agent']} and "
+                     f"obstacle {o['obstacle']} in {worst['phase']} near t = "
+                     f"{o['time_s']:.2f} s (outside the plan every obstacle counts as active)"
+                     if o["agent"] is not None else
+                     f"  obstacles: {cert['obstacles']}, none active")
+    else:
+        lines.append("  obstacles: none in the scenario")
+    if cert["geofence"]:
+        worst = min(cert["phases"], key=lambda p: p["geofence"]["depth_lower_bound_m"])
+        g = worst["geofence"]
+        lines.append(f"  geofence: {'inside' if cert['geofence_ok'] else 'BREACHED'}: every "
+                     f"vehicle's box stays >= {_m(g['depth_lower_bound_m'])} m inside beyond delta + "
+                     f"epsilon; nearest the fence: agent {g['agent']} in {worst['phase']} near t = "
+                     f"{g['time_s']:.2f} s (its floor not checked on the ground, take-off and landing)")
+    else:
+        lines.append("  geofence: none in the scenario")
+    plan = next(p for p in cert["phases"] if p["phase"] == "plan")
+    lines.append(f"  plan phase: the plan certificate, containment "
+                 f"{'ok' if plan['containment_ok'] else 'VIOLATED'}; other phases: "
+                 f"{sum(p['segments'] for p in cert['phases'] if p['phase'] != 'plan')} segments, "
+                 f"largest interpolation error bound "
+                 f"{max(p['max_interpolation_error_m'] for p in cert['phases'] if p['phase'] != 'plan'):.2e} m; "
+                 f"{cert['seconds']:.2f} s")
+    return lines

@@ -13,7 +13,7 @@ import pytest
 import dcdc
 from dcdc import cli_mission
 from dcdc.mavlink import tracking
-from dcdc.mission import (PHASES, MissionError, MissionOptions, Spots, assign, build_mission,
+from dcdc.mission import (PHASES, MissionError, MissionOptions, assign, build_mission,
                           certify_mission, load_mission)
 from dcdc.mission import homes as H
 from dcdc.mission.certify import min_max_lines, segment_lower_bound
@@ -443,9 +443,13 @@ def with_scenario_text(plan, extra):
     return Plan(scenario, plan.params, plan.report)
 
 
+def obstacle_toml(low, high):
+    return f'\n[[obstacles]]\ntype = "box"\nmin = {low}\nmax = {high}\nactive = [20.0, 40.0]\n'
+
+
 def test_obstacles_on_the_transits_against_brute_force(plan):
     # Active only mid-plan (the team is then far away): outside the plan it counts as always there.
-    box = '\n[[obstacles]]\ntype = "box"\nmin = [66.0, -34.0, 0.0]\nmax = [70.0, -30.0, 20.0]\nactive = [20.0, 40.0]\n'
+    box = obstacle_toml([66.0, -34.0, 0.0], [70.0, -30.0, 20.0])
     p = with_scenario_text(plan, box)
     m = build_mission(p, "grid:3")
     cert = m.certificate
@@ -462,7 +466,7 @@ def test_obstacles_on_the_transits_against_brute_force(plan):
                 key=lambda ph: ph["obstacles"]["clearance_lower_bound_m"])
     assert gap.min() - worst["obstacles"]["clearance_lower_bound_m"] < 0.05
     # Moved onto agent 2's transit: NOT CLEAR, naming the agent and the phase.
-    across = '\n[[obstacles]]\ntype = "box"\nmin = [80.0, -25.0, 5.0]\nmax = [84.0, -22.0, 20.0]\nactive = [20.0, 40.0]\n'
+    across = obstacle_toml([80.0, -25.0, 5.0], [84.0, -22.0, 20.0])
     m = build_mission(with_scenario_text(plan, across), "grid:3")
     cert = m.certificate
     assert not cert["obstacles_ok"] and not cert["safe"]
@@ -584,3 +588,33 @@ def test_dcdc_mission_not_certified_writes_nothing_without_force(plan, tmp_path,
     assert "not written" in capsys.readouterr().out and not out.exists()
     assert command(argv + ["--force"]) == 1
     assert out.exists() and "NOT CERTIFIED" in capsys.readouterr().out
+
+
+def test_the_broad_phase_gives_the_all_pairs_bound():
+    """100 agents from a dense 2 m grid: every phase's bound equals the one
+    every pair's narrow phase gives on the same segments."""
+    from pathlib import Path
+
+    from dcdc.mission.certify import _segments
+
+    root = Path(__file__).resolve().parent.parent
+    plan = dcdc.fit_plan(dcdc.load_scenario(root / "examples" / "grid100.toml"))
+    m = build_mission(plan, "grid:2")
+    cert = m.certificate
+    i, j = np.triu_indices(m.n, 1)
+    for (name, _, _, legs), phase in zip(m.phase_legs(), cert["phases"]):
+        if name == "plan":
+            continue
+        least = np.inf
+        for leg in legs:
+            count = _segments(leg, None, m.options["tolerance_m"])
+            h = leg.duration_s / count
+            tau = np.arange(count + 1) * h
+            tau[-1] = leg.duration_s
+            P = evaluate(leg.coefficients, tau)
+            E = h * h / 8 * np.abs(bernstein(leg.coefficients, 2, tau[:-1], h)).max(axis=-1)
+            for k in range(count):
+                d0, d1 = P[k, i] - P[k, j], P[k + 1, i] - P[k + 1, j]
+                least = min(least, segment_lower_bound(d0, d1 - d0, E[k, i] + E[k, j])[0].min())
+        assert phase["clearance_lower_bound_m"] == pytest.approx(max(0.0, least), abs=1e-12), name
+        assert phase["candidate_pairs"] < len(i) * phase["segments"] / 10  # it did prune

@@ -220,10 +220,10 @@ def certificate_lines(cert: dict[str, Any], mission) -> list[str]:
     else:
         lines.append("  geofence: none in the scenario")
     plan = next(p for p in cert["phases"] if p["phase"] == "plan")
+    others = [p for p in cert["phases"] if p["phase"] != "plan"]
     lines.append(f"  plan phase: the plan certificate, containment "
                  f"{'ok' if plan['containment_ok'] else 'VIOLATED'}; other phases: "
-                 f"{sum(p['segments'] for p in cert['phases'] if p['phase'] != 'plan')} segments, "
-                 f"largest interpolation error bound "
-                 f"{max(p['max_interpolation_error_m'] for p in cert['phases'] if p['phase'] != 'plan'):.2e} m; "
+                 f"{sum(p['segments'] for p in others)} segments, largest interpolation error "
+                 f"bound {max(p['max_interpolation_error_m'] for p in others):.2e} m; "
                  f"{cert['seconds']:.2f} s")
     return lines

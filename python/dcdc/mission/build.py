@@ -44,7 +44,7 @@ from ..mavlink import tracking
 from ..plan import Plan
 from . import homes as _homes
 from .assign import METHODS, assign
-from .homes import MissionError, Spots
+from .homes import MissionError
 from .timeline import Leg, Mission, hold, line, quintic
 
 PEAK_SPEED = 1.875  # peak / average speed of the rest-to-rest quintic
@@ -58,7 +58,7 @@ class MissionOptions:
     named. Speeds and accelerations are the peaks of the legs' profiles."""
 
     ground_s: float = 1.0                    # on the ground before take-off and after landing, s
-    climb_speed_ms: float | None = None      # up: 2 m/s (the bridge's climb_speed_ms), <= MPC_Z_VEL_MAX_UP / WPNAV_SPEED_UP
+    climb_speed_ms: float | None = None      # up: 2 m/s (the bridge's), <= MPC_Z_VEL_MAX_UP / WPNAV_SPEED_UP
     descent_speed_ms: float | None = None    # down: 1 m/s, <= MPC_Z_VEL_MAX_DN / WPNAV_SPEED_DN
     transit_speed_ms: float | None = None    # horizontal: 5 m/s, <= MPC_XY_VEL_MAX / WPNAV_SPEED
     accel_ms2: float | None = None           # horizontal: 2 m/s^2, <= MPC_ACC_HOR_MAX / WPNAV_ACCEL

@@ -61,8 +61,8 @@ LAYERS: list[tuple[str, ...]] = [
     # The fit (its objective assembled from the scenario) and the plan.
     ("dcdc.plan",),
     ("dcdc.retime",),
-    # What a plan is checked and flown with.
-    ("dcdc.feasibility", "dcdc.predict", "dcdc.simulate"),
+    # What a plan is checked and flown with, and the mission built on it.
+    ("dcdc.feasibility", "dcdc.predict", "dcdc.simulate", "dcdc.mission"),
 ]
 # Anything may import these and nothing below may: the commands and what
 # composes the whole chain. The package roots name only themselves (their

@@ -15,9 +15,10 @@ def _add_certify(sub) -> None:
         "certify", help="prove that no two agents of a plan can collide (or say where)",
         description="The plan certificate: a guaranteed lower bound on the smallest Chebyshev "
                     "distance between any two agents' desired positions over the whole plan, "
-                    "compared with 2 (delta + epsilon). Exit status 0 when safe, 1 when not "
-                    "certified, 2 on bad input.")
-    add_plan(p)
+                    "compared with 2 (delta + epsilon). Given a mission file (dcdc mission), the "
+                    "whole mission's certificate, phase by phase. Exit status 0 when safe, 1 when "
+                    "not certified, 2 on bad input.")
+    p.add_argument("plan", metavar="PLAN.npz|MISSION.npz")
     p.add_argument("--delta", type=float, default=None,
                    help="per-axis tracking error bound, m (default: the plan's scenario)")
     p.add_argument("--epsilon", type=float, default=None,
@@ -31,6 +32,10 @@ def _add_certify(sub) -> None:
 
 def cmd_certify(args: argparse.Namespace) -> int:
     from ..plan import load_plan
+    from .mission import certify_mission_main, is_mission_file
+
+    if is_mission_file(args.plan):
+        return certify_mission_main(args)
 
     plan = load_plan(args.plan)
     cert = plan.certify(args.delta, args.epsilon, args.segment)

@@ -3,28 +3,23 @@ landing spots, built and certified (docs/mission.md); and
 :func:`certify_mission_main`, which ``dcdc certify`` calls when its input is
 a mission file.
 
-Written as a command module of the ``dcdc.cli`` package (issue 23):
-``register(subparsers)`` adds the command and its arguments, ``run(args)``
-handles it. Bad input raises (dcdc.mission.MissionError, dcdc.PlanError:
-ValueErrors), which the dispatcher reports with exit status 2.
+Bad input raises (dcdc.mission.MissionError, dcdc.PlanError: ValueErrors),
+which the dispatcher reports with exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from typing import Any
 
-# The dcdc command's exit statuses (as dcdc.cli's EXIT_*).
-EXIT_OK = 0
-EXIT_NOT_CERTIFIED = 1
+from ..jsonsafe import jsonable
+from .common import EXIT_NOT_CERTIFIED, EXIT_OK, add_json, add_output, add_plan, write_json
 
 
-def register(subparsers) -> argparse.ArgumentParser:
-    from .mission import ASSIGNMENTS
+def register(sub) -> None:
+    from ..mission import ASSIGNMENTS
 
-    p = subparsers.add_parser(
+    p = sub.add_parser(
         "mission", help="the whole flight of a plan, from the homes to the landing, certified",
         description="Build every vehicle's whole timeline: on the ground at its home, a vertical "
                     "take-off, a straight transit to the plan's lead-in (staggered in altitude "
@@ -35,12 +30,12 @@ def register(subparsers) -> argparse.ArgumentParser:
                     "the obstacles and the geofence) and write MISSION.npz. Prints each phase "
                     "with its duration and its certified clearance. Exit status 0 when "
                     "certified, 1 when not (nothing written unless --force), 2 on bad input.")
-    p.add_argument("plan", metavar="PLAN.npz")
+    add_plan(p)
     p.add_argument("--homes", required=True, metavar="HOMES",
                    help="grid:SPACING (a near-square grid dcdc lays out for the team, SPACING m "
                         "apart, centred under the formation's start) or a CSV file of x,y[,z] or "
                         "id,x,y[,z] rows (ENU metres)")
-    p.add_argument("-o", "--output", metavar="MISSION.npz", required=True)
+    add_output(p, "MISSION.npz")
     p.add_argument("--landing", default="homes", metavar="homes|PADS.csv",
                    help="land on the homes (default, assigned again from where the plan ends) or "
                         "on the pads of a CSV file (at least one per agent)")
@@ -59,15 +54,13 @@ def register(subparsers) -> argparse.ArgumentParser:
                         "interpolation error of at most 5 mm per vehicle)")
     p.add_argument("--force", action="store_true",
                    help="write the mission even when it does not certify (exit status 1)")
-    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    add_json(p, "print the result as one JSON object")
     p.set_defaults(run=run)
-    return p
 
 
 def run(args: argparse.Namespace) -> int:
-    from .mission import MissionOptions, build_mission
-    from .mission.timeline import _jsonable
-    from .plan import load_plan
+    from ..mission import MissionOptions, build_mission
+    from ..plan import load_plan
 
     plan = load_plan(args.plan)
     options = MissionOptions(assignment=args.assign, transit_speed_ms=args.transit_speed,
@@ -86,8 +79,7 @@ def run(args: argparse.Namespace) -> int:
                "options": mission.options, "notes": mission.notes,
                "phases": [{"phase": n, "t_start_s": a, "t_end_s": b} for n, a, b in mission.phases],
                "certificate": cert}
-        json.dump(_jsonable(out), sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        write_json(jsonable(out))
     else:
         o = mission.options
         print(f"mission of {args.plan}: {mission.n} agents of '{plan.scenario.name}', "
@@ -113,15 +105,13 @@ def certify_mission_main(args: argparse.Namespace) -> int:
     """``dcdc certify MISSION.npz``: the certificate of the whole mission.
     Reads args.plan (the file), args.delta, args.epsilon, args.segment
     (both the plan's segments and the other phases'), args.json."""
-    from .mission import certify_mission, load_mission
-    from .mission.timeline import _jsonable
+    from ..mission import certify_mission, load_mission
 
     mission = load_mission(args.plan)
     cert = certify_mission(mission, args.delta, args.epsilon, segment_s=args.segment,
                            plan_segment_s=args.segment)
     if args.json:
-        json.dump(_jsonable(cert), sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        write_json(jsonable(cert))
     else:
         print(f"{args.plan}: {'SAFE' if cert['safe'] else 'NOT CERTIFIED'}")
         for line in certificate_lines(cert, mission):
@@ -131,7 +121,7 @@ def certify_mission_main(args: argparse.Namespace) -> int:
 
 def is_mission_file(path: str) -> bool:
     """Whether `path` is a mission file (for ``dcdc certify`` to choose)."""
-    from .mission import MISSION_FORMAT
+    from ..mission import MISSION_FORMAT
     import numpy as np
 
     try:

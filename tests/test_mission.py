@@ -13,8 +13,8 @@ import pytest
 import dcdc
 from dcdc import cli_mission
 from dcdc.mavlink import tracking
-from dcdc.mission import (PHASES, MissionError, MissionOptions, assign, build_mission,
-                          certify_mission, load_mission)
+from dcdc.mission import (PHASES, Mission, MissionError, MissionOptions, assign,
+                          build_mission, certify_mission, load_mission)
 from dcdc.mission import homes as H
 from dcdc.mission.certify import min_max_lines, segment_lower_bound
 from dcdc.mission.timeline import bernstein, evaluate, line, quintic
@@ -308,7 +308,7 @@ def test_derivatives_are_the_positions_derivatives(mission):
 def test_save_and_load(mission, tmp_path):
     path = tmp_path / "mission.npz"
     mission.save(path)
-    again = load_mission(path)
+    again = Mission.load(path)
     t = np.linspace(0, mission.duration_s, 3001)
     assert np.array_equal(again.positions(t), mission.positions(t))
     assert again.phases == mission.phases and again.notes == mission.notes

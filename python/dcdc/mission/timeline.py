@@ -254,6 +254,11 @@ class Mission:
         with open(path, "wb") as f:
             np.savez(f, **fields)
 
+    @classmethod
+    def load(cls, path: str | FilePath) -> "Mission":
+        """The mission in a file written by :meth:`save` (load_mission)."""
+        return load_mission(path)
+
 
 def load_mission(path: str | FilePath) -> Mission:
     """Load a mission written by :meth:`Mission.save` (or ``dcdc mission``)."""

@@ -1,8 +1,7 @@
 """The mission (dcdc.mission, docs/mission.md): homes, assignment, the whole
 timeline and its certificate, against brute force; the `dcdc mission`
-command module (dcdc.cli_mission) through an argparse namespace."""
+command (dcdc.cli.mission) and `dcdc certify MISSION.npz` through the CLI's own dispatcher."""
 
-import argparse
 import itertools
 import json
 import math
@@ -11,7 +10,8 @@ import numpy as np
 import pytest
 
 import dcdc
-from dcdc import cli_mission
+from dcdc import cli
+from dcdc.cli import mission as cli_mission
 from dcdc.mavlink import tracking
 from dcdc.mission import (PHASES, Mission, MissionError, MissionOptions, assign,
                           build_mission, certify_mission, load_mission)
@@ -529,23 +529,20 @@ def test_profile_limits_set_the_speeds(plan):
 # ------------------------------------------------------------------ the command
 
 def command(argv):
-    parser = argparse.ArgumentParser(prog="dcdc")
-    sub = parser.add_subparsers(dest="command", required=True)
-    cli_mission.register(sub)
-    args = parser.parse_args(argv)
-    return args.run(args)
+    return cli.main(argv)
 
 
 def certify_command(path, *extra):
+    """`dcdc certify PATH [--KEY VALUE | --KEY]...`: (exit status, stdout)."""
     import contextlib
     import io
 
-    args = argparse.Namespace(plan=str(path), delta=None, epsilon=None, segment=None, json=False)
+    argv = ["certify", str(path)]
     for key, value in extra:
-        setattr(args, key, value)
+        argv += [f"--{key}"] if value is True else [f"--{key}", str(value)]
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        code = cli_mission.certify_mission_main(args)
+        code = cli.main(argv)
     return code, out.getvalue()
 
 
@@ -570,8 +567,13 @@ def test_dcdc_mission_command(plan, tmp_path, capsys):
     data = json.loads(capsys.readouterr().out)
     assert data["written"] and data["certificate"]["safe"] and data["homes"]["source"] == "grid:3"
     assert len(data["homes"]["of_agent"]) == 16 and data["phases"][0]["phase"] == "ground"
-    with pytest.raises(MissionError, match="not more than 2"):
-        command(["mission", str(plan_path), "--homes", "grid:1.5", "-o", str(tmp_path / "x.npz")])
+    # Bad input: exit status 2, the reason on stderr (and as the --json error object).
+    argv = ["mission", str(plan_path), "--homes", "grid:1.5", "-o", str(tmp_path / "x.npz")]
+    assert command(argv) == 2
+    assert "not more than 2" in capsys.readouterr().err
+    assert command(argv + ["--json"]) == 2
+    error = json.loads(capsys.readouterr().out)
+    assert error["kind"] == "bad_input" and "not more than 2" in error["error"]
     assert not (tmp_path / "x.npz").exists()
 
 

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from ..jsonsafe import jsonable
 from ..plan import PLAN_FORMAT, Plan, PlanError, plan_from_fields, read_npz
 from .homes import Spots
 
@@ -250,7 +251,7 @@ class Mission:
             leg_is_plan=np.array([leg.is_plan for leg in self.legs]),
             leg_coefficients=np.array(poly), options=json.dumps(self.options),
             notes=json.dumps(self.notes),
-            certificate=json.dumps(_jsonable(self.certificate)))
+            certificate=json.dumps(jsonable(self.certificate)))
         with open(path, "wb") as f:
             np.savez(f, **fields)
 
@@ -299,21 +300,3 @@ def load_mission(path: str | FilePath) -> Mission:
                    np.array(fields["landing_layers"], dtype=int),
                    json.loads(str(fields["options"])), json.loads(str(fields["notes"])),
                    certificate)
-
-
-def _jsonable(value):
-    """Plain JSON: numpy scalars and arrays as numbers and lists, non-finite
-    floats as None."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if np.isfinite(value) else None
-    return value

@@ -40,6 +40,7 @@ BAD_INPUT = {
     "plan": ["plan", "{missing}.toml", "-o", "{tmp}/p.npz"],
     "retime": ["retime", "{missing}.npz", "--factor", "2", "-o", "{tmp}/r.npz"],
     "certify": ["certify", "{missing}.npz"],
+    "mission": ["mission", "{missing}.npz", "--homes", "grid:3", "-o", "{tmp}/m.npz"],
     "certify-bounds": ["certify-bounds", "paper", "--alpha-min", "-1"],
     "alpha-min": ["alpha-min", "paper", "--step", "-0.1"],
     "run": ["run", "{missing}.toml", "-o", "{tmp}/run"],

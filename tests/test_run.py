@@ -13,7 +13,8 @@ from dcdc.plan import load_plan
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 SUMMARY_KEYS = ("certified", "clearance_lower_bound_m", "required_m", "sim_max_tracking_error_m",
-                "flight_max_tracking_error_m", "delta_m", "seconds_per_stage", "ok")
+                "flight_max_tracking_error_m", "delta_m", "seconds_per_stage", "ok", "mission_certified",
+                "mission_clearance_lower_bound_m", "mission_phases")
 
 
 @pytest.mark.parametrize("example", ["gap.toml", "grid100.toml", "paper-px4.toml"])
@@ -30,12 +31,38 @@ def test_examples_run_without_flight(run_dcdc, tmp_path, example):
     if example == "gap.toml":  # a wall with a window: certified clear and measured clear
         assert summary["obstacle_clearance_lower_bound_m"] > 0
         assert summary["sim_min_obstacle_clearance_m"] > summary["obstacle_clearance_lower_bound_m"]
-    for name in ("plan.npz", "certificate.json", "bounds.json", "simulation.npz", "summary.json"):
+    # The whole mission (homes under the formation's start) is certified too.
+    assert summary["mission_certified"]
+    assert summary["mission_clearance_lower_bound_m"] > summary["required_m"]
+    assert [p["phase"] for p in summary["mission_phases"]][:3] == ["ground", "takeoff", "transit-in"]
+    for name in ("plan.npz", "certificate.json", "bounds.json", "mission.npz", "mission.json",
+                 "simulation.npz", "summary.json"):
         assert (out / name).exists(), name
     assert list((out / "figures").glob("*.png"))
     assert json.loads((out / "summary.json").read_text())["certified"]
     # The stages' files load on their own.
     run_dcdc("certify", str(out / "plan.npz"), check_rc=0)
+    run_dcdc("certify", str(out / "mission.npz"), check_rc=0)
+
+
+def test_run_certifies_the_mission_from_a_take_off_grid(run_dcdc, tmp_path):
+    """`dcdc run paper --homes grid:3`: the vehicles stand on a 3 m grid, which
+    the formation (6.5 m apart) does not: the transit is certified, each phase
+    with its own least distance; a grid too dense for 2 (delta + epsilon) is
+    refused as bad input, naming the homes."""
+    out = tmp_path / "out"
+    result = run_dcdc("run", "paper", "-o", str(out), "--no-fly", "--homes", "grid:3", "--json",
+                      check_rc=0, timeout=300)
+    summary = json.loads(result.stdout)
+    assert summary["ok"] and summary["mission_certified"] and summary["mission_homes"] == "grid:3"
+    phases = {p["phase"]: p for p in summary["mission_phases"]}
+    assert phases["ground"]["clearance_lower_bound_m"] == pytest.approx(3.0)
+    assert summary["required_m"] < phases["transit-in"]["clearance_lower_bound_m"] < 3.0
+    assert summary["mission_clearance_lower_bound_m"] == min(
+        p["clearance_lower_bound_m"] for p in summary["mission_phases"])
+    bad = run_dcdc("run", "paper", "-o", str(tmp_path / "bad"), "--no-fly", "--homes", "grid:1",
+                   check_rc=2, timeout=300)
+    assert "homes 1 and 2 are 1 m apart" in bad.stderr
 
 
 def test_uncertified_plan_fails_the_run(run_dcdc, tmp_path):
@@ -147,6 +174,6 @@ def test_run_is_its_list_of_stages():
     import dcdc.run
 
     assert [s.__name__ for s in dcdc.run.STAGES] == ["validate", "bounds", "plan", "certify", "predict",
-                                                     "simulate", "fly", "report"]
+                                                     "mission", "simulate", "fly", "report"]
     with pytest.raises(ValueError, match="retime must be 'off' or 'auto'"):
         dcdc.run.run(None, "/nonexistent/never-made", retime_policy="sometimes")

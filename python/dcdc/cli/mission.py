@@ -13,6 +13,7 @@ import argparse
 from typing import Any
 
 from ..jsonsafe import jsonable
+from ..mission.words import certificate_lines
 from .common import EXIT_NOT_CERTIFIED, EXIT_OK, add_json, add_output, add_plan, write_json
 
 
@@ -140,80 +141,3 @@ def _spots(spots, of, agent_ids) -> dict[str, Any]:
     return {"source": spots.source, "layout": spots.layout,
             "positions_enu": spots.positions_enu, "ids": spots.ids,
             "of_agent": {int(a): int(spots.ids[k]) for a, k in zip(agent_ids, of)}}
-
-
-def _m(value) -> str:
-    return "inf" if value is None or value == float("inf") else f"{value:.4f}"
-
-
-def certificate_lines(cert: dict[str, Any], mission) -> list[str]:
-    """The mission certificate in words: the phase table, the verdict with
-    the worst pair, phase and time, and the ground, obstacle and geofence
-    lines."""
-    lines = [f"  {'phase':<12} {'start s':>8} {'end s':>8} {'duration s':>10}  {'clearance >= m':>14}"
-             f"  {'closest pair':>13}  {'lowest z >= m':>13}  verdict"]
-    for p in cert["phases"]:
-        pair = f"{p['worst_pair'][0]} and {p['worst_pair'][1]}" if p["worst_pair"] else "-"
-        lines.append(f"  {p['phase']:<12} {p['t_start_s']:8.2f} {p['t_end_s']:8.2f} "
-                     f"{p['duration_s']:10.2f}  {_m(p['clearance_lower_bound_m']):>14}  {pair:>13}  "
-                     f"{round(p['ground']['min_height_lower_bound_m'], 3) + 0.0:13.3f}  "
-                     f"{'safe' if p['safe'] else 'NOT CERTIFIED'}")
-    required = cert["required_m"]
-    verdict = "SAFE" if cert["safe"] else "NOT CERTIFIED"
-    lines.append(f"  whole mission: {verdict}: guaranteed clearance (Chebyshev, desired positions, "
-                 f"all t in [0, {mission.duration_s:.2f}] s) >= {_m(cert['clearance_lower_bound_m'])} m, "
-                 f"required 2 (delta + epsilon) = 2 ({cert['delta_m']:g} + {cert['epsilon_m']:g}) = "
-                 f"{required:g} m")
-    if cert.get("worst_pair"):
-        a, b = cert["worst_pair"]
-        sa, sb = cert["sampled_pair"]
-        lines.append(f"  closest pair: agents {a} and {b} in {cert['worst_phase']} near t = "
-                     f"{cert['worst_time_s']:.2f} s; sampled minimum {_m(cert['sampled_min_m'])} m "
-                     f"(agents {sa} and {sb} in {cert['sampled_phase']} at t = "
-                     f"{cert['sampled_time_s']:.2f} s)")
-    for p in cert["phases"]:
-        if not p["pairs_ok"] and p["worst_pair"]:
-            a, b = p["worst_pair"]
-            lines.append(f"  NOT CERTIFIED in {p['phase']}: agents {a} and {b} near t = "
-                         f"{p['worst_time_s']:.2f} s, clearance >= {_m(p['clearance_lower_bound_m'])} m"
-                         f" <= {required:g} m")
-    bad = [p for p in cert["phases"] if not p["ground"]["ok"]]
-    if bad:
-        for p in bad:
-            g = p["ground"]
-            where = (f"agent {g['off_spot_agent']} leaves its spot" if "off_spot_agent" in g else
-                     f"agent {g['agent']} near t = {g['time_s']:.2f} s: z >= "
-                     f"{g['min_height_lower_bound_m']:.3f} m")
-            lines.append(f"  ground: NOT CLEAR in {p['phase']} ({g['rule']}): {where}")
-    else:
-        lines.append("  ground: clear (desired z >= 0 over each agent's own home and pad, z > 0 "
-                     "everywhere else)")
-    if cert["obstacles"]:
-        worst = min(cert["phases"], key=lambda p: p["obstacles"]["clearance_lower_bound_m"])
-        o = worst["obstacles"]
-        lines.append(f"  obstacles: {'clear' if cert['obstacles_ok'] else 'NOT CLEAR'}: every "
-                     f"vehicle's box stays >= {_m(o['clearance_lower_bound_m'])} m beyond delta + "
-                     f"epsilon from {cert['obstacles']} obstacle(s); nearest: agent {o['agent']} and "
-                     f"obstacle {o['obstacle']} in {worst['phase']} near t = "
-                     f"{o['time_s']:.2f} s (outside the plan every obstacle counts as active)"
-                     if o["agent"] is not None else
-                     f"  obstacles: {cert['obstacles']}, none active")
-    else:
-        lines.append("  obstacles: none in the scenario")
-    if cert["geofence"]:
-        worst = min(cert["phases"], key=lambda p: p["geofence"]["depth_lower_bound_m"])
-        g = worst["geofence"]
-        lines.append(f"  geofence: {'inside' if cert['geofence_ok'] else 'BREACHED'}: every "
-                     f"vehicle's box stays >= {_m(g['depth_lower_bound_m'])} m inside beyond delta + "
-                     f"epsilon; nearest the fence: agent {g['agent']} in {worst['phase']} near t = "
-                     f"{g['time_s']:.2f} s (its floor not checked on the ground, take-off and landing)")
-    else:
-        lines.append("  geofence: none in the scenario")
-    plan = next(p for p in cert["phases"] if p["phase"] == "plan")
-    others = [p for p in cert["phases"] if p["phase"] != "plan"]
-    lines.append(f"  plan phase: the plan certificate, containment "
-                 f"{'ok' if plan['containment_ok'] else 'VIOLATED'}; other phases: "
-                 f"{sum(p['segments'] for p in others)} segments, largest interpolation error "
-                 f"bound {max(p['max_interpolation_error_m'] for p in others):.2e} m; "
-                 f"{cert['seconds']:.2f} s")
-    return lines

@@ -20,8 +20,10 @@ def _add_run(sub) -> None:
                     "certify the plan (repairing it if it does not certify), simulate every "
                     "vehicle under IOFL, fly the plan through dcdc-mavlink on a loopback dcdc-sitl "
                     "harness, and write everything to DIR (plan.npz, certificate.json, bounds.json, "
-                    "simulation.npz, flight.npz, report.html, figures/, summary.json). Exit status 0 "
-                    "when the plan is certified and no assumption broke, 1 otherwise, 2 on bad input.")
+                    "mission.npz, simulation.npz, flight.npz, report.html, figures/, summary.json). "
+                    "The mission (take-off from --homes, transits, the plan, landing) is certified "
+                    "too. Exit status 0 when the plan and its mission are certified and no "
+                    "assumption broke, 1 otherwise, 2 on bad input.")
     add_scenario(p)
     add_output(p, "DIR")
     p.add_argument("--no-fly", action="store_true", help="stop after the simulation (no MAVLink flight)")
@@ -35,6 +37,12 @@ def _add_run(sub) -> None:
     p.add_argument("--seed", type=int, default=1, help="seed of --start random (default 1)")
     p.add_argument("--certify", choices=["report", "reject", "repair"], default="repair",
                    help="what to do with a plan that does not certify (default repair)")
+    p.add_argument("--homes", default="start", metavar="start|grid:SPACING|HOMES.csv",
+                   help="where the vehicles stand before take-off, for the mission (dcdc mission): "
+                        "start (default: under the formation's start, where the flight's harness "
+                        "places them), a take-off grid SPACING m apart, or a CSV of x,y[,z] rows")
+    p.add_argument("--landing", default="homes", metavar="homes|PADS.csv",
+                   help="where the mission lands: on the homes (default) or on the pads of a CSV")
     add_budget(p, BOUNDS_BUDGET_S, "wall-time budget of the bounds stage; past it the stage reports what it "
                                    f"proved and the run goes on (default {BOUNDS_BUDGET_S:g})")
     add_json(p, "print the summary as one JSON object (progress goes to stderr)")
@@ -49,7 +57,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     summary = run(scenario, args.output, fly_plan=not args.no_fly, start=args.start, seed=args.seed,
                   certify_policy=args.certify, echo=echo, fit_progress=FitProgress("ceres", None),
                   sim_progress=SimProgress(), fly_speed=args.fly_speed, retime_policy=args.retime,
-                  bounds_budget_s=args.budget)
+                  bounds_budget_s=args.budget, homes=args.homes, landing=args.landing)
     if args.json:
         write_json(summary, default=numpy_default)
     else:

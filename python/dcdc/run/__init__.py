@@ -16,17 +16,16 @@ header by the `context.stage` decorator. It reads what the earlier stages
 found from the context, writes its file, prints its own lines, adds its
 figures to the summary and returns its output, which the later stages find
 under its name in ``ctx.results``. So a new stage is one function in
-``stages.py``, for example the mission between certify and predict::
+``stages.py`` and one line in `STAGES`: the mission stage (``stages.mission``,
+after the prediction, which may retime the plan) went in that way::
 
-    @stage("every vehicle's timeline from its home to its landing spot")
+    @stage(lambda ctx: f"every vehicle's timeline from its home ({ctx.options.homes}) to its landing")
     def mission(ctx: RunContext) -> Mission:
-        mission = plan_mission(ctx.scenario, ctx.plan)
-        mission.save(ctx.out / "mission.npz")
-        ctx.echo(f"  {len(mission.phases)} phases over {mission.duration_s:.1f} s")
-        ctx.summary["mission_duration_s"] = mission.duration_s
-        return mission               # the later stages: ctx.results["mission"]
-
-and one line in `STAGES`. A stage that runs only sometimes gives the
+        built = build_mission(ctx.plan, homes, ctx.options.landing)
+        built.save(ctx.out / "mission.npz")
+        ...                          # its lines, its summary keys
+        return built                 # the later stages: ctx.results["mission"]
+ A stage that runs only sometimes gives the
 decorator an ``unless=`` that says why not (the fly stage).
 """
 
@@ -52,6 +51,7 @@ STAGES: tuple[Callable[[RunContext], Any], ...] = (
     stages.plan,
     stages.certify,
     stages.predict,
+    stages.mission,
     stages.simulate,
     stages.fly,
     stages.report,
@@ -62,7 +62,8 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
         start: str = "random", seed: int = 1, certify_policy: str = "repair",
         echo: Callable[[str], Any] = print, fit_progress=None, sim_progress=None,
         fly_speed: float | None = None, retime_policy: str = "off",
-        bounds_budget_s: float = BOUNDS_BUDGET_S) -> dict[str, Any]:
+        bounds_budget_s: float = BOUNDS_BUDGET_S, homes: str = "start",
+        landing: str = "homes") -> dict[str, Any]:
     """The whole pipeline into `out_dir`; returns the summary (also written
     to ``summary.json``). ``summary["ok"]`` is False when the plan is not
     certified, the predicted tracking error is above delta, or the
@@ -73,10 +74,13 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     "auto" (that factor is applied, and the retimed plan certified,
     simulated and flown). `bounds_budget_s`: the bounds stage's budget of
     wall time; Ctrl-C there writes its partial answer to bounds.json and
-    stops the run (KeyboardInterrupt)."""
+    stops the run (KeyboardInterrupt). `homes` and `landing`: the mission's
+    (``dcdc mission --homes/--landing``; "start": under the formation's
+    start, where the flight's harness spawns its vehicles)."""
     options = RunOptions(fly=fly_plan, start=start, seed=seed, certify_policy=certify_policy,
                          retime_policy=retime_policy, fly_speed=fly_speed, bounds_budget_s=bounds_budget_s,
-                         fit_progress=fit_progress, sim_progress=sim_progress)
+                         fit_progress=fit_progress, sim_progress=sim_progress, homes=homes,
+                         landing=landing)
     ctx = RunContext.begin(scenario, out_dir, options, echo)
     for run_stage in STAGES:
         run_stage(ctx)

@@ -37,6 +37,8 @@ class RunOptions:
     bounds_budget_s: float = BOUNDS_BUDGET_S  # the bounds stage's wall time, s
     fit_progress: Callable | None = None  # the fit's progress callback (dcdc.plan.fit_plan)
     sim_progress: Callable | None = None  # the simulations' progress callback (dcdc.simulate)
+    homes: str = "start"                  # the mission's homes: "start" (under the formation's start), grid:S, CSV
+    landing: str = "homes"                # the mission's landing spots: "homes" or a CSV of pads
 
     def __post_init__(self) -> None:
         if self.retime_policy not in ("off", "auto"):

@@ -10,6 +10,8 @@ import time
 from pathlib import Path as FilePath
 from typing import Any
 
+import numpy as np
+
 from ..bounds import PlanNotCertified, alpha_min, bounds_verdict_line, progress_printer
 from ..plan import Plan, fit_plan, load_plan
 from . import flight
@@ -187,6 +189,36 @@ def _apply_retiming(ctx: RunContext, record: dict[str, Any], factor: float) -> N
              f"{cert['clearance_lower_bound_m']:.4f} m (unchanged by retiming)")
 
 
+@stage(lambda ctx: f"every vehicle's timeline from its home ({ctx.options.homes}) to its landing")
+def mission(ctx: RunContext) -> Any:
+    """mission.npz and mission.json: the whole mission of the plan as it
+    will fly (take-off, transits, the plan, landing; dcdc.mission) and its
+    certificate over every phase."""
+    from ..mission import build_mission
+    from ..mission.words import certificate_lines
+
+    plan, homes = ctx.plan, ctx.options.homes
+    if homes == "start":  # where the flight's harness spawns them (dcdc-sitl --spawn)
+        homes = plan.positions([plan.t0])[0] * np.array([1.0, 1.0, 0.0])
+    built = build_mission(plan, homes, ctx.options.landing)
+    built.save(ctx.out / "mission.npz")
+    cert = built.certificate
+    write_json(ctx.out / "mission.json", cert)
+    for note in built.notes:
+        ctx.echo(f"  {note}")
+    for line in certificate_lines(cert, built):
+        ctx.echo(line)
+    ctx.summary.update(
+        mission_certified=bool(cert["safe"]), mission_duration_s=built.duration_s,
+        mission_clearance_lower_bound_m=cert["clearance_lower_bound_m"],
+        mission_worst_pair=cert.get("worst_pair"), mission_worst_phase=cert.get("worst_phase"),
+        mission_homes=ctx.options.homes,
+        mission_phases=[{"phase": p["phase"], "t_start_s": p["t_start_s"], "t_end_s": p["t_end_s"],
+                         "clearance_lower_bound_m": p["clearance_lower_bound_m"], "safe": p["safe"]}
+                        for p in cert["phases"]])
+    return built
+
+
 def _simulate_what(ctx: RunContext) -> str:
     if ctx.vehicle.name == "paper":
         return "every vehicle as a Table I quadcopter under IOFL, 1 kHz RK4"
@@ -276,9 +308,9 @@ def report(ctx: RunContext) -> FilePath:
 
 
 def _settle_verdict(ctx: RunContext) -> None:
-    """The summary's verdict: ``ok`` when the plan is certified, predicted
-    within delta, its simulation held the assumptions and its flight (if it
-    was to fly) flew."""
+    """The summary's verdict: ``ok`` when the plan and its mission are
+    certified, predicted within delta, its simulation held the assumptions
+    and its flight (if it was to fly) flew."""
     summary = ctx.summary
     if "fly" in ctx.skipped:
         summary.update(flight_max_tracking_error_m=None, flight_min_distance_m=None,
@@ -286,6 +318,7 @@ def _settle_verdict(ctx: RunContext) -> None:
     flight_ok = summary["flight_ok"] is not False
     summary["delta_flown_m"] = summary["flight_max_tracking_error_m"]
     summary["ok"] = bool(summary["certified"] and summary["sim_assumptions_held"] and flight_ok
+                         and summary.get("mission_certified", True)
                          and summary["predicted_within_delta"]
                          and (ctx.options.fly is False or ctx.results.get("fly") is not None))
     summary["seconds_per_stage"] = ctx.seconds

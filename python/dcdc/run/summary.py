@@ -18,6 +18,10 @@ def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]
         f"  certified clearance   {fmt(summary['clearance_lower_bound_m'])} m   vs required "
         f"2 (delta + epsilon) = {summary['required_m']:g} m   "
         f"{'SAFE' if summary['certified'] else 'NOT CERTIFIED'}",
+        *([f"  mission certified     {fmt(summary['mission_clearance_lower_bound_m'])} m   over "
+           f"{len(summary['mission_phases'])} phases from take-off to landing ({summary['mission_duration_s']:.1f} s, "
+           f"homes {summary['mission_homes']})   {'SAFE' if summary['mission_certified'] else 'NOT CERTIFIED'}"]
+          if "mission_certified" in summary else []),
         f"  alpha_min (bounds)    {fmt(summary['alpha_min'])}   team bounds certified: "
         f"{'yes' if summary['bounds_safe'] else 'no'}",
         f"  predicted tracking    {fmt(summary['delta_predicted_m'], '.3f')} m   vs delta "
@@ -46,6 +50,6 @@ def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]
                      f"vs 2 epsilon {summary['two_epsilon_m']:g} m")
     stages = ", ".join(f"{k} {v:.1f} s" for k, v in summary["seconds_per_stage"].items())
     lines.append(f"  time per stage        {stages}")
-    lines.append(f"  outputs in {out_dir}/: plan.npz, certificate.json, bounds.json, simulation.npz, "
+    lines.append(f"  outputs in {out_dir}/: plan.npz, certificate.json, bounds.json, mission.npz, simulation.npz, "
                  f"{'flight.npz, ' if not summary.get('flight_skipped') else ''}report.html, figures/")
     return lines

@@ -163,6 +163,28 @@ def test_report_without_simulation_or_flight(tmp_path):
     assert embedded_data(text)["summary"] is None
 
 
+def test_mission_section_shows_every_phase_of_the_mission(tmp_path):
+    """A folder with mission.json (dcdc run's mission stage) gets the whole
+    mission's section: a row per phase with its bound and verdict, and a
+    link in the page's navigation; a folder without one has neither."""
+    from dcdc.jsonsafe import jsonable
+    from dcdc.mission import build_mission
+
+    make_output_folder(tmp_path, flight=False, simulation=False)
+    text = write_report(tmp_path).read_text()
+    assert 'id="mission"' not in text and 'href="#mission"' not in text
+    mission = build_mission(dcdc.load_plan(tmp_path / "plan.npz"), "grid:3")
+    (tmp_path / "mission.json").write_text(json.dumps(jsonable(mission.certificate)))
+    text = write_report(tmp_path).read_text()
+    assert 'href="#mission"' in text
+    section = text[text.index('<section id="mission">'):]
+    section = section[:section.index("</section>")]
+    rows = re.findall(r"<tr><td>([a-z-]+)</td><td>([0-9.]+)</td>", section)
+    assert [r[0] for r in rows] == [name for name, _, _ in mission.phases]
+    assert [float(r[1]) for r in rows] == [round(a, 2) for _, a, _ in mission.phases]
+    assert section.count("badge ok") == len(mission.phases) + 1  # each phase and the whole
+
+
 def test_cli_report(folder, run_dcdc, tmp_path):
     out, _, _ = folder
     target = tmp_path / "elsewhere.html"

@@ -18,9 +18,10 @@ import numpy as np
 GRID_S = 0.01  # s between the plan positions the desired positions are interpolated from
 
 
-def quintic(p0, v0, a0, p1, v1, a1, duration):
-    """Per-row quintic from (p0, v0, a0) at 0 to (p1, v1, a1) at duration;
-    returns f(tau) -> (position, velocity, acceleration), tau clamped."""
+def quintic_coefficients(p0, v0, a0, p1, v1, a1, duration):
+    """(c0, ..., c5), each like p0: the quintic sum_k c_k tau^k from (p0, v0,
+    a0) at 0 to (p1, v1, a1) at `duration` (the lead-in's and the lead-out's,
+    and the mission's legs, dcdc.mission.timeline)."""
     T = duration
     c0, c1, c2 = p0, v0, a0 / 2
     d = p1 - (c0 + c1 * T + c2 * T**2)
@@ -29,6 +30,14 @@ def quintic(p0, v0, a0, p1, v1, a1, duration):
     c3 = (10 * d - 4 * dv * T + da * T**2 / 2) / T**3
     c4 = (-15 * d + 7 * dv * T - da * T**2) / T**4
     c5 = (6 * d - 3 * dv * T + da * T**2 / 2) / T**5
+    return c0, c1, c2, c3, c4, c5
+
+
+def quintic(p0, v0, a0, p1, v1, a1, duration):
+    """Per-row quintic from (p0, v0, a0) at 0 to (p1, v1, a1) at duration;
+    returns f(tau) -> (position, velocity, acceleration), tau clamped."""
+    T = duration
+    c0, c1, c2, c3, c4, c5 = quintic_coefficients(p0, v0, a0, p1, v1, a1, duration)
 
     def at(tau):
         t = min(max(tau, 0.0), T)

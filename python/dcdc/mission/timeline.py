@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..jsonsafe import jsonable
+from ..mavlink.tracking import quintic_coefficients
 from ..plan import PLAN_FORMAT, Plan, PlanError, plan_from_fields, read_npz
 from .homes import Spots
 
@@ -94,15 +95,8 @@ def quintic(p0, v0, a0, p1, v1, a1, duration_s: float) -> np.ndarray:
     """Coefficients (N, 3, 6) of the quintic from (p0, v0, a0) at 0 to
     (p1, v1, a1) at `duration_s`: the same polynomial as
     dcdc.mavlink.tracking.quintic (the bridge's lead-in and lead-out)."""
-    T = float(duration_s)
-    c0, c1, c2 = p0, v0, a0 / 2
-    d = p1 - (c0 + c1 * T + c2 * T**2)
-    dv = v1 - (c1 + 2 * c2 * T)
-    da = a1 - 2 * c2
-    c3 = (10 * d - 4 * dv * T + da * T**2 / 2) / T**3
-    c4 = (-15 * d + 7 * dv * T - da * T**2) / T**4
-    c5 = (6 * d - 3 * dv * T + da * T**2 / 2) / T**5
-    return np.stack([c0, c1, c2, c3, c4, c5], axis=-1).astype(float)
+    return np.stack(quintic_coefficients(p0, v0, a0, p1, v1, a1, float(duration_s)),
+                    axis=-1).astype(float)
 
 
 def bernstein(coefficients: np.ndarray, order: int, starts: np.ndarray, h: float) -> np.ndarray:

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..plan import Plan
 from .data import CLOSE_FACTOR
-from .markup import flatten, img, layers_table, pairs_table, table, team_svg, verdict
+from .markup import flatten, fmt, img, layers_table, pairs_table, table, team_svg, verdict
 
 CERT_KEYS = ("safe", "clearance_lower_bound_m", "sampled_min_m", "required_m", "worst_pair",
              "worst_time_s", "containment_ok", "max_constraint_violation", "delta_m", "epsilon_m",
@@ -141,6 +141,28 @@ def certificate_section(plan: Plan, certificate: dict | None, bounds: dict, grid
              f"required 2 (delta + epsilon) = {required:.3f} m. The certificate's bound holds "
              "over continuous time; this table is sampled.</p>" + pairs_table(pairs, required))
     return section("certificate", "Safety certificates", body)
+
+
+def mission_section(mission: dict[str, Any]) -> str:
+    """The whole mission's certificate (mission.json, dcdc.mission): each
+    phase's window on the mission clock, its guaranteed least distance, its
+    closest pair and verdict; the ground, obstacles and geofence."""
+    rows = "".join(
+        f"<tr><td>{html.escape(p['phase'])}</td><td>{p['t_start_s']:.2f}</td><td>{p['t_end_s']:.2f}</td>"
+        f"<td>{html.escape(fmt(p['clearance_lower_bound_m']))}</td>"
+        f"<td>{html.escape(fmt(p['worst_pair']) if p['worst_pair'] else '-')}</td>"
+        f"<td>{verdict(p['safe'], 'safe', 'NOT certified')}</td></tr>" for p in mission["phases"])
+    body = ("<h3>Mission certificate " + verdict(mission.get("safe"), "safe", "NOT certified") + "</h3>"
+            f"<p class=\"small\">every pair's desired positions over the whole mission, from the ground "
+            f"at each home to the landing, more than 2 (delta + epsilon) = {mission['required_m']:g} m "
+            "apart (Chebyshev, continuous time): the plan phase by the plan certificate, the other "
+            "phases by their polynomial legs (docs/mission.md)</p>"
+            '<table class="grid"><tr><th>phase</th><th>start (s)</th><th>end (s)</th>'
+            "<th>clearance &ge; (m)</th><th>closest pair</th><th>verdict</th></tr>" + rows + "</table>"
+            + _keys_table(mission, ("clearance_lower_bound_m", "worst_pair", "worst_phase", "worst_time_s",
+                                    "sampled_min_m", "ground_ok", "obstacles_ok", "geofence_ok",
+                                    "seconds")))
+    return section("mission", "Whole mission", body)
 
 
 def figures_section(agent: int, sim_summary: dict | None, sim_figs: dict[str, FilePath],

@@ -13,9 +13,9 @@ from .clearance import clearance_figure
 from .data import add_overlays, animation_data, embedded_json, plan_pairs, read_json
 from .flight import Flight, flight_figures, flight_info
 from .page import render_page
-from .sections import (certificate_section, figures_section, header, obstacles_section,
-                       summary_section, team_section, tracking_section, view3d_section,
-                       weights_section)
+from .sections import (certificate_section, figures_section, header, mission_section,
+                       obstacles_section, summary_section, team_section, tracking_section,
+                       view3d_section, weights_section)
 
 
 @dataclass
@@ -75,7 +75,7 @@ def write_report(out_dir: str | FilePath, summary: dict | None = None,
             "bounds": folder.bounds, "summary": folder.summary, "campaign": folder.campaign}
     title = f"dcdc report: {plan.scenario.name}"
     page = render_page(title, header(title, plan), _sections(folder, recorded, grid, pairs, anim),
-                       ' <a href="#campaign">campaign</a>' if folder.campaign is not None else "",
+                       _nav_extra(folder),
                        embedded_json(data))
     target = FilePath(output) if output is not None else folder.out_dir / "report.html"
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -152,6 +152,12 @@ def _flight(folder: Folder, recorded: Recorded) -> None:
     recorded.flight_info = flight_info(recorded.flight, folder.delta)
 
 
+def _nav_extra(folder: Folder) -> str:
+    """Links to the sections only some folders have."""
+    return ((' <a href="#mission">mission</a>' if (folder.out_dir / "mission.json").exists() else "")
+            + (' <a href="#campaign">campaign</a>' if folder.campaign is not None else ""))
+
+
 def _sections(folder: Folder, recorded: Recorded, grid, pairs: list[dict],
               anim: dict[str, Any]) -> list[str]:
     """Every section of the page, in order."""
@@ -165,8 +171,11 @@ def _sections(folder: Folder, recorded: Recorded, grid, pairs: list[dict],
         figure = clearance_figure(plan, recorded.result, folder.figures_dir, folder.delta, folder.epsilon)
         sections.append(obstacles_section(plan, figure))
     sections += [team_section(plan), weights_section(folder.figures_dir),
-                 certificate_section(plan, folder.certificate, folder.bounds, grid, pairs, folder.required),
-                 figures_section(folder.agent, recorded.sim_summary, recorded.sim_figs,
+                 certificate_section(plan, folder.certificate, folder.bounds, grid, pairs, folder.required)]
+    mission = read_json(folder.out_dir / "mission.json")
+    if mission is not None:
+        sections.append(mission_section(mission))
+    sections += [figures_section(folder.agent, recorded.sim_summary, recorded.sim_figs,
                                  recorded.flight_info, recorded.flight_figs)]
     if folder.campaign is not None:
         sections.append(campaign_section(folder.campaign, folder.figures_dir))

@@ -181,6 +181,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None,
                    help="stop after this many simulated seconds (wall seconds with --processes)")
     p.add_argument("--stats", action="store_true", help="print the counters as JSON on exit (stderr)")
+    p.add_argument("--log", metavar="FILE.npz", default=None,
+                   help="write every vehicle's true state (position, velocity, armed; the truth, "
+                        "not the telemetry) at --log-rate on simulated time, when the harness stops")
+    p.add_argument("--log-rate", type=float, default=50.0, metavar="HZ",
+                   help="samples per simulated second of --log (default 50; must divide --rate)")
     return p
 
 
@@ -213,9 +218,11 @@ def options_from_args(args) -> HarnessOptions:
         silence=silence, rotor_failures=rotors, lockstep=args.lockstep,
         speed=args.speed if args.speed is not None else (math.inf if args.lockstep else 1.0),
         vehicle_clock_rate=args.clock_rate, settle_s=args.settle,
-        profile=_profile(args.profile))
+        profile=_profile(args.profile), truth_log=args.log, truth_rate_hz=args.log_rate)
     if args.lockstep and args.processes > 1:
         raise UsageError("--lockstep needs one process (--processes 1): one simulated clock")
+    if args.log and args.processes > 1:
+        raise UsageError("--log needs one process (--processes 1): one vehicle bank")
     problem = options.check()
     if problem:
         raise UsageError(problem)

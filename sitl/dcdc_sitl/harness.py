@@ -110,6 +110,11 @@ class HarnessOptions:
     # autopilot's own profile (px4 -> "px4", ardupilot -> "ardupilot").
     profile: object = None
     first_index: int = 0              # team index of this process's first vehicle (--processes)
+    # The truth log (dcdc-sitl --log): every vehicle's true state, not its
+    # telemetry, every 1 / truth_rate_hz simulated seconds, written as .npz
+    # when the harness closes (TruthLog). None: no log.
+    truth_log: str | None = None
+    truth_rate_hz: float = 50.0
 
     def check(self) -> str | None:
         """None when usable, else what is wrong."""
@@ -155,6 +160,11 @@ class HarnessOptions:
             return "signing key must be 32 bytes"
         if self.first_index < 0 or (self.shared_port and self.first_index % self.per_link):
             return "first_index must start a link"
+        if self.truth_log is not None:
+            every = self.rate_hz / self.truth_rate_hz if self.truth_rate_hz > 0 else math.nan
+            if not (self.truth_rate_hz > 0 and abs(every - round(every)) < 1e-9 and round(every) >= 1):
+                return (f"truth log rate must divide the physics rate {self.rate_hz:g} Hz, "
+                        f"got {self.truth_rate_hz:g} Hz")
         return None
 
     @property
@@ -274,6 +284,36 @@ class _TelemetryCache:
         return getattr(self, name)
 
 
+class TruthLog:
+    """Every vehicle's true state every `every` physics steps, from the
+    bank itself (not the telemetry, which a silenced or lossy vehicle does
+    not send), for tests and analysis that measure what no link reported.
+
+    The file (np.savez): ``t`` (T,) simulated s; ``position`` and
+    ``velocity`` (T, N, 3) ENU m and m/s; ``armed`` (T, N) bool; ``sysid``
+    (N,) the vehicles' system ids; ``rate_hz``."""
+
+    def __init__(self, path: str, every: int, rate_hz: float, sysids: list[int]):
+        self.path, self.every, self.rate_hz, self.sysids = path, every, rate_hz, sysids
+        self.t: list[float] = []
+        self.position: list[np.ndarray] = []
+        self.velocity: list[np.ndarray] = []
+        self.armed: list[np.ndarray] = []
+
+    def record(self, step: int, state: dict, armed: np.ndarray) -> None:
+        self.t.append(step / self.rate_hz)
+        self.position.append(np.array(state["position"], dtype=float))
+        self.velocity.append(np.array(state["velocity"], dtype=float))
+        self.armed.append(np.array(armed, dtype=bool))
+
+    def write(self) -> None:
+        n = len(self.sysids)
+        np.savez(self.path, t=np.array(self.t), position=np.array(self.position).reshape(-1, n, 3),
+                 velocity=np.array(self.velocity).reshape(-1, n, 3),
+                 armed=np.array(self.armed).reshape(-1, n), sysid=np.array(self.sysids),
+                 rate_hz=self.rate_hz * 1.0 / self.every)
+
+
 class Harness:
     def __init__(self, options: HarnessOptions, bank=None, log=None):
         problem = options.check()
@@ -365,6 +405,11 @@ class Harness:
         self.sp_acc = np.full((n, 3), np.nan)
         self.sp_yaw = np.zeros(n)
         self.armed = np.zeros(n, dtype=bool)
+        self.truth = None
+        if o.truth_log is not None:
+            self.truth = TruthLog(o.truth_log, round(o.rate_hz / o.truth_rate_hz), o.rate_hz,
+                                  [v.sysid for v in self.vehicles])
+            self.truth.record(0, self.bank.state(), self.armed)
         self.sp_traj = np.zeros(n, dtype=bool)
         self.sp_time = np.zeros(n)
         self.intervals = np.empty((n, len(STREAMS)))
@@ -711,8 +756,18 @@ class Harness:
             acc = np.nan_to_num(self.sp_acc)
             position = self.sp_pos + np.nan_to_num(self.sp_vel) * age + 0.5 * acc * age**2
         self.bank.set_setpoints(position, self.sp_vel, self.sp_acc, self.sp_yaw)
-        self.bank.step(due / o.rate_hz)
-        self.steps_done += due
+        if self.truth is None:
+            self.bank.step(due / o.rate_hz)
+            self.steps_done += due
+        else:  # the same steps, cut at the truth log's instants (the bank's steps are fixed)
+            target = self.steps_done + due
+            while self.steps_done < target:
+                chunk = min(target, (self.steps_done // self.truth.every + 1) * self.truth.every) \
+                    - self.steps_done
+                self.bank.step(chunk / o.rate_hz)
+                self.steps_done += chunk
+                if self.steps_done % self.truth.every == 0:
+                    self.truth.record(self.steps_done, self.bank.state(), self.armed)
         self.stats["physics_calls"] += 1
         self.state = self.bank.state()
         self.yaw = yaw_from_quaternion(self.state["quaternion"])
@@ -1034,6 +1089,9 @@ class Harness:
         self._stop.set()
 
     def close(self) -> None:
+        if getattr(self, "truth", None) is not None:
+            self.truth.write()
+            self.truth = None
         for link in self.links:
             try:
                 self.selector.unregister(link.sock)

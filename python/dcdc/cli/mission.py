@@ -13,7 +13,7 @@ import argparse
 from typing import Any
 
 from ..jsonsafe import jsonable
-from ..mission.words import certificate_lines
+from ..mission.words import certificate_lines, stop_lines
 from .common import EXIT_NOT_CERTIFIED, EXIT_OK, add_json, add_output, add_plan, write_json
 
 
@@ -103,19 +103,23 @@ def run(args: argparse.Namespace) -> int:
 
 
 def certify_mission_main(args: argparse.Namespace) -> int:
-    """``dcdc certify MISSION.npz``: the certificate of the whole mission.
+    """``dcdc certify MISSION.npz``: the certificate of the whole mission,
+    then the stop-and-land certificate (dcdc.mission.stop; under "stop" in
+    the JSON; it does not change the exit status, which is the mission's).
     Reads args.plan (the file), args.delta, args.epsilon, args.segment
     (both the plan's segments and the other phases'), args.json."""
     from ..mission import certify_mission, load_mission
+    from ..mission.stop import certify_stops
 
     mission = load_mission(args.plan)
     cert = certify_mission(mission, args.delta, args.epsilon, segment_s=args.segment,
                            plan_segment_s=args.segment)
+    stop = certify_stops(mission, args.delta, args.epsilon)
     if args.json:
-        write_json(jsonable(cert))
+        write_json(jsonable(dict(cert, stop=stop)))
     else:
         print(f"{args.plan}: {'SAFE' if cert['safe'] else 'NOT CERTIFIED'}")
-        for line in certificate_lines(cert, mission):
+        for line in certificate_lines(cert, mission) + stop_lines(stop):
             print(line)
     return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
 

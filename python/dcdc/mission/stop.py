@@ -528,7 +528,7 @@ def certify_stops(mission: Mission, delta_m: float | None = None, epsilon_m: flo
             notes.append(f"the mission itself reaches {key} <= {bounds[key]:.3f} m/s^2 (in "
                          f"{bounds['phases'][key]}), no room under the {axis} limit: T keeps the "
                          f"stop's braking term within it, the total is bounded as stated")
-    longest = max((w["t_end_s"] - w["t_start_s"] for w in windows), default=0.0)
+    longest = max((b - a for a, b in unsafe), default=0.0)
     if windows:
         rule = ("stopped outside every window: all vehicles descend vertically at once; inside a "
                 "window: resume the mission (a retiming) to the end of the windows holding the "

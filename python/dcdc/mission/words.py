@@ -81,3 +81,41 @@ def certificate_lines(cert: dict[str, Any], mission) -> list[str]:
                  f"bound {max(p['max_interpolation_error_m'] for p in others):.2e} m; "
                  f"{cert['seconds']:.2f} s")
     return lines
+
+
+def stop_lines(stop: dict[str, Any], limit: int = 8) -> list[str]:
+    """The stop-and-land certificate (dcdc.mission.stop.certify_stops) in
+    words: the stop, its acceleration bound, the landing and where a
+    vertical descent is not certified (at most `limit` windows named)."""
+    lines = [f"  stop from any instant: certified by retiming (T = {stop['duration_s']:.2f} s, "
+             f"at rest {stop['tau_end_offset_s']:.2f} s of mission time later, |a| <= "
+             f"{stop['accel_bound_xy_ms2']:.3f} m/s^2 horizontal, <= {stop['accel_bound_z_ms2']:.3f} "
+             f"m/s^2 vertical; braking <= {stop['braking_bound_xy_ms2']:.3f} m/s^2 against the "
+             f"profile's {stop['accel_limit_xy_ms2']:g} m/s^2)"]
+    for note in stop["acceleration_notes"]:
+        lines.append(f"    note: {note}")
+    windows = stop["windows"]
+    if not windows:
+        lines.append(f"  landing from a stop: vertical descent at {stop['descent_speed_ms']:g} m/s "
+                     f"safe at every instant (every pair always horizontally > {stop['required_m']:g} "
+                     "m apart)")
+    else:
+        spans = ", ".join(f"[{a:.2f}, {b:.2f}] s" for a, b in stop["unsafe_intervals_s"])
+        lines.append(f"  landing from a stop: vertical descent at {stop['descent_speed_ms']:g} m/s "
+                     f"safe at every instant except {spans}: {len(windows)} pair window(s) apart "
+                     f"only vertically")
+        for w in windows[:limit]:
+            a, b = w["pair"]
+            lower = f"agent {w['lower']} lower" if w["lower"] is not None else "order not fixed"
+            lines.append(f"    agents {a} and {b} in {'/'.join(w['phases'])}: t in "
+                         f"[{w['t_start_s']:.2f}, {w['t_end_s']:.2f}] s, horizontal >= "
+                         f"{w['least_bound_m']:.3f} m, {lower}")
+        if len(windows) > limit:
+            lines.append(f"    ... and {len(windows) - limit} more (--json lists them all)")
+        lines.append(f"    rule: {stop['landing_rule']}")
+    for p in stop["not_certified"]:
+        where = (f" in {p['phase']}" if p["phase"] else "") + \
+            (f": agents {p['pair'][0]} and {p['pair'][1]} from t = {p['time_s']:.2f} s"
+             if p["pair"] else "")
+        lines.append(f"  stop-and-land NOT CERTIFIED{where}: {p['reason']}")
+    return lines

@@ -195,15 +195,7 @@ def _pairs(P: np.ndarray, E: np.ndarray, lo: np.ndarray, hi: np.ndarray, t_start
     for k in np.unique(np.r_[np.arange(0, ends, max(1, m // 32)), ends - 1]):
         nearest = min(nearest, float(cKDTree(P[k]).query(P[k], k=2, p=np.inf)[0][:, 1].min()))
     threshold = max(required + (conflict or 0.0), nearest + 2.0 * float(E.max())) + 1e-9
-    # Candidates: boxes of one segment nearer than the threshold. Their centres
-    # in one tree, the segment index a 4th coordinate spaced wider than the radius.
-    centre = ((lo + hi) / 2.0).reshape(-1, 3)
-    radius = threshold + float((hi - lo).max())
-    spacing = 4.0 * (float(np.ptp(centre, axis=0).max()) + radius + 1.0)
-    tree = cKDTree(np.column_stack([centre, np.repeat(np.arange(m), n) * spacing]))
-    found = tree.query_pairs(radius, p=np.inf, output_type="ndarray")
-    seg, i, j = found[:, 0] // n, found[:, 0] % n, found[:, 1] % n
-    box = np.maximum(np.maximum(lo[seg, i] - hi[seg, j], lo[seg, j] - hi[seg, i]), 0.0).max(axis=1)
+    seg, i, j, box = segment_candidates(lo, hi, threshold)
     keep = box < threshold
     seg, i, j = seg[keep], i[keep], j[keep]
     if seg.size == 0:  # pragma: no cover - the nearest sampled pair is always a candidate
@@ -239,6 +231,27 @@ def _pairs(P: np.ndarray, E: np.ndarray, lo: np.ndarray, hi: np.ndarray, t_start
         close = bound <= required + conflict
         result["conflicts"] = np.unique(np.column_stack([a_x[close], b_x[close]]), axis=0).tolist()
     return result
+
+
+def segment_candidates(lo: np.ndarray, hi: np.ndarray, threshold: float) -> tuple[np.ndarray, ...]:
+    """The broad phase: (seg, i, j, gap) for the pairs of agents i < j whose
+    boxes [lo, hi] (m, N, D: segments, agents, axes) on the same segment
+    may be nearer than `threshold` (Chebyshev), with `gap`, the Chebyshev
+    distance between their boxes (0 where they overlap): every pair whose
+    boxes are nearer than the threshold is among them. The box centres of
+    every segment go in one tree, the segment index an extra coordinate
+    spaced wider than the search radius."""
+    from scipy.spatial import cKDTree
+
+    m, n, dim = lo.shape
+    centre = ((lo + hi) / 2.0).reshape(-1, dim)
+    radius = threshold + float((hi - lo).max())
+    spacing = 4.0 * (float(np.ptp(centre, axis=0).max()) + radius + 1.0)
+    tree = cKDTree(np.column_stack([centre, np.repeat(np.arange(m), n) * spacing]))
+    found = tree.query_pairs(radius, p=np.inf, output_type="ndarray").reshape(-1, 2)
+    seg, i, j = found[:, 0] // n, found[:, 0] % n, found[:, 1] % n
+    gap = np.maximum(np.maximum(lo[seg, i] - hi[seg, j], lo[seg, j] - hi[seg, i]), 0.0).max(axis=1)
+    return seg, i, j, gap
 
 
 def segment_lower_bound(a: np.ndarray, b: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -75,8 +75,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .certify import _segments, segment_lower_bound
-from .timeline import Mission, bernstein
+from .certify import _segments, segment_candidates, segment_lower_bound
+from .timeline import Mission, bernstein, evaluate
 
 SMOOTH_PEAK = 1.875  # max s'(u) of s = 10u^3 - 15u^4 + 6u^5, at u = 1/2
 MIN_STOP_S = 1.0  # no stop shorter
@@ -357,23 +357,15 @@ def _horizontal_pairs(P: np.ndarray, E: np.ndarray, Ez: np.ndarray, t_edges: np.
     whose horizontal Chebyshev lower bound is at most `required`. P
     (m + 1, N, 3) at the segment ends, E (m, N, 3) the per-axis error bounds
     of each agent on each segment."""
-    from scipy.spatial import cKDTree
-
     m = P.shape[0] - 1
     n = P.shape[1]
     if n < 2 or m < 1:
         return []
     lo = np.minimum(P[:-1, :, :2], P[1:, :, :2]) - E[..., :2]
     hi = np.maximum(P[:-1, :, :2], P[1:, :, :2]) + E[..., :2]
-    centre = ((lo + hi) / 2.0).reshape(-1, 2)
-    radius = required + float((hi - lo).max()) + 1e-9
-    spacing = 4.0 * (float(np.ptp(centre, axis=0).max()) + radius + 1.0)
-    tree = cKDTree(np.column_stack([centre, np.repeat(np.arange(m), n) * spacing]))
-    found = tree.query_pairs(radius, p=np.inf, output_type="ndarray")
-    if found.size == 0:
+    seg, i, j, box = segment_candidates(lo, hi, required + 1e-9)
+    if seg.size == 0:
         return []
-    seg, i, j = found[:, 0] // n, found[:, 0] % n, found[:, 1] % n
-    box = np.maximum(np.maximum(lo[seg, i] - hi[seg, j], lo[seg, j] - hi[seg, i]), 0.0).max(axis=1)
     keep = box <= required  # a pair whose boxes are farther apart is farther apart
     seg, i, j = seg[keep], i[keep], j[keep]
     d0 = P[seg, i, :2] - P[seg, j, :2]
@@ -439,8 +431,6 @@ def horizontal_windows(mission: Mission, delta_m: float | None = None,
         h = leg.duration_s / m
         tau = np.arange(m + 1) * h
         tau[-1] = leg.duration_s
-        from .timeline import evaluate
-
         P = evaluate(leg.coefficients, tau, 0)
         A = np.abs(bernstein(leg.coefficients, 2, tau[:-1], h)).max(axis=-1)
         collect(P, (h * h / 8.0) * A, leg.t_start_s + tau, leg.phase)

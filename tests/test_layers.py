@@ -50,11 +50,11 @@ LAYERS: list[tuple[str, ...]] = [
     # the wire (frames, MAVLink framing, the autopilots' protocol), JSON-safe values.
     ("dcdc.profiles", "dcdc.obstacles", "dcdc.mavlink.frames", "dcdc.mavlink.wire",
      "dcdc.mavlink.px4", "dcdc.mavlink.clock", "dcdc.mavlink.tracking", "dcdc_sitl.clock",
-     "dcdc.jsonsafe"),
+     "dcdc.jsonsafe", "dcdc.mavlink.progress", "dcdc.mavlink.assurance"),
     # The scenario; beside it, what needs only the bottom: calibration of
-    # profiles from logs, the bridge and its links, the harness's vehicles.
+    # profiles from logs, the bridge's links, the harness's vehicles.
     ("dcdc.scenario", "dcdc.calibration", "dcdc.mavlink", "dcdc.mavlink.link",
-     "dcdc.mavlink.bridge", "dcdc_sitl.vehicle"),
+     "dcdc_sitl.vehicle"),
     # What needs a scenario only: generated teams, the bounds certificate (a
     # property of the team) with the certify-after-fit policy. The harness.
     ("dcdc.generate", "dcdc.bounds", "dcdc_sitl.harness"),
@@ -63,6 +63,9 @@ LAYERS: list[tuple[str, ...]] = [
     ("dcdc.retime",),
     # What a plan is checked and flown with, and the mission built on it.
     ("dcdc.feasibility", "dcdc.predict", "dcdc.simulate", "dcdc.mission"),
+    # The bridge flies a mission (built and certified at flight time, lazily:
+    # importing it loads none of that).
+    ("dcdc.mavlink.bridge",),
 ]
 # Anything may import these and nothing below may: the commands and what
 # composes the whole chain. The package roots name only themselves (their

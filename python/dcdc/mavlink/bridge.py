@@ -1,12 +1,19 @@
-"""Fly a plan on PX4 or ArduPilot vehicles over MAVLink.
+"""Fly a mission on PX4 or ArduPilot vehicles over MAVLink.
 
 The :class:`Bridge` takes a link object (see :mod:`dcdc.mavlink.link`) and a
-plan; nothing blocks in the constructor. :meth:`Bridge.fly` waits for every
-vehicle's heartbeat, reads the homes, converts the plan's shared ENU frame
-into each vehicle's LOCAL_NED, arms, climbs to the formation's start,
-streams setpoints before switching to OFFBOARD (PX4) or takes off in GUIDED
-(ArduPilot), flies the plan with position, velocity and acceleration
-feed-forward, holds, lands and disarms; it returns the flight summary.
+plan or a mission (dcdc.mission); nothing blocks in the constructor.
+:meth:`Bridge.fly` waits for every vehicle's heartbeat, reads the homes,
+converts the plan's shared ENU frame into each vehicle's LOCAL_NED, and
+flies the whole mission (docs/mavlink.md, "Flying a mission"): from a plan,
+one built and certified from the vehicles' own HOME_POSITIONs before they
+arm; from a mission file, that mission, built again from the real homes
+when they are not where it has them. It arms, takes off (streaming
+setpoints before OFFBOARD on PX4, NAV_TAKEOFF in GUIDED on ArduPilot),
+flies the transits, the plan and the way back with position, velocity and
+acceleration feed-forward, and lands every vehicle vertically on its spot.
+Throughout it watches every link, every tracking error against delta and
+the operator (dcdc.mavlink.assurance); on a breach it flies the certified
+stop and lands as certified. It returns the flight summary.
 """
 
 from __future__ import annotations
@@ -22,11 +29,20 @@ from scipy.spatial import cKDTree
 
 from . import px4 as ap
 from . import tracking
+from .assurance import Breach, Monitor
 from .clock import MissionClock
 from .frames import GeoReference, LocalFrame, enu_to_ned, ned_to_enu, yaw_enu_to_ned
+from .progress import Progress, move_duration
 from .wire import last_of_each, mavlink2, payload_dtype
 
-PHASES = ["wait", "ground", "climb", "lead-in", "plan", "hold", "land", "done"]
+#: The bridge's phases: the mission's own while it runs (dcdc.mission.PHASES),
+#: "stop" for a certified stop and what follows it, "land" once the
+#: vehicles were told to land.
+PHASES = ["wait", "ground", "takeoff", "transit-in", "lead-in", "plan", "lead-out", "transit-out",
+          "stop", "land", "done"]
+AIRBORNE = ("transit-in", "lead-in", "plan", "lead-out", "transit-out", "stop")
+BREACH_POLICIES = ("stop", "land", "continue")
+TAKEOFF_TOLERANCE_M = 0.5  # below its take-off height by at most this: the take-off is done
 
 #: The streams the bridge reads, at the rate it asks each vehicle for (Hz):
 #: LOCAL_POSITION_NED, SYS_STATUS (the pre-arm check bit), EXTENDED_SYS_STATE.
@@ -57,16 +73,17 @@ class BridgeOptions:
     """Defaults as ``dcdc-mavlink``."""
     rate_hz: float = 50.0              # setpoint rate per vehicle
     connect_timeout_s: float = 15.0    # for every heartbeat and home
-    lost_after_s: float = 3.0          # silence after which a vehicle is lost
-    on_lost: str = "hold"              # hold | land | continue
+    link_timeout_s: float = 0.5        # silence after which a vehicle is lost (a breach)
+    on_breach: str = "stop"            # stop (then land after hold_s) | land | continue
     command_timeout_s: float = 0.5     # wait per attempt for a COMMAND_ACK
     command_retries: int = 10          # attempts after the first
     stream_before_offboard_s: float = 1.5  # setpoints before OFFBOARD (>= 1 s)
-    climb_speed_ms: float = 2.0        # climb to the formation's start
-    settle_s: float = 1.0              # at the start before the plan begins
-    hold_s: float = 2.0                # at the end before landing
+    climb_speed_ms: float = 2.0        # take-off climb of a mission built here (peak speed)
+    hold_s: float = 2.0                # after a certified stop, before landing (on_breach stop)
     land_timeout_s: float = 90.0       # until every vehicle reports disarmed
-    placement_tolerance_m: float = 3.0  # home farther than this from its start spot: refuse
+    home_tolerance_m: float = 0.5      # a mission's home farther than this from the real one: re-plan
+    landing: str = "homes"             # a mission built here lands on: homes | grid:S | a pads CSV
+    landing_assignment: str = "by-id"  # ... which spot each lands on: by-id | squares | bottleneck
     origin: GeoReference | None = None  # geodetic point of the plan's ENU origin; None: fit to homes
     yaw_enu: float = 0.0               # heading held by every vehicle (rad, from east)
     live_period_s: float = 2.0         # live view period on stderr (0: off)
@@ -79,8 +96,12 @@ class BridgeOptions:
     def check(self) -> str | None:
         if not 1 <= self.rate_hz <= 200:
             return f"rate must be in [1, 200] Hz, got {self.rate_hz:g}"
-        if self.on_lost not in ("hold", "land", "continue"):
-            return f"on_lost must be hold, land or continue, got {self.on_lost!r}"
+        if self.on_breach not in BREACH_POLICIES:
+            return f"on_breach must be stop, land or continue, got {self.on_breach!r}"
+        if not self.link_timeout_s > 0:
+            return f"link timeout must be positive, got {self.link_timeout_s!r}"
+        if not self.hold_s >= 0:
+            return f"hold must be >= 0 s, got {self.hold_s!r}"
         if self.stream_before_offboard_s < 1.0:
             return "setpoints must stream at least 1 s before OFFBOARD"
         if not self.climb_speed_ms > 0:
@@ -206,8 +227,12 @@ def _smoothstep(s):
 class Bridge:
     def __init__(self, link, plan, options: BridgeOptions | None = None, log=None,
                  vehicles: int | None = None):
+        """`plan`: a Plan (the mission is built from the vehicles' homes when
+        they are known) or a Mission (dcdc.mission) to fly."""
         self.link = link
-        self.plan = plan
+        self.given_mission = plan if hasattr(plan, "legs") else None
+        self.plan = plan.plan if self.given_mission is not None else plan
+        plan = self.plan
         self.options = options or BridgeOptions()
         problem = self.options.check()
         if problem:
@@ -220,6 +245,13 @@ class Bridge:
         self.setpoints_sent = 0
         self.retries = 0
         self.lost_events: list[tuple[int, float]] = []
+        self.mission = None          # what is flown (dcdc.mission.Mission), once the homes are known
+        self.mission_record: dict = {}
+        self.progress: Progress | None = None  # the mission's clock (progress.py)
+        self.monitor = Monitor(self.n, plan.scenario.delta_m, self.options.link_timeout_s)
+        self.assured = False         # the monitor acts (from the end of the take-off to the landing)
+        self.contingency: dict | None = None
+        self.land_now = False
 
     # ------------------------------------------------------------ plumbing
     def request_abort(self, reason: str = "interrupted") -> None:
@@ -305,7 +337,8 @@ class Bridge:
         end = self._now() + duration_s
         while True:
             now = self._now()
-            if self.abort_reason is not None and self.phase not in ("land", "done", "abort"):
+            if self.abort_reason is not None and not self.assured and \
+                    self.phase not in ("land", "done", "abort"):
                 raise Aborted(self.abort_reason)
             if until is not None and until():
                 return True
@@ -381,16 +414,25 @@ class Bridge:
             hb = self.link.mav.heartbeat_encode(ap.TYPE_GCS, 8, 0, 0, ap.STATE_ACTIVE, 3)
             for v in self.vehicles:
                 self.link.send(v.key, hb)
-        self._check_lost(now)
+        newly_lost = self._check_lost(now)
+        if self.assured:
+            self._assure(now, newly_lost)
         if stream and self.desired_fn is not None and self.phase not in ("land", "done", "wait"):
             p, vel, acc = self.desired_fn(now)
             sent = self._stream(p, vel, acc, now)
+            self.monitor.sent(now, p)
+            if self.contingency is not None and self.contingency.get("first_setpoint_s") is None:
+                self.contingency["first_setpoint_s"] = now
+                for b in self.monitor.breaches:
+                    if b is self.contingency["breach"]:
+                        b.reaction_s = now
             if self.options.lockstep and sent >= EARLY_FLUSH_FROM:
                 self.link.flush()  # (the simulator checks them while this tick is logged)
             self.log_t.append(now)
             self.log_wall.append(time.monotonic())
             self.log_desired.append(p.copy())
             self.log_actual.append(self._latest_actual())
+            self.log_fresh.append(now - self.samples.latest[:, 0] <= self.options.link_timeout_s)
             self.log_phase.append(PHASES.index(self.phase) if self.phase in PHASES else -1)
         if self.options.live_period_s and now >= self.next_live:
             self.next_live = now + self.options.live_period_s
@@ -449,19 +491,26 @@ class Bridge:
             v.streaming = True
         self._streaming += 1
 
-    def _check_lost(self, now: float) -> None:
+    def _check_lost(self, now: float) -> list:
+        """Mark the vehicles silent for more than link_timeout_s as lost;
+        returns those newly lost. Before the mission runs (on the ground, in
+        the take-off) a loss lands every vehicle (Aborted)."""
         if self.phase in ("wait",):
-            return
-        for i in np.flatnonzero(now - self.last_heard > self.options.lost_after_s).tolist():
+            return []
+        newly = []
+        for i in np.flatnonzero(now - self.last_heard > self.options.link_timeout_s).tolist():
             v = self.vehicles[i]
             if not v.lost:
                 v.lost = True
+                newly.append(v)
                 self.lost_events.append((v.agent, now))
                 self.log(f"dcdc-mavlink: LOST agent {v.agent} ({self.link.describe(v.key)}): "
-                         f"nothing heard for {now - self.last_heard[i]:.1f} s; "
-                         f"policy {self.options.on_lost}")
-                if self.options.on_lost != "continue" and self.phase in ("climb", "lead-in", "plan"):
+                         f"nothing heard for {now - self.last_heard[i]:.2f} s; "
+                         f"policy {self.options.on_breach}")
+                if not self.assured and self.options.on_breach != "continue" and \
+                        self.phase in ("ground", "takeoff"):
                     self.abort_reason = f"agent {v.agent} lost"
+        return newly
 
     def _live(self, now: float) -> None:
         modes: dict[str, int] = {}
@@ -485,8 +534,10 @@ class Bridge:
             err = self._current_tracking_error()
             line += (f" | tracking err {err:.3f} m (delta {self.plan.scenario.delta_m:g})"
                      if err is not None else f" | tracking err - (first {self.options.skip_s:g} s)")
-        if self.phase in ("climb", "lead-in", "plan", "hold"):
-            dmin = _min_chebyshev(actual[np.all(np.isfinite(actual), axis=1)])[0]
+        if self.phase in ("takeoff",) + AIRBORNE:
+            fresh = np.all(np.isfinite(actual), axis=1) & \
+                (now - self.samples.latest[:, 0] <= self.options.link_timeout_s)
+            dmin = _min_chebyshev(actual[fresh])[0]
             line += f" | min dist {dmin:.2f} m (2 eps {2 * self.plan.scenario.epsilon_m:g})"
         lost = sum(v.lost for v in self.vehicles)
         line += f" | link {self.n - lost}/{self.n} ok"
@@ -575,6 +626,7 @@ class Bridge:
         self.next_live = o.live_period_s
         self.desired_fn = None
         self.log_t, self.log_desired, self.log_actual, self.log_phase = [], [], [], []
+        self.log_fresh: list[np.ndarray] = []  # each vehicle's newest sample within link_timeout_s
         self.log_wall: list[float] = []  # when each tick's setpoints left, wall clock
         self._meet(self.link.expected(self.n))
         self.phase_times: dict[str, float] = {}
@@ -583,6 +635,7 @@ class Bridge:
         interrupted = None
         try:
             self._connect()
+            self._mission_for_flight()
             self._takeoff_and_fly()
         except Aborted as reason:
             interrupted = str(reason)
@@ -600,7 +653,7 @@ class Bridge:
         summary["error"] = error
         summary["interrupted"] = interrupted
         summary["ok"] = bool(error is None and interrupted is None and not summary["lost"]
-                             and summary["assumptions_held"])
+                             and summary["assumptions_held"] and not self.monitor.breaches)
         return summary
 
     def _meet(self, keys) -> None:
@@ -724,42 +777,129 @@ class Bridge:
         self.phase_detail = ""
 
     def _frames(self) -> None:
-        """Each vehicle's LOCAL_NED origin in the plan's ENU frame."""
+        """Each vehicle's LOCAL_NED origin in the plan's ENU frame, and its
+        home there (homes_enu). Without a geodetic origin the team's homes
+        are placed as a whole: their centroid over the centroid of the given
+        mission's homes, or (from a plan) under the formation's start."""
         o = self.options
-        start = self.plan.positions([self.plan.t0])[0][: self.n]
         ref0 = GeoReference(*self.vehicles[0].home[:3])
         homes = np.array([ref0.geodetic_to_enu(v.home[:3]) for v in self.vehicles])
-        ground = np.column_stack([start[:, :2], np.zeros(self.n)])
-        if o.origin is None:
-            offset = np.mean(homes - ground, axis=0)  # the team laid out as planned
-        else:
+        if o.origin is not None:
             offset = ref0.geodetic_to_enu((o.origin.lat_deg, o.origin.lon_deg, o.origin.alt_m))
+        elif self.given_mission is not None:
+            offset = np.mean(homes - self.given_mission.home_positions[: self.n], axis=0)
+        else:
+            start = self.plan.positions([self.plan.t0])[0][: self.n]
+            offset = np.mean(homes - np.column_stack([start[:, :2], np.zeros(self.n)]), axis=0)
         self.homes_enu = homes - offset
         for v, h in zip(self.vehicles, self.homes_enu):
             v.frame = LocalFrame(h - ned_to_enu(v.home[3:6]))
             self.origins[v.index] = v.frame.origin_enu
         self.has_frame[:] = True
-        misplaced = np.max(np.abs(self.homes_enu[:, :2] - ground[:, :2]), axis=1)
-        bad = np.nonzero(misplaced > o.placement_tolerance_m)[0]
-        if bad.size:
-            worst = ", ".join(f"agent {self.vehicles[i].agent} is {misplaced[i]:.1f} m from its start"
-                              for i in bad[:5])
-            raise BridgeError(f"{bad.size} vehicles are not under their start positions "
-                              f"(tolerance {o.placement_tolerance_m:g} m): {worst}")
-        self.start_enu = start
+
+    def _mission_for_flight(self) -> None:
+        """The mission to fly, certified, with its stop, before any vehicle
+        arms. From a plan: built from the real homes (the agents the plan
+        has beyond the vehicles flown stand under their start). From a
+        mission: flown as it is when every real home is within
+        home_tolerance_m of the mission's, else its take-off and landing
+        built again from the real homes. Refused (BridgeError) when it does
+        not certify, naming the pair, the phase and the time."""
+        from ..mission import MissionError, MissionOptions, build_mission, certify_mission
+        from ..mission.homes import from_array
+        from ..mission.stop import certify_stops
+        from ..mission.words import certificate_lines
+
+        o = self.options
+        plan, n, given = self.plan, self.n, self.given_mission
+        homes = self.homes_enu.copy()
+        homes[:, 2] = np.maximum(homes[:, 2], 0.0)  # (the mission's ground is z = 0 at the lowest)
+        record = {"source": "file" if given is not None else "built from the vehicles' homes",
+                  "replanned": False}
+        if given is not None:
+            off = np.max(np.abs(self.homes_enu[:, :2] - given.home_positions[:n, :2]), axis=1)
+            record["home_offset_max_m"] = round(float(off.max()), 4)
+            if off.max() <= o.home_tolerance_m:
+                mission = given
+            else:
+                i = int(np.argmax(off))
+                self.log(f"dcdc-mavlink: agent {self.ids[i]} is {off[i]:.2f} m from its home in the "
+                         f"mission (tolerance {o.home_tolerance_m:g} m): building the take-off "
+                         f"and landing again from where the vehicles are")
+                record["replanned"] = True
+        if given is None or record["replanned"]:
+            spots = plan.positions([plan.t0])[0] * np.array([1.0, 1.0, 0.0])
+            if given is not None:
+                spots = given.home_positions.copy()
+            spots[:n] = homes
+            landing = o.landing
+            if given is not None and not _lands_on_homes(given):
+                landing = given.pad_positions
+            if given is not None:
+                options = MissionOptions(**{k: v for k, v in given.options.items()
+                                            if k in MissionOptions.__dataclass_fields__})
+            else:
+                options = MissionOptions(climb_speed_ms=o.climb_speed_ms,
+                                         lead_accel_ms2=o.lead_accel_ms2,
+                                         landing_assignment=o.landing_assignment)
+            options.assignment = "by-id"  # vehicle k stands on its home: it is agent k
+            try:
+                mission = build_mission(plan, from_array(spots, ids=plan.agent_ids,
+                                                         source="HOME_POSITION"), landing, options)
+            except MissionError as error:
+                raise BridgeError(f"cannot build the mission from the vehicles' homes: {error}") \
+                    from None
+        cert = mission.certificate or certify_mission(mission)
+        mission.certificate = cert
+        if not cert["safe"]:
+            lines = certificate_lines(cert, mission)
+            raise BridgeError("the mission from the vehicles' homes is NOT CERTIFIED, not flying: "
+                              + "; ".join(line.strip() for line in lines if "NOT" in line or
+                                          "pair" in line)[:600])
+        stop = mission.stop if mission.stop is not None and mission is given else \
+            certify_stops(mission)
+        mission.stop = stop
+        self.mission, self.stop_cert = mission, stop
+        phases = {name: (a, b) for name, a, b in mission.phases[::-1]}  # (the first of each name)
+        self.t_takeoff_end = phases["takeoff"][1]
+        self.t_landing = phases["landing"][0]
+        record.update(
+            certified=bool(cert["safe"]), clearance_lower_bound_m=cert["clearance_lower_bound_m"],
+            duration_s=round(mission.duration_s, 3),
+            phases=[{"phase": p, "t_start_s": round(a, 3), "t_end_s": round(b, 3)}
+                    for p, a, b in mission.phases],
+            stop_duration_s=round(float(stop["duration_s"]), 3),
+            stop_certified=bool(stop["certified"]), landing_rule=stop["landing_rule"])
+        self.mission_record = record
+        self.log(f"dcdc-mavlink: mission {record['source']}"
+                 + (" (re-planned)" if record["replanned"] else "")
+                 + f": {mission.duration_s:.1f} s, certified >= "
+                 f"{cert['clearance_lower_bound_m']:.3f} m (2 (delta + eps) = "
+                 f"{plan.scenario.required_m:g} m); certified stop T = {stop['duration_s']:.2f} s")
+
+    def _mission_setpoints(self, now: float):
+        """(positions, velocities, accelerations) (n, 3) ENU of the mission
+        on its clock (progress.py): p(tau), p'(tau) tau', p''(tau) tau'^2 +
+        p'(tau) tau''."""
+        tau, rate, curve = self.progress.at(now)
+        m, n = self.mission, self.n
+        p = m.positions([tau])[0][:n]
+        if rate == 0.0 and curve == 0.0:
+            return p, np.zeros((n, 3)), np.zeros((n, 3))
+        v = m.derivative([tau], 1)[0][:n]
+        a = m.derivative([tau], 2)[0][:n]
+        return p, v * rate, a * rate * rate + v * curve
 
     def _takeoff_and_fly(self) -> None:
         o = self.options
-        plan = self.plan
         n = self.n
-        # Wait for a position from every vehicle (to start from where it is).
+        mission = self.mission
         ok = self._pump(o.connect_timeout_s, stream=False, until=lambda: self.samples.count.all())
         if not ok:
             raise BridgeError("no LOCAL_POSITION_NED from agents "
                               f"{[v.agent for v in self.vehicles if not self.samples.count[v.index]]}")
-        here = self._latest_actual()
-        zeros = np.zeros((n, 3))
-        self.desired_fn = lambda now: (here, zeros, zeros)
+        self.progress = Progress(self._now(), 0.0, mission.duration_s)
+        self.desired_fn = self._mission_setpoints
         self.phase = "ground"
         self.phase_times["ground"] = self._now()
         px4 = [v for v in self.vehicles if v.px4]
@@ -771,75 +911,121 @@ class Bridge:
             self._command_all(ap.CMD_DO_SET_MODE, [1, ap.PX4_AUTO, ap.PX4_AUTO_LOITER],
                               "Hold mode", px4)
         self._command_all(ap.CMD_ARM_DISARM, [1], "arming")
-        climb_from = here.copy()
+        # The take-off: vertical climbs over each vehicle's home, safe in any
+        # timing since the homes are apart by more than 2 (delta + epsilon)
+        # horizontally. PX4 climbs on the mission's setpoints, ArduPilot by
+        # its own NAV_TAKEOFF (it takes no position target before); the
+        # mission's clock then waits at the end of the take-off (a pause of
+        # a retiming) for the slowest vehicle.
+        top = mission.positions([self.t_takeoff_end])[0][:n]
         if apm:
-            alt = {v.agent: self.start_enu[v.index, 2] - self.homes_enu[v.index, 2] for v in apm}
+            alt = {v.agent: top[v.index, 2] - self.homes_enu[v.index, 2] for v in apm}
             self._command_all(ap.CMD_NAV_TAKEOFF, lambda v: [0, 0, 0, math.nan, math.nan, math.nan,
                                                               alt[v.agent]], "takeoff", apm,
                               accept=(ap.ACCEPTED,))
-            ok = self._pump(60.0, stream=False, until=lambda: all(
-                self.samples.count[v.index] and self.samples.latest[v.index, 4]
-                > self.start_enu[v.index, 2] - 0.5 for v in apm))
-            if not ok:
-                raise BridgeError("ArduPilot takeoff did not reach the start altitude in 60 s")
-            now_pos = self._latest_actual()
-            for v in apm:
-                climb_from[v.index] = now_pos[v.index]
-            self._start_streaming(apm)
-            self.desired_fn = lambda now: (climb_from, zeros, zeros)
         if px4:
             self._pump(o.stream_before_offboard_s)
             self._command_all(ap.CMD_DO_SET_MODE, [1, ap.PX4_OFFBOARD, 0], "OFFBOARD mode", px4)
-        # The plan starts (and ends) in motion: a lead-in from rest reaches its
-        # start position with its start velocity and acceleration; a lead-out
-        # brings every vehicle to rest after its end.
-        lead_in, lead_from, lead = tracking.lead_in(plan, self.start_enu, o.lead_accel_ms2)
-        # Climb to the lead-in's first point along a quintic profile.
-        dist = np.max(np.linalg.norm(lead_from - climb_from, axis=1))
-        duration = max(1.0, 1.875 * dist / o.climb_speed_ms)  # peak speed of the quintic = 1.875 avg
-        t0 = self._now()
-        span = lead_from - climb_from
-
-        def climb(now):
-            s, ds, dds = _smoothstep((now - t0) / duration)
-            return (climb_from + s * span, span * (ds / duration),
-                    span * (dds / duration**2)) if now - t0 < duration else (lead_from, zeros, zeros)
-
-        self.climb = (t0, duration, climb_from.copy(), lead_from.copy())
-        self.desired_fn = climb
-        self.phase = "climb"
-        self.phase_times["climb"] = t0
-        self._pump(duration + o.settle_s)
+        self.phase = "takeoff"
+        self.phase_times["takeoff"] = self._now()
+        self.progress.run(self._now(), until=self.t_takeoff_end)
+        up = lambda: self.progress.done(self._now()) and all(  # noqa: E731
+            v.lost or self.samples.latest[v.index, 4] > top[v.index, 2] - TAKEOFF_TOLERANCE_M
+            for v in self.vehicles)
+        if not self._pump(self.t_takeoff_end + 60.0, until=up):
+            low = [v.agent for v in self.vehicles
+                   if self.samples.latest[v.index, 4] <= top[v.index, 2] - TAKEOFF_TOLERANCE_M]
+            raise BridgeError(f"agents {_ids(low)} did not reach their take-off height within 60 s "
+                              f"of the mission's")
+        self._start_streaming(apm)
         self._desired_grid()  # built before the plan: the live view needs it from its start
-        t_lead = self._now()
-        self.desired_fn = lambda now: lead(now - t_lead)
-        self.phase = "lead-in"
-        self.phase_times["lead-in"] = t_lead
-        self._pump(lead_in)
-        # The plan.
-        t_plan0 = t_lead + lead_in
-        self.t_plan0 = t_plan0
-
-        def fly(now):
-            t = min(plan.tf, plan.t0 + (now - t_plan0))
-            return (plan.positions([t])[0][:n], plan.derivative([t], 1)[0][:n],
-                    plan.derivative([t], 2)[0][:n])
-
-        self.desired_fn = fly
-        self.phase = "plan"
-        self.phase_times["plan"] = t_plan0
-        self._pump(plan.tf - plan.t0 - (self._now() - t_plan0))
-        p_end = plan.positions([plan.tf])[0][:n]
-        v_end = plan.derivative([plan.tf], 1)[0][:n]
-        a_end = plan.derivative([plan.tf], 2)[0][:n]
-        lead_out = max(1.0, 1.5 * float(np.max(np.linalg.norm(v_end, axis=1))) / o.lead_accel_ms2)
-        stop = tracking.quintic(p_end, v_end, a_end, p_end + v_end * lead_out / 2, zeros, zeros, lead_out)
-        t_out = self._now()
-        self.desired_fn = lambda now: stop(now - t_out)
-        self.phase = "hold"
-        self.phase_times["hold"] = t_out
-        self._pump(lead_out + o.hold_s)
+        # The mission, watched: from here a breach is met by the certified stop.
+        self.assured = self.monitor.armed = True
+        self.progress.run(self._now(), until=self.t_landing)
+        self._pump(math.inf, until=lambda: self.land_now)
+        self.assured = self.monitor.armed = False
         self._land()
+
+    def _assure(self, now: float, newly_lost: list) -> None:
+        """Once per tick while the mission is watched: the phase, the
+        checks (link, tracking, operator), and the contingency's steps."""
+        tau = self.progress.at(now)[0]
+        if self.contingency is None:
+            name = self.mission.phase_at(tau) if tau < self.t_landing else "transit-out"
+            if name != self.phase:
+                self.phase = name
+                self.phase_times.setdefault(name, now)
+            if tau >= self.t_landing - 1e-9:
+                self.land_now = True
+        breaches = [Breach("link", v.agent, float(self.last_heard[v.index]), now,
+                           now - float(self.last_heard[v.index]),
+                           text=f"agent {v.agent}: nothing heard for "
+                                f"{now - self.last_heard[v.index]:.2f} s") for v in newly_lost]
+        rows = np.flatnonzero(self.samples.count > 0)
+        if len(rows):
+            latest = self.samples.latest[rows]
+            t_sample = self.clock.map_live_many(rows, latest[:, 0], latest[:, 1])
+            live = np.array([not self.vehicles[i].lost for i in rows.tolist()], dtype=bool)
+            breaches += self.monitor.check_tracking(rows[live], latest[live, 0], t_sample[live],
+                                                    latest[live, 2:5], self.ids, now)
+        if self.abort_reason is not None:
+            breaches.append(Breach("operator", None, now, now, text=self.abort_reason))
+            self.abort_reason = None
+        for b in breaches:
+            b.tau_s = tau
+            self.monitor.add(b)
+            self.log(f"dcdc-mavlink: BREACH ({b.kind}) at {now:.2f} s, mission time {tau:.2f} s: "
+                     f"{b.text}; policy {self.options.on_breach}")
+        if breaches and self.contingency is None and self.options.on_breach != "continue":
+            self._start_stop(now, breaches[0])
+        elif breaches and self.contingency is not None and \
+                any(b.kind == "operator" for b in breaches):
+            self.contingency["hold_until"] = now  # asked again: land without the hold
+        if self.contingency is not None:
+            self._contingency_step(now)
+
+    def _start_stop(self, now: float, breach: Breach) -> None:
+        """The certified stop from now: the mission's clock slows to rest in
+        T (the stop certificate's duration) along the same paths."""
+        tau = self.progress.at(now)[0]
+        T = float(self.stop_cert["duration_s"])
+        tau_end = self.progress.stop(now, T)
+        self.phase = "stop"
+        self.phase_times.setdefault("stop", now)
+        self.contingency = {"breach": breach, "state": "stopping", "started_s": now,
+                            "tau_start_s": tau, "tau_end_s": tau_end, "stop_duration_s": T,
+                            "first_setpoint_s": None, "hold_until": None}
+        self.log(f"dcdc-mavlink: certified stop from mission time {tau:.2f} s, T = {T:.2f} s: the "
+                 f"team comes to rest at mission time {tau_end:.2f} s on its paths")
+
+    def _contingency_step(self, now: float) -> None:
+        """stopping -> (hold) -> (on to where the descent is certified) -> land."""
+        from ..mission.stop import landing_time
+
+        c = self.contingency
+        if c["state"] == "stopping" and self.progress.done(now):
+            c["state"] = "holding"
+            c["stopped_s"] = now
+            if c["hold_until"] is None:
+                c["hold_until"] = now + (self.options.hold_s if self.options.on_breach == "stop"
+                                         else 0.0)
+        if c["state"] == "holding" and now >= c["hold_until"]:
+            tau_end = self.progress.at(now)[0]
+            b = min(landing_time(self.stop_cert, tau_end), self.t_landing)
+            c["descend_from_tau_s"] = b
+            if b > tau_end + 1e-6:
+                D = move_duration(b - tau_end, c["stop_duration_s"])
+                self.log(f"dcdc-mavlink: stopped where two vehicles are apart only vertically: on "
+                         f"along the mission to {b:.2f} s ({D:.1f} s) before descending")
+                self.progress.move(now, b, D)
+                c["state"] = "moving"
+            else:
+                c["state"] = "descend"
+        if c["state"] == "moving" and self.progress.done(now):
+            c["state"] = "descend"
+        if c["state"] == "descend":
+            c["land_s"] = now
+            self.land_now = True
 
     def _land(self) -> None:
         o = self.options
@@ -864,18 +1050,23 @@ class Bridge:
         self.phase_times["landed"] = self._now()
 
     def _emergency_land(self) -> None:
+        """After an error or an interruption outside the watched mission (on
+        the ground, in the take-off: every vehicle over its home): hold where
+        each is, then land vertically. In the watched mission an error still
+        gets the certified stop first."""
         self.abort_reason = None
         try:
-            if self.desired_fn is not None and self.phase in ("climb", "lead-in", "plan", "hold",
-                                                              "ground"):
+            if self.assured and self.contingency is None and self.progress is not None:
+                self._start_stop(self._now(), self.monitor.add(
+                    Breach("operator", None, self._now(), self._now(), text="bridge error")))
+                self._pump(math.inf, until=lambda: self.land_now)
+                self.assured = False
+            elif self.desired_fn is not None and self.phase in ("ground", "takeoff"):
                 frozen = self._latest_actual()
                 current = np.where(np.isfinite(frozen), frozen, self.log_desired[-1]
                                    if self.log_desired else frozen)
                 zeros = np.zeros((self.n, 3))
                 self.desired_fn = lambda now: (current, zeros, zeros)
-                if self.phase == "plan":  # the tracking error counts the plan, not the hold
-                    self.phase_times.setdefault("hold", self._now())
-                self.phase = "hold"
                 self._pump(self.options.hold_s)
             self._land()
         except (BridgeError, Aborted) as error:
@@ -899,15 +1090,19 @@ class Bridge:
             "phase_times_s": {k: round(v, 3) for k, v in self.phase_times.items()},
             "delta_m": sc.delta_m, "epsilon_m": sc.epsilon_m,
             "max_tracking_error_m": None, "max_tracking_error_axes_m": None,
-            "tracking_error_by_agent_m": None, "climb_max_error_m": None,
+            "tracking_error_by_agent_m": None,
             "landing_max_drift_m": None, "min_distance_m": None, "min_distance_pair": None,
-            "min_distance_time_s": None, "max_tracking_error_agent": None,
-            "max_tracking_error_time_s": None,
+            "min_distance_time_s": None, "min_distance_phase": None, "min_distance_by_phase_m": {},
+            "max_tracking_error_agent": None, "max_tracking_error_time_s": None,
             "telemetry_samples": self.samples.total,
             "stream_refusals": self.stream_refusals,
+            "mission": self.mission_record or None,
+            "on_breach": o.on_breach,
+            "assurance": self._assurance_summary(),
         }
         if "plan" in self.phase_times:
             self._tracking(out)
+        self._distances(out)
         err = out["max_tracking_error_m"]
         dmin = out["min_distance_m"]
         out["within_delta"] = err is not None and err <= sc.delta_m
@@ -920,6 +1115,34 @@ class Bridge:
         out["tracking_within_delta"] = out["within_delta"]
         out["distance_above_2epsilon"] = out["min_distance_ok"]
         out["certificate_held"] = out["assumptions_held"]
+        return out
+
+    def _assurance_summary(self) -> dict:
+        """The monitor's record, the largest setpoint error while watched
+        (mission-wide, the live check's), and the contingency if one ran."""
+        out = self.monitor.summary()
+        k = out.pop("max_setpoint_error_index")
+        out["max_setpoint_error_agent"] = self.ids[k] if self.monitor.worst.any() else None
+        out["within_delta"] = bool(out["max_setpoint_error_m"] is None
+                                   or out["max_setpoint_error_m"] <= self.plan.scenario.delta_m)
+        c = self.contingency
+        if c is None:
+            out["contingency"] = None
+            return out
+        b = c["breach"]
+        out["contingency"] = {
+            "kind": b.kind, "agent": b.agent, "time_s": round(b.time_s, 3),
+            "detected_s": round(b.detected_s, 3),
+            "detection_latency_s": round(b.detected_s - b.time_s, 3),
+            "reaction_latency_s": None if c["first_setpoint_s"] is None
+            else round(c["first_setpoint_s"] - b.detected_s, 3),
+            "stop_started_s": round(c["started_s"], 3),
+            "stop_from_mission_time_s": round(c["tau_start_s"], 3),
+            "rest_at_mission_time_s": round(c["tau_end_s"], 3),
+            "stop_duration_s": round(c["stop_duration_s"], 3),
+            "descended_from_mission_time_s": None if c.get("descend_from_tau_s") is None
+            else round(c["descend_from_tau_s"], 3),
+            "state": c["state"]}
         return out
 
     def _clock_summary(self) -> dict:
@@ -944,15 +1167,18 @@ class Bridge:
         return np.column_stack([self.clock.map_samples(s[:, 0], s[:, 1]), s[:, 2:5]])
 
     def _tracking(self, out: dict) -> None:
+        """The plan phase's tracking error (docs/mavlink.md, "Tracking
+        error"), the landing's drift and the setpoint period."""
         plan, o = self.plan, self.options
         t_plan0 = self.phase_times["plan"]
-        end = self.phase_times.get("hold", self._now())
+        ends = [self.phase_times[p] for p in ("lead-out", "stop") if p in self.phase_times
+                and self.phase_times[p] >= t_plan0]
+        end = min(ends) if ends else self._now()
         lo, end = tracking.window(plan, t_plan0, end, o.skip_s)
         grid, desired = self._desired_grid()
         axes = np.zeros(3)
         by_agent = []
         worst = (-1.0, None, None)  # error, agent, plan time
-        climb_err = 0.0
         land_drift = 0.0
         for v in self.vehicles:
             s = self._aligned(v)
@@ -966,13 +1192,6 @@ class Bridge:
                     worst = (float(dev[k]), v.agent, float(tp[k]))
             axes = np.maximum(axes, e)
             by_agent.append(round(float(np.max(e)), 4))
-            if hasattr(self, "climb"):
-                c0, dur, frm, to = self.climb
-                mc = (s[:, 0] >= c0) & (s[:, 0] < self.phase_times.get("lead-in", t_plan0))
-                if mc.any():
-                    sv, _, _ = _smoothstep((s[mc, 0] - c0) / dur)
-                    d = frm[v.index] + sv[:, None] * (to[v.index] - frm[v.index])
-                    climb_err = max(climb_err, float(np.max(np.abs(s[mc, 1:] - d))))
             if "land" in self.phase_times:
                 ml = s[:, 0] >= self.phase_times["land"]
                 if ml.any():
@@ -983,10 +1202,7 @@ class Bridge:
         out["max_tracking_error_agent"] = worst[1]
         out["max_tracking_error_time_s"] = None if worst[2] is None else round(worst[2], 3)
         out["tracking_error_by_agent_m"] = by_agent
-        out["climb_max_error_m"] = round(climb_err, 4)
         out["landing_max_drift_m"] = round(land_drift, 4)
-        # Minimum Chebyshev distance between actual positions during the plan and the hold.
-        t = np.array(self.log_t)
         phase = np.array(self.log_phase)
         plan_ticks = np.array(self.log_wall)[phase == PHASES.index("plan")]
         if len(plan_ticks) > 2:
@@ -994,23 +1210,57 @@ class Bridge:
             dt = np.diff(plan_ticks) * 1000 * self.clock.rate
             out["setpoint_period_ms_p50"] = round(float(np.percentile(dt, 50)), 3)
             out["setpoint_period_ms_p99"] = round(float(np.percentile(dt, 99)), 3)
-        if len(t):
-            actual = np.array(self.log_actual)
-            mask = np.isin(phase, [PHASES.index(p) for p in ("lead-in", "plan", "hold")])
-            stride = max(1, int(len(t) * self.n * self.n / 2e8) + 1) if self.n > 100 else 1
+
+    def _distances(self, out: dict) -> None:
+        """The least Chebyshev distance between the vehicles' reported
+        positions at each tick of the airborne phases, overall and per
+        phase, counting only positions newer than link_timeout_s (a lost
+        vehicle's last report is not where it is; the truth log of dcdc-sitl
+        measures what no link reported)."""
+        t = np.array(self.log_t)
+        if not len(t):
+            return
+        plan = self.plan
+        t_plan0 = self.phase_times.get("plan", self.phase_times.get("ground", 0.0))
+        actual = np.array(self.log_actual)
+        fresh = np.array(self.log_fresh)
+        phase = np.array(self.log_phase)
+        stride = max(1, int(len(t) * self.n * self.n / 2e8) + 1) if self.n > 100 else 1
+        by_phase: dict[str, tuple] = {}
+        for name in AIRBORNE:
+            ticks = np.flatnonzero(phase == PHASES.index(name))[::stride]
             best = (math.inf, None, None)
-            for k in np.nonzero(mask)[0][::stride]:
+            for k in ticks:
                 row = actual[k]
-                ok = np.all(np.isfinite(row), axis=1)
+                ok = np.all(np.isfinite(row), axis=1) & fresh[k]
                 dmin, pair = _min_chebyshev(row[ok])
                 if dmin < best[0]:
                     idx = np.nonzero(ok)[0]
                     best = (dmin, [self.ids[idx[pair[0]]], self.ids[idx[pair[1]]]] if pair else None,
-                            float(t[k] - t_plan0 + plan.t0))
+                            float(t[k]))
             if math.isfinite(best[0]):
-                out["min_distance_m"] = round(float(best[0]), 4)
-                out["min_distance_pair"] = best[1]
-                out["min_distance_time_s"] = round(best[2], 3)
+                by_phase[name] = best
+        out["min_distance_by_phase_m"] = {k: round(float(v[0]), 4) for k, v in by_phase.items()}
+        if by_phase:
+            name, best = min(by_phase.items(), key=lambda kv: kv[1][0])
+            out["min_distance_m"] = round(float(best[0]), 4)
+            out["min_distance_pair"] = best[1]
+            out["min_distance_phase"] = name
+            # On the plan's clock (as before: the plan's time at that tick, had it run on).
+            out["min_distance_time_s"] = round(best[2] - t_plan0 + plan.t0, 3)
+        c = self.contingency
+        if c is not None:
+            rows = np.flatnonzero(t >= c["started_s"])
+            best = (math.inf, None)
+            for k in rows[::stride]:
+                ok = np.all(np.isfinite(actual[k]), axis=1) & fresh[k]
+                dmin, pair = _min_chebyshev(actual[k][ok])
+                if dmin < best[0]:
+                    idx = np.nonzero(ok)[0]
+                    best = (dmin, [self.ids[idx[pair[0]]], self.ids[idx[pair[1]]]])
+            if math.isfinite(best[0]):
+                out["assurance"]["contingency"]["least_distance_m"] = round(float(best[0]), 4)
+                out["assurance"]["contingency"]["least_distance_pair"] = best[1]
 
     def save_log(self, path) -> None:
         """flight.npz: t (T,) s, actual_enu and desired_enu (T, N, 3) m, phase (T,)
@@ -1020,8 +1270,11 @@ class Bridge:
             "desired_enu": np.array(self.log_desired).reshape(-1, self.n, 3),
             "phase": np.array(self.log_phase, dtype=int), "phases": np.array(PHASES),
             "agent_ids": np.array(self.ids),
+            "fresh": np.array(self.log_fresh, dtype=bool).reshape(-1, self.n),
             "t_plan_start": self.phase_times.get("plan", np.nan),
-            "t_plan_end": self.phase_times.get("hold", np.nan), "skip_s": self.options.skip_s,
+            "t_plan_end": min([self.phase_times[p] for p in ("lead-out", "stop")
+                               if p in self.phase_times] or [np.nan]),
+            "skip_s": self.options.skip_s,
         }
         for v in self.vehicles:
             arrays[f"telemetry_{v.agent}"] = self._aligned(v)
@@ -1032,6 +1285,12 @@ class Bridge:
             for name, value in arrays.items():
                 with z.open(f"{name}.npy", "w", force_zip64=True) as f:
                     np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
+
+
+def _lands_on_homes(mission) -> bool:
+    """The mission lands its vehicles on their homes (not on pads)."""
+    return mission.pads.source == mission.homes.source and np.array_equal(
+        mission.pads.positions_enu, mission.homes.positions_enu)
 
 
 def _ids(agents: list[int], most: int = 8) -> str:

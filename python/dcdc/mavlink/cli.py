@@ -1,12 +1,17 @@
-"""The ``dcdc-mavlink`` command: fly a plan over MAVLink.
+"""The ``dcdc-mavlink`` command: fly a mission over MAVLink.
 
-    dcdc-mavlink --udp HOST:PORT --plan PLAN.npz [--shared-port] [--rate HZ]
+    dcdc-mavlink --udp HOST:PORT --plan PLAN.npz | --mission MISSION.npz
+                 [--shared-port] [--rate HZ] [--on-breach stop|land|continue]
                  [--log OUT.npz] [--signing-key FILE] [--json]
 
 Listens on HOST:PORT + k (one port per vehicle, or one per link of up to 250
-with --shared-port), as a ground station listens to PX4 SITL. Exit status 0
-when the flight went as planned, 1 when a vehicle was lost, the flight was
-cut short or an assumption broke (tracking error above delta, two vehicles
+with --shared-port), as a ground station listens to PX4 SITL. With a plan,
+the whole mission (take-off from where the vehicles stand, the plan,
+landing) is built and certified from their HOME_POSITIONs before they arm.
+Every link, tracking error and the operator are watched; on a breach the
+team flies the certified stop and lands. Exit status 0 when the flight went
+as planned, 1 when a breach happened, a vehicle was lost, the flight was cut
+short or an assumption broke (tracking error above delta, two vehicles
 closer than 2 epsilon), 2 on bad input, 130/143 after SIGINT/SIGTERM.
 """
 
@@ -18,6 +23,7 @@ import signal
 import sys
 
 from ..plan import PlanError, fit_plan, load_plan
+from .bridge import BREACH_POLICIES
 from ..scenario import ScenarioError, load_scenario
 from .bridge import Bridge, BridgeOptions
 from .frames import parse_reference
@@ -39,7 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--udp", required=True, metavar="HOST:PORT",
                    help="listen here (and on the following ports, one per vehicle or link)")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--plan", metavar="PLAN.npz", help="a plan from `dcdc plan`")
+    src.add_argument("--plan", metavar="PLAN.npz",
+                     help="a plan from `dcdc plan`: its mission is built from the vehicles' homes")
+    src.add_argument("--mission", metavar="MISSION.npz",
+                     help="a mission from `dcdc mission` (built again from the real homes when "
+                          "they are off by more than --home-tolerance)")
     src.add_argument("--scenario", metavar="SCENARIO", help="a scenario to fit first (file or built-in)")
     p.add_argument("--vehicles", type=int, default=None,
                    help="fly the first N agents only (default: all of the plan's)")
@@ -53,9 +63,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help="MAVLink 2 signing key: 32 bytes, 64 hex digits, or a passphrase line")
     key.add_argument("--signing-passphrase", metavar="TEXT", help="key = SHA-256 of TEXT")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    p.add_argument("--on-lost", choices=["hold", "land", "continue"], default="hold",
-                   help="when a vehicle is silent for 3 s: hold all then land (default), land "
-                        "all, or continue")
+    p.add_argument("--on-breach", choices=BREACH_POLICIES, default="stop",
+                   help="on a lost link, a tracking error above delta or an operator stop: fly "
+                        "the certified stop, hold --hold s and land as certified (stop, the "
+                        "default), land at once after the stop (land), or fly on (continue)")
+    p.add_argument("--on-lost", choices=["hold", "land", "continue"], help=argparse.SUPPRESS)
+    p.add_argument("--link-timeout", type=float, default=0.5,
+                   help="a vehicle silent this long is lost, s (default 0.5)")
     p.add_argument("--timeout", type=float, default=15.0, help="for heartbeats and homes, s (default 15)")
     p.add_argument("--stream-timeout", type=float, default=15.0,
                    help="for every vehicle's requested SYS_STATUS stream to arrive, s (default 15)")
@@ -64,12 +78,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default 120: a cold ArduPilot SITL needs about 30)")
     p.add_argument("--origin", default="auto", metavar="auto|LAT,LON[,ALT]",
                    help="geodetic point of the plan's ENU origin (default: fitted to the homes)")
-    p.add_argument("--placement-tolerance", type=float, default=3.0,
-                   help="refuse vehicles farther than this from their start spot, m (default 3)")
-    p.add_argument("--climb-speed", type=float, default=2.0, help="m/s (default 2)")
+    p.add_argument("--home-tolerance", type=float, default=0.5,
+                   help="a mission's home farther than this from the vehicle's real one: build "
+                        "its take-off and landing again from the real homes, m (default 0.5)")
+    p.add_argument("--landing", default="homes", metavar="homes|grid:S|PADS.csv",
+                   help="where a mission built from a plan lands (default: the homes)")
+    p.add_argument("--climb-speed", type=float, default=2.0,
+                   help="take-off climb of a mission built from a plan, m/s (default 2)")
     p.add_argument("--lead-accel", type=float, default=2.0,
                    help="lead-in/out acceleration to and from the plan's speed, m/s^2 (default 2)")
-    p.add_argument("--hold", type=float, default=2.0, help="hold at the end before landing, s")
+    p.add_argument("--hold", type=float, default=2.0,
+                   help="after a certified stop, hover this long before landing, s (default 2)")
     p.add_argument("--retries", type=int, default=10, help="command retries (default 10)")
     p.add_argument("--quiet", action="store_true", help="no live view")
     p.add_argument("--lockstep", action="store_true",
@@ -83,23 +102,32 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         host, port = _udp(args.udp)
-        if args.plan:
+        if args.mission:
+            from ..mission import MissionError, load_mission
+            try:
+                plan = load_mission(args.mission)
+            except MissionError as error:
+                raise ValueError(str(error)) from None
+        elif args.plan:
             plan = load_plan(args.plan)
         else:
             scenario = load_scenario(args.scenario)
             print(f"dcdc-mavlink: fitting '{scenario.name}'...", file=sys.stderr)
             plan = fit_plan(scenario)
+        on_breach = {"hold": "stop", "land": "land", "continue": "continue"}[args.on_lost] \
+            if args.on_lost else args.on_breach
         n = args.vehicles or len(plan.agent_ids)
         if not 1 <= n <= len(plan.agent_ids):
             raise ValueError(f"--vehicles {n}: the plan has {len(plan.agent_ids)} agents")
         key = load_key(args.signing_key) if args.signing_key else (
             key_from_passphrase(args.signing_passphrase) if args.signing_passphrase else None)
         options = BridgeOptions(
-            rate_hz=args.rate, connect_timeout_s=args.timeout, on_lost=args.on_lost,
+            rate_hz=args.rate, connect_timeout_s=args.timeout, on_breach=on_breach,
+            link_timeout_s=args.link_timeout, landing=args.landing,
             command_retries=args.retries, climb_speed_ms=args.climb_speed, hold_s=args.hold,
             lead_accel_ms2=args.lead_accel, lockstep=args.lockstep,
             stream_timeout_s=args.stream_timeout, arm_timeout_s=args.arm_timeout,
-            placement_tolerance_m=args.placement_tolerance,
+            home_tolerance_m=args.home_tolerance,
             origin=None if args.origin == "auto" else parse_reference(args.origin),
             live_period_s=0.0 if args.quiet else 2.0)
         problem = options.check()
@@ -137,6 +165,12 @@ def main(argv: list[str] | None = None) -> int:
         print(text)
     else:
         err = summary["max_tracking_error_m"]
+        contingency = summary["assurance"]["contingency"]
+        if contingency:
+            print(f"contingency: {contingency['kind']} breach (agent {contingency['agent']}) at "
+                  f"{contingency['time_s']:.2f} s, detected {contingency['detection_latency_s']:.2f} s "
+                  f"later, stop started {contingency['reaction_latency_s']} s after that; least "
+                  f"distance since {contingency.get('least_distance_m')} m (reported positions)")
         print(f"flew {summary['vehicles']} vehicles in {summary['seconds']:.1f} s of their clock "
               f"({summary['wall_seconds']:.1f} s wall): max tracking "
               f"error {err if err is not None else 'n/a'} m (delta {summary['delta_m']:g}), min "

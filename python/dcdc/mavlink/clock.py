@@ -252,6 +252,14 @@ class MissionClock:
         lag = self._live.get(key)
         return t_vehicle + min(d for _, d in lag) if lag else t_rx
 
+    def map_live_many(self, keys: np.ndarray, t_rx: np.ndarray, t_vehicle: np.ndarray) -> np.ndarray:
+        """map_live of many vehicles' samples at once (M,)."""
+        if self.lockstep and self._offset is not None:
+            return np.asarray(t_vehicle, dtype=float) + self._offset
+        return np.array([self.map_live(k, r, v) for k, r, v in
+                         zip(np.asarray(keys).tolist(), np.asarray(t_rx).tolist(),
+                             np.asarray(t_vehicle).tolist())], dtype=float)
+
     def map_samples(self, t_rx: np.ndarray, t_vehicle: np.ndarray) -> np.ndarray:
         """Mission times of one vehicle's samples (arrival times t_rx on this
         clock, stamps t_vehicle on the vehicle's)."""

@@ -131,7 +131,9 @@ class Mission:
     agent's spot in them; takeoff_layers / landing_layers (N,): the altitude
     layer each agent transits at (0: no staggering); options: the numbers it
     was built with; notes: what the build did (lines of text); certificate:
-    the certificate of the whole mission when built (dict) or None.
+    the certificate of the whole mission when built (dict) or None; stop: its
+    stop-and-land certificate (dcdc.mission.stop.certify_stops) when
+    computed, or None.
     """
 
     plan: Plan
@@ -145,6 +147,7 @@ class Mission:
     options: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     certificate: dict[str, Any] | None = None
+    stop: dict[str, Any] | None = None
 
     @property
     def agent_ids(self) -> list[int]:
@@ -245,7 +248,8 @@ class Mission:
             leg_is_plan=np.array([leg.is_plan for leg in self.legs]),
             leg_coefficients=np.array(poly), options=json.dumps(self.options),
             notes=json.dumps(self.notes),
-            certificate=json.dumps(jsonable(self.certificate)))
+            certificate=json.dumps(jsonable(self.certificate)),
+            stop_certificate=json.dumps(jsonable(self.stop)))
         with open(path, "wb") as f:
             np.savez(f, **fields)
 
@@ -288,9 +292,10 @@ def load_mission(path: str | FilePath) -> Mission:
                      str(fields[f"{prefix}_layout"]))
 
     certificate = json.loads(str(fields["certificate"])) if "certificate" in fields else None
+    stop = json.loads(str(fields["stop_certificate"])) if "stop_certificate" in fields else None
     return Mission(plan, legs, spots("home"), np.array(fields["home_of"], dtype=int), spots("pad"),
                    np.array(fields["pad_of"], dtype=int),
                    np.array(fields["takeoff_layers"], dtype=int),
                    np.array(fields["landing_layers"], dtype=int),
                    json.loads(str(fields["options"])), json.loads(str(fields["notes"])),
-                   certificate)
+                   certificate, stop)

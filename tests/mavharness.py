@@ -137,12 +137,12 @@ def fly(plan_path, port, n, log=None, before=None, **options):
     `port` (in lockstep unless told), FAST options overridden by `options`;
     `log` gets the bridge's lines, `before(bridge)` runs before the flight.
     Returns (bridge, summary); the bridge's link is `bridge.link`."""
-    import dcdc
     from dcdc.mavlink.bridge import Bridge, BridgeOptions
     from dcdc.mavlink.link import UdpLinks
+    from dcdc.mission import load_plan_or_mission
 
     options.setdefault("lockstep", True)
-    plan = dcdc.load_plan(plan_path)
+    plan = load_plan_or_mission(plan_path)
     link = UdpLinks("127.0.0.1", port, n, shared_port=options.pop("shared_port", False),
                     signing_key=options.pop("signing_key", None))
     link.open()

@@ -41,13 +41,16 @@ def parse_udp(text: str) -> tuple[str, int]:
 
 
 def load_spawns(source: str, ground_z: float) -> np.ndarray:
-    """(N, 3) spawn points: under a plan's or scenario's start (on the
-    ground), or from a CSV of x,y[,z] rows / an .npy (N, 2|3), ENU metres."""
+    """(N, 3) spawn points: a mission's homes; under a plan's or scenario's
+    start (on the ground); or from a CSV of x,y[,z] rows / an .npy (N, 2|3),
+    ENU metres."""
     path = FilePath(source)
     if path.suffix == ".npz":
-        from dcdc.plan import load_plan
-        plan = load_plan(path)
-        start = plan.positions([plan.t0])[0]
+        from dcdc.mission import load_plan_or_mission
+        loaded = load_plan_or_mission(path)
+        if hasattr(loaded, "legs"):
+            return loaded.home_positions.copy()
+        start = loaded.positions([loaded.t0])[0]
     elif path.suffix in (".csv", ".txt", ".npy"):
         try:
             rows = np.load(path) if path.suffix == ".npy" else np.loadtxt(
@@ -103,10 +106,12 @@ def _profile(value: str | None):
     """--profile: a profile name, or the [vehicle] table of a plan or scenario."""
     if value is None or value in ("paper", "px4", "ardupilot"):
         return value
-    from dcdc.plan import load_plan
+    from dcdc.mission import load_plan_or_mission
     from dcdc.scenario import load_scenario
     try:
-        scenario = load_plan(value).scenario if value.endswith(".npz") else load_scenario(value)
+        loaded = load_plan_or_mission(value) if value.endswith(".npz") else None
+        scenario = loaded.plan.scenario if hasattr(loaded, "legs") else \
+            loaded.scenario if loaded is not None else load_scenario(value)
         return scenario.profile()
     except (OSError, ValueError) as error:
         raise UsageError(f"--profile {value}: not a profile (paper, px4, ardupilot) nor a plan or "
@@ -130,13 +135,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--per-link", type=int, default=250, help="vehicles per shared link (default 250)")
     p.add_argument("--local-port", type=int, default=0,
                    help="first local port (vehicle/link k binds it + k; default any)")
-    p.add_argument("--spawn", metavar="PLAN|SCENARIO|FILE",
-                   help="spawn on the ground under a plan's (PLAN.npz) or scenario's start, or at "
-                        "the x,y[,z] rows of a CSV/.npy file (default: a 3 m grid)")
+    p.add_argument("--spawn", metavar="MISSION|PLAN|SCENARIO|FILE",
+                   help="spawn at a mission's homes (MISSION.npz), on the ground under a plan's "
+                        "(PLAN.npz) or scenario's start, or at the x,y[,z] rows of a CSV/.npy "
+                        "file (default: a 3 m grid)")
     p.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4",
                    help="whose dialect: PX4 streams telemetry unasked; ArduPilot sends only "
                         "HEARTBEAT until asked (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM)")
-    p.add_argument("--profile", default=None, metavar="NAME|PLAN|SCENARIO",
+    p.add_argument("--profile", default=None, metavar="NAME|MISSION|PLAN|SCENARIO",
                    help="the vehicles' body and autopilot: paper (Table I under SE(3)), px4 (PX4 "
                         "SIH's quad under PX4's position control) or ardupilot, or the [vehicle] "
                         "table of a plan or scenario file (default: the --autopilot's own)")

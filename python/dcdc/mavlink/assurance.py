@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-KINDS = ("link", "tracking", "operator")
+KINDS = ("link", "tracking", "operator", "error")
 HISTORY_TICKS = 256  # setpoints kept for the tracking check (5 s at 50 Hz)
 
 

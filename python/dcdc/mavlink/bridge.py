@@ -651,7 +651,8 @@ class Bridge:
             self._answer_timesync()
         summary = self.summary()
         summary["error"] = error
-        summary["interrupted"] = interrupted
+        operator = [b for b in self.monitor.breaches if b.kind == "operator"]
+        summary["interrupted"] = interrupted or (operator[0].text if operator else None)
         summary["ok"] = bool(error is None and interrupted is None and not summary["lost"]
                              and summary["assumptions_held"] and not self.monitor.breaches)
         return summary
@@ -1058,7 +1059,7 @@ class Bridge:
         try:
             if self.assured and self.contingency is None and self.progress is not None:
                 self._start_stop(self._now(), self.monitor.add(
-                    Breach("operator", None, self._now(), self._now(), text="bridge error")))
+                    Breach("error", None, self._now(), self._now(), text="bridge error")))
                 self._pump(math.inf, until=lambda: self.land_now)
                 self.assured = False
             elif self.desired_fn is not None and self.phase in ("ground", "takeoff"):

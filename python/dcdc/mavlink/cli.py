@@ -103,11 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         host, port = _udp(args.udp)
         if args.mission:
-            from ..mission import MissionError, load_mission
-            try:
-                plan = load_mission(args.mission)
-            except MissionError as error:
-                raise ValueError(str(error)) from None
+            from ..mission import load_mission
+            plan = load_mission(args.mission)
         elif args.plan:
             plan = load_plan(args.plan)
         else:

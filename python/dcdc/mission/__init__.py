@@ -19,8 +19,8 @@ from .assign import assign
 from .build import MissionOptions, build_mission, rest_to_rest_s
 from .certify import certify_mission
 from .homes import MissionError, Spots
-from .timeline import MISSION_FORMAT, PHASES, Leg, Mission, load_mission
+from .timeline import MISSION_FORMAT, PHASES, Leg, Mission, load_mission, load_plan_or_mission
 
 __all__ = ["ASSIGNMENTS", "Leg", "MISSION_FORMAT", "Mission", "MissionError", "MissionOptions",
-           "PHASES", "Spots", "assign", "build_mission", "certify_mission", "load_mission",
+           "PHASES", "Spots", "assign", "build_mission", "certify_mission", "load_mission", "load_plan_or_mission",
            "rest_to_rest_s"]

@@ -259,6 +259,16 @@ class Mission:
         return load_mission(path)
 
 
+def load_plan_or_mission(path: str | FilePath) -> Plan | Mission:
+    """The mission in a mission file, or the plan in a plan file (PlanError
+    naming the file otherwise)."""
+    from ..plan import load_plan
+
+    if str(read_npz(path, "plan or mission", ("format",))["format"]) == MISSION_FORMAT:
+        return load_mission(path)
+    return load_plan(path)
+
+
 def load_mission(path: str | FilePath) -> Mission:
     """Load a mission written by :meth:`Mission.save` (or ``dcdc mission``)."""
     path = FilePath(path)

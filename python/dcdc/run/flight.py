@@ -1,5 +1,5 @@
-"""The MAVLink flight of a plan file (``dcdc fly``, and the fly stage of
-``dcdc run``): ``dcdc-sitl`` (N simulated PX4-like vehicles on loopback UDP)
+"""The MAVLink flight of a mission or plan file (``dcdc fly``, and the fly
+stage of ``dcdc run``): ``dcdc-sitl`` (N simulated PX4-like vehicles on loopback UDP)
 and ``dcdc-mavlink`` (the bridge) run as their own processes and exchange
 MAVLink 2 datagrams; this module starts them, relays the bridge's lines and
 stops the harness, whatever happens."""
@@ -17,7 +17,7 @@ import time
 from pathlib import Path as FilePath
 from typing import Any, Callable
 
-from ..plan import load_plan
+from ..mission import load_plan_or_mission
 
 Echo = Callable[[str], Any]
 
@@ -59,25 +59,33 @@ def free_port_block(count: int, start: int = 14540, host: str = "127.0.0.1") -> 
 def fly(plan_path: str | FilePath, log_path: str | FilePath, summary_path: str | FilePath,
         rate_hz: float = 50.0, physics_hz: float = 500.0, echo: Echo | None = print,
         timeout_s: float | None = None, extra_bridge_args: list[str] | None = None,
-        speed: float | None = None) -> dict[str, Any]:
-    """Fly a plan through MAVLink: start ``dcdc-sitl`` with one vehicle per
-    agent spawned on the ground under the formation's start, run
-    ``dcdc-mavlink`` against it (arm, climb, offboard, the plan with
-    position/velocity/acceleration feed-forward, hold, land, disarm), and
-    return the bridge's summary (also written to `summary_path`; the log to
-    `log_path`). The bridge's live status lines go to `echo`.
+        speed: float | None = None, extra_sitl_args: list[str] | None = None) -> dict[str, Any]:
+    """Fly a mission (or a plan) through MAVLink: start ``dcdc-sitl`` with
+    one vehicle per agent spawned at the mission's homes (a plan's: on the
+    ground under the formation's start), run ``dcdc-mavlink`` against it
+    (the whole mission: arm, take-off, transits, the plan with
+    position/velocity/acceleration feed-forward, landing, disarm; watched,
+    with the certified stop on a breach), and return the bridge's summary
+    (also written to `summary_path`; the log to `log_path`). The bridge's
+    live status lines go to `echo`; `extra_sitl_args` go to the harness
+    (faults: ``--silence``, ``--fail-rotor``, ``--log``...).
 
     `speed`: the harness runs K simulated seconds per wall second; None
     (the default) runs harness and bridge in lockstep, as fast as they go,
     with a result that does not depend on the machine's load."""
-    plan = load_plan(plan_path)
+    loaded = load_plan_or_mission(plan_path)
+    is_mission = hasattr(loaded, "legs")
+    mission = loaded if is_mission else None
+    plan = loaded.plan if is_mission else loaded
     sitl_cmd, bridge_cmd = _commands(plan_path, len(plan.agent_ids), rate_hz, physics_hz, log_path,
-                                     summary_path, speed)
+                                     summary_path, speed, "--mission" if is_mission else "--plan")
     bridge_cmd += extra_bridge_args or []
+    sitl_cmd += extra_sitl_args or []
     # The flight's wall time grows with the team: about real time in
     # lockstep at 1,000 vehicles here (bench/RESULTS.md), so a second per
     # vehicle on top of the mission's own time leaves room for a busy machine.
-    limit = timeout_s or (plan.tf - plan.t0) + 300.0 + 1.0 * len(plan.agent_ids)
+    flown_s = mission.duration_s if is_mission else (plan.tf - plan.t0) + 60.0
+    limit = timeout_s or flown_s + 300.0 + 1.0 * len(plan.agent_ids)
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
     sitl_log_path = FilePath(log_path).with_name("sitl.log")
     with open(sitl_log_path, "w", encoding="utf-8") as sitl_log:
@@ -99,7 +107,7 @@ def fly(plan_path: str | FilePath, log_path: str | FilePath, summary_path: str |
 
 
 def _commands(plan_path, n: int, rate_hz: float, physics_hz: float, log_path, summary_path,
-              speed: float | None) -> tuple[list[str], list[str]]:
+              speed: float | None, what: str = "--plan") -> tuple[list[str], list[str]]:
     """The harness's and the bridge's command lines for `n` vehicles on a
     free block of loopback ports (one port per vehicle up to 64, then one
     per 250 vehicles, shared)."""
@@ -108,7 +116,7 @@ def _commands(plan_path, n: int, rate_hz: float, physics_hz: float, log_path, su
     port = free_port_block(links)
     sitl_cmd = [console_script("dcdc-sitl"), "--vehicles", str(n), "--udp", f"127.0.0.1:{port}",
                 "--spawn", str(plan_path), "--profile", str(plan_path), "--rate", f"{physics_hz:g}"]
-    bridge_cmd = [console_script("dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", "--plan", str(plan_path),
+    bridge_cmd = [console_script("dcdc-mavlink"), "--udp", f"127.0.0.1:{port}", what, str(plan_path),
                   "--rate", f"{rate_hz:g}", "--log", str(log_path), "--summary", str(summary_path)]
     if shared:
         sitl_cmd.append("--shared-port")

@@ -195,20 +195,25 @@ def mission(ctx: RunContext) -> Any:
     will fly (take-off, transits, the plan, landing; dcdc.mission) and its
     certificate over every phase."""
     from ..mission import build_mission
-    from ..mission.words import certificate_lines
+    from ..mission.stop import certify_stops
+    from ..mission.words import certificate_lines, stop_lines
 
     plan, homes = ctx.plan, ctx.options.homes
     if homes == "start":  # where the flight's harness spawns them (dcdc-sitl --spawn)
         homes = plan.positions([plan.t0])[0] * np.array([1.0, 1.0, 0.0])
     built = build_mission(plan, homes, ctx.options.landing)
+    built.stop = certify_stops(built)
     built.save(ctx.out / "mission.npz")
     cert = built.certificate
-    write_json(ctx.out / "mission.json", cert)
+    write_json(ctx.out / "mission.json", dict(cert, stop=built.stop))
     for note in built.notes:
         ctx.echo(f"  {note}")
-    for line in certificate_lines(cert, built):
+    for line in certificate_lines(cert, built) + stop_lines(built.stop):
         ctx.echo(line)
     ctx.summary.update(
+        mission_stop_certified=bool(built.stop["certified"]),
+        mission_stop_duration_s=built.stop["duration_s"],
+        mission_stop_seconds=built.stop["seconds"],
         mission_certified=bool(cert["safe"]), mission_duration_s=built.duration_s,
         mission_clearance_lower_bound_m=cert["clearance_lower_bound_m"],
         mission_worst_pair=cert.get("worst_pair"), mission_worst_phase=cert.get("worst_phase"),
@@ -274,7 +279,9 @@ def fly(ctx: RunContext) -> dict[str, Any]:
     obstacles and the geofence measured on the log."""
     out, scenario = ctx.out, ctx.scenario
     try:
-        flown = flight.fly(out / "plan.npz", out / "flight.npz", out / "flight.json", echo=ctx.echo,
+        flown_file = out / "mission.npz" if ctx.results.get("mission") is not None else \
+            out / "plan.npz"
+        flown = flight.fly(flown_file, out / "flight.npz", out / "flight.json", echo=ctx.echo,
                            speed=ctx.options.fly_speed)
     except flight.FlightError as error:
         ctx.echo(f"  flight failed: {error}")

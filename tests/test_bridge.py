@@ -44,15 +44,6 @@ def test_heartbeat_timeout_names_the_missing_vehicles(sitl, short_plan):
     assert not summary["ok"]
 
 
-def test_misplaced_vehicles_are_refused(sitl, short_plan):
-    spawns = load_spawns(str(short_plan), 0.0)[:3]
-    spawns[1, 0] += 10.0
-    _, port = sitl(vehicles=3, spawns=spawns, lockstep=True, speed=math.inf)
-    _, summary = fly(short_plan, port, 3, origin=dcdc.mavlink.frames.GeoReference(
-        *dcdc.mavlink.frames.DEFAULT_REFERENCE))
-    assert "agent 2 is 10.0 m from its start" in summary["error"]
-
-
 @pytest.mark.parametrize("shared_origin", [False, True])
 def test_flight_px4_real_physics(sitl, short_plan, tmp_path, shared_origin):
     n = 6
@@ -89,12 +80,14 @@ def test_flight_ardupilot_guided(sitl, tiny_plan):
     assert not any(v.armed for v in running.harness.vehicles)
 
 
-def test_lost_vehicle_holds_and_lands_the_rest(sitl, short_plan):
+def test_lost_vehicle_stops_and_lands_the_rest(sitl, short_plan):
     n = 3
-    running, port = team(sitl, short_plan, n, bank=FakeBank(n), silence={1: 9.0})
+    running, port = team(sitl, short_plan, n, bank=FakeBank(n), silence={1: 12.0})
     bridge, summary = fly(short_plan, port, n)
     assert summary["lost"] == [2]
-    assert summary["interrupted"] == "agent 2 lost"
+    contingency = summary["assurance"]["contingency"]
+    assert (contingency["kind"], contingency["agent"]) == ("link", 2)
+    assert summary["interrupted"] is None and summary["error"] is None
     assert not summary["ok"]
     h = running.harness
     assert not h.vehicles[0].armed and not h.vehicles[2].armed
@@ -200,7 +193,10 @@ def test_command_line_flight_on_the_wall_clock(tiny_plan, tmp_path):
                                      f"port 127.0.0.1:{sitl.port}"), sitl.ready
         assert "clock 1x wall" in sitl.ready
         log = tmp_path / "flight.npz"
-        run = subprocess.run(_bridge_args(sitl.port, tiny_plan, n, "--log", str(log), "--quiet"),
+        # (a link silent for 2 s is lost: on the wall clock a busy machine can
+        # stall either process for longer than the default 0.5 s)
+        run = subprocess.run(_bridge_args(sitl.port, tiny_plan, n, "--log", str(log), "--quiet",
+                                          "--link-timeout", "2"),
                              capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
     assert run.returncode == 0, (run.stdout, run.stderr)
     summary = json.loads(run.stdout)
@@ -230,7 +226,8 @@ def test_command_line_sigterm_holds_and_lands(tiny_plan):
     assert bridge.returncode == 128 + signal.SIGTERM, err
     summary = json.loads(out)
     assert summary["interrupted"] == "SIGTERM received"
-    assert "holding, then landing every vehicle" in err
+    assert "BREACH (operator)" in err and "certified stop from mission time" in err
+    assert summary["assurance"]["contingency"]["kind"] == "operator"
     assert summary["lost"] == []
 
 

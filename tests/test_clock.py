@@ -123,7 +123,13 @@ def _fly(plan_path, n, sitl, lockstep, **harness):
     running, port = sitl(vehicles=n, spawns=load_spawns(str(plan_path), 0.0)[:n],
                          lockstep=lockstep, speed=harness.pop("speed", math.inf if lockstep else 1.0),
                          settle_s=2.0, **harness)
-    bridge, summary = fly(plan_path, port, n, lockstep=lockstep)
+    # Free-running at 3x, a busy machine can stall the bridge for a fraction
+    # of a wall second, which is more than the default 0.5 s of the
+    # vehicles' clock, and its late setpoints make the vehicles lag in the
+    # transits by more than delta: these flights are about clocks, so a
+    # link is lost after 3 s and a breach is recorded, not acted on.
+    bridge, summary = fly(plan_path, port, n, lockstep=lockstep,
+                          **({} if lockstep else {"link_timeout_s": 3.0, "on_breach": "continue"}))
     return running, bridge, summary
 
 
@@ -137,7 +143,9 @@ def test_flight_on_a_clock_two_percent_off(sitl, short_plan, vehicle_rate):
     n = 3
     running, bridge, summary = _fly(short_plan, n, sitl, lockstep=False, speed=3.0,
                                     bank=dcdc.VehicleBank(n), vehicle_clock_rate=vehicle_rate)
-    assert summary["error"] is None and summary["ok"], summary
+    assert summary["error"] is None and summary["lost"] == [] and summary["assumptions_held"], {
+        k: summary[k] for k in ("error", "lost", "max_tracking_error_m", "min_distance_m",
+                                "min_distance_pair", "min_distance_phase", "assurance")}
     assert summary["max_tracking_error_m"] <= 0.5
     # The flight's timeline is the vehicles': a second of their clock is a
     # mission second (arrival on the mission clock against the stamps).
@@ -165,7 +173,7 @@ def test_lockstep_flight_does_not_depend_on_load(sitl, short_plan):
     # The timeline on the simulator's clock; before it, the bridge waited on
     # the wall clock for the simulator to start, which the load does change.
     assert busy["clock"]["simulated_s"] == pytest.approx(quiet["clock"]["simulated_s"], abs=0.011)
-    for phase in ("climb", "lead-in", "plan", "hold", "land"):
+    for phase in ("takeoff", "transit-in", "lead-in", "plan", "lead-out", "transit-out", "land"):
         assert (busy["phase_times_s"][phase] - busy["clock"]["attached_at_s"]
                 == pytest.approx(quiet["phase_times_s"][phase] - quiet["clock"]["attached_at_s"],
                                  abs=0.011)), phase

@@ -29,6 +29,7 @@ import numpy as np
 
 KINDS = ("link", "tracking", "operator", "error")
 HISTORY_TICKS = 256  # setpoints kept for the tracking check (5 s at 50 Hz)
+SLACK_STEPS = 10     # times tried over a sample's uncertain interval
 
 
 @dataclass
@@ -112,24 +113,34 @@ class Monitor:
         return a + w * (b - a)
 
     def check_tracking(self, rows: np.ndarray, t_rx: np.ndarray, t_sample: np.ndarray,
-                       positions: np.ndarray, agents: list[int], now: float) -> list[Breach]:
+                       positions: np.ndarray, agents: list[int], now: float,
+                       slack: np.ndarray | None = None) -> list[Breach]:
         """The vehicles `rows` whose newest samples (received at t_rx, taken
         at mission time t_sample, positions (M, 3) ENU) are new since the
         last check: their errors against the setpoints; a Breach for each
-        vehicle above delta for the first time."""
+        vehicle above delta for the first time. Where a sample's time is
+        uncertain (taken in [t_sample - slack, t_sample], off lockstep: the
+        clock's live mapping), its error is the least over that interval: a
+        breach is one no plausible time of the sample explains away."""
         if not self.armed or self._count < 2:
             return []
         new = t_rx > self._checked[rows]
-        rows, t_rx, t_sample, positions = rows[new], t_rx[new], t_sample[new], positions[new]
+        slack = np.zeros(len(rows)) if slack is None else np.asarray(slack, dtype=float)
+        rows, t_rx, t_sample, positions, slack = (rows[new], t_rx[new], t_sample[new],
+                                                  positions[new], slack[new])
         if not len(rows):
             return []
         self._checked[rows] = t_rx
         inside = t_sample >= self._t[self._order()[0]]
-        rows, t_sample, positions = rows[inside], t_sample[inside], positions[inside]
+        rows, t_sample, positions, slack = rows[inside], t_sample[inside], positions[inside], \
+            slack[inside]
         if not len(rows):
             return []
         self.checked_samples += len(rows)
         err = np.max(np.abs(positions - self.setpoint_at(t_sample, rows)), axis=1)
+        for k in range(1, SLACK_STEPS + 1) if slack.any() else ():
+            earlier = t_sample - slack * (k / SLACK_STEPS)
+            err = np.minimum(err, np.max(np.abs(positions - self.setpoint_at(earlier, rows)), axis=1))
         higher = err > self.worst[rows]
         self.worst[rows[higher]] = err[higher]
         self.worst_time[rows[higher]] = t_sample[higher]

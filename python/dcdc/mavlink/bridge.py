@@ -628,6 +628,7 @@ class Bridge:
         self.log_t, self.log_desired, self.log_actual, self.log_phase = [], [], [], []
         self.log_fresh: list[np.ndarray] = []  # each vehicle's newest sample within link_timeout_s
         self.log_wall: list[float] = []  # when each tick's setpoints left, wall clock
+        _load_the_mission_code()  # (before the vehicles' clock runs: see there)
         self._meet(self.link.expected(self.n))
         self.phase_times: dict[str, float] = {}
         self.attached_at = None  # lockstep: mission s when the simulator's clock was first seen
@@ -965,10 +966,10 @@ class Bridge:
         rows = np.flatnonzero(self.samples.count > 0)
         if len(rows):
             latest = self.samples.latest[rows]
-            t_sample = self.clock.map_live_many(rows, latest[:, 0], latest[:, 1])
+            t_sample, slack = self.clock.map_live_many(rows, latest[:, 0], latest[:, 1])
             live = np.array([not self.vehicles[i].lost for i in rows.tolist()], dtype=bool)
             breaches += self.monitor.check_tracking(rows[live], latest[live, 0], t_sample[live],
-                                                    latest[live, 2:5], self.ids, now)
+                                                    latest[live, 2:5], self.ids, now, slack[live])
         if self.abort_reason is not None:
             breaches.append(Breach("operator", None, now, now, text=self.abort_reason))
             self.abort_reason = None
@@ -1286,6 +1287,19 @@ class Bridge:
             for name, value in arrays.items():
                 with z.open(f"{name}.npy", "w", force_zip64=True) as f:
                     np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
+
+
+def _load_the_mission_code() -> None:
+    """Import what builds and certifies a mission now, before any vehicle is
+    heard: the first import takes seconds (SciPy's optimisers and spatial
+    trees), and while the mission is computed between two lockstep rounds
+    the simulator waits for the bridge — up to 5 s of wall time before it
+    runs free (dcdc_sitl.clock.DETACH_S), which would make the flight depend
+    on how busy the machine is."""
+    import scipy.optimize  # noqa: F401
+    import scipy.spatial  # noqa: F401
+
+    from ..mission import build, certify, stop, words  # noqa: F401
 
 
 def _lands_on_homes(mission) -> bool:

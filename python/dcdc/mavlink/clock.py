@@ -39,6 +39,9 @@ import numpy as np
 
 WINDOW_S = 3.0     # wall seconds of each vehicle's clock history for its rate
 UPDATE_S = 0.25    # wall seconds between rate estimates
+RATE_CHANGE = 0.05  # a new rate estimate this far off the last one restarts the live delays
+LIVE_SLACK_S = 0.5  # wall s: how late a live sample may be, until its delays are known
+LIVE_DELAYS = 5     # delays seen before their spread says how uncertain a sample's time is
 MIN_SPAN_S = 0.5   # wall seconds of history before a vehicle's rate counts
 STALE_S = 1.0      # a vehicle not heard for this long (wall) does not vote
 FALLBACK_S = 5.0   # lockstep: wall seconds without the simulator before running on the wall clock
@@ -241,6 +244,11 @@ class MissionClock:
         if not self.lockstep or self._offset is None:
             self._m0 = self._m0 + self.rate * (w - self._w0)
             self._w0 = w
+        if abs(rate / self.rate - 1.0) > RATE_CHANGE:
+            # The delays seen so far were on a clock of another rate: map_live
+            # would place new samples by them, off by up to the window times the
+            # change (seconds, at the first estimate of a 3x clock).
+            self._live.clear()
         self.rate = rate
 
     def map_live(self, key, t_rx: float, t_vehicle: float) -> float:
@@ -252,13 +260,30 @@ class MissionClock:
         lag = self._live.get(key)
         return t_vehicle + min(d for _, d in lag) if lag else t_rx
 
-    def map_live_many(self, keys: np.ndarray, t_rx: np.ndarray, t_vehicle: np.ndarray) -> np.ndarray:
-        """map_live of many vehicles' samples at once (M,)."""
+    def map_live_many(self, keys: np.ndarray, t_rx: np.ndarray,
+                      t_vehicle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """map_live of many vehicles' samples at once, and how uncertain each
+        is: (mission times (M,), slack (M,) s) — the sample was taken in
+        [time - slack, time]. Exact in lockstep (slack 0); otherwise the
+        spread of the delays map_live chose from, once there are LIVE_DELAYS
+        of them; before, LIVE_SLACK_S of wall time at the clock's rate."""
         if self.lockstep and self._offset is not None:
-            return np.asarray(t_vehicle, dtype=float) + self._offset
-        return np.array([self.map_live(k, r, v) for k, r, v in
-                         zip(np.asarray(keys).tolist(), np.asarray(t_rx).tolist(),
-                             np.asarray(t_vehicle).tolist())], dtype=float)
+            t = np.asarray(t_vehicle, dtype=float) + self._offset
+            return t, np.zeros_like(t)
+        times, slack = [], []
+        for k, r, v in zip(np.asarray(keys).tolist(), np.asarray(t_rx).tolist(),
+                           np.asarray(t_vehicle).tolist()):
+            lag = self._live.get(k)
+            unknown = LIVE_SLACK_S * self.rate
+            if lag:
+                delays = [d for _, d in lag]
+                times.append(v + min(delays))
+                slack.append(min(max(delays) - min(delays), unknown) if len(delays) >= LIVE_DELAYS
+                             else unknown)
+            else:
+                times.append(r)
+                slack.append(unknown)
+        return np.array(times, dtype=float), np.array(slack, dtype=float)
 
     def map_samples(self, t_rx: np.ndarray, t_vehicle: np.ndarray) -> np.ndarray:
         """Mission times of one vehicle's samples (arrival times t_rx on this

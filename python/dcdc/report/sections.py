@@ -143,25 +143,51 @@ def certificate_section(plan: Plan, certificate: dict | None, bounds: dict, grid
     return section("certificate", "Safety certificates", body)
 
 
-def mission_section(mission: dict[str, Any]) -> str:
+def mission_section(mission: dict[str, Any], flight: dict[str, Any] | None = None) -> str:
     """The whole mission's certificate (mission.json, dcdc.mission): each
     phase's window on the mission clock, its guaranteed least distance, its
-    closest pair and verdict; the ground, obstacles and geofence."""
+    closest pair and verdict, and the least distance flown in it (flight.json);
+    the ground, obstacles and geofence; the stop from any instant; and the
+    flight's breaches and contingency, if any."""
+    flown = (flight or {}).get("min_distance_by_phase_m") or {}
     rows = "".join(
         f"<tr><td>{html.escape(p['phase'])}</td><td>{p['t_start_s']:.2f}</td><td>{p['t_end_s']:.2f}</td>"
         f"<td>{html.escape(fmt(p['clearance_lower_bound_m']))}</td>"
         f"<td>{html.escape(fmt(p['worst_pair']) if p['worst_pair'] else '-')}</td>"
-        f"<td>{verdict(p['safe'], 'safe', 'NOT certified')}</td></tr>" for p in mission["phases"])
+        f"<td>{verdict(p['safe'], 'safe', 'NOT certified')}</td>"
+        f"<td>{html.escape(fmt(flown.get(p['phase'])) if p['phase'] in flown else '-')}</td></tr>"
+        for p in mission["phases"])
     body = ("<h3>Mission certificate " + verdict(mission.get("safe"), "safe", "NOT certified") + "</h3>"
             f"<p class=\"small\">every pair's desired positions over the whole mission, from the ground "
             f"at each home to the landing, more than 2 (delta + epsilon) = {mission['required_m']:g} m "
             "apart (Chebyshev, continuous time): the plan phase by the plan certificate, the other "
             "phases by their polynomial legs (docs/mission.md)</p>"
             '<table class="grid"><tr><th>phase</th><th>start (s)</th><th>end (s)</th>'
-            "<th>clearance &ge; (m)</th><th>closest pair</th><th>verdict</th></tr>" + rows + "</table>"
+            "<th>clearance &ge; (m)</th><th>closest pair</th><th>verdict</th>"
+            "<th>least flown (m)</th></tr>" + rows + "</table>"
             + _keys_table(mission, ("clearance_lower_bound_m", "worst_pair", "worst_phase", "worst_time_s",
                                     "sampled_min_m", "ground_ok", "obstacles_ok", "geofence_ok",
                                     "seconds")))
+    stop = mission.get("stop")
+    if stop:
+        body += ("<h3>Stop from any instant " + verdict(stop.get("certified"), "certified", "NOT certified")
+                 + "</h3><p class=\"small\">a monotone retiming of the mission to rest along the same paths "
+                 "(docs/mission.md, \"The stop\"); the landing from it: "
+                 + html.escape(stop.get("landing_rule", "")) + "</p>"
+                 + _keys_table(stop, ("duration_s", "tau_end_offset_s", "accel_bound_xy_ms2",
+                                      "accel_bound_z_ms2", "accel_limit_xy_ms2", "unsafe_intervals_s",
+                                      "simultaneous_descent_safe", "seconds")))
+    assurance = (flight or {}).get("assurance")
+    if assurance:
+        c = assurance.get("contingency")
+        body += ("<h3>Runtime assurance in the flight " + verdict(not assurance.get("breaches"),
+                                                                   "no breach", "CONTINGENCY")
+                 + "</h3>" + _keys_table(assurance, ("link_timeout_s", "max_setpoint_error_m",
+                                                     "max_setpoint_error_agent", "within_delta",
+                                                     "monitored_samples")))
+        if c:
+            body += "<p class=\"small\">the first breach and the certified stop it started</p>" + \
+                _keys_table(c, tuple(c))
     return section("mission", "Whole mission", body)
 
 

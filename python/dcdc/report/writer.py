@@ -174,7 +174,7 @@ def _sections(folder: Folder, recorded: Recorded, grid, pairs: list[dict],
                  certificate_section(plan, folder.certificate, folder.bounds, grid, pairs, folder.required)]
     mission = read_json(folder.out_dir / "mission.json")
     if mission is not None:
-        sections.append(mission_section(mission))
+        sections.append(mission_section(mission, read_json(folder.out_dir / "flight.json")))
     sections += [figures_section(folder.agent, recorded.sim_summary, recorded.sim_figs,
                                  recorded.flight_info, recorded.flight_figs)]
     if folder.campaign is not None:

@@ -294,6 +294,9 @@ def fly(ctx: RunContext) -> dict[str, Any]:
             write_json(out / "flight.json", flown)
     ctx.summary.update(flight_max_tracking_error_m=flown.get("max_tracking_error_m"),
                        flight_min_distance_m=flown.get("min_distance_m"),
+                       flight_min_distance_by_phase_m=flown.get("min_distance_by_phase_m"),
+                       flight_breaches=len((flown.get("assurance") or {}).get("breaches", [])),
+                       flight_contingency=(flown.get("assurance") or {}).get("contingency"),
                        flight_min_obstacle_clearance_m=flown.get("min_obstacle_clearance_m"),
                        flight_min_geofence_depth_m=flown.get("min_geofence_depth_m"),
                        flight_ok=bool(flown.get("ok")))

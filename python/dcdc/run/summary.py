@@ -22,6 +22,9 @@ def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]
            f"{len(summary['mission_phases'])} phases from take-off to landing ({summary['mission_duration_s']:.1f} s, "
            f"homes {summary['mission_homes']})   {'SAFE' if summary['mission_certified'] else 'NOT CERTIFIED'}"]
           if "mission_certified" in summary else []),
+        *([f"  stop from any instant {'certified' if summary['mission_stop_certified'] else 'NOT CERTIFIED'}"
+           f" (T = {summary['mission_stop_duration_s']:.2f} s, then a certified landing)"]
+          if "mission_stop_certified" in summary else []),
         f"  alpha_min (bounds)    {fmt(summary['alpha_min'])}   team bounds certified: "
         f"{'yes' if summary['bounds_safe'] else 'no'}",
         f"  predicted tracking    {fmt(summary['delta_predicted_m'], '.3f')} m   vs delta "
@@ -48,6 +51,15 @@ def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]
         lines.append(f"  MAVLink flight        {fmt(summary['flight_max_tracking_error_m'], '.3f')} m   vs delta "
                      f"{summary['delta_m']:g} m;  min distance {fmt(summary['flight_min_distance_m'], '.3f')} m "
                      f"vs 2 epsilon {summary['two_epsilon_m']:g} m")
+        by_phase = summary.get("flight_min_distance_by_phase_m") or {}
+        if by_phase:
+            lines.append("    least by phase      " + ", ".join(f"{k} {v:.2f} m" for k, v in by_phase.items()))
+        c = summary.get("flight_contingency")
+        if c:
+            lines.append(f"    CONTINGENCY         {c['kind']} (agent {c['agent']}) at {c['time_s']:.2f} s: "
+                         f"detected after {c['detection_latency_s']:.2f} s, stop after "
+                         f"{fmt(c['reaction_latency_s'], '.3f')} s more; least distance since "
+                         f"{fmt(c.get('least_distance_m'), '.3f')} m")
     stages = ", ".join(f"{k} {v:.1f} s" for k, v in summary["seconds_per_stage"].items())
     lines.append(f"  time per stage        {stages}")
     lines.append(f"  outputs in {out_dir}/: plan.npz, certificate.json, bounds.json, mission.npz, simulation.npz, "

@@ -63,6 +63,8 @@ LAYERS: list[tuple[str, ...]] = [
     ("dcdc.retime",),
     # What a plan is checked and flown with, and the mission built on it.
     ("dcdc.feasibility", "dcdc.predict", "dcdc.simulate", "dcdc.mission"),
+    # Show files in and out: written from a mission, read into its certificate.
+    ("dcdc.show",),
 ]
 # Anything may import these and nothing below may: the commands and what
 # composes the whole chain. The package roots name only themselves (their

@@ -16,9 +16,11 @@ def _add_certify(sub) -> None:
         description="The plan certificate: a guaranteed lower bound on the smallest Chebyshev "
                     "distance between any two agents' desired positions over the whole plan, "
                     "compared with 2 (delta + epsilon). Given a mission file (dcdc mission), the "
-                    "whole mission's certificate, phase by phase. Exit status 0 when safe, 1 when "
-                    "not certified, 2 on bad input.")
-    p.add_argument("plan", metavar="PLAN.npz|MISSION.npz")
+                    "whole mission's certificate, phase by phase. Given a show (a .skyc file, a "
+                    "CSV file or folder, a Crazyswarm2 folder), the certificate over its own "
+                    "curves and its limits (docs/shows.md). Exit status 0 when safe, 1 when not "
+                    "certified, 2 on bad input.")
+    p.add_argument("plan", metavar="PLAN.npz|MISSION.npz|SHOW")
     p.add_argument("--delta", type=float, default=None,
                    help="per-axis tracking error bound, m (default: the plan's scenario)")
     p.add_argument("--epsilon", type=float, default=None,
@@ -26,14 +28,23 @@ def _add_certify(sub) -> None:
     p.add_argument("--segment", type=float, default=None,
                    help="segment length of the continuous-time bound, s (default 0.05, times the "
                         "retiming factor of a retimed plan)")
+    p.add_argument("--scenario", default=None, metavar="SCENARIO",
+                   help="a show's delta, epsilon, profile, obstacles and geofence (shows only)")
+    p.add_argument("--profile", default=None, help="a show's vehicle profile for its limits "
+                   "(shows only; default the scenario's, else px4)")
+    p.add_argument("--report", default=None, metavar="REPORT.html",
+                   help="a show's report page with the 3-D view (shows only)")
     add_json(p, "print the certificate as one JSON object")
     p.set_defaults(run=cmd_certify)
 
 
 def cmd_certify(args: argparse.Namespace) -> int:
     from ..plan import load_plan
+    from .export import certify_show_main, is_show_path
     from .mission import certify_mission_main, is_mission_file
 
+    if is_show_path(args.plan):
+        return certify_show_main(args)
     if is_mission_file(args.plan):
         return certify_mission_main(args)
 

@@ -41,6 +41,7 @@ BAD_INPUT = {
     "retime": ["retime", "{missing}.npz", "--factor", "2", "-o", "{tmp}/r.npz"],
     "certify": ["certify", "{missing}.npz"],
     "mission": ["mission", "{missing}.npz", "--homes", "grid:3", "-o", "{tmp}/m.npz"],
+    "export": ["export", "{missing}.npz", "--format", "skyc", "-o", "{tmp}/s.skyc"],
     "certify-bounds": ["certify-bounds", "paper", "--alpha-min", "-1"],
     "alpha-min": ["alpha-min", "paper", "--step", "-0.1"],
     "run": ["run", "{missing}.toml", "-o", "{tmp}/run"],

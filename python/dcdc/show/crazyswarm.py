@@ -28,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from .curves import Drone, Show, ShowError, bezier_to_power, elevate, power_to_bezier
+from .curves import (Drone, Show, ShowError, bezier_to_power, elevate, natural_key,
+                     power_to_bezier)
 
 PIECE_BYTES = 4 * 8 * 4 + 4  # struct poly4d: float p[4][8]; float duration
 MEMORY_BYTES = 4096  # crazyflie-firmware TRAJECTORY_MEMORY_SIZE
@@ -126,7 +127,7 @@ def read_trajectory_csv(path: str | FilePath, start_s: float = 0.0) -> Drone:
 
 def read_crazyswarm(folder: str | FilePath) -> Show:
     folder = FilePath(folder)
-    files = sorted((folder / "trajectories").glob("*.csv"))
+    files = sorted((folder / "trajectories").glob("*.csv"), key=lambda p: natural_key(p.stem))
     if not files:
         raise ShowError(f"{folder}: no trajectories/*.csv")
     return Show([read_trajectory_csv(p) for p in files], source=str(folder))

@@ -20,7 +20,7 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
-from .curves import Drone, Show, ShowError
+from .curves import Drone, Show, ShowError, natural_key
 
 HEADER = ("t", "x", "y", "z")
 _SKYBRUSH = ("time [msec]", "x [m]", "y [m]", "z [m]")
@@ -87,7 +87,8 @@ def read_csv_show(path: str | FilePath) -> Show:
     """A CSV show: a directory of per-drone files, or one long file."""
     path = FilePath(path)
     if path.is_dir():
-        files = sorted(p for p in path.iterdir() if p.suffix.lower() == ".csv")
+        files = sorted((p for p in path.iterdir() if p.suffix.lower() == ".csv"),
+                       key=lambda p: natural_key(p.stem))
         if not files:
             raise ShowError(f"{path}: no .csv files in the directory")
         drones = [_drone_file(p) for p in files]

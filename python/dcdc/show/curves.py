@@ -178,6 +178,13 @@ class Pieces:
 
 # ------------------------------------------------------------ Bernstein tools
 
+def natural_key(name: str) -> list:
+    """Sort key that orders 'agent-2' before 'agent-10' (files of a folder)."""
+    import re
+
+    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
+
+
 def bezier_eval(control: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Points (S, 3) of Bézier curves control (S, D+1, 3) at u (S,) in [0, 1]
     (de Casteljau: stable, and exact at the ends)."""

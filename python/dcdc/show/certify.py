@@ -51,11 +51,11 @@ from typing import Any
 import numpy as np
 
 from ..mission.certify import _geofence, _obstacles, _pairs
-from .curves import Pieces, Show, hodograph, restrict
+from .curves import Pieces, Show, bezier_eval, hodograph, restrict
 
 _FLOOR_TOL_M = 1e-6
 _BLOCK_ELEMENTS = 400_000  # cells x drones per block
-MAX_CELLS = 400_000
+MAX_CELLS = 100_000
 
 
 def cell_length(show: Show, pieces: Pieces, tolerance_m: float) -> float:
@@ -95,25 +95,45 @@ class _Knots:
         self.pieces = pieces
         self.first_point = np.stack([d.first_point for d in show.drones])
         self.last_point = np.stack([d.last_point for d in show.drones])
+        c = pieces.control
+        if c.shape[1] > 2:  # max |p''| on each segment, from its second hodograph's control points
+            second = hodograph(hodograph(c, pieces.duration), pieces.duration)
+            self.curvature = np.abs(second).max(axis=1)  # (M, 3)
+        else:
+            self.curvature = np.zeros((len(c), 3))
+
+    def locate(self, drone: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The segment (global index) under each (drone, t), or -1 before
+        the drone's first knot and -2 after its last."""
+        p = self.pieces
+        idx = np.searchsorted(self.keys, drone * self.width + (t - self.t0), side="right") - 1
+        local = idx - self.offset[drone]
+        seg = p.first[drone] + np.clip(local, 0, p.count[drone] - 1)
+        return np.where(local < 0, -1, np.where(local >= p.count[drone], -2, seg))
+
+    def evaluate(self, drone: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Positions (S, 3) of drones at times t (S,)."""
+        seg = self.locate(drone, t)
+        p = self.pieces
+        s = np.maximum(seg, 0)
+        u = np.clip((t - p.start[s]) / p.duration[s], 0.0, 1.0)
+        out = bezier_eval(p.control[s], u)
+        out[seg == -1] = self.first_point[drone[seg == -1]]
+        out[seg == -2] = self.last_point[drone[seg == -2]]
+        return out
 
     def parts(self, drone: np.ndarray, s0: np.ndarray, s1: np.ndarray) -> np.ndarray:
         """Control points (S, D+1, 3) of each drone's curve over [s0, s1]
         (S,), an interval inside one of its segments or outside its knots."""
         p = self.pieces
-        mid = 0.5 * (s0 + s1)
-        idx = np.searchsorted(self.keys, drone * self.width + (mid - self.t0), side="right") - 1
-        local = idx - self.offset[drone]
-        before = local < 0
-        after = local >= p.count[drone]
-        seg = p.first[drone] + np.clip(local, 0, p.count[drone] - 1)
-        dur = p.duration[seg]
-        u0 = np.clip((s0 - p.start[seg]) / dur, 0.0, 1.0)
-        u1 = np.clip((s1 - p.start[seg]) / dur, 0.0, 1.0)
-        out = restrict(p.control[seg], u0, u1)
-        if before.any():
-            out[before] = self.first_point[drone[before]][:, None, :]
-        if after.any():
-            out[after] = self.last_point[drone[after]][:, None, :]
+        seg = self.locate(drone, 0.5 * (s0 + s1))
+        s = np.maximum(seg, 0)
+        dur = p.duration[s]
+        u0 = np.clip((s0 - p.start[s]) / dur, 0.0, 1.0)
+        u1 = np.clip((s1 - p.start[s]) / dur, 0.0, 1.0)
+        out = restrict(p.control[s], u0, u1)
+        out[seg == -1] = self.first_point[drone[seg == -1]][:, None, :]
+        out[seg == -2] = self.last_point[drone[seg == -2]][:, None, :]
         return out
 
     def inside(self, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
@@ -123,37 +143,63 @@ class _Knots:
 
 def _block(knots: _Knots, grid: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """P (B+1, N, 3) at the grid, E (B, N, 3) each drone's interpolation
-    error bound on each cell, zlow (B, N) a lower bound on its z there."""
+    error bound on each cell, zlow (B, N) a lower bound on its z there.
+
+    A cell inside one segment of a drone (no knot of it inside, both ends on
+    the same segment) has E = h^2 / 8 max|p''| over that segment (p is a
+    polynomial there: the chord's error bound) and z at least its ends'
+    least minus E; a cell with a knot inside, or a drone's first or last
+    knot, is cut at the knots and bounded part by part (the module
+    docstring: exact subdivision)."""
     B = len(grid) - 1
     h = grid[1] - grid[0]
+    drone_g = np.repeat(np.arange(n)[None, :], B + 1, axis=0)  # (B+1, N)
+    time_g = np.repeat(grid[:, None], n, axis=1)
+    seg = knots.locate(drone_g.ravel(), time_g.ravel()).reshape(B + 1, n)
+    P = knots.evaluate(drone_g.ravel(), time_g.ravel()).reshape(B + 1, n, 3)
+    same = seg[:-1] == seg[1:]  # (B, N): no knot inside (or all before / after the knots)
     kd, kt = knots.inside(grid[0], grid[-1])
-    drone = np.r_[np.repeat(np.arange(n), B + 1), kd]
-    times = np.r_[np.tile(grid, n), kt]
-    order = np.lexsort((times, drone))
-    drone, times = drone[order], times[order]
-    ok = (drone[:-1] == drone[1:]) & (times[1:] > times[:-1])
-    d = drone[:-1][ok]
-    s0, s1 = times[:-1][ok], times[1:][ok]
-    R = knots.parts(d, s0, s1)  # (S, D+1, 3)
-    cell = np.clip(np.searchsorted(grid, 0.5 * (s0 + s1), side="right") - 1, 0, B - 1)
-    # P at the grid points: the parts that start there, and the last one's end.
-    P = np.empty((B + 1, n, 3))
-    starts = np.isclose(s0, grid[cell], rtol=0.0, atol=0.0)
-    P[cell[starts], d[starts]] = R[starts, 0]
-    last = np.r_[d[1:] != d[:-1], True]
-    P[B, d[last]] = R[last, -1]
-    D = R.shape[1] - 1
-    frac0 = ((s0 - grid[cell]) / h)[:, None]
-    frac1 = ((s1 - grid[cell]) / h)[:, None]
-    Pa, Pb = P[cell, d], P[cell + 1, d]
-    L0 = Pa + frac0 * (Pb - Pa)
-    L1 = Pa + frac1 * (Pb - Pa)
-    j = (np.arange(D + 1) / max(D, 1))[None, :, None]
-    dev = np.abs(R - (L0[:, None, :] + j * (L1 - L0)[:, None, :])).max(axis=1)  # (S, 3)
+    kc = np.clip(np.searchsorted(grid, kt, side="right") - 1, 0, B - 1)
+    on_grid = kt == grid[kc]
+    same[kc[~on_grid], kd[~on_grid]] = False  # a knot strictly inside: exact parts
     E = np.zeros((B, n, 3))
-    np.maximum.at(E, (cell, d), dev)
-    zlow = np.full((B, n), np.inf)
-    np.minimum.at(zlow, (cell, d), R[:, :, 2].min(axis=1))
+    smooth = same & (seg[:-1] >= 0)
+    E[smooth] = (h * h / 8.0) * knots.curvature[seg[:-1][smooth]]
+    zlow = np.minimum(P[:-1, :, 2], P[1:, :, 2]) - E[:, :, 2]
+    cells, who = np.nonzero(~same)
+    if cells.size:
+        inside = ~on_grid
+        extra_d, extra_t = kd[inside], kt[inside]
+        drone = np.r_[who, who, extra_d]
+        times = np.r_[grid[cells], grid[cells + 1], extra_t]
+        cell_of = np.r_[cells, cells, kc[inside]]
+        # Only the knots inside the cells that need parts.
+        want = np.zeros((B, n), dtype=bool)
+        want[cells, who] = True
+        keep = want[cell_of, drone]
+        drone, times, cell_of = drone[keep], times[keep], cell_of[keep]
+        order = np.lexsort((times, cell_of, drone))
+        drone, times, cell_of = drone[order], times[order], cell_of[order]
+        ok = (drone[:-1] == drone[1:]) & (cell_of[:-1] == cell_of[1:]) & (times[1:] > times[:-1])
+        d, c = drone[:-1][ok], cell_of[:-1][ok]
+        s0, s1 = times[:-1][ok], times[1:][ok]
+        R = knots.parts(d, s0, s1)  # (S, D+1, 3)
+        D = R.shape[1] - 1
+        Pa, Pb = P[c, d], P[c + 1, d]
+        L0 = Pa + ((s0 - grid[c]) / h)[:, None] * (Pb - Pa)
+        L1 = Pa + ((s1 - grid[c]) / h)[:, None] * (Pb - Pa)
+        j = (np.arange(D + 1) / max(D, 1))[None, :, None]
+        dev = np.abs(R - (L0[:, None, :] + j * (L1 - L0)[:, None, :])).max(axis=1)  # (S, 3)
+        E[cells, who] = 0.0
+        np.maximum.at(E, (c, d), dev)
+        zlow[cells, who] = np.inf
+        np.minimum.at(zlow, (c, d), R[:, :, 2].min(axis=1))
+    # Near the ground the chord's error is too coarse for z: the cell's own
+    # hull (its restricted control points) where the coarse bound is below 0.
+    low_c, low_d = np.nonzero(smooth & (zlow < 0.0))
+    if low_c.size:
+        R = knots.parts(low_d, grid[low_c], grid[low_c + 1])
+        zlow[low_c, low_d] = R[:, :, 2].min(axis=1)
     return P, E, zlow
 
 

@@ -184,6 +184,10 @@ def _drone(spec: Any, k: int, where: str) -> Drone:
         takeoff = 0.0
     if not _finite(takeoff):
         raise ShowError(f"{label}: takeoffTime {takeoff!r} is not a finite number")
+    fast = _regular(points, float(takeoff))
+    if fast is not None:
+        t_abs, segs = fast
+        return _finish(name, t_abs, segs, settings, label)
     times, ends, controls = [], [], []
     prev_t = None
     for j, kf in enumerate(points):
@@ -223,10 +227,44 @@ def _drone(spec: Any, k: int, where: str) -> Drone:
         controls = [[]]
         ends.append(ends[0])
     degree = max(1, max(len(c) + 1 for c in controls))
-    segs = [elevate(np.stack([ends[i], *controls[i], ends[i + 1]])[None], degree)[0]
-            for i in range(len(controls))]
+    segs = np.stack([elevate(np.stack([ends[i], *controls[i], ends[i + 1]])[None], degree)[0]
+                     for i in range(len(controls))])
+    return _finish(name, t_abs, segs, settings, label)
+
+
+def _regular(points: list, takeoff: float):
+    """The fast path for a well-formed trajectory whose segments all have
+    the same number of control points: (absolute knots, control points), or
+    None (then the keyframe-by-keyframe reader runs and names the problem)."""
+    if len(points) < 2:
+        return None
+    try:
+        if any(len(kf) != 3 for kf in points) or points[0][2]:
+            return None
+        counts = {len(kf[2]) for kf in points[1:]}
+        if len(counts) != 1:
+            return None
+        (m,) = counts
+        if m + 1 > MAX_DEGREE:
+            return None
+        t = np.array([kf[0] for kf in points], dtype=float)
+        ends = np.array([kf[1] for kf in points], dtype=float)
+        inner = np.array([kf[2] for kf in points[1:]], dtype=float).reshape(len(points) - 1, m, 3)
+    except (TypeError, ValueError):
+        return None
+    if ends.shape != (len(points), 3) or not (np.isfinite(t).all() and np.isfinite(ends).all()
+                                              and np.isfinite(inner).all()):
+        return None
+    dt = np.round(np.diff(t), 3)
+    if dt.min() <= 0 or dt.max() > MAX_SEGMENT_S:
+        return None
+    segs = np.concatenate([ends[:-1, None], inner, ends[1:, None]], axis=1)
+    return takeoff + t, elevate(segs, max(1, m + 1))
+
+
+def _finish(name: str, t_abs: np.ndarray, segs: np.ndarray, settings: dict, label: str) -> Drone:
     home = settings.get("home")
     land = settings.get("landAt")
     home = _point(home, f"{label}: home") if home is not None else None
     land = _point(land, f"{label}: landAt") if land is not None else None
-    return Drone(name, t_abs, np.stack(segs), home, land, float(t_abs[0]))
+    return Drone(name, t_abs, segs, home, land, float(t_abs[0]))

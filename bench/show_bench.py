@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import resource
 import sys
@@ -84,15 +85,16 @@ def run_certify(args) -> dict:
         t = time.perf_counter()
         info = write_foreign_skyc(path, args.drones, args.minutes, args.keyframe)
         write_s = time.perf_counter() - t
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         show = read_show(path)
-        read_s = time.perf_counter() - t
-        t = time.perf_counter()
+        read_s, read_cpu = time.perf_counter() - t, time.process_time() - c
+        t, c = time.perf_counter(), time.process_time()
         cert = certify_show(show, 0.5, 0.3, tolerance_m=args.certify_tolerance)
-        cert_s = time.perf_counter() - t
+        cert_s, cert_cpu = time.perf_counter() - t, time.process_time() - c
     return {"drones": args.drones, "minutes": args.minutes, "keyframe_s": args.keyframe,
             "segments": show.segments, "skyc_bytes": info["bytes"], "write_s": write_s,
-            "read_s": read_s, "certify_s": cert_s, "cells": cert["cells"],
+            "read_s": read_s, "read_cpu_s": read_cpu, "certify_s": cert_s,
+            "certify_cpu_s": cert_cpu, "load_average": os.getloadavg()[0], "cells": cert["cells"],
             "cell_s": cert["cell_s"], "bound_m": cert["clearance_lower_bound_m"],
             "sampled_min_m": cert["sampled_min_m"], "gap_m": cert["tightness_gap_m"],
             "worst_pair": cert["worst_pair"], "worst_time_s": cert["worst_time_s"],
@@ -108,11 +110,12 @@ def run_export(args) -> dict:
         plan = dcdc.fit_plan(dcdc.layered_team(args.agents))
         src = Path(folder) / "plan.npz"
         plan.save(src)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         r = export_show(str(src), "skyc", str(Path(folder) / "out.skyc"))
-        export_s = time.perf_counter() - t
+        export_s, export_cpu = time.perf_counter() - t, time.process_time() - c
         size = (Path(folder) / "out.skyc").stat().st_size if r["written"] else 0
-    return {"agents": args.agents, "export_s": export_s, "written": r["written"],
+    return {"agents": args.agents, "export_s": export_s, "export_cpu_s": export_cpu,
+            "load_average": os.getloadavg()[0], "written": r["written"],
             "segments_per_drone": r["fit"]["segments"], "max_deviation_m": r["fit"]["max_deviation_m"],
             "certify_s": r["certificate"]["seconds"], "bound_m": r["certificate"]["clearance_lower_bound_m"],
             "source_bound_m": r["source_certificate"]["clearance_lower_bound_m"], "skyc_bytes": size,

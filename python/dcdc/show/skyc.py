@@ -124,10 +124,24 @@ def read_skyc(path: str | FilePath) -> Show:
         except (zipfile.BadZipFile, UnicodeDecodeError, OSError) as e:
             raise ShowError(f"{where}: cannot read {SHOW_JSON} ({e})") from None
     try:
-        data = json.loads(text)
+        data = _loads(text)
     except json.JSONDecodeError as e:
         raise ShowError(f"{where}: {SHOW_JSON} is not JSON ({e.msg} at line {e.lineno})") from None
     return parse_show(data, where)
+
+
+def _loads(text: str) -> Any:
+    """JSON, with orjson when it is installed (a large show parses several
+    times faster); what orjson refuses (NaN, for one) json reads, so that
+    the checks below name it."""
+    try:
+        import orjson
+    except ImportError:  # pragma: no cover - orjson is optional (the "shows" extra)
+        return json.loads(text)
+    try:
+        return orjson.loads(text)
+    except orjson.JSONDecodeError:
+        return json.loads(text)
 
 
 def parse_show(data: Any, where: str = "show.json") -> Show:

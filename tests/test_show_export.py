@@ -119,6 +119,14 @@ def test_skyc_round_trip_of_a_plan(plan_file, timeline, tmp_path):
     assert again["required_m"] == pytest.approx(2 * (0.8 + result["fit"]["max_deviation_m"]))
 
 
+def test_crazyswarm_round_trip_of_a_whole_mission_keeps_its_clock(mission_file, tmp_path):
+    mission, _ = load_source(mission_file)
+    out = tmp_path / "cs2"
+    assert export_show(str(mission_file), "crazyswarm2", str(out), tolerance_m=TOL)["ok"]
+    show = read_crazyswarm(out)  # time 0 of every trajectory: the mission's 0
+    assert dense_error(show, mission) <= TOL
+
+
 def test_skyc_round_trip_of_a_whole_mission(mission_file, tmp_path):
     mission, kind = load_source(mission_file)
     assert kind == "mission"

@@ -53,10 +53,16 @@ def pieces_of(drone: Drone, start_s: float) -> tuple[np.ndarray, np.ndarray]:
     return T, out
 
 
+def clock_start(show: Show) -> float:
+    """Where every trajectory's time 0 is on the show clock: the show
+    clock's 0 (the mission's), or the show's start if that is earlier."""
+    return min(0.0, show.start_s)
+
+
 def memory_report(show: Show, memory_bytes: int | None = None) -> dict[str, Any]:
     memory = MEMORY_BYTES if memory_bytes is None else int(memory_bytes)
     capacity = memory // PIECE_BYTES
-    start = show.start_s
+    start = clock_start(show)
     counts = [len(pieces_of(d, start)[0]) for d in show.drones]
     over = [(d.name, c) for d, c in zip(show.drones, counts) if c > capacity]
     report = {"memory_bytes": memory, "piece_bytes": PIECE_BYTES, "capacity_pieces": capacity,
@@ -75,7 +81,7 @@ def write_crazyswarm(show: Show, out: str | FilePath) -> list[str]:
     folder = out / "trajectories"
     folder.mkdir(parents=True, exist_ok=True)
     written = []
-    start = show.start_s
+    start = clock_start(show)
     for d in show.drones:
         T, c = pieces_of(d, start)
         rows = np.column_stack([T, c.reshape(len(T), 32)])

@@ -64,8 +64,9 @@ LAYERS: list[tuple[str, ...]] = [
     # What a plan is checked and flown with, and the mission built on it.
     ("dcdc.feasibility", "dcdc.predict", "dcdc.simulate", "dcdc.mission"),
     # The bridge flies a mission (built and certified at flight time, lazily:
-    # importing it loads none of that).
-    ("dcdc.mavlink.bridge",),
+    # importing it loads none of that). Show files in and out: written from a
+    # mission, read into its certificate.
+    ("dcdc.mavlink.bridge", "dcdc.show"),
 ]
 # Anything may import these and nothing below may: the commands and what
 # composes the whole chain. The package roots name only themselves (their

@@ -13,7 +13,6 @@ import pytest
 import dcdc
 from dcdc.mission import MissionOptions, build_mission
 from dcdc.mission.homes import grid
-from dcdc_sitl.cli import load_spawns
 from mavharness import fly
 
 N = 6

@@ -6,8 +6,7 @@ from __future__ import annotations
 import argparse
 
 from ..scenario import load_scenario
-from .common import (EXIT_INTERRUPTED, EXIT_NOT_CERTIFIED, EXIT_OK, add_budget, add_json, add_plan,
-                     add_scenario, to_stderr, write_json)
+from .common import (EXIT_INTERRUPTED, EXIT_NOT_CERTIFIED, EXIT_OK, add_budget, add_json, add_scenario, to_stderr, write_json)
 
 
 def _add_certify(sub) -> None:

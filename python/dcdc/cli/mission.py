@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         if written:
             print(f"wrote {args.output}")
         else:
-            print(f"not written: the mission does not certify (--force writes it anyway)")
+            print("not written: the mission does not certify (--force writes it anyway)")
     return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
 
 

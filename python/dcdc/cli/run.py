@@ -9,7 +9,7 @@ from pathlib import Path as FilePath
 from ..run import BOUNDS_BUDGET_S
 from ..scenario import load_scenario
 from .common import (EXIT_NOT_CERTIFIED, EXIT_OK, FitProgress, SimProgress, UsageError, add_budget,
-                     add_flight_speed, add_json, add_output, add_plan, add_scenario, to_stderr,
+                     add_flight_speed, add_json, add_output, add_scenario, to_stderr,
                      write_json)
 
 
@@ -67,13 +67,15 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _add_fly(sub) -> None:
     p = sub.add_parser(
-        "fly", help="fly a plan over MAVLink on a loopback dcdc-sitl harness",
+        "fly", help="fly a mission or a plan over MAVLink on a loopback dcdc-sitl harness",
         description="Start dcdc-sitl with one simulated PX4-like vehicle per agent (on the ground "
-                    "under the formation's start) and fly the plan with dcdc-mavlink: arm, climb, "
-                    "offboard, the plan, hold, land. To fly other vehicles (PX4 SITL, real ones) "
+                    "at the mission's homes, or under a plan's start) and fly the whole mission "
+                    "with dcdc-mavlink: arm, take-off, transits, the plan, landing, watched, with "
+                    "the certified stop on a breach. To fly other vehicles (PX4 SITL, real ones) "
                     "use dcdc-mavlink directly (docs/mavlink.md). Exit status 0 when the flight "
                     "kept every assumption, 1 otherwise.")
-    add_plan(p)
+    p.add_argument("plan", metavar="MISSION.npz|PLAN.npz",
+                   help="a mission from `dcdc mission` or `dcdc run`, or a plan from `dcdc plan`")
     add_output(p, "FLIGHT.npz")
     p.add_argument("--summary", metavar="FLIGHT.json", help="default: beside the log")
     p.add_argument("--rate", type=float, default=50.0, help="setpoint rate, Hz (default 50)")

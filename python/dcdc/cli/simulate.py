@@ -39,7 +39,7 @@ def _simulation_lines(path: str, s: dict) -> list[str]:
         f"  tracking error (per axis, after {s['settle_s']:g} s): max {s['max_tracking_error_m']:.3e} m "
         f"(agent {s['max_tracking_error_agent']} at t = {s['max_tracking_error_time_s']:.2f} s) "
         f"{'<=' if s['tracking_within_delta'] else '>'} delta = {s['delta_m']:g} m",
-        f"  closest vehicles (Chebyshev, actual): "
+        "  closest vehicles (Chebyshev, actual): "
         + (f"{dist:.3f} m (agents {s['min_distance_pair'][0]} and {s['min_distance_pair'][1]} at "
            f"t = {s['min_distance_time_s']:.2f} s) {'>' if s['distance_above_2epsilon'] else '<='} "
            f"2 epsilon = {2 * s['epsilon_m']:g} m" if dist is not None else "fewer than two vehicles"),

@@ -153,7 +153,6 @@ def _segments(leg: Leg, segment_s: float | None, tolerance: float) -> int:
 
 def _certify_leg(leg: Leg, phase: str, spot: np.ndarray, ctx: dict[str, Any]) -> dict[str, Any]:
     c = leg.coefficients
-    n = c.shape[0]
     m = _segments(leg, ctx["segment_s"], ctx["tolerance"])
     h = leg.duration_s / m
     tau = np.arange(m + 1) * h

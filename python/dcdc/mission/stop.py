@@ -201,9 +201,13 @@ class PlanPieces:
         lo, hi = edges[:-1], edges[1:]
         t = 0.5 * (lo + hi)[:, None] + 0.5 * (hi - lo)[:, None] * nodes[None, :]  # (S, n)
         x = (2.0 * t - a - b) / (b - a)
-        values = np.polynomial.chebyshev.chebval(x, d)  # (N, 3, S, n)
-        local = np.einsum("kj,nqsj->sknq", M, values)  # (S, n, N, 3)
-        return np.abs(local).sum(axis=1)
+        # The local coefficients on each segment are a linear map of the
+        # span's: values at the segment's Chebyshev points (the Vandermonde
+        # matrix of the span's basis there), then interpolation (M). One
+        # (n x n) matrix a segment, applied to every agent and axis at once.
+        K = np.matmul(M[None], np.polynomial.chebyshev.chebvander(x, n - 1))  # (S, n, n)
+        local = np.matmul(K, d.reshape(n, -1))  # (S, n, N * 3)
+        return np.abs(local).sum(axis=1).reshape((len(lo),) + d.shape[1:])
 
 
 def _path_bounds(plan) -> dict[str, float]:

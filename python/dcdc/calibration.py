@@ -135,19 +135,32 @@ def estimator_error(paths, window_s: float = 1.0) -> dict[str, float]:
         for log in load_px4_log(path).values():
             index = np.flatnonzero(log["offboard"])
             index = np.arange(index[0], index[-1] + 1)
-            t, p, v = log["t"][index], log["position"][index], log["velocity"][index]
-            dt = float(np.median(np.diff(t)))
-            n = max(1, int(round(window_s / dt)))
-            rate = (p[n:] - p[:-n]) / (t[n:] - t[:-n])[:, None]
-            total = np.cumsum(np.vstack([np.zeros(3), v]), axis=0)
-            b = rate - (total[n:] - total[:-n])[:len(rate)] / n
-            b -= b.mean(axis=0)
+            b, dt = velocity_disagreement(log["t"][index], log["position"][index],
+                                          log["velocity"][index], window_s)
             horizontal.append(b[:, :2])
             vertical.append(b[:, 2])
-            x = b[:, :2]
-            var = float(np.mean(x * x))
-            lag = next((k for k in range(1, len(x) // 2) if np.mean(x[:-k] * x[k:]) < var / np.e), len(x) // 2)
-            taus.append(lag * dt)
+            taus.append(correlation_time(b[:, :2], dt))
     h, z = np.concatenate(horizontal), np.concatenate(vertical)
     return {"EST_VEL_NOISE_XY": float(np.sqrt(np.mean(h * h))), "EST_VEL_NOISE_Z": float(np.sqrt(np.mean(z * z))),
             "EST_VEL_TAU": float(np.median(taus))}
+
+
+def velocity_disagreement(t: np.ndarray, p: np.ndarray, v: np.ndarray,
+                          window_s: float = 1.0) -> tuple[np.ndarray, float]:
+    """b = (p(t + w) - p(t)) / w - mean of v over [t, t + w), its mean
+    removed, for samples t (T,) of an estimate p, v (T, 3); and the median
+    sample step (s). (estimator_error's measure, shared with dcdc.calibrate.)"""
+    dt = float(np.median(np.diff(t)))
+    n = max(1, int(round(window_s / dt)))
+    rate = (p[n:] - p[:-n]) / (t[n:] - t[:-n])[:, None]
+    total = np.cumsum(np.vstack([np.zeros(3), v]), axis=0)
+    b = rate - (total[n:] - total[:-n])[:len(rate)] / n
+    return b - b.mean(axis=0), dt
+
+
+def correlation_time(x: np.ndarray, dt: float) -> float:
+    """The lag (s) at which the autocorrelation of x (T, k), pooled over its
+    columns, falls below 1/e (half the record when it never does)."""
+    var = float(np.mean(x * x))
+    lag = next((k for k in range(1, len(x) // 2) if np.mean(x[:-k] * x[k:]) < var / np.e), len(x) // 2)
+    return lag * dt

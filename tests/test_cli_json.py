@@ -47,6 +47,7 @@ BAD_INPUT = {
     "fly": ["fly", "{missing}.npz", "-o", "{tmp}/f.npz"],
     "simulate": ["simulate", "{missing}.npz", "-o", "{tmp}/s.npz"],
     "campaign": ["campaign", "{missing}.npz", "--runs", "3", "-o", "{tmp}/c"],
+    "calibrate": ["calibrate", "{missing}.ulg", "-o", "{tmp}/v.toml"],
 }
 
 

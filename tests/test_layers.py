@@ -57,7 +57,8 @@ LAYERS: list[tuple[str, ...]] = [
      "dcdc.mavlink.bridge", "dcdc_sitl.vehicle"),
     # What needs a scenario only: generated teams, the bounds certificate (a
     # property of the team) with the certify-after-fit policy. The harness.
-    ("dcdc.generate", "dcdc.bounds", "dcdc_sitl.harness"),
+    # Profiles calibrated from the user's logs (replayed with dcdc.calibration).
+    ("dcdc.generate", "dcdc.bounds", "dcdc_sitl.harness", "dcdc.calibrate"),
     # The fit (its objective assembled from the scenario) and the plan.
     ("dcdc.plan",),
     ("dcdc.retime",),

@@ -147,7 +147,7 @@ _SCHEMA: dict[str, dict[str, _Key]] = {
     # [vehicle]: a profile and overrides of its body and autopilot
     # (dcdc.profiles; the autopilot's own parameter names are checked by
     # the profile, each against its own range).
-    "vehicle": {"profile": _STR, "layout": _STR,
+    "vehicle": {"profile": _STR, "layout": _STR, "file": _STR,
                 **{k: _Key("vec3" if k in _profiles.VECTOR_KEYS else "float", low, high, unit)
                    for k, (low, high, unit, _) in _profiles.BODY_KEYS.items()},
                 **{k: _Key("float", -1e6, 1e6)
@@ -643,6 +643,9 @@ class _Loader:
     def _vehicle(self, data: dict[str, Any]) -> dict[str, Any]:
         table = self.take(data, "vehicle", "", "", default={})
         self.check_keys(table, "vehicle", "vehicle")
+        if "file" in table:  # a [vehicle] table of its own file (dcdc calibrate's), under this one's keys
+            table = {**self._vehicle_file(self.take(table, "file", "vehicle", "vehicle")),
+                     **{k: v for k, v in table.items() if k != "file"}}
         name = self.take(table, "profile", "vehicle", "vehicle", default="paper")
         if name not in _profiles.NAMES:
             self.fail(f"vehicle.profile must be one of {', '.join(_profiles.NAMES)}, got {name!r}",
@@ -661,6 +664,27 @@ class _Loader:
             bad = next((k for k in out if k in str(error)), None)
             self.fail(str(error), "vehicle", bad)
         return out
+
+    def _vehicle_file(self, name: str) -> dict[str, Any]:
+        """The checked [vehicle] table of `name`, relative to this scenario's
+        folder (the working folder for a built-in or text scenario)."""
+        path = FilePath(name)
+        here = FilePath(self.label)
+        if not path.is_absolute() and here.is_file():
+            path = here.parent / path
+        try:
+            text = path.read_text(encoding="utf-8")
+            data = tomllib.loads(text)
+        except OSError as error:
+            self.fail(f"vehicle.file {name!r}: cannot read {path}: {error.strerror or error}", "vehicle", "file")
+        except (UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+            self.fail(f"vehicle.file {name!r}: {path} is not valid TOML: {error}", "vehicle", "file")
+        loader = _Loader(text, str(path))
+        if not isinstance(data.get("vehicle"), dict) or set(data) != {"vehicle"}:
+            loader.fail("a vehicle file holds one [vehicle] table and nothing else")
+        if "file" in data["vehicle"]:
+            loader.fail("vehicle.file cannot name another file from a vehicle file", "vehicle", "file")
+        return loader._vehicle(data)
 
     def _path(self, table: dict[str, Any]):
         self.check_keys(table, "path", "path")

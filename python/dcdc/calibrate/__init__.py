@@ -51,9 +51,11 @@ def detect(path: str | Path) -> str:
 
 def read_log(path: str | Path, autopilot: str | None = None) -> FlightLog:
     """One log, read by the reader of `autopilot` (default: from the file)."""
-    kind = autopilot or detect(path)
-    if kind not in AUTOPILOTS:
-        raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {kind!r}")
+    if autopilot is not None and autopilot not in AUTOPILOTS:
+        raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
+    kind = detect(path)
+    if autopilot is not None and autopilot != kind:
+        raise LogError(f"{path}: --autopilot {autopilot}, but this is a {kind} log")
     if kind == "px4":
         from .ulog import read_ulog
         log = read_ulog(path)

@@ -66,7 +66,11 @@ def read_dataflash(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
     try:
         with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
             reader = DFReader.DFReader_binary(str(path), zero_time_base=False)
-            raw = _collect(reader, REQUIRED + OPTIONAL)
+            try:
+                raw = _collect(reader, REQUIRED + OPTIONAL)
+            finally:
+                reader.data_map.close()
+                reader.filehandle.close()
     except Exception as error:  # DFReader raises what struct and mmap raise
         raise LogError(f"{path}: cannot be parsed as a DataFlash log: {error}") from None
     damaged = [line for line in chatter.getvalue().splitlines()
@@ -156,5 +160,6 @@ def read_dataflash(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
         out.truth_attitude = interpolate_rotation(sim["TimeUS"] / 1e6, r, t)
         out.sources["truth_attitude"] = "SIM Roll, Pitch, Yaw"
     parm = arrays["PARM"]
-    out.parameters = {str(n): float(v) for n, v in zip(parm.get("Name", []), parm.get("Value", []))}
+    out.parameters = {str(n): float(f"{v:.7g}")  # float32 in the file
+                      for n, v in zip(parm.get("Name", []), parm.get("Value", []))}
     return out

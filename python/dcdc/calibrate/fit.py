@@ -388,12 +388,12 @@ def estimator(logs: Sequence[FlightLog], autopilot: str) -> Fitted:
                        "EST_POS_TAU": float(np.median(tau_p))})
     samples = sum(len(v) for v in vel_z)
     note = f"{_label(truth or logs)} estimator fit: {how}, {samples} samples"
-    out.details = {k: round(v, 4) for k, v in values.items()}
     out.samples = samples
-    out.summary = note + ": " + ", ".join(f"{k} {v:.3g}" for k, v in out.details.items())
     for part in ("VEL", "POS"):  # no correlation time of an error that is not there
         if f"EST_{part}_TAU" in values and max(values[f"EST_{part}_NOISE_XY"], values[f"EST_{part}_NOISE_Z"]) < 1e-4:
             del values[f"EST_{part}_TAU"]
+    out.details = {k: round(v, 4) for k, v in values.items()}
+    out.summary = note + ": " + ", ".join(f"{k} {v:.3g}" for k, v in out.details.items())
     if autopilot == "px4":
         out.values = {k: max(round(v, 4), 0.05 if k.endswith("TAU") else 0.0) for k, v in values.items()}
         out.notes = {k: note for k in out.values}

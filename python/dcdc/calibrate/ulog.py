@@ -60,8 +60,8 @@ def read_ulog(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
         raise LogError(f"{path}: not a PX4 ULog (it does not begin with the ULog header)")
     chatter = io.StringIO()
     try:
-        with contextlib.redirect_stdout(chatter):
-            ulog = ULog(str(path), list(TOPICS))
+        with contextlib.redirect_stdout(chatter), path.open("rb") as f:
+            ulog = ULog(f, list(TOPICS))
     except (ULogException, Exception) as error:  # pyulog raises bare errors on damaged files too
         raise LogError(f"{path}: cannot be parsed as a PX4 ULog: {error}") from None
     if ulog.file_corruption:
@@ -128,9 +128,10 @@ def read_ulog(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
         out.truth_attitude = interpolate_rotation(sec(ag), quaternion_ned_to_rotation(_q(ag, "q")), t)
         sources["truth_attitude"] = "vehicle_attitude_groundtruth"
 
-    parameters = {str(k): float(v) for k, v in ulog.initial_parameters.items()}
+    # float32 in the file: 7 significant digits are what was set (1.1, not 1.100000024)
+    parameters = {str(k): float(f"{v:.7g}") for k, v in ulog.initial_parameters.items()}
     for _, name, value in ulog.changed_parameters:
-        parameters[str(name)] = float(value)
+        parameters[str(name)] = float(f"{value:.7g}")
     out.parameters = parameters
     return out
 

@@ -21,7 +21,7 @@ import sys
 from .. import _core
 from ..plan import PlanError
 from ..scenario import ScenarioError, builtin_names
-from . import campaign, certify, mission, plan, run, simulate, team
+from . import calibrate, campaign, certify, mission, plan, run, simulate, team
 from .common import (EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_NOT_CERTIFIED, EXIT_OK, BadArguments,
                      Parser, Refused, UsageError, error_object, is_json_flag, parse_times, write_error,
                      write_json)
@@ -30,7 +30,7 @@ __all__ = ["COMMANDS", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED", "EXIT_NOT_CERTIFIED
            "build_parser", "main", "parse_times"]
 
 # The command modules, in the order `dcdc --help` lists their commands.
-COMMANDS = (team, plan, certify, mission, run, simulate, campaign)
+COMMANDS = (team, plan, certify, mission, run, simulate, campaign, calibrate)
 
 # Bad input: exit status 2. ValueError and IndexError are bad input the core
 # caught (a time outside a path, a bad size...); OSError a file that cannot

@@ -51,13 +51,13 @@ def fly(name: str, overrides: dict, speed: float = 4.0, radius: float = 8.0, hov
     out.update(q=np.zeros((n, 4)), thrust=np.zeros(n), tilt_sp=np.zeros(n), t=np.arange(n) / rate_hz)
     for i in range(n):
         tau = max(0.0, out["t"][i] - hover_s)
-        ramp = min(1.0, tau / 3.0)  # ease into the circle's speed over 3 s
-        phase = omega * (tau - 1.5 * min(tau, 3.0) + 1.5 * min(tau, 3.0) * ramp) if tau else 0.0
-        w = omega * ramp
+        # ease into the circle: the angular rate ramps up over 3 s
+        phase = omega * (tau * tau / 6.0 if tau < 3.0 else tau - 1.5)
+        w, w_dot = omega * min(tau / 3.0, 1.0), (omega / 3.0 if 0.0 < tau < 3.0 else 0.0)
         c, s = np.cos(phase), np.sin(phase)
         sp_p = np.array([radius * c, radius * s, min(5.0, 2.0 * out["t"][i])])
         sp_v = np.array([-radius * w * s, radius * w * c, 0.0])
-        sp_a = np.array([-radius * w * w * c, -radius * w * w * s, 0.0])
+        sp_a = np.array([-radius * (w * w * c + w_dot * s), radius * (w_dot * c - w * w * s), 0.0])
         bank.set_setpoints(sp_p[None], sp_v[None], sp_a[None], None)
         st = bank.state()
         out["p"][i], out["v"][i], out["q"][i] = st["position"][0], st["velocity"][0], st["quaternion"][0]
@@ -114,8 +114,12 @@ def _px4_rows(flight: dict, topic: str, i: int) -> list[float]:
     raise KeyError(topic)
 
 
-def write_ulog(path: Path, flight: dict, parameters: dict[str, float], topics=None) -> Path:
+def write_ulog(path: Path, flight: dict, parameters: dict[str, float], topics=None,
+               every: dict[str, int] | None = None) -> Path:
+    """`every`: a topic logged at every k-th sample only (PX4's logger keeps
+    trajectory_setpoint at 5 Hz by default)."""
     topics = list(topics or TOPICS)
+    every = {"vehicle_status": 25, **(every or {})}
     out = bytearray(b"ULog\x01\x12\x35\x01" + struct.pack("<Q", 0))
     out += _ulog_message(b"B", bytes(8) + bytes(8) + bytes(24))
     packers = {}
@@ -137,7 +141,7 @@ def write_ulog(path: Path, flight: dict, parameters: dict[str, float], topics=No
     for i, t in enumerate(flight["t"]):
         stamp = int(round(1e6 * (1.0 + t)))
         for msg_id, topic in enumerate(topics):
-            if topic == "vehicle_status" and i % 25:
+            if i % every.get(topic, 1):
                 continue
             out += _ulog_message(b"D", struct.pack("<H", msg_id)
                                  + packers[topic].pack(stamp, *_px4_rows(flight, topic, i)))

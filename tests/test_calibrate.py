@@ -165,6 +165,16 @@ def test_reader_frames(logs):
     assert np.allclose(log.truth_attitude[300][:, 2], logfiles._rotation(flight["q"][300])[:, 2], atol=1e-4)
 
 
+def test_a_setpoint_logged_sparsely_is_carried_along_its_own_velocity(logs):
+    flight = logs["px4_flight"]
+    path = logfiles.write_ulog(logs["folder"] / "sparse.ulg", flight, PX4_PARAMS,
+                               every={"trajectory_setpoint": 10})   # 5 Hz, as PX4 logs it
+    log = read_log(path)
+    moving = slice(560, 880)  # on the circle at 5 m/s, past the ramp: a hold would lag up to 1 m
+    assert np.abs(log.sp_position[moving] - flight["sp_p"][moving]).max() < 0.05
+    assert np.abs(log.sp_velocity[moving] - flight["sp_v"][moving]).max() < 0.05
+
+
 def test_cli_writes_the_table_and_prints_the_replay(run_dcdc, logs, tmp_path):
     out = tmp_path / "vehicle.toml"
     result = run_dcdc("calibrate", str(logs["ulg"]), "-o", str(out), "--json", check_rc=0)

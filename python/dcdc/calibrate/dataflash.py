@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .log import (RATE_HZ, FlightLog, LogError, euler_ned_to_rotation, hold, interpolate,
-                  interpolate_rotation, ned, tilt_deg, uniform_clock)
+from .log import (RATE_HZ, FlightLog, LogError, euler_ned_to_rotation, hold, hold_trajectory,
+                  interpolate, interpolate_rotation, ned, uniform_clock)
 
 GUIDED = 4  # ArduCopter mode number
 REQUIRED = ("PSCN", "PSCE", "PSCD", "MODE")
@@ -117,8 +117,8 @@ def read_dataflash(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
     out = FlightLog(
         path=str(path), autopilot="ardupilot", t=t - t0,
         position=interpolate(time_s, position, t), velocity=interpolate(time_s, velocity, t),
-        sp_position=hold(time_s, sp_p, t), sp_velocity=hold(time_s, sp_v, t),
-        sp_acceleration=hold(time_s, sp_a, t) if sp_a is not None else np.full((t.size, 3), np.nan),
+        **dict(zip(("sp_position", "sp_velocity", "sp_acceleration"),
+                   hold_trajectory(time_s, sp_p, sp_v, sp_a, t))),
         controlled=mode_num == GUIDED,
         sources={"position": "PSCN/PSCE/PSCD P*", "velocity": "PSCN/PSCE/PSCD V*",
                  "setpoint": f"PSCN/PSCE/PSCD {prefix}", "controlled": "MODE.ModeNum == 4"})

@@ -194,17 +194,26 @@ def drag(logs: Sequence[FlightLog], vehicle: Profile, min_speed_range: float = 2
     linear = list(np.asarray(vehicle.quad.drag_linear, float))
     quadratic = list(np.asarray(vehicle.quad.drag_quadratic, float))
     fitted_axes, rms, count = [], [], 0
-    for i, axis in enumerate("xy"):
-        x, y = np.concatenate(xs[i]), np.concatenate(ys[i])
+    data = [(np.concatenate(xs[i]), np.concatenate(ys[i])) for i in range(2)]
+    spans = [np.ptp(x[:, 0]) if len(x) else 0.0 for x, _ in data]
+    if min(spans) >= min_speed_range and min(len(y) for _, y in data) >= 50:
+        groups = [("x", [0]), ("y", [1])]
+    else:  # one body axis saw too little speed (a vehicle yawing along its path): x and y pooled
+        groups = [("x and y pooled", [0, 1])]
+    for axis, members in groups:
+        x = np.concatenate([data[i][0] for i in members])
+        y = np.concatenate([data[i][1] for i in members])
         if len(y) < 50 or np.ptp(x[:, 0]) < min_speed_range:
             continue
         c = _nnls(x, y)
-        linear[i], quadratic[i] = mass * c[0], mass * c[1]
+        for i in members:
+            linear[i], quadratic[i] = mass * c[0], mass * c[1]
         rms.append(float(np.sqrt(np.mean((x @ c - y) ** 2))))
         fitted_axes.append(f"{axis} over {np.ptp(x[:, 0]):.1f} m/s of speed")
-        count = max(count, len(y))
-        out.details[f"body_{axis}"] = {"linear_per_kg": float(c[0]), "quadratic_per_kg": float(c[1]),
-                                       "rms_mps2": rms[-1], "samples": int(len(y))}
+        count += len(y)
+        out.details[f"body_{axis.replace(' ', '_')}"] = {
+            "linear_per_kg": float(c[0]), "quadratic_per_kg": float(c[1]),
+            "rms_mps2": rms[-1], "samples": int(len(y))}
     if not fitted_axes:
         out.summary = (f"the logs span less than {min_speed_range:g} m/s of body speed: "
                        "the profile's drag kept")

@@ -105,6 +105,27 @@ def hold(t_log: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
     return out
 
 
+def hold_trajectory(t_log: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray | None,
+                    t: np.ndarray, horizon_s: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A trajectory setpoint (position, velocity, acceleration; (N, 3), NaN
+    where not set) logged at `t_log`, at `t`: the last one carried forward
+    along its own velocity and acceleration for up to `horizon_s` (the
+    stream the autopilot received is far denser than what a logger keeps,
+    e.g. PX4's default 5 Hz of trajectory_setpoint; a plain hold would make
+    a moving setpoint jump), held beyond."""
+    index = np.searchsorted(t_log, t, side="right") - 1
+    k = np.clip(index, 0, None)
+    h = np.clip(t - t_log[k], 0.0, horizon_s)[:, None]
+    a_k = np.zeros_like(p[k]) if a is None else np.nan_to_num(np.asarray(a, float)[k])
+    v_k = np.asarray(v, float)[k]
+    p_out = np.asarray(p, float)[k] + np.nan_to_num(v_k) * h + 0.5 * a_k * h * h
+    v_out = v_k + a_k * h
+    a_out = np.full_like(p_out, np.nan) if a is None else np.asarray(a, float)[k].copy()
+    for x in (p_out, v_out, a_out):
+        x[index < 0] = np.nan
+    return p_out, v_out, a_out
+
+
 def interpolate(t_log: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
     """`values` (N,) or (N, k) linearly interpolated at `t` (a state, not a command)."""
     values = np.asarray(values, dtype=float)

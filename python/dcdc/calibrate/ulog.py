@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .log import (RATE_HZ, FlightLog, LogError, hold, interpolate, interpolate_rotation, ned,
-                  quaternion_ned_to_rotation, tilt_deg, uniform_clock)
+from .log import (RATE_HZ, FlightLog, LogError, hold, hold_trajectory, interpolate,
+                  interpolate_rotation, ned, quaternion_ned_to_rotation, tilt_deg, uniform_clock)
 
 OFFBOARD = 14  # vehicle_status.nav_state
 
@@ -85,8 +85,8 @@ def read_ulog(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
                "setpoint": "trajectory_setpoint", "controlled": "vehicle_status.nav_state == 14"}
 
     ts = datasets["trajectory_setpoint"]
-    sp = {key: hold(sec(ts), ned(*_vector(ts, key).T), t)
-          for key in ("position", "velocity", "acceleration")}
+    sp = dict(zip(("position", "velocity", "acceleration"), hold_trajectory(
+        sec(ts), *(ned(*_vector(ts, key).T) for key in ("position", "velocity", "acceleration")), t)))
     st = datasets["vehicle_status"]
     nav = hold(sec(st), st["nav_state"].astype(float), t)
     out = FlightLog(

@@ -72,6 +72,15 @@ def test_ardupilot_parameters_are_converted_to_si_and_the_drag_fitted(logs):
     assert "measured only" in result.fits["estimator"].summary
 
 
+def test_ardupilot_4_7_names_are_read_in_their_own_units(logs):
+    path = logfiles.write_dataflash(logs["folder"] / "ac48.bin", logs["ap_flight"], {
+        "WPNAV_SPD": 7.5, "ATC_ANGLE_MAX": 32.0, "PSC_NE_POS_P": 1.2, "PSC_NE_VEL_IMAX": 8.0,
+        "PSC_D_ACC_P": 0.05, "PSC_D_ACC_I": 0.1})
+    o = calibrate([path], replay=False).overrides
+    assert (o["WPNAV_SPEED"], o["ANGLE_MAX"], o["PSC_POSXY_P"], o["PSC_VELXY_IMAX"]) == (7.5, 32.0, 1.2, 8.0)
+    assert o["PSC_ACCZ_P"] == pytest.approx(0.5) and o["PSC_ACCZ_I"] == pytest.approx(1.0)
+
+
 def test_a_held_out_log_is_replayed_not_fitted(logs):
     slow = logfiles.write_ulog(logs["folder"] / "slow.ulg",
                                logfiles.fly("px4", PX4_TRUE, speed=3.0), PX4_PARAMS)

@@ -44,24 +44,31 @@ from .log import FlightLog
 
 G = 9.80665
 
-# ArduPilot parameters the profile takes, with the factor to its SI unit.
-ARDUPILOT_UNITS = {
-    "PSC_POSXY_P": 1.0, "PSC_VELXY_P": 1.0, "PSC_VELXY_I": 1.0, "PSC_VELXY_D": 1.0,
-    "PSC_VELXY_IMAX": 0.01, "PSC_VELXY_FLTE": 1.0, "PSC_POSZ_P": 1.0, "PSC_VELZ_P": 1.0,
-    "PSC_ACCZ_P": 1.0, "PSC_ACCZ_I": 1.0, "PSC_ACCZ_FLTE": 1.0,
-    "WPNAV_SPEED": 0.01, "WPNAV_SPEED_UP": 0.01, "WPNAV_SPEED_DN": 0.01,
-    "WPNAV_ACCEL": 0.01, "WPNAV_ACCEL_Z": 0.01, "ANGLE_MAX": 0.01, "MOT_THST_HOVER": 1.0,
+# ArduPilot parameters the profile takes: the log's name -> (the profile's
+# key, the factor to its unit, the log's unit). Copter up to 4.6 spells them
+# PSC_POSXY_P, WPNAV_SPEED (cm/s), ANGLE_MAX (cdeg)...; 4.7 renamed them in
+# SI (PSC_NE_POS_P, WPNAV_SPD in m/s, ATC_ANGLE_MAX in degrees) and scaled
+# the vertical acceleration gains by 0.1 ("_D_ACC_P is _ACCZ_P * 0.1").
+ARDUPILOT_PARAMETERS: dict[str, tuple[str, float, str]] = {
+    **{k: (k, 1.0, "") for k in ("PSC_POSXY_P", "PSC_VELXY_P", "PSC_VELXY_I", "PSC_VELXY_D",
+                                 "PSC_VELXY_FLTE", "PSC_POSZ_P", "PSC_VELZ_P", "PSC_ACCZ_P",
+                                 "PSC_ACCZ_I", "PSC_ACCZ_FLTE", "MOT_THST_HOVER")},
+    "PSC_VELXY_IMAX": ("PSC_VELXY_IMAX", 0.01, "cm/s^2"),
+    "WPNAV_SPEED": ("WPNAV_SPEED", 0.01, "cm/s"), "WPNAV_SPEED_UP": ("WPNAV_SPEED_UP", 0.01, "cm/s"),
+    "WPNAV_SPEED_DN": ("WPNAV_SPEED_DN", 0.01, "cm/s"), "WPNAV_ACCEL": ("WPNAV_ACCEL", 0.01, "cm/s^2"),
+    "WPNAV_ACCEL_Z": ("WPNAV_ACCEL_Z", 0.01, "cm/s^2"), "ANGLE_MAX": ("ANGLE_MAX", 0.01, "cdeg"),
+    # Copter 4.7 and later
+    "PSC_NE_POS_P": ("PSC_POSXY_P", 1.0, ""), "PSC_NE_VEL_P": ("PSC_VELXY_P", 1.0, ""),
+    "PSC_NE_VEL_I": ("PSC_VELXY_I", 1.0, ""), "PSC_NE_VEL_D": ("PSC_VELXY_D", 1.0, ""),
+    "PSC_NE_VEL_IMAX": ("PSC_VELXY_IMAX", 1.0, "m/s^2"), "PSC_NE_VEL_FLTE": ("PSC_VELXY_FLTE", 1.0, ""),
+    "PSC_D_POS_P": ("PSC_POSZ_P", 1.0, ""), "PSC_D_VEL_P": ("PSC_VELZ_P", 1.0, ""),
+    "PSC_D_ACC_P": ("PSC_ACCZ_P", 10.0, "(4.7's scale, x 10)"),
+    "PSC_D_ACC_I": ("PSC_ACCZ_I", 10.0, "(4.7's scale, x 10)"),
+    "PSC_D_ACC_FLTE": ("PSC_ACCZ_FLTE", 1.0, ""),
+    "WPNAV_SPD": ("WPNAV_SPEED", 1.0, "m/s"), "WPNAV_SPD_UP": ("WPNAV_SPEED_UP", 1.0, "m/s"),
+    "WPNAV_SPD_DN": ("WPNAV_SPEED_DN", 1.0, "m/s"), "WPNAV_ACC": ("WPNAV_ACCEL", 1.0, "m/s^2"),
+    "WPNAV_ACC_Z": ("WPNAV_ACCEL_Z", 1.0, "m/s^2"), "ATC_ANGLE_MAX": ("ANGLE_MAX", 1.0, "deg"),
 }
-ARDUPILOT_UNIT_NAMES = {0.01: {"PSC_VELXY_IMAX": "cm/s^2", "WPNAV_SPEED": "cm/s",
-                               "WPNAV_SPEED_UP": "cm/s", "WPNAV_SPEED_DN": "cm/s",
-                               "WPNAV_ACCEL": "cm/s^2", "WPNAV_ACCEL_Z": "cm/s^2",
-                               "ANGLE_MAX": "cdeg"}}
-# Newer ArduPilot names of the same gains (AC_PosControl's NE/D spelling).
-ARDUPILOT_ALIASES = {"PSC_NE_POS_P": "PSC_POSXY_P", "PSC_NE_VEL_P": "PSC_VELXY_P",
-                     "PSC_NE_VEL_I": "PSC_VELXY_I", "PSC_NE_VEL_D": "PSC_VELXY_D",
-                     "PSC_NE_VEL_FLTE": "PSC_VELXY_FLTE", "PSC_D_POS_P": "PSC_POSZ_P",
-                     "PSC_D_VEL_P": "PSC_VELZ_P", "PSC_D_ACC_P": "PSC_ACCZ_P",
-                     "PSC_D_ACC_I": "PSC_ACCZ_I", "PSC_D_ACC_FLTE": "PSC_ACCZ_FLTE"}
 # PX4 SIH's body parameters -> the profile's body keys.
 SIH_BODY = {"SIH_MASS": "mass_kg", "SIH_IXX": "ixx", "SIH_IYY": "iyy", "SIH_IZZ": "izz",
             "SIH_T_TAU": "motor_time_constant_s", "SIH_KDW": "angular_drag"}
@@ -101,31 +108,26 @@ def parameters(logs: Sequence[FlightLog], autopilot: str) -> Fitted:
     for name, values in sorted(seen.items()):
         k, raw = values[-1]
         where = f"[{k + 1}]"
-        target = name
-        if autopilot == "ardupilot" and name in ARDUPILOT_ALIASES:
-            target = ARDUPILOT_ALIASES[name]
-            if target in seen:
-                continue
+        differ = " (the logs differ; the last one's)" if len({v for _, v in values}) > 1 else ""
         if autopilot == "px4" and name in SIH_BODY:
             out.values[SIH_BODY[name]] = raw
-            out.notes[SIH_BODY[name]] = f"{where} log parameter {name} (PX4 SIH's simulated body)"
+            out.notes[SIH_BODY[name]] = f"{where} log parameter {name} (PX4 SIH's simulated body){differ}"
             continue
-        if target in names and target != "rate_hz":
-            if autopilot == "ardupilot":
-                factor = ARDUPILOT_UNITS.get(target, 1.0)
-                value = raw * factor
-                unit = ARDUPILOT_UNIT_NAMES.get(factor, {}).get(target)
-                how = f"log parameter {name} = {raw:g} {unit}" if unit else f"log parameter {name}"
-            else:
-                value, how = raw, f"log parameter {name}"
-            if target in ("MPC_THR_HOVER", "MOT_THST_HOVER"):
-                out.details[target] = value  # the hover fit decides; see hover()
-                continue
-            out.values[target] = value
-            differ = len({v for _, v in values}) > 1
-            out.notes[target] = f"{where} {how}" + (" (the logs differ; the last one's)" if differ else "")
-        elif name.startswith(REPORTED_PREFIXES):
-            unused.append(name)
+        if autopilot == "ardupilot" and name in ARDUPILOT_PARAMETERS:
+            target, factor, unit = ARDUPILOT_PARAMETERS[name]
+            value = float(f"{raw * factor:.7g}")
+            how = f"log parameter {name} = {raw:g} {unit}".rstrip() if unit else f"log parameter {name}"
+        elif autopilot == "px4" and name in names and name != "rate_hz":
+            target, value, how = name, raw, f"log parameter {name}"
+        else:
+            if name.startswith(REPORTED_PREFIXES):
+                unused.append(name)
+            continue
+        if target in ("MPC_THR_HOVER", "MOT_THST_HOVER"):
+            out.details[target] = value  # the hover fit decides; see hover()
+            continue
+        out.values[target] = value
+        out.notes[target] = f"{where} {how}{differ}"
     out.details["unused"] = unused
     out.samples = len(out.values)
     out.summary = (f"{len(out.values)} recorded parameters the profile takes"

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .log import (RATE_HZ, FlightLog, LogError, euler_ned_to_rotation, hold, hold_trajectory,
+from .log import (RATE_HZ, FlightLog, LogError, euler_ned_to_rotation, fresh, hold, hold_trajectory,
                   interpolate, interpolate_rotation, ned, uniform_clock)
 
 GUIDED = 4  # ArduCopter mode number
@@ -131,6 +131,7 @@ def read_dataflash(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
         out.loop_position_sp = hold(time_s, tp, t)
         out.loop_velocity_sp = hold(time_s, tv, t)
         out.loop_acceleration_sp = hold(time_s, ta, t)
+        out.loop_fresh = fresh(time_s, t)
         out.sources["loop"] = "PSCN/PSCE/PSCD TV*, TA*"
 
     att = arrays["ATT"]

@@ -296,6 +296,8 @@ def loops(logs: Sequence[FlightLog], vehicle: Profile, autopilot: str) -> Fitted
         ok = (log.controlled & np.all(np.isfinite(e_p), axis=1) & np.all(np.isfinite(dv), axis=1)
               & (np.linalg.norm(log.loop_velocity_sp[:, :2], axis=1) < 0.95 * vmax)
               & (np.linalg.norm(e_p, axis=1) < 1.0))
+        if log.loop_fresh is not None:
+            ok &= log.loop_fresh
         px.append(e_p[ok].ravel())
         py.append(dv[ok].ravel())
         # velocity loop, over contiguous controlled stretches
@@ -313,6 +315,8 @@ def loops(logs: Sequence[FlightLog], vehicle: Profile, autopilot: str) -> Fitted
             integral = np.cumsum(e_v[sl] * dt[sl, None], axis=0)
             derivative = _derivative(log.t[sl], e_v[sl])
             fine = np.all(np.isfinite(derivative), axis=1)
+            if log.loop_fresh is not None:
+                fine &= log.loop_fresh[sl]
             n = int(fine.sum())
             for i in range(2):
                 offsets = np.zeros((n, 2))

@@ -61,6 +61,7 @@ class FlightLog:
     loop_position_sp: np.ndarray | None = None  # the position loop's input, ENU m
     loop_velocity_sp: np.ndarray | None = None  # the position loop's output, ENU m/s
     loop_acceleration_sp: np.ndarray | None = None  # the velocity loop's output, ENU m/s^2
+    loop_fresh: np.ndarray | None = None        # bool: a loop output was logged at this sample
     parameters: dict[str, float] = field(default_factory=dict)
     sources: dict[str, str] = field(default_factory=dict)
 
@@ -103,6 +104,13 @@ def hold(t_log: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
     out = values[np.clip(index, 0, None)].copy()
     out[index < 0] = np.nan
     return out
+
+
+def fresh(t_log: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Whether a new value was logged in (t[k-1], t[k]]: the samples a fit on
+    a slower topic should use (the others repeat it)."""
+    index = np.searchsorted(t_log, t, side="right") - 1
+    return (index >= 0) & (np.diff(index, prepend=-1) > 0)
 
 
 def hold_trajectory(t_log: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray | None,

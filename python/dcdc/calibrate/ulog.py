@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .log import (RATE_HZ, FlightLog, LogError, hold, hold_trajectory, interpolate,
+from .log import (RATE_HZ, FlightLog, LogError, fresh, hold, hold_trajectory, interpolate,
                   interpolate_rotation, ned, quaternion_ned_to_rotation, tilt_deg, uniform_clock)
 
 OFFBOARD = 14  # vehicle_status.nav_state
@@ -117,6 +117,7 @@ def read_ulog(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
         out.loop_position_sp = hold(sec(ls), ned(ls["x"], ls["y"], ls["z"]), t)
         out.loop_velocity_sp = hold(sec(ls), ned(ls["vx"], ls["vy"], ls["vz"]), t)
         out.loop_acceleration_sp = hold(sec(ls), ned(*_vector(ls, "acceleration").T), t)
+        out.loop_fresh = fresh(sec(ls), t)
         sources["loop"] = "vehicle_local_position_setpoint"
     if "vehicle_local_position_groundtruth" in datasets:
         gt = datasets["vehicle_local_position_groundtruth"]

@@ -158,10 +158,17 @@ def _derivative(t: np.ndarray, x: np.ndarray, half_window_s: float = 0.1) -> np.
     return out
 
 
-def _airborne(log: FlightLog) -> np.ndarray:
-    z = log.position[:, 2]
+def _height_ok(log: FlightLog, margin_m: float = 1.0) -> np.ndarray:
+    """At least `margin_m` above the flight's lowest point: on the truth
+    where the log has it (an estimate drifts on the ground: 0.4 m at
+    arming and 1 m after landing in a PX4 SIH log)."""
+    z = log.truth_position[:, 2] if log.truth_position is not None else log.position[:, 2]
     low = np.nanmin(z) if np.any(np.isfinite(z)) else 0.0
-    return log.controlled & np.isfinite(z) & (z > low + 1.0)
+    return np.isfinite(z) & (z > low + margin_m)
+
+
+def _airborne(log: FlightLog) -> np.ndarray:
+    return log.controlled & _height_ok(log)
 
 
 def _nnls(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -224,6 +231,9 @@ def drag(logs: Sequence[FlightLog], vehicle: Profile, min_speed_range: float = 2
     note = (f"{_label(logs)} drag fit: body specific force vs body velocity ({source}), "
             f"{', '.join(fitted_axes)}, {count} samples, RMS {max(rms):.3f} m/s^2, "
             f"mass {mass:g} kg; body z the profile's")
+    truth = {log.parameters[k] for log in logs for k in ("SIH_KDV",) if k in log.parameters}
+    if truth:  # PX4 SIH's own linear drag, N s/m: what the fit should find
+        note += f" (the simulator's SIH_KDV: {', '.join(f'{v:g}' for v in sorted(truth))})"
     out.values = {"drag_linear": [round(v, 4) for v in linear],
                   "drag_quadratic": [round(v, 5) for v in quadratic]}
     out.notes = {"drag_linear": note, "drag_quadratic": note}
@@ -242,9 +252,9 @@ def hover(logs: Sequence[FlightLog], vehicle: Profile, autopilot: str, min_sampl
             continue
         v, a, r, _ = _states(log)
         r = log.attitude if log.attitude is not None else r
-        z = log.position[:, 2]
-        low = np.nanmin(z) if np.any(np.isfinite(z)) else 0.0
-        ok = (np.isfinite(log.thrust_sp) & (z > low + 1.0)
+        flying = log.thrust_sp[log.controlled & np.isfinite(log.thrust_sp)]
+        floor = 0.5 * float(np.median(flying)) if flying.size else 0.0  # not idling on the ground
+        ok = (np.isfinite(log.thrust_sp) & (log.thrust_sp > floor) & _height_ok(log)
               & (np.linalg.norm(v, axis=1) < 0.3) & (np.linalg.norm(a, axis=1) < 0.3))
         if r is not None:
             ok &= np.nan_to_num(r[:, 2, 2], nan=0.0) > np.cos(np.radians(5.0))
@@ -265,6 +275,9 @@ def hover(logs: Sequence[FlightLog], vehicle: Profile, autopilot: str, min_sampl
     mass = vehicle.quad.mass_kg
     note = (f"{_label(logs)} hover fit: median thrust command {u_h:.3f} over {u.size} hovering samples "
             f"(IQR {np.percentile(u, 25):.3f}-{np.percentile(u, 75):.3f})")
+    truth = {4 * log.parameters["SIH_T_MAX"] for log in logs if "SIH_T_MAX" in log.parameters}
+    if truth:  # PX4 SIH's four rotors' thrust, N
+        note += f" (the simulator's 4 SIH_T_MAX: {', '.join(f'{v:g} N' for v in sorted(truth))})"
     out.values = {key: round(u_h, 4), "max_thrust_n": round(mass * vehicle.quad.gravity / u_h, 3)}
     out.notes = {key: note, "max_thrust_n": f"{_label(logs)} hover fit: m g / {u_h:.3f} with mass {mass:g} kg"}
     out.samples = int(u.size)

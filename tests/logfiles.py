@@ -159,14 +159,14 @@ def _fmt(type_id: int, name: str, fmt: str, columns: str) -> bytes:
 
 
 MESSAGES = {  # id, name, format, columns
-    "PSCN": (200, "QfffffffffN"[:10], "TimeUS,DPN,TPN,PN,DVN,TVN,VN,DAN,TAN,AN"),
+    "PSCN": (200, "Qfffffffff", "TimeUS,DPN,TPN,PN,DVN,TVN,VN,DAN,TAN,AN"),
     "PSCE": (201, "Qfffffffff", "TimeUS,DPE,TPE,PE,DVE,TVE,VE,DAE,TAE,AE"),
     "PSCD": (202, "Qfffffffff", "TimeUS,DPD,TPD,PD,DVD,TVD,VD,DAD,TAD,AD"),
     "MODE": (203, "QBBB", "TimeUS,Mode,ModeNum,Rsn"),
     "ATT": (204, "Qfffff", "TimeUS,DesRoll,Roll,DesPitch,Pitch,Yaw"),
     "CTUN": (205, "Qff", "TimeUS,ThO,ThH"),
     "PARM": (206, "QNf", "TimeUS,Name,Value"),
-    "SIM": (207, "Qfff", "TimeUS,Roll,Pitch,Yaw"),
+    "SIM": (207, "Qfffffff", "TimeUS,Roll,Pitch,Yaw,Q1,Q2,Q3,Q4"),
     "SIM2": (208, "Qffffff", "TimeUS,PN,PE,PD,VN,VE,VD"),
 }
 
@@ -202,7 +202,7 @@ def write_dataflash(path: Path, flight: dict, parameters: dict[str, float], mess
         if "ATT" in messages:
             emit("ATT", us, np.degrees(flight["tilt_sp"][i]), roll, 0.0, pitch, yaw)
         if "SIM" in messages:
-            emit("SIM", us, roll, pitch, yaw)
+            emit("SIM", us, roll, pitch, yaw, *_quaternion(r))
         if "SIM2" in messages:
             emit("SIM2", us, *(ENU_TO_NED @ flight["p"][i]), *(ENU_TO_NED @ flight["v"][i]))
         if "CTUN" in messages:

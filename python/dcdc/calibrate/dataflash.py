@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .log import (RATE_HZ, FlightLog, LogError, euler_ned_to_rotation, fresh, hold, hold_trajectory,
-                  interpolate, interpolate_rotation, ned, uniform_clock)
+                  interpolate, interpolate_rotation, ned, quaternion_ned_to_rotation, uniform_clock)
 
 GUIDED = 4  # ArduCopter mode number
 REQUIRED = ("PSCN", "PSCE", "PSCD", "MODE")
@@ -157,9 +157,16 @@ def read_dataflash(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
         out.sources["truth"] = "SIM2"
     sim = arrays["SIM"]
     if len(sim.get("TimeUS", [])) >= 2:
-        r = euler_ned_to_rotation(*(np.radians(sim[k].astype(float)) for k in ("Roll", "Pitch", "Yaw")))
+        if all(f"Q{k}" in sim for k in range(1, 5)):  # the quaternion: no multiplier to get wrong
+            q = np.stack([sim[f"Q{k}"].astype(float) for k in range(1, 5)], axis=-1)
+            r, how = quaternion_ned_to_rotation(q), "SIM Q1..Q4"
+        else:  # Roll, Pitch, Yaw: centidegrees in the file, degrees once FMTU's multiplier applies
+            angles = [sim[k].astype(float) for k in ("Roll", "Pitch", "Yaw")]
+            if max(np.nanmax(np.abs(a)) for a in angles) > 400.0:
+                angles = [a / 100.0 for a in angles]
+            r, how = euler_ned_to_rotation(*(np.radians(a) for a in angles)), "SIM Roll, Pitch, Yaw"
         out.truth_attitude = interpolate_rotation(sim["TimeUS"] / 1e6, r, t)
-        out.sources["truth_attitude"] = "SIM Roll, Pitch, Yaw"
+        out.sources["truth_attitude"] = how
     parm = arrays["PARM"]
     out.parameters = {str(n): float(f"{v:.7g}")  # float32 in the file
                       for n, v in zip(parm.get("Name", []), parm.get("Value", []))}

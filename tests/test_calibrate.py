@@ -186,9 +186,11 @@ def test_a_setpoint_logged_sparsely_is_carried_along_its_own_velocity(logs):
 
 def test_cli_writes_the_table_and_prints_the_replay(run_dcdc, logs, tmp_path):
     out = tmp_path / "vehicle.toml"
-    result = run_dcdc("calibrate", str(logs["ulg"]), "-o", str(out), "--json", check_rc=0)
+    result = run_dcdc("calibrate", "--check", str(logs["ulg"]), str(logs["ulg"]), "-o", str(out), "--json",
+                      check_rc=0)
     data = json.loads(result.stdout)
     assert data["autopilot"] == "px4" and data["replay"][0]["samples"] > 200
+    assert [r["use"] for r in data["replay"]] == ["fitted", "held out"]
     assert out.read_text().startswith("# dcdc calibrate") and "ratio p50/p95/max" in result.stderr
     bad = run_dcdc("calibrate", str(_damaged(logs, "nosetpoint.ulg")), "-o", str(tmp_path / "x.toml"),
                    check_rc=2)

@@ -32,8 +32,9 @@ def register(sub) -> None:
     add_output(p, "VEHICLE.toml", help="the [vehicle] table to write")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default=None,
                    help="the logs' autopilot (default: from each file's header)")
-    p.add_argument("--check", nargs="+", default=[], metavar="LOG",
-                   help="logs replayed on the fitted profile but not fitted (held out)")
+    p.add_argument("--check", action="append", default=[], metavar="LOG",
+                   help="a log replayed on the fitted profile but not fitted (held out); "
+                        "repeat for more")
     p.add_argument("--min-speed", type=float, default=1.0, metavar="M/S",
                    help="replay statistics over the samples whose setpoint moves faster than "
                         "this (default 1 m/s)")

@@ -168,6 +168,7 @@ MESSAGES = {  # id, name, format, columns
     "PARM": (206, "QNf", "TimeUS,Name,Value"),
     "SIM": (207, "Qfffffff", "TimeUS,Roll,Pitch,Yaw,Q1,Q2,Q3,Q4"),
     "SIM2": (208, "Qffffff", "TimeUS,PN,PE,PD,VN,VE,VD"),
+    "GUIP": (209, "QBfffBfffffff", "TimeUS,Type,pX,pY,pZ,Terrain,vX,vY,vZ,aX,aY,aZ,Yaw"),
 }
 
 
@@ -193,6 +194,8 @@ def write_dataflash(path: Path, flight: dict, parameters: dict[str, float], mess
             emit("MODE", us, 4 if mode else 5, 4 if mode else 5, 1)
         sp_p, sp_v, sp_a = (ENU_TO_NED @ flight[k][i] for k in ("sp_p", "sp_v", "sp_a"))
         p, v, a = ENU_TO_NED @ flight["p_hat"][i], ENU_TO_NED @ flight["v"][i], ENU_TO_NED @ acc[i]
+        if "GUIP" in messages and flight["controlled"][i] and i % 2 == 0:  # 25 Hz of targets
+            emit("GUIP", us, 3, *sp_p, 0, *sp_v, *sp_a, 0.0)
         for k, name in enumerate(("PSCN", "PSCE", "PSCD")):
             if name in messages:
                 emit(name, us, sp_p[k], sp_p[k], p[k], sp_v[k], sp_v[k], v[k], sp_a[k], sp_a[k], a[k])

@@ -70,6 +70,10 @@ def test_ardupilot_parameters_are_converted_to_si_and_the_drag_fitted(logs):
     assert o["MOT_THST_HOVER"] == pytest.approx(0.235, abs=0.01)
     assert "ATC_ANG_RLL_P" in result.fits["parameters"].details["unused"]
     assert "measured only" in result.fits["estimator"].summary
+    log = result.logs[0]
+    assert log.sources["setpoint"] == "GUIP (NED)"
+    moving = slice(560, 880)
+    assert np.abs(log.sp_position[moving] - logs["ap_flight"]["sp_p"][moving]).max() < 0.05
 
 
 def test_ardupilot_4_7_names_are_read_in_their_own_units(logs):

@@ -5,10 +5,11 @@ applies the multipliers the log's FMTU messages give, so positions are in
 metres):
 
 - required: ``PSCN``, ``PSCE``, ``PSCD`` (AC_PosControl per axis: the
-  position controller's desired input ``DP*`` / ``DV*`` / ``DA*`` where the
+  setpoint, unless ``GUIP`` has it, is the position controller's desired input ``DP*`` / ``DV*`` / ``DA*`` where the
   version logs them, else its target ``TP*`` / ``TV*`` / ``TA*``; the
   estimate ``P*`` / ``V*``; the inertial-nav acceleration ``A*``; and the
   loops' outputs, ``TV*`` and ``TA*``), ``MODE`` (``ModeNum``, 4 = GUIDED);
+- the setpoint as GUIDED received it: ``GUIP`` (pX..aZ), when logged;
 - for the fits: ``ATT`` (Roll, Pitch, Yaw and DesRoll, DesPitch, degrees),
   ``CTUN`` (``ThO``, the throttle out, 0..1, in ArduPilot's linearised
   thrust), ``PARM`` (every parameter);
@@ -31,7 +32,7 @@ from .log import (RATE_HZ, FlightLog, LogError, euler_ned_to_rotation, fresh, ho
 
 GUIDED = 4  # ArduCopter mode number
 REQUIRED = ("PSCN", "PSCE", "PSCD", "MODE")
-OPTIONAL = ("ATT", "CTUN", "PARM", "SIM", "SIM2")
+OPTIONAL = ("GUIP", "ATT", "CTUN", "PARM", "SIM", "SIM2")
 HEADER = b"\xa3\x95\x80"  # the first FMT message
 
 
@@ -45,6 +46,34 @@ def _collect(reader, types) -> dict[str, dict[str, list]]:
         table = out[name]
         for column in m.fmt.columns:
             table.setdefault(column, []).append(getattr(m, column))
+
+
+def _guided_target(guip: dict, time_s: np.ndarray, position: np.ndarray):
+    """GUIP's position / velocity / acceleration targets as ENU arrays on
+    their own clock, or None. Copter 4.7 and later log them NED in metres;
+    earlier ones NEU (z up; FMTU's multiplier makes the cm metres): the
+    frame is the one whose z agrees with the estimate's. Rows that carry a
+    location (latitude, longitude) instead of metres are left out."""
+    if len(guip.get("TimeUS", [])) < 10 or not all(k in guip for k in ("pX", "vX")):
+        return None
+    t = guip["TimeUS"] / 1e6
+    p = np.stack([guip[k].astype(float) for k in ("pX", "pY", "pZ")], axis=-1)
+    v = np.stack([guip[k].astype(float) for k in ("vX", "vY", "vZ")], axis=-1)
+    a = (np.stack([guip[k].astype(float) for k in ("aX", "aY", "aZ")], axis=-1)
+         if all(k in guip for k in ("aX", "aY", "aZ")) else None)
+    ok = np.all(np.abs(p) < 1e5, axis=1) & np.all(np.isfinite(p), axis=1)
+    if ok.sum() < 10:
+        return None
+    t, p, v = t[ok], p[ok], v[ok]
+    a = a[ok] if a is not None else None
+    up = np.interp(t, time_s, position[:, 2])  # the estimate's height (ENU z) at the targets
+    if np.median(np.abs(p[:, 2] - up)) < np.median(np.abs(-p[:, 2] - up)):
+        frame = "NEU"   # z up: east = y, north = x
+        conv = lambda x: np.stack([x[:, 1], x[:, 0], x[:, 2]], axis=-1)  # noqa: E731
+    else:
+        frame = "NED"
+        conv = lambda x: ned(x[:, 0], x[:, 1], x[:, 2])  # noqa: E731
+    return t, conv(p), conv(v), (conv(a) if a is not None else None), frame
 
 
 def read_dataflash(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
@@ -122,6 +151,11 @@ def read_dataflash(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
         controlled=mode_num == GUIDED,
         sources={"position": "PSCN/PSCE/PSCD P*", "velocity": "PSCN/PSCE/PSCD V*",
                  "setpoint": f"PSCN/PSCE/PSCD {prefix}", "controlled": "MODE.ModeNum == 4"})
+    guip = _guided_target(arrays["GUIP"], time_s, position)
+    if guip is not None:  # the target as GUIDED received it, every one the bridge sent
+        t_g, p_g, v_g, a_g, frame = guip
+        out.sp_position, out.sp_velocity, out.sp_acceleration = hold_trajectory(t_g, p_g, v_g, a_g, t)
+        out.sources["setpoint"] = f"GUIP ({frame})"
     acceleration = column("A")
     if acceleration is not None:
         out.acceleration = interpolate(time_s, acceleration, t)

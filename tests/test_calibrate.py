@@ -108,6 +108,17 @@ def test_the_table_written_loads_in_a_scenario_under_its_keys(px4, tmp_path):
     assert "[1] " in (tmp_path / "vehicle.toml").read_text() and "drag fit" in px4.to_toml()
 
 
+def test_every_number_written_names_its_log_and_fit(px4):
+    text = px4.to_toml()
+    body = text[text.index("[vehicle]"):].splitlines()[2:]   # after the header and the profile line
+    assert len(body) == len(px4.overrides) > 10
+    for line in body:
+        key, comment = line.split(" = ")[0], line.split("  # ")[1]
+        assert comment.startswith("[1] ") and ("fit" in comment or "log parameter" in comment), line
+        assert key in px4.overrides
+    assert "# Replay: " in text and "[1] circle.ulg" in text
+
+
 def test_a_bad_vehicle_file_is_named(tmp_path):
     text = load_scenario("paper").to_toml()
     (tmp_path / "s.toml").write_text(text + '\n[vehicle]\nfile = "nope.toml"\n')

@@ -110,7 +110,7 @@ def test_the_table_written_loads_in_a_scenario_under_its_keys(px4, tmp_path):
 
 def test_every_number_written_names_its_log_and_fit(px4):
     text = px4.to_toml()
-    body = text[text.index("[vehicle]"):].splitlines()[2:]   # after the header and the profile line
+    body = text[text.index("\n[vehicle]\n"):].splitlines()[3:]   # after the table header and the profile
     assert len(body) == len(px4.overrides) > 10
     for line in body:
         key, comment = line.split(" = ")[0], line.split("  # ")[1]

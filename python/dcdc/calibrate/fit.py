@@ -350,11 +350,15 @@ def loops(logs: Sequence[FlightLog], vehicle: Profile, autopilot: str) -> Fitted
         for name, value in zip(names[1:], c[:3]):
             found[name] = {"fitted": float(value), "samples": int(len(y) // 2)}
         found[names[1]]["rms"] = float(np.sqrt(np.mean((x @ c - y) ** 2)))
-    recorded = {}
-    for name in names:
-        for log in logs:
-            if name in log.parameters:
-                recorded[name] = log.parameters[name]
+    recorded = {}  # under the profile's names and units (ArduPilot 4.7's spellings mapped)
+    for log in logs:
+        for name, value in log.parameters.items():
+            if autopilot == "ardupilot" and name in ARDUPILOT_PARAMETERS:
+                target, factor, _ = ARDUPILOT_PARAMETERS[name]
+                if target in names:
+                    recorded[target] = float(f"{value * factor:.7g}")
+            elif name in names:
+                recorded[name] = value
     for name, entry in found.items():
         entry["recorded"] = recorded.get(name)
         entry["profile"] = float(getattr(vehicle.px4 if vehicle.px4 is not None else vehicle.ardupilot, name))

@@ -35,6 +35,7 @@ need_module scikit_build_core "scikit-build-core>=0.10"
 need_module pybind11 "pybind11>=2.12"
 need_module pymavlink "pymavlink>=2.4.40"
 need_module distributed "dask[distributed]>=2024.1"  # dcdc campaign
+need_module pyulog "pyulog>=1.0"  # dcdc calibrate (PX4 ULog)
 command -v cmake >/dev/null || py_missing+=("cmake>=3.18")
 command -v ninja >/dev/null || py_missing+=("ninja")
 if [ "${DCDC_SETUP_TESTS:-0}" = 1 ]; then

@@ -956,7 +956,11 @@ class Bridge:
             name = self.mission.phase_at(tau) if tau < self.t_landing else "transit-out"
             if name != self.phase:
                 self.phase = name
-                self.phase_times.setdefault(name, now)
+                # When the mission's clock passed the phase's start (at rate 1: this
+                # tick's time less how far past it the clock is), not this tick's
+                # time: the plan's tracking error is measured from it.
+                begins = max(a for p, a, _ in self.mission.phases if p == name and a <= tau + 1e-9)
+                self.phase_times.setdefault(name, now - max(0.0, tau - begins))
             if tau >= self.t_landing - 1e-9:
                 self.land_now = True
         breaches = [Breach("link", v.agent, float(self.last_heard[v.index]), now,

@@ -26,8 +26,50 @@ def _add_certify(sub) -> None:
     p.add_argument("--segment", type=float, default=None,
                    help="segment length of the continuous-time bound, s (default 0.05, times the "
                         "retiming factor of a retimed plan)")
+    p.add_argument("--failures", type=_failure_kinds, default="auto", metavar="KINDS",
+                   help="a mission file only: the failure certificates to add, comma-separated "
+                        "(px4-link-loss, ardupilot-link-loss, fall, push, operator-stop), all, or "
+                        "none; default auto: the profile's autopilot's link loss and the operator "
+                        "stop (docs/mission.md, \"Failures\")")
+    p.add_argument("--failure-latency", type=float, default=None, metavar="SECONDS",
+                   help="a mission file only: seconds from a failure to the team's stop (default "
+                        "0.6: the bridge's link timeout and one setpoint period)")
     add_json(p, "print the certificate as one JSON object")
     p.set_defaults(run=cmd_certify)
+
+
+def _failure_kinds(text: str) -> list[str] | str:
+    from ..mission.failures import KINDS
+
+    if text in ("auto", "all", "none"):
+        return text
+    kinds = [k.strip() for k in text.split(",") if k.strip()]
+    bad = [k for k in kinds if k not in KINDS]
+    if bad or not kinds:
+        raise argparse.ArgumentTypeError(f"unknown failure kind {', '.join(bad) or repr(text)}: "
+                                         f"expected {', '.join(KINDS)}, all, auto or none")
+    return kinds
+
+
+def failures_for(args: argparse.Namespace, mission, stop: dict) -> list[dict]:
+    """``dcdc certify MISSION.npz``'s failure certificates (args.failures,
+    args.failure_latency), one per kind."""
+    from ..mission.failures import KINDS, FailureModel, certify_failures
+
+    kinds = getattr(args, "failures", "auto")
+    if kinds == "none":
+        return []
+    if kinds == "all":
+        kinds = list(KINDS)
+    elif kinds == "auto":
+        ardupilot = mission.plan.scenario.profile().controller == "ardupilot"
+        kinds = ["ardupilot-link-loss" if ardupilot else "px4-link-loss", "operator-stop"]
+    latency = getattr(args, "failure_latency", None)
+    model = FailureModel() if latency is None else FailureModel(latency_s=latency)
+    from dataclasses import replace
+
+    return [certify_failures(mission, stop, replace(model, kind=k), args.delta, args.epsilon)
+            for k in kinds]
 
 
 def cmd_certify(args: argparse.Namespace) -> int:

@@ -105,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
 def certify_mission_main(args: argparse.Namespace) -> int:
     """``dcdc certify MISSION.npz``: the certificate of the whole mission,
     then the stop-and-land certificate (dcdc.mission.stop; under "stop" in
-    the JSON; it does not change the exit status, which is the mission's).
+    the JSON) and the failure certificates (dcdc.mission.failures, under
+    "failures"); neither changes the exit status, which is the mission's.
     Reads args.plan (the file), args.delta, args.epsilon, args.segment
     (both the plan's segments and the other phases'), args.json."""
     from ..mission import certify_mission, load_mission
@@ -115,11 +116,15 @@ def certify_mission_main(args: argparse.Namespace) -> int:
     cert = certify_mission(mission, args.delta, args.epsilon, segment_s=args.segment,
                            plan_segment_s=args.segment)
     stop = certify_stops(mission, args.delta, args.epsilon)
+    from ..mission.words import failure_lines
+    from .certify import failures_for
+
+    failures = failures_for(args, mission, stop)
     if args.json:
-        write_json(jsonable(dict(cert, stop=stop)))
+        write_json(jsonable(dict(cert, stop=stop, failures=failures)))
     else:
         print(f"{args.plan}: {'SAFE' if cert['safe'] else 'NOT CERTIFIED'}")
-        for line in certificate_lines(cert, mission) + stop_lines(stop):
+        for line in certificate_lines(cert, mission) + stop_lines(stop) + failure_lines(failures):
             print(line)
     return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
 

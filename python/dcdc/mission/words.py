@@ -119,3 +119,44 @@ def stop_lines(stop: dict[str, Any], limit: int = 8) -> list[str]:
              if p["pair"] else "")
         lines.append(f"  stop-and-land NOT CERTIFIED{where}: {p['reason']}")
     return lines
+
+
+def _spans(intervals, limit: int = 4) -> str:
+    text = ", ".join(f"[{a:.2f}, {b:.2f}]" for a, b in intervals[:limit])
+    return text + (f" and {len(intervals) - limit} more" if len(intervals) > limit else "")
+
+
+def failure_lines(results: list[dict[str, Any]], limit: int = 6) -> list[str]:
+    """The failure certificates (dcdc.mission.failures.certify_failures, one
+    per kind) in words: the verdict of each kind, and for each failed agent
+    that is not certified when it fails and whom it may come near (at most
+    `limit` agents named per kind)."""
+    if not results:
+        return []
+    first = results[0]
+    lines = [f"  failures: the team starts the certified stop {first['latency_s']:g} s after "
+             f"(T = {first['stop_duration_s']:.2f} s); every pair, the failed vehicle included, "
+             f"must stay > 2 epsilon = {first['required_m']:g} m apart (actual positions)"]
+    for r in results:
+        kind = r["kind"]
+        if r["certified"]:
+            bound = r["least_bound_m"]
+            near = (f"; least bound {bound:.3f} m" if bound is not None else
+                    f"; no pair within {r.get('broad_phase_threshold_m', 0.0):g} m")
+            lines.append(f"    {kind}: certified at every failure instant{near}"
+                         + (f" ({r['note']})" if r.get("note") else ""))
+            continue
+        a, b = r["least_pair"] or (None, None)
+        lines.append(f"    {kind}: NOT CERTIFIED: {len(r['unsafe'])} agent(s) can fail at an instant "
+                     f"that brings a pair within {r['required_m']:g} m (least bound "
+                     f"{r['least_bound_m']:.3f} m: agent {a} failing near t = {r['least_time_s']:.2f} s "
+                     f"in {r['least_phase']}, with agent {b}); failure time not covered "
+                     f"{r['unsafe_time_s']:.1f} agent-seconds")
+        for u in r["unsafe"][:limit]:
+            others = ", ".join(map(str, u["others"][:8])) + (" ..." if len(u["others"]) > 8 else "")
+            lines.append(f"      agent {u['failed']} failing at t in {_spans(u['intervals_s'])} s "
+                         f"({'/'.join(u['phases'])}): near {others} (least {u['least_bound_m']:.3f} m, "
+                         f"agent {u['closest']})")
+        if len(r["unsafe"]) > limit:
+            lines.append(f"      ... and {len(r['unsafe']) - limit} more agents (--json lists them all)")
+    return lines

@@ -99,6 +99,49 @@ def _timed(spec: str, flag: str, n: int, with_rotor: bool = False):
     return (vehicle - 1, rotor, t) if with_rotor else (vehicle - 1, t)
 
 
+def _push(spec: str, n: int):
+    """--push VEHICLE:DX,DY,DZ@SECONDS -> (index, (dx, dy, dz), t)."""
+    form = "VEHICLE:DX,DY,DZ@SECONDS (m, ENU; s)"
+    try:
+        who, _, rest = spec.partition(":")
+        offset, _, when = rest.partition("@")
+        d = tuple(float(x) for x in offset.split(","))
+        vehicle, t = int(who), float(when)
+    except ValueError:
+        raise UsageError(f"--push {spec!r}: expected {form}") from None
+    if len(d) != 3 or not all(math.isfinite(x) for x in d) or not math.isfinite(t) or t < 0:
+        raise UsageError(f"--push {spec!r}: expected {form}, three finite offsets and a time >= 0")
+    if not 1 <= vehicle <= n:
+        raise UsageError(f"--push {spec!r}: vehicle {vehicle} is not in 1..{n}")
+    return vehicle - 1, d, t
+
+
+def _burst(spec: str, n: int):
+    """--loss-burst VEHICLE@SECONDS:DURATION -> (index, t, duration)."""
+    try:
+        who, _, rest = spec.partition("@")
+        when, _, length = rest.partition(":")
+        vehicle, t, d = int(who), float(when), float(length)
+    except ValueError:
+        raise UsageError(f"--loss-burst {spec!r}: expected VEHICLE@SECONDS:DURATION") from None
+    if not 1 <= vehicle <= n:
+        raise UsageError(f"--loss-burst {spec!r}: vehicle {vehicle} is not in 1..{n}")
+    if not (math.isfinite(t) and t >= 0 and math.isfinite(d) and d > 0):
+        raise UsageError(f"--loss-burst {spec!r}: needs a time >= 0 and a duration > 0 (s)")
+    return vehicle - 1, t, d
+
+
+def _param(spec: str):
+    name, sep, value = spec.partition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        number = math.nan
+    if not sep or not name or not math.isfinite(number):
+        raise UsageError(f"--param {spec!r}: expected NAME=NUMBER (e.g. COM_OBL_RC_ACT=5)")
+    return name, number
+
+
 def _profile(value: str | None):
     """--profile: a profile name, or the [vehicle] table of a plan or scenario."""
     if value is None or value in ("paper", "px4", "ardupilot"):
@@ -167,9 +210,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="probability a datagram is held back 5-25 ms")
     p.add_argument("--seed", type=int, default=0, help="fault injection seed")
     p.add_argument("--silence", action="append", default=[], metavar="VEHICLE@SECONDS",
-                   help="vehicle (1..N) stops answering at that time (repeatable)")
+                   help="vehicle (1..N)'s link is cut both ways from that time on, its autopilot "
+                        "running on: PX4 takes its offboard-loss failsafe (COM_OF_LOSS_T, then "
+                        "COM_OBL_RC_ACT), ArduPilot GUIDED stops after GUID_TIMEOUT (repeatable)")
     p.add_argument("--fail-rotor", action="append", default=[], metavar="VEHICLE:ROTOR@SECONDS",
                    help="vehicle (1..N) loses rotor 1..4 at that time (repeatable)")
+    p.add_argument("--loss-burst", action="append", default=[], metavar="VEHICLE@SECONDS:DURATION",
+                   help="all of vehicle (1..N)'s traffic is dropped both ways for DURATION s from "
+                        "SECONDS, its autopilot running on (repeatable)")
+    p.add_argument("--push", action="append", default=[], metavar="VEHICLE:DX,DY,DZ@SECONDS",
+                   help="push vehicle (1..N) off its path by DX,DY,DZ m (ENU) at SECONDS: what its "
+                        "controller tracks is offset for --push-time s, then it comes back "
+                        "(repeatable)")
+    p.add_argument("--push-time", type=float, default=1.0, metavar="SECONDS",
+                   help="how long a --push lasts (default 1)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="set an autopilot parameter on every vehicle at start (PX4: COM_OF_LOSS_T, "
+                        "COM_OBL_RC_ACT, MPC_ACC_HOR, ...; ArduPilot: GUID_TIMEOUT, ...; repeatable)")
     key = p.add_mutually_exclusive_group()
     key.add_argument("--signing-key", metavar="FILE",
                      help="MAVLink 2 signing key: 32 bytes, 64 hex digits or a passphrase line")
@@ -208,6 +265,9 @@ def options_from_args(args) -> HarnessOptions:
         key = key_from_passphrase(args.signing_passphrase)
     silence = dict(_timed(s, "--silence", n) for s in args.silence)
     rotors = [_timed(s, "--fail-rotor", n, with_rotor=True) for s in args.fail_rotor]
+    bursts = [_burst(s, n) for s in args.loss_burst]
+    pushes = [_push(s, n) for s in args.push]
+    params = dict(_param(s) for s in args.param)
     ref = parse_reference(args.origin)
     options = HarnessOptions(
         vehicles=n, host=host, port=port, shared_port=args.shared_port, per_link=args.per_link,
@@ -215,7 +275,8 @@ def options_from_args(args) -> HarnessOptions:
         telemetry_hz=args.telemetry_rate, spawns=spawns, shared_origin=args.shared_origin,
         reference=(ref.lat_deg, ref.lon_deg, ref.alt_m), signing_key=key, loss=args.loss,
         delay_s=args.delay, jitter_s=args.jitter, reorder=args.reorder, seed=args.seed,
-        silence=silence, rotor_failures=rotors, lockstep=args.lockstep,
+        silence=silence, rotor_failures=rotors, loss_bursts=bursts, pushes=pushes,
+        push_s=args.push_time, params=params, lockstep=args.lockstep,
         speed=args.speed if args.speed is not None else (math.inf if args.lockstep else 1.0),
         vehicle_clock_rate=args.clock_rate, settle_s=args.settle,
         profile=_profile(args.profile), truth_log=args.log, truth_rate_hz=args.log_rate)
@@ -248,7 +309,9 @@ def split(options: HarnessOptions, processes: int) -> list[HarnessOptions]:
         parts.append(dataclasses.replace(
             options, vehicles=hi - lo, first_index=lo, spawns=spawns, seed=options.seed + lo,
             silence={i - lo: t for i, t in options.silence.items() if lo <= i < hi},
-            rotor_failures=[(i - lo, r, t) for i, r, t in options.rotor_failures if lo <= i < hi]))
+            rotor_failures=[(i - lo, r, t) for i, r, t in options.rotor_failures if lo <= i < hi],
+            loss_bursts=[(i - lo, t, d) for i, t, d in options.loss_bursts if lo <= i < hi],
+            pushes=[(i - lo, d, t) for i, d, t in options.pushes if lo <= i < hi]))
     return parts
 
 

@@ -37,7 +37,7 @@ from dcdc.mavlink.wire import (Decoder, Outbox, Packers, RawFrame, Signing, ligh
                                pack_blocks, payload_dtype, rows_of)
 
 from .clock import DETACH_S, RESEND_S, SimClock
-from .vehicle import (BEHAVIOURS, SETPOINT, SETPOINT_DTYPE, FleetState, Vehicle, check_setpoints,
+from .vehicle import (PARAM_INT32, BEHAVIOURS, SETPOINT, SETPOINT_DTYPE, FleetState, Vehicle, check_setpoints,
                       take_setpoints)
 
 #: PX4's start-up script: instance i's API link sends to PORT + i for i <= 9,
@@ -102,8 +102,18 @@ class HarnessOptions:
     jitter_s: float = 0.0             # uniform extra latency in [0, jitter_s]
     reorder: float = 0.0              # probability a datagram is held back 5-25 ms (overtaken)
     seed: int = 0                     # fault injection randomness
-    silence: dict = field(default_factory=dict)   # index -> time s: stops answering from then
+    # Faults. A silenced vehicle's link is cut both ways (nothing it sends
+    # leaves, nothing sent to it arrives) while its autopilot runs on (its
+    # failsafes: PX4's offboard loss, ArduPilot GUIDED's GUID_TIMEOUT).
+    silence: dict = field(default_factory=dict)   # index -> time s: silent from then on
+    loss_bursts: list = field(default_factory=list)  # (index, time s, duration s): silent meanwhile
     rotor_failures: list = field(default_factory=list)  # (index, rotor, time s)
+    # (index, (dx, dy, dz) m ENU, time s): for push_s what the vehicle's
+    # controller tracks is moved by the offset, then back (a gust that pushes
+    # it off its path; the vehicle bank has no external-force input).
+    pushes: list = field(default_factory=list)
+    push_s: float = 1.0
+    params: dict = field(default_factory=dict)    # autopilot parameter -> value, every vehicle
     layout: str | None = None         # rotor layout of the vehicle bank (None: the profile's)
     # The vehicles' body and autopilot (dcdc.profiles): a profile name, or a
     # dcdc.profiles.Profile (a scenario's [vehicle] table); None: the
@@ -156,6 +166,15 @@ class HarnessOptions:
             return "delay and jitter must be >= 0"
         if self.spawns is not None and np.shape(self.spawns) != (self.vehicles, 3):
             return f"spawns must be ({self.vehicles}, 3), got {np.shape(self.spawns)}"
+        for i, t, d in self.loss_bursts:
+            if not (0 <= i < self.vehicles and t >= 0 and d > 0):
+                return f"loss burst ({i + 1}, {t:g} s, {d:g} s): vehicle 1..{self.vehicles}, time >= 0, duration > 0"
+        for i, offset, t in self.pushes:
+            if not (0 <= i < self.vehicles and t >= 0 and np.all(np.isfinite(offset))
+                    and np.shape(offset) == (3,)):
+                return f"push of vehicle {i + 1}: needs 3 finite offsets (m) and a time >= 0"
+        if not 0 < self.push_s <= 60:
+            return f"push duration must be in (0, 60] s, got {self.push_s:g}"
         if self.signing_key is not None and len(self.signing_key) != 32:
             return "signing key must be 32 bytes"
         if self.first_index < 0 or (self.shared_port and self.first_index % self.per_link):
@@ -431,8 +450,22 @@ class Harness:
         self._queue: list = []  # delayed datagrams: (release, seq, kind, link, data, addr)
         self._queue_seq = 0
         self._last_logic = 0.0
-        self._silence = dict(o.silence)
+        # Link events (time, vehicle, silent or not), in time order.
+        self._link_events = sorted([(t, i, True) for i, t in o.silence.items()]
+                                   + [(t, i, True) for i, t, d in o.loss_bursts]
+                                   + [(t + d, i, False) for i, t, d in o.loss_bursts])
         self._rotor_failures = sorted(o.rotor_failures, key=lambda f: f[2])
+        self._pushes = [(i, np.asarray(d, dtype=float), t) for i, d, t in o.pushes]
+        for name, value in o.params.items():
+            for v in self.vehicles:
+                if name not in v.params:
+                    raise ValueError(f"parameter {name} is not one of the {o.autopilot} vehicles' "
+                                     f"({', '.join(v.params)})")
+                ptype, _, lo, hi = v.param_spec[name]
+                if not lo <= value <= hi:
+                    raise ValueError(f"parameter {name} = {value:g} is outside [{lo:g}, {hi:g}]")
+                v.params[name] = int(value) if ptype == PARAM_INT32 else float(value)
+                v._params_changed()
         self._started = True
         if o.autopilot == "px4":  # PX4 announces its home; ArduPilot waits to be asked
             for i in range(n):
@@ -705,6 +738,9 @@ class Harness:
         nows = np.broadcast_to(np.asarray(nows, dtype=float), idx.shape)
         pos, on_ground = self.state["position"][idx], self.state["on_ground"]
         p, vel, acc, y = self.fleet.tracked(idx, nows, pos, self.yaw[idx], dt)
+        for i, offset, t in self._pushes:
+            rows = np.flatnonzero((idx == i) & (nows >= t) & (nows < t + self.options.push_s))
+            p[rows] += offset
         f = self.fleet
         # A position + velocity target is a trajectory sample: its position
         # advances along the velocity (and acceleration) until the next one.
@@ -715,27 +751,28 @@ class Harness:
         # Yaw is locked on the ground, as PX4 does until take-off (the vehicle
         # bank also does not lift off while asked to yaw on the ground).
         self.sp_yaw[idx] = np.where(on_ground[idx], math.nan, y)
-        self.armed[idx], self.sp_traj[idx] = f.armed[idx], traj
-        self.sp_time[idx] = np.where(f.has_target[idx], f.target_s[idx], nows)
+        # A braking profile (PX4's Hold from motion) is a trajectory sample of now.
+        braking = f.armed[idx] & ~traj & ~np.isnan(f.brake_s[idx])
+        self.armed[idx], self.sp_traj[idx] = f.armed[idx], traj | braking
+        self.sp_time[idx] = np.where(f.has_target[idx] & ~braking, f.target_s[idx], nows)
 
     def _logic(self, now: float) -> None:
         dt = now - self._last_logic
         self._last_logic = now
         st = self.state
         yaws = self.yaw
-        updated = np.flatnonzero(~self.fleet.silent)
+        updated = np.arange(len(self.vehicles))  # silent ones too: only their link is cut
         # Most vehicles have nothing to decide (FleetState.quiet); the others in turn.
         busy = self.fleet.quiet(now, updated, st["position"][updated], st["on_ground"][updated])
         for i in updated[busy].tolist():
             self.vehicles[i].update(now, st["position"][i], st["velocity"][i], float(yaws[i]),
                                     bool(st["on_ground"][i]))
         self._refresh_many(updated, now, dt)
-        for i, t in list(self._silence.items()):
-            if now >= t:
-                self.vehicles[i].silent = True
-                del self._silence[i]
-                self.log(f"dcdc-sitl: vehicle {self.vehicles[i].sysid} (index {i}) stops answering "
-                         f"at {now:.1f} s")
+        while self._link_events and self._link_events[0][0] <= now:
+            _, i, silent = self._link_events.pop(0)
+            self.vehicles[i].silent = silent
+            self.log(f"dcdc-sitl: vehicle {self.vehicles[i].sysid} (index {i}) "
+                     f"{'link cut' if silent else 'link back'} at {now:.1f} s")
         while self._rotor_failures and self._rotor_failures[0][2] <= now:
             i, rotor, _ = self._rotor_failures.pop(0)
             self.bank.fail_rotor(i, rotor)
@@ -750,12 +787,17 @@ class Harness:
             return
         self.bank.set_armed(self.armed)
         position = self.sp_pos
+        velocity = self.sp_vel
         if self.sp_traj.any():
-            age = np.where(self.sp_traj, np.clip(now - self.sp_time, 0.0, MAX_EXTRAPOLATION_S),
+            # (keep_s: MAX_EXTRAPOLATION_S for PX4, GUID_TIMEOUT for ArduPilot.)
+            age = np.where(self.sp_traj, np.clip(now - self.sp_time, 0.0, self.fleet.keep_s),
                            0.0)[:, None]
             acc = np.nan_to_num(self.sp_acc)
             position = self.sp_pos + np.nan_to_num(self.sp_vel) * age + 0.5 * acc * age**2
-        self.bank.set_setpoints(position, self.sp_vel, self.sp_acc, self.sp_yaw)
+            # ArduPilot integrates its target's velocity along the acceleration too.
+            velocity = np.where((self.sp_traj & ~self._px4)[:, None] & ~np.isnan(self.sp_vel),
+                                self.sp_vel + acc * age, self.sp_vel)
+        self.bank.set_setpoints(position, velocity, self.sp_acc, self.sp_yaw)
         if self.truth is None:
             self.bank.step(due / o.rate_hz)
             self.steps_done += due
@@ -1077,6 +1119,22 @@ class Harness:
         self._sendto(link, self.packers[i].pack(self.vehicles[i].mav.timesync_encode(0, ts)),
                      link.peer)
         return True
+
+    def step_to(self, t: float) -> None:
+        """Advance simulated time to `t` (s) at once, without a ground
+        station's clock: scripted runs and tests drive the harness so, with
+        deliver() for what a ground station would send."""
+        if not self._started:
+            self.start()
+        now = max(self.clock.t, float(t))
+        self.clock.t = now
+        self._advance(now)
+
+    def deliver(self, i: int, data: bytes) -> None:
+        """A datagram as received on vehicle i's link now (through the same
+        decoding, checks and faults as one off the socket, loss aside)."""
+        link = self.links[self.vehicle_link[i]]
+        self._receive(link, data, link.peer)
 
     def run(self, duration_s: float | None = None) -> None:
         if not self._started:

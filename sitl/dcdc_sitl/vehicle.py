@@ -22,14 +22,22 @@ PARAM_REAL32, PARAM_INT32 = 9, 6
 # name -> (type, default, min, max). The harness's failsafe parameters.
 PX4_PARAMS = {
     "COM_OF_LOSS_T": (PARAM_REAL32, 1.0, 0.0, 60.0),    # s without setpoints before the failsafe
-    "COM_OBL_RC_ACT": (PARAM_INT32, 0, 0, 7),          # after the hold: 5 = keep holding, else land
-    "COM_FAIL_ACT_T": (PARAM_REAL32, 5.0, 0.0, 25.0),  # s of hold before that action
+    # The offboard-loss action, at once (PX4's mode fallback is not deferred:
+    # COM_FAIL_ACT_T does not apply): 5 Hold, 4 Land, 6 Terminate and 7 Disarm
+    # (motors off); 0-2 (Position, Altitude, Stabilized: without RC PX4 takes
+    # NAV_RCL_ACT, Return by default) and 3 (Return) are not modelled: Land.
+    "COM_OBL_RC_ACT": (PARAM_INT32, 0, 0, 7),
+    "COM_FAIL_ACT_T": (PARAM_REAL32, 5.0, 0.0, 25.0),  # s of Hold before a deferrable failsafe's action
+    "MPC_ACC_HOR": (PARAM_REAL32, 3.0, 2.0, 15.0),     # m/s^2: Hold's braking from motion
+    "MPC_JERK_AUTO": (PARAM_REAL32, 4.0, 1.0, 80.0),   # m/s^3: its jerk
     "COM_DISARM_LAND": (PARAM_REAL32, 2.0, -1.0, 20.0),  # s landed before auto-disarm (<0: never)
     "MIS_TAKEOFF_ALT": (PARAM_REAL32, 2.5, 0.0, 80.0),  # m above home for NAV_TAKEOFF without alt
     "MPC_LAND_SPEED": (PARAM_REAL32, 0.7, 0.2, 5.0),   # m/s descent in AUTO.LAND
 }
 APM_PARAMS = {
     "GUID_TIMEOUT": (PARAM_REAL32, 3.0, 0.1, 5.0),     # s a velocity/acceleration target lasts
+    # (ModeGuided: then the velocity and acceleration targets are zeroed and
+    # the vehicle stops at the target's position)
     "LAND_SPEED": (PARAM_INT32, 50, 30, 200),          # cm/s final descent
     "FS_GCS_ENABLE": (PARAM_INT32, 0, 0, 7),
     "PILOT_TKOFF_ALT": (PARAM_REAL32, 0.0, 0.0, 1000.0),
@@ -161,6 +169,16 @@ class FleetState:
         self.land_z = np.full(n, np.nan)             # the descending position setpoint's z
         self.landed_since = np.full(n, np.nan)
         self.loss_s = np.full(n, np.inf)             # COM_OF_LOSS_T (PX4; inf: no such failsafe)
+        self.keep_s = np.full(n, 0.5)                # s a position + velocity target is flown on
+        #                                              (PX4: MAX_EXTRAPOLATION_S; ArduPilot: GUID_TIMEOUT)
+        # Braking from motion (PX4 Hold and Land on offboard loss): since when
+        # (NaN: not braking), from where, the horizontal velocity then, and the
+        # profile's deceleration and jerk (MPC_ACC_HOR, MPC_JERK_AUTO).
+        self.brake_s = np.full(n, np.nan)
+        self.brake_p = np.zeros((n, 3))
+        self.brake_v = np.zeros((n, 3))
+        self.brake_a = np.full(n, 3.0)
+        self.brake_j = np.full(n, 4.0)
         self.land_speed = np.zeros(n)                # m/s: MPC_LAND_SPEED (PX4), LAND_SPEED (ArduPilot)
         # The target (Target's fields) and the setpoint stream.
         self.has_target = np.zeros(n, dtype=bool)
@@ -270,20 +288,42 @@ class FleetState:
         y[rest] = yaw[rest]
         if targeted.any():
             k = idx[targeted]
+            age = (nows[targeted] - self.target_s[k])[:, None]
             # A velocity-only target: the position setpoint moves along it.
             p[targeted] = np.where(self.use_p[k, None], self.target_p[k], self.target_raw[k]
-                                   + self.target_v[k] * (nows[targeted] - self.target_s[k])[:, None])
+                                   + self.target_v[k] * age)
             v[targeted], a[targeted] = self.target_v[k], self.target_a[k]
             y[targeted] = np.where(self.use_yaw[k], self.target_yaw[k], y[targeted])
+            # ArduPilot GUIDED: a target with a velocity is flown on (its position
+            # integrated along the velocity and acceleration) for GUID_TIMEOUT; then
+            # the velocity and acceleration are zeroed and it stops at the position.
+            late = (guided[targeted] & self.use_v[k] & (age[:, 0] > self.keep_s[k]))
+            if late.any():
+                rows = np.flatnonzero(targeted)[late]
+                kk, T = k[late], self.keep_s[k[late]][:, None]
+                base = np.where(self.use_p[kk, None], self.target_p[kk], self.target_raw[kk])
+                acc = np.where(self.use_a[kk, None], self.target_a[kk], 0.0)
+                p[rows] = base + self.target_v[kk] * T + 0.5 * acc * T * T
+                v[rows], a[rows] = 0.0, 0.0
         p[takeoff, 2] = self.takeoff_alt[idx[takeoff]]
+        braking = armed & ~follow & ~np.isnan(self.brake_s[idx])
+        if braking.any():
+            k = idx[braking]
+            bp, bv, ba = brake_profile(self.brake_v[k], self.brake_a[k], self.brake_j[k],
+                                       nows[braking] - self.brake_s[k])
+            p[braking, :2] = self.brake_p[k, :2] + bp[:, :2]
+            v[braking] = 0.0
+            a[braking] = 0.0
+            v[braking, :2], a[braking, :2] = bv[:, :2], ba[:, :2]
         if landing.any():
             k = idx[landing]
             speed, floor = self.land_speed[k], self.ground_z[k] - 0.5
             z = np.where(np.isnan(self.land_z[k]), pos[landing, 2], self.land_z[k]) - speed * dt
             self.land_z[k] = z = np.where(z > floor, z, floor)
             p[landing, 2] = z
-            v[landing] = 0.0
             v[landing, 2] = np.where(z > floor, -speed, 0.0)
+            plain = ~braking[landing]
+            v[np.flatnonzero(landing)[plain]] = np.where(np.arange(3) == 2, v[np.flatnonzero(landing)[plain]], 0.0)
         return p, v, a, y
 
     def quiet(self, now: float, idx: np.ndarray, pos: np.ndarray, on_ground: np.ndarray) -> np.ndarray:
@@ -315,6 +355,34 @@ def take_setpoints(vehicles: list, idx: np.ndarray, checked: dict, nows: np.ndar
         vehicles[idx[r]]._reject(REJECT_REASONS[reasons[r]])
     if len(idx):
         vehicles[idx[0]].fleet.take(idx, checked, nows, pos)
+
+
+def braking_distance(speed, accel, jerk):
+    """PX4's computeBrakingDistanceFromVelocity (navigator's braking stop
+    point): speed (v / (2 a) + a / j), m; an upper bound on brake_profile's."""
+    return speed * (speed / (2.0 * accel) + accel / jerk)
+
+
+def brake_profile(v0: np.ndarray, accel: np.ndarray, jerk: np.ndarray, t: np.ndarray):
+    """Braking from velocity v0 (M, 3) along it: the deceleration ramps up at
+    `jerk` to `accel` (M,), then holds until at rest. Returns the
+    displacement, velocity and acceleration (M, 3) at times t (M,) s since
+    the start. Its distance, s0^2 / (2 a) + s0 a / (2 j) - a^3 / (24 j^2),
+    is within braking_distance."""
+    s0 = np.linalg.norm(v0, axis=1)
+    u = np.divide(v0, s0[:, None], out=np.zeros_like(v0), where=s0[:, None] > 0)
+    t = np.maximum(t, 0.0)
+    t1 = np.minimum(accel / jerk, np.sqrt(2.0 * s0 / jerk))      # end of the ramp
+    x1 = s0 * t1 - jerk * t1**3 / 6.0
+    v1 = s0 - 0.5 * jerk * t1**2
+    a1 = jerk * t1
+    t2 = t1 + np.divide(v1, a1, out=np.zeros_like(v1), where=a1 > 0)  # at rest
+    ramp = t <= t1
+    tc = np.minimum(t, t2) - t1
+    x = np.where(ramp, s0 * t - jerk * t**3 / 6.0, x1 + v1 * tc - 0.5 * a1 * tc**2)
+    v = np.where(ramp, s0 - 0.5 * jerk * t**2, np.maximum(v1 - a1 * tc, 0.0))
+    a = np.where(ramp, jerk * t, np.where(t < t2, a1, 0.0))
+    return u * x[:, None], u * v[:, None], -u * a[:, None]
 
 
 def _last_of_each(values: np.ndarray):
@@ -386,6 +454,7 @@ class Vehicle:
         self.landed_since = None
         self.airborne = False      # ArduPilot: took off (position targets used only then)
         self.silent = False
+        self.offboard_lost = False  # PX4: in the offboard-loss failsafe (clears when the stream is back)
         self._counts = {"rejected": 0, "commands": 0, "unsupported": 0}
         self.rejected_reasons: dict[str, int] = {}
         self.statustexts: list[str] = []
@@ -411,6 +480,9 @@ class Vehicle:
     def failsafe(self, value) -> None:
         self.fleet.failsafe[self.row] = FAILSAFES.index(None if value is None else value[0])
         self.fleet.failsafe_s[self.row] = 0.0 if value is None else value[1]
+        if value is None:  # a mode change ends a failsafe's braking
+            self.fleet.brake_s[self.row] = np.nan
+            self.offboard_lost = False
 
     @property
     def target(self) -> Target | None:
@@ -428,6 +500,8 @@ class Vehicle:
         """Parameters the harness reads for every vehicle at once, into the fleet's row."""
         if self.px4:
             self.fleet.loss_s[self.row] = float(self.params["COM_OF_LOSS_T"])
+        else:
+            self.fleet.keep_s[self.row] = float(self.params["GUID_TIMEOUT"])
         self.fleet.land_speed[self.row] = (float(self.params["MPC_LAND_SPEED"]) if self.px4
                                            else self.params["LAND_SPEED"] / 100.0)
 
@@ -494,15 +568,15 @@ class Vehicle:
         if self.behaviour == "offboard" and self.failsafe is None:
             last = self.fleet.setpoint_last[self.row]
             if now - last > float(self.params["COM_OF_LOSS_T"]):
-                self.failsafe = ("hold", now)
-                self._set_mode("hold", self._hold_mode(), pos, yaw)
-                self.status(2, "Failsafe: offboard signal lost, holding")
-        if self.failsafe is not None and self.failsafe[0] == "hold" and self.behaviour == "hold":
-            if (int(self.params["COM_OBL_RC_ACT"]) != 5
-                    and now - self.failsafe[1] > float(self.params["COM_FAIL_ACT_T"])):
-                self.failsafe = ("land", now)
-                self._start_land(pos)
-                self.status(2, "Failsafe: no offboard signal, landing")
+                self._offboard_lost(now, pos, vel, yaw)
+        elif self.offboard_lost and self.failsafe is not None and self.stream_ok(now):
+            # The mode fallback clears with its condition: the stream is back,
+            # the vehicle is in offboard again (failsafe.cpp, WhenConditionClears).
+            self.failsafe = None
+            self.offboard_lost = False
+            self.fleet.brake_s[self.row] = np.nan
+            self._set_mode("offboard", ap.px4_custom_mode(ap.PX4_OFFBOARD, 0), pos)
+            self.status(6, "Offboard signal regained")
         if self.behaviour == "takeoff" or (self.behaviour == "guided" and self.takeoff_alt_enu is not None):
             if pos[2] >= self.takeoff_alt_enu - 0.3:
                 if self.behaviour == "takeoff":
@@ -526,6 +600,34 @@ class Vehicle:
         else:
             self.landed_since = None
         return self.armed
+
+    def _offboard_lost(self, now: float, pos, vel, yaw: float) -> None:
+        """PX4's offboard loss: COM_OBL_RC_ACT at once. Hold and Land brake
+        from the vehicle's horizontal velocity to navigator's braking stop
+        point (the deceleration MPC_ACC_HOR reached at MPC_JERK_AUTO); Land
+        descends meanwhile; Terminate and Disarm stop the motors."""
+        action = int(self.params["COM_OBL_RC_ACT"])
+        self.offboard_lost = True
+        if action in (6, 7):
+            self.failsafe = ("land", now)
+            self._set_mode("hold", self._hold_mode(), pos, yaw)
+            self.armed = False
+            self.status(2, "Failsafe: offboard signal lost, motors off")
+            return
+        f, r = self.fleet, self.row
+        f.brake_s[r] = now
+        f.brake_p[r] = np.array(pos, dtype=float)
+        f.brake_v[r] = (float(vel[0]), float(vel[1]), 0.0)
+        f.brake_a[r] = float(self.params["MPC_ACC_HOR"])
+        f.brake_j[r] = float(self.params["MPC_JERK_AUTO"])
+        if action == 5:
+            self.failsafe = ("hold", now)
+            self._set_mode("hold", self._hold_mode(), pos, yaw)
+            self.status(2, "Failsafe: offboard signal lost, holding")
+        else:
+            self.failsafe = ("land", now)
+            self._start_land(pos)
+            self.status(2, "Failsafe: offboard signal lost, landing")
 
     def landed_state(self, on_ground: bool) -> int:
         if self.behaviour == "land" and self.armed and not on_ground:

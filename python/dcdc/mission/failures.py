@@ -137,12 +137,14 @@ _DEFAULTS = {
                       "brake_accel_ms2": 3.0,          # MPC_ACC_HOR
                       "brake_jerk_ms3": 4.0,           # MPC_JERK_AUTO
                       "vertical_brake_accel_ms2": 3.0,  # MPC_ACC_DOWN_MAX (MPC_ACC_UP_MAX is 4)
-                      "descent_speed_ms": 1.5},        # MPC_Z_V_AUTO_DN (Land descends no faster)
+                      "descent_speed_ms": 1.5,         # MPC_Z_V_AUTO_DN (Land descends no faster)
+                      "max_decel_ms2": 5.0},
     "ardupilot-link-loss": {"keep_s": 3.0,             # GUID_TIMEOUT
                             "brake_accel_ms2": 2.5,    # WPNAV_ACCEL
                             "brake_jerk_ms3": 5.0,     # PSC_JERK_XY
                             "vertical_brake_accel_ms2": 1.0,  # WPNAV_ACCEL_Z
-                            "descent_speed_ms": 1.5},  # WPNAV_SPEED_DN
+                            "descent_speed_ms": 1.5,   # WPNAV_SPEED_DN
+                            "max_decel_ms2": 10.0},
 }
 
 
@@ -160,6 +162,9 @@ class FailureModel:
     keep_s: float | None = None          # s the last setpoint is kept: COM_OF_LOSS_T 1 / GUID_TIMEOUT 3
     brake_accel_ms2: float | None = None  # m/s^2, horizontal braking: MPC_ACC_HOR 3 / WPNAV_ACCEL 2.5
     brake_jerk_ms3: float | None = None  # m/s^3: MPC_JERK_AUTO 4 / PSC_JERK_XY 5
+    max_decel_ms2: float | None = None   # m/s^2, the hardest it slows down: 5 (PX4's braking at
+                                         # MPC_ACC_HOR 3, tracked) / 10 (ArduPilot's stop, at its
+                                         # tilt limit and drag)
     vertical_brake_accel_ms2: float | None = None  # m/s^2: MPC_ACC_DOWN_MAX 3 / WPNAV_ACCEL_Z 1
     descent_speed_ms: float | None = None  # m/s, the failsafe Land's descent: 1.5
     speed_margin_ms: float = 0.2         # m/s, per axis: the true velocity's error at t_f ...
@@ -191,7 +196,7 @@ class FailureModel:
             value = r[key]
             if value is not None and not (math.isfinite(value) and value >= 0):
                 return f"failure model: {key} must be a finite number >= 0, got {value!r}"
-        for key in ("brake_accel_ms2", "brake_jerk_ms3", "vertical_brake_accel_ms2",
+        for key in ("brake_accel_ms2", "brake_jerk_ms3", "vertical_brake_accel_ms2", "max_decel_ms2",
                     "descent_speed_ms", "segment_s", "window_s"):
             value = r[key]
             if value is not None and not (math.isfinite(value) and value > 0):
@@ -210,42 +215,70 @@ def _outward(vlo: np.ndarray, vhi: np.ndarray, r: dict[str, Any]) -> tuple[np.nd
     return np.maximum(vhi, 0.0) * (1.0 + rel) + c, np.maximum(-vlo, 0.0) * (1.0 + rel) + c
 
 
-def link_loss_reach(vlo: np.ndarray, vhi: np.ndarray, A: np.ndarray, tau: float,
-                    r: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """The failed vehicle's displacement from its box at the failure, per
-    axis: (down, up) >= 0 so that it stays in [-down, up] at reaction time
-    tau (s, may be inf), from its desired velocity range [vlo, vhi] and
-    acceleration bound A (..., 3) on the failure's segment.
+def _advance(s0: np.ndarray, decel: float, t: float) -> np.ndarray:
+    """The least distance (>= 0) covered in t s from a speed of at least s0
+    (clipped at 0) slowing down at no more than `decel`."""
+    s0 = np.maximum(s0, 0.0)
+    stop = s0 / decel
+    tt = np.minimum(t, stop)
+    return s0 * tt - 0.5 * decel * tt * tt
 
-    Keeping the last setpoint for K = keep_s: PX4 tracks a fixed position
-    with the velocity feed-forward, at no more than the outward speed
-    bound (plus A tau from the acceleration feed-forward); ArduPilot tracks
-    the target it integrates along v + a tau, within delta (already in the
-    box). Then braking from the speed at K along the horizontal velocity,
-    distance u (S / (2 a) + a / j) per axis, plus the braking margin."""
-    K = r["keep_s"]
+
+def link_loss_reach(vlo: np.ndarray, vhi: np.ndarray, A: np.ndarray, tau: float,
+                    r: dict[str, Any], tau0: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The failed vehicle's displacement from its box at the failure, per
+    axis: (low, high), signed (low <= high), so that it stays in [low, high]
+    at every reaction time in [tau0, tau] (s; tau may be inf, tau0 defaults
+    to tau), from its desired velocity range
+    [vlo, vhi] and acceleration bound A (..., 3) on the failure's segment.
+
+    Outward: keeping the last setpoint for K = keep_s, PX4 tracks a fixed
+    position with the velocity feed-forward at no more than the outward
+    speed bound (plus A tau from the acceleration feed-forward); ArduPilot
+    tracks the target it integrates along v + a tau, within delta (already
+    in the box). Then braking from the speed at K along the horizontal
+    velocity, distance u (S / (2 a) + a / j) per axis, plus the braking
+    margin. Inward: the vehicle does not slow down harder than
+    max_decel_ms2, so it covers at least the distance of that braking from
+    the inward speed bound (vlo (1 - rel) - margin along +q); ArduPilot's
+    stays ahead of its target's least position at K (it overshoots, then
+    comes back to the target)."""
+    K, c, rel = r["keep_s"], r["speed_margin_ms"], r["speed_margin_rel"]
     t = min(tau, K)
+    decel = r["max_decel_ms2"]
+    ou, od = _outward(vlo, vhi, r)
     if r["kind"] == "ardupilot-link-loss":
-        up = np.maximum(vhi * t + 0.5 * A * t * t, 0.0)
-        down = np.maximum(-vlo * t + 0.5 * A * t * t, 0.0)
+        high = vhi * t + 0.5 * A * t * t
+        low = vlo * t - 0.5 * A * t * t
         su, sd = _outward(vlo - A * K, vhi + A * K, r)
     else:
-        ou, od = _outward(vlo, vhi, r)
-        up, down = ou * t + 0.5 * A * t * t, od * t + 0.5 * A * t * t
+        high, low = ou * t + 0.5 * A * t * t, -(od * t + 0.5 * A * t * t)
         su, sd = ou + A * K, od + A * K
+    # (The outward bounds grow with tau, the inward ones too: the window's
+    # box takes the outward at its end and the inward at its start.)
+    t0 = tau if tau0 is None else tau0
+    ahead = _advance(vlo * (1.0 - rel) - c, decel, t0)      # along +q at least
+    behind = _advance(-vhi * (1.0 - rel) - c, decel, t0)    # along -q at least
+    def clamp(lo_, hi_):
+        return (np.where(ahead > 0, np.maximum(lo_, ahead), lo_),
+                np.where(behind > 0, np.minimum(hi_, -behind), hi_))
+
     if tau <= K:
-        return down, up
+        return clamp(low, high)
     speed = np.maximum(su, sd)
     horizontal = np.hypot(speed[..., 0], speed[..., 1])
     a = np.array([r["brake_accel_ms2"]] * 2 + [r["vertical_brake_accel_ms2"]])
     S = np.stack([horizontal, horizontal, speed[..., 2]], axis=-1)
     factor = S / (2.0 * a) + a / r["brake_jerk_ms3"]
     out = []
-    for x, s_ in ((down, sd), (up, su)):
+    for x, s_ in ((-low, sd), (high, su)):
         brake = s_ * factor
         moved = np.minimum(s_ * (tau - K), brake) if math.isfinite(tau) else brake
         out.append(x + moved + r["brake_margin_m"] + r["brake_margin_rel"] * brake)
-    return out[0], out[1]
+    low2, high2 = -out[0], out[1]
+    if r["kind"] == "ardupilot-link-loss":
+        low2 = np.maximum(low2, low - r["brake_margin_m"])
+    return clamp(low2, high2)
 
 
 def settle_s(vlo: np.ndarray, vhi: np.ndarray, A: np.ndarray, r: dict[str, Any]) -> float:
@@ -447,7 +480,7 @@ def certify_failures(mission: Mission, stop: dict[str, Any] | None = None,
             s1 = grid.segment_of(_clock(grid.edges[ks + 1], taus[w + 1], r["latency_s"], T))
             lo, hi = grid.sweep(s0, s1)
             I_lo, I_hi = lo - delta, hi + delta
-            F_lo, F_hi = _envelope(grid, ks, taus[w + 1], r, delta, (lo, hi))
+            F_lo, F_hi = _envelope(grid, ks, taus[w + 1], r, delta, (lo, hi), taus[w])
             if best is not None:
                 view = best[c0:c1]
                 np.minimum(view, _gaps(I_lo, I_hi, F_lo, F_hi), out=view)
@@ -468,7 +501,7 @@ def certify_failures(mission: Mission, stop: dict[str, Any] | None = None,
 
 
 def _envelope(grid: _Grid, ks: np.ndarray, tau: float, r: dict[str, Any], delta: float,
-              own: tuple[np.ndarray, np.ndarray]):
+              own: tuple[np.ndarray, np.ndarray], tau0: float = 0.0):
     """The failed agents' boxes (K, N, 3) for failures on segments `ks`, at
     reaction time `tau` (the reach is non-decreasing: the window's end);
     own: every agent's sweep box on the window (for "push")."""
@@ -484,8 +517,8 @@ def _envelope(grid: _Grid, ks: np.ndarray, tau: float, r: dict[str, Any], delta:
         fhi[..., 2] = hi[..., 2] + np.minimum(up[..., 2] * t, rise)
         flo[..., 2] = lo[..., 2] - (dn[..., 2] * t + 0.5 * GRAVITY * t * t)
     else:
-        down, up = link_loss_reach(grid.vlo[ks], grid.vhi[ks], grid.A[ks], tau, r)
-        flo, fhi = lo - down, hi + up
+        low, high = link_loss_reach(grid.vlo[ks], grid.vhi[ks], grid.A[ks], tau, r, tau0)
+        flo, fhi = lo + low, hi + high
         if kind == "px4-link-loss" and r["action"] == "land" and tau > r["keep_s"]:
             descent = r["descent_speed_ms"] * (tau - r["keep_s"]) if math.isfinite(tau) else math.inf
             flo[..., 2] = flo[..., 2] - descent

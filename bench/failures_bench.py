@@ -45,6 +45,7 @@ def main() -> None:
     ap.add_argument("--kind", default="px4-link-loss")
     ap.add_argument("--factors", default="1,1.5,2,2.5,3,4")
     ap.add_argument("--spacings", default="3,4,6,8")
+    ap.add_argument("--cases", default="", help="more K:SPACING pairs, comma-separated")
     ap.add_argument("--large", action="store_true", help="also examples/grid1000.toml, grid:2.5")
     args = ap.parse_args()
     plan = dcdc.fit_plan(dcdc.load_scenario("paper"))
@@ -52,7 +53,8 @@ def main() -> None:
           "phase | not covered agent-s | unsafe phases | reach m (x, y, z) | T s | seconds |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     cases = [(float(k), 3.0) for k in args.factors.split(",")] + \
-        [(1.0, float(s)) for s in args.spacings.split(",") if float(s) != 3.0]
+        [(1.0, float(s)) for s in args.spacings.split(",") if float(s) != 3.0] + \
+        [tuple(map(float, c.split(":"))) for c in args.cases.split(",") if c]
     for factor, spacing in cases:
         r = row(plan, factor, spacing, args.kind)
         least = "-" if r["least"] is None else f"{r['least']:.3f}"

@@ -37,7 +37,7 @@ from dcdc.mavlink.wire import (Decoder, Outbox, Packers, RawFrame, Signing, ligh
                                pack_blocks, payload_dtype, rows_of)
 
 from .clock import DETACH_S, RESEND_S, SimClock
-from .vehicle import (PARAM_INT32, BEHAVIOURS, SETPOINT, SETPOINT_DTYPE, FleetState, Vehicle, check_setpoints,
+from .vehicle import (APM_PARAMS, PARAM_INT32, PX4_PARAMS, BEHAVIOURS, SETPOINT, SETPOINT_DTYPE, FleetState, Vehicle, check_setpoints,
                       take_setpoints)
 
 #: PX4's start-up script: instance i's API link sends to PORT + i for i <= 9,
@@ -359,6 +359,14 @@ class Harness:
     def start(self) -> None:
         o = self.options
         n = o.vehicles
+        table = PX4_PARAMS if o.autopilot == "px4" else APM_PARAMS
+        for name, value in o.params.items():  # before any socket is opened
+            if name not in table:
+                raise ValueError(f"parameter {name} is not one of the {o.autopilot} vehicles' "
+                                 f"({', '.join(table)})")
+            _, _, lo, hi = table[name]
+            if not lo <= value <= hi:
+                raise ValueError(f"parameter {name} = {value:g} is outside [{lo:g}, {hi:g}]")
         self.geo = GeoReference(*o.reference)
         spawns = np.asarray(o.spawns, dtype=float) if o.spawns is not None else grid_spawns(
             n, o.spacing_m, o.ground_z)
@@ -458,12 +466,7 @@ class Harness:
         self._pushes = [(i, np.asarray(d, dtype=float), t) for i, d, t in o.pushes]
         for name, value in o.params.items():
             for v in self.vehicles:
-                if name not in v.params:
-                    raise ValueError(f"parameter {name} is not one of the {o.autopilot} vehicles' "
-                                     f"({', '.join(v.params)})")
-                ptype, _, lo, hi = v.param_spec[name]
-                if not lo <= value <= hi:
-                    raise ValueError(f"parameter {name} = {value:g} is outside [{lo:g}, {hi:g}]")
+                ptype = v.param_spec[name][0]
                 v.params[name] = int(value) if ptype == PARAM_INT32 else float(value)
                 v._params_changed()
         self._started = True

@@ -138,13 +138,13 @@ _DEFAULTS = {
                       "brake_jerk_ms3": 4.0,           # MPC_JERK_AUTO
                       "vertical_brake_accel_ms2": 3.0,  # MPC_ACC_DOWN_MAX (MPC_ACC_UP_MAX is 4)
                       "descent_speed_ms": 1.5,         # MPC_Z_V_AUTO_DN (Land descends no faster)
-                      "max_decel_ms2": 5.0},
+                      "max_decel_ms2": 20.0},          # g tan(MPC_TILTMAX_AIR 45 deg) and drag
     "ardupilot-link-loss": {"keep_s": 3.0,             # GUID_TIMEOUT
                             "brake_accel_ms2": 2.5,    # WPNAV_ACCEL
                             "brake_jerk_ms3": 5.0,     # PSC_JERK_XY
                             "vertical_brake_accel_ms2": 1.0,  # WPNAV_ACCEL_Z
                             "descent_speed_ms": 1.5,   # WPNAV_SPEED_DN
-                            "max_decel_ms2": 10.0},
+                            "max_decel_ms2": 15.0},    # g tan(ANGLE_MAX 30 deg) and drag
 }
 
 
@@ -162,9 +162,9 @@ class FailureModel:
     keep_s: float | None = None          # s the last setpoint is kept: COM_OF_LOSS_T 1 / GUID_TIMEOUT 3
     brake_accel_ms2: float | None = None  # m/s^2, horizontal braking: MPC_ACC_HOR 3 / WPNAV_ACCEL 2.5
     brake_jerk_ms3: float | None = None  # m/s^3: MPC_JERK_AUTO 4 / PSC_JERK_XY 5
-    max_decel_ms2: float | None = None   # m/s^2, the hardest it slows down: 5 (PX4's braking at
-                                         # MPC_ACC_HOR 3, tracked) / 10 (ArduPilot's stop, at its
-                                         # tilt limit and drag)
+    max_decel_ms2: float | None = None   # m/s^2, the hardest it can slow down: 20 (PX4's position
+                                         # loop pulls back to the held setpoint at the tilt limit,
+                                         # 45 deg, plus drag) / 15 (ArduPilot: 30 deg and drag)
     vertical_brake_accel_ms2: float | None = None  # m/s^2: MPC_ACC_DOWN_MAX 3 / WPNAV_ACCEL_Z 1
     descent_speed_ms: float | None = None  # m/s, the failsafe Land's descent: 1.5
     speed_margin_ms: float = 0.2         # m/s, per axis: the true velocity's error at t_f ...

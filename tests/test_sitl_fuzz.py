@@ -194,6 +194,13 @@ def _one_setpoint(v, now, pos, yaw, dt):
         if t is None:
             return v.hold_point, nan3, nan3, v.hold_yaw
         p = t.position if t.position is not None else t.raw + t.velocity * (now - t.received_s)
+        T = float(v.params["GUID_TIMEOUT"]) if not v.px4 else math.inf
+        if b == "guided" and t.velocity is not None and now - t.received_s > T:
+            # GUID_TIMEOUT: flown on to where the target has got, then held there.
+            base = t.position if t.position is not None else t.raw
+            acc = t.acceleration if t.acceleration is not None else np.zeros(3)
+            return (base + t.velocity * T + 0.5 * acc * T * T, np.zeros(3), np.zeros(3),
+                    t.yaw if t.yaw is not None else v.hold_yaw)
         return (p, t.velocity if t.velocity is not None else nan3,
                 t.acceleration if t.acceleration is not None else nan3,
                 t.yaw if t.yaw is not None else v.hold_yaw)

@@ -214,13 +214,14 @@ def test_every_setpoint_of_a_datagram_counts_around_other_messages(sitl):
     np.testing.assert_allclose(vehicle.target.position - vehicle.origin_enu, [2.0, 7.0, 3.0])
 
 
-def test_offboard_loss_hold_then_land(sitl):
-    running, port = sitl(vehicles=1)
+@pytest.mark.parametrize("action, mode", [(5, LOITER), (0, LAND)])
+def test_offboard_loss_hold_or_land(sitl, action, mode):
+    """COM_OF_LOSS_T without setpoints, then COM_OBL_RC_ACT at once (PX4's
+    mode fallback is not deferred: no COM_FAIL_ACT_T): 5 holds, the default
+    (Position mode, which a vehicle without RC cannot fly) lands."""
+    running, port = sitl(vehicles=1, params={"COM_OBL_RC_ACT": action})
     conn = gcs(port)
     wait_msg(conn, "HEARTBEAT")
-    conn.mav.param_set_send(1, 1, b"COM_FAIL_ACT_T", 2.5, 9)
-    assert wait_msg(conn, "PARAM_VALUE", cond=lambda m: m.param_id == "COM_FAIL_ACT_T").param_value \
-        == pytest.approx(2.5)
     assert command(conn, 1, ap.CMD_ARM_DISARM, 1).result == ap.ACCEPTED
     stream(conn, 1.2, z=-2.0)
     assert command(conn, 1, ap.CMD_DO_SET_MODE, 1, 6, 0).result == ap.ACCEPTED
@@ -228,12 +229,10 @@ def test_offboard_loss_hold_then_land(sitl):
     stopped = time.monotonic()
     assert wait_msg(conn, "STATUSTEXT", 4.0, cond=lambda m: "offboard signal lost" in m.text)
     assert time.monotonic() - stopped >= 0.9  # COM_OF_LOSS_T after the last one (sent 0.05 s before)
-    hold = heartbeat_where(conn, lambda m: True)
-    assert hold.custom_mode == LOITER and hold.system_status == ap.STATE_CRITICAL
-    assert wait_msg(conn, "STATUSTEXT", 4.0, cond=lambda m: "landing" in m.text)
-    assert time.monotonic() - stopped >= 3.4  # COM_OF_LOSS_T + COM_FAIL_ACT_T
-    assert heartbeat_where(conn, lambda m: True).custom_mode == LAND
-    assert heartbeat_where(conn, lambda m: not m.base_mode & 128, 10.0)
+    hb = heartbeat_where(conn, lambda m: True)
+    assert hb.custom_mode == mode and hb.system_status == ap.STATE_CRITICAL
+    if action == 0:
+        assert heartbeat_where(conn, lambda m: not m.base_mode & 128, 10.0)
 
 
 def test_parameters(sitl):

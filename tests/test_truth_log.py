@@ -24,8 +24,10 @@ def _flight(sitl, plan, n, **options):
 def test_the_truth_log_records_a_silenced_vehicle_and_changes_nothing(sitl, short_plan, tmp_path):
     n, silent_at = 3, 9.0
     path = tmp_path / "truth.npz"
-    logged, summary = _flight(sitl, short_plan, n, silence={1: silent_at}, truth_log=str(path))
-    plain, plain_summary = _flight(sitl, short_plan, n, silence={1: silent_at})
+    hold = {"COM_OBL_RC_ACT": 5}  # the offboard-loss failsafe holds (its default lands)
+    logged, summary = _flight(sitl, short_plan, n, silence={1: silent_at}, truth_log=str(path),
+                              params=hold)
+    plain, plain_summary = _flight(sitl, short_plan, n, silence={1: silent_at}, params=hold)
     assert summary["lost"] == plain_summary["lost"] == [2]
     # The same physics, step for step: logging cuts the bank's steps, never changes them.
     assert logged.steps_done == plain.steps_done

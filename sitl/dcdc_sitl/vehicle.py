@@ -28,12 +28,14 @@ PX4_PARAMS = {
     # NAV_RCL_ACT, Return by default) and 3 (Return) are not modelled: Land.
     "COM_OBL_RC_ACT": (PARAM_INT32, 0, 0, 7),
     "COM_FAIL_ACT_T": (PARAM_REAL32, 5.0, 0.0, 25.0),  # s of Hold before a deferrable failsafe's action
-    "MPC_ACC_HOR": (PARAM_REAL32, 3.0, 2.0, 15.0),     # m/s^2: Hold's braking from motion
-    "MPC_JERK_AUTO": (PARAM_REAL32, 4.0, 1.0, 80.0),   # m/s^3: its jerk
     "COM_DISARM_LAND": (PARAM_REAL32, 2.0, -1.0, 20.0),  # s landed before auto-disarm (<0: never)
     "MIS_TAKEOFF_ALT": (PARAM_REAL32, 2.5, 0.0, 80.0),  # m above home for NAV_TAKEOFF without alt
     "MPC_LAND_SPEED": (PARAM_REAL32, 0.7, 0.2, 5.0),   # m/s descent in AUTO.LAND
 }
+# PX4's Hold braking from motion (navigator's stop point, the smooth
+# trajectory to it): its defaults, not settable here.
+MPC_ACC_HOR = 3.0    # m/s^2
+MPC_JERK_AUTO = 4.0  # m/s^3
 APM_PARAMS = {
     "GUID_TIMEOUT": (PARAM_REAL32, 3.0, 0.1, 5.0),     # s a velocity/acceleration target lasts
     # (ModeGuided: then the velocity and acceleration targets are zeroed and
@@ -297,7 +299,7 @@ class FleetState:
             # ArduPilot GUIDED: a target with a velocity is flown on (its position
             # integrated along the velocity and acceleration) for GUID_TIMEOUT; then
             # the velocity and acceleration are zeroed and it stops at the position.
-            late = (guided[targeted] & self.use_v[k] & (age[:, 0] > self.keep_s[k]))
+            late = guided[targeted] & ~self.px4[k] & self.use_v[k] & (age[:, 0] > self.keep_s[k])
             if late.any():
                 rows = np.flatnonzero(targeted)[late]
                 kk, T = k[late], self.keep_s[k[late]][:, None]
@@ -618,8 +620,7 @@ class Vehicle:
         f.brake_s[r] = now
         f.brake_p[r] = np.array(pos, dtype=float)
         f.brake_v[r] = (float(vel[0]), float(vel[1]), 0.0)
-        f.brake_a[r] = float(self.params["MPC_ACC_HOR"])
-        f.brake_j[r] = float(self.params["MPC_JERK_AUTO"])
+        f.brake_a[r], f.brake_j[r] = MPC_ACC_HOR, MPC_JERK_AUTO
         if action == 5:
             self.failsafe = ("hold", now)
             self._set_mode("hold", self._hold_mode(), pos, yaw)

@@ -51,27 +51,6 @@ def _failure_kinds(text: str) -> list[str] | str:
     return kinds
 
 
-def failures_for(args: argparse.Namespace, mission, stop: dict) -> list[dict]:
-    """``dcdc certify MISSION.npz``'s failure certificates (args.failures,
-    args.failure_latency), one per kind."""
-    from ..mission.failures import KINDS, FailureModel, certify_failures
-
-    kinds = getattr(args, "failures", "auto")
-    if kinds == "none":
-        return []
-    if kinds == "all":
-        kinds = list(KINDS)
-    elif kinds == "auto":
-        ardupilot = mission.plan.scenario.profile().controller == "ardupilot"
-        kinds = ["ardupilot-link-loss" if ardupilot else "px4-link-loss", "operator-stop"]
-    latency = getattr(args, "failure_latency", None)
-    model = FailureModel() if latency is None else FailureModel(latency_s=latency)
-    from dataclasses import replace
-
-    return [certify_failures(mission, stop, replace(model, kind=k), args.delta, args.epsilon)
-            for k in kinds]
-
-
 def cmd_certify(args: argparse.Namespace) -> int:
     from ..plan import load_plan
     from .mission import certify_mission_main, is_mission_file

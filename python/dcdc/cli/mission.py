@@ -117,7 +117,6 @@ def certify_mission_main(args: argparse.Namespace) -> int:
                            plan_segment_s=args.segment)
     stop = certify_stops(mission, args.delta, args.epsilon)
     from ..mission.words import failure_lines
-    from .certify import failures_for
 
     failures = failures_for(args, mission, stop)
     if args.json:
@@ -127,6 +126,27 @@ def certify_mission_main(args: argparse.Namespace) -> int:
         for line in certificate_lines(cert, mission) + stop_lines(stop) + failure_lines(failures):
             print(line)
     return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
+
+
+def failures_for(args: argparse.Namespace, mission, stop: dict) -> list[dict]:
+    """``dcdc certify MISSION.npz``'s failure certificates (args.failures,
+    args.failure_latency), one per kind."""
+    from ..mission.failures import KINDS, FailureModel, certify_failures
+
+    kinds = getattr(args, "failures", "auto")
+    if kinds == "none":
+        return []
+    if kinds == "all":
+        kinds = list(KINDS)
+    elif kinds == "auto":
+        ardupilot = mission.plan.scenario.profile().controller == "ardupilot"
+        kinds = ["ardupilot-link-loss" if ardupilot else "px4-link-loss", "operator-stop"]
+    latency = getattr(args, "failure_latency", None)
+    model = FailureModel() if latency is None else FailureModel(latency_s=latency)
+    from dataclasses import replace
+
+    return [certify_failures(mission, stop, replace(model, kind=k), args.delta, args.epsilon)
+            for k in kinds]
 
 
 def is_mission_file(path: str) -> bool:

@@ -126,6 +126,12 @@ def _spans(intervals, limit: int = 4) -> str:
     return text + (f" and {len(intervals) - limit} more" if len(intervals) > limit else "")
 
 
+def _reach(r: dict[str, Any]) -> str:
+    x, y, z = r["reach_m"]
+    return f"; envelope reach <= {x:.1f}, {y:.1f}, {z:.1f} m (x, y, z)" if r["kind"] not in (
+        "operator-stop", "push") else ""
+
+
 def failure_lines(results: list[dict[str, Any]], limit: int = 6) -> list[str]:
     """The failure certificates (dcdc.mission.failures.certify_failures, one
     per kind) in words: the verdict of each kind, and for each failed agent
@@ -143,15 +149,16 @@ def failure_lines(results: list[dict[str, Any]], limit: int = 6) -> list[str]:
             bound = r["least_bound_m"]
             near = (f"; least bound {bound:.3f} m" if bound is not None else
                     f"; no pair within {r.get('broad_phase_threshold_m', 0.0):g} m")
-            lines.append(f"    {kind}: certified at every failure instant{near}"
-                         + (f" ({r['note']})" if r.get("note") else ""))
+            what = "from every instant" if kind == "operator-stop" else "at every failure instant"
+            lines.append(f"    {kind}: certified {what}{near}"
+                         + (f" ({r['note']})" if r.get("note") else _reach(r)))
             continue
         a, b = r["least_pair"] or (None, None)
         lines.append(f"    {kind}: NOT CERTIFIED: {len(r['unsafe'])} agent(s) can fail at an instant "
                      f"that brings a pair within {r['required_m']:g} m (least bound "
                      f"{r['least_bound_m']:.3f} m: agent {a} failing near t = {r['least_time_s']:.2f} s "
                      f"in {r['least_phase']}, with agent {b}); failure time not covered "
-                     f"{r['unsafe_time_s']:.1f} agent-seconds")
+                     f"{r['unsafe_time_s']:.1f} agent-seconds{_reach(r)}")
         for u in r["unsafe"][:limit]:
             others = ", ".join(map(str, u["others"][:8])) + (" ..." if len(u["others"]) > 8 else "")
             lines.append(f"      agent {u['failed']} failing at t in {_spans(u['intervals_s'])} s "

@@ -162,3 +162,16 @@ def test_dcdc_certify_prints_the_failure_section(run_dcdc, tmp_path, slow_missio
     bad = json.loads(run_dcdc("certify", str(path), "--failures", "meteor", "--json",
                               check_rc=2).stdout)
     assert bad["ok"] is False and "unknown failure kind meteor" in bad["error"]
+
+
+def test_the_broad_phase_finds_what_every_pair_finds(fast_mission, monkeypatch):
+    from dcdc.mission import failures
+
+    model = FailureModel(segment_s=1.0, window_s=1.0)
+    every = certify_failures(fast_mission, model=model, failure_times_s=(20.0, 35.0))
+    monkeypatch.setattr(failures, "BRUTE_FORCE_AGENTS", 0)
+    tree = certify_failures(fast_mission, model=model, failure_times_s=(20.0, 35.0))
+    assert every["unsafe"] and tree["unsafe"] == every["unsafe"]
+    assert tree["least_bound_m"] == every["least_bound_m"]
+    assert tree["candidate_pairs"] == every["candidate_pairs"]
+    assert all(20.0 - 1.0 <= a and b <= 35.0 + 1.0 for u in tree["unsafe"] for a, b in u["intervals_s"])

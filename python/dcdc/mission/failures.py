@@ -409,11 +409,14 @@ def _windows(r: dict[str, Any], T: float, grow_s: float) -> list[float]:
 
 def certify_failures(mission: Mission, stop: dict[str, Any] | None = None,
                      model: FailureModel = FailureModel(), delta_m: float | None = None,
-                     epsilon_m: float | None = None) -> dict[str, Any]:
+                     epsilon_m: float | None = None,
+                     failure_times_s: tuple[float, float] | None = None) -> dict[str, Any]:
     """The failure certificate of `model.kind` for every failure time of the
     whole mission and every agent as the failed one (the module's
     docstring). `stop`: certify_stops' result (its ``duration_s``; default
     stop_duration(mission)). delta_m, epsilon_m: default the scenario's.
+    failure_times_s: (t0, t1) mission s, only failures then (default every
+    instant of the mission; the segments overlapping the range are certified).
 
     Returns a dict: ``kind``; ``certified``; ``required_m`` (2 epsilon,
     between the vehicles' actual centres, Chebyshev); ``least_bound_m`` (the
@@ -472,8 +475,15 @@ def certify_failures(mission: Mission, stop: dict[str, Any] | None = None,
     found = []  # (k, f, i, gap) of every window, near pairs only
     best = np.full((m, n, n), np.inf) if n <= BRUTE_FORCE_AGENTS else None
     chunk = max(1, int(CHUNK_BOXES // max(1, (len(taus) - 1) * n)))
-    for c0 in range(0, m, chunk):
-        c1 = min(m, c0 + chunk)
+    first, last = 0, m
+    if failure_times_s is not None:
+        t0, t1 = map(float, failure_times_s)
+        if not (math.isfinite(t0) and math.isfinite(t1) and t0 <= t1):
+            raise ValueError(f"failure times must be a finite range t0 <= t1, got {failure_times_s}")
+        first = int(grid.segment_of(np.array([t0]))[0])
+        last = int(grid.segment_of(np.array([t1]))[0]) + 1
+    for c0 in range(first, last, chunk):
+        c1 = min(last, c0 + chunk)
         ks = np.arange(c0, c1)
         for w in range(len(taus) - 1):
             s0 = grid.segment_of(_clock(grid.edges[ks], taus[w], r["latency_s"], T))
@@ -551,12 +561,22 @@ def _near(ks: np.ndarray, I_lo, I_hi, F_lo, F_hi, threshold: float, n: int):
     spacing = 4.0 * (span + threshold + hi_half + float(f_half.max()) + 1.0)
     which = np.repeat(np.arange(K), n) * spacing
     tree = cKDTree(np.column_stack([ci.reshape(-1, 3), which]))
-    radius = threshold + hi_half + f_half
-    hits = tree.query_ball_point(np.column_stack([cf.reshape(-1, 3), which]), radius, p=np.inf,
-                                 return_sorted=False)
-    counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
-    a = np.repeat(np.arange(len(hits)), counts)
-    b = np.fromiter((j for h in hits for j in h), dtype=np.int64, count=int(counts.sum()))
+    points = np.column_stack([cf.reshape(-1, 3), which])
+    # The envelopes by size, each group against the sweeps with its own radius
+    # (a few cKDTree pair searches in C rather than one radius per point).
+    a_parts, b_parts = [], []
+    edges = [0.0, 1.0, 3.0, 10.0, 30.0, math.inf]
+    for lo_, hi_ in zip(edges[:-1], edges[1:]):
+        group = np.flatnonzero((f_half >= lo_) & (f_half < hi_))
+        if not len(group):
+            continue
+        radius = threshold + hi_half + float(f_half[group].max())
+        pairs = cKDTree(points[group]).sparse_distance_matrix(tree, radius, p=np.inf,
+                                                              output_type="ndarray")
+        a_parts.append(group[pairs["i"]])
+        b_parts.append(pairs["j"].astype(np.int64))
+    a = np.concatenate(a_parts) if a_parts else np.zeros(0, dtype=np.int64)
+    b = np.concatenate(b_parts) if b_parts else np.zeros(0, dtype=np.int64)
     k, f, i = a // n, a % n, b % n
     keep = f != i
     k, f, i = k[keep], f[keep], i[keep]

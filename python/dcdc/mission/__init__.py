@@ -11,7 +11,8 @@ the layer between the plan and any flight").
 
 Modules: homes (spots on the ground), assign (which spot serves which
 agent), timeline (legs, the Mission object and its file), build (the
-phases and the staggering), certify (the certificate).
+phases and the staggering), certify (the certificate), stop (the certified
+stop from any instant), failures (a vehicle failing at any instant).
 """
 
 from .assign import METHODS as ASSIGNMENTS

@@ -472,7 +472,7 @@ def certify_failures(mission: Mission, stop: dict[str, Any] | None = None,
         grow = float(fall_time_s(up[..., 2], grid.hi[..., 2] + delta - r["ground_z_m"]).max())
     taus = _windows(r, T, grow)
     threshold = required + REPORT_MARGIN_M
-    found = []  # (k, f, i, gap) of every window, near pairs only
+    found, window = [], []  # (k, f, i, gap): near pairs only, of each chunk, of its windows
     best = np.full((m, n, n), np.inf) if n <= BRUTE_FORCE_AGENTS else None
     chunk = max(1, int(CHUNK_BOXES // max(1, (len(taus) - 1) * n)))
     first, last = 0, m
@@ -495,7 +495,10 @@ def certify_failures(mission: Mission, stop: dict[str, Any] | None = None,
                 view = best[c0:c1]
                 np.minimum(view, _gaps(I_lo, I_hi, F_lo, F_hi), out=view)
             else:
-                found.append(_near(ks, I_lo, I_hi, F_lo, F_hi, threshold, n))
+                window.append(_near(ks, I_lo, I_hi, F_lo, F_hi, threshold, n))
+        if best is None:  # each chunk's pairs reduced at once: memory by pairs, not windows
+            found.append(_least_per_pair(window, n))
+            window = []
     if best is not None:
         best[:, np.arange(n), np.arange(n)] = np.inf
         k_idx, f_idx, i_idx = np.nonzero(best < threshold)

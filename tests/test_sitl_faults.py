@@ -182,7 +182,7 @@ def test_a_push_takes_it_beyond_delta_and_it_comes_back(tmp_path):
     delta = 0.5
     assert off[tt < t_push].max() < delta      # on its path before
     assert off.max() > delta                   # left it beyond delta
-    assert off.max() <= delta + 2.0            # within delta + push_m (FailureModel push_m = 2)
+    assert off.max() <= delta + 2.0            # within delta + the push (push_m 2 m here)
     assert off[-1] < delta                     # and came back
 
 

@@ -54,7 +54,7 @@ read for this module, are cited in docs/mission.md):
   only shortens the flight), then at rest on the ground.
 * ``push``: a vehicle pushed beyond delta that keeps tracking (its link is
   up: it flies the stop with the team): within delta + ``push_m`` of its
-  own stopping path.
+  own desired path.
 * ``operator-stop``: no vehicle fails; the team flies the stop from the
   operator's instant: the stop certificate itself (a monotone retiming keeps
   the mission certificate), reported as such.
@@ -101,11 +101,16 @@ where some window's bound is at most 2 epsilon is reported unsafe (it may
 be a false alarm: the bound is conservative; ``least_bound_m`` is the
 smallest box distance, a lower bound on the true least distance).
 
-The broad phase. A pair can only fail when its boxes over the whole
-reaction (every window at once) are nearer than 2 epsilon; for teams
-larger than BRUTE_FORCE_AGENTS those candidate pairs come from the
-mission certificate's broad phase (certify.segment_candidates) on boxes
-that hold each agent's whole sweep and each agent's whole envelope.
+The broad phase. Up to BRUTE_FORCE_AGENTS agents every pair is compared;
+above, the sweeps' box centres go in one cKDTree per chunk of segments and
+window (the segment a fourth coordinate, spaced wider than any radius, as
+the mission certificate's certify.segment_candidates), and the envelopes,
+grouped by size, are searched against it with their group's radius: every
+pair whose boxes are nearer than 2 epsilon + REPORT_MARGIN_M is found.
+
+"push" is the mission certificate with 2 (delta + epsilon) + push_m
+required (both vehicles fly one clock, the pushed one within delta + push_m
+of its desired position); "operator-stop" the mission certificate itself.
 
 Not covered here: the team's landing after the stop (the stop's certificate
 covers it without a failed vehicle), a second failure, obstacles and the

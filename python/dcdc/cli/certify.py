@@ -33,8 +33,29 @@ def _add_certify(sub) -> None:
                    "(shows only; default the scenario's, else px4)")
     p.add_argument("--report", default=None, metavar="REPORT.html",
                    help="a show's report page with the 3-D view (shows only)")
+    p.add_argument("--failures", type=_failure_kinds, default="auto", metavar="KINDS",
+                   help="a mission file only: the failure certificates to add, comma-separated "
+                        "(px4-link-loss, ardupilot-link-loss, fall, push, operator-stop), all, or "
+                        "none; default auto: the profile's autopilot's link loss and the operator "
+                        "stop (docs/mission.md, \"Failures\")")
+    p.add_argument("--failure-latency", type=float, default=None, metavar="SECONDS",
+                   help="a mission file only: seconds from a failure to the team's stop (default "
+                        "0.6: the bridge's link timeout and one setpoint period)")
     add_json(p, "print the certificate as one JSON object")
     p.set_defaults(run=cmd_certify)
+
+
+def _failure_kinds(text: str) -> list[str] | str:
+    from ..mission.failures import KINDS
+
+    if text in ("auto", "all", "none"):
+        return text
+    kinds = [k.strip() for k in text.split(",") if k.strip()]
+    bad = [k for k in kinds if k not in KINDS]
+    if bad or not kinds:
+        raise argparse.ArgumentTypeError(f"unknown failure kind {', '.join(bad) or repr(text)}: "
+                                         f"expected {', '.join(KINDS)}, all, auto or none")
+    return kinds
 
 
 def cmd_certify(args: argparse.Namespace) -> int:

@@ -105,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
 def certify_mission_main(args: argparse.Namespace) -> int:
     """``dcdc certify MISSION.npz``: the certificate of the whole mission,
     then the stop-and-land certificate (dcdc.mission.stop; under "stop" in
-    the JSON; it does not change the exit status, which is the mission's).
+    the JSON) and the failure certificates (dcdc.mission.failures, under
+    "failures"); neither changes the exit status, which is the mission's.
     Reads args.plan (the file), args.delta, args.epsilon, args.segment
     (both the plan's segments and the other phases'), args.json."""
     from ..mission import certify_mission, load_mission
@@ -115,13 +116,37 @@ def certify_mission_main(args: argparse.Namespace) -> int:
     cert = certify_mission(mission, args.delta, args.epsilon, segment_s=args.segment,
                            plan_segment_s=args.segment)
     stop = certify_stops(mission, args.delta, args.epsilon)
+    from ..mission.words import failure_lines
+
+    failures = failures_for(args, mission, stop)
     if args.json:
-        write_json(jsonable(dict(cert, stop=stop)))
+        write_json(jsonable(dict(cert, stop=stop, failures=failures)))
     else:
         print(f"{args.plan}: {'SAFE' if cert['safe'] else 'NOT CERTIFIED'}")
-        for line in certificate_lines(cert, mission) + stop_lines(stop):
+        for line in certificate_lines(cert, mission) + stop_lines(stop) + failure_lines(failures):
             print(line)
     return EXIT_OK if cert["safe"] else EXIT_NOT_CERTIFIED
+
+
+def failures_for(args: argparse.Namespace, mission, stop: dict) -> list[dict]:
+    """``dcdc certify MISSION.npz``'s failure certificates (args.failures,
+    args.failure_latency), one per kind."""
+    from ..mission.failures import KINDS, FailureModel, certify_failures
+
+    kinds = getattr(args, "failures", "auto")
+    if kinds == "none":
+        return []
+    if kinds == "all":
+        kinds = list(KINDS)
+    elif kinds == "auto":
+        ardupilot = mission.plan.scenario.profile().controller == "ardupilot"
+        kinds = ["ardupilot-link-loss" if ardupilot else "px4-link-loss", "operator-stop"]
+    latency = getattr(args, "failure_latency", None)
+    model = FailureModel() if latency is None else FailureModel(latency_s=latency)
+    from dataclasses import replace
+
+    return [certify_failures(mission, stop, replace(model, kind=k), args.delta, args.epsilon)
+            for k in kinds]
 
 
 def is_mission_file(path: str) -> bool:

@@ -1,5 +1,6 @@
 """Injected faults at instants hypothesis draws (issue 24, item 6): a
-silenced link, a failed rotor, an operator stop. In each the team stops on
+silenced link, a loss burst, a failed rotor, a push beyond delta, an
+operator stop. In each the team stops on
 its paths and lands, and the least true distance between any two vehicles,
 the failed one included (dcdc-sitl's truth log, not the telemetry), stays
 above 2 epsilon. Lockstep with real physics (VehicleBank): the same flight
@@ -8,6 +9,7 @@ whatever the machine's load; derandomized, so CI draws the same instants
 
 from __future__ import annotations
 
+import bisect
 import math
 import threading
 
@@ -36,10 +38,16 @@ def _inject(bridge, harness, kind: str, fraction: float) -> None:
                 if tau >= bridge.t_takeoff_end + fraction * (bridge.t_landing - bridge.t_takeoff_end):
                     break
             threading.Event().wait(0.002)
+        now = harness.now()
         if kind == "operator":
             bridge.request_abort("operator stop")
-        elif kind == "silence":
-            harness._silence[FAILED] = 0.0  # (due at once: the harness's next logic step)
+        elif kind == "silence":  # (due at once: at the harness's next logic step)
+            bisect.insort(harness._link_events, (now, FAILED, True))
+        elif kind == "burst":  # all its traffic dropped for 2 s, then back
+            bisect.insort(harness._link_events, (now, FAILED, True))
+            bisect.insort(harness._link_events, (now + 2.0, FAILED, False))
+        elif kind == "push":  # what it tracks moved 2 m for 1 s (HarnessOptions.pushes)
+            harness._pushes.append((FAILED, np.array([2.0, -1.0, 0.5]), now))
         else:
             harness._rotor_failures.append((FAILED, 1, 0.0))
     threading.Thread(target=watch, daemon=True).start()
@@ -62,7 +70,7 @@ def _fly_with(plan_path, tmp_path, kind: str, fraction: float):
     return bridge, summary, truth
 
 
-@pytest.mark.parametrize("kind", ["silence", "rotor", "operator"])
+@pytest.mark.parametrize("kind", ["silence", "burst", "rotor", "push", "operator"])
 @settings(max_examples=2, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(fraction=st.floats(min_value=0.02, max_value=0.98))
@@ -72,7 +80,8 @@ def test_every_fault_stops_the_team_on_its_paths_and_lands_it_apart(short_plan, 
     at = (kind, fraction)
     c = summary["assurance"]["contingency"]
     assert c is not None, (at, summary["error"])
-    expected = {"silence": "link", "rotor": "tracking", "operator": "operator"}[kind]
+    expected = {"silence": "link", "burst": "link", "rotor": "tracking", "push": "tracking",
+                "operator": "operator"}[kind]
     assert c["kind"] == expected, (at, summary["assurance"]["breaches"])
     if kind != "operator":
         assert c["agent"] == FAILED + 1

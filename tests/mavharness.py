@@ -128,6 +128,14 @@ def script(name: str) -> str:
     return found
 
 
+# The mission's code, imported once before any harness starts: a first import
+# during a flight (seconds) would be time the harness spends re-sending its
+# heartbeats before the bridge answers, and a lossy lockstep flight would then
+# depend on which test in the process flew first (bridge._load_the_mission_code).
+from dcdc.mavlink.bridge import _load_the_mission_code  # noqa: E402
+
+_load_the_mission_code()
+
 #: Bridge options that keep test flights short.
 FAST = dict(climb_speed_ms=4.0, hold_s=0.5, live_period_s=0.0, connect_timeout_s=5.0)
 

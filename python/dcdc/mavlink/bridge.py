@@ -1299,7 +1299,9 @@ def _load_the_mission_code() -> None:
     trees), and while the mission is computed between two lockstep rounds
     the simulator waits for the bridge — up to 5 s of wall time before it
     runs free (dcdc_sitl.clock.DETACH_S), which would make the flight depend
-    on how busy the machine is."""
+    on how busy the machine is. dcdc-mavlink calls it before it opens its
+    link (a simulator waiting for a first answer re-sends its heartbeats
+    meanwhile, every 0.25 s of wall time)."""
     import scipy.optimize  # noqa: F401
     import scipy.spatial  # noqa: F401
 

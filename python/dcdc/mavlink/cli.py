@@ -130,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
         problem = options.check()
         if problem:
             raise ValueError(problem)
+        from .bridge import _load_the_mission_code
+        _load_the_mission_code()  # before the link opens: no vehicle waits for it
         link = UdpLinks(host, port, n, shared_port=args.shared_port, per_link=args.per_link,
                         signing_key=key)
         link.open()

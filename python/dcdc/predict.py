@@ -1,15 +1,48 @@
-"""The tracking error a flight will have, predicted before it, and the
-retiming that brings it under delta.
+"""The tracking error a flight will have, predicted before it as an upper
+confidence bound, and the retiming that brings it under delta.
 
-The prediction flies the plan as the bridge will (docs/mavlink.md): every
-vehicle of the scenario's profile (dcdc.profiles) in a
-:class:`dcdc._core.VehicleBank`, at rest at the lead-in's first point, then
-the bridge's lead-in to the plan's start, then the plan itself, commanded by
-position / velocity / acceleration setpoints at the bridge's rate (50 Hz),
-held between them. The tracking error is the bridge's: the largest per-axis
-distance between position and desired position, over every vehicle and
-setpoint tick of the plan after its first ``skip_s`` seconds
-(dcdc.mavlink.tracking).
+One flight. The prediction flies the plan as the bridge will
+(docs/mavlink.md): every vehicle of the scenario's profile (dcdc.profiles)
+in a :class:`dcdc._core.VehicleBank`, at rest at the lead-in's first point,
+then the bridge's lead-in to the plan's start, then the plan itself,
+commanded by position / velocity / acceleration setpoints at the bridge's
+rate (50 Hz), held between them. Its tracking error is the bridge's: the
+largest per-axis distance between position and desired position, over every
+vehicle and setpoint tick of the plan after its first ``skip_s`` seconds
+(dcdc.mavlink.tracking). :func:`predict_flight` is that flight with the
+profile's own seeds: the *point estimate*, one sample of a random number.
+
+The bound. What is random in that flight is drawn again for each of n
+flights of the whole team (:func:`random_sources` names it: the px4
+profile's estimator error, EST_VEL_* / EST_POS_*, one stream per vehicle and
+draw; draw d's vehicle j draws from stream d N + j of EST_SEED, so draw 0 is
+the point estimate). Wind and gusts and the sensors' noise as such are
+neither in the bank nor in a scenario, so they are not drawn
+(:data:`NOT_DRAWN`). Of the n per-flight maxima, the order statistic that
+bounds their ``quantile`` (default the p99) from above with ``confidence``
+(default 95%) is taken (dcdc.confidence: distribution-free; the 95% bound
+of the p99 needs n >= 299 flights and is their largest). A profile with
+nothing random flies once: its one flight is its distribution.
+
+The margin. The bound is the model's; how far real flights exceeded it on
+the logs the profile was calibrated on and held-out ones is the profile's
+``model_margin`` (dcdc.profiles.MODEL_MARGINS, bench/margin_bench.py). The
+prediction is
+
+    predicted_m = max(bound, point) x (1 + model_margin),
+
+the number ``--retime auto``, the refusal to fly and the summary use. A
+profile with no margin measured says so, and its prediction is the bound.
+
+The flights. Draws are flown as banks of many teams at once (one bank of
+``draws_per_bank`` teams per task); the tasks run on threads of this
+process (the bank releases the GIL while it steps; one thread per core by
+default) or on a Dask cluster (:class:`DaskPool`, a client injected by the
+caller). A vehicle's flight does not depend on the bank it is in, so the
+bound is the same however the draws are split. Asked whether the
+prediction is within delta (``within_m``), the banks stop as soon as more
+draws are above it than the bound allows; the prediction is then a lower
+bound (``complete`` False), which is all the answer needs.
 
 :func:`retime_factor` searches the smallest retiming factor K (the plan
 flown K times slower, dcdc.retime) whose prediction is within delta
@@ -19,114 +52,460 @@ flown K times slower, dcdc.retime) whose prediction is within delta
 from __future__ import annotations
 
 import math
+import os
+import threading
 import time
-from typing import Any, Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from . import _core
+from .confidence import binomial_cdf, bound_rank, min_draws, quantile_upper_bound
 from .mavlink import tracking
 from .plan import Plan
-from .profiles import Profile
+from .profiles import Profile, profile as make_profile
 from .retime import retime, smallest_factor
 
 SETTLE_S = 3.0   # hover before the lead-in (the autopilots' integrators settle)
 CHUNK = 500      # setpoint ticks evaluated at once
 STALL_GAIN = 0.05  # retime_factor stops when two doublings take less than this off the error
+QUANTILE, CONFIDENCE = 0.99, 0.95
+DRAWS_PER_BANK = 32  # teams per bank (a task): 512 vehicles of a 16-agent team
+
+#: What is random in a real flight but not drawn by the prediction.
+NOT_DRAWN = ("wind and gusts (the scenario has no wind; the bank has none)",
+             "sensor noise as such (only its effect on the estimate, the estimator error, is modelled)")
+
+
+@dataclass(frozen=True)
+class BoundOptions:
+    """How the prediction's bound is drawn (``dcdc run --draws/--quantile/
+    --confidence/--workers``)."""
+
+    quantile: float = QUANTILE          # the quantile of the per-flight maximum that is bounded, (0, 1)
+    confidence: float = CONFIDENCE      # the confidence of its upper bound, (0, 1)
+    draws: int | None = None            # flights drawn (the point estimate's among them); None: the fewest
+    workers: int | None = None          # threads flying banks at once; None: one per core
+    draws_per_bank: int = DRAWS_PER_BANK  # teams flown in one bank (one task)
+
+    def problem(self) -> str:
+        """Empty when valid, else what is wrong, naming the option and value."""
+        if not (isinstance(self.quantile, (int, float)) and 0.0 < self.quantile < 1.0):
+            return f"--quantile {self.quantile!r}: must be in (0, 1)"
+        if not (isinstance(self.confidence, (int, float)) and 0.0 < self.confidence < 1.0):
+            return f"--confidence {self.confidence!r}: must be in (0, 1)"
+        if self.draws is not None:
+            if not (isinstance(self.draws, int) and self.draws >= 1):
+                return f"--draws {self.draws!r}: must be a positive integer"
+            need = min_draws(self.quantile, self.confidence)
+            if self.draws < need:
+                return (f"--draws {self.draws}: too few for a {100 * self.confidence:g}% upper bound of the "
+                        f"p{100 * self.quantile:g} of the tracking error; it needs at least {need} "
+                        f"(or a lower --quantile / --confidence)")
+        if self.workers is not None and not (isinstance(self.workers, int) and self.workers >= 1):
+            return f"--workers {self.workers!r}: must be a positive integer"
+        if not (isinstance(self.draws_per_bank, int) and self.draws_per_bank >= 1):
+            return f"draws_per_bank {self.draws_per_bank!r}: must be a positive integer"
+        return ""
+
+    def count(self) -> int:
+        """The number of flights: `draws`, or the fewest the bound needs."""
+        return self.draws if self.draws is not None else min_draws(self.quantile, self.confidence)
+
+
+def random_sources(vehicle: Profile) -> list[str]:
+    """What the profile's flight draws at random (empty: it is deterministic)."""
+    if vehicle.px4 is not None:
+        p = vehicle.px4
+        if max(p.EST_VEL_NOISE_XY, p.EST_VEL_NOISE_Z, p.EST_POS_NOISE_XY, p.EST_POS_NOISE_Z) > 0:
+            return [f"estimator error (EST_VEL_NOISE_XY {p.EST_VEL_NOISE_XY:g} m/s, EST_VEL_NOISE_Z "
+                    f"{p.EST_VEL_NOISE_Z:g} m/s, EST_POS_NOISE_XY {p.EST_POS_NOISE_XY:g} m, EST_POS_NOISE_Z "
+                    f"{p.EST_POS_NOISE_Z:g} m; EST_SEED {p.EST_SEED:g}, one stream per vehicle and draw)"]
+    return []
+
+
+# ---------------------------------------------------------------- flights
+
+class Stop:
+    """Shared by the banks of one bound: they stop when more than `allowed`
+    draws are above `above_m` (the answer "above" is then known), or when
+    `cancel()` is called (Ctrl-C)."""
+
+    def __init__(self, above_m: float | None = None, allowed: int | None = None):
+        self.above_m, self.allowed = above_m, allowed
+        self.count = 0
+        self._lock = threading.Lock()
+        self.event = threading.Event()
+
+    def add(self, k: int) -> None:
+        with self._lock:
+            self.count += k
+            if self.allowed is not None and self.count > self.allowed:
+                self.event.set()
+
+    def cancel(self) -> None:
+        self.event.set()
+
+
+def fly_draws(plan: Plan, vehicle: Profile, draws: Sequence[int], setpoint_hz: float = 50.0,
+              physics_hz: float = 500.0, skip_s: float = 5.0, lead_accel_ms2: float = 2.0,
+              progress: Callable[[float, float], Any] | None = None,
+              stop: Stop | None = None) -> dict[str, Any]:
+    """Fly one copy of the team for each draw number in `draws`, all in one
+    bank (draw d's vehicle j on estimator stream d N + j), as the bridge
+    flies (module doc). Returns per draw (arrays over `draws`): max_m (D,)
+    the largest tracking error, agent (D,) its vehicle index, time_s (D,),
+    agent_max_m (D, N), tilt_max_rad (D,), limited (D,) ticks x vehicles at
+    the tilt limit; and counted (ticks counted), complete (False when `stop`
+    ended it: max_m are then lower bounds), vehicle_steps."""
+    draws = [int(d) for d in draws]
+    n, count = len(plan.agent_ids), len(draws)
+    bank = _core.VehicleBank(n * count, rate_hz=physics_hz, ground_z=None, **vehicle.bank_kwargs())
+    start = plan.positions([plan.t0])[0]
+    lead_s, first, lead = tracking.lead_in(plan, start, lead_accel_ms2)
+    bank.set_positions(np.tile(first, (count, 1)))
+    for slot, draw in enumerate(draws):
+        if draw != slot:  # the bank seeds vehicle i with stream i already
+            for j in range(n):
+                bank.seed_estimator(slot * n + j, draw * n + j)
+    bank.set_armed(np.ones(n * count, dtype=bool))
+    dt = 1.0 / setpoint_hz
+    zeros = np.zeros((n * count, 3))
+    no_yaw = np.zeros(n * count)
+    bank.set_setpoints(np.tile(first, (count, 1)), zeros, zeros, no_yaw)
+    bank.step(SETTLE_S)
+    for k in range(int(math.ceil(lead_s / dt))):
+        p, v, a = lead(k * dt)
+        bank.set_setpoints(np.tile(p, (count, 1)), np.tile(v, (count, 1)), np.tile(a, (count, 1)), no_yaw)
+        bank.step(dt)
+    # The plan, at the setpoint rate; the first tick is at t0 where the lead-in ends.
+    ticks = np.minimum(plan.t0 + np.arange(int(math.floor((plan.tf - plan.t0) / dt + 1e-9)) + 1) * dt,
+                       plan.tf)
+    count_from = plan.t0 + min(skip_s, 0.5 * (plan.tf - plan.t0))
+    tilt_limit = math.radians(vehicle.tilt_max_deg) - 1e-6
+    agent_max = np.zeros((count, n))
+    worst = np.zeros(count)
+    worst_time = np.full(count, plan.t0)
+    worst_agent = np.zeros(count, dtype=int)
+    tilt_max = np.zeros(count)
+    limited = np.zeros(count, dtype=np.int64)
+    above = np.zeros(count, dtype=bool)
+    counted, complete, steps = 0, True, 0
+    for c in range(0, ticks.size, CHUNK):
+        t = ticks[c:c + CHUNK]
+        pos, vel, acc = plan.positions(t), plan.derivative(t, 1), plan.derivative(t, 2)
+        for j, tj in enumerate(t):
+            if tj >= count_from - 1e-9:
+                state = bank.state()
+                err = np.abs(state["position"].reshape(count, n, 3) - pos[j]).max(axis=2)
+                np.maximum(agent_max, err, out=agent_max)
+                i = np.argmax(err, axis=1)
+                e = err[np.arange(count), i]
+                new = ~(e <= worst)  # NaN counts as worst
+                worst[new], worst_time[new], worst_agent[new] = e[new], tj, i[new]
+                tilt = state["tilt_setpoint"].reshape(count, n)
+                np.maximum(tilt_max, tilt.max(axis=1), out=tilt_max)
+                limited += np.count_nonzero(tilt >= tilt_limit, axis=1)
+                counted += 1
+                if stop is not None and stop.above_m is not None:
+                    crossed = ~above & ~(worst <= stop.above_m)
+                    if crossed.any():
+                        above |= crossed
+                        stop.add(int(np.count_nonzero(crossed)))
+            bank.set_setpoints(np.tile(pos[j], (count, 1)), np.tile(vel[j], (count, 1)),
+                               np.tile(acc[j], (count, 1)), no_yaw)
+            steps += bank.step(dt)
+        if progress is not None:
+            progress(float(t[-1]), plan.tf)
+        if stop is not None and stop.event.is_set():
+            complete = False
+            break
+    return {"draws": draws, "max_m": worst, "agent": worst_agent, "time_s": worst_time,
+            "agent_max_m": agent_max, "tilt_max_rad": tilt_max, "limited": limited, "counted": counted,
+            "complete": complete, "vehicle_steps": steps * n * count}
 
 
 def predict_flight(plan: Plan, vehicle: Profile | None = None, setpoint_hz: float = 50.0,
                    physics_hz: float = 500.0, skip_s: float = 5.0, lead_accel_ms2: float = 2.0,
                    progress: Callable[[float, float], Any] | None = None) -> dict[str, Any]:
     """Fly `plan` on `vehicle` (default: its scenario's profile) as the
-    bridge will; returns the predicted tracking error and where it peaks."""
+    bridge will, with the profile's own seeds (draw 0): the point estimate
+    of the tracking error and where it peaks."""
     vehicle = vehicle or plan.scenario.profile()
     ids = np.array(plan.agent_ids)
-    n = ids.size
     started = time.monotonic()
-    bank = _core.VehicleBank(n, rate_hz=physics_hz, ground_z=None, **vehicle.bank_kwargs())
-    start = plan.positions([plan.t0])[0]
-    lead_s, first, lead = tracking.lead_in(plan, start, lead_accel_ms2)
-    bank.set_positions(first)
-    bank.set_armed(np.ones(n, dtype=bool))
-    dt = 1.0 / setpoint_hz
-    zeros = np.zeros((n, 3))
-    bank.set_setpoints(first, zeros, zeros, np.zeros(n))
-    bank.step(SETTLE_S)
-    for k in range(int(math.ceil(lead_s / dt))):
-        p, v, a = lead(k * dt)
-        bank.set_setpoints(p, v, a, np.zeros(n))
-        bank.step(dt)
-    # The plan, at the setpoint rate; the first tick is at t0 where the lead-in ends.
-    ticks = np.minimum(plan.t0 + np.arange(int(math.floor((plan.tf - plan.t0) / dt + 1e-9)) + 1) * dt,
-                       plan.tf)
-    count_from = plan.t0 + min(skip_s, 0.5 * (plan.tf - plan.t0))
-    agent_max = np.zeros(n)
-    worst, worst_time, worst_agent = 0.0, plan.t0, 0
-    tilt_max = 0.0
-    limited = 0
-    for c in range(0, ticks.size, CHUNK):
-        t = ticks[c:c + CHUNK]
-        pos, vel, acc = plan.positions(t), plan.derivative(t, 1), plan.derivative(t, 2)
-        for j, tj in enumerate(t):
-            state = bank.state()
-            if tj >= count_from - 1e-9:
-                err = np.abs(state["position"] - pos[j]).max(axis=1)
-                np.maximum(agent_max, err, out=agent_max)
-                i = int(np.argmax(err))
-                if not err[i] <= worst:  # NaN counts as worst
-                    worst, worst_time, worst_agent = float(err[i]), float(tj), i
-                tilt = state["tilt_setpoint"]
-                tilt_max = max(tilt_max, float(tilt.max()))
-                limited += int(np.count_nonzero(tilt >= math.radians(vehicle.tilt_max_deg) - 1e-6))
-            bank.set_setpoints(pos[j], vel[j], acc[j], np.zeros(n))
-            bank.step(dt)
-        if progress is not None:
-            progress(float(t[-1]), plan.tf)
-    counted = int(np.count_nonzero(ticks >= count_from - 1e-9))
+    flown = fly_draws(plan, vehicle, [0], setpoint_hz, physics_hz, skip_s, lead_accel_ms2, progress)
+    a = int(flown["agent"][0])
     return {"profile": vehicle.name, "controller": vehicle.controller,
-            "max_tracking_error_m": worst, "max_tracking_error_agent": int(ids[worst_agent]),
-            "max_tracking_error_time_s": worst_time, "skip_s": skip_s,
-            "agent_max_tracking_error_m": {int(i): float(e) for i, e in zip(ids, agent_max)},
-            "max_tilt_setpoint_deg": math.degrees(tilt_max),
-            "tilt_limited_fraction": limited / max(1, counted * n),
+            "max_tracking_error_m": float(flown["max_m"][0]), "max_tracking_error_agent": int(ids[a]),
+            "max_tracking_error_time_s": float(flown["time_s"][0]), "skip_s": skip_s,
+            "agent_max_tracking_error_m": {int(i): float(e) for i, e in zip(ids, flown["agent_max_m"][0])},
+            "max_tilt_setpoint_deg": math.degrees(float(flown["tilt_max_rad"][0])),
+            "tilt_limited_fraction": int(flown["limited"][0]) / max(1, flown["counted"] * ids.size),
             "duration_s": plan.tf - plan.t0, "time_scale": plan.time_scale,
             "setpoint_hz": setpoint_hz, "physics_hz": physics_hz,
             "seconds": time.monotonic() - started}
 
 
+# ---------------------------------------------------------------- where draws fly
+
+@dataclass
+class Task:
+    """One bank of draws: what fly_draws needs."""
+
+    plan: Plan
+    vehicle: Profile
+    draws: list[int]
+    flight: dict[str, Any]   # fly_draws' keyword options (rates, skip_s, lead_accel_ms2)
+    stop: Stop
+
+
+class LocalPool:
+    """Banks flown on `workers` threads of this process (default one per
+    core): the bank releases the GIL while it steps."""
+
+    def __init__(self, workers: int | None = None):
+        self.workers = workers or _cores()
+        self.label = f"{self.workers} thread{'s' if self.workers != 1 else ''} of this process"
+
+    def run(self, tasks: list[Task], progress: Callable[[float, float], Any] | None = None,
+            done: Callable[[int], Any] | None = None) -> list[dict[str, Any]]:
+        if self.workers == 1 or len(tasks) == 1:
+            out = []
+            for k, task in enumerate(tasks):
+                out.append(fly_draws(task.plan, task.vehicle, task.draws, progress=progress if k == 0 else None,
+                                     stop=task.stop, **task.flight))
+                if done:
+                    done(len(task.draws))
+            return out
+        with ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="dcdc-draws") as pool:
+            futures = [pool.submit(fly_draws, t.plan, t.vehicle, t.draws, progress=progress if k == 0 else None,
+                                   stop=t.stop, **t.flight) for k, t in enumerate(tasks)]
+            try:
+                out = []
+                for future, task in zip(futures, tasks):
+                    out.append(future.result())
+                    if done:
+                        done(len(task.draws))
+                return out
+            except BaseException:  # Ctrl-C: the banks still flying stop at their next chunk
+                for task in tasks:
+                    task.stop.cancel()
+                for future in futures:
+                    future.cancel()
+                raise
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def fly_task(payload: dict[str, Any]) -> dict[str, Any]:
+    """A Dask worker's task: fly_draws on the plan and profile of `payload`
+    (scenario TOML, params, profile name and overrides, draws, flight
+    options, above_m and allowed of its own Stop)."""
+    from .scenario import load_scenario_text
+
+    plan = Plan(load_scenario_text(payload["scenario"], "prediction plan"), np.asarray(payload["params"]))
+    vehicle = make_profile(payload["profile"], payload["overrides"])
+    out = fly_draws(plan, vehicle, payload["draws"], stop=Stop(payload["above_m"], payload["allowed"]),
+                    **payload["flight"])
+    return out
+
+
+class DaskPool:
+    """Banks flown as tasks on a dask.distributed `client` (injected: the
+    caller opens and closes it, e.g. dcdc.campaign's cluster for ``dcdc run
+    --scheduler``). Each task carries its plan as the scenario's TOML and
+    the weights, and stops on its own draws only."""
+
+    def __init__(self, client: Any, label: str | None = None):
+        self.client = client
+        self.label = label or f"Dask at {getattr(client.scheduler, 'address', 'the given client')}"
+
+    def run(self, tasks: list[Task], progress=None, done=None) -> list[dict[str, Any]]:
+        from dask.distributed import as_completed
+
+        payloads = [{"scenario": t.plan.scenario.to_toml(), "params": np.asarray(t.plan.params).tolist(),
+                     "profile": t.vehicle.name, "overrides": dict(t.vehicle.overrides), "draws": t.draws,
+                     "flight": t.flight, "above_m": t.stop.above_m, "allowed": t.stop.allowed}
+                    for t in tasks]
+        futures = [self.client.submit(fly_task, p, pure=False) for p in payloads]
+        index = {f.key: k for k, f in enumerate(futures)}
+        out: list[dict[str, Any] | None] = [None] * len(futures)
+        try:
+            for future in as_completed(futures):
+                k = index[future.key]
+                out[k] = future.result()
+                if done:
+                    done(len(tasks[k].draws))
+        finally:
+            for f in futures:
+                f.cancel()
+        return out  # type: ignore[return-value]
+
+
+# ---------------------------------------------------------------- the bound
+
+def predict_bound(plan: Plan, vehicle: Profile | None = None, options: BoundOptions | None = None,
+                  pool: Any = None, within_m: float | None = None,
+                  progress: Callable[[float, float], Any] | None = None,
+                  draws_done: Callable[[int, int], Any] | None = None,
+                  point: dict[str, Any] | None = None, **flight) -> dict[str, Any]:
+    """The prediction of `plan`'s tracking error on `vehicle` as an upper
+    confidence bound with the profile's model margin (module doc).
+
+    options: the quantile, confidence and number of draws (BoundOptions;
+      ValueError naming the option when invalid or too few draws).
+    pool: where the banks fly (LocalPool by default, or a DaskPool).
+    within_m: only whether the prediction is within this many metres is
+      wanted: flights stop once it is known to be above (``complete``
+      False, ``predicted_m`` then a lower bound of the full answer).
+    progress(t, tf): the point flight's and one bank's simulated time.
+    draws_done(done, total): after each bank.
+    point: the point flight already flown (predict_flight's record).
+    flight: predict_flight's options (setpoint_hz, physics_hz, skip_s, lead_accel_ms2).
+
+    Returns predicted_m (the bound with the margin), point_m (the point
+    estimate), simulated_bound_m (the bound without it), quantile,
+    confidence, draws (flights flown, the point's among them), draws_planned,
+    rank (the order statistic, of draws_planned), coverage (its exact
+    confidence), margin (None: not measured) and margin_source, random (what
+    was drawn) and not_drawn, complete, draw_max_m (every flight's maximum,
+    draw order), point (the point flight's record), pool, seconds."""
+    vehicle = vehicle or plan.scenario.profile()
+    options = options or BoundOptions()
+    problem = options.problem()
+    if problem:
+        raise ValueError(problem)
+    started = time.monotonic()
+    point = point or predict_flight(plan, vehicle, progress=progress, **flight)
+    point_m = point["max_tracking_error_m"]
+    random = random_sources(vehicle)
+    margin = vehicle.model_margin
+    scale = 1.0 + (margin or 0.0)
+    q, c = options.quantile, options.confidence
+    record: dict[str, Any] = {"quantile": q, "confidence": c, "margin": margin,
+                              "margin_source": vehicle.margin_source, "random": random,
+                              "not_drawn": list(NOT_DRAWN), "point_m": point_m, "point": point}
+    values = [point_m]
+    label = None
+    if not random:
+        # Nothing random: the one flight is the distribution, any quantile is its value.
+        record.update(draws_planned=1, rank=1, coverage=1.0, complete=True,
+                      deterministic=True)
+    else:
+        n = options.count()
+        rank = bound_rank(n, q, c)
+        record.update(draws_planned=n, rank=rank, coverage=binomial_cdf(rank - 1, n, q), deterministic=False)
+        allowed = n - rank  # draws that may lie above the bound
+        above_m = None if within_m is None else within_m / scale
+        if above_m is not None and not point_m <= above_m and allowed == 0:
+            record["complete"] = False  # the point alone already puts the bound above
+        else:
+            stop = Stop(above_m, None if above_m is None else allowed)
+            if above_m is not None and not point_m <= above_m:
+                stop.add(1)
+            pool = pool or LocalPool(options.workers)
+            label = pool.label
+            per = options.draws_per_bank
+            tasks = [Task(plan, vehicle, list(range(s, min(s + per, n))), dict(flight), stop)
+                     for s in range(1, n, per)]
+            done = [1]
+
+            def bank_done(k: int) -> None:
+                done[0] += k
+                if draws_done:
+                    draws_done(done[0], n)
+
+            flown = pool.run(tasks, progress=progress, done=bank_done)
+            for f in flown:
+                values.extend(float(v) for v in f["max_m"])
+            record["complete"] = all(f["complete"] for f in flown) and not stop.event.is_set()
+            record["vehicle_steps"] = int(sum(f["vehicle_steps"] for f in flown))
+    record["draws"] = len(values)
+    if record["complete"] and not record["deterministic"]:
+        stat = quantile_upper_bound(values, q, c)
+        bound = stat["bound"]
+    else:
+        # Deterministic: the value. Stopped early: the rank-th of the flights'
+        # maxima so far (each a lower bound of its flight's), a lower bound.
+        ordered = sorted(v if v == v else math.inf for v in values)
+        bound = ordered[min(record["rank"], len(ordered)) - 1]
+    bound = max(bound, point_m) if bound == bound else math.inf
+    record.update(simulated_bound_m=bound, predicted_m=bound * scale, draw_max_m=values, pool=label,
+                  seconds=time.monotonic() - started)
+    return record
+
+
+def bound_words(record: dict[str, Any]) -> str:
+    """How the prediction was made, in one phrase: "the 95% upper bound of
+    the p99 over 299 flights (x 1.2 model margin)"."""
+    q, c = record["quantile"], record["confidence"]
+    if record["deterministic"]:
+        what = "one flight (nothing random in this profile's simulation)"
+    elif not record["complete"]:
+        what = (f"at least: stopped once above, after {record['draws']} of {record['draws_planned']} "
+                f"flights for the {100 * c:g}% bound of the p{100 * q:g}")
+    else:
+        which = ("their largest" if record["rank"] == record["draws"]
+                 else f"the {record['draws'] - record['rank'] + 1}th largest")
+        what = f"the {100 * c:g}% upper bound of the p{100 * q:g} over {record['draws']} flights ({which})"
+    margin = record["margin"]
+    return what + ("; model margin not measured for this profile" if margin is None
+                   else f", times 1 + {margin:g} model margin")
+
+
+# ---------------------------------------------------------------- retiming
+
 def retime_factor(plan: Plan, delta_m: float | None = None, vehicle: Profile | None = None,
                   max_factor: float = 64.0, resolution: float = 0.02,
-                  echo: Callable[[str], Any] | None = None, **predict_options) -> dict[str, Any]:
+                  echo: Callable[[str], Any] | None = None, options: BoundOptions | None = None,
+                  pool: Any = None, known: dict[float, dict[str, Any]] | None = None,
+                  **predict_options) -> dict[str, Any]:
     """The smallest factor K (to `resolution`, relative) whose retimed plan's
-    predicted tracking error is within delta (default: the scenario's).
-    Returns {"factor", "predicted_m", "tries": [(K, predicted m), ...]};
-    factor None when even `max_factor` is not enough."""
+    prediction (predict_bound, with its margin) is within delta (default:
+    the scenario's). Returns {"factor", "predicted_m", "tries": [(K,
+    predicted m), ...], "points": [(K, point estimate m)], "records": {K:
+    predict_bound's record}}; factor None when even `max_factor` is not
+    enough or slowing down stops helping (its point estimate falls by less
+    than STALL_GAIN over two doublings). `known`: records already made, by K."""
     delta = plan.scenario.delta_m if delta_m is None else delta_m
     vehicle = vehicle or plan.scenario.profile()
     tries: list[tuple[float, float]] = []
-    errors: dict[float, float] = {}
+    points: list[tuple[float, float]] = []
+    records: dict[float, dict[str, Any]] = {}
+    known = dict(known or {})
 
     def within(k: float) -> bool:
-        e = predict_flight(retime(plan, k) if k != 1.0 else plan, vehicle, **predict_options)
-        errors[k] = e["max_tracking_error_m"]
-        tries.append((k, errors[k]))
+        record = known.get(k) or predict_bound(retime(plan, k) if k != 1.0 else plan, vehicle, options, pool,
+                                               within_m=delta, **predict_options)
+        records[k] = record
+        tries.append((k, record["predicted_m"]))
+        points.append((k, record["point_m"]))
         if echo:
-            echo(f"  x{k:.3g} ({(plan.tf - plan.t0) * k:.1f} s): predicted {errors[k]:.3f} m")
-        return errors[k] <= delta
+            echo(f"  x{k:.3g} ({(plan.tf - plan.t0) * k:.1f} s): predicted "
+                 f"{'>= ' if not record['complete'] else ''}{record['predicted_m']:.3f} m "
+                 f"(point {record['point_m']:.3f} m, {record['draws']} flight{'s' if record['draws'] != 1 else ''})")
+        return record["complete"] and record["predicted_m"] <= delta
 
     def not_falling() -> bool:
         # Slowing down no longer helps: the last two doublings took less than
-        # STALL_GAIN off the error (its floor is not the speed: e.g. the
-        # estimator's wander, or a delta below what the vehicle holds hovering).
-        return len(tries) >= 3 and tries[-1][1] > (1.0 - STALL_GAIN) * tries[-3][1]
+        # STALL_GAIN off the point estimate (its floor is not the speed: e.g.
+        # the estimator's wander, or a delta below what the vehicle holds hovering).
+        return len(points) >= 3 and points[-1][1] > (1.0 - STALL_GAIN) * points[-3][1]
 
     factor = smallest_factor(within, max_factor, resolution, give_up=not_falling)
     floor = None
     if factor is None and tries[-1][0] * 2.0 <= max_factor:
         floor = min(e for _, e in tries)
-    return {"factor": factor, "predicted_m": None if factor is None else errors[factor], "tries": tries,
-            "max_factor": max_factor, "floor_m": floor}
+    return {"factor": factor, "predicted_m": None if factor is None else records[factor]["predicted_m"],
+            "tries": tries, "points": points, "records": records, "max_factor": max_factor, "floor_m": floor}
 
 
 def no_factor_reason(search: dict[str, Any], delta_m: float) -> str:
@@ -136,3 +515,13 @@ def no_factor_reason(search: dict[str, Any], delta_m: float) -> str:
         return (f"slowing down does not bring it under delta {delta_m:g} m: x{k:g} predicts "
                 f"{e:.3f} m, and the least of any factor tried is {search['floor_m']:.3f} m")
     return f"even x{search.get('max_factor', 64.0):g} is not enough"
+
+
+def summary_record(record: dict[str, Any]) -> dict[str, Any]:
+    """predict_bound's record without its bulky parts, for JSON files."""
+    return {k: v for k, v in record.items() if k not in ("point",)}
+
+
+__all__ = ["BoundOptions", "DaskPool", "LocalPool", "NOT_DRAWN", "Stop", "Task", "bound_words", "fly_draws",
+           "fly_task", "no_factor_reason", "predict_bound", "predict_flight", "random_sources", "retime_factor",
+           "summary_record"]

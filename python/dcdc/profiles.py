@@ -17,7 +17,10 @@ Body keys (all profiles): mass_kg, ixx, iyy, izz, arm_m, layout, max_thrust_n
 (all rotors together), motor_time_constant_s, drag_linear, drag_quadratic
 (three numbers, body x y z, or one for all), angular_drag. Autopilot keys:
 the stack's own parameter names (dcdc._core.Px4Params.names(),
-ArduPilotParams.names()).
+ArduPilotParams.names()). And ``model_margin``: how far real flights
+exceeded the profile's predicted bound, as a fraction (dcdc.predict
+multiplies its bound by 1 + margin); each profile's default is
+:data:`MODEL_MARGINS`.
 """
 from __future__ import annotations
 
@@ -52,6 +55,20 @@ LAYOUTS = ("plus", "x")
 #: logs (dcdc.calibration.estimator_error over lap60 and lap120, all four
 #: vehicles; docs/simulator.md, "Estimator error"). 0 turns it off.
 PX4_SIH_ESTIMATOR = {"EST_VEL_NOISE_XY": 0.184, "EST_VEL_NOISE_Z": 0.141, "EST_VEL_TAU": 3.25}
+
+#: The model margin of each profile (key ``model_margin``): the largest
+#: fraction by which a real flight's maximum tracking error exceeded the
+#: profile's 95% upper bound of the p99 for that flight, over the flights
+#: it was calibrated on and held-out ones (bench/margin_bench.py;
+#: bench/RESULTS.md, "The prediction as a bound"). None: no real flights to
+#: measure it on, and dcdc.predict says so beside its bound.
+MODEL_MARGINS: dict[str, tuple[float | None, str]] = {
+    "paper": (None, "the paper's Table I model: no real flights to measure it on"),
+    "px4": (0.0, "PENDING"),
+    "ardupilot": (None, "no ArduPilot logs in the repository to measure it on"),
+}
+MARGIN_KEY = "model_margin"
+MARGIN_RANGE = (0.0, 10.0)
 
 # A nominal rotor speed at full thrust for bodies given by their thrust:
 # only b w^2 matters to the dynamics (no rotor inertia in these bodies).
@@ -132,6 +149,8 @@ class Profile:
     px4: Any = None
     ardupilot: Any = None
     overrides: dict[str, Any] = field(default_factory=dict)
+    model_margin: float | None = None   # fraction; None: not measured (MODEL_MARGINS)
+    margin_source: str = ""             # where model_margin comes from, in words
 
     def bank_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of dcdc._core.VehicleBank for this profile (the
@@ -208,7 +227,7 @@ def autopilot_keys(name: str) -> tuple[str, ...]:
 
 def keys(name: str) -> set[str]:
     """Every key a profile's [vehicle] table may set: its body's and its autopilot's."""
-    return set(BODY_KEYS) | {"layout"} | set(autopilot_keys(name))
+    return set(BODY_KEYS) | {"layout", MARGIN_KEY} | set(autopilot_keys(name))
 
 
 def profile(name: str = "paper", overrides: Mapping[str, Any] | None = None) -> Profile:
@@ -226,6 +245,7 @@ def profile(name: str = "paper", overrides: Mapping[str, Any] | None = None) -> 
     else:
         quad, controller, px4, ardupilot = _ardupilot_body(), "ardupilot", None, _core.ArduPilotParams()
     autopilot = px4 if px4 is not None else ardupilot
+    margin, margin_source = MODEL_MARGINS[name]
     allowed = keys(name)
     for key, value in overrides.items():
         if key not in allowed:
@@ -235,6 +255,11 @@ def profile(name: str = "paper", overrides: Mapping[str, Any] | None = None) -> 
             if value not in LAYOUTS:
                 raise ValueError(f"vehicle.layout must be 'plus' or 'x', got {value!r}")
             quad.layout = value
+        elif key == MARGIN_KEY:
+            low, high = MARGIN_RANGE
+            if not (isinstance(value, (int, float)) and low <= value <= high):
+                raise ValueError(f"vehicle.{MARGIN_KEY} must be a fraction in [{low:g}, {high:g}], got {value!r}")
+            margin, margin_source = float(value), f"the scenario's [vehicle] {MARGIN_KEY}"
         elif key == "max_thrust_n":
             quad.max_rotor_speed = math.sqrt(float(value) / (4.0 * quad.thrust_factor))
         elif key in VECTOR_KEYS:
@@ -252,4 +277,4 @@ def profile(name: str = "paper", overrides: Mapping[str, Any] | None = None) -> 
         if problem:
             raise ValueError(f"vehicle (profile {name!r}): {problem}")
     return Profile(name=name, controller=controller, quad=quad, px4=px4, ardupilot=ardupilot,
-                   overrides=overrides)
+                   overrides=overrides, model_margin=margin, margin_source=margin_source)

@@ -148,6 +148,7 @@ _SCHEMA: dict[str, dict[str, _Key]] = {
     # (dcdc.profiles; the autopilot's own parameter names are checked by
     # the profile, each against its own range).
     "vehicle": {"profile": _STR, "layout": _STR,
+                _profiles.MARGIN_KEY: _Key("float", *_profiles.MARGIN_RANGE),
                 **{k: _Key("vec3" if k in _profiles.VECTOR_KEYS else "float", low, high, unit)
                    for k, (low, high, unit, _) in _profiles.BODY_KEYS.items()},
                 **{k: _Key("float", -1e6, 1e6)

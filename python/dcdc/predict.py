@@ -378,11 +378,11 @@ def predict_bound(plan: Plan, vehicle: Profile | None = None, options: BoundOpti
     confidence), margin (None: not measured) and margin_source, random (what
     was drawn) and not_drawn, complete, draw_max_m (every flight's maximum,
     draw order), point (the point flight's record), pool, seconds."""
-    vehicle = vehicle or plan.scenario.profile()
     options = options or BoundOptions()
     problem = options.problem()
     if problem:
         raise ValueError(problem)
+    vehicle = vehicle or plan.scenario.profile()
     started = time.monotonic()
     point = point or predict_flight(plan, vehicle, progress=progress, **flight)
     point_m = point["max_tracking_error_m"]

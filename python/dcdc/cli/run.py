@@ -43,21 +43,53 @@ def _add_run(sub) -> None:
                         "places them), a take-off grid SPACING m apart, or a CSV of x,y[,z] rows")
     p.add_argument("--landing", default="homes", metavar="homes|PADS.csv",
                    help="where the mission lands: on the homes (default) or on the pads of a CSV")
+    _add_prediction(p)
     add_budget(p, BOUNDS_BUDGET_S, "wall-time budget of the bounds stage; past it the stage reports what it "
                                    f"proved and the run goes on (default {BOUNDS_BUDGET_S:g})")
     add_json(p, "print the summary as one JSON object (progress goes to stderr)")
     p.set_defaults(run=cmd_run)
 
 
+def _add_prediction(p) -> None:
+    """The predict stage's bound: how many flights, which quantile, what confidence, where."""
+    from ..predict import CONFIDENCE, QUANTILE
+
+    g = p.add_argument_group("the prediction's bound (dcdc.predict)")
+    g.add_argument("--draws", type=int, default=None, metavar="N",
+                   help="flights of the team drawn for the prediction's bound (default: the fewest the "
+                        "quantile and confidence need, 299 for the p99 at 95%%)")
+    g.add_argument("--quantile", type=float, default=QUANTILE, metavar="Q",
+                   help=f"the quantile of the per-flight maximum tracking error that is bounded (default {QUANTILE:g})")
+    g.add_argument("--confidence", type=float, default=CONFIDENCE, metavar="C",
+                   help=f"the confidence of its upper bound (default {CONFIDENCE:g})")
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="threads flying the draws at once (default: one per core); with --scheduler unused")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="fly the draws on this Dask scheduler (tcp://HOST:8786) instead of this machine")
+
+
+def _prediction(args: argparse.Namespace):
+    from ..predict import BoundOptions
+
+    options = BoundOptions(quantile=args.quantile, confidence=args.confidence, draws=args.draws,
+                           workers=args.workers)
+    problem = options.problem()
+    if problem:
+        raise UsageError(problem)
+    return options
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from ..run import numpy_default, run, summary_lines
 
+    prediction = _prediction(args)
     scenario = load_scenario(args.scenario)
     echo = to_stderr if args.json else (lambda text: print(text, flush=True))
     summary = run(scenario, args.output, fly_plan=not args.no_fly, start=args.start, seed=args.seed,
                   certify_policy=args.certify, echo=echo, fit_progress=FitProgress("ceres", None),
                   sim_progress=SimProgress(), fly_speed=args.fly_speed, retime_policy=args.retime,
-                  bounds_budget_s=args.budget, homes=args.homes, landing=args.landing)
+                  bounds_budget_s=args.budget, homes=args.homes, landing=args.landing,
+                  prediction=prediction, scheduler=args.scheduler)
     if args.json:
         write_json(summary, default=numpy_default)
     else:

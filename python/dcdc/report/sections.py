@@ -71,11 +71,27 @@ def tracking_section(delta: float, prediction: dict | None, sim: dict | None,
             " (within)" if value <= delta else " (ABOVE delta)")
 
     p = (prediction or {}).get("prediction") or {}
-    rows = {"delta assumed (the certificate's)": f"{delta:g} m",
-            f"predicted on the '{p.get('profile', plan.scenario.profile().name)}' profile":
-                cell(p.get("max_tracking_error_m")),
-            "simulated (closed loop, matched start)": cell((sim or {}).get("max_tracking_error_m")),
-            "flown (dcdc-sitl over MAVLink)": cell((flight or {}).get("max_tracking_error_m"))}
+    bound = (prediction or {}).get("bound")
+    profile = p.get("profile", plan.scenario.profile().name)
+    rows = {"delta assumed (the certificate's)": f"{delta:g} m"}
+    if bound:
+        rows[f"predicted on the '{profile}' profile (the bound, predicted_m)"] = (
+            ("at least " if not bound["complete"] else "") + cell(bound["predicted_m"]))
+        rows["the bound is"] = (f"the {100 * bound['confidence']:g}% upper bound of the p{100 * bound['quantile']:g} "
+                                f"of the flight's maximum over {bound['draws']} simulated flights"
+                                + ("" if bound["complete"] else
+                                   f" (stopped once above delta; {bound['draws_planned']} planned)")
+                                + (" (nothing random in this profile: one flight)" if bound.get("deterministic")
+                                   else f", order statistic {bound['rank']} of {bound['draws_planned']}"))
+        rows["model margin"] = ("not measured: " + bound["margin_source"] if bound["margin"] is None
+                                else f"x (1 + {bound['margin']:g}): {bound['margin_source']}")
+        rows["drawn at random"] = "; ".join(bound["random"]) or "nothing"
+        rows["not drawn"] = "; ".join(bound["not_drawn"])
+        rows["point estimate (the profile's own seeds)"] = cell(bound["point_m"])
+    else:
+        rows[f"predicted on the '{profile}' profile"] = cell(p.get("max_tracking_error_m"))
+    rows["simulated (closed loop, matched start)"] = cell((sim or {}).get("max_tracking_error_m"))
+    rows["flown (dcdc-sitl over MAVLink)"] = cell((flight or {}).get("max_tracking_error_m"))
     if prediction:
         suggested = prediction.get("suggested_factor")
         rows["retiming factor needed"] = "none found up to x64" if suggested is None else f"x{suggested:g}"

@@ -63,7 +63,7 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
         echo: Callable[[str], Any] = print, fit_progress=None, sim_progress=None,
         fly_speed: float | None = None, retime_policy: str = "off",
         bounds_budget_s: float = BOUNDS_BUDGET_S, homes: str = "start",
-        landing: str = "homes") -> dict[str, Any]:
+        landing: str = "homes", prediction=None, scheduler: str | None = None) -> dict[str, Any]:
     """The whole pipeline into `out_dir`; returns the summary (also written
     to ``summary.json``). ``summary["ok"]`` is False when the plan is not
     certified, the predicted tracking error is above delta, or the
@@ -76,11 +76,13 @@ def run(scenario: Scenario, out_dir: str | FilePath, fly_plan: bool = True,
     wall time; Ctrl-C there writes its partial answer to bounds.json and
     stops the run (KeyboardInterrupt). `homes` and `landing`: the mission's
     (``dcdc mission --homes/--landing``; "start": under the formation's
-    start, where the flight's harness spawns its vehicles)."""
+    start, where the flight's harness spawns its vehicles). `prediction`:
+    the predict stage's dcdc.predict.BoundOptions (draws, quantile,
+    confidence, workers); `scheduler`: a Dask scheduler its draws fly on."""
     options = RunOptions(fly=fly_plan, start=start, seed=seed, certify_policy=certify_policy,
                          retime_policy=retime_policy, fly_speed=fly_speed, bounds_budget_s=bounds_budget_s,
                          fit_progress=fit_progress, sim_progress=sim_progress, homes=homes,
-                         landing=landing)
+                         landing=landing, prediction=prediction, scheduler=scheduler)
     ctx = RunContext.begin(scenario, out_dir, options, echo)
     for run_stage in STAGES:
         run_stage(ctx)

@@ -39,6 +39,8 @@ class RunOptions:
     sim_progress: Callable | None = None  # the simulations' progress callback (dcdc.simulate)
     homes: str = "start"                  # the mission's homes: "start" (under the formation's start), grid:S, CSV
     landing: str = "homes"                # the mission's landing spots: "homes" or a CSV of pads
+    prediction: Any = None                # dcdc.predict.BoundOptions of the predict stage; None: its defaults
+    scheduler: str | None = None          # a Dask scheduler for the prediction's draws; None: this machine
 
     def __post_init__(self) -> None:
         if self.retime_policy not in ("off", "auto"):

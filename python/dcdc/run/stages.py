@@ -116,26 +116,42 @@ def certify(ctx: RunContext) -> dict[str, Any]:
     return cert
 
 
-@stage(lambda ctx: f"the flight's tracking error on the '{ctx.vehicle.name}' profile")
+@stage(lambda ctx: f"the flight's tracking error on the '{ctx.vehicle.name}' profile, as a bound")
 def predict(ctx: RunContext) -> dict[str, Any]:
     """prediction.json: the tracking error the flight will have on the
-    scenario's vehicle profile; above delta, the smallest retiming factor
-    that brings it under, applied with ``--retime auto``."""
-    from ..predict import predict_flight
+    scenario's vehicle profile, as an upper confidence bound over many
+    flights with the profile's model margin (dcdc.predict.predict_bound);
+    above delta, the smallest retiming factor whose bound is under,
+    applied with ``--retime auto``."""
+    from ..predict import bound_words, predict_bound
 
     delta_m, vehicle = ctx.scenario.delta_m, ctx.vehicle
-    prediction = predict_flight(ctx.plan, vehicle, progress=ctx.options.sim_progress)
-    record: dict[str, Any] = {"prediction": prediction, "suggested_factor": 1.0, "applied_factor": 1.0}
-    predicted = prediction["max_tracking_error_m"]
-    ctx.echo(f"  on the '{vehicle.name}' profile the flight's tracking error will be {predicted:.3f} m "
-             f"(delta {delta_m:g} m; tilt setpoint up to {prediction['max_tilt_setpoint_deg']:.1f} "
-             f"deg, at the limit {100 * prediction['tilt_limited_fraction']:.0f}% of the time)")
-    if predicted > delta_m:
-        ctx.echo(f"  {predicted - delta_m:.3f} m above delta: searching the smallest retiming factor")
-        _search_retiming(ctx, record)
+    with _draws_pool(ctx) as pool:
+        bound = predict_bound(ctx.plan, vehicle, ctx.options.prediction, pool, within_m=delta_m,
+                              progress=ctx.options.sim_progress, draws_done=_draws_printer(ctx))
+        record: dict[str, Any] = {"prediction": bound["point"], "bound": _bound_json(bound),
+                                  "suggested_factor": 1.0, "applied_factor": 1.0}
+        point = bound["point"]
+        ctx.echo(f"  on the '{vehicle.name}' profile the flight's tracking error will be "
+                 f"{'at least ' if not bound['complete'] else ''}{bound['predicted_m']:.3f} m: "
+                 f"{bound_words(bound)} (delta {delta_m:g} m)")
+        ctx.echo(f"  point estimate {bound['point_m']:.3f} m (the profile's own seeds; tilt setpoint up to "
+                 f"{point['max_tilt_setpoint_deg']:.1f} deg, at the limit "
+                 f"{100 * point['tilt_limited_fraction']:.0f}% of the time)"
+                 + (f"; margin: {bound['margin_source']}" if bound["margin"] is not None
+                    else f"; no model margin: {bound['margin_source']}"))
+        if bound["random"]:
+            ctx.echo(f"  drawn: {'; '.join(bound['random'])}; not drawn: {'; '.join(bound['not_drawn'])}")
+        if not (bound["complete"] and bound["predicted_m"] <= delta_m):
+            ctx.echo(f"  above delta {delta_m:g} m: searching the smallest retiming factor")
+            _search_retiming(ctx, record, pool, bound)
     write_json(ctx.out / "prediction.json", record)
-    predicted, cert = record["prediction"]["max_tracking_error_m"], ctx.certificate
-    ctx.summary.update(delta_predicted_m=predicted, predicted_within_delta=bool(predicted <= delta_m),
+    bound, cert = record["bound"], ctx.certificate
+    ctx.summary.update(delta_predicted_m=bound["predicted_m"], predicted_m=bound["predicted_m"],
+                       predicted_point_m=bound["point_m"], predicted_complete=bound["complete"],
+                       prediction_draws=bound["draws"], prediction_quantile=bound["quantile"],
+                       prediction_confidence=bound["confidence"], prediction_margin=bound["margin"],
+                       predicted_within_delta=bool(bound["complete"] and bound["predicted_m"] <= delta_m),
                        retime_suggested=record["suggested_factor"],
                        retime_applied=record["applied_factor"], duration_s=ctx.plan.tf - ctx.plan.t0,
                        retime_none_reason=record.get("no_factor"),
@@ -145,13 +161,59 @@ def predict(ctx: RunContext) -> dict[str, Any]:
     return record
 
 
-def _search_retiming(ctx: RunContext, record: dict[str, Any]) -> None:
-    """The smallest retiming factor within delta, into `record`; applied
-    with ``--retime auto``, proposed otherwise."""
+def _bound_json(bound: dict[str, Any]) -> dict[str, Any]:
+    """predict_bound's record for prediction.json (its point flight is the "prediction" beside it)."""
+    return {k: v for k, v in bound.items() if k != "point"}
+
+
+class _draws_pool:
+    """Where the prediction's draws fly: on Dask with ``--scheduler``
+    (dcdc.campaign's cluster client, closed after the stage), else on this
+    machine's cores (dcdc.predict.LocalPool)."""
+
+    def __init__(self, ctx: RunContext):
+        self.ctx, self.cluster = ctx, None
+
+    def __enter__(self):
+        from ..predict import DaskPool, LocalPool
+
+        options = self.ctx.options
+        workers = options.prediction.workers if options.prediction is not None else None
+        if not options.scheduler:
+            return LocalPool(workers)
+        from ..campaign.cluster import _Cluster
+
+        self.cluster = _Cluster(options.scheduler, workers)
+        return DaskPool(self.cluster.client, f"Dask at {self.cluster.label}")
+
+    def __exit__(self, *exc) -> None:
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def _draws_printer(ctx: RunContext, every_s: float = 10.0):
+    """draws_done(done, total) printing a line at most every `every_s` seconds."""
+    started = last = time.monotonic()
+
+    def report(done: int, total: int) -> None:
+        nonlocal last
+        now = time.monotonic()
+        if now - last >= every_s or done == total:
+            last = now
+            ctx.echo(f"  {done} / {total} flights ({now - started:.0f} s)")
+
+    return report
+
+
+def _search_retiming(ctx: RunContext, record: dict[str, Any], pool: Any, first: dict[str, Any]) -> None:
+    """The smallest retiming factor whose bound is within delta, into
+    `record`; applied with ``--retime auto``, proposed otherwise."""
     from ..predict import no_factor_reason, retime_factor
 
     delta_m, vehicle = ctx.scenario.delta_m, ctx.vehicle
-    search = retime_factor(ctx.plan, vehicle=vehicle, echo=ctx.echo, progress=ctx.options.sim_progress)
+    search = retime_factor(ctx.plan, vehicle=vehicle, echo=ctx.echo, options=ctx.options.prediction,
+                           pool=pool, known={1.0: first}, progress=ctx.options.sim_progress)
+    records = search.pop("records")
     record["search"] = search
     factor = search["factor"]
     record["suggested_factor"] = factor
@@ -162,16 +224,16 @@ def _search_retiming(ctx: RunContext, record: dict[str, Any]) -> None:
     ctx.echo(f"  on the '{vehicle.name}' profile this plan needs {factor:g}x its duration "
              f"({(ctx.plan.tf - ctx.plan.t0) * factor:.1f} s) for delta = {delta_m:g} m")
     if ctx.options.retime_policy == "auto":
-        _apply_retiming(ctx, record, factor)
+        _apply_retiming(ctx, record, factor, records[factor])
     else:
         ctx.echo(f"  not flying it: `dcdc run --retime auto` applies the factor, "
                  f"`dcdc retime PLAN --factor {factor:g}` writes the retimed plan")
 
 
-def _apply_retiming(ctx: RunContext, record: dict[str, Any], factor: float) -> None:
+def _apply_retiming(ctx: RunContext, record: dict[str, Any], factor: float, bound: dict[str, Any]) -> None:
     """``--retime auto``: the retimed plan becomes the run's plan (the fit's
-    is kept as plan-original.npz), certified again and predicted again."""
-    from ..predict import predict_flight
+    is kept as plan-original.npz), certified again; its prediction is the
+    search's at that factor (the same plan, flown the same way)."""
     from ..retime import retime
 
     ctx.plan.save(ctx.out / "plan-original.npz")
@@ -180,11 +242,9 @@ def _apply_retiming(ctx: RunContext, record: dict[str, Any], factor: float) -> N
     cert = retimed.certify()
     write_json(ctx.out / "certificate.json", cert)
     ctx.results.update(plan=retimed, certify=cert)
-    prediction = predict_flight(retimed, ctx.vehicle, progress=ctx.options.sim_progress)
-    record["prediction"] = prediction
-    record["applied_factor"] = factor
+    record.update(prediction=bound["point"], bound=_bound_json(bound), applied_factor=factor)
     ctx.echo(f"  --retime auto: flying x{factor:g} ({retimed.tf - retimed.t0:.1f} s), predicted "
-             f"{prediction['max_tracking_error_m']:.3f} m; certificate "
+             f"{bound['predicted_m']:.3f} m (point {bound['point_m']:.3f} m); certificate "
              f"{_verdict_word(cert)}, clearance >= "
              f"{cert['clearance_lower_bound_m']:.4f} m (unchanged by retiming)")
 
@@ -261,7 +321,8 @@ def why_not_flown(ctx: RunContext) -> str | None:
     if summary["predicted_within_delta"]:
         return None
     factor = summary["retime_suggested"]
-    return (f"predicted tracking error {summary['delta_predicted_m']:.3f} m is above delta "
+    return (f"predicted tracking error (its bound) {'at least ' if not summary.get('predicted_complete', True) else ''}"
+            f"{summary['delta_predicted_m']:.3f} m is above delta "
             f"{ctx.scenario.delta_m:g} m; " + (f"retimed x{factor:g} it would fly within delta "
                                                f"(--retime auto)" if factor
                                                else summary.get("retime_none_reason") or "no retiming factor helps"))

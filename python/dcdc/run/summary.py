@@ -6,6 +6,22 @@ from pathlib import Path as FilePath
 from typing import Any
 
 
+def _predicted(summary: dict[str, Any], fmt) -> str:
+    """The prediction (the bound), "at least" when its flights stopped once it was above delta."""
+    value = f"{fmt(summary['delta_predicted_m'], '.3f')} m"
+    return value if summary.get("predicted_complete", True) else f">= {value}"
+
+
+def _bound_terms(summary: dict[str, Any], fmt) -> str:
+    """What the prediction is made of: its quantile, confidence, flights, margin, and the point estimate."""
+    margin = summary.get("prediction_margin")
+    return (f"bound: {100 * summary['prediction_confidence']:g}% upper bound of the "
+            f"p{100 * summary['prediction_quantile']:g} over {summary['prediction_draws']} "
+            f"flight{'s' if summary['prediction_draws'] != 1 else ''}, "
+            + ("no model margin (not measured)" if margin is None else f"x (1 + {margin:g}) model margin")
+            + f"; point estimate {fmt(summary['predicted_point_m'], '.3f')} m")
+
+
 def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]:
     """The one-screen summary at the end of ``dcdc run``."""
     def fmt(value, spec=".4f"):
@@ -24,12 +40,13 @@ def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]
           if "mission_certified" in summary else []),
         f"  alpha_min (bounds)    {fmt(summary['alpha_min'])}   team bounds certified: "
         f"{'yes' if summary['bounds_safe'] else 'no'}",
-        f"  predicted tracking    {fmt(summary['delta_predicted_m'], '.3f')} m   vs delta "
+        f"  predicted tracking    {_predicted(summary, fmt)}   vs delta "
         f"{summary['delta_m']:g} m on the '{summary['profile']}' profile"
         + (f", retimed x{summary['retime_applied']:g} ({summary['duration_s']:.1f} s)"
            if summary["retime_applied"] != 1.0 else
            f"; needs x{summary['retime_suggested']:g}" if summary["retime_suggested"] not in (None, 1.0)
            else ""),
+        *([f"                        {_bound_terms(summary, fmt)}"] if "predicted_point_m" in summary else []),
         f"  simulation tracking   {fmt(summary['sim_max_tracking_error_m'], '.2e')} m   vs delta "
         f"{summary['delta_m']:g} m;  min distance {fmt(summary['sim_min_actual_distance_m'], '.3f')} m vs "
         f"2 epsilon {summary['two_epsilon_m']:g} m",

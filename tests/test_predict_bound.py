@@ -1,0 +1,210 @@
+"""The prediction as an upper confidence bound (dcdc.confidence, dcdc.predict):
+the order statistic against scipy.stats.beta's Clopper-Pearson limits, the
+bound against its point estimate, determinism, the banks split any way
+(threads, Dask) against one bank, stopping once the answer is known, the
+model margin, and what dcdc run prints and writes."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import dcdc
+from dcdc import confidence, predict
+from dcdc.scenario import load_scenario
+
+# A cheap bound for the tests: the 80% upper bound of the p80 needs 8 flights.
+CHEAP = dict(quantile=0.8, confidence=0.8)
+
+
+# ---------------------------------------------------------------- the statistics
+
+@pytest.mark.parametrize("k, n, c", [(0, 1, 0.95), (0, 10, 0.95), (3, 10, 0.95), (0, 299, 0.95),
+                                     (5, 100, 0.99), (99, 100, 0.95), (40, 1000, 0.9), (7, 20, 0.5)])
+def test_clopper_pearson_upper_limit_is_the_beta_quantile(k, n, c):
+    assert confidence.clopper_pearson_upper(k, n, c) == pytest.approx(stats.beta.ppf(c, k + 1, n - k),
+                                                                      rel=1e-10, abs=1e-13)
+
+
+def test_clopper_pearson_of_all_successes_is_one():
+    assert confidence.clopper_pearson_upper(10, 10, 0.95) == 1.0
+
+
+@pytest.mark.parametrize("n, q, c", [(299, 0.99, 0.95), (300, 0.99, 0.95), (1000, 0.99, 0.95),
+                                     (59, 0.95, 0.95), (200, 0.95, 0.95), (12, 0.8, 0.8), (5000, 0.999, 0.9)])
+def test_the_rank_is_the_smallest_whose_exceedance_limit_is_under_1_minus_q(n, q, c):
+    """The order statistic X_(r) bounds the q-quantile at confidence c exactly
+    when the Clopper-Pearson upper limit (scipy.stats.beta) of P(X > X_(r)),
+    from the n - r draws above it, is at most 1 - q; r is the smallest such."""
+    r = confidence.bound_rank(n, q, c)
+    assert r is not None
+
+    def limit(m):  # the CP upper limit from m exceedances of n
+        return 1.0 if m == n else stats.beta.ppf(c, m + 1, n - m)
+
+    assert limit(n - r) <= 1 - q + 1e-12
+    if r > 1:
+        assert limit(n - r + 1) > 1 - q
+    assert confidence.binomial_cdf(r - 1, n, q) >= c > confidence.binomial_cdf(r - 2, n, q)
+    assert confidence.binomial_cdf(r - 1, n, q) == pytest.approx(stats.binom.cdf(r - 1, n, q), rel=1e-9)
+
+
+def test_too_few_draws_for_the_quantile_are_refused_naming_how_many_it_needs():
+    assert confidence.min_draws(0.99, 0.95) == 299 and confidence.min_draws(0.95, 0.95) == 59
+    assert confidence.bound_rank(298, 0.99, 0.95) is None
+    assert confidence.bound_rank(299, 0.99, 0.95) == 299   # the largest of 299
+    with pytest.raises(ValueError, match="298 draws are too few .* p99: it needs at least 299"):
+        confidence.quantile_upper_bound(np.arange(298.0), 0.99, 0.95)
+    with pytest.raises(ValueError, match="--draws 100: too few .* at least 299"):
+        predict.predict_bound(None, None, predict.BoundOptions(draws=100))
+
+
+def test_the_bound_covers_the_quantile_as_often_as_it_says():
+    """Monte Carlo: 4,000 sets of 59 exponential draws; the 95% bound of
+    the p95 is above the true p95 in at least 95% of them (less a 3-sigma
+    allowance for the finite count), and not far more (it is the tight one)."""
+    rng = np.random.default_rng(7)
+    true = -math.log(0.05)
+    hits = [confidence.quantile_upper_bound(rng.exponential(size=59), 0.95, 0.95)["bound"] >= true
+            for _ in range(4000)]
+    coverage = confidence.binomial_cdf(58, 59, 0.95)
+    sigma = math.sqrt(coverage * (1 - coverage) / 4000)
+    assert coverage - 3 * sigma <= np.mean(hits) <= coverage + 3 * sigma
+
+
+# ---------------------------------------------------------------- the flights
+
+@pytest.fixture(scope="module")
+def short_px4(tmp_path_factory):
+    """The first 6 s of the paper plan on the px4 profile (its estimator error on)."""
+    from importlib import resources
+
+    text = (resources.files("dcdc.scenarios") / "paper.toml").read_text()
+    text = text.replace("tf = 60.0", "tf = 6.0", 1).replace("[team]", '[vehicle]\nprofile = "px4"\n\n[team]', 1)
+    path = tmp_path_factory.mktemp("bound") / "short-px4.toml"
+    path.write_text(text)
+    scenario = load_scenario(path)
+    return dcdc.Plan(scenario, scenario.deformation().reference_parameters())
+
+
+@pytest.fixture(scope="module")
+def cheap_bound(short_px4):
+    return predict.predict_bound(short_px4, options=predict.BoundOptions(draws=10, **CHEAP),
+                                 pool=predict.LocalPool(1))
+
+
+def test_the_bound_is_the_order_statistic_times_the_margin_and_not_below_the_point(short_px4, cheap_bound):
+    b = cheap_bound
+    assert b["draws"] == b["draws_planned"] == 10 and b["complete"] and not b["deterministic"]
+    assert b["random"] and "estimator error" in b["random"][0]
+    rank = confidence.bound_rank(10, **CHEAP)
+    assert b["rank"] == rank
+    assert b["simulated_bound_m"] == max(sorted(b["draw_max_m"])[rank - 1], b["point_m"])
+    assert b["predicted_m"] == pytest.approx(b["simulated_bound_m"] * (1 + b["margin"]))
+    assert b["predicted_m"] >= b["simulated_bound_m"] >= b["point_m"]
+    # draw 0 is the point estimate: the profile's own seeds, as dcdc.predict flew it before
+    assert b["draw_max_m"][0] == b["point_m"] == predict.predict_flight(short_px4)["max_tracking_error_m"]
+    assert len(set(b["draw_max_m"])) == 10   # every flight drew its own estimator error
+
+
+def test_the_bound_is_the_same_for_the_same_seed_and_moves_with_est_seed(short_px4, cheap_bound):
+    again = predict.predict_bound(short_px4, options=predict.BoundOptions(draws=10, **CHEAP),
+                                  pool=predict.LocalPool(1))
+    assert again["draw_max_m"] == cheap_bound["draw_max_m"]
+    other = predict.predict_bound(short_px4, dcdc.profiles.profile("px4", {"EST_SEED": 5}),
+                                  predict.BoundOptions(draws=10, **CHEAP), predict.LocalPool(1))
+    assert other["draw_max_m"] != cheap_bound["draw_max_m"]
+
+
+def test_parallel_banks_equal_one_serial_bank(short_px4, cheap_bound):
+    """Threads and banks of 3 draws give every flight the same maximum as one thread."""
+    parallel = predict.predict_bound(short_px4, options=predict.BoundOptions(draws=10, draws_per_bank=3, **CHEAP),
+                                     pool=predict.LocalPool(2))
+    assert parallel["draw_max_m"] == cheap_bound["draw_max_m"]
+    assert parallel["predicted_m"] == cheap_bound["predicted_m"]
+
+
+def test_dask_banks_equal_local_ones(short_px4, cheap_bound):
+    """On a Dask client (in-process here; a real scheduler with --scheduler):
+    each task rebuilds the plan from its TOML and flies the same flights."""
+    from dask.distributed import Client
+
+    with Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None) as client:
+        on_dask = predict.predict_bound(short_px4, options=predict.BoundOptions(draws=10, draws_per_bank=4, **CHEAP),
+                                        pool=predict.DaskPool(client))
+    assert on_dask["draw_max_m"] == cheap_bound["draw_max_m"]
+
+
+def test_asked_only_whether_it_is_within_the_flights_stop_once_it_is_above(short_px4, cheap_bound):
+    low = 0.5 * cheap_bound["point_m"]   # the point alone is above: no draw is flown
+    above = predict.predict_bound(short_px4, options=predict.BoundOptions(draws=10, **CHEAP),
+                                  pool=predict.LocalPool(1), within_m=low * (1 + cheap_bound["margin"]))
+    assert not above["complete"] and above["draws"] == 1 and above["predicted_m"] > low
+    # between the point and the bound: some flights, then a stop, a lower bound above delta
+    middle = 0.5 * (cheap_bound["point_m"] + sorted(cheap_bound["draw_max_m"])[cheap_bound["rank"] - 1])
+    delta = middle * (1 + cheap_bound["margin"])
+    partial = predict.predict_bound(short_px4, options=predict.BoundOptions(draws=10, draws_per_bank=1, **CHEAP),
+                                    pool=predict.LocalPool(1), within_m=delta)
+    assert not partial["complete"] and delta < partial["predicted_m"] <= cheap_bound["predicted_m"]
+    # above the bound: every flight, the same answer as without the question
+    full = predict.predict_bound(short_px4, options=predict.BoundOptions(draws=10, **CHEAP),
+                                 pool=predict.LocalPool(1), within_m=2 * cheap_bound["predicted_m"])
+    assert full["complete"] and full["draw_max_m"] == cheap_bound["draw_max_m"]
+
+
+def test_a_profile_with_nothing_random_flies_once(short_px4):
+    scenario = short_px4.scenario
+    for name in ("paper", "ardupilot"):
+        b = predict.predict_bound(short_px4, dcdc.profiles.profile(name), predict.BoundOptions())
+        assert b["deterministic"] and b["draws"] == 1 and b["random"] == []
+        assert b["predicted_m"] == b["simulated_bound_m"] == b["point_m"]
+        assert b["margin"] is None and "no" in b["margin_source"]
+        assert "nothing random" in predict.bound_words(b) and "not measured" in predict.bound_words(b)
+    assert scenario.profile().name == "px4"
+
+
+# ---------------------------------------------------------------- the margin
+
+def test_the_margin_is_stored_with_the_profile_and_a_scenario_may_set_it(write_scenario):
+    px4 = dcdc.profiles.profile("px4")
+    assert px4.model_margin is not None and px4.model_margin >= 0
+    assert "bench/margin_bench.py" in px4.margin_source
+    assert dcdc.profiles.profile("ardupilot").model_margin is None
+    path = write_scenario(("[team]", '[vehicle]\nprofile = "px4"\nmodel_margin = 0.3\n\n[team]'))
+    vehicle = load_scenario(path).profile()
+    assert vehicle.model_margin == 0.3 and "model_margin" in vehicle.margin_source
+    bad = write_scenario(("[team]", '[vehicle]\nprofile = "px4"\nmodel_margin = -0.1\n\n[team]'), name="bad.toml")
+    with pytest.raises(dcdc.ScenarioError, match="model_margin"):
+        load_scenario(bad)
+
+
+# ---------------------------------------------------------------- dcdc run
+
+def test_run_refuses_too_few_draws_as_bad_input(run_dcdc, tmp_path):
+    result = run_dcdc("run", "paper", "-o", str(tmp_path / "out"), "--draws", "10", "--json", check_rc=2)
+    error = json.loads(result.stdout)
+    assert error["kind"] == "bad_input" and "--draws 10: too few" in error["error"]
+    assert "at least 299" in error["error"] and "Traceback" not in result.stderr
+    assert not (tmp_path / "out").exists()
+    result = run_dcdc("run", "paper", "-o", str(tmp_path / "out"), "--quantile", "1.5", check_rc=2)
+    assert "--quantile 1.5: must be in (0, 1)" in result.stderr
+
+
+def test_the_summary_and_the_report_show_the_bound_beside_the_point(cheap_bound, short_px4):
+    from dcdc.report.sections import tracking_section
+    from dcdc.run.summary import _bound_terms, _predicted
+
+    summary = {"delta_predicted_m": cheap_bound["predicted_m"], "predicted_complete": True,
+               "predicted_point_m": cheap_bound["point_m"], "prediction_draws": 10,
+               "prediction_quantile": 0.8, "prediction_confidence": 0.8,
+               "prediction_margin": cheap_bound["margin"]}
+    assert _predicted(summary, format) == f"{cheap_bound['predicted_m']:.3f} m"
+    terms = _bound_terms(summary, format)
+    assert "80% upper bound of the p80 over 10 flights" in terms
+    assert f"point estimate {cheap_bound['point_m']:.3f} m" in terms and "model margin" in terms
+    html = tracking_section(1.0, {"prediction": cheap_bound["point"], "bound": predict.summary_record(cheap_bound),
+                                  "suggested_factor": 1.0, "applied_factor": 1.0}, None, None, short_px4)
+    assert "the bound, predicted_m" in html and "over 10 simulated flights" in html
+    assert "estimator error" in html and "wind and gusts" in html and "point estimate" in html

@@ -50,14 +50,14 @@ LAYERS: list[tuple[str, ...]] = [
     # the wire (frames, MAVLink framing, the autopilots' protocol), JSON-safe values.
     ("dcdc.profiles", "dcdc.obstacles", "dcdc.mavlink.frames", "dcdc.mavlink.wire",
      "dcdc.mavlink.px4", "dcdc.mavlink.clock", "dcdc.mavlink.tracking", "dcdc_sitl.clock",
-     "dcdc.jsonsafe"),
+     "dcdc.jsonsafe", "dcdc.confidence"),
     # The scenario; beside it, what needs only the bottom: calibration of
     # profiles from logs, the bridge and its links, the harness's vehicles.
     ("dcdc.scenario", "dcdc.calibration", "dcdc.mavlink", "dcdc.mavlink.link",
      "dcdc.mavlink.bridge", "dcdc_sitl.vehicle"),
     # What needs a scenario only: generated teams, the bounds certificate (a
     # property of the team) with the certify-after-fit policy. The harness.
-    ("dcdc.generate", "dcdc.bounds", "dcdc_sitl.harness"),
+    ("dcdc.generate", "dcdc.bounds", "dcdc_sitl.harness", "dcdc.margin"),
     # The fit (its objective assembled from the scenario) and the plan.
     ("dcdc.plan",),
     ("dcdc.retime",),

@@ -99,6 +99,11 @@ def test_short_paper_run_flies_over_mavlink(run_dcdc, write_scenario, tmp_path):
     assert set(summary["seconds_per_stage"]) >= {"bounds", "plan", "certify", "simulate", "fly", "report"}
 
 
+# The prediction's bound from 8 flights (the 80% bound of the p80) instead of 299: the tests ask
+# what the run does with its bound; tests/test_predict_bound.py checks the bound itself.
+CHEAP_BOUND = ("--quantile", "0.8", "--confidence", "0.8")
+
+
 def _px4_short(write_scenario):
     """The first 8 s of the paper plan on the px4 profile (10 m/s: beyond its tilt limit), with
     delta = 1 m (its estimate's wander leaves about 0.7 m at any speed: examples/paper-px4.toml)."""
@@ -109,7 +114,7 @@ def _px4_short(write_scenario):
 def test_run_does_not_fly_a_plan_predicted_above_delta(run_dcdc, write_scenario, tmp_path):
     """The paper plan on the px4 profile: predicted metres off, not flown, a factor proposed."""
     out = tmp_path / "out"
-    result = run_dcdc("run", str(_px4_short(write_scenario)), "-o", str(out), "--json", timeout=600)
+    result = run_dcdc("run", str(_px4_short(write_scenario)), "-o", str(out), "--json", *CHEAP_BOUND, timeout=600)
     assert result.returncode == 1, result.stderr[-2000:]
     summary = json.loads(result.stdout)
     assert summary["profile"] == "px4" and summary["certified"] and not summary["ok"]
@@ -129,12 +134,14 @@ def test_run_does_not_fly_a_plan_predicted_above_delta(run_dcdc, write_scenario,
 def test_run_retime_auto_flies_the_retimed_plan_within_delta(run_dcdc, write_scenario, tmp_path):
     out = tmp_path / "out"
     result = run_dcdc("run", str(_px4_short(write_scenario)), "-o", str(out), "--retime", "auto",
-                      "--json", timeout=900)
+                      "--json", *CHEAP_BOUND, timeout=900)
     summary = json.loads(result.stdout)
     assert result.returncode == 0, (summary, result.stderr[-3000:])
     assert summary["ok"] and summary["retime_applied"] == summary["retime_suggested"] > 1.0
     assert summary["duration_s"] == pytest.approx(8.0 * summary["retime_applied"])
     assert summary["delta_predicted_m"] <= summary["delta_m"]
+    assert summary["predicted_point_m"] <= summary["predicted_m"] == summary["delta_predicted_m"]
+    assert summary["prediction_draws"] == 8 and summary["prediction_quantile"] == 0.8
     assert summary["delta_flown_m"] <= summary["delta_m"]   # on dcdc-sitl's px4 profile
     assert summary["delta_assumed_m"] == summary["delta_m"] == 1.0
     retimed, original = load_plan(out / "plan.npz"), load_plan(out / "plan-original.npz")

@@ -204,6 +204,12 @@ def test_the_summary_and_the_report_show_the_bound_beside_the_point(cheap_bound,
     terms = _bound_terms(summary, format)
     assert "80% upper bound of the p80 over 10 flights" in terms
     assert f"point estimate {cheap_bound['point_m']:.3f} m" in terms and "model margin" in terms
+    stopped = _bound_terms(dict(summary, predicted_complete=False, prediction_draws=3,
+                                prediction_draws_planned=10), format)
+    assert "stopped above delta after 3 of 10 flights" in stopped
+    assert _predicted(dict(summary, predicted_complete=False), format).startswith(">= ")
+    once = _bound_terms(dict(summary, prediction_draws=1, prediction_draws_planned=1, prediction_margin=None), format)
+    assert "one flight (nothing random on this profile), no model margin (not measured)" in once
     html = tracking_section(1.0, {"prediction": cheap_bound["point"], "bound": predict.summary_record(cheap_bound),
                                   "suggested_factor": 1.0, "applied_factor": 1.0}, None, None, short_px4)
     assert "the bound, predicted_m" in html and "over 10 simulated flights" in html

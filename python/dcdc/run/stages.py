@@ -149,7 +149,8 @@ def predict(ctx: RunContext) -> dict[str, Any]:
     bound, cert = record["bound"], ctx.certificate
     ctx.summary.update(delta_predicted_m=bound["predicted_m"], predicted_m=bound["predicted_m"],
                        predicted_point_m=bound["point_m"], predicted_complete=bound["complete"],
-                       prediction_draws=bound["draws"], prediction_quantile=bound["quantile"],
+                       prediction_draws=bound["draws"], prediction_draws_planned=bound["draws_planned"],
+                       prediction_quantile=bound["quantile"],
                        prediction_confidence=bound["confidence"], prediction_margin=bound["margin"],
                        predicted_within_delta=bool(bound["complete"] and bound["predicted_m"] <= delta_m),
                        retime_suggested=record["suggested_factor"],

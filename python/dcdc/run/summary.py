@@ -15,9 +15,15 @@ def _predicted(summary: dict[str, Any], fmt) -> str:
 def _bound_terms(summary: dict[str, Any], fmt) -> str:
     """What the prediction is made of: its quantile, confidence, flights, margin, and the point estimate."""
     margin = summary.get("prediction_margin")
-    return (f"bound: {100 * summary['prediction_confidence']:g}% upper bound of the "
-            f"p{100 * summary['prediction_quantile']:g} over {summary['prediction_draws']} "
-            f"flight{'s' if summary['prediction_draws'] != 1 else ''}, "
+    n, planned = summary["prediction_draws"], summary.get("prediction_draws_planned", summary["prediction_draws"])
+    what = f"{100 * summary['prediction_confidence']:g}% upper bound of the p{100 * summary['prediction_quantile']:g}"
+    if not summary.get("predicted_complete", True):
+        flights = f"{what}, stopped above delta after {n} of {planned} flights"
+    elif planned == 1:
+        flights = "one flight (nothing random on this profile)"
+    else:
+        flights = f"{what} over {n} flights"
+    return (f"bound: {flights}, "
             + ("no model margin (not measured)" if margin is None else f"x (1 + {margin:g}) model margin")
             + f"; point estimate {fmt(summary['predicted_point_m'], '.3f')} m")
 

@@ -2,6 +2,7 @@
 
     python bench/bound_bench.py [--before COMMIT] [--scenario examples/paper-px4.toml]
                                 [--repeat R] [-- EXTRA dcdc run ARGS]
+    python bench/bound_bench.py --flights BANK [--plan-seconds S] [--repeat R]
 
 Extracts the tree of COMMIT (default: the first parent of the commit that
 made the prediction a bound, 594f556) into a scratch folder with the
@@ -9,7 +10,8 @@ installed extension linked in, then runs `python -m dcdc run SCENARIO --json`
 R times with each tree in turn (before, after, before, ...), and prints per
 run the wall time, each stage's time, the prediction (the bound and the
 point estimate, the flights drawn) and the flight's maximum; then the
-medians and their ratio.
+medians and their ratio. With --flights: what one flight of the point
+estimate costs alone and what one flight costs in a bank of BANK teams.
 """
 from __future__ import annotations
 
@@ -54,13 +56,50 @@ def _run(tree: Path, scenario: str, out: Path, extra: list[str]) -> dict:
     return {"wall_s": wall, "exit": result.returncode, "summary": summary}
 
 
+def flights(scenario_path: str, seconds: float, bank: int, repeat: int) -> None:
+    """--flights: the cost of one flight alone (the point estimate, as before)
+    and of one flight in a bank of `bank` teams (the bound's draws), on the
+    scenario's first `seconds` of plan, alternating, `repeat` times."""
+    import dcdc
+    from dcdc import predict
+    from dcdc.scenario import load_scenario_text
+
+    text = Path(scenario_path).read_text()
+    scenario = load_scenario_text(text, scenario_path)
+    plan = dcdc.Plan(scenario, scenario.deformation().reference_parameters())
+    if seconds < plan.tf - plan.t0:
+        import re
+        text = re.sub(r"(?m)^tf = [0-9.]+", f"tf = {plan.t0 + seconds:g}", text, count=1)
+        scenario = load_scenario_text(text, scenario_path)
+        plan = dcdc.Plan(scenario, scenario.deformation().reference_parameters())
+    vehicle = scenario.profile()
+    alone, banked = [], []
+    for _ in range(repeat):
+        t = time.monotonic()
+        predict.predict_flight(plan, vehicle)
+        alone.append(time.monotonic() - t)
+        t = time.monotonic()
+        predict.fly_draws(plan, vehicle, list(range(1, bank + 1)))
+        banked.append((time.monotonic() - t) / bank)
+        print(f"  one flight alone {alone[-1]:.2f} s; in a bank of {bank}: {banked[-1]:.2f} s a flight", flush=True)
+    a, b = statistics.median(alone), statistics.median(banked)
+    print(f"{plan.tf - plan.t0:g} s of plan, {len(plan.agent_ids)} agents: median {a:.2f} s alone, {b:.2f} s a "
+          f"flight in a bank of {bank} ({a / b:.2f}x cheaper); 298 more flights on one core: {298 * b:.0f} s")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--before", default="594f556", help="the commit before (default 594f556)")
     parser.add_argument("--scenario", default=str(REPO / "examples" / "paper-px4.toml"))
     parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument("--flights", type=int, default=None, metavar="BANK",
+                        help="instead: one flight alone against a flight in a bank of BANK teams")
+    parser.add_argument("--plan-seconds", type=float, default=60.0, help="with --flights: the plan's first seconds")
     parser.add_argument("extra", nargs="*", help="more dcdc run arguments (after --)")
     args = parser.parse_args()
+    if args.flights:
+        flights(args.scenario, args.plan_seconds, args.flights, args.repeat)
+        return
     with tempfile.TemporaryDirectory(prefix="bound-bench-") as scratch:
         scratch = Path(scratch)
         trees = {"before": _tree(args.before, scratch / "before"), "after": REPO}

@@ -64,7 +64,11 @@ PX4_SIH_ESTIMATOR = {"EST_VEL_NOISE_XY": 0.184, "EST_VEL_NOISE_Z": 0.141, "EST_V
 #: measure it on, and dcdc.predict says so beside its bound.
 MODEL_MARGINS: dict[str, tuple[float | None, str]] = {
     "paper": (None, "the paper's Table I model: no real flights to measure it on"),
-    "px4": (0.0, "PENDING"),
+    # The real PX4's maximum against the bound over 299 replays, per vehicle of
+    # lap60 and lap120: at most 0.993 of it in-sample, 1.001 held out (lap120
+    # vehicle 1, EST_* measured from lap60 only): 0.0009, rounded up.
+    "px4": (0.001, "measured on the reference PX4 SIH flights lap60 and lap120, in-sample and held out "
+                   "(bench/margin_bench.py): a real maximum at most 1.001 x the profile's bound"),
     "ardupilot": (None, "no ArduPilot logs in the repository to measure it on"),
 }
 MARGIN_KEY = "model_margin"

@@ -127,13 +127,22 @@ def test_parallel_banks_equal_one_serial_bank(short_px4, cheap_bound):
 
 
 def test_dask_banks_equal_local_ones(short_px4, cheap_bound):
-    """On a Dask client (in-process here; a real scheduler with --scheduler):
-    each task rebuilds the plan from its TOML and flies the same flights."""
-    from dask.distributed import Client
+    """Through a scheduler's address, as `dcdc run --scheduler` opens it
+    (dcdc.campaign's cluster client; an in-process cluster here): each task
+    rebuilds the plan from its TOML and flies the same flights."""
+    from types import SimpleNamespace
 
-    with Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None) as client:
-        on_dask = predict.predict_bound(short_px4, options=predict.BoundOptions(draws=10, draws_per_bank=4, **CHEAP),
-                                        pool=predict.DaskPool(client))
+    from dask.distributed import LocalCluster
+
+    from dcdc.run import RunOptions
+    from dcdc.run.stages import _draws_pool
+
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as local:
+        ctx = SimpleNamespace(options=RunOptions(scheduler=local.scheduler_address))
+        with _draws_pool(ctx) as pool:
+            assert isinstance(pool, predict.DaskPool) and local.scheduler_address in pool.label
+            on_dask = predict.predict_bound(short_px4, options=predict.BoundOptions(draws=10, draws_per_bank=4,
+                                                                                    **CHEAP), pool=pool)
     assert on_dask["draw_max_m"] == cheap_bound["draw_max_m"]
 
 

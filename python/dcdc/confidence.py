@@ -126,7 +126,7 @@ def quantile_upper_bound(values: Sequence[float], quantile: float, confidence: f
     if rank is None:
         raise ValueError(f"{n} draws are too few for a {100 * confidence:g}% upper bound of the "
                          f"p{100 * quantile:g}: it needs at least {min_draws(quantile, confidence)}")
-    ordered = sorted(float(v) if v == v else math.inf for v in values)  # NaN: a flight lost, worst
+    ordered = sorted(math.inf if math.isnan(v) else float(v) for v in values)  # NaN: a flight lost, worst
     bound = ordered[rank - 1]
     return {"bound": bound, "rank": rank, "n": n, "quantile": quantile, "confidence": confidence,
             "exceed": sum(1 for v in ordered if v > bound),

@@ -435,9 +435,9 @@ def predict_bound(plan: Plan, vehicle: Profile | None = None, options: BoundOpti
     else:
         # Deterministic: the value. Stopped early: the rank-th of the flights'
         # maxima so far (each a lower bound of its flight's), a lower bound.
-        ordered = sorted(v if v == v else math.inf for v in values)
+        ordered = sorted(math.inf if math.isnan(v) else v for v in values)
         bound = ordered[min(record["rank"], len(ordered)) - 1]
-    bound = max(bound, point_m) if bound == bound else math.inf
+    bound = math.inf if math.isnan(bound) else max(bound, point_m)
     record.update(simulated_bound_m=bound, predicted_m=bound * scale, draw_max_m=values, pool=label,
                   seconds=time.monotonic() - started)
     return record

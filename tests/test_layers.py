@@ -50,15 +50,16 @@ LAYERS: list[tuple[str, ...]] = [
     # the wire (frames, MAVLink framing, the autopilots' protocol), JSON-safe values.
     ("dcdc.profiles", "dcdc.obstacles", "dcdc.mavlink.frames", "dcdc.mavlink.wire",
      "dcdc.mavlink.px4", "dcdc.mavlink.clock", "dcdc.mavlink.tracking", "dcdc_sitl.clock",
-     "dcdc.jsonsafe", "dcdc.mavlink.progress", "dcdc.mavlink.assurance"),
+     "dcdc.jsonsafe", "dcdc.mavlink.progress", "dcdc.mavlink.assurance", "dcdc.confidence"),
     # The scenario; beside it, what needs only the bottom: calibration of
     # profiles from logs, the bridge's links, the harness's vehicles.
     ("dcdc.scenario", "dcdc.calibration", "dcdc.mavlink", "dcdc.mavlink.link",
      "dcdc_sitl.vehicle"),
     # What needs a scenario only: generated teams, the bounds certificate (a
     # property of the team) with the certify-after-fit policy. The harness.
-    # Profiles calibrated from the user's logs (replayed with dcdc.calibration).
-    ("dcdc.generate", "dcdc.bounds", "dcdc_sitl.harness", "dcdc.calibrate"),
+    # Profiles calibrated from the user's logs (replayed with dcdc.calibration);
+    # the prediction's model margin.
+    ("dcdc.generate", "dcdc.bounds", "dcdc_sitl.harness", "dcdc.calibrate", "dcdc.margin"),
     # The fit (its objective assembled from the scenario) and the plan.
     ("dcdc.plan",),
     ("dcdc.retime",),

@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from .log import (RATE_HZ, FlightLog, LogError, euler_ned_to_rotation, fresh, hold, hold_trajectory,
-                  interpolate, interpolate_rotation, ned, quaternion_ned_to_rotation, uniform_clock)
+                  interpolate, interpolate_rotation, ned, quaternion_ned_to_rotation, read_head,
+                  uniform_clock)
 
 GUIDED = 4  # ArduCopter mode number
 REQUIRED = ("PSCN", "PSCE", "PSCD", "MODE")
@@ -82,13 +83,7 @@ def read_dataflash(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
     from pymavlink import DFReader
 
     path = Path(path)
-    try:
-        with path.open("rb") as f:
-            head = f.read(3)
-    except OSError as error:
-        raise LogError(f"{path}: cannot read: {error.strerror or error}") from None
-    if not head:
-        raise LogError(f"{path}: empty file, not an ArduPilot DataFlash log")
+    head = read_head(path, 3, "an ArduPilot DataFlash log")
     if head != HEADER:
         raise LogError(f"{path}: not an ArduPilot DataFlash log (it does not begin with an FMT message)")
     chatter = io.StringIO()

@@ -91,6 +91,19 @@ class FlightLog:
                 "sources": dict(self.sources)}
 
 
+def read_head(path: Path, size: int, what: str) -> bytes:
+    """The first `size` bytes of a log file; LogError naming the file when
+    it cannot be read or is empty (`what`: the kind of log expected)."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(size)
+    except OSError as error:
+        raise LogError(f"{path}: cannot read: {error.strerror or error}") from None
+    if not head:
+        raise LogError(f"{path}: empty file, not {what}")
+    return head
+
+
 def uniform_clock(start_s: float, stop_s: float, rate_hz: float = RATE_HZ) -> np.ndarray:
     count = int(np.floor((stop_s - start_s) * rate_hz + 1e-9)) + 1
     return start_s + np.arange(count) / rate_hz

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .log import (RATE_HZ, FlightLog, LogError, fresh, hold, hold_trajectory, interpolate,
+from .log import (RATE_HZ, FlightLog, LogError, fresh, hold, hold_trajectory, interpolate, read_head,
                   interpolate_rotation, ned, quaternion_ned_to_rotation, tilt_deg, uniform_clock)
 
 OFFBOARD = 14  # vehicle_status.nav_state
@@ -49,13 +49,7 @@ def read_ulog(path: str | Path, rate_hz: float = RATE_HZ) -> FlightLog:
     from pyulog.core import ULogException
 
     path = Path(path)
-    try:
-        with path.open("rb") as f:
-            head = f.read(16)
-    except OSError as error:
-        raise LogError(f"{path}: cannot read: {error.strerror or error}") from None
-    if not head:
-        raise LogError(f"{path}: empty file, not a PX4 ULog")
+    head = read_head(path, 16, "a PX4 ULog")
     if not head.startswith(ULOG_MAGIC[:4]):
         raise LogError(f"{path}: not a PX4 ULog (it does not begin with the ULog header)")
     chatter = io.StringIO()

@@ -11,7 +11,6 @@ share a leader pair.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np

@@ -659,7 +659,6 @@ def _push(mission: Mission, base: dict, delta: float, epsilon: float, push: floa
     from .certify import certify_mission
 
     cert = certify_mission(mission, delta + 0.5 * push, epsilon, conflict_margin_m=0.0)
-    ids = mission.agent_ids
     unsafe: dict[int, dict[str, Any]] = {}
     for p in cert["phases"]:
         pairs = [tuple(x) for x in p.get("conflicts", [])]

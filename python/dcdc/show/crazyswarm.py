@@ -22,7 +22,6 @@ trajectory. yaw is 0 throughout.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path as FilePath
 from typing import Any
 

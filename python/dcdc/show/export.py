@@ -5,7 +5,6 @@ certified as written, and written only when it certifies (docs/shows.md).
 from __future__ import annotations
 
 import math
-from pathlib import Path as FilePath
 from typing import Any
 
 import numpy as np

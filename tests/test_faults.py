@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import bisect
 import math
-import threading
 
 import numpy as np
 import pytest
@@ -28,29 +27,33 @@ FAILED = 2  # vehicle index of the failing vehicle (agent 3)
 
 
 def _inject(bridge, harness, kind: str, fraction: float) -> None:
-    """From a thread: once the watched mission (from the end of the take-off
-    to the landing) is `fraction` through, the fault happens in the harness
-    (or the operator asks for a stop)."""
-    def watch():
-        while bridge.phase != "done":
-            if bridge.assured and bridge.progress is not None:
-                tau = bridge.progress.at(bridge.clock.now())[0]
-                if tau >= bridge.t_takeoff_end + fraction * (bridge.t_landing - bridge.t_takeoff_end):
-                    break
-            threading.Event().wait(0.002)
-        now = harness.now()
-        if kind == "operator":
-            bridge.request_abort("operator stop")
-        elif kind == "silence":  # (due at once: at the harness's next logic step)
-            bisect.insort(harness._link_events, (now, FAILED, True))
-        elif kind == "burst":  # all its traffic dropped for 2 s, then back
-            bisect.insort(harness._link_events, (now, FAILED, True))
-            bisect.insort(harness._link_events, (now + 2.0, FAILED, False))
-        elif kind == "push":  # what it tracks moved 2 m for 1 s (HarnessOptions.pushes)
-            harness._pushes.append((FAILED, np.array([2.0, -1.0, 0.5]), now))
-        else:
-            harness._rotor_failures.append((FAILED, 1, 0.0))
-    threading.Thread(target=watch, daemon=True).start()
+    """Once the watched mission (from the end of the take-off to the
+    landing) is `fraction` through, the fault happens in the harness (or the
+    operator asks for a stop): checked on the bridge's own ticks, so in
+    lockstep the instant is the same however busy the machine is."""
+    watched = bridge._assure
+    done = []
+
+    def assure(now, newly_lost):
+        tau = bridge.progress.at(now)[0]
+        if not done and tau >= bridge.t_takeoff_end + fraction * (bridge.t_landing -
+                                                                bridge.t_takeoff_end):
+            done.append(now)
+            at = harness.now()
+            if kind == "operator":
+                bridge.request_abort("operator stop")
+            elif kind == "silence":  # (due at once: at the harness's next logic step)
+                bisect.insort(harness._link_events, (at, FAILED, True))
+            elif kind == "burst":  # all its traffic dropped for 2 s, then back
+                bisect.insort(harness._link_events, (at, FAILED, True))
+                bisect.insort(harness._link_events, (at + 2.0, FAILED, False))
+            elif kind == "push":  # what it tracks moved 2 m for 1 s (HarnessOptions.pushes)
+                harness._pushes.append((FAILED, np.array([2.0, -1.0, 0.5]), at))
+            else:
+                harness._rotor_failures.append((FAILED, 1, 0.0))
+        watched(now, newly_lost)
+
+    bridge._assure = assure
 
 
 def _fly_with(plan_path, tmp_path, kind: str, fraction: float):

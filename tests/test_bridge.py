@@ -441,3 +441,23 @@ def test_min_chebyshev_is_the_first_closest_pair_of_all():
         best = min(d for d, _ in pairs)
         assert _min_chebyshev(points) == (best, next(p for d, p in pairs if d == best))
     assert _min_chebyshev(np.zeros((1, 3)))[1] is None
+
+
+def test_no_disarm_is_sent_to_vehicles_that_disarmed_after_landing(sitl, tiny_plan):
+    """A vehicle disarms itself once landed (PX4's COM_DISARM_LAND, ArduPilot's LAND
+    mode); the bridge then disarms only those still armed. With none still armed it
+    sent a disarm to every vehicle (an empty list read as 'all'): 4 real PX4 SIH
+    instances logged that ARM_DISARM(0) after their own disarm."""
+    n = 3
+    running, port = team(sitl, tiny_plan, n, bank=FakeBank(n))
+    late = []  # (system id) of every disarm that reached an already disarmed vehicle
+    for vehicle in running.harness.vehicles:
+        def command(msg, *args, vehicle=vehicle, original=vehicle._command):
+            if msg.command == 400 and msg.param1 == 0 and not vehicle.armed:
+                late.append(vehicle.index + 1)
+            return original(msg, *args)
+        vehicle._command = command
+    bridge, summary = fly(tiny_plan, port, n)
+    assert summary["ok"], summary
+    assert not any(v.armed for v in running.harness.vehicles)
+    assert late == []

@@ -574,7 +574,9 @@ class Bridge:
         """Send COMMAND_LONG to every vehicle (params: a list or a function of
         the vehicle) until each ACKs, retrying a bounded number of times.
         Returns each agent's last result (absent: no ACK)."""
-        pending = [v for v in (vehicles or self.vehicles) if not v.lost]
+        # (an empty list is no vehicle, not every vehicle: after a landing in which
+        # every vehicle disarmed itself, 'disarm those still armed' disarms none)
+        pending = [v for v in (self.vehicles if vehicles is None else vehicles) if not v.lost]
         results = {}
         retries = self.options.command_retries if retries is None else retries
         for attempt in range(retries + 1):

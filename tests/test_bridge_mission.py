@@ -37,6 +37,15 @@ def _truth(running):
     return h
 
 
+def _stop_in(bridge, phase: str, reason: str) -> None:
+    """From a thread: the operator asks for a stop once the flight reaches `phase`."""
+    def watch():
+        while bridge.phase not in (phase, "done"):
+            threading.Event().wait(0.01)
+        bridge.request_abort(reason)
+    threading.Thread(target=watch, daemon=True).start()
+
+
 def _least_true_distance(path) -> tuple[float, np.ndarray]:
     """The least Chebyshev distance between any two vehicles' true positions
     while any of them is in the air (truth log), and every pair's."""
@@ -103,11 +112,7 @@ def test_a_mission_file_is_built_again_where_the_homes_are_not_its_own(sitl, sho
     moved[2, :2] += [1.2, 0.0]
 
     def stop_on_the_ground(bridge):
-        def watch():
-            while bridge.phase not in ("ground", "done"):
-                threading.Event().wait(0.01)
-            bridge.request_abort("operator")
-        threading.Thread(target=watch, daemon=True).start()
+        _stop_in(bridge, "ground", "operator")
 
     for spawns, replanned in ((homes + [0.2, -0.1, 0.0], False), (moved, True)):
         running, port = _team(sitl, spawns)
@@ -162,11 +167,7 @@ def test_an_operator_stop_mid_plan_is_the_certified_stop(sitl, short_plan):
     running, port = _team(sitl, _homes(short_plan))
 
     def stop_in_the_plan(bridge):
-        def watch():
-            while bridge.phase not in ("plan", "done"):
-                threading.Event().wait(0.01)
-            bridge.request_abort("SIGINT received")
-        threading.Thread(target=watch, daemon=True).start()
+        _stop_in(bridge, "plan", "SIGINT received")
 
     bridge, summary = fly(short_plan, port, N, before=stop_in_the_plan, on_breach="land")
     c = summary["assurance"]["contingency"]

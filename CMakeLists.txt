@@ -29,6 +29,7 @@ option(DCDC_BUILD_PYTHON "Build the pybind11 extension dcdc._core" ${_dcdc_pytho
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(Ceres 2.1 REQUIRED)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
 
 if(DCDC_BUILD_TESTS)
   enable_testing()

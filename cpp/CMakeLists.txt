@@ -28,10 +28,15 @@ add_library(dcdc_core STATIC
   src/autopilot.cpp
   src/simulate.cpp
   src/vehicle_bank.cpp
+  src/threads.cpp
 )
 add_library(dcdc::core ALIAS dcdc_core)
 target_include_directories(dcdc_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(dcdc_core PUBLIC Eigen3::Eigen Ceres::ceres)
+# Threads: OpenMP's pool (dcdc/threads.hpp). Eigen's own OpenMP products are
+# off: the core decides what runs in parallel, in an order that does not
+# change its results.
+target_link_libraries(dcdc_core PUBLIC Eigen3::Eigen Ceres::ceres OpenMP::OpenMP_CXX)
+target_compile_definitions(dcdc_core PUBLIC EIGEN_DONT_PARALLELIZE)
 target_compile_options(dcdc_core PRIVATE -Wall -Wextra -Wpedantic)
 
 if(DCDC_BUILD_TESTS)
@@ -71,6 +76,7 @@ if(DCDC_BUILD_PYTHON)
     bindings/obstacles.cpp
     bindings/autopilot.cpp
     bindings/simulate.cpp
+    bindings/threads.cpp
   )
   target_link_libraries(_core PRIVATE dcdc::core)
   install(TARGETS _core LIBRARY DESTINATION dcdc)

@@ -10,6 +10,7 @@ void BindSafety(py::module_& m);
 void BindObstacles(py::module_& m);
 void BindAutopilot(py::module_& m);
 void BindSimulate(py::module_& m);
+void BindThreads(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "dcdc C++ core: team model, B-spline weights, paths, layered deformation, fit, safety, quadcopter simulation";
@@ -20,4 +21,5 @@ PYBIND11_MODULE(_core, m) {
   BindObstacles(m);
   BindAutopilot(m);
   BindSimulate(m);
+  BindThreads(m);
 }

@@ -1,6 +1,8 @@
 // The team simulation loop (dcdc/simulate.hpp).
 #include "dcdc/simulate.hpp"
 
+#include "parallel.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -326,9 +328,15 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
   const double settle_time = t0 + opt.settle_s - 1e-9;
   const auto wall_start = std::chrono::steady_clock::now();
 
-  Reference r;
-  r.yaw = opt.yaw_rad;
-  Measurement meas;
+  // Each step: the vehicles' controllers run in parallel, each writing only
+  // its own slots (out, tilt, lost); the metrics and the record are then
+  // taken in vehicle order on this thread, exactly as a serial loop would,
+  // so every result is the same for any thread count (threads.hpp).
+  std::vector<ControlOutput> out(n);
+  std::vector<std::uint8_t> tilt_limited(n, 0), link_lost(n, 0);
+  std::vector<double> tilt_setpoint(n, 0.0), tilt(n, 0.0);
+  // A thread is worth waking for a few dozen vehicles (~10 us of control).
+  constexpr long long kVehiclesPerThread = 32;
   long long k = 0;
   for (; k <= K; ++k) {
     const double t = std::min(t0 + static_cast<double>(k) * dt, tf);
@@ -343,8 +351,11 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
     const bool record = rec_every && k % rec_every == 0;
     const bool settled = t >= settle_time;
     const bool link_update = link_every && k % link_every == 0;
-    for (int i = 0; i < n; ++i) {
-      QuadState& s = st[i];
+    internal::ParallelFor(n, [&](long long v) {
+      const int i = static_cast<int>(v);
+      const QuadState& s = st[i];
+      Reference r;
+      r.yaw = opt.yaw_rad;
       r.position = ref[0].col(i);
       r.velocity = ref[1].col(i);
       r.acceleration = ref[2].col(i);
@@ -352,19 +363,17 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
         r.jerk = ref[3].col(i);
         r.snap = ref[4].col(i);
       }
+      link_lost[i] = 0;
       if (link_update) {
-        bool received = true;
-        if (k > 0) {
-          ++res.setpoint_updates;
-          if (!link_rng.empty() && uniform(link_rng[i]) < link.loss_probability) {
-            received = false;
-            ++res.setpoint_updates_lost;
-          }
+        if (k > 0 && !link_rng.empty()) {
+          std::uniform_real_distribution<double> uniform(0.0, 1.0);
+          link_lost[i] = uniform(link_rng[i]) < link.loss_probability ? 1 : 0;
         }
-        if (received) held[i] = r;
+        if (!link_lost[i]) held[i] = r;
       }
       // What the controller is given; the error is measured against r.
       const Reference& command = link_every ? held[i] : r;
+      Measurement meas;
       meas.position = s.position;
       meas.velocity = s.velocity;
       meas.rotation = s.attitude.toRotationMatrix();
@@ -380,33 +389,45 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
         }
         if (nz.rate_std_radps > 0) meas.angular_velocity += ns.Draw(nz.rate_std_radps);
       }
-      ControlOutput out;
+      tilt[i] = std::acos(std::clamp(meas.rotation(2, 2), -1.0, 1.0));
+      ControlOutput& o = out[i];
       if (!active[i]) {
-        out.rotor_speed.setZero();
+        o = ControlOutput();
+        o.rotor_speed.setZero();
       } else if (use_iofl) {
-        out = iofl[i].Step(meas, command, rotor_cmd[i], dt);
+        o = iofl[i].Step(meas, command, rotor_cmd[i], dt);
       } else if (use_autopilot) {
         const AutopilotOutput a = autopilot[i].Step(meas, command, dt);
-        out = a.control;
-        if (settled) {
-          if (a.tilt_limited) ++res.tilt_limited_steps;
-          res.max_tilt_setpoint_rad = std::max(res.max_tilt_setpoint_rad, a.tilt_setpoint_rad);
-        }
+        o = a.control;
+        tilt_limited[i] = a.tilt_limited ? 1 : 0;
+        tilt_setpoint[i] = a.tilt_setpoint_rad;
       } else {
-        out = se3.Compute(meas, command, rotor_cmd[i]);
+        o = se3.Compute(meas, command, rotor_cmd[i]);
       }
-      rotor_cmd[i] = out.rotor_speed;
+      rotor_cmd[i] = o.rotor_speed;
+    }, kVehiclesPerThread);
+    if (link_update && k > 0) {
+      res.setpoint_updates += n;
+      res.setpoint_updates_lost += std::count(link_lost.begin(), link_lost.end(), 1);
+    }
+    for (int i = 0; i < n; ++i) {
+      const QuadState& s = st[i];
+      const ControlOutput& o = out[i];
+      if (use_autopilot && active[i] && settled) {
+        if (tilt_limited[i]) ++res.tilt_limited_steps;
+        res.max_tilt_setpoint_rad = std::max(res.max_tilt_setpoint_rad, tilt_setpoint[i]);
+      }
       const Vector4& applied = lag ? s.rotor_speed : rotor_cmd[i];
       if (active[i]) {
-        if (out.saturated) {
+        if (o.saturated) {
           ++res.saturated_steps;
           ever_saturated[i] = 1;
         }
-        if (out.status == ControlStatus::kNearSingular) ++res.near_singular_steps;
-        if (out.status == ControlStatus::kNonFinite) ++res.non_finite_steps;
+        if (o.status == ControlStatus::kNearSingular) ++res.near_singular_steps;
+        if (o.status == ControlStatus::kNonFinite) ++res.non_finite_steps;
         res.max_rotor_speed = std::max(res.max_rotor_speed, applied.maxCoeff());
         if (settled) {
-          const double err = (s.position - r.position).cwiseAbs().maxCoeff();
+          const double err = (s.position - ref[0].col(i)).cwiseAbs().maxCoeff();
           if (err > res.agent_max_tracking_error_m[i]) res.agent_max_tracking_error_m[i] = err;
           if (res.first_delta_exceeded_agent < 0 && !(err <= opt.delta_m)) {
             res.first_delta_exceeded_agent = i;
@@ -417,24 +438,23 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
             res.max_tracking_error_agent = i;
             res.max_tracking_error_time_s = t;
           }
-          const double tilt = std::acos(std::clamp(meas.rotation(2, 2), -1.0, 1.0));
-          res.max_tilt_rad = std::max(res.max_tilt_rad, tilt);
+          res.max_tilt_rad = std::max(res.max_tilt_rad, tilt[i]);
         }
       }
       points.col(i) = s.position;
       if (record) {
         Push3(res.position, s.position);
-        Push3(res.desired_position, r.position);
+        Push3(res.desired_position, Eigen::Vector3d(ref[0].col(i)));
         Push3(res.velocity, s.velocity);
-        Push3(res.desired_velocity, r.velocity);
+        Push3(res.desired_velocity, Eigen::Vector3d(ref[1].col(i)));
         const Eigen::Quaterniond& q = s.attitude;
         res.quaternion.insert(res.quaternion.end(), {q.w(), q.x(), q.y(), q.z()});
         Push3(res.euler, EulerZYX(s.attitude.toRotationMatrix()));
         Push3(res.angular_velocity, s.angular_velocity);
         res.thrust.push_back(model.WrenchOf(applied, efficiency[i])[0]);
         res.rotor_speed.insert(res.rotor_speed.end(), applied.data(), applied.data() + 4);
-        res.saturated.push_back(out.saturated ? 1 : 0);
-        res.status.push_back(static_cast<std::uint8_t>(out.status));
+        res.saturated.push_back(o.saturated ? 1 : 0);
+        res.status.push_back(static_cast<std::uint8_t>(o.status));
       }
     }
     if (record || k % opt.distance_check_every == 0) {
@@ -462,10 +482,11 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
       res.completed = false;
       break;
     }
-    for (int i = 0; i < n; ++i) {
+    internal::ParallelFor(n, [&](long long v) {
+      const int i = static_cast<int>(v);
       const Eigen::Vector3d wind = wind_at(i, t);
       model.Step(&st[i], rotor_cmd[i], dt, wind_force(wind, st[i].velocity), efficiency[i], wind);
-    }
+    }, kVehiclesPerThread);
     ++res.steps;
   }
   res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();

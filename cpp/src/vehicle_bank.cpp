@@ -1,9 +1,12 @@
 // The batched vehicle bank for the MAVLink harness (dcdc/simulate.hpp).
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
 
 #include "dcdc/simulate.hpp"
+
+#include "parallel.hpp"
 
 namespace dcdc {
 
@@ -135,47 +138,55 @@ double VehicleBank::thrust(int i) const {
   return model_.WrenchOf(state_[i].rotor_speed, efficiency_[i])[0];
 }
 
+void VehicleBank::StepVehicle(int i, long long steps) {
+  QuadState& s = state_[i];
+  Measurement meas;
+  for (long long k = 0; k < steps; ++k) {
+    if (armed_[i]) {
+      Reference& r = setpoint_[i];
+      meas.position = s.position;
+      meas.velocity = s.velocity;
+      meas.rotation = s.attitude.toRotationMatrix();
+      meas.angular_velocity = s.angular_velocity;
+      // NaN position axes: hold where the vehicle is (no position error).
+      for (int a = 0; a < 3; ++a) {
+        const double p = setpoint_position_raw_[i][a];
+        r.position[a] = std::isnan(p) ? s.position[a] : p;
+      }
+      const double yaw = setpoint_yaw_raw_[i];
+      r.yaw = std::isnan(yaw) ? EulerZYX(meas.rotation).z() : yaw;
+      ControlOutput out;
+      if (autopilot_.empty()) {
+        out = controller_.Compute(meas, r, rotor_cmd_[i]);
+      } else {
+        const AutopilotOutput a = autopilot_[i].Step(meas, r, dt_);
+        out = a.control;
+        tilt_setpoint_[i] = a.tilt_setpoint_rad;
+      }
+      rotor_cmd_[i] = out.rotor_speed;
+      saturated_[i] = out.saturated ? 1 : 0;
+    } else {
+      rotor_cmd_[i].setZero();
+    }
+    model_.Step(&s, rotor_cmd_[i], dt_, Eigen::Vector3d::Zero(), efficiency_[i]);
+  }
+}
+
 long long VehicleBank::Step(double duration_s) {
   if (!(std::isfinite(duration_s) && duration_s >= 0))
     throw std::invalid_argument("step duration must be >= 0 s, got " + std::to_string(duration_s));
   const double total = duration_s + remainder_s_;
   const long long steps = static_cast<long long>(std::floor(total / dt_ + 1e-9));
   remainder_s_ = std::max(0.0, total - static_cast<double>(steps) * dt_);
-  const int n = size();
-  Measurement meas;
-  for (long long k = 0; k < steps; ++k) {
-    for (int i = 0; i < n; ++i) {
-      QuadState& s = state_[i];
-      if (armed_[i]) {
-        Reference& r = setpoint_[i];
-        meas.position = s.position;
-        meas.velocity = s.velocity;
-        meas.rotation = s.attitude.toRotationMatrix();
-        meas.angular_velocity = s.angular_velocity;
-        // NaN position axes: hold where the vehicle is (no position error).
-        for (int a = 0; a < 3; ++a) {
-          const double p = setpoint_position_raw_[i][a];
-          r.position[a] = std::isnan(p) ? s.position[a] : p;
-        }
-        const double yaw = setpoint_yaw_raw_[i];
-        r.yaw = std::isnan(yaw) ? EulerZYX(meas.rotation).z() : yaw;
-        ControlOutput out;
-        if (autopilot_.empty()) {
-          out = controller_.Compute(meas, r, rotor_cmd_[i]);
-        } else {
-          const AutopilotOutput a = autopilot_[i].Step(meas, r, dt_);
-          out = a.control;
-          tilt_setpoint_[i] = a.tilt_setpoint_rad;
-        }
-        rotor_cmd_[i] = out.rotor_speed;
-        saturated_[i] = out.saturated ? 1 : 0;
-      } else {
-        rotor_cmd_[i].setZero();
-      }
-      model_.Step(&s, rotor_cmd_[i], dt_, Eigen::Vector3d::Zero(), efficiency_[i]);
-    }
-    ++steps_;
-  }
+  // The vehicles are independent within one call (each holds its own
+  // setpoint), so each flies all its steps on one thread: no barrier per
+  // step, and the same arithmetic for any thread count.
+  // A thread is worth waking for a few hundred vehicle-steps (~0.1 ms).
+  constexpr long long kStepsPerThread = 256;
+  if (steps > 0)
+    internal::ParallelFor(size(), [&](long long v) { StepVehicle(static_cast<int>(v), steps); },
+                          std::max<long long>(1, kStepsPerThread / steps));
+  steps_ += steps;
   return steps;
 }
 

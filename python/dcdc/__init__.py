@@ -18,6 +18,14 @@ except ImportError as error:  # pragma: no cover - only without a build
         "with `scripts/setup.sh` (or `pip install .`)."
     ) from error
 
+from . import threads as _threads
+
+try:  # DCDC_THREADS; the dcdc command reports a bad value as its error
+    _threads.from_environment()
+except ValueError as _bad:
+    import warnings
+    warnings.warn(f"{_bad}; the core uses every core", stacklevel=2)
+
 from ._core import (
     AgentSpec,
     BSplineBasis,

@@ -261,7 +261,9 @@ class VehicleBank {
   void FailRotor(int i, int rotor, double efficiency = 0.0);
   // Advances every vehicle by whole physics steps: floor((duration_s +
   // carried remainder) / dt); the fraction left over is carried to the next
-  // call so time never drifts. Returns the number of steps taken.
+  // call so time never drifts. Returns the number of steps taken. The
+  // vehicles step in parallel on dcdc::Threads() threads (threads.hpp),
+  // each on one thread, so the result does not depend on the count.
   long long Step(double duration_s);
 
   const QuadState& state(int i) const { return state_.at(i); }
@@ -277,6 +279,9 @@ class VehicleBank {
 
  private:
   void Check(int i) const;
+
+  // Vehicle i's `steps` physics steps under its held setpoint (Step).
+  void StepVehicle(int i, long long steps);
 
   VehicleBankOptions options_;
   QuadModel model_;

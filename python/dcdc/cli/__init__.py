@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .. import _core
+from .. import _core, threads
 from ..plan import PlanError
 from ..scenario import ScenarioError, builtin_names
 from . import calibrate, campaign, certify, export, mission, plan, run, simulate, team
@@ -48,6 +48,10 @@ def _build(parser_class: type[argparse.ArgumentParser]) -> tuple[argparse.Argume
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in COMMANDS:
         module.register(sub)
+    for command in sub.choices.values():
+        command.add_argument("--threads", type=int, default=None, metavar="N",
+                             help="threads of the C++ core's parallel loops (default: $DCDC_THREADS, "
+                                  "else every core); results do not depend on it")
     return parser, sub
 
 
@@ -87,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
         return write_error(args.command, status, kind, reason, args.json if "json" in args else False, **how)
 
     try:
+        threads.from_environment()
+        if args.threads is not None:
+            threads.set_threads(args.threads)
         return args.run(args)
     except Refused as refused:
         return fail(refused.exit_status, refused.kind, str(refused), lead=refused.lead, **refused.details)

@@ -1,0 +1,57 @@
+#include "dcdc/threads.hpp"
+
+#include <omp.h>
+#include <pthread.h>
+
+#include <atomic>
+#include <stdexcept>
+#include <string>
+
+#include "parallel.hpp"
+
+namespace dcdc {
+namespace {
+
+std::atomic<int> g_threads{0};          // 0: not set, HardwareThreads()
+std::atomic<bool> g_forked{false};      // in a child forked after the pool existed
+
+void MarkForked() { g_forked.store(true); }
+
+// Registered once, before the first parallel region creates the pool.
+bool RegisterForkHandler() {
+  pthread_atfork(nullptr, nullptr, &MarkForked);
+  return true;
+}
+
+}  // namespace
+
+int HardwareThreads() {
+  const int n = omp_get_num_procs();
+  return n >= 1 ? n : 1;
+}
+
+int Threads() {
+  const int n = g_threads.load(std::memory_order_relaxed);
+  return n >= 1 ? n : HardwareThreads();
+}
+
+void SetThreads(int n) {
+  if (n < 1 || n > 1024)
+    throw std::invalid_argument("threads = " + std::to_string(n) + ": must be between 1 and 1024");
+  g_threads.store(n);
+}
+
+namespace internal {
+
+int ThreadsFor(long long items, long long min_items_per_thread) {
+  static const bool registered = RegisterForkHandler();
+  (void)registered;
+  if (g_forked.load(std::memory_order_relaxed) || omp_in_parallel()) return 1;
+  const long long per = min_items_per_thread >= 1 ? min_items_per_thread : 1;
+  const long long most = items / per;
+  const int t = Threads();
+  return most < 2 ? 1 : static_cast<int>(most < t ? most : t);
+}
+
+}  // namespace internal
+}  // namespace dcdc

@@ -1,0 +1,54 @@
+"""How many threads the C++ core's parallel loops use (docs/architecture.md,
+"Threads").
+
+The core runs independent work (certificate segments and pairs, the
+simulator's vehicles, the fit's residual blocks, the prediction's draws) on
+one OpenMP pool. Its results do not depend on the count: every reduction is
+taken in item order. The default is the machine's cores; ``DCDC_THREADS``
+in the environment sets it when ``dcdc`` is imported, ``--threads N`` on any
+command, and :func:`set_threads` from Python.
+"""
+
+from __future__ import annotations
+
+import os
+
+from . import _core
+
+ENV = "DCDC_THREADS"
+MAX_THREADS = 1024
+
+
+def parse(value: object, source: str) -> int:
+    """A thread count from a command line or the environment, or ValueError
+    naming `source` and the value."""
+    try:
+        n = int(str(value).strip())
+    except ValueError:
+        n = 0
+    if not 1 <= n <= MAX_THREADS or str(value).strip() != str(n):
+        raise ValueError(f"{source}={value!r}: must be a whole number of threads from 1 to {MAX_THREADS}")
+    return n
+
+
+def set_threads(n: int) -> None:
+    """Every parallel loop of the core uses `n` threads from now on."""
+    _core.set_threads(parse(n, "threads"))
+
+
+def threads() -> int:
+    """The threads the core's loops use now."""
+    return _core.threads()
+
+
+def hardware_threads() -> int:
+    """The cores this process may run on."""
+    return _core.hardware_threads()
+
+
+def from_environment() -> None:
+    """Applies ``DCDC_THREADS`` if it is set (ValueError naming it if it is
+    not a thread count)."""
+    value = os.environ.get(ENV)
+    if value is not None and value.strip():
+        _core.set_threads(parse(value, ENV))

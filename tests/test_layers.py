@@ -50,7 +50,8 @@ LAYERS: list[tuple[str, ...]] = [
     # the wire (frames, MAVLink framing, the autopilots' protocol), JSON-safe values.
     ("dcdc.profiles", "dcdc.obstacles", "dcdc.mavlink.frames", "dcdc.mavlink.wire",
      "dcdc.mavlink.px4", "dcdc.mavlink.clock", "dcdc.mavlink.tracking", "dcdc_sitl.clock",
-     "dcdc.jsonsafe", "dcdc.mavlink.progress", "dcdc.mavlink.assurance", "dcdc.confidence"),
+     "dcdc.jsonsafe", "dcdc.mavlink.progress", "dcdc.mavlink.assurance", "dcdc.confidence",
+     "dcdc.threads"),
     # The scenario; beside it, what needs only the bottom: calibration of
     # profiles from logs, the bridge's links, the harness's vehicles.
     ("dcdc.scenario", "dcdc.calibration", "dcdc.mavlink", "dcdc.mavlink.link",

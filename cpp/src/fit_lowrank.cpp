@@ -1,9 +1,12 @@
 #include "fit_lowrank.hpp"
 
+#include "parallel.hpp"
+
 #include <Eigen/Cholesky>
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <stdexcept>
 
@@ -11,6 +14,9 @@ namespace dcdc::internal {
 namespace {
 
 using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+// Residual blocks per thread worth waking it for (one block: ~10 us).
+constexpr long long kBlocksPerThread = 8;
 
 struct Linearisation {
   double cost = 0.0;          // half the sum of squares, both parts
@@ -29,9 +35,11 @@ struct Part {
   std::vector<const ceres::CostFunction*> costs;
   std::vector<std::vector<double*>> parameters;
   std::vector<std::vector<int>> starts;  // column of each parameter block
+  std::vector<int> row0;                 // first row of each residual block
   int rows = 0;                          // residuals of the whole part
   Part(ceres::Problem& problem, const std::vector<ceres::ResidualBlockId>& ids, const double* u0) {
     for (ceres::ResidualBlockId id : ids) {
+      row0.push_back(rows);
       costs.push_back(problem.GetCostFunctionForResidualBlock(id));
       parameters.emplace_back();
       problem.GetParameterBlocksForResidualBlock(id, &parameters.back());
@@ -97,9 +105,100 @@ double EvaluatePart(const Part& part, Scratch* scratch, Row&& row, bool jacobian
   return std::isfinite(cost) ? cost : std::numeric_limits<double>::quiet_NaN();
 }
 
-double CostOf(const Part& part, Scratch* scratch) {
-  return EvaluatePart(part, scratch, [](int, double, const std::vector<int>&, const std::vector<int32_t>&,
-                                        const std::vector<double*>&, int) {}, false);
+// Residual block k of `part` at the current u into `scratch` (its
+// Jacobians too if asked); false when it fails or is not finite.
+bool EvaluateBlock(const Part& part, size_t k, Scratch* scratch, bool jacobians) {
+  const ceres::CostFunction& f = *part.costs[k];
+  const int nr = f.num_residuals();
+  const std::vector<int32_t>& sizes = f.parameter_block_sizes();
+  scratch->residuals.resize(nr);
+  double** jac = nullptr;
+  size_t total = 0;
+  if (jacobians) {
+    for (int32_t size : sizes) total += static_cast<size_t>(size) * nr;
+    if (scratch->jacobian.size() < total) scratch->jacobian.resize(total);
+    scratch->jacobians.resize(sizes.size());
+    for (size_t b = 0, o = 0; b < sizes.size(); o += static_cast<size_t>(sizes[b]) * nr, ++b) {
+      scratch->jacobians[b] = scratch->jacobian.data() + o;
+    }
+    jac = scratch->jacobians.data();  // the cost functions write every entry
+  }
+  if (!f.Evaluate(part.parameters[k].data(), scratch->residuals.data(), jac)) return false;
+  if (!Eigen::Map<const Eigen::VectorXd>(scratch->residuals.data(), nr).allFinite()) return false;
+  return !jacobians ||
+         Eigen::Map<const Eigen::VectorXd>(scratch->jacobian.data(), static_cast<Eigen::Index>(total)).allFinite();
+}
+
+// Half the sum of squares of a part's residuals at the current u, summed
+// block by block in order (as Ceres sums it) whatever the threads: each
+// block's share is computed in parallel into its own slot. NaN when any
+// block fails or is not finite.
+double CostOf(const Part& part) {
+  std::vector<double> share(part.costs.size());
+  ParallelFor(static_cast<long long>(part.costs.size()), [&](long long k) {
+    thread_local Scratch scratch;
+    share[k] = EvaluateBlock(part, static_cast<size_t>(k), &scratch, false)
+                   ? 0.5 * Eigen::Map<const Eigen::VectorXd>(scratch.residuals.data(),
+                                                           static_cast<Eigen::Index>(scratch.residuals.size()))
+                               .squaredNorm()
+                   : std::numeric_limits<double>::quiet_NaN();
+  }, kBlocksPerThread);
+  double cost = 0.0;
+  for (double c : share) {
+    if (std::isnan(c)) return c;
+    cost += c;
+  }
+  return std::isfinite(cost) ? cost : std::numeric_limits<double>::quiet_NaN();
+}
+
+// The functional part at the current u: its rows of jf and its residuals,
+// each block written by one thread into its own rows; then its share of
+// the gradient, Jf^T residuals, each column summed over the rows in row
+// order (a zero entry adds nothing), the columns split among the threads.
+// The cost as CostOf sums it.
+double LineariseFunctional(const Part& part, Linearisation* lin) {
+  std::vector<double> share(part.costs.size());
+  Eigen::VectorXd residuals(part.rows);
+  ParallelFor(static_cast<long long>(part.costs.size()), [&](long long kk) {
+    const size_t k = static_cast<size_t>(kk);
+    thread_local Scratch scratch;
+    if (!EvaluateBlock(part, k, &scratch, true)) {
+      share[k] = std::numeric_limits<double>::quiet_NaN();
+      return;
+    }
+    const int nr = static_cast<int>(scratch.residuals.size());
+    const std::vector<int32_t>& sizes = part.costs[k]->parameter_block_sizes();
+    const std::vector<int>& col0 = part.starts[k];
+    double sum = 0.0;
+    for (int i = 0; i < nr; ++i) {
+      const int r = part.row0[k] + i;
+      residuals[r] = scratch.residuals[i];
+      for (size_t b = 0; b < col0.size(); ++b) {
+        const double* values = scratch.jacobians[b] + static_cast<size_t>(i) * sizes[b];
+        for (int c = 0; c < sizes[b]; ++c) lin->jf(r, col0[b] + c) = values[c];
+      }
+    }
+    sum = 0.5 * Eigen::Map<const Eigen::VectorXd>(scratch.residuals.data(), nr).squaredNorm();
+    share[k] = sum;
+  }, kBlocksPerThread);
+  double cost = 0.0;
+  for (double c : share) {
+    if (std::isnan(c)) return c;
+    cost += c;
+  }
+  if (!std::isfinite(cost)) return std::numeric_limits<double>::quiet_NaN();
+  const Eigen::Index p = lin->gradient.size();
+  constexpr Eigen::Index kColumns = 256;  // per item: one cache-friendly strip of jf's rows
+  ParallelFor((p + kColumns - 1) / kColumns, [&](long long strip) {
+    const Eigen::Index c0 = strip * kColumns, c1 = std::min(p, c0 + kColumns);
+    double* g = lin->gradient.data();
+    for (Eigen::Index r = 0; r < part.rows; ++r) {
+      const double* row = lin->jf.row(r).data();
+      const double e = residuals[r];
+      for (Eigen::Index c = c0; c < c1; ++c) g[c] += row[c] * e;
+    }
+  });
+  return cost;
 }
 
 // The linearisation at the current u, into `lin` (its buffers reused).
@@ -140,19 +239,7 @@ void Linearise(const Part& functional, const Part& hinges, const Part& separable
   }
   lin->s.resize(sizes.size());
   for (size_t b = 0; b < sizes.size(); ++b) lin->s[b].setZero(sizes[b], sizes[b]);
-  const double cost_f = EvaluatePart(
-      functional, scratch,
-      [&](int r, double residual, const std::vector<int>& col0, const std::vector<int32_t>& size,
-          const std::vector<double*>& jac, int i) {
-        for (size_t b = 0; b < col0.size(); ++b) {
-          const double* values = jac[b] + static_cast<size_t>(i) * size[b];
-          for (int c = 0; c < size[b]; ++c) {
-            lin->jf(r, col0[b] + c) = values[c];
-            lin->gradient[col0[b] + c] += values[c] * residual;
-          }
-        }
-      },
-      true);
+  const double cost_f = LineariseFunctional(functional, lin);
   // Not finite: the Jacobians are not there to read (reading them anyway
   // was the segmentation fault of smoothness = 1e308).
   if (!std::isfinite(cost_f) || !std::isfinite(cost_h)) {
@@ -186,21 +273,37 @@ bool Step(const Linearisation& lin, const std::vector<int>& starts, const std::v
   Eigen::VectorXd z(p);
   RowMatrix& y = *y_scratch;  // A^{-1} Jf^T
   y.resize(p, r);
-  Eigen::MatrixXd capacitance = Eigen::MatrixXd::Identity(r, r);
-  for (size_t b = 0; b < sizes.size(); ++b) {
-    const int s0 = starts[b], n = sizes[b];
-    Eigen::MatrixXd a = lin.s[b];
-    a.diagonal() += mu * diagonal.segment(s0, n);
-    Eigen::LLT<Eigen::MatrixXd> llt(a);
-    if (llt.info() != Eigen::Success) return false;
-    z.segment(s0, n) = -llt.solve(lin.gradient.segment(s0, n));
-    if (r > 0) {
-      const Eigen::MatrixXd jb = lin.jf.middleCols(s0, n);  // r x n
-      const Eigen::MatrixXd yb = llt.solve(jb.transpose());  // n x r
-      y.middleRows(s0, n) = yb;
-      capacitance.noalias() += jb * yb;
+  // The blocks in kChunks fixed ranges, each range's share of Jf Y summed
+  // in block order on one thread, then the shares in range order: the same
+  // sums for any number of threads.
+  constexpr int kChunks = 16;
+  const long long blocks = static_cast<long long>(sizes.size());
+  std::vector<Eigen::MatrixXd> share(kChunks);
+  std::vector<std::uint8_t> failed(kChunks, 0);
+  ParallelFor(kChunks, [&](long long c) {
+    Eigen::MatrixXd& part = share[c];
+    part.setZero(r, r);
+    for (long long b = blocks * c / kChunks; b < blocks * (c + 1) / kChunks; ++b) {
+      const int s0 = starts[b], n = sizes[b];
+      Eigen::MatrixXd a = lin.s[b];
+      a.diagonal() += mu * diagonal.segment(s0, n);
+      Eigen::LLT<Eigen::MatrixXd> llt(a);
+      if (llt.info() != Eigen::Success) {
+        failed[c] = 1;
+        return;
+      }
+      z.segment(s0, n) = -llt.solve(lin.gradient.segment(s0, n));
+      if (r > 0) {
+        const Eigen::MatrixXd jb = lin.jf.middleCols(s0, n);  // r x n
+        const Eigen::MatrixXd yb = llt.solve(jb.transpose());  // n x r
+        y.middleRows(s0, n) = yb;
+        part.noalias() += jb * yb;
+      }
     }
-  }
+  });
+  if (std::find(failed.begin(), failed.end(), 1) != failed.end()) return false;
+  Eigen::MatrixXd capacitance = Eigen::MatrixXd::Identity(r, r);
+  for (const Eigen::MatrixXd& part : share) capacitance += part;
   if (r == 0) {
     *delta = z;
     return true;
@@ -251,10 +354,7 @@ LowRankSummary SolveLowRank(ceres::Problem& problem, const std::vector<double*>&
   }
   (void)blocks;
   Scratch scratch;
-  auto cost_at = [&] {
-    return CostOf(functional_part, &scratch) + CostOf(hinge_part, &scratch) +
-           CostOf(separable_part, &scratch);
-  };
+  auto cost_at = [&] { return CostOf(functional_part) + CostOf(hinge_part) + CostOf(separable_part); };
 
   LowRankSummary summary;
   Linearisation lin;

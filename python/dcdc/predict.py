@@ -52,7 +52,6 @@ flown K times slower, dcdc.retime) whose prediction is within delta
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -87,7 +86,7 @@ class BoundOptions:
     quantile: float = QUANTILE          # the quantile of the per-flight maximum that is bounded, (0, 1)
     confidence: float = CONFIDENCE      # the confidence of its upper bound, (0, 1)
     draws: int | None = None            # flights drawn (the point estimate's among them); None: the fewest
-    workers: int | None = None          # threads flying banks at once; None: one per core
+    workers: int | None = None          # Python threads flying banks at once; None: one (each bank uses the core's threads)
     draws_per_bank: int = DRAWS_PER_BANK  # teams flown in one bank (one task)
 
     def problem(self) -> str:
@@ -263,11 +262,12 @@ class Task:
 
 
 class LocalPool:
-    """Banks flown on `workers` threads of this process (default one per
-    core): the bank releases the GIL while it steps."""
+    """Banks flown on `workers` threads of this process (default one: each
+    bank steps its vehicles on every thread of the core, dcdc.threads, and
+    releases the GIL while it steps)."""
 
     def __init__(self, workers: int | None = None):
-        self.workers = workers or _cores()
+        self.workers = workers or 1
         self.label = f"{self.workers} thread{'s' if self.workers != 1 else ''} of this process"
 
     def run(self, tasks: list[Task], progress: Callable[[float, float], Any] | None = None,
@@ -296,13 +296,6 @@ class LocalPool:
                 for future in futures:
                     future.cancel()
                 raise
-
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def fly_task(payload: dict[str, Any]) -> dict[str, Any]:

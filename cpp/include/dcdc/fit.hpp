@@ -169,6 +169,11 @@ struct FitOptions {
   double parameter_tolerance = 1e-14;// Ceres: relative step size to stop
   std::string linear_solver = "auto";// "auto", "lowrank", "dense_qr",
                                      // "dense_normal_cholesky" (see above)
+  // Threads of Ceres' own evaluator, for the dense solvers only. Left at 1:
+  // Ceres sums the cost and gradient per thread in the order its threads
+  // finish, so its answer would depend on the count. The low-rank solver
+  // (every large team) runs its residual blocks, gradient and blocks of the
+  // step on dcdc::Threads() (threads.hpp) in an order that does not.
   int num_threads = 1;
   // Called after every iteration with (iteration, total cost); returning
   // false stops the fit (reported as not converged, "aborted").

@@ -63,7 +63,7 @@ def _add_prediction(p) -> None:
     g.add_argument("--confidence", type=float, default=CONFIDENCE, metavar="C",
                    help=f"the confidence of its upper bound (default {CONFIDENCE:g})")
     g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="threads flying the draws at once (default: one per core); with --scheduler unused")
+                   help="banks of draws flown at once (default 1: each bank steps its vehicles on every --threads); with --scheduler unused")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="fly the draws on this Dask scheduler (tcp://HOST:8786) instead of this machine")
 

@@ -22,12 +22,15 @@ fi
 
 status=0
 echo "== ctest ($tests_dir)"
-ctest --test-dir "$tests_dir" --output-on-failure -j 2 || status=1
+DCDC_THREADS=${DCDC_THREADS:-1} ctest --test-dir "$tests_dir" --output-on-failure -j 2 || status=1
 echo "== pytest"
 # Two workers (pytest-xdist): most flights run in lockstep and the rest keep
 # margins for a busy machine, so the suite's results do not depend on load.
 workers=()
 if "$PYTHON" -c "import xdist" 2>/dev/null; then workers=(-n "${DCDC_TEST_WORKERS:-2}"); fi
+# The workers already use every core: one core thread each (tests that
+# compare thread counts set their own), so no test waits on a starved thread.
+[ ${#workers[@]} -gt 0 ] && export DCDC_THREADS=${DCDC_THREADS:-1}
 "$PYTHON" -m pytest tests -p no:benchmark "${workers[@]}" || status=1
 if [ $status -ne 0 ]; then echo "test: FAILED" >&2; else echo "test: all passed"; fi
 exit $status

@@ -1,5 +1,7 @@
 #include "dcdc/deformation.hpp"
 
+#include "parallel.hpp"
+
 #include "dcdc/simplex.hpp"
 #include "binomial.hpp"
 
@@ -89,9 +91,13 @@ void Deformation::Evaluate(const Eigen::VectorXd& params, double t, int max_orde
   }
   for (int m = 0; m <= max_order; ++m) (*out)[m].col(team_->core()) = d.col(m);
 
-  Eigen::VectorXd beta(max_order + 1);
-  for (int i : team_->followers()) {
+  // One layer at a time (a follower's leaders are in earlier layers); the
+  // followers of a layer in parallel, each writing only its own column.
+  const std::vector<int>& followers = team_->followers();
+  const auto follower = [&](long long k) {
+    const int i = followers[static_cast<size_t>(k)];
     const Agent& a = team_->agent(i);
+    Eigen::Matrix<double, Eigen::Dynamic, 1, 0, 8, 1> beta(max_order + 1);
     for (int m = 0; m <= max_order; ++m) (*out)[m].col(i).setZero();
     const int count = static_cast<int>(a.leaders.size());
     for (int j = 0; j < count; ++j) {
@@ -103,6 +109,16 @@ void Deformation::Evaluate(const Eigen::VectorXd& params, double t, int max_orde
         }
       }
     }
+  };
+  constexpr long long kFollowersPerThread = 256;  // ~0.1 us each: a thread is worth ~25 us
+  for (size_t begin = 0; begin < followers.size();) {
+    const int layer = team_->agent(followers[begin]).layer;
+    size_t end = begin;
+    while (end < followers.size() && team_->agent(followers[end]).layer == layer) ++end;
+    internal::ParallelFor(static_cast<long long>(end - begin),
+                          [&](long long k) { follower(static_cast<long long>(begin) + k); },
+                          kFollowersPerThread);
+    begin = end;
   }
 }
 

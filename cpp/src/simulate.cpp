@@ -4,6 +4,7 @@
 #include "parallel.hpp"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <memory>
@@ -279,7 +280,7 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
             [](const RotorFailure& a, const RotorFailure& b) { return a.time_s < b.time_s; });
   std::sort(losses.begin(), losses.end(),
             [](const LostVehicle& a, const LostVehicle& b) { return a.time_s < b.time_s; });
-  size_t next_failure = 0, next_loss = 0;
+  size_t next_loss = 0;
 
 
   const long long rec_every =
@@ -319,175 +320,243 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
       }
     }
   }
-  std::uniform_real_distribution<double> uniform(0.0, 1.0);
 
-  Eigen::Matrix3Xd points(3, n);
   std::vector<int> sweep_order;
   const long long progress_every =
       std::max<long long>(1, std::llround(opt.progress_interval_s * opt.rate_hz));
   const double settle_time = t0 + opt.settle_s - 1e-9;
   const auto wall_start = std::chrono::steady_clock::now();
 
-  // Each step: the vehicles' controllers run in parallel, each writing only
-  // its own slots (out, tilt, lost); the metrics and the record are then
-  // taken in vehicle order on this thread, exactly as a serial loop would,
-  // so every result is the same for any thread count (threads.hpp).
-  std::vector<ControlOutput> out(n);
-  std::vector<std::uint8_t> tilt_limited(n, 0), link_lost(n, 0);
-  std::vector<double> tilt_setpoint(n, 0.0), tilt(n, 0.0);
-  // A thread is worth waking for a few dozen vehicles (~10 us of control).
-  constexpr long long kVehiclesPerThread = 32;
-  long long k = 0;
-  for (; k <= K; ++k) {
-    const double t = std::min(t0 + static_cast<double>(k) * dt, tf);
-    while (next_failure < failures.size() && failures[next_failure].time_s <= t + 1e-12) {
-      const RotorFailure& f = failures[next_failure++];
-      efficiency[f.vehicle][f.rotor - 1] = f.efficiency;
-    }
-    while (next_loss < losses.size() && losses[next_loss].time_s <= t + 1e-12) {
-      active[losses[next_loss++].vehicle] = 0;
-    }
-    deformation.Evaluate(params, t, order, &ref);
-    const bool record = rec_every && k % rec_every == 0;
-    const bool settled = t >= settle_time;
-    const bool link_update = link_every && k % link_every == 0;
+  // The steps run in chunks of `chunk`, and each chunk in three passes:
+  //  1. the reference at each of its steps (in parallel over the steps);
+  //  2. each vehicle flies all the chunk's steps (in parallel over the
+  //     vehicles, which are independent given the references), writing what
+  //     it measured and commanded at each step into its own slots;
+  //  3. the distance checks (in parallel over the steps), then the metrics
+  //     and the record, in step and then vehicle order on this thread, as
+  //     a serial loop takes them.
+  // So every result is the same for any thread count (threads.hpp), and
+  // the threads meet a few times per chunk, not twice per step. A chunk
+  // keeps about kChunkSamples vehicle-steps (memory: ~300 B each).
+  constexpr long long kChunkSamples = 1 << 16;
+  const long long chunk = std::clamp<long long>(kChunkSamples / std::max(1, n), 1, 64);
+  struct Sample {  // vehicle i at step k, before the physics step
+    QuadState state;
+    ControlOutput out;
+    double tilt = 0.0, tilt_setpoint = 0.0, thrust = 0.0;
+    std::uint8_t tilt_limited = 0, link_lost = 0;
+  };
+  std::vector<Sample> samples(static_cast<size_t>(chunk) * n);
+  std::vector<std::vector<Eigen::Matrix3Xd>> refs(static_cast<size_t>(chunk));
+  std::vector<double> chunk_dmin(static_cast<size_t>(chunk));
+  std::vector<std::array<int, 2>> chunk_pair(static_cast<size_t>(chunk));
+  // Each vehicle's own rotor failures and losses, in the order of `failures`
+  // and `losses` (time order), with its cursor into them.
+  std::vector<std::vector<const RotorFailure*>> own_failures(n);
+  std::vector<double> lost_at(n, std::numeric_limits<double>::infinity());
+  for (const RotorFailure& f : failures) own_failures[f.vehicle].push_back(&f);
+  for (const LostVehicle& l : losses) lost_at[l.vehicle] = std::min(lost_at[l.vehicle], l.time_s);
+  std::vector<size_t> failure_cursor(n, 0);
+  const auto time_of = [&](long long k) { return std::min(t0 + static_cast<double>(k) * dt, tf); };
+  const auto checks_distance = [&](long long k) {
+    return (rec_every && k % rec_every == 0) || k % opt.distance_check_every == 0;
+  };
+
+  long long k0 = 0;
+  bool stopped = false;
+  while (k0 <= K && !stopped) {
+    const long long k1 = std::min(K, k0 + chunk - 1);  // the chunk: steps k0..k1
+    const long long len = k1 - k0 + 1;
+    // 1. References.
+    internal::ParallelFor(len, [&](long long c) { deformation.Evaluate(params, time_of(k0 + c), order, &refs[c]); });
+    // 2. Each vehicle through the chunk.
     internal::ParallelFor(n, [&](long long v) {
       const int i = static_cast<int>(v);
-      const QuadState& s = st[i];
-      Reference r;
-      r.yaw = opt.yaw_rad;
-      r.position = ref[0].col(i);
-      r.velocity = ref[1].col(i);
-      r.acceleration = ref[2].col(i);
-      if (use_iofl) {
-        r.jerk = ref[3].col(i);
-        r.snap = ref[4].col(i);
-      }
-      link_lost[i] = 0;
-      if (link_update) {
-        if (k > 0 && !link_rng.empty()) {
-          std::uniform_real_distribution<double> uniform(0.0, 1.0);
-          link_lost[i] = uniform(link_rng[i]) < link.loss_probability ? 1 : 0;
+      QuadState& s = st[i];
+      for (long long c = 0; c < len; ++c) {
+        const long long k = k0 + c;
+        const double t = time_of(k);
+        const std::vector<const RotorFailure*>& mine = own_failures[i];
+        while (failure_cursor[i] < mine.size() && mine[failure_cursor[i]]->time_s <= t + 1e-12) {
+          const RotorFailure& f = *mine[failure_cursor[i]++];
+          efficiency[i][f.rotor - 1] = f.efficiency;
         }
-        if (!link_lost[i]) held[i] = r;
-      }
-      // What the controller is given; the error is measured against r.
-      const Reference& command = link_every ? held[i] : r;
-      Measurement meas;
-      meas.position = s.position;
-      meas.velocity = s.velocity;
-      meas.rotation = s.attitude.toRotationMatrix();
-      meas.angular_velocity = s.angular_velocity;
-      if (noisy) {
-        NoiseSource& ns = noise[i];
-        if (nz.position_std_m > 0) meas.position += ns.Draw(nz.position_std_m);
-        if (nz.velocity_std_mps > 0) meas.velocity += ns.Draw(nz.velocity_std_mps);
-        if (nz.attitude_std_rad > 0) {
-          const Eigen::Vector3d a = ns.Draw(nz.attitude_std_rad);
-          const double angle = a.norm();
-          if (angle > 0) meas.rotation = meas.rotation * Eigen::AngleAxisd(angle, a / angle).toRotationMatrix();
+        const bool alive = lost_at[i] > t + 1e-12;
+        const std::vector<Eigen::Matrix3Xd>& ref = refs[c];
+        Sample& out = samples[static_cast<size_t>(c) * n + i];
+        Reference r;
+        r.yaw = opt.yaw_rad;
+        r.position = ref[0].col(i);
+        r.velocity = ref[1].col(i);
+        r.acceleration = ref[2].col(i);
+        if (use_iofl) {
+          r.jerk = ref[3].col(i);
+          r.snap = ref[4].col(i);
         }
-        if (nz.rate_std_radps > 0) meas.angular_velocity += ns.Draw(nz.rate_std_radps);
-      }
-      tilt[i] = std::acos(std::clamp(meas.rotation(2, 2), -1.0, 1.0));
-      ControlOutput& o = out[i];
-      if (!active[i]) {
-        o = ControlOutput();
-        o.rotor_speed.setZero();
-      } else if (use_iofl) {
-        o = iofl[i].Step(meas, command, rotor_cmd[i], dt);
-      } else if (use_autopilot) {
-        const AutopilotOutput a = autopilot[i].Step(meas, command, dt);
-        o = a.control;
-        tilt_limited[i] = a.tilt_limited ? 1 : 0;
-        tilt_setpoint[i] = a.tilt_setpoint_rad;
-      } else {
-        o = se3.Compute(meas, command, rotor_cmd[i]);
-      }
-      rotor_cmd[i] = o.rotor_speed;
-    }, kVehiclesPerThread);
-    if (link_update && k > 0) {
-      res.setpoint_updates += n;
-      res.setpoint_updates_lost += std::count(link_lost.begin(), link_lost.end(), 1);
-    }
-    for (int i = 0; i < n; ++i) {
-      const QuadState& s = st[i];
-      const ControlOutput& o = out[i];
-      if (use_autopilot && active[i] && settled) {
-        if (tilt_limited[i]) ++res.tilt_limited_steps;
-        res.max_tilt_setpoint_rad = std::max(res.max_tilt_setpoint_rad, tilt_setpoint[i]);
-      }
-      const Vector4& applied = lag ? s.rotor_speed : rotor_cmd[i];
-      if (active[i]) {
-        if (o.saturated) {
-          ++res.saturated_steps;
-          ever_saturated[i] = 1;
-        }
-        if (o.status == ControlStatus::kNearSingular) ++res.near_singular_steps;
-        if (o.status == ControlStatus::kNonFinite) ++res.non_finite_steps;
-        res.max_rotor_speed = std::max(res.max_rotor_speed, applied.maxCoeff());
-        if (settled) {
-          const double err = (s.position - ref[0].col(i)).cwiseAbs().maxCoeff();
-          if (err > res.agent_max_tracking_error_m[i]) res.agent_max_tracking_error_m[i] = err;
-          if (res.first_delta_exceeded_agent < 0 && !(err <= opt.delta_m)) {
-            res.first_delta_exceeded_agent = i;
-            res.first_delta_exceeded_time_s = t;
+        out.link_lost = 0;
+        if (link_every && k % link_every == 0) {
+          if (k > 0 && !link_rng.empty()) {
+            std::uniform_real_distribution<double> uniform(0.0, 1.0);
+            out.link_lost = uniform(link_rng[i]) < link.loss_probability ? 1 : 0;
           }
-          if (err > res.max_tracking_error_m || !std::isfinite(err)) {
-            res.max_tracking_error_m = std::isfinite(err) ? err : std::numeric_limits<double>::infinity();
-            res.max_tracking_error_agent = i;
-            res.max_tracking_error_time_s = t;
+          if (!out.link_lost) held[i] = r;
+        }
+        // What the controller is given; the error is measured against r.
+        const Reference& command = link_every ? held[i] : r;
+        Measurement meas;
+        meas.position = s.position;
+        meas.velocity = s.velocity;
+        meas.rotation = s.attitude.toRotationMatrix();
+        meas.angular_velocity = s.angular_velocity;
+        if (noisy) {
+          NoiseSource& ns = noise[i];
+          if (nz.position_std_m > 0) meas.position += ns.Draw(nz.position_std_m);
+          if (nz.velocity_std_mps > 0) meas.velocity += ns.Draw(nz.velocity_std_mps);
+          if (nz.attitude_std_rad > 0) {
+            const Eigen::Vector3d a = ns.Draw(nz.attitude_std_rad);
+            const double angle = a.norm();
+            if (angle > 0) meas.rotation = meas.rotation * Eigen::AngleAxisd(angle, a / angle).toRotationMatrix();
           }
-          res.max_tilt_rad = std::max(res.max_tilt_rad, tilt[i]);
+          if (nz.rate_std_radps > 0) meas.angular_velocity += ns.Draw(nz.rate_std_radps);
+        }
+        out.tilt = std::acos(std::clamp(meas.rotation(2, 2), -1.0, 1.0));
+        ControlOutput& o = out.out;
+        out.tilt_limited = 0;
+        if (!alive) {
+          o = ControlOutput();
+        } else if (use_iofl) {
+          o = iofl[i].Step(meas, command, rotor_cmd[i], dt);
+        } else if (use_autopilot) {
+          const AutopilotOutput a = autopilot[i].Step(meas, command, dt);
+          o = a.control;
+          out.tilt_limited = a.tilt_limited ? 1 : 0;
+          out.tilt_setpoint = a.tilt_setpoint_rad;
+        } else {
+          o = se3.Compute(meas, command, rotor_cmd[i]);
+        }
+        rotor_cmd[i] = o.rotor_speed;
+        out.state = s;
+        if (rec_every && k % rec_every == 0)
+          out.thrust = model.WrenchOf(lag ? s.rotor_speed : rotor_cmd[i], efficiency[i])[0];
+        if (k == K) break;  // the last step is measured, not flown
+        const Eigen::Vector3d wind = wind_at(i, t);
+        model.Step(&s, rotor_cmd[i], dt, wind_force(wind, s.velocity), efficiency[i], wind);
+      }
+    }, 1);
+    // 3. The distance checks, each from the order the chunk began with (the
+    //    first: sorted on x at the start).
+    if (sweep_order.empty()) {
+      sweep_order.resize(n);
+      std::iota(sweep_order.begin(), sweep_order.end(), 0);
+      std::stable_sort(sweep_order.begin(), sweep_order.end(),
+                       [&](int a, int b) { return samples[a].state.position.x() < samples[b].state.position.x(); });
+    }
+    const std::vector<int> order_at_start = sweep_order;
+    internal::ParallelFor(len, [&](long long c) {
+      const long long k = k0 + c;
+      if (!checks_distance(k)) return;
+      const double t = time_of(k);
+      Eigen::Matrix3Xd at(3, n);
+      std::vector<std::uint8_t> alive(n);
+      for (int i = 0; i < n; ++i) {
+        at.col(i) = samples[static_cast<size_t>(c) * n + i].state.position;
+        alive[i] = lost_at[i] > t + 1e-12 ? 1 : 0;
+      }
+      std::vector<int> order_here = order_at_start;
+      chunk_dmin[c] = MinChebyshevDistance(at, alive, &order_here, &chunk_pair[c][0], &chunk_pair[c][1]);
+      if (c == len - 1) sweep_order = order_here;  // the next chunk starts from here
+    });
+    //    The metrics and the record.
+    for (long long c = 0; c < len && !stopped; ++c) {
+      const long long k = k0 + c;
+      const double t = time_of(k);
+      while (next_loss < losses.size() && losses[next_loss].time_s <= t + 1e-12) {
+        active[losses[next_loss++].vehicle] = 0;
+      }
+      const std::vector<Eigen::Matrix3Xd>& ref = refs[c];
+      const bool record = rec_every && k % rec_every == 0;
+      const bool settled = t >= settle_time;
+      if (link_every && k % link_every == 0 && k > 0) res.setpoint_updates += n;
+      for (int i = 0; i < n; ++i) {
+        const Sample& sample = samples[static_cast<size_t>(c) * n + i];
+        const QuadState& s = sample.state;
+        const ControlOutput& o = sample.out;
+        res.setpoint_updates_lost += sample.link_lost;
+        if (use_autopilot && active[i] && settled) {
+          if (sample.tilt_limited) ++res.tilt_limited_steps;
+          res.max_tilt_setpoint_rad = std::max(res.max_tilt_setpoint_rad, sample.tilt_setpoint);
+        }
+        const Vector4& applied = lag ? s.rotor_speed : o.rotor_speed;
+        if (active[i]) {
+          if (o.saturated) {
+            ++res.saturated_steps;
+            ever_saturated[i] = 1;
+          }
+          if (o.status == ControlStatus::kNearSingular) ++res.near_singular_steps;
+          if (o.status == ControlStatus::kNonFinite) ++res.non_finite_steps;
+          res.max_rotor_speed = std::max(res.max_rotor_speed, applied.maxCoeff());
+          if (settled) {
+            const double err = (s.position - ref[0].col(i)).cwiseAbs().maxCoeff();
+            if (err > res.agent_max_tracking_error_m[i]) res.agent_max_tracking_error_m[i] = err;
+            if (res.first_delta_exceeded_agent < 0 && !(err <= opt.delta_m)) {
+              res.first_delta_exceeded_agent = i;
+              res.first_delta_exceeded_time_s = t;
+            }
+            if (err > res.max_tracking_error_m || !std::isfinite(err)) {
+              res.max_tracking_error_m = std::isfinite(err) ? err : std::numeric_limits<double>::infinity();
+              res.max_tracking_error_agent = i;
+              res.max_tracking_error_time_s = t;
+            }
+            res.max_tilt_rad = std::max(res.max_tilt_rad, sample.tilt);
+          }
+        }
+        if (record) {
+          Push3(res.position, s.position);
+          Push3(res.desired_position, Eigen::Vector3d(ref[0].col(i)));
+          Push3(res.velocity, s.velocity);
+          Push3(res.desired_velocity, Eigen::Vector3d(ref[1].col(i)));
+          const Eigen::Quaterniond& q = s.attitude;
+          res.quaternion.insert(res.quaternion.end(), {q.w(), q.x(), q.y(), q.z()});
+          Push3(res.euler, EulerZYX(s.attitude.toRotationMatrix()));
+          Push3(res.angular_velocity, s.angular_velocity);
+          res.thrust.push_back(sample.thrust);
+          res.rotor_speed.insert(res.rotor_speed.end(), applied.data(), applied.data() + 4);
+          res.saturated.push_back(o.saturated ? 1 : 0);
+          res.status.push_back(static_cast<std::uint8_t>(o.status));
         }
       }
-      points.col(i) = s.position;
-      if (record) {
-        Push3(res.position, s.position);
-        Push3(res.desired_position, Eigen::Vector3d(ref[0].col(i)));
-        Push3(res.velocity, s.velocity);
-        Push3(res.desired_velocity, Eigen::Vector3d(ref[1].col(i)));
-        const Eigen::Quaterniond& q = s.attitude;
-        res.quaternion.insert(res.quaternion.end(), {q.w(), q.x(), q.y(), q.z()});
-        Push3(res.euler, EulerZYX(s.attitude.toRotationMatrix()));
-        Push3(res.angular_velocity, s.angular_velocity);
-        res.thrust.push_back(model.WrenchOf(applied, efficiency[i])[0]);
-        res.rotor_speed.insert(res.rotor_speed.end(), applied.data(), applied.data() + 4);
-        res.saturated.push_back(o.saturated ? 1 : 0);
-        res.status.push_back(static_cast<std::uint8_t>(o.status));
+      if (checks_distance(k)) {
+        const int a = chunk_pair[c][0], b = chunk_pair[c][1];
+        const double dmin = chunk_dmin[c];
+        if (res.first_separation_broken_pair[0] < 0 && a >= 0 && dmin <= 2.0 * opt.epsilon_m) {
+          res.first_separation_broken_pair[0] = a;
+          res.first_separation_broken_pair[1] = b;
+          res.first_separation_broken_time_s = t;
+        }
+        if (dmin < res.min_actual_distance_m) {
+          res.min_actual_distance_m = dmin;
+          res.min_distance_pair[0] = a;
+          res.min_distance_pair[1] = b;
+          res.min_distance_time_s = t;
+        }
+        if (record) {
+          res.times.push_back(t);
+          res.min_distance.push_back(dmin);
+        }
       }
+      res.end_time_s = t;
+      if (k == K) {
+        stopped = true;
+        break;
+      }
+      if (progress && k > 0 && k % progress_every == 0 && !progress(t, t0 + K * dt)) {
+        res.completed = false;
+        stopped = true;
+        break;
+      }
+      ++res.steps;
     }
-    if (record || k % opt.distance_check_every == 0) {
-      int a = -1, b = -1;
-      const double dmin = MinChebyshevDistance(points, active, &sweep_order, &a, &b);
-      if (res.first_separation_broken_pair[0] < 0 && a >= 0 && dmin <= 2.0 * opt.epsilon_m) {
-        res.first_separation_broken_pair[0] = a;
-        res.first_separation_broken_pair[1] = b;
-        res.first_separation_broken_time_s = t;
-      }
-      if (dmin < res.min_actual_distance_m) {
-        res.min_actual_distance_m = dmin;
-        res.min_distance_pair[0] = a;
-        res.min_distance_pair[1] = b;
-        res.min_distance_time_s = t;
-      }
-      if (record) {
-        res.times.push_back(t);
-        res.min_distance.push_back(dmin);
-      }
-    }
-    res.end_time_s = t;
-    if (k == K) break;
-    if (progress && k > 0 && k % progress_every == 0 && !progress(t, t0 + K * dt)) {
-      res.completed = false;
-      break;
-    }
-    internal::ParallelFor(n, [&](long long v) {
-      const int i = static_cast<int>(v);
-      const Eigen::Vector3d wind = wind_at(i, t);
-      model.Step(&st[i], rotor_cmd[i], dt, wind_force(wind, st[i].velocity), efficiency[i], wind);
-    }, kVehiclesPerThread);
-    ++res.steps;
+    k0 = k1 + 1;
   }
   res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   res.vehicle_steps = res.steps * n;

@@ -4,6 +4,7 @@
 #include <pthread.h>
 
 #include <atomic>
+#include <cstdlib>
 #include <stdexcept>
 #include <string>
 
@@ -30,9 +31,21 @@ int HardwareThreads() {
   return n >= 1 ? n : 1;
 }
 
+// DCDC_THREADS when it is a whole number from 1 to 1024, else 0 (the
+// Python package reports a bad value; the core falls back to the cores).
+int FromEnvironment() {
+  const char* text = std::getenv("DCDC_THREADS");
+  if (text == nullptr || *text == '\0') return 0;
+  char* end = nullptr;
+  const long n = std::strtol(text, &end, 10);
+  return (*end == '\0' && n >= 1 && n <= 1024) ? static_cast<int>(n) : 0;
+}
+
 int Threads() {
   const int n = g_threads.load(std::memory_order_relaxed);
-  return n >= 1 ? n : HardwareThreads();
+  if (n >= 1) return n;
+  static const int from_environment = FromEnvironment();
+  return from_environment >= 1 ? from_environment : HardwareThreads();
 }
 
 void SetThreads(int n) {

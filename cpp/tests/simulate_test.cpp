@@ -5,6 +5,7 @@
 #include <cmath>
 #include <random>
 
+#include "dcdc/threads.hpp"
 #include "test_teams.hpp"
 
 namespace dcdc {
@@ -284,6 +285,41 @@ TEST(VehicleBank, StepCarriesTheFraction) {
   long long steps = 0;
   for (int k = 0; k < 300; ++k) steps += bank.Step(1.0 / 300);  // 500 Hz physics
   EXPECT_EQ(steps, 500);
+}
+
+// The bank's vehicles step in parallel: the same bits on 1, 2 and 8 threads,
+// SE(3) and PX4 with its estimator error (its per-vehicle random streams).
+TEST(VehicleBank, TheSameOnAnyThreadCount) {
+  const int before = Threads();
+  std::vector<std::vector<double>> runs;
+  for (int threads : {1, 2, 8}) {
+    SetThreads(threads);
+    std::vector<double> out;
+    for (ControllerKind kind : {ControllerKind::kSe3, ControllerKind::kPx4}) {
+      VehicleBankOptions options;
+      options.controller = kind;
+      options.px4.est_vel_noise_xy = 0.2;
+      VehicleBank bank(64, options);
+      const Eigen::Vector3d nan = Eigen::Vector3d::Constant(NAN);
+      for (int i = 0; i < 64; ++i) {
+        bank.SetSpawn(i, Eigen::Vector3d(3.0 * i, 0, 0));
+        bank.SetArmed(i, true);
+        bank.SetSetpoint(i, Eigen::Vector3d(3.0 * i + 1, 0.5 * i, 4), nan, nan, NAN);
+      }
+      for (int k = 0; k < 50; ++k) bank.Step(0.02);
+      for (int i = 0; i < 64; ++i) {
+        const QuadState& s = bank.state(i);
+        out.insert(out.end(), s.position.data(), s.position.data() + 3);
+        out.insert(out.end(), s.velocity.data(), s.velocity.data() + 3);
+        out.push_back(s.attitude.w());
+      }
+    }
+    runs.push_back(out);
+  }
+  SetThreads(before);
+  EXPECT_EQ(runs[0], runs[1]);
+  EXPECT_EQ(runs[0], runs[2]);
+  EXPECT_GT(runs[0][7 * 5 + 2], 1.0);  // vehicle 5 climbed
 }
 
 }  // namespace

@@ -304,6 +304,7 @@ def fly_task(payload: dict[str, Any]) -> dict[str, Any]:
     options, above_m and allowed of its own Stop)."""
     from .scenario import load_scenario_text
 
+    _core.set_threads(1)  # a Dask worker runs one task per thread: the bank's loops stay on it
     plan = Plan(load_scenario_text(payload["scenario"], "prediction plan"), np.asarray(payload["params"]))
     vehicle = make_profile(payload["profile"], payload["overrides"])
     out = fly_draws(plan, vehicle, payload["draws"], stop=Stop(payload["above_m"], payload["allowed"]),

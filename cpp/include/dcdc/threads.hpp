@@ -18,9 +18,9 @@ namespace dcdc {
 // The machine's cores this process may run on (its affinity), at least 1.
 int HardwareThreads();
 
-// The number of threads each parallel loop uses, at least 1. Default:
-// HardwareThreads(). The Python package sets it from --threads N or the
-// DCDC_THREADS environment variable.
+// The number of threads each parallel loop uses, at least 1. Default: the
+// DCDC_THREADS environment variable when it is a whole number from 1 to
+// 1024, else HardwareThreads(). The dcdc commands' --threads N sets it.
 int Threads();
 
 // Sets Threads(); throws std::invalid_argument unless 1 <= n <= 1024.

@@ -17,6 +17,7 @@ except ImportError as error:  # pragma: no cover - a dependency (pyproject.toml,
     raise ImportError("dcdc campaigns need dask.distributed: run scripts/setup.sh or "
                       "pip install 'dask[distributed]'") from error
 
+from .. import _core
 from ..plan import Plan
 from ..jsonsafe import jsonable
 from .spec import CampaignError, CampaignSpec, plan_digest, run_record
@@ -81,6 +82,8 @@ class PlanPlugin(WorkerPlugin):
 
     def setup(self, worker) -> None:
         _PAYLOADS[self.payload["digest"]] = self.payload
+        # A worker runs one task per Dask thread: the core's loops stay on it.
+        _core.set_threads(1)
 
     def teardown(self, worker) -> None:
         _PAYLOADS.pop(self.payload["digest"], None)

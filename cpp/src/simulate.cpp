@@ -336,17 +336,29 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
   //     and the record, in step and then vehicle order on this thread, as
   //     a serial loop takes them.
   // So every result is the same for any thread count (threads.hpp), and
-  // the threads meet a few times per chunk, not twice per step. A chunk
-  // keeps about kChunkSamples vehicle-steps (memory: ~300 B each).
-  constexpr long long kChunkSamples = 1 << 16;
-  const long long chunk = std::clamp<long long>(kChunkSamples / std::max(1, n), 1, 64);
-  struct Sample {  // vehicle i at step k, before the physics step
+  // the threads meet three times per chunk, not twice per step. A chunk
+  // keeps about kChunkSamples vehicle-steps: under 1 MB of references and
+  // samples, which stay in the cache between the passes (16 times more ran
+  // 1.5 times slower), and ~3 ms of work, so a thread that wakes late
+  // costs little.
+  constexpr long long kChunkSamples = 1 << 12;
+  const long long chunk = std::clamp<long long>(kChunkSamples / std::max(1, n), 1, 4096);
+  struct Sample {  // vehicle i at step k, before the physics step (64 B)
+    Eigen::Vector3d position;
+    double applied_max = 0.0;  // the largest rotor speed applied over the step
+    double tilt = 0.0, tilt_setpoint = 0.0;
+    std::uint8_t saturated = 0, status = 0, tilt_limited = 0, link_lost = 0;
+  };
+  struct Recorded {  // and what the record keeps of it, at a recorded step
     QuadState state;
-    ControlOutput out;
-    double tilt = 0.0, tilt_setpoint = 0.0, thrust = 0.0;
-    std::uint8_t tilt_limited = 0, link_lost = 0;
+    Vector4 applied;
+    double thrust = 0.0;
   };
   std::vector<Sample> samples(static_cast<size_t>(chunk) * n);
+  // The recorded steps of a chunk, each its slot of `recorded`.
+  const long long record_slots = rec_every ? std::min<long long>(chunk, chunk / rec_every + 1) : 0;
+  std::vector<Recorded> recorded(static_cast<size_t>(record_slots) * n);
+  std::vector<long long> slot_of(static_cast<size_t>(chunk), -1);
   std::vector<std::vector<Eigen::Matrix3Xd>> refs(static_cast<size_t>(chunk));
   std::vector<double> chunk_dmin(static_cast<size_t>(chunk));
   std::vector<std::array<int, 2>> chunk_pair(static_cast<size_t>(chunk));
@@ -367,13 +379,18 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
   while (k0 <= K && !stopped) {
     const long long k1 = std::min(K, k0 + chunk - 1);  // the chunk: steps k0..k1
     const long long len = k1 - k0 + 1;
+    for (long long c = 0, slot = 0; c < len; ++c)
+      slot_of[c] = rec_every && (k0 + c) % rec_every == 0 ? slot++ : -1;
     // 1. References.
     internal::ParallelFor(len, [&](long long c) { deformation.Evaluate(params, time_of(k0 + c), order, &refs[c]); });
-    // 2. Each vehicle through the chunk.
-    internal::ParallelFor(n, [&](long long v) {
-      const int i = static_cast<int>(v);
-      QuadState& s = st[i];
+    // 2. Each vehicle through the chunk: blocks of kBlock vehicles in
+    //    parallel, each block step by step (the memory in a few streams).
+    constexpr long long kBlock = 32;
+    internal::ParallelFor((n + kBlock - 1) / kBlock, [&](long long block) {
+      const int i_end = static_cast<int>(std::min<long long>(n, (block + 1) * kBlock));
       for (long long c = 0; c < len; ++c) {
+      for (int i = static_cast<int>(block * kBlock); i < i_end; ++i) {
+        QuadState& s = st[i];
         const long long k = k0 + c;
         const double t = time_of(k);
         const std::vector<const RotorFailure*>& mine = own_failures[i];
@@ -420,7 +437,7 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
           if (nz.rate_std_radps > 0) meas.angular_velocity += ns.Draw(nz.rate_std_radps);
         }
         out.tilt = std::acos(std::clamp(meas.rotation(2, 2), -1.0, 1.0));
-        ControlOutput& o = out.out;
+        ControlOutput o;
         out.tilt_limited = 0;
         if (!alive) {
           o = ControlOutput();
@@ -435,12 +452,21 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
           o = se3.Compute(meas, command, rotor_cmd[i]);
         }
         rotor_cmd[i] = o.rotor_speed;
-        out.state = s;
-        if (rec_every && k % rec_every == 0)
-          out.thrust = model.WrenchOf(lag ? s.rotor_speed : rotor_cmd[i], efficiency[i])[0];
-        if (k == K) break;  // the last step is measured, not flown
+        const Vector4& applied = lag ? s.rotor_speed : rotor_cmd[i];
+        out.position = s.position;
+        out.applied_max = applied.maxCoeff();
+        out.saturated = o.saturated ? 1 : 0;
+        out.status = static_cast<std::uint8_t>(o.status);
+        if (slot_of[c] >= 0) {
+          Recorded& rec = recorded[static_cast<size_t>(slot_of[c]) * n + i];
+          rec.state = s;
+          rec.applied = applied;
+          rec.thrust = model.WrenchOf(applied, efficiency[i])[0];
+        }
+        if (k == K) continue;  // the last step is measured, not flown
         const Eigen::Vector3d wind = wind_at(i, t);
         model.Step(&s, rotor_cmd[i], dt, wind_force(wind, s.velocity), efficiency[i], wind);
+      }
       }
     }, 1);
     // 3. The distance checks, each from the order the chunk began with (the
@@ -449,7 +475,7 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
       sweep_order.resize(n);
       std::iota(sweep_order.begin(), sweep_order.end(), 0);
       std::stable_sort(sweep_order.begin(), sweep_order.end(),
-                       [&](int a, int b) { return samples[a].state.position.x() < samples[b].state.position.x(); });
+                       [&](int a, int b) { return samples[a].position.x() < samples[b].position.x(); });
     }
     const std::vector<int> order_at_start = sweep_order;
     internal::ParallelFor(len, [&](long long c) {
@@ -459,7 +485,7 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
       Eigen::Matrix3Xd at(3, n);
       std::vector<std::uint8_t> alive(n);
       for (int i = 0; i < n; ++i) {
-        at.col(i) = samples[static_cast<size_t>(c) * n + i].state.position;
+        at.col(i) = samples[static_cast<size_t>(c) * n + i].position;
         alive[i] = lost_at[i] > t + 1e-12 ? 1 : 0;
       }
       std::vector<int> order_here = order_at_start;
@@ -479,24 +505,22 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
       if (link_every && k % link_every == 0 && k > 0) res.setpoint_updates += n;
       for (int i = 0; i < n; ++i) {
         const Sample& sample = samples[static_cast<size_t>(c) * n + i];
-        const QuadState& s = sample.state;
-        const ControlOutput& o = sample.out;
         res.setpoint_updates_lost += sample.link_lost;
         if (use_autopilot && active[i] && settled) {
           if (sample.tilt_limited) ++res.tilt_limited_steps;
           res.max_tilt_setpoint_rad = std::max(res.max_tilt_setpoint_rad, sample.tilt_setpoint);
         }
-        const Vector4& applied = lag ? s.rotor_speed : o.rotor_speed;
         if (active[i]) {
-          if (o.saturated) {
+          if (sample.saturated) {
             ++res.saturated_steps;
             ever_saturated[i] = 1;
           }
-          if (o.status == ControlStatus::kNearSingular) ++res.near_singular_steps;
-          if (o.status == ControlStatus::kNonFinite) ++res.non_finite_steps;
-          res.max_rotor_speed = std::max(res.max_rotor_speed, applied.maxCoeff());
+          const auto status = static_cast<ControlStatus>(sample.status);
+          if (status == ControlStatus::kNearSingular) ++res.near_singular_steps;
+          if (status == ControlStatus::kNonFinite) ++res.non_finite_steps;
+          res.max_rotor_speed = std::max(res.max_rotor_speed, sample.applied_max);
           if (settled) {
-            const double err = (s.position - ref[0].col(i)).cwiseAbs().maxCoeff();
+            const double err = (sample.position - ref[0].col(i)).cwiseAbs().maxCoeff();
             if (err > res.agent_max_tracking_error_m[i]) res.agent_max_tracking_error_m[i] = err;
             if (res.first_delta_exceeded_agent < 0 && !(err <= opt.delta_m)) {
               res.first_delta_exceeded_agent = i;
@@ -511,6 +535,9 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
           }
         }
         if (record) {
+          const Recorded& rec = recorded[static_cast<size_t>(slot_of[c]) * n + i];
+          const QuadState& s = rec.state;
+          const Vector4& applied = rec.applied;
           Push3(res.position, s.position);
           Push3(res.desired_position, Eigen::Vector3d(ref[0].col(i)));
           Push3(res.velocity, s.velocity);
@@ -519,10 +546,10 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
           res.quaternion.insert(res.quaternion.end(), {q.w(), q.x(), q.y(), q.z()});
           Push3(res.euler, EulerZYX(s.attitude.toRotationMatrix()));
           Push3(res.angular_velocity, s.angular_velocity);
-          res.thrust.push_back(sample.thrust);
+          res.thrust.push_back(rec.thrust);
           res.rotor_speed.insert(res.rotor_speed.end(), applied.data(), applied.data() + 4);
-          res.saturated.push_back(o.saturated ? 1 : 0);
-          res.status.push_back(static_cast<std::uint8_t>(o.status));
+          res.saturated.push_back(sample.saturated);
+          res.status.push_back(sample.status);
         }
       }
       if (checks_distance(k)) {

@@ -6,8 +6,15 @@ writes scenario files and offers the ``dcdc`` command. Agents carry ids
 """
 
 import importlib
+import os
 import sys
 import types
+
+# The core's threads (OpenMP) sleep while they wait instead of spinning:
+# its parallel loops are coarse (milliseconds), and on a busy machine a
+# spinning thread takes the core the working one needs. Read once, when
+# the extension loads; a value already set is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 try:
     from . import _core

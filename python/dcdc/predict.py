@@ -35,9 +35,10 @@ the number ``--retime auto``, the refusal to fly and the summary use. A
 profile with no margin measured says so, and its prediction is the bound.
 
 The flights. Draws are flown as banks of many teams at once (one bank of
-``draws_per_bank`` teams per task); the tasks run on threads of this
-process (the bank releases the GIL while it steps; one thread per core by
-default) or on a Dask cluster (:class:`DaskPool`, a client injected by the
+``draws_per_bank`` teams per task); the tasks run one after another in
+this process (each bank steps its vehicles on every thread of the core,
+dcdc.threads; ``workers`` > 1 runs that many banks at once on Python
+threads, the bank releasing the GIL while it steps) or on a Dask cluster (:class:`DaskPool`, a client injected by the
 caller). A vehicle's flight does not depend on the bank it is in, so the
 bound is the same however the draws are split. Asked whether the
 prediction is within delta (``within_m``), the banks stop as soon as more

@@ -35,7 +35,7 @@ def plan_path(tmp_path_factory):
 def cluster():
     from dask.distributed import Client, LocalCluster
 
-    local = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    local = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
     client = Client(local)
     yield local, client
     client.close()

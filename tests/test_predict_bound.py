@@ -137,7 +137,7 @@ def test_dask_banks_equal_local_ones(short_px4, cheap_bound):
     from dcdc.run import RunOptions
     from dcdc.run.stages import _draws_pool
 
-    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as local:
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0") as local:
         ctx = SimpleNamespace(options=RunOptions(scheduler=local.scheduler_address))
         with _draws_pool(ctx) as pool:
             assert isinstance(pool, predict.DaskPool) and local.scheduler_address in pool.label

@@ -122,7 +122,8 @@ class _Cluster:
         else:
             n = workers or _cores()
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=logging.ERROR)
+                                        dashboard_address=":0",  # None would take 8787, shared by all
+                                        silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
             self.label = f"LocalCluster of {n} worker process{'es' if n != 1 else ''}"
 

@@ -11,6 +11,7 @@
 #include "bounds_pair.hpp"
 #include "bounds_root.hpp"
 #include "bounds_search.hpp"
+#include "parallel.hpp"
 
 namespace dcdc {
 namespace bounds_internal {
@@ -146,9 +147,34 @@ struct Node {
   bool operator<(const Node& other) const { return bound > other.bound; }  // min-heap
 };
 
+// One box evaluated off the calling thread: its bound and its two
+// upper-bound candidates (the centre and the bound's `toward` point, each
+// improved by a local search).
+struct Evaluated {
+  bool admissible = false;  // Tighten left a point in the box
+  double bound = 0.0;
+  int split = 0;
+  std::vector<double> box;
+  double d[2] = {kInf, kInf};
+  std::vector<double> x[2];
+};
+
 // The search's state between its phases.
+//
+// Threads (dcdc/threads.hpp): the boxes are evaluated in batches of a fixed
+// size (kRootBatch candidates' first boxes, the children of the kRefineBatch
+// best open boxes), in parallel, each against the witness known when the
+// batch began; then the batch is applied on the calling thread in its order,
+// exactly as one box after the other: witnesses, set-asides, the heap. So
+// the search, its counts and its answer do not depend on the thread count
+// (only on the batch sizes), and the budget, the box limit, the progress
+// report and the interrupt are checked on the calling thread between
+// batches (a batch takes milliseconds).
 class BranchAndBound {
  public:
+  static constexpr size_t kRootBatch = 128;
+  static constexpr size_t kRefineBatch = 32;
+
   BranchAndBound(const Team& team, const Variables& vars, const Limits& limits)
       : team_(team), vars_(vars), limits_(limits), roots_(team, vars) {
     out_.point.assign(vars.lo.size(), kNaN);
@@ -160,7 +186,10 @@ class BranchAndBound {
     pairs_total_ += static_cast<long long>(candidates.size());
     phase_started_ = Clock::now();
     const long long examined_before = out_.candidate_pairs;
-    for (size_t c = 0; c < candidates.size(); ++c) {
+    std::vector<double> cheap;
+    std::vector<std::unique_ptr<PairProblem>> built;
+    std::vector<Evaluated> roots;
+    for (size_t c = 0; c < candidates.size();) {
       const Candidate& cand = candidates[c];
       if (cand.gap >= out_.upper - limits_.tolerance) {
         // Sorted: the rest are at least this far apart, beyond the witness.
@@ -179,47 +208,105 @@ class BranchAndBound {
                               candidates.begin() + static_cast<long>(std::min(c + 20, candidates.size())));
         return false;
       }
-      // The team-wide forms settle most pairs without a problem of their own.
-      const double cheap = roots_.LowerBound(cand.i, cand.h);
-      if (cheap >= out_.upper - limits_.tolerance) {
-        aside_ = std::min(aside_, cheap);
-        ++pairs_done_;
-        continue;
+      // The batch: what the box limit leaves, and only candidates nearer
+      // than the witness (sorted, so a prefix).
+      const double prune_at = out_.upper - limits_.tolerance;
+      const long long room = std::max<long long>(1, limits_.max_boxes - out_.boxes);
+      size_t end = std::min({candidates.size(), c + kRootBatch, c + static_cast<size_t>(room)});
+      for (size_t e = c + 1; e < end; ++e) {
+        if (candidates[e].gap >= prune_at) {
+          end = e;
+          break;
+        }
       }
-      const int id = static_cast<int>(pairs_.size());
-      pairs_.push_back({cand.i, cand.h});
-      live_.push_back(0);
-      problems_.emplace_back();
-      ++out_.candidate_pairs;
-      ++pairs_done_;
-      PairProblem& problem = Problem(id);
-      std::vector<double> root(2 * problem.num_vars());
-      std::copy(problem.initial_lo().begin(), problem.initial_lo().end(), root.begin());
-      std::copy(problem.initial_hi().begin(), problem.initial_hi().end(), root.begin() + problem.num_vars());
-      Consider(id, std::move(root));
-      Release(id);
+      const size_t count = end - c;
+      cheap.assign(count, kInf);
+      built.clear();
+      built.resize(count);
+      roots.assign(count, Evaluated());
+      ForChunks(count, [&](Scratch& scratch, size_t b) {
+        const Candidate& cd = candidates[c + b];
+        // The team-wide forms settle most pairs without a problem of their own.
+        cheap[b] = roots_.LowerBound(cd.i, cd.h);
+        if (cheap[b] >= prune_at) return;
+        built[b] = std::make_unique<PairProblem>(team_, vars_, cd.i, cd.h);
+        const PairProblem& problem = *built[b];
+        std::vector<double> root(2 * problem.num_vars());
+        std::copy(problem.initial_lo().begin(), problem.initial_lo().end(), root.begin());
+        std::copy(problem.initial_hi().begin(), problem.initial_hi().end(), root.begin() + problem.num_vars());
+        Evaluate(problem, std::move(root), prune_at, scratch, &roots[b]);
+      });
+      // Applied in order, as one candidate after the other.
+      for (size_t b = 0; b < count; ++b, ++c) {
+        const Candidate& cd = candidates[c];
+        if (cd.gap >= out_.upper - limits_.tolerance) break;  // the check at the loop's head
+        if (cheap[b] >= out_.upper - limits_.tolerance) {
+          aside_ = std::min(aside_, cheap[b]);
+          ++pairs_done_;
+          continue;
+        }
+        const int id = static_cast<int>(pairs_.size());
+        pairs_.push_back({cd.i, cd.h});
+        live_.push_back(0);
+        problems_.push_back(std::move(built[b]));
+        kept_.push_back(id);
+        ++out_.candidate_pairs;
+        ++pairs_done_;
+        Apply(id, std::move(roots[b]));
+        Release(id);
+      }
     }
     return true;
   }
 
   // Best first over every open box; false when the search must stop.
   bool Refine() {
+    std::vector<Node> nodes;
+    std::vector<Evaluated> children;
+    std::vector<int> missing;
+    std::vector<std::unique_ptr<PairProblem>> rebuilt;
     while (!heap_.empty()) {
       if (heap_.top().bound >= out_.upper - limits_.tolerance) return true;  // converged
       if (RefineSpent(Lower(kInf)) || ShouldStop("refine", kInf, 0, 0)) return false;
-      Node node = heap_.top();
-      heap_.pop();
-      --live_[node.pair];
-      PairProblem& problem = Problem(node.pair);
-      const int k = problem.num_vars();
-      const int split = node.split;
-      const double mid = 0.5 * (node.box[split] + node.box[k + split]);
-      std::vector<double> left = node.box, right = std::move(node.box);
-      left[k + split] = mid;
-      right[split] = mid;
-      Consider(node.pair, std::move(left));
-      Consider(node.pair, std::move(right));
-      Release(node.pair);
+      // The batch: the best open boxes below the witness, within the box limit.
+      const double prune_at = out_.upper - limits_.tolerance;
+      const long long room = std::max<long long>(1, (limits_.max_boxes - out_.boxes) / 2);
+      const size_t most = std::min(kRefineBatch, static_cast<size_t>(room));
+      nodes.clear();
+      while (!heap_.empty() && nodes.size() < most && heap_.top().bound < prune_at) {
+        nodes.push_back(heap_.top());
+        heap_.pop();
+        --live_[nodes.back().pair];
+      }
+      // Problems released since, built again (in parallel, kept in order).
+      missing.clear();
+      for (const Node& node : nodes) {
+        if (!problems_[node.pair] && std::find(missing.begin(), missing.end(), node.pair) == missing.end()) {
+          missing.push_back(node.pair);
+        }
+      }
+      rebuilt.clear();
+      rebuilt.resize(missing.size());
+      ForChunks(missing.size(), [&](Scratch&, size_t m) {
+        rebuilt[m] = std::make_unique<PairProblem>(team_, vars_, pairs_[missing[m]].first, pairs_[missing[m]].second);
+      });
+      for (size_t m = 0; m < missing.size(); ++m) {
+        problems_[missing[m]] = std::move(rebuilt[m]);
+        kept_.push_back(missing[m]);
+      }
+      children.assign(2 * nodes.size(), Evaluated());
+      ForChunks(children.size(), [&](Scratch& scratch, size_t c) {
+        const Node& node = nodes[c / 2];
+        const PairProblem& problem = *problems_[node.pair];
+        const int k = problem.num_vars();
+        const int split = node.split;
+        const double mid = 0.5 * (node.box[split] + node.box[k + split]);
+        std::vector<double> box = node.box;
+        (c % 2 == 0 ? box[k + split] : box[split]) = mid;  // left, right
+        Evaluate(problem, std::move(box), prune_at, scratch, &children[c]);
+      });
+      for (size_t c = 0; c < children.size(); ++c) Apply(nodes[c / 2].pair, std::move(children[c]));
+      for (const Node& node : nodes) Release(node.pair);
     }
     return true;
   }
@@ -256,44 +343,56 @@ class BranchAndBound {
   }
 
  private:
-  // Evaluates one box of pair `id`: its bound, two upper-bound candidates;
-  // keeps it for splitting unless its bound reaches the witness.
-  void Consider(int id, std::vector<double> box) {
-    PairProblem& problem = Problem(id);
+  // body(scratch, i) for every i in [0, n) on the core's threads, item i in
+  // chunk i mod chunks (costs vary along the batch), one chunk a thread with
+  // its own working memory; the results must not depend on the chunk.
+  template <class Body>
+  void ForChunks(size_t n, Body&& body) {
+    const int chunks = std::max(1, internal::ThreadsFor(static_cast<long long>(n), 1));
+    if (static_cast<int>(scratch_.size()) < chunks) scratch_.resize(chunks);
+    internal::ParallelFor(chunks, [&](long long c) {
+      for (size_t i = static_cast<size_t>(c); i < n; i += static_cast<size_t>(chunks)) body(scratch_[c], i);
+    });
+  }
+
+  // Evaluates one box of `problem` (any thread): its bound below `prune_at`
+  // and the two upper-bound candidates.
+  static void Evaluate(const PairProblem& problem, std::vector<double> box, double prune_at, Scratch& scratch,
+                       Evaluated* out) {
     const int k = problem.num_vars();
     if (!problem.Tighten(box.data(), box.data() + k)) return;
-    int split = 0;
-    x_.resize(k);
-    toward_.resize(k);
-    const double bound =
-        problem.LowerBound(box.data(), box.data() + k, out_.upper - limits_.tolerance, &split, toward_.data(), scratch_);
+    out->admissible = true;
+    out->x[0].resize(k);
+    out->x[1].resize(k);
+    out->bound = problem.LowerBound(box.data(), box.data() + k, prune_at, &out->split, out->x[1].data(), scratch);
+    for (int v = 0; v < k; ++v) out->x[0][v] = 0.5 * (box[v] + box[k + v]);
+    for (int j = 0; j < 2; ++j) out->d[j] = problem.LocalSearch(out->x[j].data(), scratch);
+    out->box = std::move(box);
+  }
+
+  // Applies an evaluated box of pair `id` (the calling thread, in the
+  // batch's order): the witnesses, then keeps it for splitting unless its
+  // bound reaches the witness.
+  void Apply(int id, Evaluated&& e) {
+    if (!e.admissible) return;
     ++out_.boxes;
-    for (int v = 0; v < k; ++v) x_[v] = 0.5 * (box[v] + box[k + v]);
-    for (std::vector<double>* candidate : {&x_, &toward_}) {
-      const double d = problem.LocalSearch(candidate->data(), scratch_);
-      if (d < out_.upper) {
-        out_.upper = d;
+    const PairProblem& problem = *problems_[id];
+    const int k = problem.num_vars();
+    for (int j = 0; j < 2; ++j) {
+      if (e.d[j] < out_.upper) {
+        out_.upper = e.d[j];
         out_.pair[0] = pairs_[id].first;
         out_.pair[1] = pairs_[id].second;
         std::fill(out_.point.begin(), out_.point.end(), kNaN);
-        for (int v = 0; v < k; ++v) out_.point[problem.global()[v]] = (*candidate)[v];
+        for (int v = 0; v < k; ++v) out_.point[problem.global()[v]] = e.x[j][v];
       }
     }
-    if (bound >= out_.upper - limits_.tolerance) {
-      aside_ = std::min(aside_, bound);
+    if (e.bound >= out_.upper - limits_.tolerance) {
+      aside_ = std::min(aside_, e.bound);
       return;
     }
     ++live_[id];
-    heap_.push(Node{bound, id, split, std::move(box)});
-  }
-
-  // The pair's problem, built again if it was released.
-  PairProblem& Problem(int id) {
-    if (!problems_[id]) {
-      problems_[id] = std::make_unique<PairProblem>(team_, vars_, pairs_[id].first, pairs_[id].second);
-      kept_.push_back(id);
-    }
-    return *problems_[id];
+    heap_.push(Node{e.bound, id, e.split, std::move(e.box)});
   }
 
   // Frees the problem of a pair without open boxes, and the oldest kept
@@ -374,8 +473,7 @@ class BranchAndBound {
   const Limits& limits_;
   const RootForms roots_;
   Search out_;
-  Scratch scratch_;
-  std::vector<double> x_, toward_;
+  std::vector<Scratch> scratch_;  // one per chunk of a batch
   std::vector<std::pair<int, int>> pairs_;
   std::vector<int> live_;  // open boxes per pair
   std::vector<std::unique_ptr<PairProblem>> problems_;

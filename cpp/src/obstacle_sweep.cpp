@@ -51,30 +51,43 @@ double MinOfMaxLines(const Eigen::VectorXd& c, const Eigen::VectorXd& d, double*
   return value - d.cwiseAbs().maxCoeff() * (b - a);
 }
 
-ObstacleSweep::ObstacleSweep(const Deformation& deformation, const PlanCertificateOptions& options)
-    : deformation_(deformation), options_(options), margin_(options.delta_m + options.epsilon_m),
-      nearest_(std::numeric_limits<double>::infinity()),
-      sampled_(std::numeric_limits<double>::infinity()),
-      fence_(std::numeric_limits<double>::infinity()) {}
+void ObstacleTally::Merge(const ObstacleTally& later) {
+  candidates += later.candidates;
+  sampled = std::min(sampled, later.sampled);
+  if (later.worst_obstacle >= 0 && later.nearest < nearest) {
+    nearest = later.nearest;
+    worst_obstacle = later.worst_obstacle;
+    worst_agent = later.worst_agent;
+    worst_time = later.worst_time;
+  }
+  if (later.fence_agent >= 0 && later.fence < fence) {
+    fence = later.fence;
+    fence_agent = later.fence_agent;
+    fence_time = later.fence_time;
+  }
+}
 
-void ObstacleSweep::Segment(double ta, double tb, const Eigen::Matrix3Xd& ra,
-                            const Eigen::Matrix3Xd& rb, const Eigen::Matrix3Xd& err) {
+ObstacleSweep::ObstacleSweep(const Deformation& deformation, const PlanCertificateOptions& options)
+    : deformation_(deformation), options_(options), margin_(options.delta_m + options.epsilon_m) {}
+
+void ObstacleSweep::Segment(double ta, double tb, const Eigen::Matrix3Xd& ra, const Eigen::Matrix3Xd& rb,
+                            const Eigen::Matrix3Xd& err, double nearest, ObstacleTally* t) const {
   if (empty()) return;
   const Path& path = deformation_.path();
   const double h = tb - ta;
-  pa_ = ra.colwise() + path.Position(ta);
-  pb_ = rb.colwise() + path.Position(tb);
-  e_ = err.colwise() + (h * h / 8.0) * path.MaxAcceleration(ta, tb);
-  lo_ = pa_.cwiseMin(pb_) - e_;
-  hi_ = pa_.cwiseMax(pb_) + e_;
-  Obstacles(ta, tb);
-  Fence(ta, tb);
+  t->pa = ra.colwise() + path.Position(ta);
+  t->pb = rb.colwise() + path.Position(tb);
+  t->e = err.colwise() + (h * h / 8.0) * path.MaxAcceleration(ta, tb);
+  t->lo = t->pa.cwiseMin(t->pb) - t->e;
+  t->hi = t->pa.cwiseMax(t->pb) + t->e;
+  Obstacles(ta, tb, nearest, t);
+  Fence(ta, tb, t);
 }
 
-void ObstacleSweep::Obstacles(double ta, double tb) {
-  const int n = static_cast<int>(pa_.cols());
+void ObstacleSweep::Obstacles(double ta, double tb, double proven, ObstacleTally* t) const {
+  const int n = static_cast<int>(t->pa.cols());
   if (options_.obstacles.empty() || n == 0) return;
-  const Eigen::Vector3d team_lo = lo_.rowwise().minCoeff(), team_hi = hi_.rowwise().maxCoeff();
+  const Eigen::Vector3d team_lo = t->lo.rowwise().minCoeff(), team_hi = t->hi.rowwise().maxCoeff();
   // Chebyshev gap between two boxes: a lower bound on the distance between
   // any of their points; boxes that overlap bound nothing (a point may be
   // deep inside the obstacle), so -infinity, never skipped.
@@ -83,21 +96,25 @@ void ObstacleSweep::Obstacles(double ta, double tb) {
     const double g = std::max((blo - ahi).maxCoeff(), (alo - bhi).maxCoeff());
     return g > 0 ? g : -std::numeric_limits<double>::infinity();
   };
-  Eigen::VectorXd c, d;
+  // The best bound known: the earlier segments' and this run's own. What
+  // cannot beat it cannot be the worst (ties keep the earlier).
+  auto nearest = [&] { return std::min(proven, t->nearest); };
+  Eigen::VectorXd& c = t->c;
+  Eigen::VectorXd& d = t->d;
   for (size_t o = 0; o < options_.obstacles.size(); ++o) {
     const Obstacle& obstacle = options_.obstacles[o];
     if (!obstacle.ActiveDuring(ta, tb)) continue;
-    if (gap(team_lo, team_hi, obstacle.lower, obstacle.upper) >= nearest_) continue;
+    if (gap(team_lo, team_hi, obstacle.lower, obstacle.upper) >= nearest()) continue;
     // The part of the segment where the obstacle stands: s in [s_lo, s_hi].
     const double s_lo = std::max(0.0, (obstacle.t_begin - ta) / (tb - ta));
     const double s_hi = std::min(1.0, (obstacle.t_end - ta) / (tb - ta));
     for (int i = 0; i < n; ++i) {
-      if (gap(lo_.col(i), hi_.col(i), obstacle.lower, obstacle.upper) >= nearest_) continue;
-      ++candidates_;
+      if (gap(t->lo.col(i), t->hi.col(i), obstacle.lower, obstacle.upper) >= nearest()) continue;
+      ++t->candidates;
       // The interpolation restricted to [s_lo, s_hi], from a to b.
-      const Eigen::Vector3d ends = pb_.col(i) - pa_.col(i);
-      const Eigen::Vector3d a = pa_.col(i) + s_lo * ends, b = pa_.col(i) + s_hi * ends;
-      const Eigen::Vector3d e = e_.col(i);
+      const Eigen::Vector3d ends = t->pb.col(i) - t->pa.col(i);
+      const Eigen::Vector3d a = t->pa.col(i) + s_lo * ends, b = t->pa.col(i) + s_hi * ends;
+      const Eigen::Vector3d e = t->e.col(i);
       double bound = std::numeric_limits<double>::infinity(), at = 0.0;
       for (const ConvexPiece& piece : obstacle.pieces) {
         const Eigen::Index k = piece.directions.cols();
@@ -112,7 +129,7 @@ void ObstacleSweep::Obstacles(double ta, double tb) {
         }
         // max_j min over the segment is below the minimum of the max: only a
         // piece that might beat the best so far gets the exact minimum.
-        if (quick >= bound || quick >= nearest_) continue;
+        if (quick >= bound || quick >= nearest()) continue;
         double s = 0.0;
         const double value = MinOfMaxLines(c, d, &s);
         if (value < bound) {
@@ -121,51 +138,51 @@ void ObstacleSweep::Obstacles(double ta, double tb) {
         }
       }
       // Sampled: the segment's own ends, where the obstacle stands.
-      if (s_lo == 0.0) sampled_ = std::min(sampled_, OutsideClearance(obstacle.pieces, pa_.col(i)));
-      if (s_hi == 1.0) sampled_ = std::min(sampled_, OutsideClearance(obstacle.pieces, pb_.col(i)));
-      if (bound < nearest_) {
-        nearest_ = bound;
-        worst_obstacle_ = static_cast<int>(o);
-        worst_agent_ = i;
-        worst_time_ = ta + (s_lo + at * (s_hi - s_lo)) * (tb - ta);
+      if (s_lo == 0.0) t->sampled = std::min(t->sampled, OutsideClearance(obstacle.pieces, t->pa.col(i)));
+      if (s_hi == 1.0) t->sampled = std::min(t->sampled, OutsideClearance(obstacle.pieces, t->pb.col(i)));
+      if (bound < nearest()) {
+        t->nearest = bound;
+        t->worst_obstacle = static_cast<int>(o);
+        t->worst_agent = i;
+        t->worst_time = ta + (s_lo + at * (s_hi - s_lo)) * (tb - ta);
       }
     }
   }
 }
 
-void ObstacleSweep::Fence(double ta, double tb) {
+void ObstacleSweep::Fence(double ta, double tb, ObstacleTally* t) const {
   const ConvexPiece& region = options_.geofence.region;
   if (!options_.geofence.enabled()) return;
-  for (int i = 0; i < pa_.cols(); ++i) {
+  for (int i = 0; i < t->pa.cols(); ++i) {
     for (Eigen::Index k = 0; k < region.directions.cols(); ++k) {
       const auto y = region.directions.col(k);
-      const double slack = y.cwiseAbs().dot(e_.col(i));
-      const double at_a = region.support[k] - y.dot(pa_.col(i)) - slack;
-      const double at_b = region.support[k] - y.dot(pb_.col(i)) - slack;
+      const double slack = y.cwiseAbs().dot(t->e.col(i));
+      const double at_a = region.support[k] - y.dot(t->pa.col(i)) - slack;
+      const double at_b = region.support[k] - y.dot(t->pb.col(i)) - slack;
       const double inside = std::min(at_a, at_b);
-      if (inside < fence_) {
-        fence_ = inside;
-        fence_agent_ = i;
-        fence_time_ = at_a <= at_b ? ta : tb;
+      if (inside < t->fence) {
+        t->fence = inside;
+        t->fence_agent = i;
+        t->fence_time = at_a <= at_b ? ta : tb;
       }
     }
   }
 }
 
-void ObstacleSweep::Finish(PlanCertificate* cert) const {
-  cert->obstacle_candidates = candidates_;
-  if (worst_obstacle_ >= 0) {
-    cert->obstacle_clearance_lower_bound_m = nearest_ - margin_;
-    cert->obstacle_sampled_min_m = sampled_ - margin_;
-    cert->worst_obstacle = worst_obstacle_;
-    cert->worst_obstacle_agent = deformation_.team().agent(worst_agent_).id;
-    cert->worst_obstacle_time_s = worst_time_;
+void ObstacleSweep::Finish(const ObstacleTally& t, PlanCertificate* cert) const {
+  cert->obstacle_candidates = t.candidates;
+  if (t.worst_obstacle >= 0) {
+    cert->obstacle_clearance_lower_bound_m = t.nearest - margin_;
+    cert->obstacle_sampled_min_m = t.sampled - margin_;
+    cert->worst_obstacle = t.worst_obstacle;
+    cert->worst_obstacle_agent = deformation_.team().agent(t.worst_agent).id;
+    cert->worst_obstacle_time_s = t.worst_time;
   }
   cert->obstacles_ok = !(cert->obstacle_clearance_lower_bound_m <= 0.0);
-  if (fence_agent_ >= 0) {
-    cert->geofence_clearance_lower_bound_m = fence_ - margin_;
-    cert->geofence_worst_agent = deformation_.team().agent(fence_agent_).id;
-    cert->geofence_worst_time_s = fence_time_;
+  if (t.fence_agent >= 0) {
+    cert->geofence_clearance_lower_bound_m = t.fence - margin_;
+    cert->geofence_worst_agent = deformation_.team().agent(t.fence_agent).id;
+    cert->geofence_worst_time_s = t.fence_time;
   }
   cert->geofence_ok = !(cert->geofence_clearance_lower_bound_m <= 0.0);
 }

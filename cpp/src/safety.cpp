@@ -2,6 +2,7 @@
 
 #include "broad_phase.hpp"
 #include "obstacle_sweep.hpp"
+#include "parallel.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -157,33 +158,52 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
   const int segments = std::max(1, static_cast<int>(std::ceil((tf - t0) / options.segment_s - 1e-9)));
   const double h = (tf - t0) / segments;
 
-  internal::GridBroadPhase grid;
+  // The segments run in parallel, in blocks of kBlock consecutive segments
+  // (one thread carries a block's positions and bounds from segment to
+  // segment), kRound blocks at a time. Every block writes its own tally; the
+  // tallies are merged afterwards in block order with the same lexicographic
+  // ties as above, so the certificate is the same for any thread count. The
+  // pruning of the narrow phase ("might this pair beat the best so far?")
+  // uses the best of the rounds before plus the block's own: a pruned pair
+  // is strictly worse than one already known, so the minimum and its
+  // witness do not depend on the blocks either.
+  constexpr int kBlock = 4, kRound = 32;
+  const int blocks = (segments + kBlock - 1) / kBlock;
   // Obstacles and the geofence do not depend on the threshold: swept in the
   // first pass only.
-  internal::ObstacleSweep sweep(deformation, options);
+  const internal::ObstacleSweep sweep(deformation, options);
+  internal::ObstacleTally obstacles;  // merged over the first pass
   bool sweeping = !sweep.empty();
-  // One pass with a broad-phase threshold.
-  auto pass = [&](double threshold) {
-    PlanCertificate cert;
-    cert.required_m = required;
-    cert.max_constraint_violation = violation;
-    cert.containment_ok = violation <= 1e-9;
-    cert.segments = segments;
 
-    std::vector<Eigen::Matrix3Xd> p;  // kept: no allocation per segment
+  // What one block found.
+  struct Tally {
+    double bound = std::numeric_limits<double>::infinity();
+    int segment = -1;
+    int pair[2] = {0, 0};
+    double time = 0.0;
+    double sampled = std::numeric_limits<double>::infinity();
+    int sampled_pair[2] = {0, 0};
+    double sampled_time = 0.0;
+    long long candidates = 0;
+    double max_err = 0.0;
+    internal::ObstacleTally obstacles;
+  };
+
+  // Segments [first, last) with a broad-phase threshold; `best` and
+  // `nearest` (obstacles) are the merged bounds of the rounds before.
+  auto block = [&](int first, int last, double threshold, double best, double nearest, Tally* tally) {
+    std::vector<Eigen::Matrix3Xd> p;
     auto relative_positions = [&](double t, Eigen::Matrix3Xd* r) {
       deformation.Evaluate(params, t, 0, &p);
       *r = p[0].colwise() - deformation.path().Position(t);
     };
     Eigen::Matrix3Xd ra, rb;
-    relative_positions(t0, &ra);
+    relative_positions(t0 + first * h, &ra);
     Eigen::Matrix3Xd bound0(3, n_agents), bound1(3, n_agents), bound2(3, n_agents);  // |r|, |r'|, |r''|
     Eigen::Matrix3Xd lo(3, n_agents), hi(3, n_agents), err(3, n_agents);
     Eigen::MatrixXd local(1, deg + 1);
-    int worst_segment = -1;
+    internal::GridBroadPhase grid;
     int span_a = -1, span_b = -1;  // active control points of the bounds below
-    cert.clearance_lower_bound_m = std::numeric_limits<double>::infinity();
-    cert.sampled_min_m = std::numeric_limits<double>::infinity();
 
     // Interval bounds on r, r', r'' per agent and axis, layer by layer, for a
     // segment whose active control points start at first_a and first_b.
@@ -211,9 +231,9 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
         }
       }
       err = (h * h / 8.0) * bound2;
-      cert.max_interpolation_error_m = std::max(cert.max_interpolation_error_m, err.maxCoeff());
+      tally->max_err = std::max(tally->max_err, err.maxCoeff());
     };
-    for (int k = 0; k < segments; ++k) {
+    for (int k = first; k < last; ++k) {
       const double ta = t0 + k * h, tb = k + 1 == segments ? tf : t0 + (k + 1) * h;
       relative_positions(tb, &rb);
       const int first_a = basis.Evaluate(ta, 0, local);
@@ -228,12 +248,12 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
       }
       lo = ra.cwiseMin(rb) - err;
       hi = ra.cwiseMax(rb) + err;
-      if (sweeping) sweep.Segment(ta, tb, ra, rb, err);
+      if (sweeping) sweep.Segment(ta, tb, ra, rb, err, nearest, &tally->obstacles);
       // The narrow phase of one pair i < j. Ties keep the earliest segment
       // (time, for the samples) and then the smallest ids, whatever order the
       // broad phase reports pairs in.
       auto examine = [&](int i, int j) {
-        ++cert.candidate_pairs;
+        ++tally->candidates;
         const Eigen::Vector3d da = ra.col(i) - ra.col(j), db = rb.col(i) - rb.col(j);
         const Eigen::Vector3d e = err.col(i) + err.col(j);
         const int a = i + 1, b = j + 1;
@@ -245,23 +265,23 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
           const double away = da[q] * db[q] > 0 ? std::min(std::abs(da[q]), std::abs(db[q])) : 0.0;
           quick = std::max(quick, away - e[q]);
         }
-        if (quick <= cert.clearance_lower_bound_m) {
+        if (quick <= std::min(best, tally->bound)) {
           const auto [bound, s] = SegmentLowerBound(da, db - da, e);
-          if (Before(bound, k, a, b, cert.clearance_lower_bound_m, worst_segment, cert.worst_pair)) {
-            cert.clearance_lower_bound_m = bound;
-            worst_segment = k;
-            cert.worst_pair[0] = a;
-            cert.worst_pair[1] = b;
-            cert.worst_time_s = ta + s * (tb - ta);
+          if (Before(bound, k, a, b, tally->bound, tally->segment, tally->pair)) {
+            tally->bound = bound;
+            tally->segment = k;
+            tally->pair[0] = a;
+            tally->pair[1] = b;
+            tally->time = ta + s * (tb - ta);
           }
         }
         for (const auto& [d, t] : {std::make_pair(da, ta), std::make_pair(db, tb)}) {
           const double sampled = d.lpNorm<Eigen::Infinity>();
-          if (Before(sampled, t, a, b, cert.sampled_min_m, cert.sampled_time_s, cert.sampled_pair)) {
-            cert.sampled_min_m = sampled;
-            cert.sampled_pair[0] = a;
-            cert.sampled_pair[1] = b;
-            cert.sampled_time_s = t;
+          if (Before(sampled, t, a, b, tally->sampled, tally->sampled_time, tally->sampled_pair)) {
+            tally->sampled = sampled;
+            tally->sampled_pair[0] = a;
+            tally->sampled_pair[1] = b;
+            tally->sampled_time = t;
           }
         }
       };
@@ -273,6 +293,49 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
         }
       }
       ra.swap(rb);
+    }
+  };
+
+  // One pass with a broad-phase threshold.
+  auto pass = [&](double threshold) {
+    PlanCertificate cert;
+    cert.required_m = required;
+    cert.max_constraint_violation = violation;
+    cert.containment_ok = violation <= 1e-9;
+    cert.segments = segments;
+    cert.clearance_lower_bound_m = std::numeric_limits<double>::infinity();
+    cert.sampled_min_m = std::numeric_limits<double>::infinity();
+    int worst_segment = -1;
+    std::vector<Tally> tallies;
+    for (int round = 0; round < blocks; round += kRound) {
+      const int count = std::min(kRound, blocks - round);
+      tallies.assign(count, Tally());
+      const double best = cert.clearance_lower_bound_m, nearest = obstacles.nearest;
+      internal::ParallelFor(count, [&](long long b) {
+        const int first = static_cast<int>(round + b) * kBlock;
+        block(first, std::min(segments, first + kBlock), threshold, best, nearest, &tallies[b]);
+      });
+      for (const Tally& t : tallies) {  // in segment order
+        cert.candidate_pairs += t.candidates;
+        cert.max_interpolation_error_m = std::max(cert.max_interpolation_error_m, t.max_err);
+        if (t.segment >= 0 &&
+            Before(t.bound, t.segment, t.pair[0], t.pair[1], cert.clearance_lower_bound_m, worst_segment,
+                   cert.worst_pair)) {
+          cert.clearance_lower_bound_m = t.bound;
+          worst_segment = t.segment;
+          cert.worst_pair[0] = t.pair[0];
+          cert.worst_pair[1] = t.pair[1];
+          cert.worst_time_s = t.time;
+        }
+        if (t.sampled_pair[0] > 0 && Before(t.sampled, t.sampled_time, t.sampled_pair[0], t.sampled_pair[1],
+                                            cert.sampled_min_m, cert.sampled_time_s, cert.sampled_pair)) {
+          cert.sampled_min_m = t.sampled;
+          cert.sampled_pair[0] = t.sampled_pair[0];
+          cert.sampled_pair[1] = t.sampled_pair[1];
+          cert.sampled_time_s = t.sampled_time;
+        }
+        if (sweeping) obstacles.Merge(t.obstacles);
+      }
     }
     // Pairs never examined are at least `threshold` apart.
     if (!(cert.clearance_lower_bound_m < threshold)) {
@@ -297,13 +360,20 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
                      : n_agents <= 64         ? std::numeric_limits<double>::infinity()
                                               : required + 1.0;
   if (options.broad_phase_m == 0 && n_agents > 64) {
-    double nearest = std::numeric_limits<double>::infinity();
+    // Each sampled time's nearest pair on its own (in parallel), then the
+    // smallest: the same value whatever the order.
     const int stride = std::max(1, segments / 32);
-    std::vector<Eigen::Matrix3Xd> p;
-    for (int k = -1; k < segments; k += stride) {
+    std::vector<int> samples;
+    for (int k = -1; k < segments; k += stride) samples.push_back(k);
+    std::vector<double> nearest_at(samples.size(), std::numeric_limits<double>::infinity());
+    internal::ParallelFor(static_cast<long long>(samples.size()), [&](long long s) {
+      const int k = samples[s];
       const double t = k < 0 ? t0 : k + 1 == segments ? tf : t0 + (k + 1) * h;
+      std::vector<Eigen::Matrix3Xd> p;
       deformation.Evaluate(params, t, 0, &p);
       const Eigen::Matrix3Xd r = p[0].colwise() - deformation.path().Position(t);
+      internal::GridBroadPhase grid;
+      double& nearest = nearest_at[s];
       // Every pair closer than `limit` is reported: the first limit that
       // reports one holds this time's nearest pair.
       for (double within = required + 1.0;; within *= 2.0) {
@@ -315,7 +385,8 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
         });
         if (found || limit == nearest || within >= largest) break;
       }
-    }
+    });
+    const double nearest = *std::min_element(nearest_at.begin(), nearest_at.end());
     while (threshold * 2.0 <= largest && !(nearest < threshold)) threshold *= 2.0;
   }
   PlanCertificate cert = pass(threshold);
@@ -325,7 +396,7 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
     cert = pass(threshold);
     cert.candidate_pairs += examined;
   }
-  sweep.Finish(&cert);
+  sweep.Finish(obstacles, &cert);
   cert.safe = cert.containment_ok && cert.clearance_lower_bound_m > cert.required_m &&
               cert.obstacles_ok && cert.geofence_ok;
   cert.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

@@ -3,12 +3,15 @@
 // the paper's four errors (DESIGN.md §2).
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
+#include <limits>
 #include <random>
 
 #include "../src/bounds_pair.hpp"
 #include "../src/bounds_root.hpp"
 #include "dcdc/safety.hpp"
+#include "dcdc/threads.hpp"
 #include "test_teams.hpp"
 
 namespace dcdc {
@@ -298,10 +301,15 @@ TEST(AlphaMin, InterruptedIndependentSearchSaysSo) {
   const Team team(PaperTeamSpec());
   AlphaMinOptions o;
   o.certificate = Options(AlphaMode::kIndependent);
-  const AlphaMinResult full = ComputeAlphaMin(team, o);
-  int calls = 0;
+  // Reports as often as the search can (between its batches of boxes): the
+  // full search's count, then stopped half way.
+  int total = 0;
   o.certificate.progress_interval_s = 1e-9;
-  o.certificate.progress = [&](const BoundsProgress&) { return ++calls < 200; };
+  o.certificate.progress = [&](const BoundsProgress&) { return ++total > 0; };
+  const AlphaMinResult full = ComputeAlphaMin(team, o);
+  ASSERT_GT(total, 10);
+  int calls = 0;
+  o.certificate.progress = [&](const BoundsProgress&) { return ++calls < total / 2; };
   const AlphaMinResult cut = ComputeAlphaMin(team, o);
   EXPECT_EQ(cut.certificate.stop, BoundsStop::kInterrupted);
   EXPECT_LT(cut.evaluations, full.evaluations + 1);
@@ -427,6 +435,131 @@ TEST(BoundsCertificate, VerdictComesBeforeTheNumbers) {
   EXPECT_FALSE(unsafe.safe);
   EXPECT_TRUE(unsafe.decided);
   EXPECT_LE(unsafe.clearance_upper_bound_m, unsafe.required_m);
+}
+
+// Threads (dcdc/threads.hpp): the certificate of 1 thread, bitwise, for 2
+// and 8 (boxes evaluated in batches, applied in the batch's order).
+void ExpectSameCertificate(const BoundsCertificate& a, const BoundsCertificate& b, int threads) {
+  SCOPED_TRACE("threads " + std::to_string(threads));
+  EXPECT_EQ(a.safe, b.safe);
+  EXPECT_EQ(a.decided, b.decided);
+  EXPECT_EQ(a.stop, b.stop);
+  EXPECT_EQ(a.clearance_lower_bound_m, b.clearance_lower_bound_m);
+  EXPECT_EQ(a.clearance_upper_bound_m, b.clearance_upper_bound_m);
+  EXPECT_EQ(a.worst_pair[0], b.worst_pair[0]);
+  EXPECT_EQ(a.worst_pair[1], b.worst_pair[1]);
+  EXPECT_EQ(a.witness_alphas, b.witness_alphas);
+  ASSERT_EQ(a.witness_betas.size(), b.witness_betas.size());
+  for (size_t f = 0; f < a.witness_betas.size(); ++f) EXPECT_EQ(a.witness_betas[f], b.witness_betas[f]) << f;
+  EXPECT_EQ(a.open_pair_count, b.open_pair_count);
+  EXPECT_EQ(a.open_pairs, b.open_pairs);
+  EXPECT_EQ(a.candidate_pairs, b.candidate_pairs);
+  EXPECT_EQ(a.boxes, b.boxes);
+}
+
+void ExpectSameForAnyThreadCount(const Team& team, const BoundsCertificateOptions& o) {
+  const int before = Threads();
+  SetThreads(1);
+  const BoundsCertificate one = CertifyBounds(team, o);
+  EXPECT_GT(one.boxes, 0);
+  for (int threads : {2, 8}) {
+    SetThreads(threads);
+    ExpectSameCertificate(one, CertifyBounds(team, o), threads);
+  }
+  SetThreads(before);
+}
+
+TEST(BoundsCertificate, PaperTeamSameAnswerForAnyThreadCount) {
+  const Team team(PaperTeamSpec());
+  for (AlphaMode mode : {AlphaMode::kUniform, AlphaMode::kIndependent}) {
+    SCOPED_TRACE(mode == AlphaMode::kUniform ? "uniform" : "independent");
+    ExpectSameForAnyThreadCount(team, Options(mode));
+    BoundsCertificateOptions unsafe = Options(mode);
+    unsafe.delta_m = 1.0;  // a witness settles it
+    ExpectSameForAnyThreadCount(team, unsafe);
+  }
+}
+
+// A search stopped early by the box limit (a deterministic stop) too, on
+// the paper team (the gap example's team as well).
+TEST(BoundsCertificate, StoppedByTheBoxLimitSameAnswerForAnyThreadCount) {
+  const Team team(PaperTeamSpec());
+  BoundsCertificateOptions o = Options(AlphaMode::kIndependent);
+  o.max_boxes = 300;
+  ExpectSameForAnyThreadCount(team, o);
+}
+
+TEST(BoundsCertificate, ThousandAgentsSameAnswerForAnyThreadCount) {
+  const Team team(testing::GridTeamSpec(1000));
+  ASSERT_EQ(team.size(), 1000);
+  for (AlphaMode mode : {AlphaMode::kUniform, AlphaMode::kIndependent}) {
+    SCOPED_TRACE(mode == AlphaMode::kUniform ? "uniform" : "independent");
+    BoundsCertificateOptions o = Options(mode);
+    o.max_boxes = 1500;
+    ExpectSameForAnyThreadCount(team, o);
+  }
+  // Wider bounds: many more candidate pairs, most open.
+  const Team wide(testing::GridTeamSpec(1000, 8.0, 0.35, 0.65));
+  BoundsCertificateOptions o = Options(AlphaMode::kUniform);
+  o.max_boxes = 1500;
+  ExpectSameForAnyThreadCount(wide, o);
+}
+
+TEST(AlphaMin, SameAnswerForAnyThreadCount) {
+  const Team team(PaperTeamSpec());
+  AlphaMinOptions o;
+  o.certificate = Options(AlphaMode::kIndependent);
+  o.precision = 1e-3;
+  const int before = Threads();
+  SetThreads(1);
+  const AlphaMinResult one = ComputeAlphaMin(team, o);
+  SetThreads(2);
+  const AlphaMinResult two = ComputeAlphaMin(team, o);
+  SetThreads(before);
+  EXPECT_EQ(one.found, two.found);
+  EXPECT_EQ(one.alpha_min, two.alpha_min);
+  EXPECT_EQ(one.alpha_not_certified, two.alpha_not_certified);
+  EXPECT_EQ(one.evaluations, two.evaluations);
+  ExpectSameCertificate(one.certificate, two.certificate, 2);
+  ExpectSameCertificate(one.team_certificate, two.team_certificate, 2);
+}
+
+// A long search on 2 threads still stops promptly: at the budget, and when
+// the progress callback (Ctrl-C in Python) says so. The wide 1,000-agent
+// team takes far longer than either.
+TEST(BoundsCertificate, ParallelSearchStopsPromptlyAtTheBudgetAndOnInterrupt) {
+  const Team team(testing::GridTeamSpec(1000, 8.0, 0.3, 0.7));
+  const int before = Threads();
+  SetThreads(2);
+  BoundsCertificateOptions o = Options(AlphaMode::kIndependent);
+  o.tolerance_m = 1e-9;
+  o.refine_boxes = 2'000'000'000;
+  o.budget_s = 0.3;
+  const auto t0 = std::chrono::steady_clock::now();
+  const BoundsCertificate budget = CertifyBounds(team, o);
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_EQ(budget.stop, BoundsStop::kBudget);
+  EXPECT_LT(took, 0.3 + 0.25);  // one batch past the deadline at most
+  EXPECT_LE(budget.clearance_lower_bound_m, budget.clearance_upper_bound_m);
+
+  o.budget_s = std::numeric_limits<double>::infinity();
+  o.progress_interval_s = 0.01;
+  std::chrono::steady_clock::time_point asked;
+  int calls = 0;
+  double first = -1.0;  // the broad phase before the first report is serial
+  o.progress = [&](const BoundsProgress& p) {
+    ++calls;
+    if (first < 0) first = p.seconds;
+    if (p.seconds < first + 0.2) return true;
+    asked = std::chrono::steady_clock::now();
+    return false;  // as a pending Ctrl-C
+  };
+  const BoundsCertificate interrupted = CertifyBounds(team, o);
+  const double after = std::chrono::duration<double>(std::chrono::steady_clock::now() - asked).count();
+  EXPECT_EQ(interrupted.stop, BoundsStop::kInterrupted);
+  EXPECT_GT(calls, 1);
+  EXPECT_LT(after, 0.25);  // returns right after the callback said stop
+  SetThreads(before);
 }
 
 }  // namespace

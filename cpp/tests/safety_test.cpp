@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include "dcdc/threads.hpp"
 #include "test_teams.hpp"
 
 namespace dcdc {
@@ -201,6 +202,106 @@ TEST(PlanCertificate, DefaultThresholdGivesTheAllPairsAnswerOnALargerTeam) {
     EXPECT_EQ(a.sampled_pair[1], b.sampled_pair[1]) << "seed " << seed;
     EXPECT_LT(b.candidate_pairs, a.candidate_pairs) << "seed " << seed;
   }
+}
+
+// Threads (dcdc/threads.hpp): the certificate of 1 thread, bitwise, for 2
+// and 8 (segments in parallel blocks, merged in segment order).
+void ExpectSameCertificate(const PlanCertificate& a, const PlanCertificate& b, int threads) {
+  SCOPED_TRACE("threads " + std::to_string(threads));
+  EXPECT_EQ(a.safe, b.safe);
+  EXPECT_EQ(a.clearance_lower_bound_m, b.clearance_lower_bound_m);
+  EXPECT_EQ(a.lower_bound_is_threshold, b.lower_bound_is_threshold);
+  EXPECT_EQ(a.worst_pair[0], b.worst_pair[0]);
+  EXPECT_EQ(a.worst_pair[1], b.worst_pair[1]);
+  EXPECT_EQ(a.worst_time_s, b.worst_time_s);
+  EXPECT_EQ(a.sampled_min_m, b.sampled_min_m);
+  EXPECT_EQ(a.sampled_pair[0], b.sampled_pair[0]);
+  EXPECT_EQ(a.sampled_pair[1], b.sampled_pair[1]);
+  EXPECT_EQ(a.sampled_time_s, b.sampled_time_s);
+  EXPECT_EQ(a.containment_ok, b.containment_ok);
+  EXPECT_EQ(a.segments, b.segments);
+  EXPECT_EQ(a.candidate_pairs, b.candidate_pairs);
+  EXPECT_EQ(a.max_interpolation_error_m, b.max_interpolation_error_m);
+  EXPECT_EQ(a.obstacles_ok, b.obstacles_ok);
+  EXPECT_EQ(a.obstacle_clearance_lower_bound_m, b.obstacle_clearance_lower_bound_m);
+  EXPECT_EQ(a.worst_obstacle, b.worst_obstacle);
+  EXPECT_EQ(a.worst_obstacle_agent, b.worst_obstacle_agent);
+  EXPECT_EQ(a.worst_obstacle_time_s, b.worst_obstacle_time_s);
+  EXPECT_EQ(a.obstacle_sampled_min_m, b.obstacle_sampled_min_m);
+  EXPECT_EQ(a.obstacle_candidates, b.obstacle_candidates);
+  EXPECT_EQ(a.geofence_ok, b.geofence_ok);
+  EXPECT_EQ(a.geofence_clearance_lower_bound_m, b.geofence_clearance_lower_bound_m);
+  EXPECT_EQ(a.geofence_worst_agent, b.geofence_worst_agent);
+  EXPECT_EQ(a.geofence_worst_time_s, b.geofence_worst_time_s);
+}
+
+void ExpectSameForAnyThreadCount(const Deformation& deformation, const Eigen::VectorXd& params,
+                                 const PlanCertificateOptions& options) {
+  const int before = Threads();
+  SetThreads(1);
+  const PlanCertificate one = CertifyPlan(deformation, params, options);
+  for (int threads : {2, 8}) {
+    SetThreads(threads);
+    ExpectSameCertificate(one, CertifyPlan(deformation, params, options), threads);
+  }
+  SetThreads(before);
+}
+
+// An axis-aligned box as a convex piece (directions +-x, +-y, +-z).
+ConvexPiece BoxPiece(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi) {
+  ConvexPiece p;
+  p.directions.resize(3, 6);
+  p.support.resize(6);
+  for (int q = 0; q < 3; ++q) {
+    p.directions.col(2 * q) = Eigen::Vector3d::Unit(q);
+    p.directions.col(2 * q + 1) = -Eigen::Vector3d::Unit(q);
+    p.support[2 * q] = hi[q];
+    p.support[2 * q + 1] = -lo[q];
+  }
+  return p;
+}
+
+TEST_F(PaperCertificate, SameAnswerForAnyThreadCount) {
+  PlanCertificateOptions o;
+  o.segment_s = 0.02;
+  ExpectSameForAnyThreadCount(deformation_, RandomFeasibleParameters(deformation_, 7), o);
+  ExpectSameForAnyThreadCount(deformation_, deformation_.ReferenceParameters(), o);
+}
+
+// The gap example (examples/gap.toml): the paper team meets a wall across
+// its path at the west end, y = 0, with a 40 m window; a geofence too.
+TEST_F(PaperCertificate, GapExampleSameAnswerForAnyThreadCount) {
+  PlanCertificateOptions o;
+  Obstacle wall;
+  const double x0 = -140, x1 = -60, y0 = -0.25, y1 = 0.25, z0 = -10, z1 = 30;
+  wall.pieces = {BoxPiece({x0, y0, z0}, {-116, y1, z1}), BoxPiece({-76, y0, z0}, {x1, y1, z1}),
+                 BoxPiece({-116, y0, z0}, {-76, y1, 5}), BoxPiece({-116, y0, 15}, {-76, y1, z1})};
+  wall.lower = Eigen::Vector3d(x0, y0, z0);
+  wall.upper = Eigen::Vector3d(x1, y1, z1);
+  o.obstacles = {wall};
+  Obstacle later = wall;  // standing for part of the plan only
+  later.t_begin = 20.0;
+  later.t_end = 40.0;
+  o.obstacles.push_back(later);
+  o.geofence.region = BoxPiece({-200, -200, 0}, {200, 200, 50});
+  for (unsigned seed : {1u, 2u}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    const Eigen::VectorXd params = RandomFeasibleParameters(deformation_, seed);
+    ExpectSameForAnyThreadCount(deformation_, params, o);
+    const PlanCertificate c = CertifyPlan(deformation_, params, o);
+    EXPECT_GT(c.obstacle_candidates, 0);  // the wall was examined
+    EXPECT_GE(c.worst_obstacle, 0);
+  }
+}
+
+TEST(PlanCertificate, ThousandAgentsSameAnswerForAnyThreadCount) {
+  auto team = std::make_shared<Team>(testing::GridTeamSpec(1000));
+  ASSERT_EQ(team->size(), 1000);
+  Deformation deformation(team, std::make_shared<EllipsePath>(100, 80, 60, Eigen::Vector3d(0, 0, 10), 0, 60),
+                          BSplineBasis::Uniform(5, 16, 0, 60));
+  PlanCertificateOptions o;
+  o.segment_s = 0.25;
+  ExpectSameForAnyThreadCount(deformation, RandomFeasibleParameters(deformation, 3), o);
 }
 
 }  // namespace

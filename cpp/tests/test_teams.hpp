@@ -3,6 +3,10 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <map>
 #include <random>
 
 #include "dcdc/deformation.hpp"
@@ -84,6 +88,82 @@ inline Eigen::VectorXd RandomFeasibleParameters(const Deformation& deformation,
     }
   }
   return params;
+}
+
+// A generated team of n >= 9 agents (as python/dcdc/generate.py, with the
+// finest level's points dropped in row order instead of at random): a
+// square grid of `spacing` m refined dyadically, the corners the boundary
+// leaders, the centre the core leader, every other point the midpoint of
+// two points of coarser levels (weights 0.5 / 0.5), its level its layer.
+inline TeamSpec GridTeamSpec(int n, double spacing = 8.0, double beta_min = 0.47, double beta_max = 0.53) {
+  int k = 1;
+  while ((std::pow(2, k) + 1) * (std::pow(2, k) + 1) < n) ++k;
+  const int side = 1 << k, half = side / 2;
+  auto level_of = [k](int i) {
+    if (i == 0 || i == (1 << k)) return 0;
+    int j = k;
+    while (i % 2 == 0) {
+      i /= 2;
+      --j;
+    }
+    return j;
+  };
+  auto level = [&](int ix, int iy) {
+    return ix == half && iy == half ? 0 : std::max(level_of(ix), level_of(iy));
+  };
+  int coarse = 0;
+  for (int iy = 0; iy <= side; ++iy) {
+    for (int ix = 0; ix <= side; ++ix) coarse += level(ix, iy) < k;
+  }
+  int keep_finest = n - coarse;
+  // ids: the corners, the centre, then by level and row.
+  std::vector<std::array<int, 3>> order;  // level, iy, ix
+  for (int iy = 0; iy <= side; ++iy) {
+    for (int ix = 0; ix <= side; ++ix) {
+      const int l = level(ix, iy);
+      if (l == k && keep_finest-- <= 0) continue;
+      order.push_back({l, iy, ix});
+    }
+  }
+  std::sort(order.begin(), order.end());
+  const std::array<std::array<int, 2>, 5> firsts = {{{0, 0}, {side, 0}, {side, side}, {0, side}, {half, half}}};
+  std::vector<std::array<int, 2>> points;
+  for (const auto& f : firsts) points.push_back(f);
+  for (const auto& o : order) {
+    const std::array<int, 2> p = {o[2], o[1]};
+    if (std::find(firsts.begin(), firsts.end(), p) == firsts.end()) points.push_back(p);
+  }
+  std::map<std::array<int, 2>, int> ids;
+  for (size_t a = 0; a < points.size(); ++a) ids[points[a]] = static_cast<int>(a) + 1;
+  TeamSpec spec;
+  std::map<int, std::vector<int>> layers;
+  for (const auto& p : points) {
+    const int ix = p[0], iy = p[1], id = ids[p];
+    const int l = level(ix, iy);
+    if (l == 0) {
+      spec.agents.push_back(Leader(id, (ix - half) * spacing, (iy - half) * spacing));
+      continue;
+    }
+    const int jx = level_of(ix), jy = level_of(iy);
+    const int h = 1 << (k - std::max(jx, jy));
+    const std::array<int, 2> a = jx > jy   ? std::array<int, 2>{ix - h, iy}
+                                 : jy > jx ? std::array<int, 2>{ix, iy - h}
+                                           : std::array<int, 2>{ix - h, iy - h};
+    const std::array<int, 2> b = jx > jy   ? std::array<int, 2>{ix + h, iy}
+                                 : jy > jx ? std::array<int, 2>{ix, iy + h}
+                                           : std::array<int, 2>{ix + h, iy + h};
+    AgentSpec f = Follower(id, {ids.at(a), ids.at(b)}, {0.5, 0.5});
+    f.has_reference = true;
+    f.reference = Eigen::Vector3d((ix - half) * spacing, (iy - half) * spacing, 0.0);
+    spec.agents.push_back(f);
+    layers[l + 1].push_back(id);
+  }
+  spec.boundary_leaders = {1, 2, 3, 4};
+  spec.core_leader = 5;
+  for (const auto& [layer, agents] : layers) spec.follower_layers.push_back({agents, beta_min, beta_max});
+  spec.alpha_min = 0.5;
+  spec.alpha_max = 1.0;
+  return spec;
 }
 
 }  // namespace dcdc::testing

@@ -28,6 +28,13 @@
 // the threshold; a skipped pair is at least the threshold apart, so any
 // threshold above the clearance gives the same bound. Of equal bounds the
 // earliest segment and then the smallest ids are reported.
+//
+// Threads (dcdc/threads.hpp): the segments run in parallel in blocks of a
+// fixed number of consecutive segments, each block keeping its own best,
+// merged afterwards in segment order; the narrow phase skips only pairs
+// strictly worse than a bound already merged or found in the block. So the
+// certificate, its worst pair, time and counts are the same, bitwise, for
+// any thread count.
 #pragma once
 
 #include <Eigen/Core>
@@ -160,6 +167,14 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
 // candidate's first box (the whole admissible set, bounded by affine
 // arithmetic over forms computed once for the whole team) decides most
 // pairs in one step, and only the rest get a problem of their own.
+//
+// Threads (dcdc/threads.hpp): boxes are evaluated in parallel in batches of
+// a fixed size (candidates' first boxes; the children of the best open
+// boxes), each against the witness known when its batch began, and applied
+// in the batch's order on the calling thread. The answer, witness and
+// counts are the same, bitwise, for any thread count; `progress`, the
+// budget and the box limit are checked on the calling thread between
+// batches (a batch is milliseconds, so an interrupt still stops promptly).
 enum class AlphaMode { kUniform, kIndependent };
 
 // Where a bounds certificate's search is, reported to

@@ -119,6 +119,27 @@ def test_parallel_bounds_search_stops_when_asked():
         _core.set_threads(before)
 
 
+def test_long_certificates_release_the_gil():
+    """Python threads run while the core certifies (the bindings release the
+    GIL around certify_plan, certify_bounds and alpha_min)."""
+    import threading
+
+    big = layered_team(1000, spacing_m=8.0, beta=(0.3, 0.7))
+    plan = dcdc.Plan(big, big.deformation().reference_parameters())
+    calls = {"bounds": lambda: dcdc.certify_bounds(big, mode="independent", budget_s=0.4),
+             "plan": lambda: plan.certify(segment_s=0.1)}
+    for name, call in calls.items():
+        done = threading.Event()
+        worker = threading.Thread(target=lambda: (call(), done.set()))
+        ticks = 0
+        worker.start()
+        while not done.is_set():
+            ticks += 1
+            time.sleep(0.001)
+        worker.join()
+        assert ticks >= 20, name  # the main thread kept running for >= 20 ms of it
+
+
 def test_dcdc_certify_threads_1_and_2_print_the_same_json(run_dcdc, tmp_path):
     sc = dcdc.load_scenario(str(EXAMPLES / "gap.toml"))
     path = tmp_path / "gap.npz"

@@ -343,12 +343,13 @@ class BranchAndBound {
   }
 
  private:
-  // body(scratch, i) for every i in [0, n) on the core's threads, item i in
-  // chunk i mod chunks (costs vary along the batch), one chunk a thread with
-  // its own working memory; the results must not depend on the chunk.
+  // body(scratch, i) for every i in [0, n) on the core's threads (at least
+  // 4 items a thread), item i in chunk i mod chunks (costs vary along the
+  // batch), one chunk a thread with its own working memory; the results
+  // must not depend on the chunk.
   template <class Body>
   void ForChunks(size_t n, Body&& body) {
-    const int chunks = std::max(1, internal::ThreadsFor(static_cast<long long>(n), 1));
+    const int chunks = std::max(1, internal::ThreadsFor(static_cast<long long>(n), 4));
     if (static_cast<int>(scratch_.size()) < chunks) scratch_.resize(chunks);
     internal::ParallelFor(chunks, [&](long long c) {
       for (size_t i = static_cast<size_t>(c); i < n; i += static_cast<size_t>(chunks)) body(scratch_[c], i);

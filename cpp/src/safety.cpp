@@ -160,7 +160,7 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
 
   // The segments run in parallel, in blocks of kBlock consecutive segments
   // (one thread carries a block's positions and bounds from segment to
-  // segment), kRound blocks at a time. Every block writes its own tally; the
+  // segment), at least kRound blocks at a time. Every block writes its own tally; the
   // tallies are merged afterwards in block order with the same lexicographic
   // ties as above, so the certificate is the same for any thread count. The
   // pruning of the narrow phase ("might this pair beat the best so far?")
@@ -169,6 +169,12 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
   // witness do not depend on the blocks either.
   constexpr int kBlock = 4, kRound = 32;
   const int blocks = (segments + kBlock - 1) / kBlock;
+  // Each thread gets at least ~2,000 agent-segments of a round (a
+  // millisecond or so; waking the pool costs more than fewer), and a round
+  // holds enough of them for 4 threads: a small team gets longer rounds.
+  // Both depend on the team only, never on the thread count.
+  const int min_blocks = std::max(1, 2048 / (kBlock * std::max(1, n_agents)));
+  const int round_blocks = std::max(kRound, 4 * min_blocks);
   // Obstacles and the geofence do not depend on the threshold: swept in the
   // first pass only.
   const internal::ObstacleSweep sweep(deformation, options);
@@ -307,14 +313,17 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
     cert.sampled_min_m = std::numeric_limits<double>::infinity();
     int worst_segment = -1;
     std::vector<Tally> tallies;
-    for (int round = 0; round < blocks; round += kRound) {
-      const int count = std::min(kRound, blocks - round);
+    for (int round = 0; round < blocks; round += round_blocks) {
+      const int count = std::min(round_blocks, blocks - round);
       tallies.assign(count, Tally());
       const double best = cert.clearance_lower_bound_m, nearest = obstacles.nearest;
-      internal::ParallelFor(count, [&](long long b) {
-        const int first = static_cast<int>(round + b) * kBlock;
-        block(first, std::min(segments, first + kBlock), threshold, best, nearest, &tallies[b]);
-      });
+      internal::ParallelFor(
+          count,
+          [&](long long b) {
+            const int first = static_cast<int>(round + b) * kBlock;
+            block(first, std::min(segments, first + kBlock), threshold, best, nearest, &tallies[b]);
+          },
+          min_blocks);
       for (const Tally& t : tallies) {  // in segment order
         cert.candidate_pairs += t.candidates;
         cert.max_interpolation_error_m = std::max(cert.max_interpolation_error_m, t.max_err);

@@ -2,7 +2,7 @@
 generated teams, and the paper's scan against the fast search.
 
     python bench/bounds_bench.py [--sizes 16 100 1000] [--repeat 5]
-        [--independent-max 1000] [--wide] [--budget 600]
+        [--independent-max 1000] [--wide] [--budget 600] [--threads 1 2] [--no-alpha-min]
 
 16 is the paper team; other sizes are generated grid teams with the narrow
 bounds of examples/grid100.toml (8 m spacing, beta in [0.45, 0.55]), and
@@ -11,7 +11,10 @@ with --wide also `dcdc.layered_team(n)` itself (4 m spacing, beta in
 up to --independent-max agents. Each certificate runs `--repeat` times (with
 a budget of --budget s) and the median is reported. The scan uses step 0.01
 (uniform) and 0.05 (independent) on teams of at most 100 agents; the ratio
-compares the scan's time with the fast search's in the same run.
+compares the scan's time with the fast search's in the same run. With
+--threads, each repetition certifies once per thread count, back to back,
+and a line under each row gives the medians, the speed-up and Amdahl's
+serial fraction (bench/thread_ratio.py); the certificates must be equal.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import argparse
 import statistics
 
 import dcdc
+from thread_ratio import add_threads, cpu_line, interleaved, load, speedup
 
 
 def _g(value) -> str:
@@ -33,7 +37,10 @@ def main() -> None:
     parser.add_argument("--independent-max", type=int, default=1000)
     parser.add_argument("--wide", action="store_true", help="also the wide-bounds generated teams")
     parser.add_argument("--budget", type=float, default=600.0)
+    parser.add_argument("--no-alpha-min", action="store_true", help="skip the alpha_min table")
+    add_threads(parser)
     args = parser.parse_args()
+    print(load(), flush=True)
     print("| team | agents | mode | certify (s, median) | verdict (search) | lower / upper bound (m) | "
           "pairs | boxes |")
     print("|---|---|---|---|---|---|---|---|")
@@ -51,15 +58,28 @@ def main() -> None:
         if kind != "wide":
             scenarios[n] = scenario
         for mode in ("uniform", "independent") if n <= args.independent_max else ("uniform",):
-            times, cert = [], None
-            for _ in range(args.repeat):
-                cert = dcdc.certify_bounds(scenario, mode, budget_s=args.budget)
-                times.append(cert["seconds"])
+            certs = []
+
+            def measure(threads, scenario=scenario, mode=mode, certs=certs):
+                c = dcdc.certify_bounds(scenario, mode, budget_s=args.budget)
+                certs.append({k: v for k, v in c.items() if k != "seconds"})
+                return c["seconds"]
+
+            by_count = interleaved(args.threads, args.repeat, measure)
+            if all(c["stopped"] != "budget" for c in certs):
+                assert all(c == certs[0] for c in certs), "the certificate depends on the thread count"
+            cert = certs[0]
+            times = next(iter(by_count.values()))
             name = scenario.name if kind != "wide" else f"{scenario.name} (4 m, beta 0.35-0.65)"
             print(f"| {name} | {n} | {mode} | {statistics.median(times):.4g} | {cert['verdict']} "
                   f"({cert['stopped']}) | "
                   f"{cert['clearance_lower_bound_m']:.4f} / {cert['clearance_upper_bound_m']:.4f} | "
                   f"{cert['candidate_pairs']:,} | {cert['boxes']:,} |", flush=True)
+            if args.threads:
+                print(f"  {name} {mode}: {speedup(by_count)}; {cpu_line()}; {load()}", flush=True)
+    print(load(), flush=True)
+    if args.no_alpha_min:
+        return
     print()
     print("| team | mode | alpha_min | binding pair | fast: certificates, s | scan step | scan: "
           "smallest pass, first failure | scan: certificates, s | scan / fast |")

@@ -54,7 +54,7 @@ def test_plan_certificate_paper_and_gap(threads):
     for source in ("paper", str(EXAMPLES / "gap.toml")):
         sc = dcdc.load_scenario(source)
         plan = dcdc.Plan(sc, dcdc.random_start(sc, 5))
-        one, two = threads(lambda: plan.certify(segment_s=0.02))
+        one, two = threads(lambda plan=plan: plan.certify(segment_s=0.02))
         assert one == two, source
         assert one["candidate_pairs"] > 0
     # the gap example has its wall: the obstacle part ran
@@ -72,7 +72,7 @@ def test_plan_certificate_thousand_agents(threads):
 def test_bounds_certificate_and_alpha_min(threads):
     paper = dcdc.load_scenario("paper")
     for mode in ("uniform", "independent"):
-        one, two = threads(lambda: dcdc.certify_bounds(paper, mode=mode))
+        one, two = threads(lambda mode=mode: dcdc.certify_bounds(paper, mode=mode))
         assert one == two, mode
         assert one["boxes"] > 0
     one, two = threads(lambda: dcdc.alpha_min(paper, mode="uniform", step=0.05))
@@ -130,7 +130,7 @@ def test_long_certificates_release_the_gil():
              "plan": lambda: plan.certify(segment_s=0.1)}
     for name, call in calls.items():
         done = threading.Event()
-        worker = threading.Thread(target=lambda: (call(), done.set()))
+        worker = threading.Thread(target=lambda call=call, done=done: (call(), done.set()))
         ticks = 0
         worker.start()
         while not done.is_set():

@@ -169,11 +169,12 @@ PlanCertificate CertifyPlan(const Deformation& deformation, const Eigen::VectorX
   // witness do not depend on the blocks either.
   constexpr int kBlock = 4, kRound = 32;
   const int blocks = (segments + kBlock - 1) / kBlock;
-  // Each thread gets at least ~2,000 agent-segments of a round (a
-  // millisecond or so; waking the pool costs more than fewer), and a round
-  // holds enough of them for 4 threads: a small team gets longer rounds.
-  // Both depend on the team only, never on the thread count.
-  const int min_blocks = std::max(1, 2048 / (kBlock * std::max(1, n_agents)));
+  // Each thread gets at least ~8,000 agent-segments of a round (a few
+  // milliseconds; waking the pool, on a loaded machine, costs about as much
+  // as fewer), and a round holds enough of them for 4 threads: a small team
+  // gets longer rounds. Both depend on the team only, never on the thread
+  // count.
+  const int min_blocks = std::max(1, 8192 / (kBlock * std::max(1, n_agents)));
   const int round_blocks = std::max(kRound, 4 * min_blocks);
   // Obstacles and the geofence do not depend on the threshold: swept in the
   // first pass only.

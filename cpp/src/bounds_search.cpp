@@ -163,7 +163,7 @@ struct Evaluated {
 //
 // Threads (dcdc/threads.hpp): the boxes are evaluated in batches of a fixed
 // size (kRootBatch candidates' first boxes, the children of the kRefineBatch
-// best open boxes), in parallel, each against the witness known when the
+// best open boxes; the team-wide bounds of up to kCheapBatch candidates), in parallel, each against the witness known when the
 // batch began; then the batch is applied on the calling thread in its order,
 // exactly as one box after the other: witnesses, set-asides, the heap. So
 // the search, its counts and its answer do not depend on the thread count
@@ -172,7 +172,8 @@ struct Evaluated {
 // batches (a batch takes milliseconds).
 class BranchAndBound {
  public:
-  static constexpr size_t kRootBatch = 128;
+  static constexpr size_t kCheapBatch = 1024;
+  static constexpr size_t kRootBatch = 32;
   static constexpr size_t kRefineBatch = 32;
 
   BranchAndBound(const Team& team, const Variables& vars, const Limits& limits)
@@ -186,7 +187,7 @@ class BranchAndBound {
     pairs_total_ += static_cast<long long>(candidates.size());
     phase_started_ = Clock::now();
     const long long examined_before = out_.candidate_pairs;
-    std::vector<double> cheap;
+    std::vector<double> cheap(candidates.size(), kNaN);  // team-wide bounds, computed by batches
     std::vector<std::unique_ptr<PairProblem>> built;
     std::vector<Evaluated> roots;
     for (size_t c = 0; c < candidates.size();) {
@@ -208,27 +209,37 @@ class BranchAndBound {
                               candidates.begin() + static_cast<long>(std::min(c + 20, candidates.size())));
         return false;
       }
-      // The batch: what the box limit leaves, and only candidates nearer
-      // than the witness (sorted, so a prefix).
+      // The batch: candidates nearer than the witness (sorted, so a prefix),
+      // their team-wide bounds (cheap, up to kCheapBatch of them), and of
+      // those not settled by it the first kRootBatch, within the box limit,
+      // get a problem and a first box (costly: the batch ends there).
       const double prune_at = out_.upper - limits_.tolerance;
-      const long long room = std::max<long long>(1, limits_.max_boxes - out_.boxes);
-      size_t end = std::min({candidates.size(), c + kRootBatch, c + static_cast<size_t>(room)});
+      size_t end = std::min(candidates.size(), c + kCheapBatch);
       for (size_t e = c + 1; e < end; ++e) {
         if (candidates[e].gap >= prune_at) {
           end = e;
           break;
         }
       }
+      ForChunks(end - c, [&](Scratch&, size_t b) {
+        if (std::isnan(cheap[c + b])) cheap[c + b] = roots_.LowerBound(candidates[c + b].i, candidates[c + b].h);
+      });
+      const long long room = std::max<long long>(1, limits_.max_boxes - out_.boxes);
+      const size_t most = std::min(kRootBatch, static_cast<size_t>(room));
+      size_t costly = 0;
+      for (size_t e = c; e < end; ++e) {
+        if (cheap[e] < prune_at && costly++ == most) {
+          end = e;
+          break;
+        }
+      }
       const size_t count = end - c;
-      cheap.assign(count, kInf);
       built.clear();
       built.resize(count);
       roots.assign(count, Evaluated());
       ForChunks(count, [&](Scratch& scratch, size_t b) {
         const Candidate& cd = candidates[c + b];
-        // The team-wide forms settle most pairs without a problem of their own.
-        cheap[b] = roots_.LowerBound(cd.i, cd.h);
-        if (cheap[b] >= prune_at) return;
+        if (cheap[c + b] >= prune_at) return;  // the team-wide forms settle most pairs
         built[b] = std::make_unique<PairProblem>(team_, vars_, cd.i, cd.h);
         const PairProblem& problem = *built[b];
         std::vector<double> root(2 * problem.num_vars());
@@ -240,8 +251,8 @@ class BranchAndBound {
       for (size_t b = 0; b < count; ++b, ++c) {
         const Candidate& cd = candidates[c];
         if (cd.gap >= out_.upper - limits_.tolerance) break;  // the check at the loop's head
-        if (cheap[b] >= out_.upper - limits_.tolerance) {
-          aside_ = std::min(aside_, cheap[b]);
+        if (cheap[c] >= out_.upper - limits_.tolerance) {
+          aside_ = std::min(aside_, cheap[c]);
           ++pairs_done_;
           continue;
         }

@@ -96,6 +96,45 @@ def test_many_samples_at_once_as_one_at_a_time(lockstep):
     assert one.rate == pytest.approx(2.0, rel=0.01)
 
 
+def test_live_times_and_slack_as_a_scan_of_each_window():
+    """map_live / map_live_many keep each vehicle's least and greatest delay
+    as the delays come (monotone queues); they give what a scan of every
+    delay of the last WINDOW_S of wall time gives: the mission time (stamp +
+    least delay) and the slack (the spread once LIVE_DELAYS are seen,
+    LIVE_SLACK_S at the clock's rate before), over irregular arrivals,
+    delays that jump, vehicles that fall silent, a rate change that forgets
+    them all, and keys never heard."""
+    from dcdc.mavlink import clock as C
+
+    rng = np.random.default_rng(11)
+    wall = FakeWall()
+    clock = MissionClock(wall=wall)
+    seen: dict[int, list] = {}  # key -> every (wall, delay) it was given
+    for step in range(1500):
+        wall.t += float(rng.choice([0.001, 0.02, 0.05, 0.4, 2.5]))
+        keys = rng.integers(0, 12 if step < 1000 else 6, int(rng.integers(1, 10)))
+        now = clock.now()
+        delay = rng.normal(0.05, 0.02, len(keys)) + (0.3 if step % 400 > 350 else 0.0)
+        for k, d in zip(keys.tolist(), delay.tolist()):
+            rate_before = clock.rate
+            clock.observe(k, now - d, now, wall.t)
+            seen.setdefault(k, []).append((wall.t, now - (now - d)))
+            seen[k] = [(w, x) for w, x in seen[k] if wall.t - w <= C.WINDOW_S]
+            if abs(clock.rate / rate_before - 1.0) > C.RATE_CHANGE:
+                seen.clear()  # (its delays were on the old clock: forgotten)
+        ask = np.arange(15)
+        t_rx, t_v = np.full(15, 3.0), rng.random(15)
+        times, slack = clock.map_live_many(ask, t_rx, t_v)
+        for k in ask.tolist():
+            window = [x for _, x in seen.get(k, [])]
+            unknown = C.LIVE_SLACK_S * clock.rate
+            want_t = t_v[k] + min(window) if window else 3.0
+            want_s = min(max(window) - min(window), unknown) if len(window) >= C.LIVE_DELAYS \
+                else unknown
+            assert times[k] == want_t and slack[k] == want_s, (step, k)
+            assert clock.map_live(k, 3.0, t_v[k]) == want_t
+
+
 def test_lockstep_clock_is_the_vehicles_time_and_falls_back():
     wall = FakeWall()
     clock = MissionClock(lockstep=True, grid_s=0.02, wall=wall)

@@ -305,6 +305,20 @@ def test_derivatives_are_the_positions_derivatives(mission):
         mission.derivative(t, 3)
 
 
+def test_state_is_the_three_derivatives_at_one_time(mission):
+    """Mission.state (the bridge's setpoints of a tick: one leg look-up)
+    gives exactly derivative() of orders 0, 1 and 2, on every leg, at the
+    legs' joins and outside [0, duration] (clamped)."""
+    joins = [leg.t_start_s for leg in mission.legs]
+    times = np.r_[-1.0, joins, np.nextafter(joins, -np.inf)[1:], mission.duration_s + 2.0,
+                  np.linspace(0.0, mission.duration_s, 97)]
+    for t in times.tolist():
+        got = mission.state(t)
+        for order in (0, 1, 2):
+            np.testing.assert_array_equal(got[order], mission.derivative([t], order)[0],
+                                          err_msg=f"t = {t}, order {order}")
+
+
 def test_save_and_load(mission, tmp_path):
     path = tmp_path / "mission.npz"
     mission.save(path)

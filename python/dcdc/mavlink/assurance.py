@@ -137,10 +137,14 @@ class Monitor:
         if not len(rows):
             return []
         self.checked_samples += len(rows)
-        err = np.max(np.abs(positions - self.setpoint_at(t_sample, rows)), axis=1)
-        for k in range(1, SLACK_STEPS + 1) if slack.any() else ():
-            earlier = t_sample - slack * (k / SLACK_STEPS)
-            err = np.minimum(err, np.max(np.abs(positions - self.setpoint_at(earlier, rows)), axis=1))
+        if slack.any():  # every time tried at once: (SLACK_STEPS + 1, M)
+            steps = np.arange(SLACK_STEPS + 1)[:, None] / SLACK_STEPS
+            times = (t_sample - slack * steps).ravel()
+            m = len(rows)
+            sp = self.setpoint_at(times, np.tile(rows, SLACK_STEPS + 1)).reshape(-1, m, 3)
+            err = np.max(np.abs(positions - sp), axis=2).min(axis=0)
+        else:
+            err = np.max(np.abs(positions - self.setpoint_at(t_sample, rows)), axis=1)
         higher = err > self.worst[rows]
         self.worst[rows[higher]] = err[higher]
         self.worst_time[rows[higher]] = t_sample[higher]

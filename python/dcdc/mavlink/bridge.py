@@ -502,6 +502,7 @@ class Bridge:
             v = self.vehicles[i]
             if not v.lost:
                 v.lost = True
+                self.is_lost[i] = True
                 newly.append(v)
                 self.lost_events.append((v.agent, now))
                 self.log(f"dcdc-mavlink: LOST agent {v.agent} ({self.link.describe(v.key)}): "
@@ -671,6 +672,7 @@ class Bridge:
         self.samples = _Samples(n)
         self.origins = np.zeros((n, 3))              # each LOCAL_NED origin in ENU (_frames)
         self.has_frame = np.zeros(n, dtype=bool)
+        self.is_lost = np.zeros(n, dtype=bool)       # each vehicle's _Vehicle.lost, as an array
         self._streaming = 0                          # times vehicles started streaming
         self._to = None                              # _recipients, as last worked out
 
@@ -884,14 +886,14 @@ class Bridge:
     def _mission_setpoints(self, now: float):
         """(positions, velocities, accelerations) (n, 3) ENU of the mission
         on its clock (progress.py): p(tau), p'(tau) tau', p''(tau) tau'^2 +
-        p'(tau) tau''."""
+        p'(tau) tau''; the mission evaluated once (Mission.state; at rest
+        its positions only)."""
         tau, rate, curve = self.progress.at(now)
         m, n = self.mission, self.n
-        p = m.positions([tau])[0][:n]
         if rate == 0.0 and curve == 0.0:
-            return p, np.zeros((n, 3)), np.zeros((n, 3))
-        v = m.derivative([tau], 1)[0][:n]
-        a = m.derivative([tau], 2)[0][:n]
+            return m.positions([tau])[0][:n], np.zeros((n, 3)), np.zeros((n, 3))
+        p, v, a = m.state(tau)
+        p, v, a = p[:n], v[:n], a[:n]
         return p, v * rate, a * rate * rate + v * curve
 
     def _takeoff_and_fly(self) -> None:
@@ -973,7 +975,7 @@ class Bridge:
         if len(rows):
             latest = self.samples.latest[rows]
             t_sample, slack = self.clock.map_live_many(rows, latest[:, 0], latest[:, 1])
-            live = np.array([not self.vehicles[i].lost for i in rows.tolist()], dtype=bool)
+            live = ~self.is_lost[rows]
             breaches += self.monitor.check_tracking(rows[live], latest[live, 0], t_sample[live],
                                                     latest[live, 2:5], self.ids, now, slack[live])
         if self.abort_reason is not None:

@@ -86,7 +86,11 @@ class MissionClock:
         self._mark_vehicle = None
         self._mark_wall = None
         self._last = 0.0
-        self._live: dict = {}       # key -> deque of (wall, mission - vehicle time)
+        self._live: dict = {}       # key -> _Delays: its delays (mission - vehicle time) lately
+        # ... and, for map_live_many, every key's count, least and greatest of them, as arrays
+        self._delay_count = np.zeros(0, dtype=np.int64)
+        self._delay_low = np.zeros(0)
+        self._delay_high = np.zeros(0)
 
     def now(self) -> float:
         w = self.wall()
@@ -147,10 +151,12 @@ class MissionClock:
     def _lag(self, key, w: float, lag_s: float) -> None:
         lag = self._live.get(key)
         if lag is None:
-            lag = self._live[key] = deque()
-        lag.append((w, lag_s))
-        while w - lag[0][0] > WINDOW_S:
-            lag.popleft()
+            lag = self._live[key] = _Delays()
+        count, low, high = lag.add(w, lag_s)
+        k = int(key)
+        if k >= len(self._delay_count):
+            self._grow(k + 1)
+        self._delay_count[k], self._delay_low[k], self._delay_high[k] = count, low, high
 
     def observe_many(self, keys: np.ndarray, t_vehicle_s: np.ndarray, now: float | None = None,
                      wall: float | None = None) -> None:
@@ -189,6 +195,11 @@ class MissionClock:
             self._hist_vehicle = np.vstack([self._hist_vehicle, np.zeros((more, _HISTORY))])
             self._head = np.r_[self._head, np.zeros(more, dtype=np.int64)]
             self._count = np.r_[self._count, np.zeros(more, dtype=np.int64)]
+        if top > len(self._delay_count):
+            more = top - len(self._delay_count)
+            self._delay_count = np.r_[self._delay_count, np.zeros(more, dtype=np.int64)]
+            self._delay_low = np.r_[self._delay_low, np.zeros(more)]
+            self._delay_high = np.r_[self._delay_high, np.zeros(more)]
 
     def _record_one(self, key: int, t_vehicle_s: float, w: float) -> None:
         """The history part of observe(): vehicle key's clock read t_vehicle_s at wall time w."""
@@ -249,6 +260,7 @@ class MissionClock:
             # would place new samples by them, off by up to the window times the
             # change (seconds, at the first estimate of a 3x clock).
             self._live.clear()
+            self._delay_count[:] = 0
         self.rate = rate
 
     def map_live(self, key, t_rx: float, t_vehicle: float) -> float:
@@ -258,7 +270,7 @@ class MissionClock:
         if self.lockstep and self._offset is not None:
             return t_vehicle + self._offset
         lag = self._live.get(key)
-        return t_vehicle + min(d for _, d in lag) if lag else t_rx
+        return t_vehicle + lag.low[0][1] if lag else t_rx
 
     def map_live_many(self, keys: np.ndarray, t_rx: np.ndarray,
                       t_vehicle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -266,24 +278,26 @@ class MissionClock:
         is: (mission times (M,), slack (M,) s) — the sample was taken in
         [time - slack, time]. Exact in lockstep (slack 0); otherwise the
         spread of the delays map_live chose from, once there are LIVE_DELAYS
-        of them; before, LIVE_SLACK_S of wall time at the clock's rate."""
+        of them; before, LIVE_SLACK_S of wall time at the clock's rate.
+        Keys are the small integers of observe(); every vehicle's least and
+        greatest delay are kept as they come (_Delays), so this is a few
+        array operations however many vehicles there are."""
+        t_vehicle = np.asarray(t_vehicle, dtype=float)
         if self.lockstep and self._offset is not None:
-            t = np.asarray(t_vehicle, dtype=float) + self._offset
+            t = t_vehicle + self._offset
             return t, np.zeros_like(t)
-        times, slack = [], []
-        for k, r, v in zip(np.asarray(keys).tolist(), np.asarray(t_rx).tolist(),
-                           np.asarray(t_vehicle).tolist()):
-            lag = self._live.get(k)
-            unknown = LIVE_SLACK_S * self.rate
-            if lag:
-                delays = [d for _, d in lag]
-                times.append(v + min(delays))
-                slack.append(min(max(delays) - min(delays), unknown) if len(delays) >= LIVE_DELAYS
-                             else unknown)
-            else:
-                times.append(r)
-                slack.append(unknown)
-        return np.array(times, dtype=float), np.array(slack, dtype=float)
+        keys = np.asarray(keys, dtype=np.int64)
+        t_rx = np.broadcast_to(np.asarray(t_rx, dtype=float), t_vehicle.shape)
+        unknown = LIVE_SLACK_S * self.rate
+        known = keys < len(self._delay_count)
+        count = np.zeros(len(keys), dtype=np.int64)
+        low, high = np.zeros(len(keys)), np.zeros(len(keys))
+        count[known] = self._delay_count[keys[known]]
+        low[known], high[known] = self._delay_low[keys[known]], self._delay_high[keys[known]]
+        heard = count > 0
+        times = np.where(heard, t_vehicle + low, t_rx)
+        slack = np.where(count >= LIVE_DELAYS, np.minimum(high - low, unknown), unknown)
+        return times, slack
 
     def map_samples(self, t_rx: np.ndarray, t_vehicle: np.ndarray) -> np.ndarray:
         """Mission times of one vehicle's samples (arrival times t_rx on this
@@ -291,6 +305,40 @@ class MissionClock:
         if self.lockstep and self._offset is not None:
             return np.asarray(t_vehicle, dtype=float) + self._offset
         return map_to_mission(t_rx, t_vehicle)
+
+
+class _Delays:
+    """One vehicle's delays (mission - vehicle time) of the last WINDOW_S of
+    wall time, as they come: their count, and their least and greatest by
+    monotone queues (each delay enters and leaves each queue once), the
+    same values as a scan of the window, in constant time a sample."""
+
+    __slots__ = ("walls", "low", "high")
+
+    def __init__(self):
+        self.walls: deque = deque()  # every entry's wall time, oldest first
+        self.low: deque = deque()    # (wall, delay), delays increasing: the least first
+        self.high: deque = deque()   # (wall, delay), delays decreasing: the greatest first
+
+    def add(self, w: float, delay: float) -> tuple[int, float, float]:
+        """A delay seen at wall time w; drops what is older than WINDOW_S
+        (never the newest); returns (count, least, greatest) of the window."""
+        self.walls.append(w)
+        while self.low and self.low[-1][1] >= delay:
+            self.low.pop()
+        self.low.append((w, delay))
+        while self.high and self.high[-1][1] <= delay:
+            self.high.pop()
+        self.high.append((w, delay))
+        while w - self.walls[0] > WINDOW_S:
+            self.walls.popleft()
+        for q in (self.low, self.high):
+            while w - q[0][0] > WINDOW_S:
+                q.popleft()
+        return len(self.walls), self.low[0][1], self.high[0][1]
+
+    def __len__(self) -> int:
+        return len(self.walls)
 
 
 def map_to_mission(t_rx, t_vehicle, bin_s: float = BIN_S) -> np.ndarray:

@@ -17,6 +17,8 @@ read by :func:`load_mission` without pickles.
 
 from __future__ import annotations
 
+import bisect
+
 import json
 from dataclasses import dataclass, field
 from math import comb
@@ -219,6 +221,21 @@ class Mission:
             else:
                 out[mask] = evaluate(leg.coefficients, tau, order)
         return out
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(p, dp/dt, d2p/dt2), each (N, 3) (m, m/s, m/s^2), at one mission
+        time t (s), clamped as derivative() clamps it: its leg found once and
+        evaluated for the three orders (the bridge's setpoints of a tick)."""
+        t = min(max(float(t), 0.0), self.duration_s)
+        k = min(max(bisect.bisect_right([leg.t_start_s for leg in self.legs], t) - 1, 0),
+                len(self.legs) - 1)
+        leg = self.legs[k]
+        tau = np.array([min(max(t - leg.t_start_s, 0.0), leg.duration_s)])
+        if leg.is_plan:
+            tp = self.plan.t0 + tau
+            return (self.plan.positions(tp)[0], self.plan.derivative(tp, 1)[0],
+                    self.plan.derivative(tp, 2)[0])
+        return tuple(evaluate(leg.coefficients, tau, order)[0] for order in (0, 1, 2))
 
     def phase_at(self, t: float) -> str:
         for name, a, b in self.phases:

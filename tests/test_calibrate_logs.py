@@ -43,3 +43,39 @@ def test_the_profile_fitted_at_one_speed_predicts_the_other_within_25_percent(px
     assert held["speed_max_mps"] > 1.9 * fitted["speed_max_mps"]  # twice the speed: 10.5 vs 5.2 m/s
     assert 0.75 <= held["ratio"]["max_m"] <= 1.25
     assert 0.75 <= fitted["ratio"]["max_m"] <= 1.25
+
+
+AP_LAP120 = LOGS / "ardupilot-sitl-lap120-agent1.bin"
+
+
+@pytest.fixture(scope="module")
+def ardupilot():
+    return calibrate([AP_LAP120])
+
+
+def test_a_real_ardupilot_log_is_read_whole():
+    log = read_log(AP_LAP120)
+    assert log.autopilot == "ardupilot" and log.truth_position is not None
+    assert log.sources["setpoint"] == "GUIP (NED)"        # Copter 4.8 logs GUIDED's target in metres NED
+    assert log.sources["truth"] == "SIM2" and log.sources["truth_attitude"] == "SIM Q1..Q4"
+    assert 140 < log.controlled_s < 150                    # GUIDED from the take-off to the landing
+    assert log.parameters["WP_ACC"] == 2.5 and log.parameters["PSC_NE_POS_P"] == 1.0
+
+
+def test_ardupilot_4_8_parameters_reach_the_profile(ardupilot):
+    o, notes = ardupilot.overrides, ardupilot.fits["parameters"].notes
+    # 4.8's WP_* (m/s, m/s^2), 4.7's PSC_NE_* / PSC_D_* (x 10 for the acceleration gains), ATC_ANGLE_MAX
+    assert (o["WPNAV_SPEED"], o["WPNAV_ACCEL"], o["WPNAV_ACCEL_Z"]) == (10.0, 2.5, 1.0)
+    assert "WP_ACC" in notes["WPNAV_ACCEL"] and "WP_SPD_DN" in notes["WPNAV_SPEED_DN"]
+    assert (o["PSC_POSXY_P"], o["PSC_VELXY_P"], o["PSC_ACCZ_P"], o["ANGLE_MAX"]) == (1.0, 2.0, 0.5, 30.0)
+
+
+def test_ardupilot_sitl_hover_and_its_own_tracking_replayed(ardupilot):
+    o = ardupilot.overrides
+    # SITL's quad: 3 kg, hover throttle 0.39 at 593 m AMSL (SIM_Frame.h); the home is at 488 m
+    assert 0.34 < o["MOT_THST_HOVER"] < 0.40
+    assert o["max_thrust_n"] == pytest.approx(3.0 * 9.80665 / o["MOT_THST_HOVER"], rel=1e-3)
+    (row,) = ardupilot.rows
+    assert row["speed_max_mps"] == pytest.approx(5.24, abs=0.05)  # lap120: the paper plan x2
+    for key in ("p50_m", "p95_m", "max_m"):
+        assert 0.75 <= row["ratio"][key] <= 1.25, (key, row["ratio"])

@@ -48,7 +48,8 @@ G = 9.80665
 # key, the factor to its unit, the log's unit). Copter up to 4.6 spells them
 # PSC_POSXY_P, WPNAV_SPEED (cm/s), ANGLE_MAX (cdeg)...; 4.7 renamed them in
 # SI (PSC_NE_POS_P, WPNAV_SPD in m/s, ATC_ANGLE_MAX in degrees) and scaled
-# the vertical acceleration gains by 0.1 ("_D_ACC_P is _ACCZ_P * 0.1").
+# the vertical acceleration gains by 0.1 ("_D_ACC_P is _ACCZ_P * 0.1"); 4.8
+# moved WPNAV_* to WP_* (WP_SPD, WP_ACC, ...), read from a real 4.8.0-dev log.
 ARDUPILOT_PARAMETERS: dict[str, tuple[str, float, str]] = {
     **{k: (k, 1.0, "") for k in ("PSC_POSXY_P", "PSC_VELXY_P", "PSC_VELXY_I", "PSC_VELXY_D",
                                  "PSC_VELXY_FLTE", "PSC_POSZ_P", "PSC_VELZ_P", "PSC_ACCZ_P",
@@ -68,12 +69,16 @@ ARDUPILOT_PARAMETERS: dict[str, tuple[str, float, str]] = {
     "WPNAV_SPD": ("WPNAV_SPEED", 1.0, "m/s"), "WPNAV_SPD_UP": ("WPNAV_SPEED_UP", 1.0, "m/s"),
     "WPNAV_SPD_DN": ("WPNAV_SPEED_DN", 1.0, "m/s"), "WPNAV_ACC": ("WPNAV_ACCEL", 1.0, "m/s^2"),
     "WPNAV_ACC_Z": ("WPNAV_ACCEL_Z", 1.0, "m/s^2"), "ATC_ANGLE_MAX": ("ANGLE_MAX", 1.0, "deg"),
+    # Copter 4.8: AC_WPNav's group is WP_ (WP_SPD, WP_ACC... in m/s, m/s^2)
+    "WP_SPD": ("WPNAV_SPEED", 1.0, "m/s"), "WP_SPD_UP": ("WPNAV_SPEED_UP", 1.0, "m/s"),
+    "WP_SPD_DN": ("WPNAV_SPEED_DN", 1.0, "m/s"), "WP_ACC": ("WPNAV_ACCEL", 1.0, "m/s^2"),
+    "WP_ACC_Z": ("WPNAV_ACCEL_Z", 1.0, "m/s^2"),
 }
 # PX4 SIH's body parameters -> the profile's body keys.
 SIH_BODY = {"SIH_MASS": "mass_kg", "SIH_IXX": "ixx", "SIH_IYY": "iyy", "SIH_IZZ": "izz",
             "SIH_T_TAU": "motor_time_constant_s", "SIH_KDW": "angular_drag"}
 # Parameters read and reported that the profiles cannot take (yet).
-REPORTED_PREFIXES = ("ATC_", "MC_", "ANGLE_MAX", "MPC_", "PSC_", "WPNAV_", "MOT_")
+REPORTED_PREFIXES = ("ATC_", "MC_", "ANGLE_MAX", "MPC_", "PSC_", "WPNAV_", "WP_", "MOT_")
 
 
 @dataclass

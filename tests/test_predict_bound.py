@@ -118,6 +118,17 @@ def test_the_bound_is_the_same_for_the_same_seed_and_moves_with_est_seed(short_p
     assert other["draw_max_m"] != cheap_bound["draw_max_m"]
 
 
+def test_a_few_agents_fly_as_they_do_in_the_whole_team(short_px4):
+    """fly_draws(agents=...): the agents a real flight flies (here 4 of the
+    16, out of order), each on its estimator stream of the whole team's
+    flight: every draw's per-agent maxima are the whole team's for them."""
+    draws = [0, 3, 7]
+    team = predict.fly_draws(short_px4, short_px4.scenario.profile(), draws)
+    few = predict.fly_draws(short_px4, short_px4.scenario.profile(), draws, agents=[3, 0, 1, 2])
+    np.testing.assert_array_equal(few["agent_max_m"], team["agent_max_m"][:, [3, 0, 1, 2]])
+    assert few["vehicle_steps"] * 4 == team["vehicle_steps"]
+
+
 def test_parallel_banks_equal_one_serial_bank(short_px4, cheap_bound):
     """Threads and banks of 3 draws give every flight the same maximum as one thread."""
     parallel = predict.predict_bound(short_px4, options=predict.BoundOptions(draws=10, draws_per_bank=3, **CHEAP),

@@ -152,24 +152,31 @@ class Stop:
 def fly_draws(plan: Plan, vehicle: Profile, draws: Sequence[int], setpoint_hz: float = 50.0,
               physics_hz: float = 500.0, skip_s: float = 5.0, lead_accel_ms2: float = 2.0,
               progress: Callable[[float, float], Any] | None = None,
-              stop: Stop | None = None) -> dict[str, Any]:
+              stop: Stop | None = None, agents: Sequence[int] | None = None) -> dict[str, Any]:
     """Fly one copy of the team for each draw number in `draws`, all in one
     bank (draw d's vehicle j on estimator stream d N + j), as the bridge
     flies (module doc). Returns per draw (arrays over `draws`): max_m (D,)
     the largest tracking error, agent (D,) its vehicle index, time_s (D,),
     agent_max_m (D, N), tilt_max_rad (D,), limited (D,) ticks x vehicles at
     the tilt limit; and counted (ticks counted), complete (False when `stop`
-    ended it: max_m are then lower bounds), vehicle_steps."""
+    ended it: max_m are then lower bounds), vehicle_steps. With `agents`
+    (indices into the plan's agents), only those vehicles fly, each on the
+    estimator stream it has in the whole team's flight, so their errors are
+    the whole team's for them (vehicles do not interact): a real flight of
+    a few of the plan's agents, predicted at their cost (N is then theirs)."""
     draws = [int(d) for d in draws]
-    n, count = len(plan.agent_ids), len(draws)
+    team = len(plan.agent_ids)
+    sel = np.arange(team) if agents is None else np.asarray(agents, dtype=int)
+    n, count = len(sel), len(draws)
     bank = _core.VehicleBank(n * count, rate_hz=physics_hz, ground_z=None, **vehicle.bank_kwargs())
     start = plan.positions([plan.t0])[0]
     lead_s, first, lead = tracking.lead_in(plan, start, lead_accel_ms2)
+    first = first[sel]
     bank.set_positions(np.tile(first, (count, 1)))
     for slot, draw in enumerate(draws):
-        if draw != slot:  # the bank seeds vehicle i with stream i already
-            for j in range(n):
-                bank.seed_estimator(slot * n + j, draw * n + j)
+        for j, agent in enumerate(sel.tolist()):
+            if slot * n + j != draw * team + agent:  # (the bank seeds vehicle i with stream i)
+                bank.seed_estimator(slot * n + j, draw * team + agent)
     bank.set_armed(np.ones(n * count, dtype=bool))
     dt = 1.0 / setpoint_hz
     zeros = np.zeros((n * count, 3))
@@ -178,6 +185,7 @@ def fly_draws(plan: Plan, vehicle: Profile, draws: Sequence[int], setpoint_hz: f
     bank.step(SETTLE_S)
     for k in range(int(math.ceil(lead_s / dt))):
         p, v, a = lead(k * dt)
+        p, v, a = p[sel], v[sel], a[sel]
         bank.set_setpoints(np.tile(p, (count, 1)), np.tile(v, (count, 1)), np.tile(a, (count, 1)), no_yaw)
         bank.step(dt)
     # The plan, at the setpoint rate; the first tick is at t0 where the lead-in ends.
@@ -196,6 +204,8 @@ def fly_draws(plan: Plan, vehicle: Profile, draws: Sequence[int], setpoint_hz: f
     for c in range(0, ticks.size, CHUNK):
         t = ticks[c:c + CHUNK]
         pos, vel, acc = plan.positions(t), plan.derivative(t, 1), plan.derivative(t, 2)
+        if agents is not None:
+            pos, vel, acc = pos[:, sel], vel[:, sel], acc[:, sel]
         for j, tj in enumerate(t):
             if tj >= count_from - 1e-9:
                 state = bank.state()

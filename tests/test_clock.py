@@ -93,6 +93,10 @@ def test_many_samples_at_once_as_one_at_a_time(lockstep):
             assert one._hist_wall[k, live].tolist() == many._hist_wall[k, live].tolist()
             assert one._hist_vehicle[k, live].tolist() == many._hist_vehicle[k, live].tolist()
             assert one.map_live(k, 1.0, 2.0) == many.map_live(k, 1.0, 2.0)
+        ask = np.arange(45)  # (keys 40-44 never heard)
+        for a, b in zip(one.map_live_many(ask, np.ones(45), np.full(45, 2.0)),
+                        many.map_live_many(ask, np.ones(45), np.full(45, 2.0))):
+            np.testing.assert_array_equal(a, b)
     assert one.rate == pytest.approx(2.0, rel=0.01)
 
 

@@ -158,6 +158,21 @@ class MissionClock:
             self._grow(k + 1)
         self._delay_count[k], self._delay_low[k], self._delay_high[k] = count, low, high
 
+    def _lag_many(self, keys: np.ndarray, w: float, lags: np.ndarray) -> None:
+        """_lag of distinct keys (M,) int at one wall time, their arrays set at once."""
+        live, got = self._live, []
+        for key, lag_s in zip(keys.tolist(), lags.tolist()):
+            lag = live.get(key)
+            if lag is None:
+                lag = live[key] = _Delays()
+            got.append(lag.add(w, lag_s))
+        if got:
+            top = int(keys.max()) + 1
+            if top > len(self._delay_count):
+                self._grow(top)
+            count, low, high = zip(*got)
+            self._delay_count[keys], self._delay_low[keys], self._delay_high[keys] = count, low, high
+
     def observe_many(self, keys: np.ndarray, t_vehicle_s: np.ndarray, now: float | None = None,
                      wall: float | None = None) -> None:
         """observe() of samples that arrived together, in order (keys (M,)
@@ -181,8 +196,7 @@ class MissionClock:
         once = np.zeros(len(keys), dtype=bool)  # each vehicle's first sample here
         once[np.unique(keys, return_index=True)[1]] = True
         if self._keeps_lag:
-            for key, lag_s in zip(keys[once].tolist(), (now - t[once]).tolist()):
-                self._lag(key, w, lag_s)
+            self._lag_many(keys[once], w, now - t[once])
         self._record(keys[once], t[once], w)
         for r in np.flatnonzero(~once).tolist():
             self.observe(int(keys[r]), float(t[r]), now, w)

@@ -43,6 +43,9 @@ PHASES = ["wait", "ground", "takeoff", "transit-in", "lead-in", "plan", "lead-ou
 AIRBORNE = ("transit-in", "lead-in", "plan", "lead-out", "transit-out", "stop")
 BREACH_POLICIES = ("stop", "land", "continue")
 TAKEOFF_TOLERANCE_M = 0.5  # below its take-off height by at most this: the take-off is done
+#: ... and horizontally this close to its take-off point (a vehicle that drifted in the climb
+#: would carry the offset into the transit and the lead-in, which the monitor watches)
+TAKEOFF_SETTLE_XY_M = 0.25
 
 #: The streams the bridge reads, at the rate it asks each vehicle for (Hz):
 #: LOCAL_POSITION_NED, SYS_STATUS (the pre-arm check bit), EXTENDED_SYS_STATE.
@@ -935,14 +938,19 @@ class Bridge:
         self.phase = "takeoff"
         self.phase_times["takeoff"] = self._now()
         self.progress.run(self._now(), until=self.t_takeoff_end)
-        up = lambda: self.progress.done(self._now()) and all(  # noqa: E731
-            v.lost or self.samples.latest[v.index, 4] > top[v.index, 2] - TAKEOFF_TOLERANCE_M
-            for v in self.vehicles)
+        def settled() -> np.ndarray:  # (n,) bool: at its take-off point (lost: counts as there)
+            at = self.samples.latest[:, 2:5]
+            with np.errstate(invalid="ignore"):
+                ok = (at[:, 2] > top[:, 2] - TAKEOFF_TOLERANCE_M) & \
+                    (np.max(np.abs(at[:, :2] - top[:, :2]), axis=1) <= TAKEOFF_SETTLE_XY_M)
+            return ok | self.is_lost
+
+        up = lambda: self.progress.done(self._now()) and bool(settled().all())  # noqa: E731
         if not self._pump(self.t_takeoff_end + 60.0, until=up):
-            low = [v.agent for v in self.vehicles
-                   if self.samples.latest[v.index, 4] <= top[v.index, 2] - TAKEOFF_TOLERANCE_M]
-            raise BridgeError(f"agents {_ids(low)} did not reach their take-off height within 60 s "
-                              f"of the mission's")
+            low = [self.ids[i] for i in np.flatnonzero(~settled()).tolist()]
+            raise BridgeError(f"agents {_ids(low)} did not reach their take-off point (height within "
+                              f"{TAKEOFF_TOLERANCE_M:g} m, within {TAKEOFF_SETTLE_XY_M:g} m "
+                              f"horizontally) within 60 s of the mission's")
         self._start_streaming(apm)
         self._desired_grid()  # built before the plan: the live view needs it from its start
         # The mission, watched: from here a breach is met by the certified stop.

@@ -43,9 +43,10 @@ PHASES = ["wait", "ground", "takeoff", "transit-in", "lead-in", "plan", "lead-ou
 AIRBORNE = ("transit-in", "lead-in", "plan", "lead-out", "transit-out", "stop")
 BREACH_POLICIES = ("stop", "land", "continue")
 TAKEOFF_TOLERANCE_M = 0.5  # below its take-off height by at most this: the take-off is done
-#: ... and horizontally this close to its take-off point (a vehicle that drifted in the climb
-#: would carry the offset into the transit and the lead-in, which the monitor watches)
-TAKEOFF_SETTLE_XY_M = 0.25
+#: ... and horizontally within this fraction of delta of its take-off point, at most
+#: TAKEOFF_TOLERANCE_M (a vehicle that drifted in the climb would carry the offset into the
+#: transit and the lead-in, which the monitor watches; a real PX4 SIH hovers 0.1-0.65 m off)
+TAKEOFF_SETTLE_XY = 0.5
 
 #: The streams the bridge reads, at the rate it asks each vehicle for (Hz):
 #: LOCAL_POSITION_NED, SYS_STATUS (the pre-arm check bit), EXTENDED_SYS_STATE.
@@ -938,18 +939,20 @@ class Bridge:
         self.phase = "takeoff"
         self.phase_times["takeoff"] = self._now()
         self.progress.run(self._now(), until=self.t_takeoff_end)
+        xy_tolerance = min(TAKEOFF_TOLERANCE_M, TAKEOFF_SETTLE_XY * self.plan.scenario.delta_m)
+
         def settled() -> np.ndarray:  # (n,) bool: at its take-off point (lost: counts as there)
             at = self.samples.latest[:, 2:5]
             with np.errstate(invalid="ignore"):
                 ok = (at[:, 2] > top[:, 2] - TAKEOFF_TOLERANCE_M) & \
-                    (np.max(np.abs(at[:, :2] - top[:, :2]), axis=1) <= TAKEOFF_SETTLE_XY_M)
+                    (np.max(np.abs(at[:, :2] - top[:, :2]), axis=1) <= xy_tolerance)
             return ok | self.is_lost
 
         up = lambda: self.progress.done(self._now()) and bool(settled().all())  # noqa: E731
         if not self._pump(self.t_takeoff_end + 60.0, until=up):
             low = [self.ids[i] for i in np.flatnonzero(~settled()).tolist()]
             raise BridgeError(f"agents {_ids(low)} did not reach their take-off point (height within "
-                              f"{TAKEOFF_TOLERANCE_M:g} m, within {TAKEOFF_SETTLE_XY_M:g} m "
+                              f"{TAKEOFF_TOLERANCE_M:g} m, within {xy_tolerance:g} m "
                               f"horizontally) within 60 s of the mission's")
         self._start_streaming(apm)
         self._desired_grid()  # built before the plan: the live view needs it from its start

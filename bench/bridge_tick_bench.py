@@ -40,13 +40,13 @@ import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")
 
-import dcdc  # noqa: E402
-from dcdc.mavlink.bridge import Bridge, BridgeOptions  # noqa: E402
-from dcdc.mavlink.clock import MissionClock  # noqa: E402
-from dcdc.mavlink.frames import LocalFrame, ned_to_enu  # noqa: E402
-from dcdc.mavlink.link import UdpLinks  # noqa: E402
-from dcdc.mavlink.progress import Progress  # noqa: E402
-from dcdc.mission import MissionOptions, build_mission  # noqa: E402
+import dcdc
+from dcdc.mavlink.bridge import Bridge, BridgeOptions
+from dcdc.mavlink.clock import MissionClock
+from dcdc.mavlink.frames import LocalFrame
+from dcdc.mavlink.link import UdpLinks
+from dcdc.mavlink.progress import Progress
+from dcdc.mission import MissionOptions, build_mission
 
 
 class Wall:
@@ -133,7 +133,7 @@ def run(mission, ticks: int, lockstep: bool, port: int, sink) -> dict:
         tick_s.append(t2 - t1)
     b.link.close()
     skip = ticks // 10  # (the first ticks fill caches)
-    us = lambda xs, q: round(float(np.percentile(np.array(xs[skip:]) * 1e6, q)), 1)  # noqa: E731
+    us = lambda xs, q: round(float(np.percentile(np.array(xs[skip:]) * 1e6, q)), 1)
     return {"tick_us_p50": us(tick_s, 50), "tick_us_p99": us(tick_s, 99),
             "setpoints_us_p50": us(eval_s, 50), "telemetry_us_p50": us(tele_s, 50),
             "breaches": len(b.monitor.breaches)}

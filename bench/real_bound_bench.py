@@ -21,18 +21,18 @@ import json
 import math
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
 
-from dcdc.confidence import min_draws, quantile_upper_bound  # noqa: E402
-from dcdc.plan import load_plan  # noqa: E402
-from dcdc.predict import DRAWS_PER_BANK, LocalPool, Stop, Task, random_sources  # noqa: E402
-from dcdc.profiles import profile  # noqa: E402
-from dcdc.retime import retime  # noqa: E402
+from dcdc.confidence import min_draws, quantile_upper_bound
+from dcdc.plan import load_plan
+from dcdc.predict import DRAWS_PER_BANK, LocalPool, Stop, Task, random_sources
+from dcdc.profiles import profile
+from dcdc.retime import retime
 
 
 def main() -> int:

@@ -45,8 +45,11 @@ BREACH_POLICIES = ("stop", "land", "continue")
 TAKEOFF_TOLERANCE_M = 0.5  # below its take-off height by at most this: the take-off is done
 #: ... and horizontally within this fraction of delta of its take-off point, at most
 #: TAKEOFF_TOLERANCE_M (a vehicle that drifted in the climb would carry the offset into the
-#: transit and the lead-in, which the monitor watches; a real PX4 SIH hovers 0.1-0.65 m off)
+#: transit and the lead-in, which the monitor watches; a real PX4 SIH hovers 0.1-0.65 m off),
+#: waiting for that at most TAKEOFF_SETTLE_S once every height is reached (then the mission
+#: goes on, and the monitor judges)
 TAKEOFF_SETTLE_XY = 0.5
+TAKEOFF_SETTLE_S = 10.0
 
 #: The streams the bridge reads, at the rate it asks each vehicle for (Hz):
 #: LOCAL_POSITION_NED, SYS_STATUS (the pre-arm check bit), EXTENDED_SYS_STATE.
@@ -941,19 +944,27 @@ class Bridge:
         self.progress.run(self._now(), until=self.t_takeoff_end)
         xy_tolerance = min(TAKEOFF_TOLERANCE_M, TAKEOFF_SETTLE_XY * self.plan.scenario.delta_m)
 
-        def settled() -> np.ndarray:  # (n,) bool: at its take-off point (lost: counts as there)
-            at = self.samples.latest[:, 2:5]
-            with np.errstate(invalid="ignore"):
-                ok = (at[:, 2] > top[:, 2] - TAKEOFF_TOLERANCE_M) & \
-                    (np.max(np.abs(at[:, :2] - top[:, :2]), axis=1) <= xy_tolerance)
-            return ok | self.is_lost
+        high_since = [None]  # when every vehicle was first at its take-off height
 
-        up = lambda: self.progress.done(self._now()) and bool(settled().all())  # noqa: E731
+        def at_height() -> np.ndarray:  # (n,) bool (a lost vehicle counts as there)
+            with np.errstate(invalid="ignore"):
+                return (self.samples.latest[:, 4] > top[:, 2] - TAKEOFF_TOLERANCE_M) | self.is_lost
+
+        def up() -> bool:
+            now = self._now()
+            if not (self.progress.done(now) and at_height().all()):
+                return False
+            if high_since[0] is None:
+                high_since[0] = now
+            with np.errstate(invalid="ignore"):
+                off = np.max(np.abs(self.samples.latest[:, 2:4] - top[:, :2]), axis=1)
+            return bool(np.all((off <= xy_tolerance) | self.is_lost)) or \
+                now - high_since[0] >= TAKEOFF_SETTLE_S
+
         if not self._pump(self.t_takeoff_end + 60.0, until=up):
-            low = [self.ids[i] for i in np.flatnonzero(~settled()).tolist()]
-            raise BridgeError(f"agents {_ids(low)} did not reach their take-off point (height within "
-                              f"{TAKEOFF_TOLERANCE_M:g} m, within {xy_tolerance:g} m "
-                              f"horizontally) within 60 s of the mission's")
+            low = [self.ids[i] for i in np.flatnonzero(~at_height()).tolist()]
+            raise BridgeError(f"agents {_ids(low)} did not reach their take-off height within 60 s "
+                              f"of the mission's")
         self._start_streaming(apm)
         self._desired_grid()  # built before the plan: the live view needs it from its start
         # The mission, watched: from here a breach is met by the certified stop.

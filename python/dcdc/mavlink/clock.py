@@ -327,7 +327,7 @@ class _Delays:
     monotone queues (each delay enters and leaves each queue once), the
     same values as a scan of the window, in constant time a sample."""
 
-    __slots__ = ("walls", "low", "high")
+    __slots__ = ("high", "low", "walls")
 
     def __init__(self):
         self.walls: deque = deque()  # every entry's wall time, oldest first

@@ -18,7 +18,6 @@ read by :func:`load_mission` without pickles.
 from __future__ import annotations
 
 import bisect
-
 import json
 from dataclasses import dataclass, field
 from math import comb

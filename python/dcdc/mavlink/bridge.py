@@ -43,6 +43,13 @@ PHASES = ["wait", "ground", "takeoff", "transit-in", "lead-in", "plan", "lead-ou
 AIRBORNE = ("transit-in", "lead-in", "plan", "lead-out", "transit-out", "stop")
 BREACH_POLICIES = ("stop", "land", "continue")
 TAKEOFF_TOLERANCE_M = 0.5  # below its take-off height by at most this: the take-off is done
+#: ... and horizontally within this fraction of delta of its take-off point, at most
+#: TAKEOFF_TOLERANCE_M (a vehicle that drifted in the climb would carry the offset into the
+#: transit and the lead-in, which the monitor watches; a real PX4 SIH hovers 0.1-0.65 m off),
+#: waiting for that at most TAKEOFF_SETTLE_S once every height is reached (then the mission
+#: goes on, and the monitor judges)
+TAKEOFF_SETTLE_XY = 0.5
+TAKEOFF_SETTLE_S = 10.0
 
 #: The streams the bridge reads, at the rate it asks each vehicle for (Hz):
 #: LOCAL_POSITION_NED, SYS_STATUS (the pre-arm check bit), EXTENDED_SYS_STATE.
@@ -502,6 +509,7 @@ class Bridge:
             v = self.vehicles[i]
             if not v.lost:
                 v.lost = True
+                self.is_lost[i] = True
                 newly.append(v)
                 self.lost_events.append((v.agent, now))
                 self.log(f"dcdc-mavlink: LOST agent {v.agent} ({self.link.describe(v.key)}): "
@@ -671,6 +679,7 @@ class Bridge:
         self.samples = _Samples(n)
         self.origins = np.zeros((n, 3))              # each LOCAL_NED origin in ENU (_frames)
         self.has_frame = np.zeros(n, dtype=bool)
+        self.is_lost = np.zeros(n, dtype=bool)       # each vehicle's _Vehicle.lost, as an array
         self._streaming = 0                          # times vehicles started streaming
         self._to = None                              # _recipients, as last worked out
 
@@ -884,14 +893,14 @@ class Bridge:
     def _mission_setpoints(self, now: float):
         """(positions, velocities, accelerations) (n, 3) ENU of the mission
         on its clock (progress.py): p(tau), p'(tau) tau', p''(tau) tau'^2 +
-        p'(tau) tau''."""
+        p'(tau) tau''; the mission evaluated once (Mission.state; at rest
+        its positions only)."""
         tau, rate, curve = self.progress.at(now)
         m, n = self.mission, self.n
-        p = m.positions([tau])[0][:n]
         if rate == 0.0 and curve == 0.0:
-            return p, np.zeros((n, 3)), np.zeros((n, 3))
-        v = m.derivative([tau], 1)[0][:n]
-        a = m.derivative([tau], 2)[0][:n]
+            return m.positions([tau])[0][:n], np.zeros((n, 3)), np.zeros((n, 3))
+        p, v, a = m.state(tau)
+        p, v, a = p[:n], v[:n], a[:n]
         return p, v * rate, a * rate * rate + v * curve
 
     def _takeoff_and_fly(self) -> None:
@@ -933,12 +942,27 @@ class Bridge:
         self.phase = "takeoff"
         self.phase_times["takeoff"] = self._now()
         self.progress.run(self._now(), until=self.t_takeoff_end)
-        up = lambda: self.progress.done(self._now()) and all(  # noqa: E731
-            v.lost or self.samples.latest[v.index, 4] > top[v.index, 2] - TAKEOFF_TOLERANCE_M
-            for v in self.vehicles)
+        xy_tolerance = min(TAKEOFF_TOLERANCE_M, TAKEOFF_SETTLE_XY * self.plan.scenario.delta_m)
+
+        high_since = [None]  # when every vehicle was first at its take-off height
+
+        def at_height() -> np.ndarray:  # (n,) bool (a lost vehicle counts as there)
+            with np.errstate(invalid="ignore"):
+                return (self.samples.latest[:, 4] > top[:, 2] - TAKEOFF_TOLERANCE_M) | self.is_lost
+
+        def up() -> bool:
+            now = self._now()
+            if not (self.progress.done(now) and at_height().all()):
+                return False
+            if high_since[0] is None:
+                high_since[0] = now
+            with np.errstate(invalid="ignore"):
+                off = np.max(np.abs(self.samples.latest[:, 2:4] - top[:, :2]), axis=1)
+            return bool(np.all((off <= xy_tolerance) | self.is_lost)) or \
+                now - high_since[0] >= TAKEOFF_SETTLE_S
+
         if not self._pump(self.t_takeoff_end + 60.0, until=up):
-            low = [v.agent for v in self.vehicles
-                   if self.samples.latest[v.index, 4] <= top[v.index, 2] - TAKEOFF_TOLERANCE_M]
+            low = [self.ids[i] for i in np.flatnonzero(~at_height()).tolist()]
             raise BridgeError(f"agents {_ids(low)} did not reach their take-off height within 60 s "
                               f"of the mission's")
         self._start_streaming(apm)
@@ -973,7 +997,7 @@ class Bridge:
         if len(rows):
             latest = self.samples.latest[rows]
             t_sample, slack = self.clock.map_live_many(rows, latest[:, 0], latest[:, 1])
-            live = np.array([not self.vehicles[i].lost for i in rows.tolist()], dtype=bool)
+            live = ~self.is_lost[rows]
             breaches += self.monitor.check_tracking(rows[live], latest[live, 0], t_sample[live],
                                                     latest[live, 2:5], self.ids, now, slack[live])
         if self.abort_reason is not None:

@@ -1,6 +1,7 @@
 // The team simulation loop (dcdc/simulate.hpp).
 #include "dcdc/simulate.hpp"
 
+#include "dcdc/threads.hpp"
 #include "parallel.hpp"
 
 #include <algorithm>
@@ -385,11 +386,12 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
     internal::ParallelFor(len, [&](long long c) { deformation.Evaluate(params, time_of(k0 + c), order, &refs[c]); });
     // 2. Each vehicle through the chunk: blocks of kBlock vehicles in
     //    parallel, each block step by step (the memory in a few streams).
-    constexpr long long kBlock = 32;
-    internal::ParallelFor((n + kBlock - 1) / kBlock, [&](long long block) {
-      const int i_end = static_cast<int>(std::min<long long>(n, (block + 1) * kBlock));
+    //    The blocks only schedule: a vehicle's arithmetic is its own.
+    const long long block_size = std::clamp<long long>(n / (4LL * Threads()), 1, 32);
+    internal::ParallelFor((n + block_size - 1) / block_size, [&](long long block) {
+      const int i_end = static_cast<int>(std::min<long long>(n, (block + 1) * block_size));
       for (long long c = 0; c < len; ++c) {
-      for (int i = static_cast<int>(block * kBlock); i < i_end; ++i) {
+      for (int i = static_cast<int>(block * block_size); i < i_end; ++i) {
         QuadState& s = st[i];
         const long long k = k0 + c;
         const double t = time_of(k);

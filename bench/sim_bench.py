@@ -35,6 +35,14 @@ import dcdc.threads
 ESTIMATOR_ERROR = {"EST_VEL_NOISE_XY": 0.184, "EST_VEL_NOISE_Z": 0.141, "EST_VEL_TAU": 3.25}
 
 
+def team_plan(n: int) -> dcdc.Plan:
+    """The paper plan (16) or a generated team of n on its reference weights."""
+    if n == 16:
+        return dcdc.fit_plan(dcdc.load_scenario("paper"), start="random", seed=1)
+    scenario = dcdc.layered_team(n)
+    return dcdc.Plan(scenario, scenario.deformation().reference_parameters())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--sizes", type=int, nargs="*", default=[16, 1000])
@@ -55,11 +63,7 @@ def main() -> None:
           "min / max (s) | M vehicle-steps/s | max tracking error (m) |")
     print("|---|---|---|---|---|---|---|---|")
     for n in args.sizes:
-        if n == 16:
-            plan = dcdc.fit_plan(dcdc.load_scenario("paper"), start="random", seed=1)
-        else:
-            scenario = dcdc.layered_team(n)
-            plan = dcdc.Plan(scenario, scenario.deformation().reference_parameters())
+        plan = team_plan(n)
         for controller in args.controllers:
             times, summary = [], None
             for _ in range(args.repeat):
@@ -85,11 +89,7 @@ def compare_threads(args) -> None:
     print(f"| agents | controller | vehicle-steps | {head} | speed-up | serial fraction | identical |")
     print("|---|---|---|" + "---|" * len(counts) + "---|---|---|")
     for n in args.sizes:
-        if n == 16:
-            plan = dcdc.fit_plan(dcdc.load_scenario("paper"), start="random", seed=1)
-        else:
-            scenario = dcdc.layered_team(n)
-            plan = dcdc.Plan(scenario, scenario.deformation().reference_parameters())
+        plan = team_plan(n)
         for controller in args.controllers:
             profile = {"profile": controller} if controller in ("px4", "ardupilot") else {}
             times = {t: [] for t in counts}

@@ -59,52 +59,6 @@ struct Scratch {
   std::vector<double*> jacobians;
 };
 
-// Half the sum of squares of a part's residuals at the current u, as Ceres
-// sums it (block by block, in order); the cost functions are called directly
-// (no loss functions, no manifolds in this problem). If `row` is given, it is
-// called with (row, residual, block starts, block sizes, Jacobian row-major
-// per block) for every row. NaN when a residual or Jacobian entry is not
-// finite or a cost function fails.
-template <typename Row>
-double EvaluatePart(const Part& part, Scratch* scratch, Row&& row, bool jacobians) {
-  double cost = 0.0;
-  int r0 = 0;
-  for (size_t k = 0; k < part.costs.size(); ++k) {
-    const ceres::CostFunction& f = *part.costs[k];
-    const int nr = f.num_residuals();
-    const std::vector<int32_t>& sizes = f.parameter_block_sizes();
-    scratch->residuals.resize(nr);
-    double** jac = nullptr;
-    if (jacobians) {
-      size_t total = 0;
-      for (int32_t size : sizes) total += static_cast<size_t>(size) * nr;
-      if (scratch->jacobian.size() < total) scratch->jacobian.resize(total);
-      scratch->jacobians.resize(sizes.size());
-      for (size_t b = 0, o = 0; b < sizes.size(); o += static_cast<size_t>(sizes[b]) * nr, ++b) {
-        scratch->jacobians[b] = scratch->jacobian.data() + o;
-      }
-      jac = scratch->jacobians.data();  // the cost functions write every entry
-    }
-    if (!f.Evaluate(part.parameters[k].data(), scratch->residuals.data(), jac)) {
-      return std::numeric_limits<double>::quiet_NaN();
-    }
-    const Eigen::Map<const Eigen::VectorXd> res(scratch->residuals.data(), nr);
-    if (!res.allFinite()) return std::numeric_limits<double>::quiet_NaN();
-    cost += 0.5 * res.squaredNorm();
-    if (jacobians) {
-      for (size_t b = 0, o = 0; b < sizes.size(); o += static_cast<size_t>(sizes[b]) * nr, ++b) {
-        if (!Eigen::Map<const Eigen::VectorXd>(scratch->jacobian.data() + o,
-                                               static_cast<Eigen::Index>(sizes[b]) * nr).allFinite()) {
-          return std::numeric_limits<double>::quiet_NaN();
-        }
-      }
-      for (int i = 0; i < nr; ++i) row(r0 + i, res[i], part.starts[k], sizes, scratch->jacobians, i);
-    }
-    r0 += nr;
-  }
-  return std::isfinite(cost) ? cost : std::numeric_limits<double>::quiet_NaN();
-}
-
 // Residual block k of `part` at the current u into `scratch` (its
 // Jacobians too if asked); false when it fails or is not finite.
 bool EvaluateBlock(const Part& part, size_t k, Scratch* scratch, bool jacobians) {
@@ -127,6 +81,28 @@ bool EvaluateBlock(const Part& part, size_t k, Scratch* scratch, bool jacobians)
   if (!Eigen::Map<const Eigen::VectorXd>(scratch->residuals.data(), nr).allFinite()) return false;
   return !jacobians ||
          Eigen::Map<const Eigen::VectorXd>(scratch->jacobian.data(), static_cast<Eigen::Index>(total)).allFinite();
+}
+
+// Half the sum of squares of a part's residuals at the current u, as Ceres
+// sums it (block by block, in order); the cost functions are called directly
+// (no loss functions, no manifolds in this problem). If `row` is given, it is
+// called with (row, residual, block starts, block sizes, Jacobian row-major
+// per block) for every row. NaN when a residual or Jacobian entry is not
+// finite or a cost function fails.
+template <typename Row>
+double EvaluatePart(const Part& part, Scratch* scratch, Row&& row, bool jacobians) {
+  double cost = 0.0;
+  for (size_t k = 0; k < part.costs.size(); ++k) {
+    if (!EvaluateBlock(part, k, scratch, jacobians)) return std::numeric_limits<double>::quiet_NaN();
+    const int nr = static_cast<int>(scratch->residuals.size());
+    const Eigen::Map<const Eigen::VectorXd> res(scratch->residuals.data(), nr);
+    cost += 0.5 * res.squaredNorm();
+    if (jacobians) {
+      const std::vector<int32_t>& sizes = part.costs[k]->parameter_block_sizes();
+      for (int i = 0; i < nr; ++i) row(part.row0[k] + i, res[i], part.starts[k], sizes, scratch->jacobians, i);
+    }
+  }
+  return std::isfinite(cost) ? cost : std::numeric_limits<double>::quiet_NaN();
 }
 
 // Half the sum of squares of a part's residuals at the current u, summed

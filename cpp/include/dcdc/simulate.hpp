@@ -9,7 +9,9 @@
 // once for all agents; each vehicle is measured (plus optional sensor
 // noise), its controller computes rotor speeds held over [t_k, t_k+1], the
 // metrics and the record are taken, then RK4 advances every vehicle by dt.
-// vehicle_steps = K N.
+// vehicle_steps = K N. The vehicles run on dcdc::Threads() threads, a few
+// thousand vehicle-steps at a time (threads.hpp); the metrics are taken in
+// step and vehicle order, so the result is the same for any thread count.
 //
 // Metrics (what the certificate assumed, DESIGN.md §2):
 //   max tracking error  max over t >= t0 + settle_s, vehicles, axes of

@@ -47,8 +47,8 @@ def hardware_threads() -> int:
 
 
 def from_environment() -> None:
-    """Applies ``DCDC_THREADS`` if it is set (ValueError naming it if it is
-    not a thread count)."""
+    """Checks ``DCDC_THREADS`` if it is set: ValueError naming it if it is
+    not a thread count. The core reads a valid one itself (threads.hpp)."""
     value = os.environ.get(ENV)
     if value is not None and value.strip():
-        _core.set_threads(parse(value, ENV))
+        parse(value, ENV)

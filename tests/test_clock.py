@@ -191,10 +191,20 @@ def test_flight_on_a_clock_two_percent_off(sitl, short_plan, vehicle_rate):
                                 "min_distance_pair", "min_distance_phase", "assurance")}
     assert summary["max_tracking_error_m"] <= 0.5
     # The flight's timeline is the vehicles': a second of their clock is a
-    # mission second (arrival on the mission clock against the stamps).
+    # mission second. Arrival on the mission clock is the stamp plus a delay
+    # that a busy machine only lengthens (samples queued behind a stall), so
+    # the clock's rate is the slope of the least delay per second of stamps,
+    # which must be flat; a fit through every sample measured the stalls.
     s = bridge.samples.of(0)
-    late = s[:, 1] > s[0, 1] + 5.0  # once the rate is known
-    assert np.polyfit(s[late, 1], s[late, 0], 1)[0] == pytest.approx(1.0, abs=0.02)
+    late = s[s[:, 1] > s[0, 1] + 5.0]  # once the rate is known
+    second = np.floor(late[:, 1] - late[0, 1]).astype(int)
+    delay = late[:, 0] - late[:, 1]
+    least = np.full(second.max() + 1, np.inf)
+    np.minimum.at(least, second, delay)
+    heard = np.isfinite(least)
+    assert heard.sum() >= 5, heard
+    drift = np.polyfit(np.flatnonzero(heard) + 0.5, least[heard], 1)[0]
+    assert abs(drift) <= 0.02, (drift, least)
 
 
 def test_lockstep_flight_does_not_depend_on_load(sitl, short_plan):

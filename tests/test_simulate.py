@@ -269,6 +269,87 @@ def test_vehicle_bank_bad_input():
     assert bank.state()["position"][0, 2] == pytest.approx(-0.5 * 9.81, abs=0.01)
 
 
+def _px4_bank(n, copies=1, start=None):
+    """A px4 bank of `copies` of n vehicles, at rest and armed at `start`
+    (n, 3), each on its own estimator stream."""
+    from dcdc import profiles
+    bank = dcdc.VehicleBank(n * copies, rate_hz=500.0, ground_z=None, **profiles.profile("px4").bank_kwargs())
+    start = np.random.default_rng(3).uniform(-20, 20, size=(n, 3)) if start is None else start
+    bank.set_positions(np.tile(start, (copies, 1)))
+    for i in range(n * copies):
+        bank.seed_estimator(i, 11 * i + 2)
+    bank.set_armed(np.ones(n * copies, dtype=bool))
+    bank.set_setpoints(np.tile(start, (copies, 1)), yaw=np.zeros(n * copies))
+    return bank, start
+
+
+def test_track_flies_as_setpoints_and_steps_tick_by_tick():
+    """bank.track is the prediction's loop in C++: the same vehicles, bit for
+    bit, as set_setpoints + step per tick from Python, and the errors and
+    tilts it reports are the ones measured at each counted tick; vehicle i
+    follows row i % R (copies of one team), and a tick not a multiple of the
+    physics step carries its remainder as step() does."""
+    n, copies, ticks, dt = 5, 3, 60, 0.0213
+    t = np.arange(ticks) * dt
+    rng = np.random.default_rng(4)
+    base = rng.uniform(-20, 20, size=(n, 3))
+    speed = rng.uniform(-4, 4, size=(n, 3))
+    pos = base[None] + t[:, None, None] * speed[None]
+    vel = np.broadcast_to(speed, pos.shape).copy()
+    acc = np.zeros_like(pos)
+    counted = t >= 0.4
+    a, _ = _px4_bank(n, copies, base)
+    b, _ = _px4_bank(n, copies, base)
+    limit = 0.05
+    worst = np.zeros(n * copies)
+    tick = np.full(n * copies, -1)
+    tilt = np.zeros(n * copies)
+    limited = np.zeros(n * copies, dtype=int)
+    steps = 0
+    for k in range(ticks):
+        s = b.state()
+        if counted[k]:
+            err = np.abs(s["position"] - np.tile(pos[k], (copies, 1))).max(axis=1)
+            higher = (tick < 0) | (err > worst)
+            worst[higher], tick[higher] = err[higher], k
+            tilt = np.maximum(tilt, s["tilt_setpoint"])
+            limited += s["tilt_setpoint"] >= limit
+        b.set_setpoints(np.tile(pos[k], (copies, 1)), np.tile(vel[k], (copies, 1)),
+                        np.tile(acc[k], (copies, 1)), np.zeros(n * copies))
+        steps += b.step(dt)
+    out = a.track(pos, vel, acc, dt, counted, limit)
+    for key in ("position", "velocity", "quaternion", "tilt_setpoint"):
+        np.testing.assert_array_equal(a.state()[key], b.state()[key], err_msg=key)
+    assert a.time_s == b.time_s and out["steps"] == steps
+    np.testing.assert_array_equal(out["max_error_m"], worst)
+    np.testing.assert_array_equal(out["max_tick"], tick)
+    np.testing.assert_array_equal(out["tilt_max_rad"], tilt)
+    np.testing.assert_array_equal(out["limited_ticks"], limited)
+    assert limited.sum() > 0 and worst.max() > 0.01  # the comparison saw something
+    # Nothing counted: no errors, no tick.
+    none = a.track(pos[:3], vel[:3], acc[:3], dt, np.zeros(3, bool))
+    assert (none["max_tick"] == -1).all() and (none["max_error_m"] == 0).all()
+
+
+def test_track_bad_input_names_what_does_not_fit():
+    bank, _ = _px4_bank(4)
+    z = np.zeros((10, 4, 3))
+    with pytest.raises(ValueError, match="not copies of 3 setpoint rows"):
+        bank.track(np.zeros((10, 3, 3)), np.zeros((10, 3, 3)), np.zeros((10, 3, 3)), 0.02, np.ones(10, bool))
+    with pytest.raises(ValueError, match=r"velocity must have shape \(10, 4, 3\)"):
+        bank.track(z, np.zeros((9, 4, 3)), z, 0.02, np.ones(10, bool))
+    with pytest.raises(ValueError, match=r"counted must have one flag per tick \(10\), got 9"):
+        bank.track(z, z, z, 0.02, np.ones(9, bool))
+    with pytest.raises(ValueError, match="the tick must be > 0 s, got 0"):
+        bank.track(z, z, z, 0.0, np.ones(10, bool))
+    bad = z.copy()
+    bad[3, 1, 2] = np.nan
+    with pytest.raises(ValueError, match="setpoints must be finite"):
+        bank.track(bad, z, z, 0.02, np.ones(10, bool))
+    with pytest.raises(ValueError, match=r"shape \(ticks, rows, 3\)"):
+        bank.track(np.zeros((10, 3)), z, z, 0.02, np.ones(10, bool))
+
+
 def test_options_are_keyword_constructible_with_repr():
     q = dcdc.QuadParams(layout="x", thrust_to_weight=3.0)
     assert q.rotor_speed_limit == pytest.approx(350.2, abs=0.1)

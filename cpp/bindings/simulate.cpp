@@ -134,6 +134,23 @@ Rows3 AsRows3(const VehicleBank& bank, const py::object& value, const char* name
   return Eigen::Map<const Rows3>(a.data(), a.shape(0), 3);
 }
 
+// A (T, R, 3) float64 array argument as T * R rows; *ticks and *rows set from the first.
+Rows3 AsTicks(const py::object& value, const char* name, int* ticks, int* rows) {
+  const Array a = Array::ensure(value);
+  if (!a) throw std::invalid_argument(std::string(name) + " must be an array of numbers");
+  if (a.ndim() != 3 || a.shape(2) != 3)
+    throw std::invalid_argument(std::string(name) + " must have shape (ticks, rows, 3), got ndim " +
+                                std::to_string(a.ndim()));
+  if (*rows < 0) {
+    *ticks = static_cast<int>(a.shape(0));
+    *rows = static_cast<int>(a.shape(1));
+  } else if (a.shape(0) != *ticks || a.shape(1) != *rows) {
+    throw std::invalid_argument(std::string(name) + " must have shape (" + std::to_string(*ticks) + ", " +
+                                std::to_string(*rows) + ", 3) like position");
+  }
+  return Eigen::Map<const Rows3>(a.data(), a.shape(0) * a.shape(1), 3);
+}
+
 }  // namespace
 
 void BindSimulate(py::module_& m) {
@@ -453,6 +470,43 @@ void BindSimulate(py::module_& m) {
           py::arg("duration_s"),
           "Advance all vehicles by whole physics steps covering duration_s seconds (the "
           "fraction is carried to the next call); returns the number of steps. Releases the GIL.")
+      .def(
+          "track",
+          [](VehicleBank& b, const py::object& position, const py::object& velocity,
+             const py::object& acceleration, double dt_s, const py::object& counted, double tilt_limit_rad) {
+            SetpointTicks t;
+            t.rows = -1;
+            t.position = AsTicks(position, "position", &t.ticks, &t.rows);
+            t.velocity = AsTicks(velocity, "velocity", &t.ticks, &t.rows);
+            t.acceleration = AsTicks(acceleration, "acceleration", &t.ticks, &t.rows);
+            const auto flags = py::array_t<bool, py::array::c_style | py::array::forcecast>::ensure(counted);
+            if (!flags || flags.ndim() != 1)
+              throw std::invalid_argument("counted must be a (ticks,) array of bool");
+            t.counted.assign(flags.data(), flags.data() + flags.shape(0));
+            t.dt_s = dt_s;
+            t.tilt_limit_rad = tilt_limit_rad;
+            TrackResult r;
+            {
+              py::gil_scoped_release release;
+              r = b.Track(t);
+            }
+            py::dict d;
+            d["max_error_m"] = r.max_error_m;
+            d["max_tick"] = r.max_tick;
+            d["tilt_max_rad"] = r.tilt_max_rad;
+            d["limited_ticks"] = r.limited_ticks;
+            d["steps"] = r.steps;
+            return d;
+          },
+          py::arg("position"), py::arg("velocity"), py::arg("acceleration"), py::arg("dt_s"),
+          py::arg("counted"), py::arg("tilt_limit_rad") = 0.0,
+          "Fly setpoint ticks as the bridge sends them, in one call: position, velocity, "
+          "acceleration (T, R, 3) ENU, vehicle i following row i % R; at each tick k, each "
+          "vehicle's error against its row (if counted[k]), then tick k's setpoint (yaw kept), "
+          "then dt_s of physics. Returns per vehicle max_error_m (N,) (Chebyshev, m; NaN if it "
+          "diverged), max_tick (N,) (first tick of it; -1 none counted), tilt_max_rad (N,), "
+          "limited_ticks (N,) (counted ticks with the tilt setpoint >= tilt_limit_rad), and "
+          "steps. The same flight as set_setpoints and step per tick. Releases the GIL.")
       .def("fail_rotor", &VehicleBank::FailRotor, py::arg("i"), py::arg("rotor"),
            py::arg("efficiency") = 0.0,
            "Rotor 1..4 of vehicle i keeps `efficiency` of its thrust and torque (0 = failed).")

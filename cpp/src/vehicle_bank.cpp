@@ -190,4 +190,73 @@ long long VehicleBank::Step(double duration_s) {
   return steps;
 }
 
+std::string SetpointTicks::IsValid(int bank_size) const {
+  std::ostringstream e;
+  if (ticks < 0 || rows < 1) e << "ticks must be >= 0 and rows >= 1, got " << ticks << " and " << rows;
+  else if (bank_size % rows != 0)
+    e << "the bank's " << bank_size << " vehicles are not copies of " << rows << " setpoint rows";
+  else if (position.rows() != static_cast<Eigen::Index>(ticks) * rows || velocity.rows() != position.rows() ||
+           acceleration.rows() != position.rows())
+    e << "position, velocity and acceleration must have " << ticks << " x " << rows << " rows, got "
+      << position.rows() << ", " << velocity.rows() << " and " << acceleration.rows();
+  else if (counted.size() != static_cast<std::size_t>(ticks))
+    e << "counted must have one flag per tick (" << ticks << "), got " << counted.size();
+  else if (!(std::isfinite(dt_s) && dt_s > 0)) e << "the tick must be > 0 s, got " << dt_s;
+  else if (!position.allFinite() || !velocity.allFinite() || !acceleration.allFinite())
+    e << "setpoints must be finite";
+  return e.str();
+}
+
+TrackResult VehicleBank::Track(const SetpointTicks& t) {
+  const std::string problem = t.IsValid(size());
+  if (!problem.empty()) throw std::invalid_argument("vehicle bank track: " + problem);
+  // The physics steps of each tick, as Step would take them one call at a time.
+  std::vector<long long> steps(t.ticks);
+  for (int k = 0; k < t.ticks; ++k) {
+    const double total = t.dt_s + remainder_s_;
+    steps[k] = static_cast<long long>(std::floor(total / dt_ + 1e-9));
+    remainder_s_ = std::max(0.0, total - static_cast<double>(steps[k]) * dt_);
+  }
+  const int n = size();
+  TrackResult out;
+  out.max_error_m = Eigen::VectorXd::Zero(n);
+  out.max_tick = Eigen::VectorXi::Constant(n, -1);
+  out.tilt_max_rad = Eigen::VectorXd::Zero(n);
+  out.limited_ticks = Eigen::VectorXi::Zero(n);
+  for (long long s : steps) out.steps += s;
+  const auto fly = [&](long long v) {
+    const int i = static_cast<int>(v);
+    const Eigen::Index row = i % t.rows;
+    double worst = 0.0, tilt_max = 0.0;
+    int worst_tick = -1, limited = 0;
+    for (int k = 0; k < t.ticks; ++k) {
+      const Eigen::Index r = static_cast<Eigen::Index>(k) * t.rows + row;
+      if (t.counted[k]) {
+        const double e = (state_[i].position - t.position.row(r).transpose()).cwiseAbs().maxCoeff();
+        if (std::isnan(e)) {
+          if (!std::isnan(worst)) worst = e, worst_tick = k;
+        } else if (worst_tick < 0 || e > worst) {
+          worst = e, worst_tick = k;
+        }
+        tilt_max = std::max(tilt_max, tilt_setpoint_[i]);
+        if (tilt_setpoint_[i] >= t.tilt_limit_rad) ++limited;
+      }
+      setpoint_position_raw_[i] = t.position.row(r).transpose();
+      setpoint_[i].velocity = t.velocity.row(r).transpose();
+      setpoint_[i].acceleration = t.acceleration.row(r).transpose();
+      StepVehicle(i, steps[k]);
+    }
+    out.max_error_m[i] = worst;
+    out.max_tick[i] = worst_tick;
+    out.tilt_max_rad[i] = tilt_max;
+    out.limited_ticks[i] = limited;
+  };
+  // Each vehicle flies every tick; a thread is worth waking for a few
+  // hundred vehicle-steps.
+  constexpr long long kStepsPerThread = 256;
+  internal::ParallelFor(n, fly, std::max<long long>(1, kStepsPerThread / std::max<long long>(1, out.steps)));
+  steps_ += out.steps;
+  return out;
+}
+
 }  // namespace dcdc

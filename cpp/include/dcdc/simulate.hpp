@@ -236,6 +236,37 @@ struct VehicleBankOptions {
   std::string IsValid() const;
 };
 
+// What VehicleBank::Track measured, per vehicle of the bank: the largest
+// tracking error over the counted ticks (Chebyshev, m: the largest per-axis
+// distance between position and the tick's setpoint position, as the
+// bridge measures it, docs/mavlink.md) and the first tick it was reached
+// (-1: no tick counted; a NaN error, a diverged vehicle, is kept from the
+// first tick it appears), the largest tilt of the autopilot's attitude
+// setpoint (rad) and the counted ticks with that tilt at or above the
+// limit given.
+struct TrackResult {
+  Eigen::VectorXd max_error_m;
+  Eigen::VectorXi max_tick;
+  Eigen::VectorXd tilt_max_rad;
+  Eigen::VectorXi limited_ticks;
+  long long steps = 0;  // physics steps taken (per vehicle)
+};
+
+// Setpoint ticks for VehicleBank::Track: `ticks` ticks of `rows` setpoints,
+// tick k's row r at row k * rows + r of each (ticks * rows, 3) matrix, ENU.
+// Vehicle i of the bank follows row i % rows (a bank of many copies of one
+// team). `counted` (ticks) marks the ticks whose error is measured.
+struct SetpointTicks {
+  using Rows = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
+  int ticks = 0;
+  int rows = 0;
+  Rows position, velocity, acceleration;
+  std::vector<std::uint8_t> counted;
+  double dt_s = 0.02;          // one tick, s (50 Hz: the bridge's rate)
+  double tilt_limit_rad = 0.0;  // ticks at or above this tilt setpoint are counted as limited
+  std::string IsValid(int bank_size) const;
+};
+
 class VehicleBank {
  public:
   VehicleBank(int n, const VehicleBankOptions& options);  // throws std::invalid_argument
@@ -267,6 +298,13 @@ class VehicleBank {
   // vehicles step in parallel on dcdc::Threads() threads (threads.hpp),
   // each on one thread, so the result does not depend on the count.
   long long Step(double duration_s);
+  // Flies the setpoint ticks as the bridge sends them: at each tick k, the
+  // error of every vehicle against its row of tick k (if counted), then
+  // tick k's setpoint (yaw kept as last set), then Step(dt_s). The same
+  // flight, bit for bit, as SetSetpoint and Step tick by tick from Python,
+  // without a round trip per tick; the vehicles fly in parallel, each on
+  // one thread. Throws std::invalid_argument for ticks that do not fit.
+  TrackResult Track(const SetpointTicks& ticks);
 
   const QuadState& state(int i) const { return state_.at(i); }
   bool armed(int i) const { return armed_.at(i) != 0; }

@@ -179,12 +179,14 @@ def _fly(plan_path, n, sitl, lockstep, **harness):
 @pytest.mark.parametrize("vehicle_rate", [0.98, 1.02])
 def test_flight_on_a_clock_two_percent_off(sitl, short_plan, vehicle_rate):
     """The harness's vehicles stamp their telemetry with a clock 2% fast or
-    slow (free-running at 3x): the bridge flies on their clock and the
-    summary's tracking error stays that of the flight (0.04-0.07 m here),
-    not of the clocks (a fixed offset from the first samples: 1-2 m by the
-    end). Free-running, so the margin is delta, for a busy machine."""
+    slow (free-running in real time): the bridge flies on their clock and
+    the summary's tracking error stays that of the flight (0.04-0.07 m
+    here), not of the clocks (a fixed offset from the first samples: 1-2 m
+    by the end). Free-running, so the margin is delta, for a busy machine.
+    (At 3x, a machine busy enough starved the harness, whose clock then
+    wandered by 5% against the wall under the bridge's rate estimate.)"""
     n = 3
-    running, bridge, summary = _fly(short_plan, n, sitl, lockstep=False, speed=3.0,
+    running, bridge, summary = _fly(short_plan, n, sitl, lockstep=False, speed=1.0,
                                     bank=dcdc.VehicleBank(n), vehicle_clock_rate=vehicle_rate)
     assert summary["error"] is None and summary["lost"] == [] and summary["assumptions_held"], {
         k: summary[k] for k in ("error", "lost", "max_tracking_error_m", "min_distance_m",
@@ -204,7 +206,8 @@ def test_flight_on_a_clock_two_percent_off(sitl, short_plan, vehicle_rate):
     heard = np.isfinite(least)
     assert heard.sum() >= 5, heard
     drift = np.polyfit(np.flatnonzero(heard) + 0.5, least[heard], 1)[0]
-    assert abs(drift) <= 0.02, (drift, least)
+    # A clock on the wall's rate would drift by the 2% itself.
+    assert abs(drift) <= 0.01, (drift, least)
 
 
 def test_lockstep_flight_does_not_depend_on_load(sitl, short_plan):

@@ -129,6 +129,69 @@ def test_a_few_agents_fly_as_they_do_in_the_whole_team(short_px4):
     assert few["vehicle_steps"] * 4 == team["vehicle_steps"]
 
 
+def test_the_prediction_counts_what_the_monitor_watches_lead_in_and_plan_start_included(short_px4):
+    """The bridge's monitor holds every tick from the end of the take-off to
+    the landing to delta, so the prediction counts the lead-in, the plan
+    from its first tick and the lead-out, each phase's largest beside the
+    whole: leaving out the plan's first 5 s (the flight summary's plan
+    figure) hid a transient on the px4 profile that real PX4s were stopped
+    for. Each phase is a stretch of the same flight."""
+    vehicle = short_px4.scenario.profile()
+    whole = predict.fly_draws(short_px4, vehicle, [0, 1])
+    late = predict.fly_draws(short_px4, vehicle, [0, 1], skip_s=2.0)
+    assert list(whole["phase_max_m"]) == ["lead-in", "plan", "lead-out"]
+    np.testing.assert_array_equal(whole["max_m"], np.max(list(whole["phase_max_m"].values()), axis=0))
+    # The same flight: the phases other than the plan are the same bits; the plan's is
+    # larger counted from its start, here by more than the estimator's spread.
+    for phase in ("lead-in", "lead-out"):
+        np.testing.assert_array_equal(whole["phase_max_m"][phase], late["phase_max_m"][phase])
+    assert (whole["phase_max_m"]["plan"] > late["phase_max_m"]["plan"]).all()
+    assert whole["counted"] > late["counted"]
+    # Where the largest is: its phase and its time on the plan's clock (the lead-in ends at t0).
+    for k in range(2):
+        phase, t = whole["phase"][k], whole["time_s"][k]
+        a, b = next((a, b) for name, a, b in predict.watched(short_px4).phases if name == phase)
+        assert a - 1e-9 <= t <= b + 1e-9 and whole["phase_max_m"][phase][k] == whole["max_m"][k]
+    point = predict.predict_flight(short_px4)
+    assert point["max_tracking_error_m"] == whole["max_m"][0]
+    assert point["phase_max_tracking_error_m"] == {k: v[0] for k, v in whole["phase_max_m"].items()}
+
+
+def test_a_screening_bound_is_the_p90_at_90_percent_or_the_options_own_if_lower():
+    """dcdc run's retiming search screens with 22 flights (the 90% bound of
+    the p90) and the mission's full bound decides; cheaper options stay."""
+    full = predict.BoundOptions()
+    screen = full.screen()
+    assert (screen.quantile, screen.confidence, screen.count()) == (0.9, 0.9, 22)
+    cheap = predict.BoundOptions(draws=12, workers=2, **CHEAP).screen()
+    assert (cheap.quantile, cheap.confidence, cheap.draws, cheap.workers) == (0.8, 0.8, None, 2)
+    assert cheap.count() == confidence.min_draws(0.8, 0.8) and not cheap.problem()
+
+
+def test_a_mission_is_watched_from_the_end_of_its_take_off_to_its_landing(short_px4):
+    """With a mission, the prediction flies its transits too, from rest at
+    the top of the take-off, on the mission's clock: the bound the run
+    decides on (dcdc run's mission stage)."""
+    from dcdc.mission import build_mission
+
+    homes = short_px4.positions([short_px4.t0])[0] * np.array([1.0, 1.0, 0.0])
+    mission = build_mission(short_px4, homes, certify=False)
+    w = predict.watched(short_px4, mission)
+    spans = {name: (a, b) for name, a, b in mission.phases}
+    assert (w.begin_s, w.end_s) == (spans["takeoff"][1], spans["landing"][0])
+    assert [name for name, _, _ in w.phases] == ["transit-in", "lead-in", "plan", "lead-out", "transit-out"]
+    flown = predict.fly_draws(short_px4, short_px4.scenario.profile(), [0], watch=w)
+    assert list(flown["phase_max_m"]) == ["transit-in", "lead-in", "plan", "lead-out", "transit-out"]
+    assert all(0.0 < v[0] < 5.0 for v in flown["phase_max_m"].values())
+    assert flown["counted"] == int(np.floor((w.end_s - w.begin_s) * 50.0 + 1e-9)) + 1
+    bound = predict.predict_bound(short_px4, options=predict.BoundOptions(draws=10, **CHEAP),
+                                  pool=predict.LocalPool(1), watch=w)
+    assert bound["watched"] == w.what and bound["point_m"] == flown["max_m"][0]
+    assert set(bound["phase_predicted_m"]) == set(flown["phase_max_m"])
+    # A phase's bound is the same order statistic of its own maxima: at most the whole's.
+    assert 0.0 < max(bound["phase_predicted_m"].values()) <= bound["predicted_m"]
+
+
 def test_parallel_banks_equal_one_serial_bank(short_px4, cheap_bound):
     """Threads and banks of 3 draws give every flight the same maximum as one thread."""
     parallel = predict.predict_bound(short_px4, options=predict.BoundOptions(draws=10, draws_per_bank=3, **CHEAP),

@@ -107,14 +107,17 @@ def test_smallest_factor_gives_up_when_told():
 
 
 def test_retime_search_stops_when_slowing_down_does_not_help(write_scenario):
-    """With the estimator's wander (EST_VEL_*), the px4 profile's error has a
-    floor that no speed removes: the search says so after a few tries rather
-    than flying x64, and names the floor."""
+    """With the estimator's wander (EST_VEL_*, here 0.5 m/s: a poor estimate),
+    the px4 profile's error has a floor that no speed removes: the search
+    says so after a few tries rather than flying x64, and names the floor.
+    (With the shipped 0.184 m/s the floor shows only past x32: the lead-in
+    and the plan's first seconds, which the prediction counts, still gain
+    from each doubling until then.)"""
     from dcdc.predict import no_factor_reason, retime_factor
     from dcdc.scenario import load_scenario
 
     path = write_scenario(("tf = 60.0", "tf = 8.0"),
-                          ("[team]", '[vehicle]\nprofile = "px4"\nEST_VEL_NOISE_XY = 0.184\n'
+                          ("[team]", '[vehicle]\nprofile = "px4"\nEST_VEL_NOISE_XY = 0.5\n'
                                      'EST_VEL_NOISE_Z = 0.141\nEST_VEL_TAU = 3.25\n\n[team]'))
     scenario = load_scenario(path)
     plan = dcdc.Plan(scenario, scenario.deformation().reference_parameters())

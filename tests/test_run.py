@@ -43,8 +43,9 @@ def test_examples_run_without_flight(run_dcdc, tmp_path, example):
     assert list((out / "figures").glob("*.png"))
     assert json.loads((out / "summary.json").read_text())["certified"]
     # The stages' files load on their own.
-    run_dcdc("certify", str(out / "plan.npz"), check_rc=0)
-    run_dcdc("certify", str(out / "mission.npz"), check_rc=0)
+    # (the timeouts only catch a hang: 100 agents' mission took 120 s on a loaded machine)
+    run_dcdc("certify", str(out / "plan.npz"), check_rc=0, timeout=600)
+    run_dcdc("certify", str(out / "mission.npz"), check_rc=0, timeout=600)
 
 
 def test_run_certifies_the_mission_from_a_take_off_grid(run_dcdc, tmp_path):
@@ -138,26 +139,31 @@ def test_run_retime_auto_flies_the_retimed_plan_within_delta(run_dcdc, write_sce
     result = run_dcdc("run", str(_px4_short(write_scenario)), "-o", str(out), "--retime", "auto",
                       "--json", *CHEAP_BOUND, timeout=900)
     summary = json.loads(result.stdout)
-    # The prediction covers the plan, the bridge watches the whole mission: on
-    # this profile the lead-in into the plan (not in the prediction) can go a
-    # centimetre past delta, and then the certified stop is flown (the run is
-    # then not ok). Either the flight kept delta, or that is what happened.
+    # The prediction covers what the bridge watches (the mission from the top
+    # of its take-off to its landing), every phase within delta, the
+    # transits slowed or the plan retimed further in the mission if need be.
+    assert list(summary["predicted_by_phase_m"]) == ["transit-in", "lead-in", "plan", "lead-out", "transit-out"]
+    assert max(summary["predicted_by_phase_m"].values()) <= summary["predicted_m"] <= summary["delta_m"]
+    assert summary["plan_predicted_m"] <= summary["delta_m"]
+    # The flight is one more draw of the estimator's error (its random walk
+    # begins at the vehicle's boot, not where the prediction's does), and the
+    # bound here is only the p80's: it keeps delta, or the monitor sees the
+    # breach and the certified stop keeps the team apart.
     c = summary["flight_contingency"]
+    flight = json.loads((out / "flight.json").read_text())
     if c is None:
-        assert result.returncode == 0, (summary, result.stderr[-3000:])
-        assert summary["ok"]
+        assert result.returncode == 0 and summary["ok"], (summary, result.stderr[-3000:])
+        assert flight["assurance"]["max_setpoint_error_m"] <= summary["delta_m"]
+        assert summary["delta_flown_m"] <= summary["delta_m"]   # on dcdc-sitl's px4 profile
     else:
-        flight = json.loads((out / "flight.json").read_text())
-        plan_start = next(p["t_start_s"] for p in flight["mission"]["phases"] if p["phase"] == "plan")
-        assert c["kind"] == "tracking" and c["stop_from_mission_time_s"] < plan_start + 1.0, c
+        first = flight["assurance"]["first_breach"]
+        assert c["kind"] == first["kind"] == "tracking" and first["value"] > summary["delta_m"], first
         assert c["least_distance_m"] > summary["two_epsilon_m"] and result.returncode == 1
     assert summary["retime_applied"] == summary["retime_suggested"] > 1.0
     assert summary["duration_s"] == pytest.approx(8.0 * summary["retime_applied"])
     assert summary["delta_predicted_m"] <= summary["delta_m"]
     assert summary["predicted_point_m"] <= summary["predicted_m"] == summary["delta_predicted_m"]
     assert summary["prediction_draws"] == 8 and summary["prediction_quantile"] == 0.8
-    if c is None:
-        assert summary["delta_flown_m"] <= summary["delta_m"]   # on dcdc-sitl's px4 profile
     assert summary["delta_assumed_m"] == summary["delta_m"] == 1.0
     retimed, original = load_plan(out / "plan.npz"), load_plan(out / "plan-original.npz")
     assert retimed.tf == pytest.approx(original.tf * summary["retime_applied"])

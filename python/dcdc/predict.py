@@ -1,16 +1,22 @@
 """The tracking error a flight will have, predicted before it as an upper
 confidence bound, and the retiming that brings it under delta.
 
-One flight. The prediction flies the plan as the bridge will
-(docs/mavlink.md): every vehicle of the scenario's profile (dcdc.profiles)
-in a :class:`dcdc._core.VehicleBank`, at rest at the lead-in's first point,
-then the bridge's lead-in to the plan's start, then the plan itself,
-commanded by position / velocity / acceleration setpoints at the bridge's
-rate (50 Hz), held between them. Its tracking error is the bridge's: the
-largest per-axis distance between position and desired position, over every
-vehicle and setpoint tick of the plan after its first ``skip_s`` seconds
-(dcdc.mavlink.tracking). :func:`predict_flight` is that flight with the
-profile's own seeds: the *point estimate*, one sample of a random number.
+One flight. The prediction flies what the bridge watches against delta
+(dcdc.mavlink.assurance: every tick from the end of the take-off to the
+landing) as the bridge flies it (docs/mavlink.md): every vehicle of the
+scenario's profile (dcdc.profiles) in a :class:`dcdc._core.VehicleBank`, at
+rest where that stretch begins, commanded by position / velocity /
+acceleration setpoints at the bridge's rate (50 Hz), held between them
+(``VehicleBank.track``: the ticks in C++). The stretch (:class:`Watched`) is
+a mission's transits, lead-in, plan and lead-out (:func:`watched` of a
+mission), or, before there is a mission, the plan's own part of it: the
+lead-in from rest, the plan, the lead-out to rest. Its tracking error is
+the monitor's: the largest per-axis distance between position and the
+setpoint, over every vehicle and tick (``skip_s`` leaves out the plan's
+first seconds, as the flight summary's plan-phase figure does; 0 by
+default, as the monitor does), with each phase's largest beside it.
+:func:`predict_flight` is that flight with the profile's own seeds: the
+*point estimate*, one sample of a random number.
 
 The bound. What is random in that flight is drawn again for each of n
 flights of the whole team (:func:`random_sources` names it: the px4
@@ -56,7 +62,7 @@ import math
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -72,6 +78,7 @@ SETTLE_S = 3.0   # hover before the lead-in (the autopilots' integrators settle)
 CHUNK = 500      # setpoint ticks evaluated at once
 STALL_GAIN = 0.05  # retime_factor stops when two doublings take less than this off the error
 QUANTILE, CONFIDENCE = 0.99, 0.95
+SCREEN = (0.9, 0.9)  # BoundOptions.screen: the quantile and confidence of a screening bound
 DRAWS_PER_BANK = 32  # teams per bank (a task): 512 vehicles of a 16-agent team
 
 #: What is random in a real flight but not drawn by the prediction.
@@ -114,6 +121,14 @@ class BoundOptions:
         """The number of flights: `draws`, or the fewest the bound needs."""
         return self.draws if self.draws is not None else min_draws(self.quantile, self.confidence)
 
+    def screen(self) -> "BoundOptions":
+        """A cheaper bound for screening (dcdc run's retiming search, which
+        the mission's full bound then confirms): the SCREEN quantile and
+        confidence, or these options' where they are lower, in the fewest
+        flights (22 for the 90% bound of the p90, against 299)."""
+        return replace(self, quantile=min(self.quantile, SCREEN[0]), confidence=min(self.confidence, SCREEN[1]),
+                       draws=None)
+
 
 def random_sources(vehicle: Profile) -> list[str]:
     """What the profile's flight draws at random (empty: it is deterministic)."""
@@ -149,29 +164,85 @@ class Stop:
         self.event.set()
 
 
+@dataclass(frozen=True)
+class Watched:
+    """What the prediction flies and counts: the stretch of the flight the
+    bridge watches against delta (dcdc.mavlink.assurance: every tick from
+    the end of the take-off to the landing), as `legs` on one clock
+    (dcdc.mission.timeline), from rest at `begin_s` to `end_s`; `what` says
+    which stretch it is in words."""
+
+    legs: tuple
+    begin_s: float
+    end_s: float
+    what: str
+
+    @property
+    def phases(self) -> list[tuple[str, float, float]]:
+        """(name, start, end) of each phase inside [begin_s, end_s], in order."""
+        out: list[list[Any]] = []
+        for leg in self.legs:
+            a, b = max(leg.t_start_s, self.begin_s), min(leg.t_end_s, self.end_s)
+            if out and out[-1][0] == leg.phase:
+                out[-1][2] = b
+            else:
+                out.append([leg.phase, a, b])
+        return [(name, float(a), float(b)) for name, a, b in out]
+
+
+def watched(plan: Plan, mission: Any = None, lead_accel_ms2: float = 2.0) -> Watched:
+    """The watched stretch of `mission` (dcdc.mission.Mission): from the end
+    of its take-off to the start of its landing, transits included. Without
+    a mission, the plan's own part of any mission: its lead-in from rest
+    (the bridge's), the plan and its lead-out to rest, on the plan's clock
+    (the lead-in ends at t0)."""
+    from .mission.build import core_legs, plan_core
+
+    if mission is None:
+        pieces = plan_core(plan, lead_accel_ms2)
+        legs = core_legs(plan, pieces, plan.t0 - pieces["lead_in_s"])
+        return Watched(tuple(legs), legs[0].t_start_s, legs[-1].t_end_s,
+                       "the lead-in, the plan and the lead-out")
+    phases = {name: (a, b) for name, a, b in reversed(mission.phases)}  # each name's first
+    begin, end = phases["takeoff"][1], phases["landing"][0]
+    legs = tuple(leg for leg in mission.legs if leg.t_end_s > begin and leg.t_start_s < end)
+    return Watched(legs, begin, end, "the mission from the end of its take-off to its landing")
+
+
 def fly_draws(plan: Plan, vehicle: Profile, draws: Sequence[int], setpoint_hz: float = 50.0,
-              physics_hz: float = 500.0, skip_s: float = 5.0, lead_accel_ms2: float = 2.0,
+              physics_hz: float = 500.0, skip_s: float = 0.0, lead_accel_ms2: float = 2.0,
               progress: Callable[[float, float], Any] | None = None,
-              stop: Stop | None = None, agents: Sequence[int] | None = None) -> dict[str, Any]:
+              stop: Stop | None = None, agents: Sequence[int] | None = None,
+              watch: Watched | None = None) -> dict[str, Any]:
     """Fly one copy of the team for each draw number in `draws`, all in one
     bank (draw d's vehicle j on estimator stream d N + j), as the bridge
-    flies (module doc). Returns per draw (arrays over `draws`): max_m (D,)
-    the largest tracking error, agent (D,) its vehicle index, time_s (D,),
-    agent_max_m (D, N), tilt_max_rad (D,), limited (D,) ticks x vehicles at
-    the tilt limit; and counted (ticks counted), complete (False when `stop`
-    ended it: max_m are then lower bounds), vehicle_steps. With `agents`
-    (indices into the plan's agents), only those vehicles fly, each on the
-    estimator stream it has in the whole team's flight, so their errors are
-    the whole team's for them (vehicles do not interact): a real flight of
-    a few of the plan's agents, predicted at their cost (N is then theirs)."""
+    flies (module doc): from rest at the start of `watch` (default: the
+    plan's lead-in, plan and lead-out, :func:`watched`), every setpoint tick
+    of it counted but the plan's first `skip_s`. Returns per draw (arrays
+    over `draws`): max_m (D,) the largest tracking error, agent (D,) its
+    vehicle index, time_s (D,) (the watched clock's) and phase (D,) of it,
+    agent_max_m (D, N), phase_max_m {phase: (D,)}, tilt_max_rad (D,),
+    limited (D,) ticks x vehicles at the tilt limit; and counted (ticks
+    counted), complete (False when `stop` ended it: max_m are then lower
+    bounds), vehicle_steps. With `agents` (indices into the plan's agents),
+    only those vehicles fly, each on the estimator stream it has in the
+    whole team's flight, so their errors are the whole team's for them
+    (vehicles do not interact): a real flight of a few of the plan's
+    agents, predicted at their cost (N is then theirs)."""
+    from .mission.timeline import legs_derivative
+
     draws = [int(d) for d in draws]
     team = len(plan.agent_ids)
     sel = np.arange(team) if agents is None else np.asarray(agents, dtype=int)
     n, count = len(sel), len(draws)
+    watch = watch or watched(plan, None, lead_accel_ms2)
+    legs = list(watch.legs)
+
+    def setpoints(t: np.ndarray) -> tuple[np.ndarray, ...]:
+        return tuple(legs_derivative(plan, legs, t, order)[:, sel] for order in (0, 1, 2))
+
     bank = _core.VehicleBank(n * count, rate_hz=physics_hz, ground_z=None, **vehicle.bank_kwargs())
-    start = plan.positions([plan.t0])[0]
-    lead_s, first, lead = tracking.lead_in(plan, start, lead_accel_ms2)
-    first = first[sel]
+    first = setpoints(np.array([watch.begin_s]))[0][0]
     bank.set_positions(np.tile(first, (count, 1)))
     for slot, draw in enumerate(draws):
         for j, agent in enumerate(sel.tolist()):
@@ -180,77 +251,108 @@ def fly_draws(plan: Plan, vehicle: Profile, draws: Sequence[int], setpoint_hz: f
     bank.set_armed(np.ones(n * count, dtype=bool))
     dt = 1.0 / setpoint_hz
     zeros = np.zeros((n * count, 3))
-    no_yaw = np.zeros(n * count)
-    bank.set_setpoints(np.tile(first, (count, 1)), zeros, zeros, no_yaw)
+    bank.set_setpoints(np.tile(first, (count, 1)), zeros, zeros, np.zeros(n * count))
     bank.step(SETTLE_S)
-    for k in range(int(math.ceil(lead_s / dt))):
-        p, v, a = lead(k * dt)
-        p, v, a = p[sel], v[sel], a[sel]
-        bank.set_setpoints(np.tile(p, (count, 1)), np.tile(v, (count, 1)), np.tile(a, (count, 1)), no_yaw)
-        bank.step(dt)
-    # The plan, at the setpoint rate; the first tick is at t0 where the lead-in ends.
-    ticks = np.minimum(plan.t0 + np.arange(int(math.floor((plan.tf - plan.t0) / dt + 1e-9)) + 1) * dt,
-                       plan.tf)
-    count_from = plan.t0 + min(skip_s, 0.5 * (plan.tf - plan.t0))
+    # Every setpoint tick from the start; the last at the end.
+    span = watch.end_s - watch.begin_s
+    ticks = np.minimum(watch.begin_s + np.arange(int(math.floor(span / dt + 1e-9)) + 1) * dt, watch.end_s)
+    phases = watch.phases
+    # Each tick's phase: the phase whose start it has passed (a tick on a boundary is the later one's).
+    tick_phase = np.clip(np.searchsorted([a for _, a, _ in phases], ticks, side="right") - 1, 0, len(phases) - 1)
+    counted_tick = np.ones(ticks.size, dtype=bool)
+    for k, (name, a, b) in enumerate(phases):
+        if name == "plan":
+            counted_tick &= ~((tick_phase == k) & (ticks < a + min(skip_s, 0.5 * (b - a)) - 1e-9))
     tilt_limit = math.radians(vehicle.tilt_max_deg) - 1e-6
-    agent_max = np.zeros((count, n))
-    worst = np.zeros(count)
-    worst_time = np.full(count, plan.t0)
-    worst_agent = np.zeros(count, dtype=int)
-    tilt_max = np.zeros(count)
-    limited = np.zeros(count, dtype=np.int64)
+    # Per phase and vehicle of the bank: its largest error so far and the tick of its first.
+    vehicle_max = np.zeros((len(phases), n * count))
+    vehicle_tick = np.full((len(phases), n * count), -1)
+    tilt_max = np.zeros(n * count)
+    limited = np.zeros(n * count, dtype=np.int64)
     above = np.zeros(count, dtype=bool)
-    counted, complete, steps = 0, True, 0
-    for c in range(0, ticks.size, CHUNK):
-        t = ticks[c:c + CHUNK]
-        pos, vel, acc = plan.positions(t), plan.derivative(t, 1), plan.derivative(t, 2)
-        if agents is not None:
-            pos, vel, acc = pos[:, sel], vel[:, sel], acc[:, sel]
-        for j, tj in enumerate(t):
-            if tj >= count_from - 1e-9:
-                state = bank.state()
-                err = np.abs(state["position"].reshape(count, n, 3) - pos[j]).max(axis=2)
-                np.maximum(agent_max, err, out=agent_max)
-                i = np.argmax(err, axis=1)
-                e = err[np.arange(count), i]
-                new = ~(e <= worst)  # NaN counts as worst
-                worst[new], worst_time[new], worst_agent[new] = e[new], tj, i[new]
-                tilt = state["tilt_setpoint"].reshape(count, n)
-                np.maximum(tilt_max, tilt.max(axis=1), out=tilt_max)
-                limited += np.count_nonzero(tilt >= tilt_limit, axis=1)
-                counted += 1
-                if stop is not None and stop.above_m is not None:
-                    crossed = ~above & ~(worst <= stop.above_m)
-                    if crossed.any():
-                        above |= crossed
-                        stop.add(int(np.count_nonzero(crossed)))
-            bank.set_setpoints(np.tile(pos[j], (count, 1)), np.tile(vel[j], (count, 1)),
-                               np.tile(acc[j], (count, 1)), no_yaw)
-            steps += bank.step(dt)
+    complete, steps = True, 0
+    # Chunks of at most CHUNK ticks, none across a phase's start.
+    cuts = sorted(set(range(0, ticks.size, CHUNK)) | set(np.flatnonzero(np.diff(tick_phase)) + 1) | {ticks.size})
+    for c, c_end in zip(cuts[:-1], cuts[1:]):
+        t, mask, k = ticks[c:c_end], counted_tick[c:c_end], int(tick_phase[c])
+        pos, vel, acc = setpoints(t)
+        flown = bank.track(pos, vel, acc, dt, mask, tilt_limit)
+        steps += flown["steps"]
+        _merge(vehicle_max[k], vehicle_tick[k], flown["max_error_m"],
+               np.where(flown["max_tick"] >= 0, flown["max_tick"] + c, -1))
+        np.maximum(tilt_max, flown["tilt_max_rad"], out=tilt_max)
+        limited += flown["limited_ticks"]
+        if stop is not None and stop.above_m is not None:
+            so_far = vehicle_max.max(axis=0).reshape(count, n).max(axis=1)
+            crossed = ~above & ~(so_far <= stop.above_m)
+            if crossed.any():
+                above |= crossed
+                stop.add(int(np.count_nonzero(crossed)))
         if progress is not None:
-            progress(float(t[-1]), plan.tf)
+            progress(float(t[-1]), watch.end_s)
         if stop is not None and stop.event.is_set():
             complete = False
             break
-    return {"draws": draws, "max_m": worst, "agent": worst_agent, "time_s": worst_time,
-            "agent_max_m": agent_max, "tilt_max_rad": tilt_max, "limited": limited, "counted": counted,
-            "complete": complete, "vehicle_steps": steps * n * count}
+    overall, overall_tick = vehicle_max[0].copy(), vehicle_tick[0].copy()
+    for k in range(1, len(phases)):
+        _merge(overall, overall_tick, vehicle_max[k], vehicle_tick[k])
+    worst, worst_agent, worst_tick = _per_draw(overall.reshape(count, n), overall_tick.reshape(count, n))
+    at = np.maximum(worst_tick, 0)
+    phase_max = {}
+    for k, (name, _, _) in enumerate(phases):
+        per = _per_draw(vehicle_max[k].reshape(count, n), vehicle_tick[k].reshape(count, n))[0]
+        phase_max[name] = np.maximum(phase_max.get(name, per), per)
+    return {"draws": draws, "max_m": worst, "agent": worst_agent,
+            "time_s": np.where(worst_tick >= 0, ticks[at], watch.begin_s),
+            "phase": [phases[int(tick_phase[i])][0] for i in at],
+            "agent_max_m": overall.reshape(count, n), "phase_max_m": phase_max,
+            "tilt_max_rad": tilt_max.reshape(count, n).max(axis=1),
+            "limited": limited.reshape(count, n).sum(axis=1), "counted": int(np.count_nonzero(counted_tick)),
+            "complete": complete, "vehicle_steps": steps * n * count, "watched": watch.what}
+
+
+def _merge(worst: np.ndarray, tick: np.ndarray, new: np.ndarray, new_tick: np.ndarray) -> None:
+    """Each vehicle's largest error and the tick of its first, over two
+    stretches of ticks (the later one `new`; a NaN, a diverged vehicle, is
+    kept from its first tick), in place."""
+    counted = new_tick >= 0
+    later = counted & (tick < 0) | counted & ~np.isnan(worst) & (np.isnan(new) | (new > worst))
+    worst[later], tick[later] = new[later], new_tick[later]
+
+
+def _per_draw(worst: np.ndarray, tick: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per draw (rows of (D, N)): the largest of its vehicles' errors (NaN
+    first), the vehicle that reached it first (the lowest index among
+    those at one tick) and that tick (-1: none counted)."""
+    key = np.where(np.isnan(worst), np.inf, worst)
+    top = key.max(axis=1, keepdims=True)
+    at_top = (key == top) & (tick >= 0)
+    first = np.where(at_top, tick, np.iinfo(np.int64).max)
+    agent = np.argmin(first, axis=1)  # argmin: the lowest index among ties
+    rows = np.arange(len(worst))
+    return worst[rows, agent], agent, np.where(at_top.any(axis=1), tick[rows, agent], -1)
 
 
 def predict_flight(plan: Plan, vehicle: Profile | None = None, setpoint_hz: float = 50.0,
-                   physics_hz: float = 500.0, skip_s: float = 5.0, lead_accel_ms2: float = 2.0,
-                   progress: Callable[[float, float], Any] | None = None) -> dict[str, Any]:
-    """Fly `plan` on `vehicle` (default: its scenario's profile) as the
+                   physics_hz: float = 500.0, skip_s: float = 0.0, lead_accel_ms2: float = 2.0,
+                   progress: Callable[[float, float], Any] | None = None,
+                   watch: Watched | None = None) -> dict[str, Any]:
+    """Fly `plan` (its `watch`ed stretch, default the plan's lead-in, plan
+    and lead-out) on `vehicle` (default: its scenario's profile) as the
     bridge will, with the profile's own seeds (draw 0): the point estimate
-    of the tracking error and where it peaks."""
+    of the tracking error, where and in which phase it peaks, and each
+    phase's largest."""
     vehicle = vehicle or plan.scenario.profile()
     ids = np.array(plan.agent_ids)
     started = time.monotonic()
-    flown = fly_draws(plan, vehicle, [0], setpoint_hz, physics_hz, skip_s, lead_accel_ms2, progress)
+    flown = fly_draws(plan, vehicle, [0], setpoint_hz, physics_hz, skip_s, lead_accel_ms2, progress, watch=watch)
     a = int(flown["agent"][0])
     return {"profile": vehicle.name, "controller": vehicle.controller,
             "max_tracking_error_m": float(flown["max_m"][0]), "max_tracking_error_agent": int(ids[a]),
-            "max_tracking_error_time_s": float(flown["time_s"][0]), "skip_s": skip_s,
+            "max_tracking_error_time_s": float(flown["time_s"][0]),
+            "max_tracking_error_phase": flown["phase"][0], "watched": flown["watched"],
+            "phase_max_tracking_error_m": {k: float(v[0]) for k, v in flown["phase_max_m"].items()},
+            "skip_s": skip_s,
             "agent_max_tracking_error_m": {int(i): float(e) for i, e in zip(ids, flown["agent_max_m"][0])},
             "max_tilt_setpoint_deg": math.degrees(float(flown["tilt_max_rad"][0])),
             "tilt_limited_fraction": int(flown["limited"][0]) / max(1, flown["counted"] * ids.size),
@@ -374,15 +476,18 @@ def predict_bound(plan: Plan, vehicle: Profile | None = None, options: BoundOpti
     progress(t, tf): the point flight's and one bank's simulated time.
     draws_done(done, total): after each bank.
     point: the point flight already flown (predict_flight's record).
-    flight: predict_flight's options (setpoint_hz, physics_hz, skip_s, lead_accel_ms2).
+    flight: predict_flight's options (setpoint_hz, physics_hz, skip_s, lead_accel_ms2,
+      watch: the stretch flown, default the plan's lead-in, plan and lead-out).
 
     Returns predicted_m (the bound with the margin), point_m (the point
     estimate), simulated_bound_m (the bound without it), quantile,
     confidence, draws (flights flown, the point's among them), draws_planned,
     rank (the order statistic, of draws_planned), coverage (its exact
     confidence), margin (None: not measured) and margin_source, random (what
-    was drawn) and not_drawn, complete, draw_max_m (every flight's maximum,
-    draw order), point (the point flight's record), pool, seconds."""
+    was drawn) and not_drawn, complete, phase_predicted_m (each phase's
+    bound with the margin, the same order statistic of that phase's
+    maxima), watched (the stretch in words), draw_max_m (every flight's
+    maximum, draw order), point (the point flight's record), pool, seconds."""
     options = options or BoundOptions()
     problem = options.problem()
     if problem:
@@ -399,6 +504,7 @@ def predict_bound(plan: Plan, vehicle: Profile | None = None, options: BoundOpti
                               "margin_source": vehicle.margin_source, "random": random,
                               "not_drawn": list(NOT_DRAWN), "point_m": point_m, "point": point}
     values = [point_m]
+    phase_values = {k: [v] for k, v in point["phase_max_tracking_error_m"].items()}
     label = None
     if not random:
         # Nothing random: the one flight is the distribution, any quantile is its value.
@@ -431,21 +537,32 @@ def predict_bound(plan: Plan, vehicle: Profile | None = None, options: BoundOpti
             flown = pool.run(tasks, progress=progress, done=bank_done)
             for f in flown:
                 values.extend(float(v) for v in f["max_m"])
+                for k, v in f["phase_max_m"].items():
+                    phase_values.setdefault(k, []).extend(float(x) for x in v)
             record["complete"] = all(f["complete"] for f in flown) and not stop.event.is_set()
             record["vehicle_steps"] = int(sum(f["vehicle_steps"] for f in flown))
     record["draws"] = len(values)
+    bound = _order_bound(values, record, q, c, point_m)
+    # Each phase's the same way: the bound of its own maxima (they peak in different flights).
+    phases = {k: _order_bound(v, record, q, c, point["phase_max_tracking_error_m"][k]) * scale
+              for k, v in phase_values.items()}
+    record.update(simulated_bound_m=bound, predicted_m=bound * scale, phase_predicted_m=phases,
+                  draw_max_m=values, pool=label, watched=point["watched"], seconds=time.monotonic() - started)
+    return record
+
+
+def _order_bound(values: list[float], record: dict[str, Any], q: float, c: float, point_m: float) -> float:
+    """The bound of per-flight maxima `values` (predict_bound's record says
+    whether they are all the planned flights and random), not below the
+    point estimate."""
     if record["complete"] and not record["deterministic"]:
-        stat = quantile_upper_bound(values, q, c)
-        bound = stat["bound"]
+        bound = quantile_upper_bound(values, q, c)["bound"]
     else:
         # Deterministic: the value. Stopped early: the rank-th of the flights'
         # maxima so far (each a lower bound of its flight's), a lower bound.
         ordered = sorted(math.inf if math.isnan(v) else v for v in values)
         bound = ordered[min(record["rank"], len(ordered)) - 1]
-    bound = math.inf if math.isnan(bound) else max(bound, point_m)
-    record.update(simulated_bound_m=bound, predicted_m=bound * scale, draw_max_m=values, pool=label,
-                  seconds=time.monotonic() - started)
-    return record
+    return math.inf if math.isnan(bound) else max(bound, point_m)
 
 
 def bound_words(record: dict[str, Any]) -> str:
@@ -529,4 +646,4 @@ def summary_record(record: dict[str, Any]) -> dict[str, Any]:
 
 __all__ = ["BoundOptions", "DaskPool", "LocalPool", "NOT_DRAWN", "Stop", "Task", "bound_words", "fly_draws",
            "fly_task", "no_factor_reason", "predict_bound", "predict_flight", "random_sources", "retime_factor",
-           "summary_record"]
+           "summary_record", "Watched", "watched"]

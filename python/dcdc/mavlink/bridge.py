@@ -1229,8 +1229,10 @@ class Bridge:
                 if ml.any():
                     xy = s[ml, 1:3]
                     land_drift = max(land_drift, float(np.max(np.abs(xy - xy[0]))))
-        out["max_tracking_error_axes_m"] = [round(float(x), 4) for x in axes]
-        out["max_tracking_error_m"] = round(float(np.max(axes)), 4)
+        # No sample in the window (a flight stopped in the plan's first skip_s): no figure, not 0.
+        counted = worst[1] is not None
+        out["max_tracking_error_axes_m"] = [round(float(x), 4) for x in axes] if counted else None
+        out["max_tracking_error_m"] = round(float(np.max(axes)), 4) if counted else None
         out["max_tracking_error_agent"] = worst[1]
         out["max_tracking_error_time_s"] = None if worst[2] is None else round(worst[2], 3)
         out["tracking_error_by_agent_m"] = by_agent

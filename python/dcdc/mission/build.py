@@ -146,13 +146,8 @@ def build_mission(plan: Plan, homes, landing="homes", options: MissionOptions | 
     o = options.resolved(plan)
     n = len(plan.agent_ids)
     required = plan.scenario.required_m
-    start = plan.positions([plan.t0])[0]
-    v_end = plan.derivative([plan.tf], 1)[0]
-    a_end = plan.derivative([plan.tf], 2)[0]
-    p_end = plan.positions([plan.tf])[0]
-    lead_in_s, first, _ = tracking.lead_in(plan, start, o["lead_accel_ms2"])
-    lead_out_s = max(1.0, 1.5 * float(np.max(np.linalg.norm(v_end, axis=1))) / o["lead_accel_ms2"])
-    last = p_end + v_end * lead_out_s / 2  # where the lead-out brings each vehicle to rest
+    pieces = plan_core(plan, o["lead_accel_ms2"])
+    start, first, last = pieces["start"], pieces["first"], pieces["last"]
 
     centre = start[:, :2].mean(axis=0)
     home_spots = _homes.parse(homes, n, centre, "home")
@@ -174,8 +169,7 @@ def build_mission(plan: Plan, homes, landing="homes", options: MissionOptions | 
             raise MissionError(f"agent {plan.agent_ids[i]}: its {verb} is at z = {target[i, 2]:g} m, "
                                f"not above its {what} (z = {spot[i, 2]:g} m)")
 
-    pieces = dict(start=start, first=first, lead_in_s=lead_in_s, p_end=p_end, v_end=v_end,
-                  a_end=a_end, last=last, lead_out_s=lead_out_s, home=home, pad=pad)
+    pieces.update(home=home, pad=pad)
     layers_in = np.zeros(n, dtype=int)
     layers_out = np.zeros(n, dtype=int)
     edges = {"transit-in": set(), "transit-out": set()}
@@ -219,6 +213,35 @@ def build_mission(plan: Plan, homes, landing="homes", options: MissionOptions | 
     return mission
 
 
+def plan_core(plan: Plan, lead_accel_ms2: float) -> dict[str, Any]:
+    """The plan with its lead-in from rest and its lead-out to rest (the
+    bridge's, dcdc.mavlink.tracking.lead_in): start (N, 3) the plan's first
+    positions, first (N, 3) where the lead-in leaves from, lead_in_s; p_end,
+    v_end, a_end (N, 3) the plan's last state, last (N, 3) where the
+    lead-out brings each vehicle to rest, lead_out_s."""
+    start = plan.positions([plan.t0])[0]
+    v_end = plan.derivative([plan.tf], 1)[0]
+    lead_in_s, first, _ = tracking.lead_in(plan, start, lead_accel_ms2)
+    lead_out_s = max(1.0, 1.5 * float(np.max(np.linalg.norm(v_end, axis=1))) / lead_accel_ms2)
+    p_end = plan.positions([plan.tf])[0]
+    return dict(start=start, first=first, lead_in_s=lead_in_s, p_end=p_end, v_end=v_end,
+                a_end=plan.derivative([plan.tf], 2)[0], lead_out_s=lead_out_s,
+                last=p_end + v_end * lead_out_s / 2)
+
+
+def core_legs(plan: Plan, p: dict[str, Any], t_start_s: float) -> list[Leg]:
+    """The lead-in, the plan and the lead-out of plan_core's pieces `p`, as
+    legs from `t_start_s` on."""
+    zeros = np.zeros_like(p["first"])
+    lead_in = Leg("lead-in", t_start_s, p["lead_in_s"],
+                  quintic(p["first"], zeros, zeros, p["start"], plan.derivative([plan.t0], 1)[0],
+                          plan.derivative([plan.t0], 2)[0], p["lead_in_s"]))
+    flown = Leg("plan", lead_in.t_end_s, plan.tf - plan.t0)
+    lead_out = Leg("lead-out", flown.t_end_s, p["lead_out_s"],
+                   quintic(p["p_end"], p["v_end"], p["a_end"], p["last"], zeros, zeros, p["lead_out_s"]))
+    return [lead_in, flown, lead_out]
+
+
 def _legs(plan: Plan, o: dict[str, Any], p: dict[str, np.ndarray], layers_in: np.ndarray,
           layers_out: np.ndarray) -> list[Leg]:
     """The legs, end to end on the mission clock."""
@@ -245,19 +268,14 @@ def _legs(plan: Plan, o: dict[str, Any], p: dict[str, np.ndarray], layers_in: np
     above_first = np.column_stack([first[:, :2], cruise_in[:, 2]])
     cruise_out = np.column_stack([last[:, :2], last[:, 2] + layers_out * gap])
     above_pad = np.column_stack([pad[:, :2], cruise_out[:, 2]])
-    zeros = np.zeros_like(first)
     if o["ground_s"] > 0:
         add("ground", o["ground_s"], hold(home))
     move("takeoff", home, cruise_in, vertical=True, up=True)
     move("transit-in", cruise_in, above_first, vertical=False)
     if layers_in.any():
         move("transit-in", above_first, first, vertical=True, up=False)
-    add("lead-in", p["lead_in_s"], quintic(first, zeros, zeros, p["start"],
-                                           plan.derivative([plan.t0], 1)[0],
-                                           plan.derivative([plan.t0], 2)[0], p["lead_in_s"]))
-    add("plan", plan.tf - plan.t0, None)
-    add("lead-out", p["lead_out_s"], quintic(p["p_end"], p["v_end"], p["a_end"], last, zeros, zeros,
-                                             p["lead_out_s"]))
+    for leg in core_legs(plan, p, clock[0]):
+        add(leg.phase, leg.duration_s, leg.coefficients)
     if layers_out.any():
         move("transit-out", last, cruise_out, vertical=True, up=True)
     move("transit-out", cruise_out, above_pad, vertical=False)

@@ -119,6 +119,27 @@ def bernstein(coefficients: np.ndarray, order: int, starts: np.ndarray, h: float
     return np.stack(out, axis=-1)
 
 
+def legs_derivative(plan: Plan, legs: list[Leg], t, order: int) -> np.ndarray:
+    """(T, N, 3) d^order p / dt^order (order 0..2) at times t (T,) s of
+    `legs`, consecutive on one clock (a mission's, or a part of one), the
+    plan's leg (if any) being `plan`; times outside the legs are clamped."""
+    if order not in (0, 1, 2):
+        raise ValueError(f"derivative order must be 0, 1 or 2, got {order}")
+    t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), legs[0].t_start_s, legs[-1].t_end_s)
+    starts = np.array([leg.t_start_s for leg in legs])
+    which = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(legs) - 1)
+    out = np.empty((t.size, len(plan.agent_ids), 3))
+    for k in np.unique(which):
+        leg = legs[k]
+        mask = which == k
+        tau = np.clip(t[mask] - leg.t_start_s, 0.0, leg.duration_s)
+        if leg.is_plan:
+            out[mask] = plan.derivative(plan.t0 + tau, order) if order else plan.positions(plan.t0 + tau)
+        else:
+            out[mask] = evaluate(leg.coefficients, tau, order)
+    return out
+
+
 @dataclass
 class Mission:
     """Every vehicle's whole setpoint timeline.
@@ -204,22 +225,7 @@ class Mission:
 
     def derivative(self, t, order: int) -> np.ndarray:
         """(T, N, 3) d^order p / dt^order at mission times t (T,) s; order 0..2."""
-        if order not in (0, 1, 2):
-            raise ValueError(f"derivative order must be 0, 1 or 2, got {order}")
-        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration_s)
-        starts = np.array([leg.t_start_s for leg in self.legs])
-        which = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.legs) - 1)
-        out = np.empty((t.size, self.n, 3))
-        for k in np.unique(which):
-            leg = self.legs[k]
-            mask = which == k
-            tau = np.clip(t[mask] - leg.t_start_s, 0.0, leg.duration_s)
-            if leg.is_plan:
-                out[mask] = self.plan.derivative(self.plan.t0 + tau, order) if order else \
-                    self.plan.positions(self.plan.t0 + tau)
-            else:
-                out[mask] = evaluate(leg.coefficients, tau, order)
-        return out
+        return legs_derivative(self.plan, self.legs, t, order)
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(p, dp/dt, d2p/dt2), each (N, 3) (m, m/s, m/s^2), at one mission

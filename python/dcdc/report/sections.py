@@ -63,9 +63,10 @@ def summary_section(summary: dict | None, notes: list[str], certificate: dict | 
 
 
 def tracking_section(delta: float, prediction: dict | None, sim: dict | None,
-                     flight: dict | None, plan: Plan) -> str:
+                     flight: dict | None, plan: Plan, flown: dict | None = None) -> str:
     """delta assumed by the certificate, predicted on the vehicle profile
-    before the flight, met by the simulation, and flown."""
+    before the flight, met by the simulation, and flown (`flight`: the
+    log's plan phase; `flown`: the bridge's summary, flight.json)."""
     def cell(value):
         return "-" if value is None else f"{value:.3f} m" + (
             " (within)" if value <= delta else " (ABOVE delta)")
@@ -88,10 +89,20 @@ def tracking_section(delta: float, prediction: dict | None, sim: dict | None,
         rows["drawn at random"] = "; ".join(bound["random"]) or "nothing"
         rows["not drawn"] = "; ".join(bound["not_drawn"])
         rows["point estimate (the profile's own seeds)"] = cell(bound["point_m"])
+        if bound.get("phase_predicted_m"):
+            rows[f"predicted by phase, over {bound['watched']}"] = ", ".join(
+                f"{k} {v:.3f} m" for k, v in bound["phase_predicted_m"].items())
+        plan_bound = (prediction or {}).get("plan_bound")
+        if plan_bound:
+            rows["predicted over the plan's own part (which chose the retiming)"] = (
+                ("at least " if not plan_bound["complete"] else "") + cell(plan_bound["predicted_m"]))
     else:
         rows[f"predicted on the '{profile}' profile"] = cell(p.get("max_tracking_error_m"))
     rows["simulated (closed loop, matched start)"] = cell((sim or {}).get("max_tracking_error_m"))
-    rows["flown (dcdc-sitl over MAVLink)"] = cell((flight or {}).get("max_tracking_error_m"))
+    rows["flown (dcdc-sitl over MAVLink), the plan after its first seconds"] = cell(
+        (flight or {}).get("max_tracking_error_m"))
+    rows["flown, against the setpoints sent from take-off to landing (the monitor's)"] = cell(
+        ((flown or {}).get("assurance") or {}).get("max_setpoint_error_m"))
     if prediction:
         suggested = prediction.get("suggested_factor")
         rows["retiming factor needed"] = "none found up to x64" if suggested is None else f"x{suggested:g}"

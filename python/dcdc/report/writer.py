@@ -165,7 +165,8 @@ def _sections(folder: Folder, recorded: Recorded, grid, pairs: list[dict],
     sections = [summary_section(folder.summary, folder.notes, folder.certificate,
                                 recorded.sim_summary, recorded.flight_info),
                 tracking_section(folder.delta, read_json(folder.out_dir / "prediction.json"),
-                                 recorded.sim_summary, recorded.flight_info, plan),
+                                 recorded.sim_summary, recorded.flight_info, plan,
+                                 read_json(folder.out_dir / "flight.json")),
                 view3d_section(anim, folder.required)]
     if plan.scenario.obstacles or plan.scenario.geofence is not None:
         figure = clearance_figure(plan, recorded.result, folder.figures_dir, folder.delta, folder.epsilon)

@@ -6,9 +6,11 @@ prints its own lines, adds its figures to the summary and returns its output
 
 from __future__ import annotations
 
+import math
 import time
+from dataclasses import replace
 from pathlib import Path as FilePath
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -119,22 +121,26 @@ def certify(ctx: RunContext) -> dict[str, Any]:
 @stage(lambda ctx: f"the flight's tracking error on the '{ctx.vehicle.name}' profile, as a bound")
 def predict(ctx: RunContext) -> dict[str, Any]:
     """prediction.json: the tracking error the flight will have on the
-    scenario's vehicle profile, as an upper confidence bound over many
-    flights with the profile's model margin (dcdc.predict.predict_bound);
-    above delta, the smallest retiming factor whose bound is under,
-    applied with ``--retime auto``."""
+    scenario's vehicle profile over the plan's own part of the flight (its
+    lead-in, the plan, its lead-out), as an upper confidence bound over
+    many flights with the profile's model margin (dcdc.predict.predict_bound);
+    above delta, the smallest retiming factor whose bound is under, applied
+    with ``--retime auto``. The bound here screens (BoundOptions.screen: the
+    90% bound of the p90 at most, 22 flights): the mission stage flies the
+    whole watched mission with the full bound, which decides."""
     from ..predict import bound_words, predict_bound
 
     delta_m, vehicle = ctx.scenario.delta_m, ctx.vehicle
     with _draws_pool(ctx) as pool:
-        bound = predict_bound(ctx.plan, vehicle, ctx.options.prediction, pool, within_m=delta_m,
+        bound = predict_bound(ctx.plan, vehicle, _screen_options(ctx), pool, within_m=delta_m,
                               progress=ctx.options.sim_progress, draws_done=_draws_printer(ctx))
         record: dict[str, Any] = {"prediction": bound["point"], "bound": _bound_json(bound),
                                   "suggested_factor": 1.0, "applied_factor": 1.0}
         point = bound["point"]
-        ctx.echo(f"  on the '{vehicle.name}' profile the flight's tracking error will be "
+        ctx.echo(f"  on the '{vehicle.name}' profile the tracking error over {bound['watched']} will be "
                  f"{'at least ' if not bound['complete'] else ''}{bound['predicted_m']:.3f} m: "
-                 f"{bound_words(bound)} (delta {delta_m:g} m)")
+                 f"{bound_words(bound)} (delta {delta_m:g} m; a screening bound: the mission's, "
+                 f"in full, decides)")
         ctx.echo(f"  point estimate {bound['point_m']:.3f} m (the profile's own seeds; tilt setpoint up to "
                  f"{point['max_tilt_setpoint_deg']:.1f} deg, at the limit "
                  f"{100 * point['tilt_limited_fraction']:.0f}% of the time)"
@@ -206,13 +212,20 @@ def _draws_printer(ctx: RunContext, every_s: float = 10.0):
     return report
 
 
+def _screen_options(ctx: RunContext) -> Any:
+    """The predict stage's bound options: the run's, screening (BoundOptions.screen)."""
+    from ..predict import BoundOptions
+
+    return (ctx.options.prediction or BoundOptions()).screen()
+
+
 def _search_retiming(ctx: RunContext, record: dict[str, Any], pool: Any, first: dict[str, Any]) -> None:
     """The smallest retiming factor whose bound is within delta, into
     `record`; applied with ``--retime auto``, proposed otherwise."""
     from ..predict import no_factor_reason, retime_factor
 
     delta_m, vehicle = ctx.scenario.delta_m, ctx.vehicle
-    search = retime_factor(ctx.plan, vehicle=vehicle, echo=ctx.echo, options=ctx.options.prediction,
+    search = retime_factor(ctx.plan, vehicle=vehicle, echo=ctx.echo, options=_screen_options(ctx),
                            pool=pool, known={1.0: first}, progress=ctx.options.sim_progress)
     records = search.pop("records")
     record["search"] = search
@@ -235,19 +248,27 @@ def _apply_retiming(ctx: RunContext, record: dict[str, Any], factor: float, boun
     """``--retime auto``: the retimed plan becomes the run's plan (the fit's
     is kept as plan-original.npz), certified again; its prediction is the
     search's at that factor (the same plan, flown the same way)."""
+    _retime_plan(ctx, factor)
+    cert = ctx.certificate
+    record.update(prediction=bound["point"], bound=_bound_json(bound), applied_factor=factor)
+    ctx.echo(f"  --retime auto: flying x{factor:g} ({ctx.plan.tf - ctx.plan.t0:.1f} s), predicted "
+             f"{bound['predicted_m']:.3f} m (point {bound['point_m']:.3f} m); certificate "
+             f"{_verdict_word(cert)}, clearance >= "
+             f"{cert['clearance_lower_bound_m']:.4f} m (unchanged by retiming)")
+
+
+def _retime_plan(ctx: RunContext, factor: float) -> None:
+    """The fit's plan retimed by `factor` becomes the run's plan (plan.npz;
+    the fit's is kept as plan-original.npz), certified again."""
     from ..retime import retime
 
-    ctx.plan.save(ctx.out / "plan-original.npz")
-    retimed = retime(ctx.plan, factor)
+    original = ctx.results.setdefault("plan_original", ctx.plan)
+    original.save(ctx.out / "plan-original.npz")
+    retimed = retime(original, factor)
     retimed.save(ctx.out / "plan.npz")
     cert = retimed.certify()
     write_json(ctx.out / "certificate.json", cert)
     ctx.results.update(plan=retimed, certify=cert)
-    record.update(prediction=bound["point"], bound=_bound_json(bound), applied_factor=factor)
-    ctx.echo(f"  --retime auto: flying x{factor:g} ({retimed.tf - retimed.t0:.1f} s), predicted "
-             f"{bound['predicted_m']:.3f} m (point {bound['point_m']:.3f} m); certificate "
-             f"{_verdict_word(cert)}, clearance >= "
-             f"{cert['clearance_lower_bound_m']:.4f} m (unchanged by retiming)")
 
 
 @stage(lambda ctx: f"every vehicle's timeline from its home ({ctx.options.homes}) to its landing")
@@ -256,13 +277,16 @@ def mission(ctx: RunContext) -> Any:
     will fly (take-off, transits, the plan, landing; dcdc.mission) and its
     certificate over every phase."""
     from ..mission import build_mission
+    from ..mission.certify import certify_mission
     from ..mission.stop import certify_stops
     from ..mission.words import certificate_lines, stop_lines
 
     plan, homes = ctx.plan, ctx.options.homes
     if homes == "start":  # where the flight's harness spawns them (dcdc-sitl --spawn)
         homes = plan.positions([plan.t0])[0] * np.array([1.0, 1.0, 0.0])
-    built = build_mission(plan, homes, ctx.options.landing)
+    built, bound = _mission_within_delta(ctx, lambda options: build_mission(
+        ctx.plan, homes, ctx.options.landing, options, certify=False))
+    built.certificate = certify_mission(built)
     built.stop = certify_stops(built)
     built.save(ctx.out / "mission.npz")
     cert = built.certificate
@@ -271,6 +295,7 @@ def mission(ctx: RunContext) -> Any:
         ctx.echo(f"  {note}")
     for line in certificate_lines(cert, built) + stop_lines(built.stop):
         ctx.echo(line)
+    _record_mission_prediction(ctx, bound)
     ctx.summary.update(
         mission_stop_certified=bool(built.stop["certified"]),
         mission_stop_duration_s=built.stop["duration_s"],
@@ -278,11 +303,107 @@ def mission(ctx: RunContext) -> Any:
         mission_certified=bool(cert["safe"]), mission_duration_s=built.duration_s,
         mission_clearance_lower_bound_m=cert["clearance_lower_bound_m"],
         mission_worst_pair=cert.get("worst_pair"), mission_worst_phase=cert.get("worst_phase"),
-        mission_homes=ctx.options.homes,
+        mission_homes=ctx.options.homes, mission_transit_speed_ms=built.options["transit_speed_ms"],
         mission_phases=[{"phase": p["phase"], "t_start_s": p["t_start_s"], "t_end_s": p["t_end_s"],
                          "clearance_lower_bound_m": p["clearance_lower_bound_m"], "safe": p["safe"]}
                         for p in cert["phases"]])
     return built
+
+
+TRANSITS = ("transit-in", "transit-out")
+SLOWER_TRIES = 6    # --retime auto: slower transits or plan tried at most this many times
+PLAN_STEP = 1.03    # --retime auto: the least step of the plan's factor in the mission
+
+
+def _mission_within_delta(ctx: RunContext, build: Callable[[Any], Any]) -> tuple[Any, dict[str, Any]]:
+    """The mission `build(MissionOptions)` makes of the run's plan and its
+    prediction over what the bridge will hold to delta (_mission_bound).
+
+    The predict stage retimed the plan on its own part of the flight (the
+    lead-in from rest, the plan, the lead-out); the mission adds transits,
+    which fly at the profile's speed limits by default (MissionOptions) and
+    on a vehicle that lags its setpoints at speed can be above delta, and
+    the state they leave the vehicles in at the lead-in, which moves the
+    plan's own maximum a little. With ``--retime auto`` the run slows down
+    what is above until the mission's prediction is within: the transits
+    (speed and acceleration by one factor, from delta over their prediction,
+    at most 0.8), else the plan (its factor by delta over its phase's
+    prediction, at least PLAN_STEP), certified again."""
+    from ..mission import MissionOptions
+
+    options = MissionOptions()
+    built = build(options)
+    bound = _mission_bound(ctx, built)
+    delta_m = ctx.scenario.delta_m
+    for _ in range(SLOWER_TRIES if ctx.options.retime_policy == "auto" else 0):
+        if bound["complete"] and bound["predicted_m"] <= delta_m:
+            break
+        phases = bound["phase_predicted_m"]
+        at = ">= " if not bound["complete"] else ""
+        transit = max(phases.get(p, 0.0) for p in TRANSITS)
+        if transit > delta_m:
+            o = built.options
+            factor = min(0.8, 0.9 * delta_m / transit)
+            options = replace(options, transit_speed_ms=o["transit_speed_ms"] * factor,
+                              accel_ms2=o["accel_ms2"] * factor)
+            ctx.echo(f"  --retime auto: the transits are predicted at {at}{transit:.3f} m at "
+                     f"{o['transit_speed_ms']:.3g} m/s and {o['accel_ms2']:.3g} m/s^2 (peaks), above delta "
+                     f"{delta_m:g} m: flying them at {options.transit_speed_ms:.3g} m/s and "
+                     f"{options.accel_ms2:.3g} m/s^2")
+        else:
+            record = ctx.results["predict"]
+            if record.get("suggested_factor") is None:
+                break  # no factor made the plan's own part within: no slower plan will do here either
+            worst = max(phases, key=lambda k: phases[k])
+            before = record["applied_factor"]
+            after = round(before * max(PLAN_STEP, phases[worst] / delta_m), 2)
+            ctx.echo(f"  --retime auto: in the mission the {worst} is predicted at {at}{phases[worst]:.3f} m, "
+                     f"above delta {delta_m:g} m (the vehicles reach the lead-in from a transit): "
+                     f"flying the plan x{after:g} instead of x{before:g}")
+            _retime_plan(ctx, after)
+            record.update(applied_factor=after, suggested_factor=after)
+            ctx.summary.update(retime_applied=after, retime_suggested=after,
+                               duration_s=ctx.plan.tf - ctx.plan.t0,
+                               certified=bool(ctx.certificate["safe"]),
+                               clearance_lower_bound_m=ctx.certificate["clearance_lower_bound_m"])
+        built = build(options)
+        bound = _mission_bound(ctx, built)
+    return built, bound
+
+
+def _mission_bound(ctx: RunContext, built: Any) -> dict[str, Any]:
+    """predict_bound over the mission from the end of its take-off to its
+    landing (dcdc.predict.watched): its transits and the state they leave
+    the vehicles in included."""
+    from ..predict import predict_bound, watched
+
+    with _draws_pool(ctx) as pool:
+        return predict_bound(ctx.plan, ctx.vehicle, ctx.options.prediction, pool, within_m=ctx.scenario.delta_m,
+                             progress=ctx.options.sim_progress, draws_done=_draws_printer(ctx),
+                             watch=watched(ctx.plan, built))
+
+
+def _record_mission_prediction(ctx: RunContext, bound: dict[str, Any]) -> None:
+    """The mission's prediction becomes the run's (predicted_m, the decision
+    to fly); the plan's own (the predict stage's, which chose the retiming)
+    is kept as plan_predicted_m and in prediction.json as plan_bound."""
+    delta_m = ctx.scenario.delta_m
+    record = ctx.results["predict"]
+    record.update(plan_prediction=record["prediction"], plan_bound=record["bound"],
+                  prediction=bound["point"], bound=_bound_json(bound))
+    write_json(ctx.out / "prediction.json", record)
+    within = bool(bound["complete"] and bound["predicted_m"] <= delta_m)
+    ctx.echo(f"  predicted over {bound['watched']}: {'at least ' if not bound['complete'] else ''}"
+             f"{bound['predicted_m']:.3f} m (point {bound['point_m']:.3f} m), "
+             f"{'within' if within else 'ABOVE'} delta {delta_m:g} m; by phase "
+             + ", ".join(f"{k} {v:.3f} m" for k, v in bound["phase_predicted_m"].items()))
+    summary = ctx.summary
+    summary.update(plan_predicted_m=summary["predicted_m"], plan_predicted_within_delta=summary["predicted_within_delta"],
+                   delta_predicted_m=bound["predicted_m"], predicted_m=bound["predicted_m"],
+                   predicted_point_m=bound["point_m"], predicted_complete=bound["complete"],
+                   prediction_draws=bound["draws"], prediction_draws_planned=bound["draws_planned"],
+                   predicted_within_delta=within, predicted_watched=bound["watched"],
+                   predicted_by_phase_m=bound["phase_predicted_m"])
 
 
 def _simulate_what(ctx: RunContext) -> str:
@@ -327,11 +448,15 @@ def why_not_flown(ctx: RunContext) -> str | None:
     if summary["predicted_within_delta"]:
         return None
     factor = summary["retime_suggested"]
-    return (f"predicted tracking error (its bound) {'at least ' if not summary.get('predicted_complete', True) else ''}"
-            f"{summary['delta_predicted_m']:.3f} m is above delta "
-            f"{ctx.scenario.delta_m:g} m; " + (f"retimed x{factor:g} it would fly within delta "
-                                               f"(--retime auto)" if factor
-                                               else summary.get("retime_none_reason") or "no retiming factor helps"))
+    above = (f"predicted tracking error (its bound) {'at least ' if not summary.get('predicted_complete', True) else ''}"
+             f"{summary['delta_predicted_m']:.3f} m is above delta {ctx.scenario.delta_m:g} m")
+    if summary.get("plan_predicted_within_delta"):  # the plan's own part is within: the rest of the mission is not
+        phases = summary.get("predicted_by_phase_m") or {}
+        worst = max(phases, key=lambda k: phases[k]) if phases else "the mission"
+        return (f"{above} over the mission ({worst} {phases.get(worst, math.nan):.3f} m), though its plan, "
+                f"lead-in and lead-out are within: slower transits would fly within (--retime auto slows them)")
+    return (f"{above}; " + (f"retimed x{factor:g} it would fly within delta (--retime auto)" if factor
+                            else summary.get("retime_none_reason") or "no retiming factor helps"))
 
 
 @stage("dcdc-sitl harness + dcdc-mavlink bridge on loopback UDP", unless=why_not_flown)

@@ -56,6 +56,9 @@ def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]
            f"; needs x{summary['retime_suggested']:g}" if summary["retime_suggested"] not in (None, 1.0)
            else ""),
         *([f"                        {_bound_terms(summary, fmt)}"] if "predicted_point_m" in summary else []),
+        *([f"                        over {summary['predicted_watched']}: "
+           + ", ".join(f"{k} {v:.3f} m" for k, v in summary["predicted_by_phase_m"].items())]
+          if summary.get("predicted_by_phase_m") else []),
         f"  simulation tracking   {fmt(summary['sim_max_tracking_error_m'], '.2e')} m   vs delta "
         f"{summary['delta_m']:g} m;  min distance {fmt(summary['sim_min_actual_distance_m'], '.3f')} m vs "
         f"2 epsilon {summary['two_epsilon_m']:g} m",

@@ -311,6 +311,7 @@ def mission(ctx: RunContext) -> Any:
 
 
 TRANSITS = ("transit-in", "transit-out")
+STALL_GAIN = 0.05   # slower transits that take less than this off their prediction do not help
 SLOWER_TRIES = 6    # --retime auto: slower transits or plan tried at most this many times
 PLAN_STEP = 1.03    # --retime auto: the least step of the plan's factor in the mission
 
@@ -326,15 +327,17 @@ def _mission_within_delta(ctx: RunContext, build: Callable[[Any], Any]) -> tuple
     the state they leave the vehicles in at the lead-in, which moves the
     plan's own maximum a little. With ``--retime auto`` the run slows down
     what is above until the mission's prediction is within: the transits
-    (speed and acceleration by one factor, from delta over their prediction,
-    at most 0.8), else the plan (its factor by delta over its phase's
-    prediction, at least PLAN_STEP), certified again."""
+    (their speed and acceleration and the leads' by one factor, from delta
+    over their prediction, at most 0.8, while that helps: STALL_GAIN), else
+    the plan (its factor by delta over its phase's prediction, at least
+    PLAN_STEP), certified again."""
     from ..mission import MissionOptions
 
     options = MissionOptions()
     built = build(options)
     bound = _mission_bound(ctx, built)
     delta_m = ctx.scenario.delta_m
+    tried_transits: list[tuple[float, Any, dict[str, Any]]] = []  # (their prediction, mission, bound)
     for _ in range(SLOWER_TRIES if ctx.options.retime_policy == "auto" else 0):
         if bound["complete"] and bound["predicted_m"] <= delta_m:
             break
@@ -342,14 +345,26 @@ def _mission_within_delta(ctx: RunContext, build: Callable[[Any], Any]) -> tuple
         at = ">= " if not bound["complete"] else ""
         transit = max(phases.get(p, 0.0) for p in TRANSITS)
         if transit > delta_m:
+            tried_transits.append((transit, built, bound))
+            if len(tried_transits) > 1 and transit > (1.0 - STALL_GAIN) * tried_transits[-2][0]:
+                # Slower did not help (what is off there is not the speed, e.g. the
+                # estimator's wander over a longer leg): the least predicted so far.
+                ctx.echo(f"  --retime auto: slower transits do not bring them under delta {delta_m:g} m "
+                         f"({transit:.3f} m against {tried_transits[-2][0]:.3f} m before)")
+                _, built, bound = min(tried_transits, key=lambda x: x[2]["predicted_m"])
+                break
             o = built.options
             factor = min(0.8, 0.9 * delta_m / transit)
+            # The lead-in and lead-out too: a vehicle that lags at speed overshoots
+            # when a short lead-out stops it, into the transit after it.
             options = replace(options, transit_speed_ms=o["transit_speed_ms"] * factor,
-                              accel_ms2=o["accel_ms2"] * factor)
+                              accel_ms2=o["accel_ms2"] * factor,
+                              lead_accel_ms2=o["lead_accel_ms2"] * factor)
             ctx.echo(f"  --retime auto: the transits are predicted at {at}{transit:.3f} m at "
-                     f"{o['transit_speed_ms']:.3g} m/s and {o['accel_ms2']:.3g} m/s^2 (peaks), above delta "
-                     f"{delta_m:g} m: flying them at {options.transit_speed_ms:.3g} m/s and "
-                     f"{options.accel_ms2:.3g} m/s^2")
+                     f"{o['transit_speed_ms']:.3g} m/s, {o['accel_ms2']:.3g} m/s^2 (peaks) and leads at "
+                     f"{o['lead_accel_ms2']:.3g} m/s^2, above delta {delta_m:g} m: flying them at "
+                     f"{options.transit_speed_ms:.3g} m/s, {options.accel_ms2:.3g} m/s^2 and "
+                     f"{options.lead_accel_ms2:.3g} m/s^2")
         else:
             record = ctx.results["predict"]
             if record.get("suggested_factor") is None:

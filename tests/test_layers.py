@@ -65,7 +65,10 @@ LAYERS: list[tuple[str, ...]] = [
     ("dcdc.plan",),
     ("dcdc.retime",),
     # What a plan is checked and flown with, and the mission built on it.
-    ("dcdc.feasibility", "dcdc.predict", "dcdc.simulate", "dcdc.mission"),
+    ("dcdc.feasibility", "dcdc.simulate", "dcdc.mission"),
+    # The prediction: a plan's lead-in, plan and lead-out (the mission's own
+    # legs) or a whole mission, flown as the bridge flies it.
+    ("dcdc.predict",),
     # The bridge flies a mission (built and certified at flight time, lazily:
     # importing it loads none of that). Show files in and out: written from a
     # mission, read into its certificate.

@@ -59,6 +59,7 @@ def test_autopilot_version_and_intervals(sitl):
     time.sleep(0.2)
     while conn.recv_match(blocking=False):
         pass
+    conn.backlog = []  # what came with the ACK, before the stream stopped (it failed CI on a busy machine)
     assert wait_msg(conn, "LOCAL_POSITION_NED", 0.6) is None
     assert command(conn, 1, ap.CMD_SET_MESSAGE_INTERVAL, 32, 100000).result == ap.ACCEPTED
     assert wait_msg(conn, "LOCAL_POSITION_NED", 1.0) is not None

@@ -376,6 +376,7 @@ def _mission_within_delta(ctx: RunContext, build: Callable[[Any], Any]) -> tuple
                      f"above delta {delta_m:g} m (the vehicles reach the lead-in from a transit): "
                      f"flying the plan x{after:g} instead of x{before:g}")
             _retime_plan(ctx, after)
+            tried_transits.clear()  # missions of the plan before: none of them is this plan's
             record.update(applied_factor=after, suggested_factor=after)
             ctx.summary.update(retime_applied=after, retime_suggested=after,
                                duration_s=ctx.plan.tf - ctx.plan.t0,

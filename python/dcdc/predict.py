@@ -69,7 +69,6 @@ import numpy as np
 
 from . import _core
 from .confidence import binomial_cdf, bound_rank, min_draws, quantile_upper_bound
-from .mavlink import tracking
 from .plan import Plan
 from .profiles import Profile, profile as make_profile
 from .retime import retime, smallest_factor
@@ -180,14 +179,9 @@ class Watched:
     @property
     def phases(self) -> list[tuple[str, float, float]]:
         """(name, start, end) of each phase inside [begin_s, end_s], in order."""
-        out: list[list[Any]] = []
-        for leg in self.legs:
-            a, b = max(leg.t_start_s, self.begin_s), min(leg.t_end_s, self.end_s)
-            if out and out[-1][0] == leg.phase:
-                out[-1][2] = b
-            else:
-                out.append([leg.phase, a, b])
-        return [(name, float(a), float(b)) for name, a, b in out]
+        from .mission.timeline import phase_spans
+
+        return phase_spans(list(self.legs), self.begin_s, self.end_s)
 
 
 def watched(plan: Plan, mission: Any = None, lead_accel_ms2: float = 2.0) -> Watched:

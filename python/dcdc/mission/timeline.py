@@ -119,6 +119,19 @@ def bernstein(coefficients: np.ndarray, order: int, starts: np.ndarray, h: float
     return np.stack(out, axis=-1)
 
 
+def phase_spans(legs: list[Leg], begin_s: float = -np.inf, end_s: float = np.inf) -> list[tuple[str, float, float]]:
+    """(name, start, end) of each phase of `legs` (consecutive legs of one
+    name) inside [begin_s, end_s], in order."""
+    out: list[list[Any]] = []
+    for leg in legs:
+        a, b = max(leg.t_start_s, begin_s), min(leg.t_end_s, end_s)
+        if out and out[-1][0] == leg.phase:
+            out[-1][2] = b
+        else:
+            out.append([leg.phase, a, b])
+    return [(name, float(a), float(b)) for name, a, b in out]
+
+
 def legs_derivative(plan: Plan, legs: list[Leg], t, order: int) -> np.ndarray:
     """(T, N, 3) d^order p / dt^order (order 0..2) at times t (T,) s of
     `legs`, consecutive on one clock (a mission's, or a part of one), the
@@ -186,7 +199,7 @@ class Mission:
     @property
     def phases(self) -> list[tuple[str, float, float]]:
         """(name, t_start_s, t_end_s) of each phase, in order."""
-        return [(name, a, b) for name, a, b, _ in self.phase_legs()]
+        return phase_spans(self.legs)
 
     def phase_legs(self) -> list[tuple[str, float, float, list[Leg]]]:
         """Each phase with its legs: consecutive legs of one name."""

@@ -153,12 +153,7 @@ def predict(ctx: RunContext) -> dict[str, Any]:
             _search_retiming(ctx, record, pool, bound)
     write_json(ctx.out / "prediction.json", record)
     bound, cert = record["bound"], ctx.certificate
-    ctx.summary.update(delta_predicted_m=bound["predicted_m"], predicted_m=bound["predicted_m"],
-                       predicted_point_m=bound["point_m"], predicted_complete=bound["complete"],
-                       prediction_draws=bound["draws"], prediction_draws_planned=bound["draws_planned"],
-                       prediction_quantile=bound["quantile"],
-                       prediction_confidence=bound["confidence"], prediction_margin=bound["margin"],
-                       predicted_within_delta=bool(bound["complete"] and bound["predicted_m"] <= delta_m),
+    ctx.summary.update(**_bound_summary(bound, delta_m),
                        retime_suggested=record["suggested_factor"],
                        retime_applied=record["applied_factor"], duration_s=ctx.plan.tf - ctx.plan.t0,
                        retime_none_reason=record.get("no_factor"),
@@ -166,6 +161,16 @@ def predict(ctx: RunContext) -> dict[str, Any]:
                        obstacle_clearance_lower_bound_m=cert["obstacle_clearance_lower_bound_m"],
                        geofence_clearance_lower_bound_m=cert["geofence_clearance_lower_bound_m"])
     return record
+
+
+def _bound_summary(bound: dict[str, Any], delta_m: float) -> dict[str, Any]:
+    """A prediction's keys in summary.json (the predict stage's, then the mission stage's)."""
+    return dict(delta_predicted_m=bound["predicted_m"], predicted_m=bound["predicted_m"],
+                predicted_point_m=bound["point_m"], predicted_complete=bound["complete"],
+                prediction_draws=bound["draws"], prediction_draws_planned=bound["draws_planned"],
+                prediction_quantile=bound["quantile"], prediction_confidence=bound["confidence"],
+                prediction_margin=bound["margin"],
+                predicted_within_delta=bool(bound["complete"] and bound["predicted_m"] <= delta_m))
 
 
 def _bound_json(bound: dict[str, Any]) -> dict[str, Any]:
@@ -414,11 +419,9 @@ def _record_mission_prediction(ctx: RunContext, bound: dict[str, Any]) -> None:
              f"{'within' if within else 'ABOVE'} delta {delta_m:g} m; by phase "
              + ", ".join(f"{k} {v:.3f} m" for k, v in bound["phase_predicted_m"].items()))
     summary = ctx.summary
-    summary.update(plan_predicted_m=summary["predicted_m"], plan_predicted_within_delta=summary["predicted_within_delta"],
-                   delta_predicted_m=bound["predicted_m"], predicted_m=bound["predicted_m"],
-                   predicted_point_m=bound["point_m"], predicted_complete=bound["complete"],
-                   prediction_draws=bound["draws"], prediction_draws_planned=bound["draws_planned"],
-                   predicted_within_delta=within, predicted_watched=bound["watched"],
+    summary.update(plan_predicted_m=summary["predicted_m"], plan_predicted_within_delta=summary["predicted_within_delta"])
+    # (all of the bound's keys: its quantile and confidence are the run's, not the screening ones)
+    summary.update(**_bound_summary(bound, delta_m), predicted_watched=bound["watched"],
                    predicted_by_phase_m=bound["phase_predicted_m"])
 
 

@@ -5,6 +5,7 @@ command (dcdc.cli.mission) and `dcdc certify MISSION.npz` through the CLI's own 
 import itertools
 import json
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -170,6 +171,35 @@ def test_squares_assignment_has_the_capt_property():
     a = spots.positions_enu[k, :2]
     dot = np.einsum("ijk,ijk->ij", a[:, None] - a[None], targets[:, None] - targets[None])
     assert dot.min() >= -1e-9
+
+
+def test_squares_assignment_in_blocks_is_near_the_exact_one(monkeypatch):
+    """Above exact_max agents the assignment is solved in blocks, then near
+    agents swap: every spot used once, the sum within 1% of the exact one
+    (5% with spare spots, whose choice is local), and no near pair whose
+    swap would lower it."""
+    monkeypatch.setattr(sys.modules["dcdc.mission.assign"], "BLOCK", 60)
+    rng = np.random.default_rng(5)
+    targets = np.array([(x, y) for x in range(20) for y in range(20)], dtype=float) * 4.0
+    targets += rng.uniform(-0.5, 0.5, targets.shape) + [100.0, 0.0]
+    for count, within in ((400, 1.01), (420, 1.05)):
+        spots = H.grid(count, 2.5, (120.0, 30.0))
+        exact = assign(targets, spots, range(1, 401))
+        blocks = assign(targets, spots, range(1, 401), exact_max=50)
+        assert len(set(blocks.tolist())) == 400
+        places = spots.positions_enu[:, :2]
+        total = [float(((targets - places[k]) ** 2).sum()) for k in (exact, blocks)]
+        assert total[0] <= total[1] <= within * total[0]
+        near = np.array([(i, j) for i in range(400) for j in range(400)
+                         if i != j and np.abs(targets[i] - targets[j]).max() < 4.5])
+        a, b = targets[near[:, 0]], targets[near[:, 1]]
+        pa, pb = places[blocks[near[:, 0]]], places[blocks[near[:, 1]]]
+        gain = (((a - pa) ** 2).sum(1) + ((b - pb) ** 2).sum(1)
+                - ((a - pb) ** 2).sum(1) - ((b - pa) ** 2).sum(1))
+        assert gain.max() <= 1e-6
+        assert np.array_equal(blocks, assign(targets, spots, range(1, 401), exact_max=50))
+    with pytest.raises(MissionError, match="bottleneck assignment is exact, and 400 agents"):
+        assign(targets, spots, range(1, 401), "bottleneck", exact_max=50)
 
 
 def test_assignment_by_id():

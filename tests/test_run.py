@@ -202,6 +202,6 @@ def test_run_is_its_list_of_stages():
     import dcdc.run
 
     assert [s.__name__ for s in dcdc.run.STAGES] == ["validate", "bounds", "plan", "certify", "predict",
-                                                     "mission", "simulate", "fly", "report"]
+                                                     "mission", "show", "simulate", "fly", "report"]
     with pytest.raises(ValueError, match="retime must be 'off' or 'auto'"):
         dcdc.run.run(None, "/nonexistent/never-made", retime_policy="sometimes")

@@ -1,6 +1,6 @@
 """The main job: scenario -> bounds certificate and alpha_min -> plan ->
 plan certificate -> closed-loop simulation -> MAVLink flight on a loopback
-harness -> report, into one output folder (``dcdc run``, ``dcdc fly``).
+harness -> report (and the mission as a .skyc show), into one output folder (``dcdc run``, ``dcdc fly``).
 
 Every stage writes the file the next one reads, so each can also be run
 alone (``dcdc plan``, ``dcdc certify``, ``dcdc simulate``, ``dcdc fly``,
@@ -52,6 +52,7 @@ STAGES: tuple[Callable[[RunContext], Any], ...] = (
     stages.certify,
     stages.predict,
     stages.mission,
+    stages.show,
     stages.simulate,
     stages.fly,
     stages.report,

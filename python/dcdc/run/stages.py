@@ -315,6 +315,38 @@ def mission(ctx: RunContext) -> Any:
     return built
 
 
+def _no_show(ctx: RunContext) -> str | None:
+    built = ctx.results.get("mission")
+    if built is None:
+        return "no mission"
+    return None if built.certificate["safe"] else "the mission is not certified"
+
+
+@stage("the mission as a Skybrush show file (show.skyc), certified as written", unless=_no_show)
+def show(ctx: RunContext) -> dict[str, Any]:
+    """show.skyc and show.json: the certified mission exported for Skybrush
+    (``dcdc export mission.npz --format skyc``: cubic Bézier keyframes
+    fitted within 0.05 m, the curves as written certified again), written
+    only when they certify."""
+    from ..jsonsafe import jsonable
+    from ..show.export import export_show
+
+    result = export_show(str(ctx.out / "mission.npz"), "skyc", str(ctx.out / "show.skyc"))
+    write_json(ctx.out / "show.json", jsonable(result))
+    fit, cert = result["fit"], result["certificate"]
+    ctx.echo(f"  {result['drones']} drones, {fit['segments']} cubic Bézier segments each; deviation from the "
+             f"mission {fit['max_deviation_m']:.4f} m ({fit['worst_drone']}, tolerance {fit['tolerance_m']:g} m)")
+    ctx.echo(f"  the curves as written: {_verdict_word(cert)}, clearance >= {cert['clearance_lower_bound_m']:.4f} m "
+             f"(required 2 (delta + fit + epsilon) = {cert['required_m']:.4f} m; the mission's "
+             f"{result['source_certificate']['clearance_lower_bound_m']:.4f} m)")
+    ctx.echo(f"  wrote {ctx.out / 'show.skyc'}" if result["written"] else
+             "  nothing written: the exported curves do not certify, or deviate more than the tolerance")
+    ctx.summary.update(show_written=bool(result["written"]), show_ok=bool(result["ok"]),
+                       show_clearance_lower_bound_m=cert["clearance_lower_bound_m"],
+                       show_max_deviation_m=fit["max_deviation_m"])
+    return result
+
+
 TRANSITS = ("transit-in", "transit-out")
 STALL_GAIN = 0.05   # slower transits that take less than this off their prediction do not help
 SLOWER_TRIES = 6    # --retime auto: slower transits or plan tried at most this many times
@@ -534,7 +566,7 @@ def _settle_verdict(ctx: RunContext) -> None:
     flight_ok = summary["flight_ok"] is not False
     summary["delta_flown_m"] = summary["flight_max_tracking_error_m"]
     summary["ok"] = bool(summary["certified"] and summary["sim_assumptions_held"] and flight_ok
-                         and summary.get("mission_certified", True)
+                         and summary.get("mission_certified", True) and summary.get("show_ok", True)
                          and summary["predicted_within_delta"]
                          and (ctx.options.fly is False or ctx.results.get("fly") is not None))
     summary["seconds_per_stage"] = ctx.seconds

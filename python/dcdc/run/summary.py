@@ -71,6 +71,10 @@ def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]
         lines.append(f"  geofence depth        {fmt(summary['geofence_clearance_lower_bound_m'])} m beyond "
                      f"delta + epsilon (certified); simulated {fmt(summary['sim_min_geofence_depth_m'], '.3f')} m"
                      f"; flown {fmt(summary.get('flight_min_geofence_depth_m'), '.3f')} m")
+    if "show_written" in summary:
+        lines.append(f"  show.skyc             {fmt(summary['show_clearance_lower_bound_m'])} m   the curves as written, "
+                     f"{fmt(summary['show_max_deviation_m'], '.3f')} m from the mission   "
+                     + ("written" if summary["show_written"] else "NOT WRITTEN (not certified)"))
     if summary.get("flight_skipped"):
         lines.append(f"  MAVLink flight        skipped ({summary['flight_skipped']})")
     else:
@@ -89,5 +93,6 @@ def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]
     stages = ", ".join(f"{k} {v:.1f} s" for k, v in summary["seconds_per_stage"].items())
     lines.append(f"  time per stage        {stages}")
     lines.append(f"  outputs in {out_dir}/: plan.npz, certificate.json, bounds.json, mission.npz, simulation.npz, "
+                 f"{'show.skyc, ' if summary.get('show_written') else ''}"
                  f"{'flight.npz, ' if not summary.get('flight_skipped') else ''}report.html, figures/")
     return lines

@@ -129,6 +129,32 @@ def test_a_few_agents_fly_as_they_do_in_the_whole_team(short_px4):
     assert few["vehicle_steps"] * 4 == team["vehicle_steps"]
 
 
+def test_a_screen_flies_the_agents_of_the_highest_peak_speed_acceleration_and_jerk(short_px4):
+    """demanding_agents: the per_measure agents of each measure's highest
+    peak (the whole team when that is all of them); a bound on them is the
+    whole team's for those agents (predict_flight's agents, and the bound's
+    flights, carry them through)."""
+    plan = short_px4
+    assert predict.demanding_agents(plan, 6).tolist() == list(range(16))
+    chosen = predict.demanding_agents(plan, 2)
+    assert 2 <= chosen.size <= 6 and np.all(np.diff(chosen) > 0)
+    watch = predict.watched(plan)
+    t = np.linspace(watch.begin_s, watch.end_s, 200)
+    from dcdc.mission.timeline import legs_derivative
+    speed = np.linalg.norm(legs_derivative(plan, list(watch.legs), t, 1), axis=2).max(axis=0)
+    accel = np.linalg.norm(legs_derivative(plan, list(watch.legs), t, 2), axis=2).max(axis=0)
+    assert int(np.argmax(speed)) in chosen and int(np.argmax(accel)) in chosen
+    point = predict.predict_flight(plan, agents=chosen)
+    whole = predict.predict_flight(plan)
+    assert point["agents_flown"] == chosen.size and point["agents"] == 16
+    ids = np.array(plan.agent_ids)[chosen]
+    assert point["agent_max_tracking_error_m"] == {int(i): whole["agent_max_tracking_error_m"][int(i)] for i in ids}
+    bound = predict.predict_bound(plan, options=predict.BoundOptions(draws=10, **CHEAP), pool=predict.LocalPool(1),
+                                  agents=chosen.tolist())
+    team = predict.fly_draws(plan, plan.scenario.profile(), list(range(10)))
+    assert bound["draw_max_m"] == team["agent_max_m"][:, chosen].max(axis=1).tolist()
+
+
 def test_the_prediction_counts_what_the_monitor_watches_lead_in_and_plan_start_included(short_px4):
     """The bridge's monitor holds every tick from the end of the take-off to
     the landing to delta, so the prediction counts the lead-in, the plan

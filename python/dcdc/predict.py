@@ -78,6 +78,8 @@ CHUNK = 500      # setpoint ticks evaluated at once
 STALL_GAIN = 0.05  # retime_factor stops when two doublings take less than this off the error
 QUANTILE, CONFIDENCE = 0.99, 0.95
 SCREEN = (0.9, 0.9)  # BoundOptions.screen: the quantile and confidence of a screening bound
+# demanding_agents: the agents a screen of a large team flies, per measure of demand
+DEMANDING_PER_MEASURE = 256
 DRAWS_PER_BANK = 32  # teams per bank (a task): 512 vehicles of a 16-agent team
 
 #: What is random in a real flight but not drawn by the prediction.
@@ -201,6 +203,33 @@ def watched(plan: Plan, mission: Any = None, lead_accel_ms2: float = 2.0) -> Wat
     begin, end = phases["takeoff"][1], phases["landing"][0]
     legs = tuple(leg for leg in mission.legs if leg.t_end_s > begin and leg.t_start_s < end)
     return Watched(legs, begin, end, "the mission from the end of its take-off to its landing")
+
+
+def demanding_agents(plan: Plan, per_measure: int = DEMANDING_PER_MEASURE, watch: Watched | None = None,
+                     rate_hz: float = 10.0) -> np.ndarray:
+    """(K,) sorted indices into the plan's agents: the `per_measure` agents
+    whose setpoints over `watch` (default the plan's lead-in, plan and
+    lead-out) reach the highest peak speed, the highest peak acceleration,
+    and the highest peak jerk (finite differences of the acceleration at
+    `rate_hz`): at most 3 x per_measure, all of them for a small team. What
+    a screen of a large team flies (dcdc run's predict stage); a bound that
+    decides flies every agent."""
+    from .mission.timeline import legs_derivative
+
+    n = len(plan.agent_ids)
+    if 3 * per_measure >= n:
+        return np.arange(n)
+    watch = watch or watched(plan)
+    t = np.linspace(watch.begin_s, watch.end_s, max(3, int(math.ceil((watch.end_s - watch.begin_s) * rate_hz)) + 1))
+    legs = list(watch.legs)
+    speed = np.linalg.norm(legs_derivative(plan, legs, t, 1), axis=2).max(axis=0)
+    acc = legs_derivative(plan, legs, t, 2)
+    accel = np.linalg.norm(acc, axis=2).max(axis=0)
+    jerk = (np.linalg.norm(np.diff(acc, axis=0), axis=2) / np.diff(t)[:, None]).max(axis=0)
+    chosen = set()
+    for measure in (speed, accel, jerk):
+        chosen.update(np.argsort(-measure, kind="stable")[:per_measure].tolist())
+    return np.array(sorted(chosen), dtype=int)
 
 
 def fly_draws(plan: Plan, vehicle: Profile, draws: Sequence[int], setpoint_hz: float = 50.0,
@@ -330,16 +359,20 @@ def _per_draw(worst: np.ndarray, tick: np.ndarray) -> tuple[np.ndarray, np.ndarr
 def predict_flight(plan: Plan, vehicle: Profile | None = None, setpoint_hz: float = 50.0,
                    physics_hz: float = 500.0, skip_s: float = 0.0, lead_accel_ms2: float = 2.0,
                    progress: Callable[[float, float], Any] | None = None,
-                   watch: Watched | None = None) -> dict[str, Any]:
+                   watch: Watched | None = None, agents: Sequence[int] | None = None) -> dict[str, Any]:
     """Fly `plan` (its `watch`ed stretch, default the plan's lead-in, plan
     and lead-out) on `vehicle` (default: its scenario's profile) as the
     bridge will, with the profile's own seeds (draw 0): the point estimate
     of the tracking error, where and in which phase it peaks, and each
-    phase's largest."""
+    phase's largest. `agents`: only those (indices into the plan's agents)
+    fly, as in fly_draws; ``agents_flown`` says how many did."""
     vehicle = vehicle or plan.scenario.profile()
     ids = np.array(plan.agent_ids)
+    if agents is not None:
+        ids = ids[np.asarray(agents, dtype=int)]
     started = time.monotonic()
-    flown = fly_draws(plan, vehicle, [0], setpoint_hz, physics_hz, skip_s, lead_accel_ms2, progress, watch=watch)
+    flown = fly_draws(plan, vehicle, [0], setpoint_hz, physics_hz, skip_s, lead_accel_ms2, progress, watch=watch,
+                      agents=agents)
     a = int(flown["agent"][0])
     return {"profile": vehicle.name, "controller": vehicle.controller,
             "max_tracking_error_m": float(flown["max_m"][0]), "max_tracking_error_agent": int(ids[a]),
@@ -352,6 +385,7 @@ def predict_flight(plan: Plan, vehicle: Profile | None = None, setpoint_hz: floa
             "tilt_limited_fraction": int(flown["limited"][0]) / max(1, flown["counted"] * ids.size),
             "duration_s": plan.tf - plan.t0, "time_scale": plan.time_scale,
             "setpoint_hz": setpoint_hz, "physics_hz": physics_hz,
+            "agents_flown": int(ids.size), "agents": len(plan.agent_ids),
             "seconds": time.monotonic() - started}
 
 

@@ -26,6 +26,9 @@ INDEPENDENT_BOUNDS_MAX_AGENTS = 64
 # records at 25 Hz, a 10,000-agent one at 2.5 Hz (the metrics are taken at
 # every step either way), so simulation.npz stays near 1 GB at most.
 SIM_RECORD_SAMPLES = 1_500_000
+# The predict stage (a screen) flies every agent of a team up to this size,
+# above it only the most demanding ones; the mission stage's bound flies all.
+SCREEN_ALL_AGENTS = 2000
 
 
 @stage(lambda ctx: f"team '{ctx.scenario.name}'")
@@ -131,9 +134,10 @@ def predict(ctx: RunContext) -> dict[str, Any]:
     from ..predict import bound_words, predict_bound
 
     delta_m, vehicle = ctx.scenario.delta_m, ctx.vehicle
+    flight = _screened(ctx)
     with _draws_pool(ctx) as pool:
         bound = predict_bound(ctx.plan, vehicle, _screen_options(ctx), pool, within_m=delta_m,
-                              progress=ctx.options.sim_progress, draws_done=_draws_printer(ctx))
+                              progress=ctx.options.sim_progress, draws_done=_draws_printer(ctx), **flight)
         record: dict[str, Any] = {"prediction": bound["point"], "bound": _bound_json(bound),
                                   "suggested_factor": 1.0, "applied_factor": 1.0}
         point = bound["point"]
@@ -150,7 +154,7 @@ def predict(ctx: RunContext) -> dict[str, Any]:
             ctx.echo(f"  drawn: {'; '.join(bound['random'])}; not drawn: {'; '.join(bound['not_drawn'])}")
         if not (bound["complete"] and bound["predicted_m"] <= delta_m):
             ctx.echo(f"  above delta {delta_m:g} m: searching the smallest retiming factor")
-            _search_retiming(ctx, record, pool, bound)
+            _search_retiming(ctx, record, pool, bound, flight)
     write_json(ctx.out / "prediction.json", record)
     bound, cert = record["bound"], ctx.certificate
     ctx.summary.update(**_bound_summary(bound, delta_m),
@@ -217,6 +221,21 @@ def _draws_printer(ctx: RunContext, every_s: float = 10.0):
     return report
 
 
+def _screened(ctx: RunContext) -> dict[str, Any]:
+    """The predict stage's flight options: for a team above
+    SCREEN_ALL_AGENTS, only its most demanding agents fly
+    (dcdc.predict.demanding_agents); the mission stage's bound flies all."""
+    from ..predict import DEMANDING_PER_MEASURE, demanding_agents
+
+    n = ctx.scenario.team.size
+    if n <= SCREEN_ALL_AGENTS:
+        return {}
+    agents = demanding_agents(ctx.plan)
+    ctx.echo(f"  screening on {agents.size} of {n} agents: the {DEMANDING_PER_MEASURE} with the highest peak "
+             f"speed, acceleration and jerk each (the mission stage's bound flies all {n})")
+    return {"agents": agents.tolist()}
+
+
 def _screen_options(ctx: RunContext) -> Any:
     """The predict stage's bound options: the run's, screening (BoundOptions.screen)."""
     from ..predict import BoundOptions
@@ -224,14 +243,15 @@ def _screen_options(ctx: RunContext) -> Any:
     return (ctx.options.prediction or BoundOptions()).screen()
 
 
-def _search_retiming(ctx: RunContext, record: dict[str, Any], pool: Any, first: dict[str, Any]) -> None:
+def _search_retiming(ctx: RunContext, record: dict[str, Any], pool: Any, first: dict[str, Any],
+                     flight: dict[str, Any]) -> None:
     """The smallest retiming factor whose bound is within delta, into
     `record`; applied with ``--retime auto``, proposed otherwise."""
     from ..predict import no_factor_reason, retime_factor
 
     delta_m, vehicle = ctx.scenario.delta_m, ctx.vehicle
     search = retime_factor(ctx.plan, vehicle=vehicle, echo=ctx.echo, options=_screen_options(ctx),
-                           pool=pool, known={1.0: first}, progress=ctx.options.sim_progress)
+                           pool=pool, known={1.0: first}, progress=ctx.options.sim_progress, **flight)
     records = search.pop("records")
     record["search"] = search
     factor = search["factor"]
@@ -289,10 +309,24 @@ def mission(ctx: RunContext) -> Any:
     plan, homes = ctx.plan, ctx.options.homes
     if homes == "start":  # where the flight's harness spawns them (dcdc-sitl --spawn)
         homes = plan.positions([plan.t0])[0] * np.array([1.0, 1.0, 0.0])
-    built, bound = _mission_within_delta(ctx, lambda options: build_mission(
-        ctx.plan, homes, ctx.options.landing, options, certify=False))
+    seconds = {"build": 0.0}
+
+    def build(options: Any) -> Any:
+        started = time.monotonic()
+        try:
+            return build_mission(ctx.plan, homes, ctx.options.landing, options, certify=False)
+        finally:
+            seconds["build"] += time.monotonic() - started
+
+    started = time.monotonic()
+    built, bound = _mission_within_delta(ctx, build)
+    seconds["prediction"] = time.monotonic() - started - seconds["build"]
+    started = time.monotonic()
     built.certificate = certify_mission(built)
+    seconds["certificate"] = time.monotonic() - started
+    started = time.monotonic()
     built.stop = certify_stops(built)
+    seconds["stop certificate"] = time.monotonic() - started
     built.save(ctx.out / "mission.npz")
     cert = built.certificate
     write_json(ctx.out / "mission.json", dict(cert, stop=built.stop))
@@ -301,7 +335,9 @@ def mission(ctx: RunContext) -> Any:
     for line in certificate_lines(cert, built) + stop_lines(built.stop):
         ctx.echo(line)
     _record_mission_prediction(ctx, bound)
+    ctx.echo("  mission stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in seconds.items()))
     ctx.summary.update(
+        mission_seconds={k: round(v, 3) for k, v in seconds.items()},
         mission_stop_certified=bool(built.stop["certified"]),
         mission_stop_duration_s=built.stop["duration_s"],
         mission_stop_seconds=built.stop["seconds"],

@@ -99,7 +99,18 @@ def test_short_paper_run_flies_over_mavlink(run_dcdc, write_scenario, tmp_path):
         assert flight["actual_enu"].shape[1:] == (16, 3)
         assert list(flight["agent_ids"]) == list(range(1, 17))
     assert (out / "report.html").exists()
-    assert set(summary["seconds_per_stage"]) >= {"bounds", "plan", "certify", "simulate", "fly", "report"}
+    assert set(summary["seconds_per_stage"]) >= {"bounds", "plan", "certify", "show", "simulate", "fly", "report"}
+    # The certified mission as a Skybrush show, read back: every drone, certified as written.
+    assert summary["show_written"] and summary["show_ok"]
+    assert summary["show_clearance_lower_bound_m"] > summary["required_m"]
+    from dcdc.show import read_show
+
+    show = read_show(out / "show.skyc")
+    # (each drone's curve ends where it lands: the mission's last phase, on the ground, is left out)
+    ground = summary["mission_phases"][-1]
+    assert show.n == 16 and ground["phase"] == "ground"
+    assert show.end_s == pytest.approx(ground["t_start_s"], abs=1e-3)
+    assert set(summary["mission_seconds"]) == {"build", "prediction", "certificate", "stop certificate"}
 
 
 # The prediction's bound from 8 flights (the 80% bound of the p80) instead of 299: the tests ask

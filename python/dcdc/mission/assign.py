@@ -116,6 +116,8 @@ def _swap_near(targets: np.ndarray, places: np.ndarray, out: np.ndarray) -> np.n
     from scipy.spatial import cKDTree
 
     n, m = len(targets), len(places)
+    if n < 2:
+        return out
     k = min(NEIGHBOURS + 1, n)
     spot_tree = cKDTree(places)
     nearest_spots = spot_tree.query(targets, k=min(NEIGHBOURS, m))[1].reshape(n, -1)

@@ -19,7 +19,7 @@ axis, and the spots in the same proportion along the same axis, until each
 block has at most `BLOCK` agents; each block is assigned exactly; then any
 two agents near each other (at the targets or at the spots) whose swap
 lowers the sum swap, until none does. On generated show grids the sum is
-within 0.05% of the exact one (bench/RESULTS.md); near pairs have the swap
+within 0.06% of the exact one (bench/RESULTS.md); near pairs have the swap
 property, far ones need not, and the certificate checks either way.
 
 ``bottleneck`` first minimises the longest distance (fewest long flights),

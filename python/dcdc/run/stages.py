@@ -309,24 +309,20 @@ def mission(ctx: RunContext) -> Any:
     plan, homes = ctx.plan, ctx.options.homes
     if homes == "start":  # where the flight's harness spawns them (dcdc-sitl --spawn)
         homes = plan.positions([plan.t0])[0] * np.array([1.0, 1.0, 0.0])
-    seconds = {"build": 0.0}
+    seconds = {"build": 0.0, "prediction": 0.0, "certificate": 0.0, "stop certificate": 0.0}
 
-    def build(options: Any) -> Any:
+    def timed(part: str, work: Callable[[], Any]) -> Any:
         started = time.monotonic()
         try:
-            return build_mission(ctx.plan, homes, ctx.options.landing, options, certify=False)
+            return work()
         finally:
-            seconds["build"] += time.monotonic() - started
+            seconds[part] += time.monotonic() - started
 
-    started = time.monotonic()
-    built, bound = _mission_within_delta(ctx, build)
-    seconds["prediction"] = time.monotonic() - started - seconds["build"]
-    started = time.monotonic()
-    built.certificate = certify_mission(built)
-    seconds["certificate"] = time.monotonic() - started
-    started = time.monotonic()
-    built.stop = certify_stops(built)
-    seconds["stop certificate"] = time.monotonic() - started
+    built, bound = timed("prediction", lambda: _mission_within_delta(ctx, lambda options: timed(
+        "build", lambda: build_mission(ctx.plan, homes, ctx.options.landing, options, certify=False))))
+    seconds["prediction"] -= seconds["build"]  # (the builds ran inside it)
+    built.certificate = timed("certificate", lambda: certify_mission(built))
+    built.stop = timed("stop certificate", lambda: certify_stops(built))
     built.save(ctx.out / "mission.npz")
     cert = built.certificate
     write_json(ctx.out / "mission.json", dict(cert, stop=built.stop))
@@ -487,7 +483,8 @@ def _record_mission_prediction(ctx: RunContext, bound: dict[str, Any]) -> None:
              f"{'within' if within else 'ABOVE'} delta {delta_m:g} m; by phase "
              + ", ".join(f"{k} {v:.3f} m" for k, v in bound["phase_predicted_m"].items()))
     summary = ctx.summary
-    summary.update(plan_predicted_m=summary["predicted_m"], plan_predicted_within_delta=summary["predicted_within_delta"])
+    summary.update(plan_predicted_m=summary["predicted_m"],
+                   plan_predicted_within_delta=summary["predicted_within_delta"])
     # (all of the bound's keys: its quantile and confidence are the run's, not the screening ones)
     summary.update(**_bound_summary(bound, delta_m), predicted_watched=bound["watched"],
                    predicted_by_phase_m=bound["phase_predicted_m"])

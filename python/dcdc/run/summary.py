@@ -72,9 +72,9 @@ def summary_lines(summary: dict[str, Any], out_dir: str | FilePath) -> list[str]
                      f"delta + epsilon (certified); simulated {fmt(summary['sim_min_geofence_depth_m'], '.3f')} m"
                      f"; flown {fmt(summary.get('flight_min_geofence_depth_m'), '.3f')} m")
     if "show_written" in summary:
-        lines.append(f"  show.skyc             {fmt(summary['show_clearance_lower_bound_m'])} m   the curves as written, "
-                     f"{fmt(summary['show_max_deviation_m'], '.3f')} m from the mission   "
-                     + ("written" if summary["show_written"] else "NOT WRITTEN (not certified)"))
+        written = "written" if summary["show_written"] else "NOT WRITTEN (not certified, or beyond the fit's tolerance)"
+        lines.append(f"  show.skyc             {fmt(summary['show_clearance_lower_bound_m'])} m   the curves as "
+                     f"written, {fmt(summary['show_max_deviation_m'], '.3f')} m from the mission   {written}")
     if summary.get("flight_skipped"):
         lines.append(f"  MAVLink flight        skipped ({summary['flight_skipped']})")
     else:

@@ -341,9 +341,15 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
   // keeps about kChunkSamples vehicle-steps: under 1 MB of references and
   // samples, which stay in the cache between the passes (16 times more ran
   // 1.5 times slower), and ~3 ms of work, so a thread that wakes late
-  // costs little.
+  // costs little. But never fewer than kMinChunk steps: passes 1 and 3 run
+  // in parallel over the steps, so a one-step chunk (any team above 4,096)
+  // left them on one thread: at 10,000 vehicles, 2 threads ran 1.05x as
+  // fast as one with one-step chunks and 1.5x with 8. A constant, not the
+  // thread count, so that the chunks (and the sweep orders they start
+  // from) are the same for any thread count.
   constexpr long long kChunkSamples = 1 << 12;
-  const long long chunk = std::clamp<long long>(kChunkSamples / std::max(1, n), 1, 4096);
+  constexpr long long kMinChunk = 8;
+  const long long chunk = std::clamp<long long>(kChunkSamples / std::max(1, n), kMinChunk, 4096);
   struct Sample {  // vehicle i at step k, before the physics step (64 B)
     Eigen::Vector3d position;
     double applied_max = 0.0;  // the largest rotor speed applied over the step

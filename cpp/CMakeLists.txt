@@ -17,6 +17,7 @@ add_library(dcdc_core STATIC
   src/obstacles.cpp
   src/obstacle_sweep.cpp
   src/broad_phase.cpp
+  src/segments.cpp
   src/bounds_certificate.cpp
   src/bounds_search.cpp
   src/bounds_pair.cpp
@@ -57,6 +58,7 @@ if(DCDC_BUILD_TESTS)
   dcdc_test(fit)
   dcdc_test(safety)
   dcdc_test(broad_phase)
+  dcdc_test(segments)
   dcdc_test(safety_bounds)
   dcdc_test(quadcopter)
   dcdc_test(control)

@@ -1,5 +1,6 @@
-// Bindings of dcdc/safety.hpp.
+// Bindings of dcdc/safety.hpp and dcdc/segments.hpp.
 #include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
@@ -8,11 +9,50 @@
 #include <memory>
 
 #include "dcdc/safety.hpp"
+#include "dcdc/segments.hpp"
 
 namespace py = pybind11;
 using namespace dcdc;
 
 namespace {
+
+template <typename T>
+py::array_t<T> ToArray(const std::vector<T>& v) {
+  py::array_t<T> out(static_cast<py::ssize_t>(v.size()));
+  std::copy(v.begin(), v.end(), out.mutable_data());
+  return out;
+}
+
+void BindSegments(py::module_& m) {
+  m.def(
+      "near_segment_pairs",
+      [](const Eigen::Ref<const RowMatrixXd>& lo, const Eigen::Ref<const RowMatrixXd>& hi, int agents,
+         double threshold) {
+        SegmentPairs p;
+        {
+          py::gil_scoped_release release;
+          p = NearSegmentPairs(lo, hi, agents, threshold);
+        }
+        return py::make_tuple(ToArray(p.segment), ToArray(p.first), ToArray(p.second), ToArray(p.gap));
+      },
+      py::arg("lo"), py::arg("hi"), py::arg("agents"), py::arg("threshold"),
+      "NearSegmentPairs (dcdc/segments.hpp): (segment, i, j, gap) arrays of the pairs i < j whose boxes "
+      "(rows k * agents + i of lo, hi) on one segment are nearer than threshold, sorted. Releases the GIL.");
+  m.def(
+      "segment_lower_bound",
+      [](const Eigen::Ref<const RowMatrixXd>& a, const Eigen::Ref<const RowMatrixXd>& b,
+         const Eigen::Ref<const RowMatrixXd>& e) {
+        Eigen::VectorXd value, s;
+        {
+          py::gil_scoped_release release;
+          SegmentLowerBound(a, b, e, &value, &s);
+        }
+        return py::make_tuple(value, s);
+      },
+      py::arg("a"), py::arg("b"), py::arg("e"),
+      "SegmentLowerBound (dcdc/segments.hpp): (value, s), min over s in [0, 1] of max_q |a_q + s b_q| - e_q "
+      "row by row. Releases the GIL.");
+}
 
 AlphaMode ParseMode(const std::string& mode) {
   if (mode == "uniform") return AlphaMode::kUniform;
@@ -124,6 +164,7 @@ BoundsCertificateOptions MakeBoundsOptions(const std::string& mode, double delta
 }  // namespace
 
 void BindSafety(py::module_& m) {
+  BindSegments(m);
   py::class_<PlanCertificateOptions>(m, "PlanCertificateOptions")
       .def(py::init<>())
       .def_readwrite("delta_m", &PlanCertificateOptions::delta_m)

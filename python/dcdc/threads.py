@@ -12,8 +12,13 @@ command, and :func:`set_threads` from Python.
 from __future__ import annotations
 
 import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import Callable, Iterable, TypeVar
 
 from . import _core
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 ENV = "DCDC_THREADS"
 MAX_THREADS = 1024
@@ -39,6 +44,20 @@ def set_threads(n: int) -> None:
 def threads() -> int:
     """The threads the core's loops use now."""
     return _core.threads()
+
+
+def map_in_order(fn: Callable[[T], R], items: Iterable[T]) -> list[R]:
+    """[fn(x) for x in items] on up to threads() Python threads, for work
+    that spends its time in numpy and the core, which release the GIL: the
+    certificates' legs and segments. The results come in item order, so
+    nothing depends on the count; an exception is the first item's in order
+    that raised one."""
+    items = list(items)
+    workers = min(threads(), len(items))
+    if workers <= 1:
+        return [fn(x) for x in items]
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="dcdc-map") as pool:
+        return list(pool.map(fn, items))
 
 
 def hardware_threads() -> int:

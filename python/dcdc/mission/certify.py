@@ -71,6 +71,8 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from .. import _core
+from ..threads import map_in_order
 from .timeline import Leg, Mission, bernstein, evaluate
 
 GROUND_PHASES = ("ground", "takeoff", "landing")  # at the agent's own spot
@@ -118,16 +120,23 @@ def certify_mission(mission: Mission, delta_m: float | None = None,
     context = dict(required=required, margin=delta + epsilon, segment_s=segment_s,
                    tolerance=tolerance_m, conflict=conflict_margin_m, ids=ids,
                    obstacles=sc.obstacles, geofence=sc.geofence)
+    phases = [p for p in mission.phase_legs() if wanted is None or p[0] in wanted]
+    # Every leg of the phases but the plan's (which the core certifies on
+    # its own threads), on the core's thread count, in order.
+    legs = [(leg, name) for name, _, _, members in phases if not members[0].is_plan for leg in members]
+
+    def one_leg(item):
+        leg, name = item
+        spot = mission.pad_positions if _after_plan(mission, leg) else mission.home_positions
+        return _certify_leg(leg, name, spot, context)
+
+    leg_results = iter(map_in_order(one_leg, legs))
     out_phases = []
-    for name, t_start, t_end, members in mission.phase_legs():
-        if wanted is not None and name not in wanted:
-            continue
+    for name, t_start, t_end, members in phases:
         if members[0].is_plan:
             result = _plan_phase(mission, members[0], delta, epsilon, plan_segment_s)
         else:
-            spot = mission.pad_positions if _after_plan(mission, members[0]) else \
-                mission.home_positions
-            result = _merge([_certify_leg(m, name, spot, context) for m in members], required)
+            result = _merge([next(leg_results) for _ in members], required)
         result.update(phase=name, t_start_s=t_start, t_end_s=t_end, duration_s=t_end - t_start)
         out_phases.append(_finish_phase(result, required))
     return _overall(out_phases, delta, epsilon, required, sc, time.perf_counter() - started)
@@ -234,45 +243,28 @@ def _pairs(P: np.ndarray, E: np.ndarray, lo: np.ndarray, hi: np.ndarray, t_start
 
 def segment_candidates(lo: np.ndarray, hi: np.ndarray, threshold: float) -> tuple[np.ndarray, ...]:
     """The broad phase: (seg, i, j, gap) for the pairs of agents i < j whose
-    boxes [lo, hi] (m, N, D: segments, agents, axes) on the same segment
-    may be nearer than `threshold` (Chebyshev), with `gap`, the Chebyshev
-    distance between their boxes (0 where they overlap): every pair whose
-    boxes are nearer than the threshold is among them. The box centres of
-    every segment go in one tree, the segment index an extra coordinate
-    spaced wider than the search radius."""
-    from scipy.spatial import cKDTree
-
+    boxes [lo, hi] (m, N, D: segments, agents, axes, D = 2 or 3) on the same
+    segment are nearer than `threshold` (Chebyshev), with `gap`, the
+    Chebyshev distance between their boxes (0 where they overlap): exactly
+    those pairs, sorted by segment, then i, then j. The core's uniform grid,
+    one per segment, on its threads (dcdc/segments.hpp)."""
     m, n, dim = lo.shape
-    centre = ((lo + hi) / 2.0).reshape(-1, dim)
-    radius = threshold + float((hi - lo).max())
-    spacing = 4.0 * (float(np.ptp(centre, axis=0).max()) + radius + 1.0)
-    tree = cKDTree(np.column_stack([centre, np.repeat(np.arange(m), n) * spacing]))
-    found = tree.query_pairs(radius, p=np.inf, output_type="ndarray").reshape(-1, 2)
-    seg, i, j = found[:, 0] // n, found[:, 0] % n, found[:, 1] % n
-    gap = np.maximum(np.maximum(lo[seg, i] - hi[seg, j], lo[seg, j] - hi[seg, i]), 0.0).max(axis=1)
-    return seg, i, j, gap
+    seg, i, j, gap = _core.near_segment_pairs(_rows(lo, dim), _rows(hi, dim), n, float(threshold))
+    return seg.astype(np.intp), i.astype(np.intp), j.astype(np.intp), gap
 
 
 def segment_lower_bound(a: np.ndarray, b: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """min over s in [0, 1] of max_q (|a_q + s b_q| - e_q) for rows of
     (Q, 3) arrays, and the s that attains it: a convex piecewise-linear
     function, whose minimum is at s = 0, 1, a root of some a_q + s b_q, or
-    where two of its six lines +-(a_q + s b_q) - e_q cross (17 candidates)."""
-    candidates = [np.zeros(len(a)), np.ones(len(a))]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for q in range(3):
-            candidates.append(-a[:, q] / b[:, q])
-            for r in range(q + 1, 3):
-                for sq in (1.0, -1.0):
-                    for sr in (1.0, -1.0):
-                        candidates.append((sr * a[:, r] - e[:, r] - sq * a[:, q] + e[:, q])
-                                          / (sq * b[:, q] - sr * b[:, r]))
-    s = np.stack(candidates, axis=1)
-    s = np.where(np.isfinite(s) & (s >= 0.0) & (s <= 1.0), s, 0.0)
-    values = (np.abs(a[:, None, :] + s[..., None] * b[:, None, :]) - e[:, None, :]).max(axis=2)
-    k = np.argmin(values, axis=1)
-    rows = np.arange(len(a))
-    return values[rows, k], s[rows, k]
+    where two of its six lines +-(a_q + s b_q) - e_q cross (17 candidates;
+    the core's SegmentLowerBound, on its threads)."""
+    return _core.segment_lower_bound(_rows(a, 3), _rows(b, 3), _rows(e, 3))
+
+
+def _rows(x: np.ndarray, dim: int) -> np.ndarray:
+    """x as the core takes it: C-ordered float rows of `dim` values."""
+    return np.ascontiguousarray(x, dtype=float).reshape(-1, dim)
 
 
 def min_max_lines(alpha: np.ndarray, beta: np.ndarray, steps: int = 60) -> np.ndarray:
@@ -398,8 +390,6 @@ def _merge(results: list[dict[str, Any]], required: float) -> dict[str, Any]:
 
 def _plan_phase(mission: Mission, leg: Leg, delta: float, epsilon: float,
                 segment_s: float | None) -> dict[str, Any]:
-    from .. import _core
-
     plan = mission.plan
     sc = plan.scenario
     cert = plan.certify(delta, epsilon, segment_s)

@@ -75,6 +75,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..threads import map_in_order
 from .certify import _segments, segment_candidates, segment_lower_bound
 from .timeline import Mission, bernstein, evaluate
 
@@ -263,6 +264,16 @@ def motion_bounds(mission: Mission, pieces: PlanPieces | None = None) -> dict[st
     def norms(B):
         return np.hypot(B[..., 0], B[..., 1]), B[..., 2]
 
+    def leg_bounds(leg):  # a leg but the plan: (vxy, axy, vz, az) on its segments
+        m = min(4 * _segments(leg, None, tol), 80000)
+        h = leg.duration_s / m
+        starts = np.arange(m) * h
+        V = np.abs(bernstein(leg.coefficients, 1, starts, h)).max(axis=-1)  # (m, N, 3)
+        A = np.abs(bernstein(leg.coefficients, 2, starts, h)).max(axis=-1)
+        (vxy, vz), (axy, az) = norms(V), norms(A)
+        return vxy, axy, vz, az
+
+    legs = iter(map_in_order(leg_bounds, [leg for leg in mission.legs if not leg.is_plan]))
     for leg in mission.legs:
         if leg.is_plan:
             d = _path_bounds(mission.plan)
@@ -273,14 +284,8 @@ def motion_bounds(mission: Mission, pieces: PlanPieces | None = None) -> dict[st
                     norms(pieces.bound(2, span, edges))
                 # p = d + r: |p^(m)| <= |d^(m)| + |r^(m)|.
                 take("plan", vxy + d["v_xy"], axy + d["a_xy"], vz + d["v_z"], az + d["a_z"])
-            continue
-        m = min(4 * _segments(leg, None, tol), 80000)
-        h = leg.duration_s / m
-        starts = np.arange(m) * h
-        V = np.abs(bernstein(leg.coefficients, 1, starts, h)).max(axis=-1)  # (m, N, 3)
-        A = np.abs(bernstein(leg.coefficients, 2, starts, h)).max(axis=-1)
-        (vxy, vz), (axy, az) = norms(V), norms(A)
-        take(leg.phase, vxy, axy, vz, az)
+        else:
+            take(leg.phase, *next(legs))
     out: dict[str, Any] = {k: v for k, (v, _) in best.items()}
     out["phases"] = {k: p for k, (_, p) in best.items()}
     out["pairs_xy"] = _pareto(np.vstack(joint["xy"]))
@@ -408,16 +413,27 @@ def horizontal_windows(mission: Mission, delta_m: float | None = None,
     hits: dict[tuple[int, int], list[tuple]] = {}
     segments = 0
 
-    def collect(P, E, edges, phase):
+    def collect(edges, phase, found):  # a stretch's pairs, segment k from edges[k] to edges[k + 1]
         nonlocal segments
         segments += len(edges) - 1
-        for i, j, k, bound, zl, zh in _horizontal_pairs(P, E, E[..., 2], edges, required):
+        for i, j, k, bound, zl, zh in found:
             a, b = (i, j) if ids[i] < ids[j] else (j, i)
             if a != i:
                 zl, zh = -zh, -zl
             hits.setdefault((a, b), []).append((float(edges[k]), float(edges[k + 1]), bound,
                                                 zl, zh, phase))
 
+    def leg_pairs(leg):  # a leg but the plan, with its pairs (on a pool thread)
+        m = _segments(leg, None, tol)
+        h = leg.duration_s / m
+        tau = np.arange(m + 1) * h
+        tau[-1] = leg.duration_s
+        P = evaluate(leg.coefficients, tau, 0)
+        E = (h * h / 8.0) * np.abs(bernstein(leg.coefficients, 2, tau[:-1], h)).max(axis=-1)
+        edges = leg.t_start_s + tau
+        return edges, leg.phase, _horizontal_pairs(P, E, E[..., 2], edges, required)
+
+    legs = iter(map_in_order(leg_pairs, [leg for leg in mission.legs if not leg.is_plan]))
     for leg in mission.legs:
         if leg.is_plan:
             plan = mission.plan
@@ -429,15 +445,10 @@ def horizontal_windows(mission: Mission, delta_m: float | None = None,
                 A = pieces.bound(2, span, edges)
                 E = ((edges[1:] - edges[:-1]) ** 2 / 8.0)[:, None, None] * A
                 # p_i - p_j = r_i - r_j: the path cancels, positions serve.
-                collect(plan.positions(edges), E, leg.t_start_s + (edges - plan.t0), "plan")
-            continue
-        m = _segments(leg, None, tol)
-        h = leg.duration_s / m
-        tau = np.arange(m + 1) * h
-        tau[-1] = leg.duration_s
-        P = evaluate(leg.coefficients, tau, 0)
-        A = np.abs(bernstein(leg.coefficients, 2, tau[:-1], h)).max(axis=-1)
-        collect(P, (h * h / 8.0) * A, leg.t_start_s + tau, leg.phase)
+                at = leg.t_start_s + (edges - plan.t0)
+                collect(at, "plan", _horizontal_pairs(plan.positions(edges), E, E[..., 2], at, required))
+        else:
+            collect(*next(legs))
 
     windows = []
     for (a, b), items in sorted(hits.items()):

@@ -1,5 +1,5 @@
 """The core's threads change how fast, never what: simulations, the bank,
-the prediction and the fit give the same bits on 1, 2 and 8 threads
+the prediction, the fit and the mission's certificates give the same bits on 1, 2 and 8 threads
 (dcdc/threads.hpp), on the paper team and a 1,000-agent team."""
 
 from __future__ import annotations
@@ -167,3 +167,40 @@ def test_the_command_takes_threads_and_names_a_bad_value(tmp_path, paper_plan):
     bad = subprocess.run([sys.executable, "-m", "dcdc.cli", "validate", "paper"],
                          capture_output=True, text=True, env=env, timeout=120)
     assert bad.returncode == 2 and "DCDC_THREADS='lots'" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def _untimed(value):
+    if isinstance(value, dict):
+        return {k: _untimed(v) for k, v in value.items() if k != "seconds"}
+    if isinstance(value, list):
+        return [_untimed(v) for v in value]
+    return value
+
+
+def test_the_mission_certificates_are_the_same_on_any_thread_count():
+    # 400 agents: the segments' grids and the legs both go parallel.
+    from dcdc.jsonsafe import jsonable
+    from dcdc.mission import build_mission, certify_mission
+    from dcdc.mission.stop import certify_stops
+
+    scenario = dcdc.layered_team(400)
+    mission = build_mission(dcdc.Plan(scenario, scenario.deformation().reference_parameters()), "grid:2.5")
+    answers = each_thread_count(lambda: (_untimed(jsonable(certify_mission(mission))),
+                                         _untimed(jsonable(certify_stops(mission)))))
+    assert answers[0][0]["phases"], "the certificate has phases"
+    for n, other in zip(THREADS[1:], answers[1:]):
+        assert other == answers[0], f"the mission's certificates differ on {n} threads"
+
+
+def test_map_in_order_keeps_the_order_and_the_first_error():
+    def square_unless_5_or_9(x):
+        if x in (5, 9):
+            raise ValueError(f"item {x}")
+        return x * x
+
+    for n in THREADS:
+        threads.set_threads(n)
+        assert threads.map_in_order(lambda x: x * x, range(20)) == [x * x for x in range(20)]
+        with pytest.raises(ValueError, match="item 5"):
+            threads.map_in_order(square_unless_5_or_9, range(20))
+        assert threads.map_in_order(square_unless_5_or_9, []) == []

@@ -26,6 +26,8 @@ SegmentPairs NearSegmentPairs(const Eigen::Ref<const RowMatrixXd>& lo, const Eig
     e << "the threshold must be finite and >= 0 m, got " << threshold;
   else if (!lo.allFinite() || !hi.allFinite())
     e << "the boxes must be finite";
+  else if ((lo.array() > hi.array()).any())
+    e << "every box must have lo <= hi";
   if (!e.str().empty()) throw std::invalid_argument("near segment pairs: " + e.str());
 
   SegmentPairs out;

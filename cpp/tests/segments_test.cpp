@@ -94,6 +94,8 @@ TEST(NearSegmentPairs, BadInputIsAClearError) {
   EXPECT_THROW(NearSegmentPairs(RowMatrixXd::Zero(6, 4), RowMatrixXd::Zero(6, 4), 3, 1.0), std::invalid_argument);
   EXPECT_THROW(NearSegmentPairs(lo, hi, 3, -1.0), std::invalid_argument);
   EXPECT_THROW(NearSegmentPairs(lo, hi, 3, std::nan("")), std::invalid_argument);
+  lo(1, 0) = 1.0;  // above its hi
+  EXPECT_THROW(NearSegmentPairs(lo, hi, 3, 1.0), std::invalid_argument);
   lo(2, 1) = std::numeric_limits<double>::infinity();
   EXPECT_THROW(NearSegmentPairs(lo, hi, 3, 1.0), std::invalid_argument);
   EXPECT_TRUE(NearSegmentPairs(RowMatrixXd::Zero(0, 3), RowMatrixXd::Zero(0, 3), 0, 1.0).segment.empty());

@@ -32,7 +32,8 @@ struct SegmentPairs {
 // The pairs come sorted by segment, then i, then j. Every pair with gap <
 // threshold is reported and no other (the uniform grid of the plan
 // certificate, one per segment; a 2-D box is a 3-D one of zero height).
-// Throws std::invalid_argument on a bad shape or threshold.
+// Throws std::invalid_argument on a bad shape or threshold, or boxes that
+// are not finite or have lo > hi.
 SegmentPairs NearSegmentPairs(const Eigen::Ref<const RowMatrixXd>& lo, const Eigen::Ref<const RowMatrixXd>& hi,
                               int agents, double threshold);
 

@@ -254,24 +254,31 @@ def motion_bounds(mission: Mission, pieces: PlanPieces | None = None) -> dict[st
     best = {k: (0.0, None) for k in ("v_xy", "a_xy", "v_z", "a_z")}
     joint: dict[str, list[np.ndarray]] = {"xy": [], "z": []}
 
-    def take(phase, vxy, axy, vz, az):  # bounds of each agent on each segment
-        for key, values in (("v_xy", vxy), ("a_xy", axy), ("v_z", vz), ("a_z", az)):
-            if values.size and float(values.max()) > best[key][0]:
-                best[key] = (float(values.max()), phase)
-        joint["xy"].append(_pareto(np.column_stack([axy.ravel(), vxy.ravel()])))
-        joint["z"].append(_pareto(np.column_stack([az.ravel(), vz.ravel()])))
+    def summarise(vxy, axy, vz, az):  # bounds of each agent on each segment, kept small
+        peaks = {key: float(values.max()) for key, values in
+                 (("v_xy", vxy), ("a_xy", axy), ("v_z", vz), ("a_z", az)) if values.size}
+        return (peaks, _pareto(np.column_stack([axy.ravel(), vxy.ravel()])),
+                _pareto(np.column_stack([az.ravel(), vz.ravel()])))
+
+    def take(phase, reduced):  # in leg order: the first leg of a largest names its phase
+        peaks, xy, z = reduced
+        for key, peak in peaks.items():
+            if peak > best[key][0]:
+                best[key] = (peak, phase)
+        joint["xy"].append(xy)
+        joint["z"].append(z)
 
     def norms(B):
         return np.hypot(B[..., 0], B[..., 1]), B[..., 2]
 
-    def leg_bounds(leg):  # a leg but the plan: (vxy, axy, vz, az) on its segments
+    def leg_bounds(leg):  # a leg but the plan, on a pool thread: its bounds, reduced
         m = min(4 * _segments(leg, None, tol), 80000)
         h = leg.duration_s / m
         starts = np.arange(m) * h
         V = np.abs(bernstein(leg.coefficients, 1, starts, h)).max(axis=-1)  # (m, N, 3)
         A = np.abs(bernstein(leg.coefficients, 2, starts, h)).max(axis=-1)
         (vxy, vz), (axy, az) = norms(V), norms(A)
-        return vxy, axy, vz, az
+        return summarise(vxy, axy, vz, az)
 
     legs = iter(map_in_order(leg_bounds, [leg for leg in mission.legs if not leg.is_plan]))
     for leg in mission.legs:
@@ -283,9 +290,9 @@ def motion_bounds(mission: Mission, pieces: PlanPieces | None = None) -> dict[st
                 (vxy, vz), (axy, az) = norms(pieces.bound(1, span, edges)), \
                     norms(pieces.bound(2, span, edges))
                 # p = d + r: |p^(m)| <= |d^(m)| + |r^(m)|.
-                take("plan", vxy + d["v_xy"], axy + d["a_xy"], vz + d["v_z"], az + d["a_z"])
+                take("plan", summarise(vxy + d["v_xy"], axy + d["a_xy"], vz + d["v_z"], az + d["a_z"]))
         else:
-            take(leg.phase, *next(legs))
+            take(leg.phase, next(legs))
     out: dict[str, Any] = {k: v for k, (v, _) in best.items()}
     out["phases"] = {k: p for k, (_, p) in best.items()}
     out["pairs_xy"] = _pareto(np.vstack(joint["xy"]))

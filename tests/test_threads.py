@@ -204,3 +204,4 @@ def test_map_in_order_keeps_the_order_and_the_first_error():
         with pytest.raises(ValueError, match="item 5"):
             threads.map_in_order(square_unless_5_or_9, range(20))
         assert threads.map_in_order(square_unless_5_or_9, []) == []
+        assert threads.map_in_order(lambda x: -x, range(9), most=2) == [-x for x in range(9)]

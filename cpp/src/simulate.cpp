@@ -486,6 +486,10 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
                        [&](int a, int b) { return samples[a].position.x() < samples[b].position.x(); });
     }
     const std::vector<int> order_at_start = sweep_order;
+    long long last_checked = -1;  // the next chunk starts from this step's order
+    for (long long c = 0; c < len; ++c) {
+      if (checks_distance(k0 + c)) last_checked = c;
+    }
     internal::ParallelFor(len, [&](long long c) {
       const long long k = k0 + c;
       if (!checks_distance(k)) return;
@@ -498,7 +502,7 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
       }
       std::vector<int> order_here = order_at_start;
       chunk_dmin[c] = MinChebyshevDistance(at, alive, &order_here, &chunk_pair[c][0], &chunk_pair[c][1]);
-      if (c == len - 1) sweep_order = order_here;  // the next chunk starts from here
+      if (c == last_checked) sweep_order = order_here;
     });
     //    The metrics and the record.
     for (long long c = 0; c < len && !stopped; ++c) {

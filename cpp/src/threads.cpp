@@ -15,6 +15,7 @@ namespace {
 
 std::atomic<int> g_threads{0};          // 0: not set, HardwareThreads()
 std::atomic<bool> g_forked{false};      // in a child forked after the pool existed
+thread_local int t_limit = 0;           // LimitThisThread's, 0: none
 
 void MarkForked() { g_forked.store(true); }
 
@@ -54,6 +55,12 @@ void SetThreads(int n) {
   g_threads.store(n);
 }
 
+void LimitThisThread(int n) {
+  if (n < 0 || n > 1024)
+    throw std::invalid_argument("thread limit = " + std::to_string(n) + ": must be between 0 and 1024");
+  t_limit = n;
+}
+
 namespace internal {
 
 int ThreadsFor(long long items, long long min_items_per_thread) {
@@ -62,7 +69,7 @@ int ThreadsFor(long long items, long long min_items_per_thread) {
   if (g_forked.load(std::memory_order_relaxed) || omp_in_parallel()) return 1;
   const long long per = min_items_per_thread >= 1 ? min_items_per_thread : 1;
   const long long most = items / per;
-  const int t = Threads();
+  const int t = t_limit >= 1 && t_limit < Threads() ? t_limit : Threads();
   return most < 2 ? 1 : static_cast<int>(most < t ? most : t);
 }
 

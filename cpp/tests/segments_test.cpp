@@ -72,11 +72,20 @@ TEST(NearSegmentPairs, AreExactlyTheBruteForcePairsInOrder) {
   }
 }
 
+// Restores the thread count and this thread's limit however the test ends.
+struct ThreadsGuard {
+  int before = Threads();
+  ~ThreadsGuard() {
+    SetThreads(before);
+    LimitThisThread(0);
+  }
+};
+
 TEST(NearSegmentPairs, TheSameOnAnyThreadCount) {
   std::mt19937 rng(3);
   RowMatrixXd lo, hi;
   RandomBoxes(rng, 40, 3000, 3, true, &lo, &hi);
-  const int before = Threads();
+  ThreadsGuard guard;
   SetThreads(1);
   const std::vector<Pair> one = AsPairs(NearSegmentPairs(lo, hi, 3000, 0.5));
   ASSERT_FALSE(one.empty());
@@ -84,7 +93,9 @@ TEST(NearSegmentPairs, TheSameOnAnyThreadCount) {
     SetThreads(threads);
     EXPECT_EQ(AsPairs(NearSegmentPairs(lo, hi, 3000, 0.5)), one) << threads << " threads";
   }
-  SetThreads(before);
+  LimitThisThread(1);  // as a map_in_order worker of 8 on 8 threads
+  EXPECT_EQ(AsPairs(NearSegmentPairs(lo, hi, 3000, 0.5)), one) << "limited to 1";
+  EXPECT_THROW(LimitThisThread(-1), std::invalid_argument);
 }
 
 TEST(NearSegmentPairs, BadInputIsAClearError) {
@@ -96,6 +107,7 @@ TEST(NearSegmentPairs, BadInputIsAClearError) {
   EXPECT_THROW(NearSegmentPairs(lo, hi, 3, std::nan("")), std::invalid_argument);
   lo(1, 0) = 1.0;  // above its hi
   EXPECT_THROW(NearSegmentPairs(lo, hi, 3, 1.0), std::invalid_argument);
+  lo(1, 0) = 0.0;
   lo(2, 1) = std::numeric_limits<double>::infinity();
   EXPECT_THROW(NearSegmentPairs(lo, hi, 3, 1.0), std::invalid_argument);
   EXPECT_TRUE(NearSegmentPairs(RowMatrixXd::Zero(0, 3), RowMatrixXd::Zero(0, 3), 0, 1.0).segment.empty());

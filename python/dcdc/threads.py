@@ -46,18 +46,26 @@ def threads() -> int:
     return _core.threads()
 
 
-def map_in_order(fn: Callable[[T], R], items: Iterable[T]) -> list[R]:
-    """[fn(x) for x in items] on up to threads() Python threads, for work
-    that spends its time in numpy and the core, which release the GIL: the
-    certificates' legs and segments. The results come in item order, so
+def map_in_order(fn: Callable[[T], R], items: Iterable[T], most: int | None = None) -> list[R]:
+    """[fn(x) for x in items] on up to threads() Python threads (and at most
+    `most`: each item in flight holds its own arrays), for work that spends
+    its time in numpy and the core, which release the GIL: the
+    certificates' legs and segments. Each of the k threads limits the core's
+    loops it calls to threads() // k (at least 1), so the machine runs
+    threads() threads, not k times that. The results come in item order, so
     nothing depends on the count; an exception is the first item's in order
-    that raised one."""
+    that raised one, and the items not yet started are then dropped."""
     items = list(items)
-    workers = min(threads(), len(items))
+    workers = min(threads(), len(items), most or len(items))
     if workers <= 1:
         return [fn(x) for x in items]
-    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="dcdc-map") as pool:
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="dcdc-map",
+                              initializer=_core.limit_this_thread,
+                              initargs=(max(1, threads() // workers),))
+    try:
         return list(pool.map(fn, items))
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def hardware_threads() -> int:

@@ -26,4 +26,12 @@ int Threads();
 // Sets Threads(); throws std::invalid_argument unless 1 <= n <= 1024.
 void SetThreads(int n);
 
+// The parallel loops called from this OS thread use at most n threads (0:
+// no limit, the default). For a caller that already runs core work side by
+// side on its own threads (dcdc.threads.map_in_order): its k threads each
+// limited to Threads() / k keep the machine at Threads() threads, not k
+// times that. Results do not depend on it. Throws std::invalid_argument
+// unless 0 <= n <= 1024.
+void LimitThisThread(int n);
+
 }  // namespace dcdc

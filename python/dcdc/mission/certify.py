@@ -78,6 +78,11 @@ from .timeline import Leg, Mission, bernstein, evaluate
 GROUND_PHASES = ("ground", "takeoff", "landing")  # at the agent's own spot
 _FLOOR_TOL_M = 1e-9  # rounding allowance of "z >= 0" on the spot
 MAX_SEGMENTS = 20000  # per leg
+# Legs certified side by side at most (dcdc.threads.map_in_order; the core's
+# threads beyond them go inside each leg): each holds its own (segments x
+# agents) arrays: at 10,000 agents the run's peak was 3.29 GB with two in
+# flight against 2.70 GB with one.
+LEGS_IN_FLIGHT = 4
 
 
 def certify_mission(mission: Mission, delta_m: float | None = None,
@@ -130,7 +135,7 @@ def certify_mission(mission: Mission, delta_m: float | None = None,
         spot = mission.pad_positions if _after_plan(mission, leg) else mission.home_positions
         return _certify_leg(leg, name, spot, context)
 
-    leg_results = iter(map_in_order(one_leg, legs))
+    leg_results = iter(map_in_order(one_leg, legs, LEGS_IN_FLIGHT))
     out_phases = []
     for name, t_start, t_end, members in phases:
         if members[0].is_plan:

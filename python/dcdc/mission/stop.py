@@ -76,7 +76,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..threads import map_in_order
-from .certify import _segments, segment_candidates, segment_lower_bound
+from .certify import LEGS_IN_FLIGHT, _segments, segment_candidates, segment_lower_bound
 from .timeline import Mission, bernstein, evaluate
 
 SMOOTH_PEAK = 1.875  # max s'(u) of s = 10u^3 - 15u^4 + 6u^5, at u = 1/2
@@ -280,7 +280,7 @@ def motion_bounds(mission: Mission, pieces: PlanPieces | None = None) -> dict[st
         (vxy, vz), (axy, az) = norms(V), norms(A)
         return summarise(vxy, axy, vz, az)
 
-    legs = iter(map_in_order(leg_bounds, [leg for leg in mission.legs if not leg.is_plan]))
+    legs = iter(map_in_order(leg_bounds, [leg for leg in mission.legs if not leg.is_plan], LEGS_IN_FLIGHT))
     for leg in mission.legs:
         if leg.is_plan:
             d = _path_bounds(mission.plan)
@@ -440,7 +440,7 @@ def horizontal_windows(mission: Mission, delta_m: float | None = None,
         edges = leg.t_start_s + tau
         return edges, leg.phase, _horizontal_pairs(P, E, E[..., 2], edges, required)
 
-    legs = iter(map_in_order(leg_pairs, [leg for leg in mission.legs if not leg.is_plan]))
+    legs = iter(map_in_order(leg_pairs, [leg for leg in mission.legs if not leg.is_plan], LEGS_IN_FLIGHT))
     for leg in mission.legs:
         if leg.is_plan:
             plan = mission.plan

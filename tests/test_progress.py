@@ -84,6 +84,24 @@ def test_the_monitor_compares_each_sample_with_the_setpoint_at_its_own_time():
     assert m.worst[1] == pytest.approx(2.0)
 
 
+def test_a_breach_after_a_gap_in_the_bridges_own_ticks_says_so():
+    m = Monitor(n=2, delta_m=0.5, link_timeout_s=0.5, armed=True, period_s=0.02)
+    times = [0.02 * k for k in range(20)] + [0.38 + 0.2] + [0.6 + 0.02 * k for k in range(100)]
+    for t in times:  # a 200 ms stall of the bridge between 0.38 s and 0.58 s
+        m.sent(t, np.array([[0.0, 0.0, 2.0], [0.0, 5.0, 2.0]]))
+    on_time = m.check_tracking(np.array([0]), np.array([0.3]), np.array([0.3]),
+                               np.array([[0.7, 0.0, 2.0]]), [1, 2], now=0.32)
+    late = m.check_tracking(np.array([1]), np.array([0.7]), np.array([0.65]),
+                            np.array([[0.7, 5.0, 2.0]]), [1, 2], now=0.7)
+    assert on_time[0].tick_gap_s == pytest.approx(0.02)
+    assert "ran late" not in on_time[0].text
+    assert late[0].tick_gap_s == pytest.approx(0.2)
+    assert "after a 200 ms gap in the bridge's own setpoints" in late[0].text
+    assert late[0].record()["tick_gap_s"] == pytest.approx(0.2)
+    # A gap more than GAP_WINDOW_S before the sample is not this breach's.
+    assert m.tick_gap(0.58 + 1.2) == pytest.approx(0.02)
+
+
 def test_an_unarmed_monitor_checks_nothing():
     m = Monitor(n=1, delta_m=0.1, link_timeout_s=0.5)
     m.sent(0.0, np.zeros((1, 3)))

@@ -19,6 +19,13 @@ recorded with its kind, the agent, the mission-clock time it happened (for
 the link: the last time the vehicle was heard), when it was detected and
 so the detection latency, and when the first setpoint of the stop left
 (the reaction latency).
+
+A tracking breach also records the longest gap between the bridge's own
+setpoint ticks in the GAP_WINDOW_S before its sample (``tick_gap_s``).
+A gap of several periods means the bridge itself ran late (a loaded
+machine): the vehicle was then flying on its last setpoint, and its text
+says so, so an operator reading the record can tell a bridge stall from a
+vehicle that could not track.
 """
 
 from __future__ import annotations
@@ -30,6 +37,8 @@ import numpy as np
 KINDS = ("link", "tracking", "operator", "error")
 HISTORY_TICKS = 256  # setpoints kept for the tracking check (5 s at 50 Hz)
 SLACK_STEPS = 10     # times tried over a sample's uncertain interval
+GAP_WINDOW_S = 1.0   # how far before a breach's sample the bridge's own tick gaps are looked for
+GAP_PERIODS = 3      # a gap of more than this many tick periods is named in the breach's text
 
 
 @dataclass
@@ -39,7 +48,9 @@ class Breach:
     bridge saw it (mission clock, s), `value` (the tracking error, m; the
     silence, s), `reaction_s` when the stop's first setpoint left (None: no
     reaction, the policy was continue or a contingency was already under
-    way), `tau_s` the mission time then."""
+    way), `tau_s` the mission time then, `tick_gap_s` (tracking only) the
+    longest gap between the bridge's own setpoint ticks in the GAP_WINDOW_S
+    before the sample, s."""
 
     kind: str
     agent: int | None
@@ -49,6 +60,7 @@ class Breach:
     tau_s: float | None = None
     reaction_s: float | None = None
     text: str = ""
+    tick_gap_s: float | None = None
 
     def record(self) -> dict:
         out = {"kind": self.kind, "agent": self.agent, "time_s": round(self.time_s, 3),
@@ -59,6 +71,7 @@ class Breach:
                "reaction_s": None if self.reaction_s is None else round(self.reaction_s, 3),
                "reaction_latency_s": None if self.reaction_s is None
                else round(self.reaction_s - self.detected_s, 3),
+               "tick_gap_s": None if self.tick_gap_s is None else round(self.tick_gap_s, 3),
                "text": self.text}
         return out
 
@@ -66,11 +79,13 @@ class Breach:
 @dataclass
 class Monitor:
     """The checks of one flight for `n` vehicles, with tolerance `delta_m`
-    (the scenario's delta) and `link_timeout_s`."""
+    (the scenario's delta), `link_timeout_s` and the bridge's tick period
+    `period_s` (what a gap in its own ticks is measured against)."""
 
     n: int
     delta_m: float
     link_timeout_s: float
+    period_s: float = 0.02
     armed: bool = False   # checking tracking (from the end of the take-off to the landing)
     breaches: list = field(default_factory=list)
     worst: np.ndarray = None  # (n,) largest tracking error seen while armed, m
@@ -112,6 +127,14 @@ class Monitor:
         b = self._sp[order[k], rows]
         return a + w * (b - a)
 
+    def tick_gap(self, before: float) -> float:
+        """The longest interval between the kept ticks within GAP_WINDOW_S
+        before mission time `before` (and the one that spans it), s."""
+        t = self._t[self._order()]
+        k = np.searchsorted(t, before)  # the first tick at or after `before`
+        t = t[max(0, np.searchsorted(t, before - GAP_WINDOW_S) - 1):min(len(t), k + 1)]
+        return float(np.diff(t).max()) if len(t) > 1 else 0.0
+
     def check_tracking(self, rows: np.ndarray, t_rx: np.ndarray, t_sample: np.ndarray,
                        positions: np.ndarray, agents: list[int], now: float,
                        slack: np.ndarray | None = None) -> list[Breach]:
@@ -152,9 +175,13 @@ class Monitor:
         for k in np.flatnonzero((err > self.delta_m) & ~self._flagged[rows]).tolist():
             i = int(rows[k])
             self._flagged[i] = True
+            gap = self.tick_gap(float(t_sample[k]))
+            text = f"agent {agents[i]} is {err[k]:.2f} m off its setpoint (delta {self.delta_m:g} m)"
+            if gap > GAP_PERIODS * self.period_s:
+                text += (f", after a {1000 * gap:.0f} ms gap in the bridge's own setpoints "
+                         f"(period {1000 * self.period_s:.0f} ms): the bridge ran late")
             out.append(Breach("tracking", agents[i], float(t_sample[k]), now, float(err[k]),
-                              text=f"agent {agents[i]} is {err[k]:.2f} m off its setpoint "
-                                   f"(delta {self.delta_m:g} m)"))
+                              text=text, tick_gap_s=gap))
         return out
 
     def add(self, breach: Breach) -> Breach:

@@ -255,7 +255,8 @@ class Bridge:
         self.mission = None          # what is flown (dcdc.mission.Mission), once the homes are known
         self.mission_record: dict = {}
         self.progress: Progress | None = None  # the mission's clock (progress.py)
-        self.monitor = Monitor(self.n, plan.scenario.delta_m, self.options.link_timeout_s)
+        self.monitor = Monitor(self.n, plan.scenario.delta_m, self.options.link_timeout_s,
+                               period_s=1.0 / self.options.rate_hz)
         self.assured = False         # the monitor acts (from the end of the take-off to the landing)
         self.contingency: dict | None = None
         self.land_now = False

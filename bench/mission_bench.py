@@ -49,6 +49,13 @@ def measure(label: str, plan, homes: str, repeat: int) -> None:
           f"{certify_wall:.2f} ({certify_cpu:.2f}) | {cert['clearance_lower_bound_m']:.4f} | "
           f"{cert['sampled_min_m']:.4f} | {worst} in {cert['worst_phase']} | {cert['safe']} |",
           flush=True)
+    wall, cpu = time.perf_counter(), time.process_time()
+    stops = certify_stops(mission)
+    stop_wall, stop_cpu = time.perf_counter() - wall, time.process_time() - cpu
+    print(f"{label}: stop certificate (every stop instant, and the landing from it) "
+          f"{'certified' if stops['certified'] else 'NOT CERTIFIED'}, T = {stops['duration_s']:.2f} s, "
+          f"in {stop_wall:.2f} s ({stop_cpu:.2f} s CPU); build (with its certificate) + stop "
+          f"certificate {statistics.median(builds) + stop_wall:.1f} s", flush=True)
     for p in cert["phases"]:
         print(f"|   {p['phase']} | | | {p['duration_s']:.2f} | | {p['segments']} | | | "
               f"{p['clearance_lower_bound_m']:.4f} | {p['sampled_min_m']:.4f} | "

@@ -1,6 +1,8 @@
-"""The px4 profile's model margin (dcdc.margin) from the reference PX4 flights.
+"""The px4 profile's model margin (dcdc.margin) from the reference PX4 flights,
+or a profile's margin from records of whole real flights (dcdc.flights).
 
     python bench/margin_bench.py [--data tests/data/px4-sih] [--draws N] [--workers N]
+    python bench/margin_bench.py --flights tests/data/flights/ardupilot.json
 
 For every vehicle of the two reference flights (lap60, lap120): the real
 PX4's maximum tracking error (OFFBOARD, setpoint faster than 1 m/s), the
@@ -11,6 +13,10 @@ shipped (its EST_VEL_* measured from both flights). Held out: EST_VEL_*
 measured from the other flight only (dcdc.calibration.estimator_error).
 The margin (dcdc.profiles.MODEL_MARGINS["px4"]) is the largest excess of
 both, 0 at least.
+
+With --flights: each recorded flight's mission rebuilt from its real homes
+as the bridge built it, predicted by the record's profile with no margin,
+against the bridge's monitor (MODEL_MARGINS["ardupilot"]).
 """
 from __future__ import annotations
 
@@ -19,7 +25,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from dcdc import calibration, margin, profiles
+from dcdc import calibration, flights, margin, profiles
 
 
 def main() -> None:
@@ -28,7 +34,10 @@ def main() -> None:
                                               / "px4-sih"))
     parser.add_argument("--draws", type=int, default=None, help="replays per logged vehicle (default 299)")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--flights", help="a record of real flights (tests/data/flights/*.json)")
     args = parser.parse_args()
+    if args.flights:
+        return flight_table(args.flights)
     data = Path(args.data)
     laps = {lap: data / f"{lap}.npz" for lap in ("lap60", "lap120")}
     started = time.monotonic()
@@ -53,6 +62,22 @@ def main() -> None:
           f"{margin.model_margin([r for r in rows if r['held_out']]):.3f}, "
           f"both {margin.model_margin(rows):.3f} ({rows[0]['draws']} replays per vehicle, "
           f"rank {rows[0]['rank']}; {time.monotonic() - started:.0f} s)")
+
+
+def flight_table(path: str) -> None:
+    import json
+
+    name = json.loads(Path(path).read_text()).get("profile", "ardupilot")
+    started = time.monotonic()
+    found, rows = flights.flights_margin(path, profiles.profile(name, {"model_margin": 0}))
+    print("| flight | vehicles | mission (s) | stopped by the monitor | real max, monitor (m) | "
+          "profile's bound (m) | real / bound |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['flight']} | {r['vehicles']} | {r['mission_s']:.1f} | {'yes' if r['stopped'] else 'no'} | "
+              f"{r['real_max_m']:.3f} | {r['bound_m']:.3f} | {1 + r['excess']:.3f} |")
+    print(f"{name} margin {found:.4f} over {len(rows)} flights "
+          f"(shipped: {profiles.MODEL_MARGINS[name][0]}; {time.monotonic() - started:.0f} s)")
 
 
 if __name__ == "__main__":

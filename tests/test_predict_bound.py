@@ -268,9 +268,15 @@ def test_a_profile_with_nothing_random_flies_once(short_px4):
     for name in ("paper", "ardupilot"):
         b = predict.predict_bound(short_px4, dcdc.profiles.profile(name), predict.BoundOptions())
         assert b["deterministic"] and b["draws"] == 1 and b["random"] == []
-        assert b["predicted_m"] == b["simulated_bound_m"] == b["point_m"]
-        assert b["margin"] is None and "no" in b["margin_source"]
-        assert "nothing random" in predict.bound_words(b) and "not measured" in predict.bound_words(b)
+        assert b["simulated_bound_m"] == b["point_m"]
+        assert "nothing random" in predict.bound_words(b)
+        if name == "paper":
+            assert b["predicted_m"] == b["point_m"]
+            assert b["margin"] is None and "no" in b["margin_source"]
+            assert "not measured" in predict.bound_words(b)
+        else:  # the one flight, times 1 + the margin its real flights measured
+            assert b["margin"] == 0.15 and "tests/data/flights" in b["margin_source"]
+            assert b["predicted_m"] == pytest.approx(b["point_m"] * 1.15, rel=1e-12)
     assert scenario.profile().name == "px4"
 
 
@@ -280,7 +286,8 @@ def test_the_margin_is_stored_with_the_profile_and_a_scenario_may_set_it(write_s
     px4 = dcdc.profiles.profile("px4")
     assert px4.model_margin is not None and px4.model_margin >= 0
     assert "bench/margin_bench.py" in px4.margin_source
-    assert dcdc.profiles.profile("ardupilot").model_margin is None
+    assert dcdc.profiles.profile("ardupilot").model_margin == 0.15
+    assert dcdc.profiles.profile("paper").model_margin is None
     path = write_scenario(("[team]", '[vehicle]\nprofile = "px4"\nmodel_margin = 0.3\n\n[team]'))
     vehicle = load_scenario(path).profile()
     assert vehicle.model_margin == 0.3 and "model_margin" in vehicle.margin_source

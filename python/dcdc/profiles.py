@@ -58,10 +58,11 @@ PX4_SIH_ESTIMATOR = {"EST_VEL_NOISE_XY": 0.184, "EST_VEL_NOISE_Z": 0.141, "EST_V
 
 #: The model margin of each profile (key ``model_margin``): the largest
 #: fraction by which a real flight's maximum tracking error exceeded the
-#: profile's 95% upper bound of the p99 for that flight, over the flights
-#: it was calibrated on and held-out ones (bench/margin_bench.py;
-#: bench/RESULTS.md, "The prediction as a bound"). None: no real flights to
-#: measure it on, and dcdc.predict says so beside its bound.
+#: profile's 95% upper bound of the p99 for that flight (for a profile with
+#: nothing random, its one flight), over the flights it was calibrated on
+#: and held-out ones (bench/margin_bench.py; bench/RESULTS.md, "The
+#: prediction as a bound" and "The ardupilot profile's margin"). None: no
+#: real flights to measure it on, and dcdc.predict says so beside its bound.
 MODEL_MARGINS: dict[str, tuple[float | None, str]] = {
     "paper": (None, "the paper's Table I model: no real flights to measure it on"),
     # The real PX4's maximum against the bound over 299 replays, per vehicle of
@@ -69,7 +70,12 @@ MODEL_MARGINS: dict[str, tuple[float | None, str]] = {
     # vehicle 1, EST_* measured from lap60 only): 0.0009, rounded up.
     "px4": (0.001, "measured on the reference PX4 SIH flights lap60 and lap120, in-sample and held out "
                    "(bench/margin_bench.py): a real maximum at most 1.001 x the profile's bound"),
-    "ardupilot": (None, "no ArduPilot logs in the repository to measure it on"),
+    # Six real ArduPilot Copter SITL flights of the paper plan (4 and 16 vehicles, 3.5-7 m/s):
+    # the monitor's maximum over the whole watched mission against the profile's prediction
+    # of the mission the bridge flew (dcdc.flights): at most 1.1496 x, rounded up.
+    "ardupilot": (0.15, "measured on 6 real ArduPilot Copter SITL flights of the paper plan, 4 and 16 "
+                        "vehicles (tests/data/flights/ardupilot.json, dcdc.flights, bench/margin_bench.py "
+                        "--flights): a real maximum at most 1.15 x the profile's prediction"),
 }
 MARGIN_KEY = "model_margin"
 MARGIN_RANGE = (0.0, 10.0)

@@ -819,15 +819,13 @@ class Bridge:
         home_tolerance_m of the mission's, else its take-off and landing
         built again from the real homes. Refused (BridgeError) when it does
         not certify, naming the pair, the phase and the time."""
-        from ..mission import MissionError, MissionOptions, build_mission, certify_mission
-        from ..mission.homes import from_array
+        from ..mission import MissionError, MissionOptions, certify_mission
+        from ..mission.build import mission_from_homes
         from ..mission.stop import certify_stops
         from ..mission.words import certificate_lines
 
         o = self.options
         plan, n, given = self.plan, self.n, self.given_mission
-        homes = self.homes_enu.copy()
-        homes[:, 2] = np.maximum(homes[:, 2], 0.0)  # (the mission's ground is z = 0 at the lowest)
         record = {"source": "file" if given is not None else "built from the vehicles' homes",
                   "replanned": False}
         if given is not None:
@@ -842,24 +840,11 @@ class Bridge:
                          f"and landing again from where the vehicles are")
                 record["replanned"] = True
         if given is None or record["replanned"]:
-            spots = plan.positions([plan.t0])[0] * np.array([1.0, 1.0, 0.0])
-            if given is not None:
-                spots = given.home_positions.copy()
-            spots[:n] = homes
-            landing = o.landing
-            if given is not None and not _lands_on_homes(given):
-                landing = given.pad_positions
-            if given is not None:
-                options = MissionOptions(**{k: v for k, v in given.options.items()
-                                            if k in MissionOptions.__dataclass_fields__})
-            else:
-                options = MissionOptions(climb_speed_ms=o.climb_speed_ms,
-                                         lead_accel_ms2=o.lead_accel_ms2,
-                                         landing_assignment=o.landing_assignment)
-            options.assignment = "by-id"  # vehicle k stands on its home: it is agent k
+            options = None if given is not None else MissionOptions(
+                climb_speed_ms=o.climb_speed_ms, lead_accel_ms2=o.lead_accel_ms2,
+                landing_assignment=o.landing_assignment)
             try:
-                mission = build_mission(plan, from_array(spots, ids=plan.agent_ids,
-                                                         source="HOME_POSITION"), landing, options)
+                mission = mission_from_homes(plan, self.homes_enu[:n], given, o.landing, options)
             except MissionError as error:
                 raise BridgeError(f"cannot build the mission from the vehicles' homes: {error}") \
                     from None
@@ -1335,12 +1320,6 @@ def _load_the_mission_code() -> None:
     import scipy.spatial  # noqa: F401
 
     from ..mission import build, certify, stop, words  # noqa: F401
-
-
-def _lands_on_homes(mission) -> bool:
-    """The mission lands its vehicles on their homes (not on pads)."""
-    return mission.pads.source == mission.homes.source and np.array_equal(
-        mission.pads.positions_enu, mission.homes.positions_enu)
 
 
 def _ids(agents: list[int], most: int = 8) -> str:

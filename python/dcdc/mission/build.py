@@ -35,7 +35,7 @@ certify or ``max_layers`` is reached; the notes say what was done.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -211,6 +211,37 @@ def build_mission(plan: Plan, homes, landing="homes", options: MissionOptions | 
     if certify:
         mission.certificate = certify_mission(mission)
     return mission
+
+
+def mission_from_homes(plan: Plan, homes_enu, given: Mission | None = None, landing="homes",
+                       options: MissionOptions | None = None) -> Mission:
+    """The mission a bridge flies from its vehicles' real homes: `homes_enu`
+    (n, 3) ENU m, one row per vehicle flown, vehicle k being agent k of the
+    plan (assignment by id); the plan's agents beyond n stand under their
+    start. From `given` (a mission file whose homes are not where the
+    vehicles stand): its other homes, its options, and its pads unless it
+    lands on its homes. Certified as build_mission certifies; raises
+    MissionError for unusable homes."""
+    homes = np.array(homes_enu, dtype=float)
+    homes[:, 2] = np.maximum(homes[:, 2], 0.0)  # (the mission's ground is z = 0 at the lowest)
+    if given is None:
+        spots = plan.positions([plan.t0])[0] * np.array([1.0, 1.0, 0.0])
+    else:
+        spots = given.home_positions.copy()
+        if not lands_on_homes(given):
+            landing = given.pad_positions
+        options = MissionOptions(**{k: v for k, v in given.options.items()
+                                    if k in MissionOptions.__dataclass_fields__})
+    spots[:len(homes)] = homes
+    options = replace(options or MissionOptions(), assignment="by-id")
+    return build_mission(plan, _homes.from_array(spots, ids=plan.agent_ids, source="HOME_POSITION"),
+                         landing, options)
+
+
+def lands_on_homes(mission: Mission) -> bool:
+    """The mission lands its vehicles on their homes (not on pads)."""
+    return mission.pads.source == mission.homes.source and np.array_equal(
+        mission.pads.positions_enu, mission.homes.positions_enu)
 
 
 def plan_core(plan: Plan, lead_accel_ms2: float) -> dict[str, Any]:

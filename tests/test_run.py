@@ -48,6 +48,23 @@ def test_examples_run_without_flight(run_dcdc, tmp_path, example):
     run_dcdc("certify", str(out / "mission.npz"), check_rc=0, timeout=600)
 
 
+def test_the_ardupilot_example_is_slowed_until_its_bound_with_the_margin_is_within_delta(run_dcdc, tmp_path):
+    """examples/paper-ardupilot.toml at the paper's speed is far above delta
+    on ArduPilot; --retime auto slows it until the prediction times 1 + the
+    profile's margin (measured on real flights) is within delta over the
+    whole mission: the plan 16 real ArduPilot SITL vehicles flew within it."""
+    out = tmp_path / "out"
+    result = run_dcdc("run", str(EXAMPLES / "paper-ardupilot.toml"), "-o", str(out), "--no-fly",
+                      "--retime", "auto", "--homes", "grid:3", "--json", check_rc=0, timeout=600)
+    summary = json.loads(result.stdout)
+    assert summary["ok"] and summary["mission_certified"]
+    assert summary["retime_applied"] > 1.5
+    assert summary["prediction_margin"] == 0.15 and summary["prediction_draws"] == 1
+    assert summary["predicted_m"] == pytest.approx(1.15 * summary["predicted_point_m"], rel=1e-9)
+    assert summary["predicted_m"] <= summary["delta_m"] == 0.5
+    assert summary["predicted_watched"] == "the mission from the end of its take-off to its landing"
+
+
 def test_run_certifies_the_mission_from_a_take_off_grid(run_dcdc, tmp_path):
     """`dcdc run paper --homes grid:3`: the vehicles stand on a 3 m grid, which
     the formation (6.5 m apart) does not: the transit is certified, each phase

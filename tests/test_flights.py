@@ -41,9 +41,11 @@ def _record(tmp_path, **change):
 
 
 @pytest.mark.parametrize("change, words", [
-    ({"real_max_m": "0.3"}, "flight one: real_max_m must be a float"),
+    ({"real_max_m": "0.3"}, "flight one: real_max_m must be a number"),
     ({"real_max_m": -1.0}, "real_max_m must be above 0"),
-    ({"vehicles": True}, "vehicles must be a int"),
+    ({"vehicles": True}, "vehicles must be a whole number"),
+    ({"stopped": 0}, "stopped must be true or false"),
+    ({"homes_enu": [["a", 0.0, 0.0], [3.0, 0.0, 0.0]]}, "homes_enu must be 2 rows"),
     ({"homes_enu": [[0.0, 0.0, 0.0]]}, "homes_enu must be 2 rows"),
     ({"homes_enu": [[0.0, 0.0, 0.0], [1.0, float("nan"), 0.0]]}, "homes_enu must be 2 rows of finite"),
     ({"plan": "missing.npz"}, "plan 'missing.npz' not found"),

@@ -40,6 +40,8 @@ from .profiles import Profile
 
 REQUIRED = {"name": str, "plan": str, "vehicles": int, "homes_enu": list, "mission_options": dict,
             "real_max_m": float, "stopped": bool}
+KIND_WORDS = {str: "a string", int: "a whole number", list: "a list", dict: "a table", float: "a number",
+              bool: "true or false"}
 BRIDGE_DEFAULTS = {"climb_speed_ms": 2.0, "lead_accel_ms2": 2.0}  # dcdc-mavlink's --climb-speed, --lead-accel
 
 
@@ -64,18 +66,17 @@ def load_flights(path: str | Path) -> list[dict[str, Any]]:
         if not isinstance(f, dict):
             raise FlightRecordError(f"{path}: flight {name} is not a table")
         for key, kind in REQUIRED.items():
-            value = f.get(key)
-            ok = isinstance(value, kind) or (kind is float and isinstance(value, int)
-                                             and not isinstance(value, bool))
-            if not ok or (kind is int and isinstance(value, bool)):
-                raise FlightRecordError(f"{path}: flight {name}: {key} must be a {kind.__name__}, "
-                                        f"got {value!r}")
-        homes = np.asarray(f["homes_enu"], dtype=float) if all(
-            isinstance(r, list) and len(r) == 3 for r in f["homes_enu"]) else None
-        if homes is None or homes.shape != (f["vehicles"], 3) or not np.isfinite(homes).all():
+            if not _is(f.get(key), kind):
+                raise FlightRecordError(f"{path}: flight {name}: {key} must be {KIND_WORDS[kind]}, "
+                                        f"got {f.get(key)!r}")
+        try:
+            homes = np.array(f["homes_enu"], dtype=float)
+        except (TypeError, ValueError):
+            homes = np.empty(0)
+        if f["vehicles"] < 1 or homes.shape != (f["vehicles"], 3) or not np.isfinite(homes).all():
             raise FlightRecordError(f"{path}: flight {name}: homes_enu must be {f['vehicles']} rows of "
-                                    f"finite x, y, z")
-        if not f["real_max_m"] > 0:
+                                    f"finite x, y, z (one per vehicle), got {f['homes_enu']!r:.200}")
+        if not 0 < f["real_max_m"] < float("inf"):
             raise FlightRecordError(f"{path}: flight {name}: real_max_m must be above 0, got "
                                     f"{f['real_max_m']!r}")
         unknown = set(f["mission_options"]) - set(MissionOptions.__dataclass_fields__)
@@ -87,6 +88,13 @@ def load_flights(path: str | Path) -> list[dict[str, Any]]:
             raise FlightRecordError(f"{path}: flight {name}: plan {f['plan']!r} not found at {plan}")
         out.append({**f, "plan": str(plan), "homes_enu": homes})
     return out
+
+
+def _is(value: Any, kind: type) -> bool:
+    """JSON's types: a bool is no number; a whole number is a float too."""
+    if isinstance(value, bool):
+        return kind is bool
+    return isinstance(value, kind) or (kind is float and isinstance(value, int))
 
 
 def flight_row(flight: dict[str, Any], vehicle: Profile, options: BoundOptions | None = None,

@@ -114,6 +114,7 @@ AGENT_9 = ("id = 9", "leaders")
     ([('type = "ellipse"', 'type = "circle"')], ("[path]", "type"),
      ["path.type must be", "'circle'"]),
     ([("tf = 60.0 ", "tf = 90.0 ")], ("[time]", "tf"), ["outside the path's [0.0, 60.0] s"]),
+    ([("tf = 60.0 ", "tf = 1e-300 ")], ("[time]", "tf"), ["tf - t0 = 1e-300 s is too short", "0.01 s"]),
     ([("delta = 0.5 ", "delta = -0.5 ")], ("[safety]", "delta"), ["safety.delta = -0.5"]),
     # errors found by the C++ team validation, located in the agent's block
     ([("leaders = [5, 2]", "leaders = [5, 42]")], AGENT_9,

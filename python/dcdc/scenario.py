@@ -77,6 +77,7 @@ def _number(x: float | None) -> str:
 # from them overflows.
 _MAX_COORDINATE_M = 1e6     # any position, centre or semi-axis
 _MAX_TIME_S = 1e5           # any time or period (27 h)
+MIN_DURATION_S = 0.01  # s: the shortest plan (half a setpoint period at 50 Hz)
 _MAX_WEIGHT = 1e6           # any objective weight (the core refuses above 1e12)
 _MAX_ID = 1_000_000         # agent ids
 _MAX_SAMPLES = 10_000       # fit time grids
@@ -480,6 +481,10 @@ class _Loader:
         tf = self.take(time_table, "tf", "time", "time", default=p_tf)
         if not tf > t0:
             self.fail(f"time: tf = {tf} s must be after t0 = {t0} s", "time", "tf")
+        if tf - t0 < MIN_DURATION_S:
+            self.fail(f"time: tf - t0 = {tf - t0:g} s is too short: a plan lasts at least "
+                      f"{MIN_DURATION_S:g} s (its derivatives grow as a power of 1 / duration)",
+                      "time", "tf")
         if t0 < path.t0 or tf > path.tf:
             self.fail(f"time: [{t0}, {tf}] s is outside the path's [{path.t0}, {path.tf}] s",
                       "time", "tf")

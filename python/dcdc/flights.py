@@ -15,7 +15,8 @@ the same stretch (dcdc.predict.watched) for the agents flown. Then
 the bound being the profile's, without its margin (for a profile with
 nothing random, its one flight); dcdc.margin.model_margin takes the
 largest over every flight. A flight the monitor stopped counts with the
-maximum it saw before the stop, a lower bound of the whole flight's.
+maximum it saw before the stop (its first breach's error: the prediction
+does not fly the stop), a lower bound of the whole flight's.
 
 A record file (JSON) holds ``{"flights": [...]}``; each flight has
 ``name``, ``plan`` (a plan file, relative to the record file),

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 
 namespace dcdc::internal {
@@ -49,7 +50,8 @@ void GridBroadPhase::Build(const Eigen::Matrix3Xd& lo, const Eigen::Matrix3Xd& h
     }
     total += cells;
   }
-  if (total > std::int64_t{1} << 31) throw std::length_error("broad phase: too many grid entries");
+  // The cell starts are ints, and the last of them is `total`.
+  if (total > std::numeric_limits<int>::max()) throw std::length_error("broad phase: too many grid entries");
   const std::int64_t num_cells = count[0] * count[1] * count[2];
   start_.assign(num_cells + 1, 0);
   auto for_cells = [&](Eigen::Index i, auto&& f) {

@@ -71,11 +71,12 @@ def flight_table(path: str) -> None:
     started = time.monotonic()
     found, rows = flights.flights_margin(path, profiles.profile(name, {"model_margin": 0}))
     print("| flight | vehicles | mission (s) | stopped by the monitor | real max, monitor (m) | "
-          "profile's bound (m) | real / bound |")
-    print("|---|---|---|---|---|---|---|")
+          "profile's point / bound (m), flights | real / point | real / bound |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['flight']} | {r['vehicles']} | {r['mission_s']:.1f} | {'yes' if r['stopped'] else 'no'} | "
-              f"{r['real_max_m']:.3f} | {r['bound_m']:.3f} | {1 + r['excess']:.3f} |")
+              f"{r['real_max_m']:.3f} | {r['point_m']:.3f} / {r['bound_m']:.3f}, {r['draws']} | "
+              f"{r['real_max_m'] / r['point_m']:.3f} | {1 + r['excess']:.3f} |")
     print(f"{name} margin {found:.4f} over {len(rows)} flights "
           f"(shipped: {profiles.MODEL_MARGINS[name][0]}; {time.monotonic() - started:.0f} s)")
 

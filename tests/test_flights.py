@@ -68,6 +68,11 @@ def test_a_record_file_that_is_not_one(tmp_path):
         flights.load_flights(path)
 
 
+def test_the_px4_record_loads():  # (its prediction is 299 flights: bench/margin_bench.py --flights)
+    loaded = flights.load_flights(DATA / "px4.json")
+    assert [f["vehicles"] for f in loaded] == [4] and Path(loaded[0]["plan"]).is_file()
+
+
 def test_a_record_loads_with_its_plan_made_absolute(tmp_path):
     loaded = flights.load_flights(_record(tmp_path))
     assert Path(loaded[0]["plan"]).is_absolute() and loaded[0]["homes_enu"].shape == (2, 3)

@@ -296,3 +296,35 @@ def test_a_run_measures_the_obstacle_clearance_of_a_scenario_with_obstacles():
     # In this light wind every vehicle keeps well within delta of a plan certified clear.
     assert clearance > 0
     assert c.obstacle_clearance(plan, {"min_obstacle_clearance_m": None}) is None
+
+
+def test_a_breach_flies_the_certified_stop_and_the_campaign_counts_it(plan_path):
+    """--on-breach stop (the default, as dcdc-mavlink): the run is flown again
+    with its own draws on the stop's clock from DETECTION_S after the first
+    breach, so the team comes to rest on its paths; continue flies on."""
+    from dataclasses import replace
+
+    plan = c.load_source(str(plan_path))
+    spec = c.CampaignSpec(disturbances=c.Disturbances(wind_mean_mps=3.0, wind_gust_mps=1.5), seed=3,
+                          settle_s=1.0).resolved(plan)
+    assert spec.on_breach == "stop" and spec.stop_duration_s > 0
+    record, result = c.run_record(plan, spec, 0, record_rate_hz=20.0)
+    con = record["contingency"]
+    assert record["delta_exceeded"] and record["first_failure"]["kind"] == "delta"
+    assert con["breach_time_s"] == record["first_failure"]["time_s"]
+    assert con["stop_from_s"] == pytest.approx(con["breach_time_s"] + c.DETECTION_S)
+    assert con["within_plan"] and con["separation_held"] == (not record["separation_broken"])
+    t = np.asarray(result.t)
+    rest = t >= con["at_rest_s"] + 1e-9
+    assert rest.any() and np.max(np.abs(np.asarray(result.desired_velocity)[rest])) == 0.0
+    flown_on, result_on = c.run_record(plan, replace(spec, on_breach="continue"), 0, record_rate_hz=20.0)
+    assert flown_on["contingency"] is None and flown_on["first_failure"] == record["first_failure"]
+    assert np.max(np.abs(np.asarray(result_on.desired_velocity)[rest])) > 0.1
+    before = t < con["stop_from_s"] - 1e-9  # the same flight up to the stop
+    assert np.array_equal(np.asarray(result.position)[before], np.asarray(result_on.position)[before])
+    a = c.aggregate([record, {**flown_on, "run": 1}], delta_m=0.5, epsilon_m=0.3)
+    assert (a["contingency_runs"], a["p_contingency"]) == (1, 0.5)
+    assert a["separation_held_after_contingency_runs"] == int(con["separation_held"])
+    assert a["contingency_too_late_runs"] == 0
+    with pytest.raises(c.CampaignError, match="--on-breach 'land'"):
+        replace(spec, on_breach="land").check()

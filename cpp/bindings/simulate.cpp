@@ -239,7 +239,8 @@ void BindSimulate(py::module_& m) {
       "'matched'|'rest', settle_s, delta_m, epsilon_m, yaw_rad, quad (QuadParams), iofl_gains, "
       "se3 (Se3Gains), wind_*, noise_*, link_rate_hz and link_loss_probability (the setpoint "
       "stream and its losses), rotor_failures [(index, rotor 1..4, time_s, efficiency)], "
-      "lost_vehicles [(index, time_s)].")
+      "lost_vehicles [(index, time_s)], stop_after_s and stop_duration_s (the certified stop: the "
+      "plan on the stop's clock from t0 + stop_after_s; NaN: none).")
       .def(py::init([](const py::kwargs& kw) {
         SimulationOptions o;
         SetFields(&o, kw);
@@ -259,6 +260,8 @@ void BindSimulate(py::module_& m) {
       .def_readwrite("delta_m", &SimulationOptions::delta_m)
       .def_readwrite("epsilon_m", &SimulationOptions::epsilon_m)
       .def_readwrite("yaw_rad", &SimulationOptions::yaw_rad)
+      .def_readwrite("stop_after_s", &SimulationOptions::stop_after_s)
+      .def_readwrite("stop_duration_s", &SimulationOptions::stop_duration_s)
       .def_readwrite("distance_check_every", &SimulationOptions::distance_check_every)
       .def_readwrite("progress_interval_s", &SimulationOptions::progress_interval_s)
       .def_readwrite("quad", &SimulationOptions::quad)

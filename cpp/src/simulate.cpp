@@ -57,6 +57,15 @@ std::string SimulationOptions::IsValid(int num_agents, double plan_duration_s) c
   if (!(std::isfinite(delta_m) && delta_m >= 0)) sep() << "delta_m must be >= 0, got " << delta_m;
   if (!(std::isfinite(epsilon_m) && epsilon_m >= 0)) sep() << "epsilon_m must be >= 0, got " << epsilon_m;
   if (!std::isfinite(yaw_rad)) sep() << "yaw_rad must be finite";
+  if (!std::isnan(stop_after_s)) {
+    if (!(std::isfinite(stop_after_s) && stop_after_s >= 0))
+      sep() << "stop_after_s must be >= 0 (or NaN: no stop), got " << stop_after_s;
+    else if (!(std::isfinite(stop_duration_s) && stop_duration_s > 0))
+      sep() << "stop_duration_s must be > 0, got " << stop_duration_s;
+    else if (stop_after_s + 0.5 * stop_duration_s > plan_duration_s * (1 + 1e-12))
+      sep() << "the stop from " << stop_after_s << " s comes to rest at " << stop_after_s + 0.5 * stop_duration_s
+            << " s, after the plan's end (" << plan_duration_s << " s)";
+  }
   if (distance_check_every < 1) sep() << "distance_check_every must be >= 1, got " << distance_check_every;
   if (!(std::isfinite(progress_interval_s) && progress_interval_s > 0))
     sep() << "progress_interval_s must be positive, got " << progress_interval_s;
@@ -377,6 +386,34 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
   for (const LostVehicle& l : losses) lost_at[l.vehicle] = std::min(lost_at[l.vehicle], l.time_s);
   std::vector<size_t> failure_cursor(n, 0);
   const auto time_of = [&](long long k) { return std::min(t0 + static_cast<double>(k) * dt, tf); };
+  // The reference at t: the plan's, or on the stop's clock once it began.
+  const bool stops = !std::isnan(opt.stop_after_s);
+  const auto reference_at = [&](double t, std::vector<Eigen::Matrix3Xd>* out) {
+    const double ts = t0 + opt.stop_after_s, T = opt.stop_duration_s;
+    if (!stops || t <= ts) {
+      deformation.Evaluate(params, t, order, out);
+      return;
+    }
+    const double x = std::min(1.0, (t - ts) / T);
+    const double x2 = x * x, x3 = x2 * x;
+    const double tau = ts + T * (x - (2.5 * x3 * x - 3.0 * x3 * x2 + x3 * x3));
+    // tau's derivatives in t: the rate and its first three derivatives (0 at rest).
+    double d[5] = {tau, 1.0 - (10.0 * x3 - 15.0 * x3 * x + 6.0 * x3 * x2), -(30.0 * x2 - 60.0 * x3 + 30.0 * x3 * x) / T,
+                   -(60.0 * x - 180.0 * x2 + 120.0 * x3) / (T * T), -(60.0 - 360.0 * x + 360.0 * x2) / (T * T * T)};
+    if (x >= 1.0) d[1] = d[2] = d[3] = d[4] = 0.0;
+    std::vector<Eigen::Matrix3Xd> plan;
+    deformation.Evaluate(params, tau, order, &plan);
+    std::vector<Eigen::Matrix3Xd>& r = *out;
+    r.resize(plan.size());
+    r[0] = plan[0];
+    r[1] = plan[1] * d[1];
+    r[2] = plan[2] * (d[1] * d[1]) + plan[1] * d[2];
+    if (order >= 4) {
+      r[3] = plan[3] * (d[1] * d[1] * d[1]) + plan[2] * (3.0 * d[1] * d[2]) + plan[1] * d[3];
+      r[4] = plan[4] * (d[1] * d[1] * d[1] * d[1]) + plan[3] * (6.0 * d[1] * d[1] * d[2]) +
+             plan[2] * (3.0 * d[2] * d[2] + 4.0 * d[1] * d[3]) + plan[1] * d[4];
+    }
+  };
   const auto checks_distance = [&](long long k) {
     return (rec_every && k % rec_every == 0) || k % opt.distance_check_every == 0;
   };
@@ -389,7 +426,7 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
     for (long long c = 0, slot = 0; c < len; ++c)
       slot_of[c] = rec_every && (k0 + c) % rec_every == 0 ? slot++ : -1;
     // 1. References.
-    internal::ParallelFor(len, [&](long long c) { deformation.Evaluate(params, time_of(k0 + c), order, &refs[c]); });
+    internal::ParallelFor(len, [&](long long c) { reference_at(time_of(k0 + c), &refs[c]); });
     // 2. Each vehicle through the chunk: blocks of kBlock vehicles in
     //    parallel, each block step by step (the memory in a few streams).
     //    The blocks only schedule: a vehicle's arithmetic is its own.

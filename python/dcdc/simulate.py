@@ -165,7 +165,8 @@ def simulate(plan: Plan, controller: str | None = None, rate_hz: float = 1000.0,
              rotor_failures: Iterable[tuple] = (), lost_vehicles: Iterable[tuple] = (),
              link: Mapping[str, Any] | None = None, distance_check_every: int = 1,
              progress: Callable[[float, float], Any] | None = None,
-             profile: _profiles.Profile | str | None = None) -> SimulationResult:
+             profile: _profiles.Profile | str | None = None,
+             stop: tuple[float, float] | None = None) -> SimulationResult:
     """Fly `plan` in closed loop; returns a :class:`SimulationResult`.
 
     profile: the vehicle profile flown (a :class:`dcdc.profiles.Profile` or
@@ -194,6 +195,10 @@ def simulate(plan: Plan, controller: str | None = None, rate_hz: float = 1000.0,
       one it received; the error is measured against the plan.
     progress(t, t_end): called about once per simulated second; return
       False to stop early (summary["completed"] is then False).
+    stop: (t_s, T): the certified stop from plan time t_s (s, the plan's
+      clock), lasting T s (dcdc.mission.stop.stop_clock): the reference is the
+      plan on the stop's clock from then on, at rest at t_s + T / 2 of plan
+      time and standing there; it must come to rest within the plan.
     """
     scenario = plan.scenario
     if profile is None:
@@ -216,6 +221,10 @@ def simulate(plan: Plan, controller: str | None = None, rate_hz: float = 1000.0,
     options.delta_m = scenario.delta_m if delta_m is None else delta_m
     options.epsilon_m = scenario.epsilon_m if epsilon_m is None else epsilon_m
     options.yaw_rad = yaw_rad
+    if stop is not None:
+        t_s, T = (float(x) for x in stop)
+        options.stop_after_s = t_s - plan.t0
+        options.stop_duration_s = T
     options.distance_check_every = distance_check_every
     options.quad = quad if quad is not None else profile.quad
     if iofl_gains is not None:

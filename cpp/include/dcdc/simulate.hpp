@@ -121,6 +121,14 @@ struct SimulationOptions {
   double delta_m = 0.5;           // tracking assumption, per axis
   double epsilon_m = 0.3;         // vehicle box half-side
   double yaw_rad = 0.0;           // constant desired yaw of every vehicle
+  // The certified stop (docs/mission.md, "The stop"): from stop_after_s (s
+  // after t0; NaN: never) the reference is the plan on the stop's clock,
+  //   tau(t) = t_s + T (x - (2.5 x^4 - 3 x^5 + x^6)),  x = (t - t_s) / T in [0, 1],
+  // whose rate is 1 - (10 x^3 - 15 x^4 + 6 x^5): the same paths, slowing to
+  // rest T / 2 of plan time later, then standing there. Its velocity to snap
+  // are the plan's by the chain rule (Faa di Bruno) in tau's derivatives.
+  double stop_after_s = std::numeric_limits<double>::quiet_NaN();
+  double stop_duration_s = 0.0;   // T, s; the stop must come to rest within the plan
   int distance_check_every = 1;   // minimum-distance check every n steps
   double progress_interval_s = 1.0;  // simulated seconds between callbacks
   QuadParams quad;

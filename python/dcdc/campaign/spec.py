@@ -23,6 +23,12 @@ DEFAULT_WIND_GUST_MPS = 1.5
 DEFAULT_LINK_RATE_HZ = 50.0
 # The simulator's wind drag on a drag-free body (WindOptions::drag_n_s_per_m).
 PAPER_WIND_DRAG_N_S_PER_M = 0.1
+# What a run does when a vehicle first leaves delta (--on-breach): the
+# bridge's certified stop, or nothing (the plan flown on). The stop begins
+# DETECTION_S after the breach: one 30 Hz telemetry sample and a 50 Hz tick,
+# the bridge's monitor's latency.
+BREACH_POLICIES = ("stop", "continue")
+DETECTION_S = 0.05
 
 
 class CampaignError(ValueError):
@@ -115,6 +121,11 @@ class CampaignSpec:
     rate_hz: physics and control rate, Hz. settle_s: seconds from t0 before
       the tracking error counts (the simulator's default; the distance
       counts from t0).
+    on_breach: "stop" (default, as the bridge): when a vehicle first leaves
+      delta, the whole team flies the certified stop from DETECTION_S
+      later (the plan on the stop's clock, to rest on its paths, lasting
+      stop_duration_s: None, the stop certificate's T for this plan and
+      profile, dcdc.mission.stop.stop_duration); "continue": on as planned.
     """
 
     disturbances: Disturbances = field(default_factory=Disturbances)
@@ -122,6 +133,8 @@ class CampaignSpec:
     profile: str | None = None
     rate_hz: float = 1000.0
     settle_s: float = 5.0
+    on_breach: str = "stop"
+    stop_duration_s: float | None = None
 
     def check(self) -> None:
         self.disturbances.check()
@@ -133,6 +146,11 @@ class CampaignSpec:
             raise CampaignError(f"rate_hz {self.rate_hz!r}: must be in [10, 1e6] Hz")
         if not (math.isfinite(self.settle_s) and self.settle_s >= 0):
             raise CampaignError(f"--settle {self.settle_s!r}: must be >= 0 s")
+        if self.on_breach not in BREACH_POLICIES:
+            raise CampaignError(f"--on-breach {self.on_breach!r}: must be one of {', '.join(BREACH_POLICIES)}")
+        if self.stop_duration_s is not None and not (math.isfinite(self.stop_duration_s)
+                                                     and self.stop_duration_s > 0):
+            raise CampaignError(f"stop_duration_s {self.stop_duration_s!r}: must be > 0 s")
 
     def resolved(self, plan: Plan) -> "CampaignSpec":
         """The spec with every None default replaced by its value for this plan."""
@@ -145,7 +163,10 @@ class CampaignSpec:
         if rate is None:
             rate = DEFAULT_LINK_RATE_HZ if d.loss_probability > 0 else 0.0
         lag = d.motor_lag_s if d.motor_lag_s is not None else float(vehicle.quad.motor_time_constant_s)
-        return replace(self, profile=vehicle.name,
+        stop = self.stop_duration_s
+        if stop is None and self.on_breach == "stop":
+            stop = plan_stop_duration(plan, vehicle)
+        return replace(self, profile=vehicle.name, stop_duration_s=stop,
                        disturbances=replace(d, wind_drag_n_s_per_m=float(drag), link_rate_hz=float(rate),
                                             motor_lag_s=float(lag)))
 
@@ -156,6 +177,16 @@ class CampaignSpec:
     def from_dict(data: dict[str, Any]) -> "CampaignSpec":
         data = dict(data)
         return CampaignSpec(disturbances=Disturbances(**data.pop("disturbances")), **data)
+
+
+def plan_stop_duration(plan: Plan, vehicle: _profiles.Profile) -> float:
+    """The certified stop's duration T (s) for `plan` on `vehicle`: the stop
+    certificate's, over the plan's mission from homes under its start (the
+    plan's own motion decides it; dcdc.mission.stop.stop_duration)."""
+    from ..mission.build import mission_from_homes
+    from ..mission.stop import stop_duration
+
+    return float(stop_duration(mission_from_homes(plan, np.zeros((0, 3))), vehicle))
 
 
 def has_body_drag(quad) -> bool:
@@ -251,17 +282,32 @@ def run_record(plan: Plan, spec: CampaignSpec, run: int, record_rate_hz: float =
         record_rate_hz = max(record_rate_hz, OBSTACLE_RECORD_HZ)
     result = simulate(plan, record_rate_hz=record_rate_hz, **drawn["simulate"])
     s = result.summary
+    breach = s["first_delta_exceeded_time_s"]
     failures = drawn["drawn"]["rotor_failures"]
     first = None
     candidates = []
-    if s["first_delta_exceeded_time_s"] is not None:
-        candidates.append(("delta", s["first_delta_exceeded_time_s"], [s["first_delta_exceeded_agent"]]))
+    if breach is not None:
+        candidates.append(("delta", breach, [s["first_delta_exceeded_agent"]]))
     if s["first_separation_broken_time_s"] is not None:
         candidates.append(("separation", s["first_separation_broken_time_s"], s["first_separation_broken_pair"]))
     if candidates:
         kind, t, agents = min(candidates, key=lambda c: c[1])
         first = {"kind": kind, "time_s": t, "agents": agents,
                  "after_rotor_failure": any(f["agent"] in agents and f["time_s"] <= t for f in failures)}
+    contingency = None
+    if breach is not None and spec.on_breach == "stop":
+        # The run as the bridge flies it: the same run (its draws, so the
+        # same flight up to the stop), on the stop's clock from the breach.
+        T = float(spec.stop_duration_s)
+        t_s = breach + DETECTION_S
+        contingency = {"breach_time_s": breach, "agent": s["first_delta_exceeded_agent"],
+                       "stop_from_s": round(t_s, 6), "stop_duration_s": T,
+                       "at_rest_s": round(t_s + T, 6), "within_plan": t_s + 0.5 * T <= plan.tf}
+        if contingency["within_plan"]:
+            result = simulate(plan, record_rate_hz=record_rate_hz, stop=(t_s, T), **drawn["simulate"])
+            s = result.summary
+        contingency["separation_held"] = bool(s["distance_above_2epsilon"]) if contingency["within_plan"] \
+            else None
     record = {
         "run": run, "seed": drawn["seed"], "drawn": drawn["drawn"],
         "max_tracking_error_m": _finite_or_none(s["max_tracking_error_m"]),
@@ -273,9 +319,10 @@ def run_record(plan: Plan, spec: CampaignSpec, run: int, record_rate_hz: float =
         "min_distance_pair": s["min_distance_pair"],
         "min_distance_time_s": s["min_distance_time_s"],
         "min_obstacle_clearance_m": obstacle_clearance(plan, s),
-        "delta_exceeded": not s["tracking_within_delta"],
+        "delta_exceeded": breach is not None or not s["tracking_within_delta"],
         "separation_broken": not s["distance_above_2epsilon"],
         "first_failure": first,
+        "contingency": contingency,
         "saturated": s["saturated"], "saturated_vehicles": s["saturated_vehicles"],
         "near_singular_steps": s["near_singular_steps"], "non_finite_steps": s["non_finite_steps"],
         "max_tilt_deg": s["max_tilt_deg"],

@@ -76,6 +76,16 @@ def aggregate(records: Iterable[dict[str, Any]], delta_m: float, epsilon_m: floa
                         ("saturated", [r["saturated"] for r in rows])):
         p, ci, k = _proportion(flags)
         out[f"p_{name}"], out[f"p_{name}_ci"], out[f"{name}_runs"] = p, ci, k
+    # The contingencies (CampaignSpec.on_breach "stop"): how often the team
+    # flew the certified stop, and, of the stops flown, how often every pair
+    # then stayed 2 epsilon apart (over the whole run as flown with it).
+    fired = [r["contingency"] for r in rows if r.get("contingency")]
+    p, ci, k = _proportion([bool(r.get("contingency")) for r in rows])
+    out["p_contingency"], out["p_contingency_ci"], out["contingency_runs"] = p, ci, k
+    p, ci, k = _proportion([c["separation_held"] for c in fired if c["separation_held"] is not None])
+    out["p_separation_held_after_contingency"], out["p_separation_held_after_contingency_ci"] = p, ci
+    out["separation_held_after_contingency_runs"] = k
+    out["contingency_too_late_runs"] = sum(1 for c in fired if not c["within_plan"])
     out["max_tracking_error_m"] = {"quantiles": _quantiles(tracking),
                                    "mean": _finite_or_none(float(tracking.mean())) if n else None}
     out["min_distance_m"] = {"quantiles": _quantiles(distance),

@@ -64,11 +64,26 @@ class _CampaignProgress:
               file=sys.stderr, flush=True)
 
 
+def _contingency_lines(result: dict, spec: dict, p) -> list[str]:
+    """What the certified stop did: how often it was flown, and whether every
+    pair then stayed 2 epsilon apart."""
+    if spec.get("on_breach") != "stop":
+        return ["  on a breach: continue (no stop flown)"]
+    lines = [p("contingency", f"certified stop (T = {spec['stop_duration_s']:.2f} s) flown on a breach")]
+    flown = result["contingency_runs"] - result["contingency_too_late_runs"]
+    if flown:
+        lines.append(p("separation_held_after_contingency", "  separation then held", of=flown,
+                       unit="stops flown"))
+    if result["contingency_too_late_runs"]:
+        lines.append(f"  {result['contingency_too_late_runs']} breaches too late to stop within the plan")
+    return lines
+
+
 def _campaign_lines(result: dict, out_dir: str) -> list[str]:
-    def p(name: str, what: str) -> str:
+    def p(name: str, what: str, of: int | None = None, unit: str = "runs") -> str:
         lo, hi = result[f"p_{name}_ci"]
         value = result[f"p_{name}"]
-        return (f"  {what} in {result[f'{name}_runs']} of {result['runs']} runs: p = "
+        return (f"  {what} in {result[f'{name}_runs']} of {result['runs'] if of is None else of} {unit}: p = "
                 f"{'-' if value is None else f'{value:.4f}'} [{lo:.4f}, {hi:.4f}] "
                 f"({100 * result['confidence']:g}% Clopper-Pearson)")
 
@@ -92,6 +107,7 @@ def _campaign_lines(result: dict, out_dir: str) -> list[str]:
         + (f"at {d['link_rate_hz']:g} Hz, lost p = {d['loss_probability']:g}" if d["link_rate_hz"] else "on board"),
         p("delta_exceeded", f"delta = {result['delta_m']:g} m exceeded"),
         p("separation_broken", f"separation (2 epsilon = {result['two_epsilon_m']:g} m) broken"),
+        *_contingency_lines(result, spec, p),
         f"  max tracking error: median {q(te, '0.5')}, 95% {q(te, '0.95')}, max {q(te, '1')}"
         + (f" (run {worst[0]['run']}, seed {worst[0]['seed']})" if worst else ""),
         f"  min distance: min {q(md, '0')}, 5% {q(md, '0.05')}, median {q(md, '0.5')}"
@@ -145,6 +161,9 @@ def register(sub) -> None:
                    help="setpoint updates per second (default: 50 with --loss, else the plan on board)")
     p.add_argument("--settle", type=float, default=5.0, metavar="S",
                    help="seconds before the tracking error counts (default 5, as dcdc simulate)")
+    p.add_argument("--on-breach", choices=["stop", "continue"], default="stop",
+                   help="when a vehicle first leaves delta: stop (default, as dcdc-mavlink) flies the "
+                        "certified stop from then, the whole team to rest on its paths; continue flies on")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="campaign seed (default 0)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="an existing Dask scheduler, e.g. tcp://HOST:8786 (default: a LocalCluster)")
@@ -177,7 +196,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             motor_lag_s=args.motor_lag, rotor_failure_probability=failure[0],
             rotor_failure_efficiency=failure[1] if len(failure) > 1 else 0.0,
             loss_probability=args.loss, link_rate_hz=args.setpoint_rate),
-        seed=args.seed, profile=args.profile, settle_s=args.settle)
+        seed=args.seed, profile=args.profile, settle_s=args.settle, on_breach=args.on_breach)
     if args.only is not None:
         return _campaign_only(args, spec)
     progress = _CampaignProgress(args.runs)

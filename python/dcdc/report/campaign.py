@@ -29,9 +29,9 @@ def campaign_section(campaign: dict[str, Any], figures_dir: FilePath) -> str:
 def _rows(campaign: dict[str, Any]) -> list[tuple[str, Any]]:
     """The runs, the plan, the spec, each probability with its interval,
     every disturbance and what failed first."""
-    def p(name: str) -> str:
+    def p(name: str, of: str = "") -> str:
         value, (lo, hi) = campaign[f"p_{name}"], campaign[f"p_{name}_ci"]
-        return (f"{campaign[f'{name}_runs']} of {campaign['runs']} runs: "
+        return (f"{campaign[f'{name}_runs']} of {of or str(campaign['runs']) + ' runs'}: "
                 + ("-" if value is None else f"{value:.4f}") + f" [{lo:.4f}, {hi:.4f}]")
 
     spec = campaign["spec"]
@@ -45,6 +45,13 @@ def _rows(campaign: dict[str, Any]) -> list[tuple[str, Any]]:
             (f"P(separation 2 epsilon = {campaign['two_epsilon_m']:g} m broken), "
              f"{100 * campaign['confidence']:g}% CI", p("separation_broken")),
             ("P(a rotor saturated)", p("saturated"))]
+    if campaign.get("p_contingency") is not None and spec.get("on_breach") == "stop":
+        rows.append((f"P(the certified stop flown on a breach, T = {spec['stop_duration_s']:.2f} s)",
+                     p("contingency")))
+        if campaign["p_separation_held_after_contingency"] is not None:
+            flown = campaign["contingency_runs"] - campaign["contingency_too_late_runs"]
+            rows.append(("P(separation held, of the stops flown)",
+                         p("separation_held_after_contingency", f"{flown} stops")))
     if campaign.get("p_obstacle_hit") is not None:
         rows.append(("P(an obstacle hit)", p("obstacle_hit")))
     rows += [(f"disturbances.{k}", v) for k, v in spec["disturbances"].items()]

@@ -71,9 +71,11 @@ LAYERS: list[tuple[str, ...]] = [
     ("dcdc.predict",),
     # The bridge flies a mission (built and certified at flight time, lazily:
     # importing it loads none of that). Show files in and out: written from a
-    # mission, read into its certificate. Real flights against the prediction
-    # of the mission the bridge flew (a profile's model margin).
-    ("dcdc.mavlink.bridge", "dcdc.show", "dcdc.flights"),
+    # mission, read into its certificate.
+    ("dcdc.mavlink.bridge", "dcdc.show"),
+    # Real flights against the prediction of the mission the bridge flew from
+    # their homes, with its options (a profile's model margin).
+    ("dcdc.flights",),
 ]
 # Anything may import these and nothing below may: the commands and what
 # composes the whole chain. The package roots name only themselves (their

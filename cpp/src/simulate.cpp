@@ -401,18 +401,17 @@ SimulationResult Simulate(const Deformation& deformation, const Eigen::VectorXd&
     double d[5] = {tau, 1.0 - (10.0 * x3 - 15.0 * x3 * x + 6.0 * x3 * x2), -(30.0 * x2 - 60.0 * x3 + 30.0 * x3 * x) / T,
                    -(60.0 * x - 180.0 * x2 + 120.0 * x3) / (T * T), -(60.0 - 360.0 * x + 360.0 * x2) / (T * T * T)};
     if (x >= 1.0) d[1] = d[2] = d[3] = d[4] = 0.0;
-    std::vector<Eigen::Matrix3Xd> plan;
-    deformation.Evaluate(params, tau, order, &plan);
+    // The plan's derivatives at tau, then in place into t's, highest order
+    // first: each uses only lower orders, still the plan's.
+    deformation.Evaluate(params, tau, order, out);
     std::vector<Eigen::Matrix3Xd>& r = *out;
-    r.resize(plan.size());
-    r[0] = plan[0];
-    r[1] = plan[1] * d[1];
-    r[2] = plan[2] * (d[1] * d[1]) + plan[1] * d[2];
     if (order >= 4) {
-      r[3] = plan[3] * (d[1] * d[1] * d[1]) + plan[2] * (3.0 * d[1] * d[2]) + plan[1] * d[3];
-      r[4] = plan[4] * (d[1] * d[1] * d[1] * d[1]) + plan[3] * (6.0 * d[1] * d[1] * d[2]) +
-             plan[2] * (3.0 * d[2] * d[2] + 4.0 * d[1] * d[3]) + plan[1] * d[4];
+      r[4] = r[4] * (d[1] * d[1] * d[1] * d[1]) + r[3] * (6.0 * d[1] * d[1] * d[2]) +
+             r[2] * (3.0 * d[2] * d[2] + 4.0 * d[1] * d[3]) + r[1] * d[4];
+      r[3] = r[3] * (d[1] * d[1] * d[1]) + r[2] * (3.0 * d[1] * d[2]) + r[1] * d[3];
     }
+    r[2] = r[2] * (d[1] * d[1]) + r[1] * d[2];
+    r[1] *= d[1];
   };
   const auto checks_distance = [&](long long k) {
     return (rec_every && k % rec_every == 0) || k % opt.distance_check_every == 0;

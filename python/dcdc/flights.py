@@ -22,18 +22,21 @@ A record file (JSON) holds ``{"flights": [...]}``; each flight has
 ``name``, ``plan`` (a plan file, relative to the record file),
 ``vehicles`` (n: agents 1..n of the plan flew), ``homes_enu`` (n rows of
 x, y, z in the plan's frame, m), ``mission_options`` (the MissionOptions
-the bridge built with; ``{}``: its defaults), ``real_max_m`` and
+the bridge built with where they are not its defaults,
+BridgeOptions.mission_options), ``real_max_m`` and
 ``stopped``; anything else (dates, builds, clock, load) is carried along.
 """
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .margin import model_margin
+from .mavlink.bridge import BridgeOptions
 from .mission.build import MissionOptions, mission_from_homes
 from .plan import load_plan
 from .predict import BoundOptions, predict_bound, watched
@@ -43,7 +46,6 @@ REQUIRED = {"name": str, "plan": str, "vehicles": int, "homes_enu": list, "missi
             "real_max_m": float, "stopped": bool}
 KIND_WORDS = {str: "a string", int: "a whole number", list: "a list", dict: "a table", float: "a number",
               bool: "true or false"}
-BRIDGE_DEFAULTS = {"climb_speed_ms": 2.0, "lead_accel_ms2": 2.0}  # dcdc-mavlink's --climb-speed, --lead-accel
 
 
 class FlightRecordError(ValueError):
@@ -108,8 +110,8 @@ def flight_row(flight: dict[str, Any], vehicle: Profile, options: BoundOptions |
     if n > len(plan.agent_ids):
         raise FlightRecordError(f"flight {flight['name']}: {n} vehicles, but its plan has "
                                 f"{len(plan.agent_ids)} agents")
-    given = {**BRIDGE_DEFAULTS, **flight["mission_options"]}
-    mission = mission_from_homes(plan, flight["homes_enu"], options=MissionOptions(**given))
+    options_built = replace(BridgeOptions().mission_options(), **flight["mission_options"])
+    mission = mission_from_homes(plan, flight["homes_enu"], options=options_built)
     bound = predict_bound(plan, vehicle, options, pool, watch=watched(plan, mission),
                           agents=list(range(n)))
     simulated = bound["simulated_bound_m"]

@@ -27,15 +27,16 @@ flown), ``certificate.json`` (its plan certificate), ``runs.jsonl``,
 
 from .cluster import (TASK_TARGET_S, TASKS_PER_WORKER, CampaignIncomplete, PlanPlugin, batch_size,
                       run_batch, run_campaign)
-from .spec import (BREACH_POLICIES, DETECTION_S, DEFAULT_LINK_RATE_HZ, DEFAULT_WIND_GUST_MPS, DEFAULT_WIND_MEAN_MPS, VOLATILE_KEYS,
-                   CampaignError, CampaignSpec, Disturbances, draw_run, flown_profile, obstacle_clearance,
-                   plan_digest, run_record, run_seeds)
+from .spec import (BREACH_POLICIES, DEFAULT_LINK_RATE_HZ, DEFAULT_WIND_GUST_MPS, DEFAULT_WIND_MEAN_MPS,
+                   DETECTION_S, VOLATILE_KEYS, CampaignError, CampaignSpec, Disturbances, draw_run,
+                   flown_profile, obstacle_clearance, plan_digest, run_record, run_seeds)
 from .stats import (CONFIDENCE, QUANTILES, WORST_RUNS, aggregate, clopper_pearson, comparable,
                     describe_first_failure, write_figures)
 from .store import AGGREGATE_FILE, FORMAT, RUNS_FILE, SPEC_FILE, load_source, prepare, read_runs
 
 __all__ = [
-    "AGGREGATE_FILE", "BREACH_POLICIES", "CONFIDENCE", "DETECTION_S", "DEFAULT_LINK_RATE_HZ", "DEFAULT_WIND_GUST_MPS", "DEFAULT_WIND_MEAN_MPS",
+    "AGGREGATE_FILE", "BREACH_POLICIES", "CONFIDENCE", "DEFAULT_LINK_RATE_HZ", "DEFAULT_WIND_GUST_MPS",
+    "DEFAULT_WIND_MEAN_MPS", "DETECTION_S",
     "FORMAT", "QUANTILES", "RUNS_FILE", "SPEC_FILE", "TASKS_PER_WORKER", "TASK_TARGET_S", "VOLATILE_KEYS",
     "WORST_RUNS", "CampaignError", "CampaignIncomplete", "CampaignSpec", "Disturbances", "PlanPlugin",
     "aggregate", "batch_size", "clopper_pearson", "comparable", "describe_first_failure", "draw_run", "flown_profile", "load_source",

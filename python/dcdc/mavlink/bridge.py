@@ -124,6 +124,14 @@ class BridgeOptions:
                     f"simulator round (10 ms), so at most 100 Hz")
         return None
 
+    def mission_options(self):
+        """The MissionOptions of a mission built here from the vehicles'
+        homes (not from a mission file, whose own options are kept)."""
+        from ..mission import MissionOptions
+
+        return MissionOptions(climb_speed_ms=self.climb_speed_ms, lead_accel_ms2=self.lead_accel_ms2,
+                              landing_assignment=self.landing_assignment)
+
 
 class _Vehicle:
     def __init__(self, agent: int, key, index: int):
@@ -819,7 +827,7 @@ class Bridge:
         home_tolerance_m of the mission's, else its take-off and landing
         built again from the real homes. Refused (BridgeError) when it does
         not certify, naming the pair, the phase and the time."""
-        from ..mission import MissionError, MissionOptions, certify_mission
+        from ..mission import MissionError, certify_mission
         from ..mission.build import mission_from_homes
         from ..mission.stop import certify_stops
         from ..mission.words import certificate_lines
@@ -840,9 +848,7 @@ class Bridge:
                          f"and landing again from where the vehicles are")
                 record["replanned"] = True
         if given is None or record["replanned"]:
-            options = None if given is not None else MissionOptions(
-                climb_speed_ms=o.climb_speed_ms, lead_accel_ms2=o.lead_accel_ms2,
-                landing_assignment=o.landing_assignment)
+            options = None if given is not None else o.mission_options()
             try:
                 mission = mission_from_homes(plan, self.homes_enu[:n], given, o.landing, options)
             except MissionError as error:
